@@ -1,0 +1,121 @@
+"""Argument checks shared by every public entry point.
+
+Each check raises :class:`~hybridtraj.exceptions.ValidationError` (a ``ValueError``) or ``TypeError``
+with one message template: the argument's name, what was expected, what arrived, and a fix where one
+is obvious.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import ValidationError
+
+FloatArray = NDArray[np.float64]
+
+
+def describe(value: Any) -> str:
+    """A short description of ``value`` for error messages."""
+    if value is None:
+        return "None"
+    if isinstance(value, np.ndarray):
+        return f"array of shape {value.shape} and dtype {value.dtype}"
+    if isinstance(value, (list, tuple)):
+        return f"{type(value).__name__} of length {len(value)}"
+    return f"{type(value).__name__} {value!r}"[:120]
+
+
+def as_float_array(name: str, value: Any) -> FloatArray:
+    """Convert ``value`` to a float64 array, refusing None, strings, objects and complex numbers."""
+    if value is None:
+        raise TypeError(f"{name} must be an array of real numbers; got None")
+    if isinstance(value, (str, bytes)):
+        raise TypeError(f"{name} must be an array of real numbers; got {describe(value)}")
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError) as exc:  # ragged nested lists
+        raise ValidationError(f"{name} must be a rectangular array of real numbers; got {describe(value)} ({exc})") from None
+    if arr.dtype == object or arr.dtype.kind in "USVMmc":
+        raise TypeError(f"{name} must hold real numbers; got {describe(arr)}")
+    if arr.dtype.kind == "b":
+        raise TypeError(f"{name} must hold real numbers, not booleans; got {describe(arr)}")
+    return np.asarray(arr, dtype=np.float64)
+
+
+def check_finite(name: str, arr: FloatArray) -> None:
+    """Raise if ``arr`` holds NaN or infinity, naming the first bad index."""
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValidationError(f"{name} must be finite; got {arr[idx]} at index {idx} (drop or repair that sample)")
+
+
+def check_times(name: str, times: FloatArray, min_len: int = 1) -> None:
+    """Check a time axis along the last dimension: finite, strictly increasing, long enough."""
+    check_finite(name, times)
+    if times.shape[-1] < min_len:
+        raise ValidationError(f"{name} must hold at least {min_len} samples; got {times.shape[-1]}")
+    if times.shape[-1] > 1:
+        d = np.diff(times, axis=-1)
+        if (d <= 0).any():
+            idx = tuple(int(i) for i in np.argwhere(d <= 0)[0])
+            k = idx[-1]
+            kind = "repeated" if d[idx] == 0 else "decreasing"
+            raise ValidationError(
+                f"{name} must be strictly increasing; got {kind} times at index {k + 1} "
+                f"({times[idx[:-1] + (k,)]} then {times[idx[:-1] + (k + 1,)]}); sort the samples and drop duplicates"
+            )
+
+
+def check_shape(name: str, arr: FloatArray, shape: tuple[int | None, ...], context: str = "") -> None:
+    """Check ``arr.shape`` against ``shape`` where None matches any length."""
+    ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
+    if not ok:
+        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+        extra = f" {context}" if context else ""
+        raise ValidationError(f"{name} must have shape {want}{extra}; got {arr.shape}")
+
+
+def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9) -> None:
+    """Check a stack of covariance matrices (..., n, n): finite, symmetric, positive semi-definite."""
+    check_finite(name, cov)
+    if cov.ndim < 2 or cov.shape[-1] != cov.shape[-2]:
+        raise ValidationError(f"{name} must be a stack of square matrices (..., n, n); got shape {cov.shape}")
+    scale = max(1.0, float(np.max(np.abs(cov)))) if cov.size else 1.0
+    asym = np.abs(cov - np.swapaxes(cov, -1, -2))
+    if cov.size and asym.max() > tol * scale * 1e3:
+        raise ValidationError(f"{name} must be symmetric; got an asymmetry of {asym.max():.3g}")
+    if cov.size:
+        eig = np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
+        if eig.min() < -1e-8 * scale:
+            raise ValidationError(f"{name} must be positive semi-definite; got an eigenvalue of {eig.min():.3g}")
+
+
+def check_positive(name: str, value: Any, allow_zero: bool = False) -> float:
+    """A real scalar parameter that must be positive (or non-negative)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number; got {describe(value)}")
+    v = float(value)
+    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        want = "a non-negative" if allow_zero else "a positive"
+        raise ValidationError(f"{name} must be {want} finite number; got {value!r}")
+    return v
+
+
+def check_int(name: str, value: Any, minimum: int) -> int:
+    """An integer parameter with a lower bound."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer; got {describe(value)}")
+    if value < minimum:
+        raise ValidationError(f"{name} must be an integer >= {minimum}; got {value}")
+    return int(value)
+
+
+def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    """A string parameter from a fixed set."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValidationError(f"{name} must be one of {', '.join(repr(c) for c in choices)}; got {describe(value)}")
+    return value

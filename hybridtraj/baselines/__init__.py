@@ -1,0 +1,6 @@
+"""Classical forecasters: constant velocity, constant acceleration, polynomial fits."""
+
+from .kinematic import KinematicForecaster
+from .polynomial import PolynomialForecaster
+
+__all__ = ["KinematicForecaster", "PolynomialForecaster"]

@@ -1,0 +1,20 @@
+"""The Kalman front end: motion models, the batched filter and smoother, noise estimation."""
+
+from .frontend import KalmanFrontEnd, LastState
+from .kalman import FilterResult, kalman_filter, rts_smooth
+from .motion import ConstantAcceleration, ConstantVelocity, KinematicModel, process_noise, transition_matrix
+from .noise import estimate_noise_std
+
+__all__ = [
+    "KalmanFrontEnd",
+    "LastState",
+    "FilterResult",
+    "kalman_filter",
+    "rts_smooth",
+    "KinematicModel",
+    "ConstantVelocity",
+    "ConstantAcceleration",
+    "transition_matrix",
+    "process_noise",
+    "estimate_noise_std",
+]

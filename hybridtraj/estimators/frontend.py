@@ -1,0 +1,284 @@
+"""The Kalman front end: noisy, irregularly timed positions in; smoothed position, velocity and
+acceleration with covariance out.
+
+:class:`KalmanFrontEnd` holds configuration only. Its two entry points share one engine
+(:func:`~hybridtraj.estimators.kalman.kalman_filter`):
+
+- :meth:`KalmanFrontEnd.filter_last` filters a batch of short histories and returns the state at
+  each history's last sample (what a forecaster needs; vectorised over the batch);
+- :meth:`KalmanFrontEnd.smooth` filters and RTS-smooths a whole :class:`~hybridtraj.types.Track`
+  and returns a :class:`~hybridtraj.types.StateEstimate` at the samples or on any requested grid.
+
+Nothing has to be told. When ``noise_std`` is None the measurement noise is estimated from the
+positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`). When ``process_density`` is
+"auto", a bank of filters with process densities one decade apart runs as one batch, the density
+of maximum innovation likelihood is found per history (a parabola through the best three in log q),
+and the state comes from a filter at that density times ``responsiveness``: maximum likelihood
+optimises the one-step (one sample) prediction, while a forecast a second ahead gains from a
+velocity estimate that reacts a little faster to manoeuvres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import (
+    FloatArray,
+    as_float_array,
+    check_choice,
+    check_finite,
+    check_positive,
+    check_shape,
+    check_times,
+)
+from ..exceptions import ValidationError
+from ..types import StateEstimate, Track
+from .kalman import FilterResult, kalman_filter, rts_smooth
+from .motion import KinematicModel
+from .noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
+
+__all__ = ["KalmanFrontEnd", "LastState"]
+
+_CHI2_3DOF = {0.99: 11.345, 0.999: 16.266, 0.9999: 21.108, 0.99999: 25.902}
+#: log10 of the process densities of the "auto" bank, for each model order.
+_BANK_LOG10 = {3: np.arange(0.0, 5.0), 2: np.arange(-2.0, 3.0)}
+
+
+@dataclass(frozen=True)
+class LastState:
+    """Filtered state at the last sample of each of B histories.
+
+    ``mean`` (B, 3, n) per axis (position, velocity[, acceleration]); ``cov`` (B, n, n), shared by the
+    axes; ``noise_std`` (B,) the measurement noise used (m); ``process_density`` (B,) the density used;
+    ``time`` (B,) the last sample time (s).
+    """
+
+    time: FloatArray
+    mean: FloatArray
+    cov: FloatArray
+    noise_std: FloatArray
+    process_density: FloatArray
+
+
+class KalmanFrontEnd:
+    """Kalman filter and RTS smoother with automatic noise estimation and outlier gating.
+
+    Parameters
+    ----------
+    model : {"ca", "cv"}
+        Constant acceleration (white-noise jerk) or constant velocity (white-noise acceleration).
+    process_density : float or "auto"
+        Spectral density of the driving white noise: m^2/s^5 (jerk) for "ca", m^2/s^3
+        (acceleration) for "cv". "auto" estimates it per history by maximum likelihood.
+    responsiveness : float
+        With "auto", the factor applied to the maximum-likelihood density (>= 1 favours faster
+        reaction to manoeuvres over smoothing).
+    noise_std : float or None
+        Measurement noise standard deviation (m), the same on each axis; None estimates it.
+    noise_floor : float
+        Smallest noise level the estimate may return (m).
+    gate_probability : float or None
+        Probability mass inside the chi-square innovation gate (0.99, 0.999, 0.9999 or 0.99999);
+        None disables outlier rejection.
+    min_outlier : float
+        Innovations shorter than this (m) are never rejected as outliers.
+    max_gap : float
+        A gap between samples longer than this (s) restarts the filter.
+    """
+
+    def __init__(
+        self,
+        model: str = "ca",
+        process_density: float | str = "auto",
+        responsiveness: float = 10**0.5,
+        noise_std: float | None = None,
+        noise_floor: float = 1e-3,
+        gate_probability: float | None = 0.9999,
+        min_outlier: float = 1.0,
+        max_gap: float = 1.0,
+    ) -> None:
+        self.model = model
+        self.process_density = process_density
+        self.responsiveness = responsiveness
+        self.noise_std = noise_std
+        self.noise_floor = noise_floor
+        self.gate_probability = gate_probability
+        self.min_outlier = min_outlier
+        self.max_gap = max_gap
+        self._check()
+
+    def _check(self) -> None:
+        check_choice("model", self.model, ("ca", "cv"))
+        if isinstance(self.process_density, str):
+            check_choice("process_density", self.process_density, ("auto",))
+        else:
+            check_positive("process_density", self.process_density)
+        check_positive("responsiveness", self.responsiveness)
+        if self.noise_std is not None:
+            check_positive("noise_std", self.noise_std, allow_zero=True)
+        check_positive("noise_floor", self.noise_floor)
+        check_positive("min_outlier", self.min_outlier, allow_zero=True)
+        check_positive("max_gap", self.max_gap)
+        if self.gate_probability is not None and self.gate_probability not in _CHI2_3DOF:
+            raise ValidationError(
+                f"gate_probability must be None or one of {sorted(_CHI2_3DOF)}; got {self.gate_probability!r}"
+            )
+
+    def __repr__(self) -> str:
+        return (
+            f"KalmanFrontEnd(model={self.model!r}, process_density={self.process_density!r}, "
+            f"noise_std={self.noise_std!r}, gate_probability={self.gate_probability!r}, "
+            f"min_outlier={self.min_outlier!r}, max_gap={self.max_gap!r})"
+        )
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def order(self) -> int:
+        """States per axis: 3 for "ca", 2 for "cv"."""
+        return 3 if self.model == "ca" else 2
+
+    @property
+    def gate(self) -> float | None:
+        """Chi-square threshold of the innovation gate, or None."""
+        return None if self.gate_probability is None else _CHI2_3DOF[self.gate_probability]
+
+    def noise_variance(self, times: FloatArray, positions: FloatArray) -> FloatArray:
+        """Measurement noise standard deviation per history, (B,) metres."""
+        B = times.shape[0]
+        if self.noise_std is not None:
+            return np.full(B, max(float(self.noise_std), 1e-6))
+        if times.shape[1] < MIN_SAMPLES_FOR_NOISE:
+            raise ValidationError(
+                f"estimating the measurement noise needs at least {MIN_SAMPLES_FOR_NOISE} samples; got "
+                f"{times.shape[1]} (pass noise_std to the front end, or give a longer history)"
+            )
+        return estimate_noise_std(times, positions, floor=self.noise_floor)
+
+    def _filter(
+        self, times: FloatArray, z: FloatArray, std: FloatArray, q: FloatArray, observed: np.ndarray | None = None
+    ) -> FilterResult:
+        return kalman_filter(
+            times,
+            z,
+            KinematicModel(self.order, 1.0),
+            std * std,
+            observed=observed,
+            q_scale=q,
+            gate=self.gate,
+            min_outlier=self.min_outlier,
+            max_gap=self.max_gap,
+        )
+
+    def select_density(self, times: FloatArray, positions: FloatArray, std: FloatArray) -> FloatArray:
+        """The process density per history: fixed, or by maximum likelihood times ``responsiveness``."""
+        B = times.shape[0]
+        if not isinstance(self.process_density, str):
+            return np.full(B, float(self.process_density))
+        grid = _BANK_LOG10[self.order]
+        K = grid.shape[0]
+        res = self._filter(
+            np.repeat(times, K, axis=0), np.repeat(positions, K, axis=0), np.repeat(std, K), np.tile(10.0**grid, B)
+        )
+        ll = res.loglik.reshape(B, K)
+        best = np.clip(np.argmax(ll, axis=1), 1, K - 2)
+        rows = np.arange(B)
+        lm, l0, lp = ll[rows, best - 1], ll[rows, best], ll[rows, best + 1]
+        curv = lm - 2.0 * l0 + lp
+        # vertex of the parabola through the three log-likelihoods (grid step 1 in log10 q)
+        shift = np.where(curv < 0, 0.5 * (lm - lp) / np.where(curv < 0, curv, -1.0), 0.0)
+        log_q = grid[best] + np.clip(shift, -1.0, 1.0)
+        return 10.0 ** np.clip(log_q, grid[0], grid[-1]) * self.responsiveness
+
+    # ------------------------------------------------------------------ public
+    def filter_last(self, times: FloatArray, positions: FloatArray) -> LastState:
+        """Filter B histories and return the state at each one's last sample.
+
+        Parameters
+        ----------
+        times : (B, N)
+            Strictly increasing times (s).
+        positions : (B, N, 3)
+            Measured positions (m).
+        """
+        std = self.noise_variance(times, positions)
+        q = self.select_density(times, positions, std)
+        res = self._filter(times, positions, std, q)
+        return LastState(times[:, -1].copy(), res.x_filt[:, -1], res.P_filt[:, -1], std, q)
+
+    def smooth(self, track: Track, times: object = None) -> StateEstimate:
+        """Filter and smooth a whole track.
+
+        With ``process_density="auto"`` the density is the median of the per-window choices over
+        2 s windows spread along the track, and the noise (when not given) is estimated on the
+        whole track.
+
+        Parameters
+        ----------
+        track : Track
+            The measurements, N >= 5 samples when the noise is estimated.
+        times : array_like (M,), optional
+            Strictly increasing times (s) at which to report the smoothed state, within
+            [track.times[0], track.times[-1]]; by default the track's own sample times. States
+            between samples are exact smoother estimates (the grid points enter the filter as
+            prediction-only steps), not interpolations.
+
+        Returns
+        -------
+        StateEstimate
+            Position, velocity and acceleration (zero for the "cv" model) with a 9x9 covariance.
+        """
+        if not isinstance(track, Track):
+            raise TypeError(f"track must be a hybridtraj.Track; got {type(track).__name__}")
+        t, p = track.times, track.positions
+        std = self.noise_variance(t[None], p[None])
+        q = self._track_density(t, p, std)
+        if times is None:
+            res = self._filter(t[None], p[None], std, q)
+            xs, Ps = rts_smooth(res)
+            return self._to_estimate(t, xs[0], Ps[0])
+        grid = as_float_array("times", times)
+        check_shape("times", grid, (None,))
+        check_finite("times", grid)
+        check_times("times", grid)
+        if grid[0] < t[0] or grid[-1] > t[-1]:
+            raise ValidationError(
+                f"times must lie within the track, [{t[0]}, {t[-1]}] s; got [{grid[0]}, {grid[-1]}] "
+                "(use a forecaster to go beyond the last sample)"
+            )
+        all_t = np.concatenate([t, grid])
+        order = np.argsort(all_t, kind="stable")
+        merged = all_t[order]
+        observed = order < t.shape[0]
+        # A grid time equal to a sample time becomes a zero-length prediction-only step after it.
+        z = np.zeros((merged.shape[0], 3))
+        z[observed] = p
+        res = self._filter(merged[None], z[None], std, q, observed[None])
+        xs, Ps = rts_smooth(res)
+        # Grid entries appear in ``merged`` in grid order, since both inputs are sorted.
+        return self._to_estimate(grid, xs[0][~observed], Ps[0][~observed])
+
+    def _track_density(self, t: FloatArray, p: FloatArray, std: FloatArray) -> FloatArray:
+        if not isinstance(self.process_density, str):
+            return np.array([float(self.process_density)])
+        # 2 s windows: at least 5 samples each, at most 256 windows spread along the track
+        rate = (t.shape[0] - 1) / max(t[-1] - t[0], 1e-9)
+        n_win = int(min(max(MIN_SAMPLES_FOR_NOISE, round(2.0 * rate) + 1), t.shape[0]))
+        starts = np.unique(np.linspace(0, t.shape[0] - n_win, min(256, t.shape[0] - n_win + 1)).astype(int))
+        idx = starts[:, None] + np.arange(n_win)
+        q = self.select_density(t[idx], p[idx], np.repeat(std, starts.shape[0]))
+        return np.array([float(np.median(q))])
+
+    @staticmethod
+    def _to_estimate(t: FloatArray, xs: FloatArray, Ps: FloatArray) -> StateEstimate:
+        N, _, n = xs.shape
+        mean = np.zeros((N, 3, 3))
+        mean[..., :n] = xs
+        cov = np.zeros((N, 9, 9))
+        eye = np.eye(3)
+        for i in range(n):
+            for j in range(n):
+                # state order (p_xyz, v_xyz, a_xyz): block (i, j) is diagonal over the axes
+                cov[:, 3 * i : 3 * i + 3, 3 * j : 3 * j + 3] = Ps[:, i, j, None, None] * eye
+        return StateEstimate(t, mean[..., 0], mean[..., 1], mean[..., 2], cov)

@@ -1,0 +1,356 @@
+"""Batched linear Kalman filter and Rauch-Tung-Striebel smoother for position-only measurements.
+
+Model: each of x, y, z is an integrator chain of ``n`` states (see :mod:`~hybridtraj.estimators.motion`)
+observed through ``H = [1, 0, ..., 0]``, with the same measurement variance ``r`` on the three axes
+(isotropic noise). The axes are then independent and share one covariance matrix, which is computed
+once per track. The equations are the textbook ones; filterpy's ``predict``/``update``/``rts_smoother``
+compute the same thing one track at a time and the tests check that the two agree:
+
+    predict:  x- = F x,             P- = F P F^T + Q
+    update:   y = z - H x-,         S = H P- H^T + r,      K = P- H^T / S
+              x = x- + K y,         P = (I - K H) P- (I - K H)^T + r K K^T      (Joseph form)
+    smooth:   C_k = P_k F_{k+1}^T (P-_{k+1})^-1
+              xs_k = x_k + C_k (xs_{k+1} - x-_{k+1}),  Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T
+
+Because ``n <= 3`` and ``H`` picks one state, every matrix product is written out entry by entry. The
+same code then runs on NumPy arrays of shape (B,) (a batch of tracks: the only loop is over time) or on
+plain Python floats (one long track, where NumPy's per-call overhead would dominate): the arithmetic
+and the order of operations are identical, so both give the same numbers.
+
+Robustness: an update whose innovation fails a chi-square test on the 3-D innovation
+(``d^2 = |y|^2 / S > gate``) and is longer than ``min_outlier`` metres is skipped, so an outlier is
+rejected rather than followed; after ``max_rejections`` rejections in a row the filter concludes that the
+target really moved and accepts the sample with its prior covariance inflated to put it on the gate. A
+step longer than ``max_gap`` seconds re-initialises the filter from that sample; the smoother does not
+bridge it.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import FloatArray
+from .motion import KinematicModel, transition_matrix
+
+__all__ = ["FilterResult", "kalman_filter", "rts_smooth", "DEFAULT_GATE"]
+
+#: chi-square(3 dof) quantile 0.9999: a genuine sample is rejected once in 10,000.
+DEFAULT_GATE = 21.108
+_LOG2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """Everything the smoother needs, for B tracks of N samples, 3 axes and n states per axis.
+
+    Attributes
+    ----------
+    x_filt, P_filt : (B, N, 3, n), (B, N, n, n)
+        Filtered means (per axis) and covariance (shared by the axes) after the update at each sample.
+    x_pred, P_pred : (B, N, 3, n), (B, N, n, n)
+        Predicted means and covariance at each sample before its update (at a reset: the fresh prior).
+    dt : (B, N)
+        Step into each sample (0 at the first).
+    accepted : (B, N) bool
+        Whether the sample's measurement was used.
+    reset : (B, N) bool
+        Whether the filter (re)started at that sample (always true at k = 0).
+    loglik : (B,)
+        Gaussian log-likelihood of the accepted innovations after each (re)start.
+    """
+
+    x_filt: FloatArray
+    P_filt: FloatArray
+    x_pred: FloatArray
+    P_pred: FloatArray
+    dt: FloatArray
+    accepted: NDArray[np.bool_]
+    reset: NDArray[np.bool_]
+    loglik: FloatArray
+
+
+class _Ops:
+    """Element-wise primitives for arrays (batched) or Python scalars (one track)."""
+
+    def __init__(self, batched: bool) -> None:
+        if batched:
+            self.where: Any = np.where
+            self.log: Any = np.log
+            self.NOT: Any = np.logical_not
+        else:
+            self.where = lambda c, a, b: a if c else b
+            self.log = math.log
+            self.NOT = operator.not_
+
+
+def _fpow(h: Any, n: int) -> list[Any]:
+    """h^d / d! for d = 0..n-1: the entries of F(h) = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]]."""
+    return [1.0, h] if n == 2 else [1.0, h, 0.5 * h * h]
+
+
+def _predict_mean(x: list[Any], h: Any, n: int) -> list[Any]:
+    """F(h) x for one axis."""
+    if n == 2:
+        return [x[0] + h * x[1], x[1]]
+    return [x[0] + h * x[1] + 0.5 * h * h * x[2], x[1] + h * x[2], x[2]]
+
+
+def _predict_cov(P: list[list[Any]], q: Any, h: Any, n: int) -> list[list[Any]]:
+    """F P F^T + Q(h), written out; Q is the white-noise integral of :mod:`.motion`."""
+    if n == 2:
+        p00, p01, p11 = P[0][0], P[0][1], P[1][1]
+        h2 = h * h
+        a = p00 + 2.0 * h * p01 + h2 * p11 + q * h2 * h / 3.0
+        b = p01 + h * p11 + q * h2 / 2.0
+        c = p11 + q * h
+        return [[a, b], [b, c]]
+    p00, p01, p02 = P[0][0], P[0][1], P[0][2]
+    p11, p12, p22 = P[1][1], P[1][2], P[2][2]
+    b = 0.5 * h * h
+    m00 = p00 + h * p01 + b * p02
+    m01 = p01 + h * p11 + b * p12
+    m02 = p02 + h * p12 + b * p22
+    m11 = p11 + h * p12
+    m12 = p12 + h * p22
+    h2 = h * h
+    h3 = h2 * h
+    a00 = m00 + h * m01 + b * m02 + q * h3 * h2 / 20.0
+    a01 = m01 + h * m02 + q * h2 * h2 / 8.0
+    a02 = m02 + q * h3 / 6.0
+    a11 = m11 + h * m12 + q * h3 / 3.0
+    a12 = m12 + q * h2 / 2.0
+    a22 = p22 + q * h
+    return [[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]
+
+
+def _update_cov(P: list[list[Any]], S: Any, n: int) -> list[list[Any]]:
+    """P - P H^T H P / S for H = e0: symmetric by construction (for a scalar measurement with the
+    optimal gain this equals the Joseph form (I - K H) P (I - K H)^T + K r K^T)."""
+    c = [P[0][i] / S for i in range(n)]
+    out = [[P[i][j] - c[i] * P[0][j] for j in range(n)] for i in range(n)]
+    for i in range(n):
+        for j in range(i):
+            out[i][j] = out[j][i]
+    return out
+
+
+def kalman_filter(
+    times: FloatArray,
+    z: FloatArray,
+    model: KinematicModel,
+    r: FloatArray,
+    *,
+    observed: NDArray[np.bool_] | None = None,
+    q_scale: FloatArray | None = None,
+    gate: float | None = DEFAULT_GATE,
+    max_rejections: int = 3,
+    max_gap: float = math.inf,
+    min_outlier: float = 0.0,
+    init_std: tuple[float, float] = (15.0, 15.0),
+) -> FilterResult:
+    """Run the forward filter over B tracks at once.
+
+    Parameters
+    ----------
+    times : (B, N)
+        Non-decreasing sample times of each track (s); validated by the caller.
+    z : (B, N, 3)
+        Position measurements (m). Entries where ``observed`` is False are ignored.
+    model : KinematicModel
+        Motion model: its order and process density give F(dt), Q(dt).
+    r : (B,)
+        Measurement variance per track, the same on each axis (m^2).
+    observed : (B, N) bool, optional
+        False marks a time without a measurement (a prediction-only step, used to evaluate the state on
+        a requested grid). The first sample of each track must be observed.
+    q_scale : (B,), optional
+        Per-track multiplier of the process density (a bank of filters runs as one batch).
+    gate : float or None
+        Chi-square threshold on the 3-D innovation; None disables gating.
+    max_rejections : int
+        Consecutive rejections after which a sample is accepted with an inflated prior.
+    max_gap : float
+        A step longer than this (s) re-initialises the filter.
+    min_outlier : float
+        An innovation shorter than this (m) is never rejected, whatever the gate says: quantised or
+        slightly mis-modelled data must not be mistaken for outliers when the noise is tiny.
+    init_std : (float, float)
+        Prior standard deviations of velocity (m/s) and acceleration (m/s^2) at (re)initialisation.
+    """
+    B, N = times.shape
+    n = model.order
+    batched = B > 1
+    ops = _Ops(batched)
+    where, NOT, log = ops.where, ops.NOT, ops.log
+    dts = np.zeros((B, N))
+    dts[:, 1:] = np.diff(times, axis=1)
+    if observed is None:
+        observed = np.ones((B, N), dtype=bool)
+    resets = np.zeros((B, N), dtype=bool)
+    resets[:, 0] = True
+    resets[:, 1:] = dts[:, 1:] > max_gap
+    qv = model.q * (np.ones(B) if q_scale is None else np.asarray(q_scale, dtype=np.float64))
+    g = math.inf if gate is None else float(gate)
+    mo2 = float(min_outlier) ** 2
+    prior = [0.0] + [s * s for s in init_std[: n - 1]]
+
+    def col(a: FloatArray) -> list[Any]:
+        return list(a.T) if batched else a[0].tolist()
+
+    H = col(dts)
+    Z = [col(z[:, :, a]) for a in range(3)]
+    OBS = col(observed)
+    RES = col(resets)
+    if batched:
+        q, rv, zero = qv, np.asarray(r, dtype=np.float64), np.zeros(B)
+        rejections: Any = np.zeros(B, dtype=np.int64)
+        loglik: Any = np.zeros(B)
+    else:
+        q, rv, zero = float(qv[0]), float(np.asarray(r).reshape(-1)[0]), 0.0
+        rejections, loglik = 0, 0.0
+    rv = rv + 0.0 * zero
+    r_init = np.maximum(rv, 1e-12) if batched else max(rv, 1e-12)
+
+    def fresh_state(a_z: list[Any]) -> tuple[list[list[Any]], list[list[Any]]]:
+        xs = [[a_z[a]] + [zero] * (n - 1) for a in range(3)]
+        Pn = [[zero + (r_init if (i == j == 0) else (prior[i] if i == j else 0.0)) for j in range(n)] for i in range(n)]
+        return xs, Pn
+
+    xs_f: list[Any] = []
+    Ps_f: list[Any] = []
+    xs_p: list[Any] = []
+    Ps_p: list[Any] = []
+    acc_rows: list[Any] = []
+    x, P = fresh_state([Z[a][0] for a in range(3)])
+    for k in range(N):
+        zk = [Z[0][k], Z[1][k], Z[2][k]]
+        fresh = RES[k]
+        if k > 0:
+            h = H[k]
+            x = [_predict_mean(xa, h, n) for xa in x]
+            P = _predict_cov(P, q, h, n)
+            if fresh.any() if batched else fresh:
+                x0, P0 = fresh_state(zk)
+                x = [[where(fresh, x0[a][i], x[a][i]) for i in range(n)] for a in range(3)]
+                P = [[where(fresh, P0[i][j], P[i][j]) for j in range(n)] for i in range(n)]
+                rejections = where(fresh, 0, rejections)
+        xs_p.append(x)
+        Ps_p.append(P)
+
+        obs = OBS[k]
+        y = [zk[a] - x[a][0] for a in range(3)]
+        yy = y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
+        S = P[0][0] + rv
+        d2 = yy / S
+        if gate is None:
+            ok = obs
+        else:
+            forced = rejections >= max_rejections
+            small = yy <= mo2
+            inside = (d2 <= g) | small
+            ok = obs & (inside | fresh | forced)
+            inflate = obs & forced & NOT(inside | fresh)
+            if inflate.any() if batched else inflate:
+                # The target has left the gate several times running: a manoeuvre, not an outlier.
+                # Inflate the prior so that the sample sits on the gate boundary, and follow it.
+                factor = where(inflate, d2 / g, 1.0)
+                P = [[P[i][j] * factor for j in range(n)] for i in range(n)]
+                S = P[0][0] + rv
+                d2 = yy / S
+        ll_term = -0.5 * (d2 + 3.0 * log(S) + 3.0 * _LOG2PI)
+        loglik = loglik + where(ok & NOT(fresh), ll_term, 0.0)
+        rejections = where(ok, 0, where(obs, rejections + 1, rejections))
+
+        K = [P[i][0] / S for i in range(n)]
+        xn = [[x[a][i] + K[i] * y[a] for i in range(n)] for a in range(3)]
+        Pn = _update_cov(P, S, n)
+        if batched and not ok.all():
+            x = [[where(ok, xn[a][i], x[a][i]) for i in range(n)] for a in range(3)]
+            P = [[where(ok, Pn[i][j], P[i][j]) for j in range(n)] for i in range(n)]
+        elif batched:
+            x, P = xn, Pn
+        elif ok:
+            x, P = xn, Pn
+        acc_rows.append(ok)
+        xs_f.append(x)
+        Ps_f.append(P)
+
+    def unpack(rows: list[Any]) -> FloatArray:
+        arr = np.asarray(rows, dtype=np.float64)  # (N, d1, d2[, B])
+        return np.moveaxis(arr, -1, 0) if batched else arr[None]
+
+    xf, Pf, xp, Pp = unpack(xs_f), unpack(Ps_f), unpack(xs_p), unpack(Ps_p)
+    accepted = np.asarray(acc_rows, dtype=bool)
+    accepted = accepted.T if batched else accepted[None]
+    ll = np.asarray(loglik, dtype=np.float64).reshape(B)
+    return FilterResult(xf, Pf, xp, Pp, dts, accepted, resets, ll)
+
+
+def _suffix_compose(A: FloatArray, b: FloatArray, quadratic: bool) -> tuple[FloatArray, FloatArray]:
+    """Compose the maps f_k(x) = A_k x + b_k (or A_k X A_k^T + b_k) from each k to the end.
+
+    Returns G_k = f_k o f_{k+1} o ... o f_{M-1} as (A, b) arrays of the input shapes, by recursive
+    doubling over the time axis (axis 1): log2(M) vectorised steps instead of M scalar ones.
+    ``A`` is (B, M, n, n); ``b`` is (B, M, 3, n) for means or (B, M, n, n) for covariances.
+    """
+    A = A.copy()
+    b = b.copy()
+    M = A.shape[1]
+    span = 1
+    while span < M:
+        A2, b2 = A[:, span:], b[:, span:]  # the maps that follow each k by ``span``
+        A1, b1 = A[:, : M - span], b[:, : M - span]
+        if quadratic:
+            nb = A1 @ b2 @ np.swapaxes(A1, -1, -2) + b1
+        else:
+            nb = np.einsum("bmij,bmaj->bmai", A1, b2) + b1
+        A[:, : M - span] = A1 @ A2
+        b[:, : M - span] = nb
+        span *= 2
+    return A, b
+
+
+def rts_smooth(result: FilterResult) -> tuple[FloatArray, FloatArray]:
+    """Rauch-Tung-Striebel smoother over a :class:`FilterResult`.
+
+    The gains C_k depend on the covariances alone, so they are computed for all steps at once. The
+    two backward recursions are affine in the smoothed quantity,
+
+        xs_k = C_k xs_{k+1} + (x_k - C_k x-_{k+1}),
+        Ps_k = C_k Ps_{k+1} C_k^T + (P_k - C_k P-_{k+1} C_k^T),
+
+    so they are solved by composing those maps with recursive doubling (vectorised over time) rather
+    than by a Python loop: the same numbers, up to rounding, in log2(N) array operations.
+
+    Returns
+    -------
+    x_smooth : (B, N, 3, n)
+    P_smooth : (B, N, n, n)
+    """
+    xf, Pf, xp, Pp = result.x_filt, result.P_filt, result.x_pred, result.P_pred
+    B, N, _, n = xf.shape
+    if N == 1:
+        return xf.copy(), Pf.copy()
+    F = transition_matrix(result.dt[:, 1:], n)  # (B, N-1, n, n): step k -> k+1
+    # C_k^T = (P-_{k+1})^-1 F_{k+1} P_k   (both covariances symmetric)
+    Ct = np.linalg.solve(Pp[:, 1:], F @ Pf[:, :-1])
+    Ct[result.reset[:, 1:]] = 0.0  # never smooth across a restart
+    C = np.swapaxes(Ct, -1, -2)
+    bx = xf[:, :-1] - np.einsum("bkij,bkaj->bkai", C, xp[:, 1:])
+    bP = Pf[:, :-1] - C @ Pp[:, 1:] @ Ct
+    GA, Gb = _suffix_compose(C, bx, quadratic=False)
+    xs = np.empty_like(xf)
+    xs[:, -1] = xf[:, -1]
+    xs[:, :-1] = np.einsum("bkij,baj->bkai", GA, xf[:, -1]) + Gb
+    GA, Gb = _suffix_compose(C, bP, quadratic=True)
+    Ps = np.empty_like(Pf)
+    Ps[:, -1] = Pf[:, -1]
+    Ps[:, :-1] = GA @ Pf[:, -1, None] @ np.swapaxes(GA, -1, -2) + Gb
+    Ps = 0.5 * (Ps + np.swapaxes(Ps, -1, -2))
+    return xs, Ps

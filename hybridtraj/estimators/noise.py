@@ -1,0 +1,69 @@
+"""Measurement-noise estimation from the positions themselves.
+
+Each interior sample k is compared with the cubic through its four neighbours (k-2, k-1, k+1, k+2),
+evaluated at its own time with Lagrange weights computed from the actual timestamps (irregular timing
+is fine). For a trajectory that is locally smooth (a cubic over +-2 samples) the residual is pure noise:
+
+    e_k = z_k - sum_j w_j z_j,     Var(e_k) = sigma^2 (1 + sum_j w_j^2)
+
+so sigma^2 = e_k^2 / (1 + sum w^2) on average. A median replaces the mean (median of chi-square with
+one degree of freedom = 0.45494), which makes the estimate robust to outliers and to the occasional
+residual carried by a sharp manoeuvre. The estimate is pooled over the three axes (isotropic noise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import FloatArray
+
+__all__ = ["estimate_noise_std", "MIN_SAMPLES_FOR_NOISE"]
+
+_MEDIAN_CHI2_1 = 0.454936423119572
+#: Fewest samples from which a noise level can be estimated (one interior residual).
+MIN_SAMPLES_FOR_NOISE = 5
+
+
+def _neighbour_weights(times: FloatArray) -> FloatArray:
+    """Lagrange weights (B, N-4, 4) predicting each interior sample from its four neighbours."""
+    t = times
+    tk = t[:, 2:-2]
+    nb = np.stack([t[:, :-4], t[:, 1:-3], t[:, 3:-1], t[:, 4:]], axis=-1)  # (B, M, 4)
+    w = np.ones(nb.shape)
+    for j in range(4):
+        for m in range(4):
+            if m != j:
+                w[..., j] *= (tk - nb[..., m]) / (nb[..., j] - nb[..., m])
+    return w
+
+
+def estimate_noise_std(times: FloatArray, positions: FloatArray, floor: float = 1e-3) -> FloatArray:
+    """Robust estimate of the isotropic position-noise standard deviation of each track.
+
+    Parameters
+    ----------
+    times : (B, N)
+        Strictly increasing times (s), N >= 5.
+    positions : (B, N, 3)
+        Measured positions (m).
+    floor : float
+        Lower bound of the estimate (m): no sensor is perfect, and a zero variance would make the
+        filter trust every sample exactly.
+
+    Returns
+    -------
+    (B,) standard deviations in metres.
+    """
+    if times.shape[1] < MIN_SAMPLES_FOR_NOISE:
+        raise ValueError(
+            f"estimating the noise needs at least {MIN_SAMPLES_FOR_NOISE} samples per track; got {times.shape[1]} "
+            "(pass the measurement noise explicitly instead)"
+        )
+    w = _neighbour_weights(times)  # (B, M, 4)
+    z = positions
+    nb = np.stack([z[:, :-4], z[:, 1:-3], z[:, 3:-1], z[:, 4:]], axis=-2)  # (B, M, 4, 3)
+    e = z[:, 2:-2] - np.einsum("bmj,bmja->bma", w, nb)  # (B, M, 3)
+    gain = 1.0 + np.sum(w * w, axis=-1)  # (B, M)
+    s2 = (e * e) / gain[..., None]
+    var = np.median(s2.reshape(s2.shape[0], -1), axis=1) / _MEDIAN_CHI2_1
+    return np.maximum(np.sqrt(var), floor)

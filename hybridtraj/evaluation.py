@@ -1,0 +1,269 @@
+"""The evaluation protocol behind every accuracy figure of the project.
+
+1. A flight's family is its file-name prefix before the first ``_``; ``ansfl`` flights are NED and are
+   turned into ENU (x_enu = y, y_enu = x, z_enu = -z).
+2. Positions are linearly interpolated onto t0 + 0.1 k for every k with t0 + 0.1 k < t_last.
+3. A window is 21 consecutive grid samples (2 s of history) and the 10 that follow (1 s forecast),
+   starting every ``stride`` grid samples.
+4. Optional corruption of the 21 inputs only: Gaussian noise of ``noise_std`` per coordinate, dropped
+   samples, irregular sample times, outliers (:class:`InputCorruption`). The future stays noise-free.
+5. Forecasts are made at the 10 future times from the inputs alone; the forecaster is not told sigma.
+6. Per window: e_k = ||forecast_k - truth_k||, RMSE = sqrt(mean_k e_k^2), ADE = mean e_k, FDE = e_10.
+7. Score: mean of the windows' RMSE per family, then the plain mean over families.
+8. Coverage: share of windows whose 1 s truth lies inside the 95% ellipsoid (e^T C^-1 e <= 7.815).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+from ._validation import FloatArray, check_int, check_positive
+from .exceptions import ValidationError
+from .forecaster import Forecaster
+from .io.csv import read_csv
+from .types import Track
+
+__all__ = [
+    "flight_family",
+    "load_flight",
+    "resample",
+    "Windows",
+    "make_windows",
+    "InputCorruption",
+    "corrupt_windows",
+    "MethodScore",
+    "Evaluation",
+    "evaluate",
+]
+
+NED_FAMILIES = ("ansfl",)
+
+
+def flight_family(path: str | Path) -> str:
+    """The family of a flight file: its name's prefix before the first underscore."""
+    return Path(path).stem.split("_", 1)[0]
+
+
+def load_flight(path: str | Path) -> Track:
+    """Read a flight CSV of ../shared/data/flights as an ENU track (NED families are converted)."""
+    tr = read_csv(path)
+    if flight_family(path) in NED_FAMILIES:
+        p = tr.positions
+        enu = np.column_stack([p[:, 1], p[:, 0], -p[:, 2]])
+        vel = None if tr.velocities is None else np.column_stack(
+            [tr.velocities[:, 1], tr.velocities[:, 0], -tr.velocities[:, 2]]
+        )
+        tr = Track(tr.times, enu, vel, frame="ENU", name=tr.name)
+    return tr
+
+
+def resample(track: Track, dt: float = 0.1) -> tuple[FloatArray, FloatArray]:
+    """Linear interpolation onto t0 + dt k for all k with t0 + dt k < t_last: (M,) times, (M, 3) positions."""
+    check_positive("dt", dt)
+    t = track.times
+    k = np.arange(int(np.ceil((t[-1] - t[0]) / dt)) + 1)
+    grid = t[0] + dt * k
+    grid = grid[grid < t[-1]]
+    pos = np.column_stack([np.interp(grid, t, track.positions[:, a]) for a in range(3)])
+    return grid, pos
+
+
+@dataclass(frozen=True)
+class Windows:
+    """History/future pairs: ``hist_t`` (W, N), ``hist_p`` (W, N, 3), ``fut_t`` (W, H), ``fut_p`` (W, H, 3)."""
+
+    hist_t: FloatArray
+    hist_p: FloatArray
+    fut_t: FloatArray
+    fut_p: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.hist_t.shape[0])
+
+
+def make_windows(times: FloatArray, positions: FloatArray, history: int = 21, horizon: int = 10, stride: int = 5) -> Windows:
+    """Cut a resampled track into windows of ``history`` inputs and ``horizon`` future samples."""
+    check_int("history", history, 2)
+    check_int("horizon", horizon, 1)
+    check_int("stride", stride, 1)
+    L = history + horizon
+    M = times.shape[0]
+    if M < L:
+        empty = np.zeros((0, history))
+        return Windows(empty, np.zeros((0, history, 3)), np.zeros((0, horizon)), np.zeros((0, horizon, 3)))
+    starts = np.arange(0, M - L + 1, stride)
+    idx = starts[:, None] + np.arange(L)
+    t, p = times[idx], positions[idx]
+    return Windows(t[:, :history], p[:, :history], t[:, history:], p[:, history:])
+
+
+@dataclass(frozen=True)
+class InputCorruption:
+    """How the history inputs are corrupted (the future truth never is).
+
+    Parameters
+    ----------
+    noise_std : float
+        Gaussian noise per coordinate (m).
+    drop_fraction : float
+        Share of the history samples removed (the same count from every window, at random places).
+    jitter : float
+        Sample times moved by up to +-``jitter`` seconds (uniform); positions are the true ones at the
+        moved times (interpolated from the raw flight), so the timestamps are irregular but correct.
+    outlier_fraction : float
+        Probability that a sample is replaced by one ``outlier_distance`` metres away in a random direction.
+    outlier_distance : float
+        Size of an outlier (m).
+    """
+
+    noise_std: float = 0.0
+    drop_fraction: float = 0.0
+    jitter: float = 0.0
+    outlier_fraction: float = 0.0
+    outlier_distance: float = 5.0
+
+
+def corrupt_windows(windows: Windows, corruption: InputCorruption, rng: np.random.Generator, raw: Track | None = None) -> Windows:
+    """Apply ``corruption`` to the histories; ``raw`` (the un-resampled flight) is needed for jitter."""
+    ht, hp = windows.hist_t.copy(), windows.hist_p.copy()
+    W, N = ht.shape
+    if corruption.jitter > 0:
+        if raw is None:
+            raise ValidationError("raw must be the original track when jitter > 0 (positions are re-sampled at the jittered times)")
+        ht = ht + rng.uniform(-corruption.jitter, corruption.jitter, size=ht.shape)
+        ht = np.clip(ht, raw.times[0], raw.times[-1])
+        hp = np.stack([np.interp(ht, raw.times, raw.positions[:, a]) for a in range(3)], axis=-1)
+    if corruption.noise_std > 0:
+        hp = hp + rng.normal(0.0, corruption.noise_std, size=hp.shape)
+    if corruption.outlier_fraction > 0:
+        hit = rng.random((W, N)) < corruption.outlier_fraction
+        d = rng.normal(size=(W, N, 3))
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        hp = np.where(hit[..., None], hp + corruption.outlier_distance * d, hp)
+    if corruption.drop_fraction > 0:
+        n_drop = int(round(corruption.drop_fraction * N))
+        keep = np.argsort(rng.random((W, N)), axis=1)[:, : N - n_drop]
+        keep.sort(axis=1)
+        ht = np.take_along_axis(ht, keep, axis=1)
+        hp = np.take_along_axis(hp, keep[..., None], axis=1)
+    return Windows(ht, hp, windows.fut_t, windows.fut_p)
+
+
+@dataclass
+class MethodScore:
+    """Per-window figures of one method on one family (arrays over windows)."""
+
+    rmse: FloatArray
+    ade: FloatArray
+    fde: FloatArray
+    step_sq: FloatArray  # (W, H) squared step errors
+    inside: FloatArray  # (W,) 1 if the 1 s truth is inside the 95% ellipsoid, NaN without covariance
+
+    @property
+    def summary(self) -> dict[str, object]:
+        """Means over windows."""
+        return {
+            "rmse": float(np.mean(self.rmse)),
+            "ade": float(np.mean(self.ade)),
+            "fde": float(np.mean(self.fde)),
+            "rmse_by_step": np.sqrt(np.mean(self.step_sq, axis=0)).tolist(),
+            "coverage": float(np.mean(self.inside)),
+        }
+
+
+@dataclass
+class Evaluation:
+    """Scores per method and family; :meth:`score` averages families with equal weight."""
+
+    corruption: InputCorruption
+    families: dict[str, dict[str, MethodScore]] = field(default_factory=dict)  # family -> method -> score
+    windows: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def methods(self) -> list[str]:
+        first = next(iter(self.families.values()), {})
+        return list(first)
+
+    def family_metric(self, method: str, metric: str = "rmse") -> dict[str, float]:
+        """Mean over windows of ``metric`` for each family."""
+        return {f: float(self.families[f][method].summary[metric]) for f in self.families}  # type: ignore[arg-type]
+
+    def score(self, method: str, metric: str = "rmse") -> float:
+        """Mean over families of the per-family mean of ``metric``."""
+        return float(np.mean(list(self.family_metric(method, metric).values())))
+
+    def table(self, metrics_: Sequence[str] = ("rmse", "coverage")) -> str:
+        """A plain-text table: one row per method, one column per family and metric, then the mean."""
+        fams = list(self.families)
+        head = f"{'method':<12}" + "".join(f"{f:>11}" for f in fams) + f"{'mean':>9}"
+        lines = []
+        for metric in metrics_:
+            lines.append(f"[{metric}, sigma={self.corruption.noise_std} m]")
+            lines.append(head)
+            for m in self.methods:
+                fm = self.family_metric(m, metric)
+                lines.append(f"{m:<12}" + "".join(f"{fm[f]:>11.3f}" for f in fams) + f"{np.mean(list(fm.values())):>9.3f}")
+        return "\n".join(lines)
+
+
+def evaluate(
+    forecasters: Mapping[str, Forecaster],
+    flights: Sequence[tuple[str, Track]],
+    corruption: InputCorruption = InputCorruption(),
+    *,
+    stride: int = 5,
+    seed: int = 0,
+    dt: float = 0.1,
+    history: int = 21,
+    horizon: int = 10,
+) -> Evaluation:
+    """Run every forecaster over every flight with the protocol of this module.
+
+    Parameters
+    ----------
+    forecasters : mapping of name to Forecaster
+    flights : sequence of (family, Track)
+        Tracks in a z-up frame (see :func:`load_flight`).
+    corruption : InputCorruption
+        What happens to the inputs; every method sees the same corrupted inputs.
+    stride : int
+        Grid samples between window starts (5: every 0.5 s).
+    seed : int
+        Seed of the corruption; flight i uses ``seed + i``.
+    """
+    ev = Evaluation(corruption)
+    per_family: dict[str, list[tuple[Windows, dict[str, tuple]]]] = {}
+    for i, (family, track) in enumerate(flights):
+        gt, gp = resample(track, dt)
+        win = make_windows(gt, gp, history, horizon, stride)
+        if len(win) == 0:
+            continue
+        rng = np.random.default_rng(seed + i)
+        cw = corrupt_windows(win, corruption, rng, raw=track)
+        out = {}
+        for name, fc in forecasters.items():
+            fcst = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
+            out[name] = (fcst.positions, fcst.position_cov)
+        per_family.setdefault(family, []).append((cw, out))
+    for family, items in per_family.items():
+        truth = np.concatenate([w.fut_p for w, _ in items])
+        ev.windows[family] = int(truth.shape[0])
+        ev.families[family] = {}
+        for name in forecasters:
+            pred = np.concatenate([o[name][0] for _, o in items])
+            covs = [o[name][1] for _, o in items]
+            e = metrics.step_errors(pred, truth)
+            if all(c is not None for c in covs):
+                c10 = np.concatenate(covs)[:, -1:]
+                inside = (metrics.nees(pred[:, -1:], truth[:, -1:], c10)[:, 0] <= metrics.CHI2_3DOF_95).astype(float)
+            else:
+                inside = np.full(truth.shape[0], np.nan)
+            ev.families[family][name] = MethodScore(
+                rmse=np.sqrt(np.mean(e**2, axis=1)), ade=e.mean(axis=1), fde=e[:, -1], step_sq=e**2, inside=inside
+            )
+    return ev

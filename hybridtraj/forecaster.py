@@ -1,0 +1,35 @@
+"""The one protocol every forecaster follows.
+
+A forecaster is configured by keyword arguments in its constructor and has one method::
+
+    predict(times, positions, future_times) -> Forecast
+
+with ``times`` (B, N) strictly increasing per row (s), ``positions`` (B, N, 3) (m) and
+``future_times`` (B, H) strictly increasing per row, after each row's last time (s). The inputs
+arrive validated and float64 (the :class:`~hybridtraj.Predictor` validates them); the result is a
+batch :class:`~hybridtraj.types.Forecast` with a position covariance per point. Forecasters must be
+vectorised over B and must not depend on the absolute origin of time.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+from ._validation import FloatArray
+from .types import Forecast
+
+__all__ = ["Forecaster"]
+
+
+@runtime_checkable
+class Forecaster(Protocol):
+    """Structural type of a forecaster (see the module docstring)."""
+
+    #: Short method name, used in tables and in :attr:`Forecast.method`.
+    name: str
+    #: Fewest history samples the method needs.
+    min_samples: int
+
+    def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
+        """Forecast B histories at the given future times."""
+        ...

@@ -1,0 +1,106 @@
+"""Forecast error metrics: pure functions on arrays, in metres (never normalised).
+
+Conventions: ``pred`` and ``truth`` have shape (..., H, 3) (H forecast steps, x/y/z last); the error
+at step k is the 3-D Euclidean distance e_k = ||pred_k - truth_k||. Per-window figures reduce over H
+and return shape (...); the caller averages over windows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._validation import FloatArray, as_float_array, check_finite
+from .exceptions import ValidationError
+
+__all__ = [
+    "step_errors",
+    "rmse",
+    "ade",
+    "fde",
+    "rmse_by_step",
+    "mae",
+    "r2",
+    "nees",
+    "coverage",
+    "CHI2_3DOF_95",
+]
+
+#: chi-square quantile, 3 degrees of freedom, probability 0.95.
+CHI2_3DOF_95 = 7.814727903251178
+
+
+def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
+    p = as_float_array("pred", pred)
+    t = as_float_array("truth", truth)
+    if p.shape != t.shape:
+        raise ValidationError(f"pred and truth must have the same shape; got {p.shape} and {t.shape}")
+    if p.ndim < 2 or p.shape[-1] != 3:
+        raise ValidationError(f"pred must have shape (..., H, 3); got {p.shape}")
+    check_finite("pred", p)
+    check_finite("truth", t)
+    return p, t
+
+
+def step_errors(pred: object, truth: object) -> FloatArray:
+    """3-D Euclidean error at every step, shape (..., H), metres."""
+    p, t = _pair(pred, truth)
+    return np.linalg.norm(p - t, axis=-1)
+
+
+def rmse(pred: object, truth: object) -> FloatArray:
+    """Per-window RMSE of the 3-D error, sqrt(mean_k e_k^2), shape (...)."""
+    e = step_errors(pred, truth)
+    return np.sqrt(np.mean(e * e, axis=-1))
+
+
+def ade(pred: object, truth: object) -> FloatArray:
+    """Average displacement error, mean_k e_k, shape (...)."""
+    return np.mean(step_errors(pred, truth), axis=-1)
+
+
+def fde(pred: object, truth: object) -> FloatArray:
+    """Final displacement error, e_H, shape (...)."""
+    return step_errors(pred, truth)[..., -1]
+
+
+def rmse_by_step(pred: object, truth: object) -> FloatArray:
+    """RMSE over windows at each horizon step, sqrt(mean_windows e_k^2), shape (H,)."""
+    e = step_errors(pred, truth).reshape(-1, np.shape(pred)[-2])
+    return np.sqrt(np.mean(e * e, axis=0))
+
+
+def mae(pred: object, truth: object) -> FloatArray:
+    """Per-window mean absolute coordinate error, mean over steps and axes, shape (...)."""
+    p, t = _pair(pred, truth)
+    return np.mean(np.abs(p - t), axis=(-2, -1))
+
+
+def r2(pred: object, truth: object) -> float:
+    """Coefficient of determination over all windows, steps and axes (1 is perfect)."""
+    p, t = _pair(pred, truth)
+    ss_res = float(np.sum((p - t) ** 2))
+    ss_tot = float(np.sum((t - t.reshape(-1, 3).mean(axis=0)) ** 2))
+    return 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
+
+
+def nees(pred: object, truth: object, cov: object) -> FloatArray:
+    """Normalised estimation error squared e^T C^-1 e per point, shape (..., H).
+
+    Its mean is 3 for a consistent 3-D estimator.
+    """
+    p, t = _pair(pred, truth)
+    c = as_float_array("cov", cov)
+    if c.shape != p.shape + (3,):
+        raise ValidationError(f"cov must have shape {p.shape + (3,)} to match pred; got {c.shape}")
+    e = p - t
+    sol = np.linalg.solve(c, e[..., None])[..., 0]
+    return np.sum(e * sol, axis=-1)
+
+
+def coverage(pred: object, truth: object, cov: object, threshold: float = CHI2_3DOF_95) -> float:
+    """Share of points whose truth lies inside the ellipsoid e^T C^-1 e <= ``threshold``.
+
+    With the default threshold the ellipsoid is the 95% one of a 3-D Gaussian. Pass one horizon step
+    (..., 1, 3) to get the coverage at that step.
+    """
+    return float(np.mean(nees(pred, truth, cov) <= threshold))

@@ -1,0 +1,266 @@
+"""The facade most users touch: one estimator wired to one forecaster, for one history, a batch of
+histories, or a stream of samples."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from ._validation import (
+    FloatArray,
+    as_float_array,
+    check_finite,
+    check_int,
+    check_positive,
+    check_shape,
+    check_times,
+    describe,
+)
+from .baselines import KinematicForecaster, PolynomialForecaster
+from .estimators import KalmanFrontEnd
+from .exceptions import ModelNotAvailableError, ValidationError
+from .forecaster import Forecaster
+from .types import Forecast
+
+__all__ = ["Predictor", "METHODS"]
+
+#: Built-in method names.
+METHODS = ("cv", "ca", "poly")
+_TIME_TOL = 1e-9
+
+
+def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
+    if method in ("cv", "ca"):
+        return KinematicForecaster(method, KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
+    if method == "poly":
+        return PolynomialForecaster(degree=2, noise_std=noise_std)
+    raise ValidationError(f"method must be one of {', '.join(repr(m) for m in METHODS)}; got {describe(method)}")
+
+
+class Predictor:
+    """Forecast where a drone will be, with a covariance for every forecast point.
+
+    Parameters
+    ----------
+    method : {"cv", "ca", "poly"}
+        The forecaster: constant velocity or constant acceleration behind the Kalman front end, or a
+        quadratic least-squares fit. Ignored when ``forecaster`` is given.
+    dt : float
+        Spacing of the forecast points (s).
+    steps : int
+        Number of forecast points: the forecast is at ``times[-1] + k * dt`` for k = 1..steps.
+    history : float
+        How much of the most recent history the method uses (s).
+    noise_std : float or None
+        Position noise of the sensor (m), if known; None lets the method estimate it.
+    max_gap : float
+        A gap between samples longer than this (s) restarts the filter.
+    forecaster : Forecaster, optional
+        A configured forecaster object instead of a built-in ``method``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from hybridtraj import Predictor
+    >>> t = np.arange(21) * 0.1
+    >>> p = np.column_stack([2.0 * t, np.zeros_like(t), np.full_like(t, 5.0)])
+    >>> f = Predictor("cv").predict(t, p)
+    >>> f.positions.shape, f.position_cov.shape
+    ((10, 3), (10, 3, 3))
+    """
+
+    def __init__(
+        self,
+        method: str = "cv",
+        *,
+        dt: float = 0.1,
+        steps: int = 10,
+        history: float = 2.0,
+        noise_std: float | None = None,
+        max_gap: float = 1.0,
+        forecaster: Forecaster | None = None,
+    ) -> None:
+        self.dt = check_positive("dt", dt)
+        self.steps = check_int("steps", steps, 1)
+        self.history = check_positive("history", history)
+        self.noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
+        self.max_gap = check_positive("max_gap", max_gap)
+        if forecaster is not None:
+            if not isinstance(forecaster, Forecaster):
+                raise TypeError(
+                    "forecaster must follow the Forecaster protocol (name, min_samples, predict); "
+                    f"got {type(forecaster).__name__}"
+                )
+            self.forecaster = forecaster
+        else:
+            self.forecaster = _build(method, self.noise_std, self.max_gap)
+        self.method = self.forecaster.name
+        self._times: deque[float] = deque()
+        self._positions: deque[tuple[float, float, float]] = deque()
+
+    def __repr__(self) -> str:
+        return f"Predictor(method={self.method!r}, dt={self.dt!r}, steps={self.steps!r}, history={self.history!r})"
+
+    @classmethod
+    def load(cls, path: Any = None) -> "Predictor":
+        """Load a learned model: the shipped default, or a checkpoint at ``path``.
+
+        Raises
+        ------
+        ModelNotAvailableError
+            Always, in this version: the learned forecaster has not been released yet. Use
+            ``Predictor("cv")`` meanwhile.
+        """
+        where = "the shipped default model" if path is None else f"the checkpoint {str(path)!r}"
+        raise ModelNotAvailableError(
+            f"cannot load {where}: this version of hybridtraj ships no learned model yet; "
+            "use Predictor('cv'), Predictor('ca') or Predictor('poly')"
+        )
+
+    # ------------------------------------------------------------------ validation
+    @property
+    def min_samples(self) -> int:
+        """Fewest history samples a forecast needs."""
+        m = int(self.forecaster.min_samples)
+        return 2 if (self.noise_std is not None and isinstance(self.forecaster, KinematicForecaster)) else m
+
+    def _check_history(self, times: Any, positions: Any, batch: bool) -> tuple[FloatArray, FloatArray]:
+        t = as_float_array("times", times)
+        p = as_float_array("positions", positions)
+        if batch:
+            check_shape("times", t, (None, None))
+            check_shape("positions", p, (t.shape[0], t.shape[1], 3), f"to match times (B={t.shape[0]}, N={t.shape[1]})")
+        else:
+            check_shape("times", t, (None,))
+            check_shape("positions", p, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
+        check_times("times", t, min_len=self.min_samples)
+        check_finite("positions", p)
+        return t, p
+
+    def _future(self, t_last: FloatArray, at: Any) -> FloatArray:
+        """Forecast times (B, H) from the last sample times (B,)."""
+        if at is None:
+            return t_last[:, None] + self.dt * np.arange(1, self.steps + 1)
+        a = as_float_array("at", at)
+        if a.ndim == 1:
+            a = np.broadcast_to(a, (t_last.shape[0], a.shape[0]))
+        check_shape("at", a, (t_last.shape[0], None), "(forecast times, one row per history)")
+        check_times("at", a)
+        if (a[:, 0] <= t_last).any():
+            raise ValidationError(f"at must lie after the last sample time {float(t_last.max())}; got {float(a[:, 0].min())}")
+        return np.array(a, dtype=np.float64)
+
+    def _trim(self, t: FloatArray) -> FloatArray:
+        """Per history, how many of the last samples lie within ``history`` seconds of the last one."""
+        keep = t >= (t[:, -1:] - self.history * (1 + _TIME_TOL) - _TIME_TOL)
+        return np.maximum(keep.sum(axis=1), min(self.min_samples, t.shape[1]))
+
+    # ------------------------------------------------------------------ forecasts
+    def predict(self, times: Any, positions: Any, at: Any = None) -> Forecast:
+        """Forecast from one history.
+
+        Parameters
+        ----------
+        times : array_like (N,)
+            Strictly increasing sample times (s), any spacing, N >= ``min_samples``.
+        positions : array_like (N, 3)
+            Positions (m).
+        at : array_like (H,), optional
+            Forecast times (s) after ``times[-1]``; default ``times[-1] + dt * (1..steps)``.
+
+        Returns
+        -------
+        Forecast
+            ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3).
+        """
+        t, p = self._check_history(times, positions, batch=False)
+        return self._predict(t[None], p[None], at)[0]
+
+    def predict_batch(self, times: Any, positions: Any, at: Any = None) -> Forecast:
+        """Forecast from B histories at once (vectorised).
+
+        Parameters
+        ----------
+        times : array_like (B, N)
+        positions : array_like (B, N, 3)
+        at : array_like (H,) or (B, H), optional
+
+        Returns
+        -------
+        Forecast
+            A batch forecast: ``times`` (B, H), ``positions`` (B, H, 3), ``position_cov`` (B, H, 3, 3).
+        """
+        t, p = self._check_history(times, positions, batch=True)
+        return self._predict(t, p, at)
+
+    def _predict(self, t: FloatArray, p: FloatArray, at: Any) -> Forecast:
+        fut = self._future(t[:, -1], at)
+        n_keep = self._trim(t)
+        counts = np.unique(n_keep)
+        if counts.shape[0] == 1:
+            n = int(counts[0])
+            return self.forecaster.predict(t[:, -n:], p[:, -n:], fut)
+        # histories of different lengths within ``history``: one vectorised call per length
+        H = fut.shape[1]
+        pos = np.empty((t.shape[0], H, 3))
+        vel = np.empty_like(pos)
+        cov = np.empty((t.shape[0], H, 3, 3))
+        has_cov = True
+        for n in counts:
+            rows = np.flatnonzero(n_keep == n)
+            f = self.forecaster.predict(t[rows, -n:], p[rows, -n:], fut[rows])
+            pos[rows], vel[rows] = f.positions, f.velocities
+            if f.position_cov is None:
+                has_cov = False
+            else:
+                cov[rows] = f.position_cov
+        return Forecast(fut, pos, vel, cov if has_cov else None, self.method)
+
+    # ------------------------------------------------------------------ streaming
+    def update(self, t: Any, position: Any) -> None:
+        """Add one sample to the stream.
+
+        A sample that is not finite, has the wrong shape, or is not later than the previous one raises
+        ``ValueError`` / ``TypeError`` and leaves the stream exactly as it was. Samples older than
+        ``history`` seconds before the newest are dropped, so memory stays bounded.
+        """
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
+            raise TypeError(f"t must be a real number (seconds); got {describe(t)}")
+        tf = float(t)
+        if not np.isfinite(tf):
+            raise ValidationError(f"t must be finite; got {tf}")
+        p = as_float_array("position", position)
+        check_shape("position", p, (3,))
+        check_finite("position", p)
+        if self._times and tf <= self._times[-1]:
+            raise ValidationError(
+                f"t must be later than the previous sample ({self._times[-1]} s); got {tf} s "
+                "(the sample was ignored; the stream is unchanged)"
+            )
+        self._times.append(tf)
+        self._positions.append((float(p[0]), float(p[1]), float(p[2])))
+        horizon = tf - self.history * (1 + _TIME_TOL) - _TIME_TOL
+        while len(self._times) > self.min_samples and self._times[0] < horizon:
+            self._times.popleft()
+            self._positions.popleft()
+
+    def forecast(self, at: Any = None) -> Forecast:
+        """Forecast from the samples given to :meth:`update`: equal to :meth:`predict` on them."""
+        if len(self._times) < self.min_samples:
+            raise ValidationError(
+                f"forecast needs at least {self.min_samples} samples in the stream; got {len(self._times)} "
+                "(call update() with more samples first)"
+            )
+        return self.predict(np.fromiter(self._times, float), np.array(self._positions), at)
+
+    def reset(self) -> None:
+        """Forget the stream."""
+        self._times.clear()
+        self._positions.clear()
+
+    @property
+    def stream_length(self) -> int:
+        """Samples currently held by the stream."""
+        return len(self._times)

@@ -1,0 +1,24 @@
+"""Simulated flights for training and tests: reference shapes, a multirotor that flies them, and
+measurement models (noise, outliers, dropped samples, timestamp jitter). Everything is seeded."""
+
+from .flights import KINDS, SimulatedFlights, simulate_flights
+from .measurement import add_noise, add_outliers, drop_samples, jitter_times
+from .references import circles, infinities, lines, tours
+from .vehicle import VehicleParams, fly, random_params
+
+__all__ = [
+    "KINDS",
+    "SimulatedFlights",
+    "simulate_flights",
+    "add_noise",
+    "add_outliers",
+    "drop_samples",
+    "jitter_times",
+    "circles",
+    "infinities",
+    "lines",
+    "tours",
+    "VehicleParams",
+    "fly",
+    "random_params",
+]

@@ -1,0 +1,50 @@
+"""Measurement models: what a tracker's sensor does to a true flight.
+
+All functions take and return plain arrays and a seeded ``numpy.random.Generator``; none mutates its
+input. Apply them in the order a sensor would: sample (drop, jitter), then add noise and outliers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import FloatArray
+
+__all__ = ["add_noise", "add_outliers", "drop_samples", "jitter_times"]
+
+
+def add_noise(positions: FloatArray, noise_std: float, rng: np.random.Generator) -> FloatArray:
+    """Independent Gaussian noise of ``noise_std`` metres on every coordinate."""
+    return positions + rng.normal(0.0, noise_std, size=np.shape(positions))
+
+
+def add_outliers(positions: FloatArray, fraction: float, distance: float, rng: np.random.Generator) -> FloatArray:
+    """Replace a share ``fraction`` of samples (along axis -2) by points ``distance`` m away in a random direction."""
+    p = np.array(positions, dtype=np.float64, copy=True)
+    hit = rng.random(p.shape[:-1]) < fraction
+    d = rng.normal(size=p.shape)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    p[hit] += distance * d[hit]
+    return p
+
+
+def drop_samples(n: int, fraction: float, rng: np.random.Generator, keep_ends: bool = True) -> np.ndarray:
+    """Indices of the samples kept when each of ``n`` is dropped with probability ``fraction``."""
+    keep = rng.random(n) >= fraction
+    if keep_ends and n:
+        keep[0] = keep[-1] = True
+    return np.flatnonzero(keep)
+
+
+def jitter_times(times: FloatArray, jitter: float, rng: np.random.Generator) -> FloatArray:
+    """Sample times moved by up to +-``jitter`` s (uniform), kept strictly increasing and in range."""
+    t = np.asarray(times, dtype=np.float64)
+    j = t + rng.uniform(-jitter, jitter, size=t.shape)
+    j = np.clip(j, t[0], t[-1])
+    # keep the order: a jitter larger than half the spacing could swap neighbours
+    j = np.maximum.accumulate(j)
+    dup = np.diff(j, prepend=-np.inf) <= 0
+    if dup.any():
+        eps = 1e-6 * max(float(np.median(np.diff(t))) if t.size > 1 else 1.0, 1e-9)
+        j = j + np.cumsum(dup) * eps
+    return j

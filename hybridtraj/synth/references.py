@@ -1,0 +1,136 @@
+"""Reference trajectories for simulated flights, vectorised over flights.
+
+Every generator returns position, velocity and acceleration references of shape (F, S, 3) on a common
+time axis ``t`` (S,), for F flights drawn from ``rng``. The shapes follow the VECTOR paper:
+
+- circle:   p(t) = c + r (cos(w t) v1 + sin(w t) v2)
+- infinity: p(t) = c + r (cos(w t) v1 + sin(2 w t) v2)    (a lemniscate-like figure eight)
+
+with the centre's x, y in [-40, 40] m and z in [5, 20] m, a random plane normal (v1, v2 spanning the
+plane), r in [1, 5] m and w in [0.3, 1.0] rad/s. ``lines`` flies straight legs between random
+waypoints with trapezoidal speed profiles (accelerate, cruise, decelerate, stop); ``tours`` flies a
+smooth curve through random waypoints at up to ~10 m/s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from .._validation import FloatArray
+
+__all__ = ["circles", "infinities", "lines", "tours", "Reference"]
+
+Reference = tuple[FloatArray, FloatArray, FloatArray]
+
+
+def _centres(rng: np.random.Generator, F: int) -> FloatArray:
+    return np.column_stack([rng.uniform(-40, 40, F), rng.uniform(-40, 40, F), rng.uniform(5, 20, F)])
+
+
+def _planes(rng: np.random.Generator, F: int) -> tuple[FloatArray, FloatArray]:
+    """Orthonormal in-plane axes (v1, v2) of random planes (random unit normals)."""
+    nrm = rng.normal(size=(F, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    helper = np.where(np.abs(nrm[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+    v1 = np.cross(nrm, helper)
+    v1 /= np.linalg.norm(v1, axis=1, keepdims=True)
+    v2 = np.cross(nrm, v1)
+    return v1, v2
+
+
+def _periodic(t: FloatArray, rng: np.random.Generator, F: int, k2: float) -> Reference:
+    c = _centres(rng, F)
+    v1, v2 = _planes(rng, F)
+    r = rng.uniform(1.0, 5.0, F)[:, None, None]
+    w = rng.uniform(0.3, 1.0, F)[:, None, None]
+    phase = rng.uniform(0, 2 * np.pi, F)[:, None, None]
+    s = w * t[None, :, None] + phase  # (F, S, 1)
+    a1, a2 = v1[:, None, :], v2[:, None, :]
+    pos = c[:, None, :] + r * (np.cos(s) * a1 + np.sin(k2 * s) * a2)
+    vel = r * w * (-np.sin(s) * a1 + k2 * np.cos(k2 * s) * a2)
+    acc = -r * w**2 * (np.cos(s) * a1 + k2**2 * np.sin(k2 * s) * a2)
+    return pos, vel, acc
+
+
+def circles(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Circles in random planes (see module docstring)."""
+    return _periodic(t, rng, F, 1.0)
+
+
+def infinities(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Figure-eight shapes in random planes (sin(2wt) on the second axis)."""
+    return _periodic(t, rng, F, 2.0)
+
+
+def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10.0) -> Reference:
+    """Straight legs between random waypoints, each with accelerate / cruise / decelerate / hover."""
+    S = t.shape[0]
+    pos = np.empty((F, S, 3))
+    vel = np.zeros((F, S, 3))
+    acc = np.zeros((F, S, 3))
+    T = t[-1] - t[0]
+    for f in range(F):
+        p0 = _centres(rng, 1)[0]
+        tt = t[0]
+        segs: list[tuple[float, float, float, float, FloatArray, FloatArray]] = []
+        while tt < t[0] + T:
+            d = rng.normal(size=3)
+            d[2] *= 0.3
+            d /= np.linalg.norm(d)
+            L = rng.uniform(5.0, 40.0)
+            vmax = rng.uniform(1.0, max_speed)
+            amax = rng.uniform(1.0, 6.0)
+            ta = vmax / amax
+            if amax * ta * ta > L:  # triangular profile
+                ta = np.sqrt(L / amax)
+                vmax = amax * ta
+            tc = (L - amax * ta * ta) / vmax
+            hover = rng.uniform(0.0, 3.0)
+            segs.append((tt, ta, tc, amax, p0.copy(), d))
+            p0 = p0 + L * d
+            tt += 2 * ta + tc + hover
+        for t0, ta, tc, am, ps, d in segs:
+            m = t >= t0
+            u = t[m] - t0
+            vpk = am * ta
+            s_ = np.where(
+                u < ta,
+                0.5 * am * u**2,
+                np.where(
+                    u < ta + tc,
+                    0.5 * am * ta**2 + vpk * (u - ta),
+                    np.where(
+                        u < 2 * ta + tc,
+                        0.5 * am * ta**2 + vpk * tc + vpk * (u - ta - tc) - 0.5 * am * (u - ta - tc) ** 2,
+                        am * ta**2 + vpk * tc,
+                    ),
+                ),
+            )
+            sd = np.where(u < ta, am * u, np.where(u < ta + tc, vpk, np.where(u < 2 * ta + tc, vpk - am * (u - ta - tc), 0.0)))
+            sdd = np.where(u < ta, am, np.where(u < ta + tc, 0.0, np.where(u < 2 * ta + tc, -am, 0.0)))
+            pos[f, m] = ps + s_[:, None] * d
+            vel[f, m] = sd[:, None] * d
+            acc[f, m] = sdd[:, None] * d
+    return pos, vel, acc
+
+
+def tours(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10.0) -> Reference:
+    """Smooth curves (cubic splines) through random waypoints, timed for a random cruise speed."""
+    S = t.shape[0]
+    pos = np.empty((F, S, 3))
+    vel = np.empty((F, S, 3))
+    acc = np.empty((F, S, 3))
+    for f in range(F):
+        speed = rng.uniform(1.0, max_speed)
+        spread = rng.uniform(3.0, 15.0)
+        pts = [_centres(rng, 1)[0]]
+        times = [t[0]]
+        while times[-1] <= t[-1] + 2.0:
+            step = rng.normal(size=3) * np.array([spread, spread, 0.25 * spread])
+            pts.append(pts[-1] + step)
+            # a cubic through unevenly spaced points overshoots the mean speed: leave margin
+            times.append(times[-1] + max(1.6 * np.linalg.norm(step) / speed, 1.0))
+        cs = CubicSpline(np.array(times), np.array(pts), bc_type="clamped")
+        pos[f], vel[f], acc[f] = cs(t), cs(t, 1), cs(t, 2)
+    return pos, vel, acc

@@ -1,0 +1,202 @@
+"""Plain data types of the pipeline: a :class:`Track` goes in, a :class:`StateEstimate` comes out of the
+front end, a :class:`Forecast` comes out of a forecaster.
+
+All are frozen dataclasses validated on construction. Units are SI (metres, seconds, m/s, m/s^2); the
+last axis of every vector quantity is (x, y, z) in the track's frame, z up unless the frame says otherwise.
+Arrays are stored as read-only float64 copies, so a value, once built, cannot change under a caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from ._validation import (
+    FloatArray,
+    as_float_array,
+    check_covariance,
+    check_finite,
+    check_shape,
+    check_times,
+)
+from .exceptions import ValidationError
+
+__all__ = ["Track", "StateEstimate", "Forecast"]
+
+
+def _frozen(arr: FloatArray) -> FloatArray:
+    arr = np.array(arr, dtype=np.float64, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Track:
+    """Timestamped 3-D positions of one vehicle.
+
+    Guarantees: ``times`` has shape (N,), N >= 1, finite and strictly increasing (s);
+    ``positions`` has shape (N, 3), finite (m); ``velocities`` is None or (N, 3) finite (m/s).
+
+    Parameters
+    ----------
+    times : array_like, shape (N,)
+        Sample times in seconds.
+    positions : array_like, shape (N, 3)
+        Positions in metres, columns x, y, z.
+    velocities : array_like, shape (N, 3), optional
+        Velocities in m/s where the source records them.
+    frame : str
+        Name of the coordinate frame, "ENU" (x east, y north, z up) by default.
+    name : str
+        A label, for example the file the track came from.
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    velocities: Optional[FloatArray] = None
+    frame: str = "ENU"
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        t = as_float_array("times", self.times)
+        check_shape("times", t, (None,))
+        check_times("times", t, min_len=1)
+        p = as_float_array("positions", self.positions)
+        check_shape("positions", p, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
+        check_finite("positions", p)
+        object.__setattr__(self, "times", _frozen(t))
+        object.__setattr__(self, "positions", _frozen(p))
+        if self.velocities is not None:
+            v = as_float_array("velocities", self.velocities)
+            check_shape("velocities", v, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
+            check_finite("velocities", v)
+            object.__setattr__(self, "velocities", _frozen(v))
+        if not isinstance(self.frame, str) or not self.frame:
+            raise TypeError(f"frame must be a non-empty string; got {self.frame!r}")
+        if not isinstance(self.name, str):
+            raise TypeError(f"name must be a string; got {self.name!r}")
+
+    def __len__(self) -> int:
+        return int(self.times.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Time from the first to the last sample, in seconds."""
+        return float(self.times[-1] - self.times[0])
+
+    def slice_time(self, start: float, stop: float) -> "Track":
+        """The samples with ``start <= t < stop``, as a new track."""
+        keep = (self.times >= start) & (self.times < stop)
+        if not keep.any():
+            raise ValidationError(f"slice_time: no samples in [{start}, {stop}); the track spans [{self.times[0]}, {self.times[-1]}]")
+        vel = None if self.velocities is None else self.velocities[keep]
+        return Track(self.times[keep], self.positions[keep], vel, self.frame, self.name)
+
+
+@dataclass(frozen=True, eq=False)
+class StateEstimate:
+    """Kinematic state estimates with covariance, as the front end returns them.
+
+    Guarantees: ``times`` (N,) strictly increasing; ``position``, ``velocity``, ``acceleration`` (N, 3);
+    ``covariance`` (N, 9, 9), symmetric positive semi-definite, state order
+    (px, py, pz, vx, vy, vz, ax, ay, az). Units m, m/s, m/s^2.
+    """
+
+    times: FloatArray
+    position: FloatArray
+    velocity: FloatArray
+    acceleration: FloatArray
+    covariance: FloatArray
+
+    def __post_init__(self) -> None:
+        t = as_float_array("times", self.times)
+        check_shape("times", t, (None,))
+        check_times("times", t)
+        n = t.shape[0]
+        for nm in ("position", "velocity", "acceleration"):
+            a = as_float_array(nm, getattr(self, nm))
+            check_shape(nm, a, (n, 3), f"to match times (N={n})")
+            check_finite(nm, a)
+            object.__setattr__(self, nm, _frozen(a))
+        c = as_float_array("covariance", self.covariance)
+        check_shape("covariance", c, (n, 9, 9), f"to match times (N={n})")
+        check_covariance("covariance", c)
+        object.__setattr__(self, "times", _frozen(t))
+        object.__setattr__(self, "covariance", _frozen(c))
+
+    def __len__(self) -> int:
+        return int(self.times.shape[0])
+
+    @property
+    def position_cov(self) -> FloatArray:
+        """Position covariance, shape (N, 3, 3), m^2."""
+        return self.covariance[:, 0:3, 0:3]
+
+    @property
+    def velocity_cov(self) -> FloatArray:
+        """Velocity covariance, shape (N, 3, 3), (m/s)^2."""
+        return self.covariance[:, 3:6, 3:6]
+
+    @property
+    def acceleration_cov(self) -> FloatArray:
+        """Acceleration covariance, shape (N, 3, 3), (m/s^2)^2."""
+        return self.covariance[:, 6:9, 6:9]
+
+
+@dataclass(frozen=True, eq=False)
+class Forecast:
+    """Predicted future positions and velocities, with a position covariance per forecast point.
+
+    One forecast has ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3);
+    a batch adds a leading axis B to each. ``position_cov`` may be None for a method without
+    uncertainty. ``times`` are absolute (the same clock as the input), strictly increasing along H.
+    """
+
+    times: FloatArray
+    positions: FloatArray
+    velocities: FloatArray
+    position_cov: Optional[FloatArray]
+    method: str
+
+    def __post_init__(self) -> None:
+        t = as_float_array("times", self.times)
+        if t.ndim not in (1, 2):
+            raise ValidationError(f"times must have shape (H,) or (B, H); got {t.shape}")
+        check_times("times", t)
+        lead = t.shape
+        for nm in ("positions", "velocities"):
+            a = as_float_array(nm, getattr(self, nm))
+            check_shape(nm, a, (*lead, 3), f"to match times {lead}")
+            check_finite(nm, a)
+            object.__setattr__(self, nm, _frozen(a))
+        if self.position_cov is not None:
+            c = as_float_array("position_cov", self.position_cov)
+            check_shape("position_cov", c, (*lead, 3, 3), f"to match times {lead}")
+            check_covariance("position_cov", c)
+            object.__setattr__(self, "position_cov", _frozen(c))
+        if not isinstance(self.method, str) or not self.method:
+            raise TypeError(f"method must be a non-empty string; got {self.method!r}")
+        object.__setattr__(self, "times", _frozen(t))
+
+    @property
+    def is_batch(self) -> bool:
+        """True when the forecast carries a leading batch axis."""
+        return self.times.ndim == 2
+
+    @property
+    def horizon(self) -> int:
+        """Number of forecast points H."""
+        return int(self.times.shape[-1])
+
+    def __len__(self) -> int:
+        return int(self.times.shape[0]) if self.is_batch else 1
+
+    def __getitem__(self, index: int) -> "Forecast":
+        """One forecast of a batch."""
+        if not self.is_batch:
+            raise TypeError("only a batch Forecast (times of shape (B, H)) can be indexed")
+        cov = None if self.position_cov is None else self.position_cov[index]
+        return Forecast(self.times[index], self.positions[index], self.velocities[index], cov, self.method)
+
