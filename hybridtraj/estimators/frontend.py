@@ -211,7 +211,7 @@ class KalmanFrontEnd:
         """Filter and smooth a whole track.
 
         With ``process_density="auto"`` the density is the median of the per-window choices over
-        2 s windows spread along the track, and the noise (when not given) is estimated on the
+        up to 64 windows of 2 s spread along the track, and the noise (when not given) is estimated on the
         whole track.
 
         Parameters
@@ -262,10 +262,10 @@ class KalmanFrontEnd:
     def _track_density(self, t: FloatArray, p: FloatArray, std: FloatArray) -> FloatArray:
         if not isinstance(self.process_density, str):
             return np.array([float(self.process_density)])
-        # 2 s windows: at least 5 samples each, at most 256 windows spread along the track
+        # 2 s windows: at least 5 samples each, at most 64 windows spread along the track
         rate = (t.shape[0] - 1) / max(t[-1] - t[0], 1e-9)
         n_win = int(min(max(MIN_SAMPLES_FOR_NOISE, round(2.0 * rate) + 1), t.shape[0]))
-        starts = np.unique(np.linspace(0, t.shape[0] - n_win, min(256, t.shape[0] - n_win + 1)).astype(int))
+        starts = np.unique(np.linspace(0, t.shape[0] - n_win, min(64, t.shape[0] - n_win + 1)).astype(int))
         idx = starts[:, None] + np.arange(n_win)
         q = self.select_density(t[idx], p[idx], np.repeat(std, starts.shape[0]))
         return np.array([float(np.median(q))])

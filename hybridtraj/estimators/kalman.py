@@ -130,14 +130,19 @@ def _predict_cov(P: list[list[Any]], q: Any, h: Any, n: int) -> list[list[Any]]:
 
 
 def _update_cov(P: list[list[Any]], S: Any, n: int) -> list[list[Any]]:
-    """P - P H^T H P / S for H = e0: symmetric by construction (for a scalar measurement with the
-    optimal gain this equals the Joseph form (I - K H) P (I - K H)^T + K r K^T)."""
-    c = [P[0][i] / S for i in range(n)]
-    out = [[P[i][j] - c[i] * P[0][j] for j in range(n)] for i in range(n)]
-    for i in range(n):
-        for j in range(i):
-            out[i][j] = out[j][i]
-    return out
+    """P - P H^T H P / S for H = e0, written out and symmetric by construction (for a scalar
+    measurement with the optimal gain this equals the Joseph form (I - K H) P (I - K H)^T + K r K^T)."""
+    if n == 2:
+        (p00, p01), (_, p11) = P
+        c0, c1 = p00 / S, p01 / S
+        a01 = p01 - c0 * p01
+        return [[p00 - c0 * p00, a01], [a01, p11 - c1 * p01]]
+    (p00, p01, p02), (_, p11, p12), (_, _, p22) = P
+    c0, c1, c2 = p00 / S, p01 / S, p02 / S
+    a01 = p01 - c1 * p00
+    a02 = p02 - c2 * p00
+    a12 = p12 - c2 * p01
+    return [[p00 - c0 * p00, a01, a02], [a01, p11 - c1 * p01, a12], [a02, a12, p22 - c2 * p02]]
 
 
 def kalman_filter(
@@ -222,11 +227,14 @@ def kalman_filter(
         Pn = [[zero + (r_init if (i == j == 0) else (prior[i] if i == j else 0.0)) for j in range(n)] for i in range(n)]
         return xs, Pn
 
-    xs_f: list[Any] = []
-    Ps_f: list[Any] = []
-    xs_p: list[Any] = []
-    Ps_p: list[Any] = []
+    # storage: arrays (N, 3n + n^2, B) written per step (batched), or flat tuples (one track)
+    width = 3 * n + n * n
+    store_f: Any = np.empty((N, width, B)) if batched else []
+    store_p: Any = np.empty((N, width, B)) if batched else []
     acc_rows: list[Any] = []
+
+    def flat(x: list[list[Any]], P: list[list[Any]]) -> tuple[Any, ...]:
+        return (*x[0], *x[1], *x[2], *(v for row in P for v in row))
     x, P = fresh_state([Z[a][0] for a in range(3)])
     for k in range(N):
         zk = [Z[0][k], Z[1][k], Z[2][k]]
@@ -240,8 +248,10 @@ def kalman_filter(
                 x = [[where(fresh, x0[a][i], x[a][i]) for i in range(n)] for a in range(3)]
                 P = [[where(fresh, P0[i][j], P[i][j]) for j in range(n)] for i in range(n)]
                 rejections = where(fresh, 0, rejections)
-        xs_p.append(x)
-        Ps_p.append(P)
+        if batched:
+            store_p[k] = flat(x, P)
+        else:
+            store_p.append(flat(x, P))
 
         obs = OBS[k]
         y = [zk[a] - x[a][0] for a in range(3)]
@@ -278,14 +288,17 @@ def kalman_filter(
         elif ok:
             x, P = xn, Pn
         acc_rows.append(ok)
-        xs_f.append(x)
-        Ps_f.append(P)
+        if batched:
+            store_f[k] = flat(x, P)
+        else:
+            store_f.append(flat(x, P))
 
-    def unpack(rows: list[Any]) -> FloatArray:
-        arr = np.asarray(rows, dtype=np.float64)  # (N, d1, d2[, B])
-        return np.moveaxis(arr, -1, 0) if batched else arr[None]
+    def unpack(store: Any) -> tuple[FloatArray, FloatArray]:
+        arr = np.moveaxis(store, -1, 0) if batched else np.asarray(store, dtype=np.float64)[None]
+        return arr[..., : 3 * n].reshape(B, N, 3, n), arr[..., 3 * n :].reshape(B, N, n, n)
 
-    xf, Pf, xp, Pp = unpack(xs_f), unpack(Ps_f), unpack(xs_p), unpack(Ps_p)
+    xf, Pf = unpack(store_f)
+    xp, Pp = unpack(store_p)
     accepted = np.asarray(acc_rows, dtype=bool)
     accepted = accepted.T if batched else accepted[None]
     ll = np.asarray(loglik, dtype=np.float64).reshape(B)

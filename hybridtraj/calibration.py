@@ -1,0 +1,100 @@
+"""Calibration of the kinematic forecasters' uncertainty on simulated flights.
+
+The variance of a cv / ca forecast is a weighted sum of physically motivated parts
+(:class:`~hybridtraj.baselines.kinematic.VarianceParts`). :func:`fit_weights` chooses the weights in two
+steps, on simulated flights only:
+
+1. maximum Gaussian likelihood of the forecast errors over all horizon steps and several noise levels
+   (the relative size of the parts);
+2. one common factor, so that the 95% ellipsoid 1 s ahead holds 95% of the truths at 0.05 m input
+   noise (mean over the simulated kinds, as the protocol averages families).
+
+``python -m hybridtraj.calibration`` refits the shipped defaults and prints them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .baselines.kinematic import KinematicForecaster, VarianceParts
+from .evaluation import InputCorruption, corrupt_windows, make_windows, resample
+from .metrics import CHI2_3DOF_95
+from .types import Track
+
+__all__ = ["fit_weights", "main"]
+
+
+def _collect(
+    fc: KinematicForecaster, flights: Sequence[tuple[str, Track]], noise_std: float, seed: int
+) -> list[tuple[str, np.ndarray, VarianceParts]]:
+    out = []
+    for i, (kind, tr) in enumerate(flights):
+        gt, gp = resample(tr)
+        w = corrupt_windows(make_windows(gt, gp), InputCorruption(noise_std=noise_std), np.random.default_rng(seed + i))
+        pos, _, parts = fc.forecast_parts(w.hist_t, w.hist_p, w.fut_t)
+        out.append((kind, pos - w.fut_p, parts))
+    return out
+
+
+def _coverage(data: list[tuple[str, np.ndarray, VarianceParts]], weights: tuple[float, float, float, float]) -> float:
+    per: dict[str, list[np.ndarray]] = {}
+    for kind, e, parts in data:
+        var = np.maximum(parts.combine(weights)[:, -1], 1e-12)
+        per.setdefault(kind, []).append(np.sum(e[:, -1] ** 2 / var, axis=-1) <= CHI2_3DOF_95)
+    return float(np.mean([np.mean(np.concatenate(v)) for v in per.values()]))
+
+
+def fit_weights(
+    kind: str,
+    flights: Sequence[tuple[str, Track]],
+    noise_levels: Sequence[float] = (0.0, 0.05, 0.1, 0.2),
+    target: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float, float, float]:
+    """Fit the variance weights of a ``kind`` ("cv" or "ca") forecaster on (kind, Track) flights."""
+    fc = KinematicForecaster(kind, weights=(1.0, 1.0, 1.0, 1.0))
+    data = [d for s in noise_levels for d in _collect(fc, flights, s, seed)]
+    E = np.concatenate([d[1] for d in data])
+    parts = [np.concatenate([getattr(d[2], f) for d in data]) for f in VarianceParts.__dataclass_fields__]
+    active = [0, 1, 2, 3] if kind == "cv" else [0, 1]
+
+    def weights_of(z: np.ndarray) -> np.ndarray:
+        w = np.zeros(4)
+        w[active] = np.exp(z)
+        return w
+
+    def nll(z: np.ndarray) -> float:
+        w = weights_of(z)
+        V = sum(wi * p for wi, p in zip(w, parts)) + 1e-12
+        return float(np.mean(0.5 * (E * E / V + np.log(V))))
+
+    res = minimize(nll, np.zeros(len(active)), method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-4, "fatol": 1e-9})
+    w = weights_of(res.x)
+    at05 = _collect(fc, flights, 0.05, seed)
+    lo, hi = -3.0, 3.0  # bisection on log of the common factor: coverage rises with it
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if _coverage(at05, tuple(w * np.exp(mid))) < target:  # type: ignore[arg-type]
+            lo = mid
+        else:
+            hi = mid
+    w = w * np.exp(0.5 * (lo + hi))
+    return tuple(float(x) for x in w)  # type: ignore[return-value]
+
+
+def main() -> None:
+    """Refit the default weights on 60 simulated flights (seed 123) and print them."""
+    from .synth import simulate_flights
+
+    sim = simulate_flights(60, seed=123)
+    flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
+    for kind in ("cv", "ca"):
+        w = fit_weights(kind, flights)
+        print(f'"{kind}": ({w[0]:.3f}, {w[1]:.3f}, {w[2]:.3f}, {w[3]:.3f}),')
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

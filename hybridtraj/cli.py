@@ -1,0 +1,134 @@
+"""The ``hybridtraj`` command line.
+
+    hybridtraj demo                     forecasts on flights the package simulates: table and plot
+    hybridtraj compare FLIGHT.csv ...   the evaluation protocol on recorded flights (t,x,y,z CSV)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .evaluation import Evaluation, InputCorruption, corrupt_windows, evaluate, flight_family, load_flight, make_windows, resample
+from .forecaster import Forecaster
+from .predictor import METHODS, Predictor
+from .types import Track
+
+__all__ = ["main"]
+
+
+def _forecasters(names: Sequence[str]) -> dict[str, Forecaster]:
+    out: dict[str, Forecaster] = {}
+    for n in names:
+        out[n] = Predictor(n).forecaster
+    return out
+
+
+def _methods_arg(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [n for n in names if n not in METHODS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"--methods takes a comma-separated list from {', '.join(METHODS)}; got {text!r}")
+    return names
+
+
+def _to_json(ev: Evaluation) -> dict[str, object]:
+    methods = {}
+    for m in ev.methods:
+        fams = {f: ev.families[f][m].summary for f in ev.families}
+        steps = np.mean([np.asarray(s["rmse_by_step"]) for s in fams.values()], axis=0)
+        methods[m] = {
+            "rmse": ev.score(m, "rmse"),
+            "ade": ev.score(m, "ade"),
+            "fde": ev.score(m, "fde"),
+            "rmse_by_step": steps.tolist(),
+            "coverage": ev.score(m, "coverage"),
+            "families": fams,
+        }
+    return {
+        "methods": methods,
+        "windows": int(sum(ev.windows.values())),
+        "windows_by_family": ev.windows,
+        "noise_std": ev.corruption.noise_std,
+    }
+
+
+def _report(ev: Evaluation, args: argparse.Namespace, flights: list[tuple[str, Track]], title: str) -> None:
+    print(ev.table(("rmse", "ade", "fde", "coverage")))
+    if args.json:
+        Path(args.json).write_text(json.dumps(_to_json(ev), indent=2))
+        print(f"wrote {args.json}")
+    if args.plot:
+        from .plotting import plot_comparison
+
+        fam, track = max(flights, key=lambda ft: ft[1].duration)
+        gt, gp = resample(track)
+        win = make_windows(gt, gp, stride=20)
+        win = corrupt_windows(win, InputCorruption(noise_std=args.noise), np.random.default_rng(args.seed))
+        sel = slice(0, min(len(win), 12))
+        fcs = {}
+        for name, fc in _forecasters(args.methods).items():
+            f = fc.predict(win.hist_t[sel], win.hist_p[sel], win.fut_t[sel])
+            fcs[name] = (win.hist_p[sel, -1], f.positions)
+        end = gt <= win.fut_t[sel][-1, -1]
+        out = plot_comparison(ev, gt[end], gp[end], fcs, args.plot, title=f"{title}: {track.name}")
+        print(f"wrote {out}")
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .synth import KINDS, simulate_flights
+
+    sim = simulate_flights(len(KINDS) * args.flights, duration=60.0, rate=100.0, seed=args.seed)
+    flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
+    print(f"{len(flights)} simulated flights of 60 s at 100 Hz ({', '.join(KINDS)}), input noise {args.noise} m")
+    ev = evaluate(_forecasters(args.methods), flights, InputCorruption(noise_std=args.noise), stride=5, seed=args.seed)
+    _report(ev, args, flights, "hybridtraj demo")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    flights = [(flight_family(p), load_flight(p)) for p in args.logs]
+    ev = evaluate(
+        _forecasters(args.methods), flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed
+    )
+    _report(ev, args, flights, "hybridtraj compare")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hybridtraj", description="Drone trajectory forecasts and comparisons.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp: argparse.ArgumentParser, plot_default: str | None) -> None:
+        sp.add_argument("--methods", type=_methods_arg, default=list(METHODS), help="comma-separated methods")
+        sp.add_argument("--noise", type=float, default=0.05, help="Gaussian noise added to the inputs (m)")
+        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument("--json", default=None, help="write the figures as JSON here")
+        sp.add_argument("--plot", default=plot_default, help="write a figure here (PNG/PDF/SVG)")
+
+    d = sub.add_parser("demo", help="compare the forecasters on flights the package simulates")
+    d.add_argument("--flights", type=int, default=2, help="flights of each kind")
+    common(d, "hybridtraj_demo.png")
+    d.set_defaults(func=_cmd_demo)
+
+    c = sub.add_parser("compare", help="the evaluation protocol on recorded flights (CSV with t,x,y,z)")
+    c.add_argument("logs", nargs="+", help="flight files")
+    c.add_argument("--stride", type=int, default=1, help="grid samples between windows (1: every window)")
+    common(c, None)
+    c.set_defaults(func=_cmd_compare)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script."""
+    args = _parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
