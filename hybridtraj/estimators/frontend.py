@@ -36,7 +36,7 @@ from .._validation import (
 from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
 from .kalman import FilterResult, kalman_filter, rts_smooth
-from .motion import KinematicModel
+from .motion import KinematicModel, transition_matrix
 from .noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
 
 __all__ = ["KalmanFrontEnd", "LastState"]
@@ -206,6 +206,49 @@ class KalmanFrontEnd:
         q = self.select_density(times, positions, std)
         res = self._filter(times, positions, std, q)
         return LastState(times[:, -1].copy(), res.x_filt[:, -1], res.P_filt[:, -1], std, q)
+
+    def smooth_at(self, times: FloatArray, positions: FloatArray, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Smoothed states of B histories at requested times, vectorised over the batch.
+
+        Parameters
+        ----------
+        times : (B, N)
+            Strictly increasing sample times (s).
+        positions : (B, N, 3)
+            Measured positions (m).
+        grid : (B, M)
+            Non-decreasing times (s) at which to report the state, at most the last sample time of each
+            row. Grid times before a row's first sample get that sample's smoothed state propagated
+            backwards by the motion model (a mean only; the covariance is the first sample's).
+
+        Returns
+        -------
+        mean : (B, M, 3, n)
+        cov : (B, M, n, n)
+        """
+        B, N = times.shape
+        M = grid.shape[1]
+        std = self.noise_variance(times, positions)
+        q = self.select_density(times, positions, std)
+        g = np.maximum(grid, times[:, :1])
+        all_t = np.concatenate([times, g], axis=1)
+        order = np.argsort(all_t, axis=1, kind="stable")
+        merged = np.take_along_axis(all_t, order, axis=1)
+        observed = order < N
+        z = np.zeros((B, N + M, 3))
+        z[:, :N] = positions
+        z = np.take_along_axis(z, order[..., None], axis=1)
+        res = self._filter(merged, z, std, q, observed)
+        xs, Ps = rts_smooth(res)
+        pick = ~observed  # grid entries, in grid order within each row
+        mean = xs[pick].reshape(B, M, 3, self.order)
+        cov = Ps[pick].reshape(B, M, self.order, self.order)
+        before = grid < times[:, :1]
+        if before.any():
+            back = transition_matrix(grid - times[:, :1], self.order)  # exact for negative steps too
+            first = mean[:, :1]  # the state at the first sample (grid clipped to it)
+            mean = np.where(before[..., None, None], np.einsum("bmij,bmaj->bmai", back, np.broadcast_to(first, mean.shape)), mean)
+        return mean, cov
 
     def smooth(self, track: Track, times: object = None) -> StateEstimate:
         """Filter and smooth a whole track.

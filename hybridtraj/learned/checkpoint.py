@@ -1,0 +1,102 @@
+"""Checkpoints: one ``.npz`` file of named float arrays plus a JSON metadata entry.
+
+Loading uses ``numpy.load(..., allow_pickle=False)``: no pickle is ever executed, whatever the file
+holds. The metadata records the format version, the model configuration, the normalisation, the output
+and variance scales, and what data and recipe trained the model. A missing, truncated, foreign or
+tampered file raises :class:`CheckpointError` saying which.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .._version import __version__
+from ..exceptions import ModelNotAvailableError, ValidationError
+from .model import LearnedModel, ModelConfig, Normalizer
+
+__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "FORMAT"]
+
+FORMAT = "hybridtraj-checkpoint-1"
+_META = "__metadata__"
+
+
+class CheckpointError(ValidationError):
+    """A checkpoint file is truncated, corrupt, foreign, or does not match its metadata."""
+
+
+def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
+    """Write ``model`` to ``path`` (``.npz``)."""
+    p = Path(path)
+    arrays = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in model.net.state_dict().items()}
+    meta = {
+        "format": FORMAT,
+        "hybridtraj_version": __version__,
+        "config": model.config.to_dict(),
+        "normalizer": model.normalizer.to_dict(),
+        "output_scale": model.output_scale,
+        "variance_scale": model.variance_scale,
+        "info": model.info,
+    }
+    arrays[_META] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with p.open("wb") as fh:
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+    return p
+
+
+def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    if not p.is_file():
+        raise ModelNotAvailableError(f"path must name an existing checkpoint file; got {str(p)!r}")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+        raise CheckpointError(
+            f"{p.name} is not a readable hybridtraj checkpoint (truncated or not an .npz archive: {exc})"
+        ) from None
+    if _META not in arrays:
+        raise CheckpointError(f"{p.name} has no hybridtraj metadata: a foreign file, not a hybridtraj checkpoint")
+    try:
+        meta = json.loads(arrays.pop(_META).tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{p.name}: its metadata is corrupt ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise CheckpointError(f"{p.name}: unknown checkpoint format {meta.get('format') if isinstance(meta, dict) else meta!r}; expected {FORMAT!r}")
+    return meta, arrays
+
+
+def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
+    """Read a checkpoint written by :func:`save_checkpoint` (no pickle is executed)."""
+    p = Path(path)
+    meta, arrays = _read(p)
+    try:
+        config = ModelConfig(**meta["config"])
+        normalizer = Normalizer.from_dict(meta["normalizer"])
+        net = config.build()
+        expected = net.state_dict()
+        if set(arrays) != set(expected):
+            missing = sorted(set(expected) - set(arrays))
+            extra = sorted(set(arrays) - set(expected))
+            raise CheckpointError(f"{p.name}: weights do not match the configuration (missing {missing}, unexpected {extra})")
+        state = {}
+        for k, v in expected.items():
+            a = arrays[k]
+            if a.shape != tuple(v.shape) or a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+                raise CheckpointError(f"{p.name}: weight {k} must be finite floats of shape {tuple(v.shape)}; got {a.dtype} {a.shape}")
+            state[k] = torch.as_tensor(a, dtype=torch.float32)
+        net.load_state_dict(state)
+        net.eval()
+        return LearnedModel(
+            config, normalizer, float(meta["output_scale"]), net, float(meta["variance_scale"]), dict(meta.get("info", {}))
+        )
+    except CheckpointError:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{p.name}: the metadata does not describe a valid model ({type(exc).__name__}: {exc})") from None

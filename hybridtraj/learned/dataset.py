@@ -1,0 +1,118 @@
+"""Training windows from the project's own simulated flights, split by flight.
+
+Each flight is sampled on the protocol's 0.1 s grid, given a few centimetres of smooth "truth jitter"
+(recorded reference tracks carry high-frequency motion of their own), rotated by a random yaw, cut into
+windows of 21 history and 10 future samples, and its histories get Gaussian noise of a level drawn per
+window from 0 to ``max_noise``. The histories then go through the same front end as at inference
+(:func:`~hybridtraj.learned.features.window_features`). Windows of one flight never straddle the
+train / validation / test split.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import FloatArray
+from ..estimators import KalmanFrontEnd
+from ..synth import SimulatedFlights
+from .features import HISTORY_STEPS, STEP, window_features
+
+__all__ = ["WindowSet", "build_windows", "split_flights"]
+
+HORIZON_STEPS = 10
+
+
+@dataclass(frozen=True)
+class WindowSet:
+    """Windows ready for training: ``x`` (W, 21, F), ``origin`` (W, 3), ``velocity`` (W, 3),
+    ``target`` (W, 10, 3) true future positions, ``noise`` (W,) input noise (m), ``flight`` (W,) ids."""
+
+    x: FloatArray
+    origin: FloatArray
+    velocity: FloatArray
+    target: FloatArray
+    noise: FloatArray
+    flight: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def subset(self, mask: np.ndarray) -> "WindowSet":
+        return WindowSet(self.x[mask], self.origin[mask], self.velocity[mask], self.target[mask], self.noise[mask], self.flight[mask])
+
+
+def split_flights(n: int, fractions: tuple[float, float] = (0.8, 0.1), seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random train / validation / test flight indices."""
+    perm = np.random.default_rng(seed).permutation(n)
+    a = int(round(fractions[0] * n))
+    b = a + int(round(fractions[1] * n))
+    return np.sort(perm[:a]), np.sort(perm[a:b]), np.sort(perm[b:])
+
+
+def _smooth_jitter(shape: tuple[int, ...], std: FloatArray, rng: np.random.Generator, rho: float = 0.6) -> FloatArray:
+    """AR(1) noise along axis 1 with marginal standard deviation ``std`` (per flight)."""
+    e = rng.normal(size=shape)
+    out = np.empty(shape)
+    out[:, 0] = e[:, 0]
+    c = np.sqrt(1 - rho * rho)
+    for k in range(1, shape[1]):
+        out[:, k] = rho * out[:, k - 1] + c * e[:, k]
+    return out * std[:, None, None]
+
+
+def build_windows(
+    sim: SimulatedFlights,
+    flights: np.ndarray,
+    frontend: KalmanFrontEnd,
+    kind: str,
+    *,
+    stride: int = 5,
+    max_noise: float = 0.3,
+    zero_noise_share: float = 0.2,
+    max_truth_jitter: float = 0.04,
+    yaw: bool = True,
+    seed: int = 0,
+    chunk: int = 20000,
+) -> WindowSet:
+    """Windows of the given flights (see module docstring), reproducible from ``seed``."""
+    rng = np.random.default_rng(seed)
+    dt_sim = float(sim.times[1] - sim.times[0])
+    every = int(round(STEP / dt_sim))
+    if abs(every * dt_sim - STEP) > 1e-9:
+        raise ValueError(f"the simulation step ({dt_sim} s) must divide the grid step {STEP} s")
+    t = sim.times[::every]
+    P = sim.positions[flights][:, ::every]  # (F, S, 3)
+    Fn = P.shape[0]
+    P = P + _smooth_jitter(P.shape, rng.uniform(0.0, max_truth_jitter, Fn), rng)
+    if yaw:
+        ang = rng.uniform(0, 2 * np.pi, Fn)
+        c, s = np.cos(ang), np.sin(ang)
+        x, y = P[..., 0].copy(), P[..., 1].copy()
+        P[..., 0] = c[:, None] * x - s[:, None] * y
+        P[..., 1] = s[:, None] * x + c[:, None] * y
+    L = HISTORY_STEPS + HORIZON_STEPS
+    starts = np.arange(0, t.shape[0] - L + 1, stride)
+    idx = starts[:, None] + np.arange(L)
+    win_t = np.broadcast_to(t[idx], (Fn,) + idx.shape).reshape(-1, L)
+    win_p = P[:, idx].reshape(-1, L, 3)
+    fid = np.repeat(flights, starts.shape[0])
+    W = win_t.shape[0]
+    sigma = np.where(rng.random(W) < zero_noise_share, 0.0, rng.uniform(0.0, max_noise, W))
+    hist_t = win_t[:, :HISTORY_STEPS] - win_t[:, HISTORY_STEPS - 1 : HISTORY_STEPS]  # times relative to the last
+    hist_p = win_p[:, :HISTORY_STEPS] + rng.normal(size=(W, HISTORY_STEPS, 3)) * sigma[:, None, None]
+    xs, org, vel = [], [], []
+    for a in range(0, W, chunk):
+        f = window_features(frontend, hist_t[a : a + chunk], hist_p[a : a + chunk], kind)
+        xs.append(f.x)
+        org.append(f.origin)
+        vel.append(f.velocity)
+    return WindowSet(
+        np.concatenate(xs).astype(np.float32),
+        np.concatenate(org),
+        np.concatenate(vel),
+        win_p[:, HISTORY_STEPS:],
+        sigma,
+        fid,
+    )

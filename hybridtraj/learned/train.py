@@ -1,0 +1,174 @@
+"""Training as functions of explicit arguments (the network holds no training logic).
+
+The default recipe is the VECTOR paper's: Adam at 1e-3, StepLR (step 50, gamma 0.1), dropout 0.5,
+early stopping on a validation split by flight. The loss is the protocol's own figure, the mean over
+windows of the per-window RMSE of the 3-D position error, plus (with an uncertainty head) a Gaussian
+negative log-likelihood of the detached errors that trains the variance head without pulling on the
+mean. After training, one factor scales the variances so that the 95% ellipsoid 1 s ahead holds 95%
+of the validation truths.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..metrics import CHI2_3DOF_95
+from .dataset import WindowSet
+from .model import LearnedModel, ModelConfig, Normalizer, displacements
+
+__all__ = ["TrainConfig", "train", "position_loss", "predict_windows", "calibrate_variance"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimiser and schedule. ``max_minutes`` stops training early (after the current epoch)."""
+
+    epochs: int = 60
+    batch_size: int = 256
+    lr: float = 1e-3
+    step_size: int = 50
+    gamma: float = 0.1
+    patience: int = 8
+    nll_weight: float = 0.05
+    seed: int = 0
+    threads: int = 2
+    max_minutes: float | None = None
+
+
+def _tensors(ws: WindowSet) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    x = torch.as_tensor(ws.x, dtype=torch.float32)
+    v0 = torch.as_tensor(ws.velocity, dtype=torch.float32)
+    d = torch.as_tensor(ws.target - ws.origin[:, None], dtype=torch.float32)
+    return x, v0, d
+
+
+def position_loss(
+    disp: torch.Tensor, logvar: torch.Tensor | None, target: torch.Tensor, nll_weight: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(total loss, mean per-window RMSE) for predicted and true displacements (B, H, 3)."""
+    err = disp - target
+    rmse = torch.sqrt(torch.mean(torch.sum(err * err, dim=-1), dim=-1) + 1e-8).mean()
+    if logvar is None or nll_weight == 0:
+        return rmse, rmse
+    e = err.detach()
+    eh2 = e[..., 0] ** 2 + e[..., 1] ** 2
+    ev2 = e[..., 2] ** 2
+    lh, lv = logvar[..., 0], logvar[..., 1]
+    nll = 0.5 * (eh2 * torch.exp(-lh) + 2 * lh) + 0.5 * (ev2 * torch.exp(-lv) + lv)
+    return rmse + nll_weight * nll.mean(), rmse
+
+
+def predict_windows(model: LearnedModel, ws: WindowSet, batch: int = 4096) -> tuple[np.ndarray, np.ndarray | None]:
+    """Displacements (W, H, 3) and log-variances (W, H, 2) or None, in evaluation mode."""
+    x, v0, _ = _tensors(ws)
+    model.net.eval()
+    outs, lvs = [], []
+    with torch.no_grad():
+        for a in range(0, x.shape[0], batch):
+            d, _, lv = displacements(model, x[a : a + batch], v0[a : a + batch])
+            outs.append(d.numpy())
+            if lv is not None:
+                lvs.append(lv.numpy())
+    return np.concatenate(outs), (np.concatenate(lvs) if lvs else None)
+
+
+def calibrate_variance(model: LearnedModel, ws: WindowSet, target: float = 0.95) -> float:
+    """The factor on the head's variances that puts ``target`` of the 1 s truths inside the 95% ellipsoid."""
+    disp, lv = predict_windows(model, ws)
+    if lv is None:
+        return 1.0
+    e = disp[:, -1] - (ws.target[:, -1] - ws.origin)
+    vh, vv = np.exp(lv[:, -1, 0]), np.exp(lv[:, -1, 1])
+    m = (e[:, 0] ** 2 + e[:, 1] ** 2) / vh + e[:, 2] ** 2 / vv  # Mahalanobis distance at scale 1
+    return float(np.quantile(m, target) / CHI2_3DOF_95)
+
+
+def train(
+    config: ModelConfig,
+    train_set: WindowSet,
+    val_set: WindowSet,
+    tc: TrainConfig = TrainConfig(),
+    *,
+    progress: bool = True,
+    record: str | Path | None = None,
+    info: dict[str, object] | None = None,
+) -> LearnedModel:
+    """Train a model of ``config``; returns the best model on the validation set, calibrated."""
+    torch.manual_seed(tc.seed)
+    np.random.seed(tc.seed)
+    torch.set_num_threads(tc.threads)
+    norm = Normalizer.fit(train_set.x, config.normalisation)
+    if config.residual:
+        # residual velocities are small: scale them by the spread of the true future velocity change
+        d_true = train_set.target - train_set.origin[:, None]
+        v_mean = d_true[:, -1] / (config.horizon * config.step)
+        out_scale = float(np.std(v_mean - train_set.velocity)) or 1.0
+    else:
+        out_scale = float(np.std(train_set.velocity)) or 1.0
+    model = LearnedModel(config, norm, out_scale, config.build(), 1.0, dict(info or {}))
+    opt = torch.optim.Adam(model.net.parameters(), lr=tc.lr)
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=tc.step_size, gamma=tc.gamma)
+    x, v0, d = _tensors(train_set)
+    gen = torch.Generator().manual_seed(tc.seed)
+    best, best_state, bad, hist = np.inf, None, 0, []
+    t0 = time.time()
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        tqdm = None  # type: ignore[assignment]
+    bar = tqdm(total=tc.epochs, desc="epochs", disable=not progress) if tqdm is not None else None
+    for epoch in range(tc.epochs):
+        model.net.train()
+        perm = torch.randperm(x.shape[0], generator=gen)
+        tot, n = 0.0, 0
+        for a in range(0, x.shape[0], tc.batch_size):
+            idx = perm[a : a + tc.batch_size]
+            disp, _, lv = displacements(model, x[idx], v0[idx])
+            loss, rmse = position_loss(disp, lv, d[idx], tc.nll_weight)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.net.parameters(), 5.0)
+            opt.step()
+            tot += float(rmse.detach()) * idx.shape[0]
+            n += idx.shape[0]
+        sched.step()
+        pd, _ = predict_windows(model, val_set)
+        e = pd - (val_set.target - val_set.origin[:, None])
+        val = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+        hist.append({"epoch": epoch + 1, "train_rmse": tot / n, "val_rmse": val, "seconds": time.time() - t0})
+        if bar is not None:
+            bar.set_postfix(train=f"{tot / n:.3f}", val=f"{val:.3f}")
+            bar.update(1)
+        if val < best - 1e-5:
+            best, best_state, bad = val, copy.deepcopy(model.net.state_dict()), 0
+        else:
+            bad += 1
+        if bad >= tc.patience:
+            break
+        if tc.max_minutes is not None and time.time() - t0 > 60 * tc.max_minutes:
+            break
+    if bar is not None:
+        bar.close()
+    if best_state is not None:
+        model.net.load_state_dict(best_state)
+    model.variance_scale = calibrate_variance(model, val_set) if config.uncertainty else 1.0
+    model.info.update(
+        {
+            "train_config": asdict(tc),
+            "history": hist,
+            "best_val_rmse": best,
+            "train_windows": len(train_set),
+            "val_windows": len(val_set),
+            "minutes": (time.time() - t0) / 60,
+        }
+    )
+    if record is not None:
+        Path(record).write_text(json.dumps({"config": config.to_dict(), **model.info}, indent=2))
+    return model

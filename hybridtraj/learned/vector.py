@@ -1,0 +1,159 @@
+"""Importer for the published VECTOR checkpoints (Nacar et al.), as ordinary forecasters.
+
+A checkpoint is a PyTorch ``state_dict`` (``gru1.*`` encoder, ``gru2.*`` decoder, ``fc.*`` head) read
+with ``torch.load(weights_only=True)`` (no arbitrary pickle runs), plus a ``{pos,vel}_stats.npz`` with
+``input_mean``, ``L_matrix`` (already the whitening matrix) and ``max_velocity`` / ``max_length``.
+
+Two ways to run a velocity model:
+
+- ``frontend=None``, the authors' way: the 2 s history on the 0.1 s grid (linearly resampled if the
+  samples are not on it), velocities as finite differences with the last one repeated, the model's 10
+  velocities integrated by Euler steps from the last measured position;
+- with a :class:`~hybridtraj.estimators.KalmanFrontEnd`: the smoothed velocities of the front end as
+  inputs, integration from the filtered last position.
+
+Position models (``pos_*``) take the 21 absolute positions and predict the 10 future positions.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .._validation import FloatArray
+from ..estimators import KalmanFrontEnd
+from ..exceptions import ModelNotAvailableError
+from ..types import Forecast
+from .checkpoint import CheckpointError
+from .features import HISTORY_STEPS, STEP, window_features
+from .network import TrajectoryRNN
+
+__all__ = ["VectorCheckpoint", "load_vector", "VectorForecaster"]
+
+_NAME = re.compile(r"(?P<kind>pos|vel)_(?P<norm>max|white)_(?P<h>\d+)x(?P<l>\d+)\.pth$")
+
+
+class VectorCheckpoint:
+    """A published model: its network, kind ("pos" or "vel"), normalisation and statistics."""
+
+    def __init__(self, net: TrajectoryRNN, kind: str, norm: str, stats: dict[str, np.ndarray], name: str) -> None:
+        self.net, self.kind, self.norm, self.stats, self.name = net, kind, norm, stats, name
+        self.hidden_size, self.num_layers = net.hidden_size, net.num_layers
+
+    def normalise(self, x: FloatArray) -> FloatArray:
+        if self.norm == "max":
+            return x / self._max
+        return (x - self.stats["input_mean"]) @ self.stats["L_matrix"].T
+
+    def denormalise(self, y: FloatArray) -> FloatArray:
+        if self.norm == "max":
+            return y * self._max
+        return y @ np.linalg.inv(self.stats["L_matrix"].T) + self.stats["input_mean"]
+
+    @property
+    def _max(self) -> float:
+        key = "max_velocity" if self.kind == "vel" else "max_length"
+        return float(self.stats[key])
+
+    def run(self, x: FloatArray) -> FloatArray:
+        """Raw outputs (B, 10, 3) in physical units for inputs (B, 21, 3) in physical units."""
+        with torch.no_grad():
+            y, _ = self.net(torch.as_tensor(self.normalise(x), dtype=torch.float32))
+        return self.denormalise(y.numpy().astype(np.float64))
+
+
+def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | None = None) -> VectorCheckpoint:
+    """Load ``{pos,vel}_{max,white}_{H}x{L}.pth`` and its stats file (by default beside it)."""
+    p = Path(path)
+    m = _NAME.search(p.name)
+    if m is None:
+        raise CheckpointError(f"path must name a VECTOR checkpoint like vel_white_64x2.pth; got {p.name!r}")
+    if not p.is_file():
+        raise ModelNotAvailableError(f"no VECTOR checkpoint at {str(p)!r}")
+    kind, norm = m["kind"], m["norm"]
+    sp = Path(stats) if stats is not None else p.with_name(f"{kind}_stats.npz")
+    if not sp.is_file():
+        raise ModelNotAvailableError(f"the statistics file {str(sp)!r} of {p.name} is missing")
+    try:
+        sd = torch.load(p, weights_only=True, map_location="cpu")
+    except Exception as exc:  # torch raises many types for bad files
+        raise CheckpointError(f"{p.name} is not a loadable weights-only PyTorch state_dict ({type(exc).__name__}: {exc})") from None
+    if not isinstance(sd, dict) or "gru1.weight_hh_l0" not in sd or "fc.weight" not in sd:
+        raise CheckpointError(f"{p.name} does not hold VECTOR weights (gru1.*, gru2.*, fc.*)")
+    H = int(sd["gru1.weight_hh_l0"].shape[1])
+    L = len([k for k in sd if k.startswith("gru1.weight_hh_l")])
+    net = TrajectoryRNN(3, H, L, horizon=10, dropout=0.5)
+    try:
+        net.load_state_dict(sd)
+    except RuntimeError as exc:
+        raise CheckpointError(f"{p.name}: weights do not fit a {H}x{L} VECTOR network ({exc})") from None
+    net.eval()
+    with np.load(sp, allow_pickle=False) as z:
+        st = {k: np.asarray(z[k], dtype=np.float64) for k in z.files}
+    return VectorCheckpoint(net, kind, norm, st, p.stem)
+
+
+def _grid_history(times: FloatArray, positions: FloatArray) -> FloatArray:
+    """The last 2 s on the 0.1 s grid ending at the last sample (linear interpolation), (B, 21, 3)."""
+    grid = times[:, -1:] - STEP * np.arange(HISTORY_STEPS - 1, -1, -1)[None, :]
+    out = np.empty((times.shape[0], HISTORY_STEPS, 3))
+    for b in range(times.shape[0]):
+        for a in range(3):
+            out[b, :, a] = np.interp(grid[b], times[b], positions[b, :, a])
+    return out
+
+
+class VectorForecaster:
+    """A published VECTOR model as a forecaster (see the module docstring for the two modes).
+
+    The covariance is not part of the published models; it is filled with a constant-velocity figure
+    (the history's velocity spread) so the contract holds, and is not calibrated.
+    """
+
+    min_samples = 5
+
+    def __init__(self, checkpoint: VectorCheckpoint, frontend: KalmanFrontEnd | None = None) -> None:
+        self.ckpt = checkpoint
+        self.frontend = frontend
+        mode = "filtered" if frontend is not None else "authors"
+        self.name = f"vector-{checkpoint.name}-{mode}"
+
+    def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
+        """Forecast B histories at the network's grid (t_last + 0.1 k); other times are interpolated."""
+        t0 = times[:, -1:]
+        if self.ckpt.kind == "pos":
+            hist = _grid_history(times, positions)
+            fut = self.ckpt.run(hist)  # (B, 10, 3) absolute
+            origin = hist[:, -1]
+            vel = np.diff(np.concatenate([origin[:, None], fut], axis=1), axis=1) / STEP
+        elif self.frontend is None:
+            hist = _grid_history(times, positions)
+            v = np.diff(hist, axis=1) / STEP
+            v = np.concatenate([v, v[:, -1:]], axis=1)  # the last difference repeated: 21 inputs
+            vel = self.ckpt.run(v)
+            origin = hist[:, -1]
+            fut = origin[:, None] + np.cumsum(vel * STEP, axis=1)  # Euler steps
+        else:
+            f = window_features(self.frontend, times - t0, positions - positions[:, -1:], "vel")
+            vel = self.ckpt.run(f.x)
+            origin = f.origin + positions[:, -1]
+            fut = origin[:, None] + np.cumsum(vel * STEP, axis=1)
+        B, H = fut.shape[:2]
+        tg = STEP * np.arange(0, H + 1)
+        path = np.concatenate([origin[:, None], fut], axis=1)
+        vpath = np.concatenate([vel[:, :1], vel], axis=1)
+        tau = np.clip(future_times - t0, 0, tg[-1])
+        pos = np.empty(tau.shape + (3,))
+        vv = np.empty_like(pos)
+        for b in range(B):
+            for a in range(3):
+                pos[b, :, a] = np.interp(tau[b], tg, path[b, :, a])
+                vv[b, :, a] = np.interp(tau[b], tg, vpath[b, :, a])
+        spread = np.var(np.diff(positions, axis=1) / np.diff(times, axis=1)[..., None], axis=(1, 2)) + 1e-6
+        var = spread[:, None] * (future_times - t0) ** 2 + 1e-4
+        cov = var[..., None, None] * np.eye(3)
+        return Forecast(future_times, pos, vv, cov, self.name)
