@@ -1,7 +1,8 @@
 """Speed targets of the foundation issue (medians of repeated runs; machines are shared and noisy).
 
 - filtering + RTS smoothing a 100 s flight at 200 Hz (20,000 samples): target well under 1 s;
-- ``Predictor("cv").predict_batch`` of 1,000 windows (21 samples at 0.1 s): target under 50 ms.
+- ``Predictor("cv").predict_batch`` of 1,000 windows (21 samples at 0.1 s): target under 50 ms;
+- simulating 5,000 flights of 60 s at 100 Hz: target a few minutes (``--synth-flights 0`` skips it).
 
     python benchmarks/speed_foundation.py [--repeat 7]
 """
@@ -18,7 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hybridtraj import Predictor, Track  # noqa: E402
+from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
 from hybridtraj.synth import simulate_flights  # noqa: E402
 
@@ -36,6 +37,7 @@ def median_time(fn, repeat: int) -> float:  # noqa: ANN001
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--synth-flights", type=int, default=5000)
     args = ap.parse_args()
     sim = simulate_flights(1, duration=100.0, rate=200.0, kinds=("tour",), seed=3)
     tr = sim.track(0, noise_std=0.05, rng=np.random.default_rng(0))
@@ -56,13 +58,17 @@ def main() -> None:
     P = sim2.positions[which[:, None], idx] + rng.normal(0, 0.05, (1000, 21, 3))
     for m in ("cv", "ca", "poly"):
         pr = Predictor(m)
-        tb = median_time(lambda: pr.predict_batch(T, P), args.repeat)
+        tb = median_time(lambda pr=pr: pr.predict_batch(T, P), args.repeat)
         note = "  (target < 50 ms)" if m == "cv" else ""
         print(f"predict_batch 1000 windows, {m:<4}: {tb * 1e3:8.1f} ms{note}")
     pr = Predictor("cv")
     t1 = median_time(lambda: pr.predict(T[0], P[0]), args.repeat * 20)
     print(f"predict one window, cv:           {t1 * 1e3:8.2f} ms")
-    _ = Track  # re-exported type used by the smoother input
+    if args.synth_flights:
+        t0 = time.perf_counter()
+        big = simulate_flights(args.synth_flights, duration=60.0, rate=100.0, seed=5)
+        dt = time.perf_counter() - t0
+        print(f"simulate {len(big)} flights of 60 s at 100 Hz: {dt:6.1f} s  (target: a few minutes)")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,9 @@ def as_float_array(name: str, value: Any) -> FloatArray:
     try:
         arr = np.asarray(value)
     except (ValueError, TypeError) as exc:  # ragged nested lists
-        raise ValidationError(f"{name} must be a rectangular array of real numbers; got {describe(value)} ({exc})") from None
+        raise ValidationError(
+            f"{name} must be a rectangular array of real numbers; got {describe(value)} ({exc})"
+        ) from None
     if arr.dtype == object or arr.dtype.kind in "USVMmc":
         raise TypeError(f"{name} must hold real numbers; got {describe(arr)}")
     if arr.dtype.kind == "b":
@@ -70,11 +72,19 @@ def check_times(name: str, times: FloatArray, min_len: int = 1) -> None:
             )
 
 
-def check_shape(name: str, arr: FloatArray, shape: tuple[int | None, ...], context: str = "") -> None:
-    """Check ``arr.shape`` against ``shape`` where None matches any length."""
-    ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape))
+def check_shape(name: str, arr: FloatArray, shape: tuple[int | None, ...], context: str = "", axes: str = "") -> None:
+    """Check ``arr.shape`` against ``shape`` where None matches any length.
+
+    ``axes`` names the free axes in the message, one letter each (default: N, or B, N for two).
+    """
+    ok = arr.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, arr.shape, strict=False))
     if not ok:
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+        free = sum(s is None for s in shape)
+        letters = axes or ("BN" if free == 2 else "N" * free)
+        it = iter(letters)
+        want = (
+            "(" + ", ".join(next(it, "N") if s is None else str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+        )
         extra = f" {context}" if context else ""
         raise ValidationError(f"{name} must have shape {want}{extra}; got {arr.shape}")
 

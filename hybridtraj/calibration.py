@@ -42,8 +42,8 @@ def _collect(
 def _coverage(data: list[tuple[str, np.ndarray, VarianceParts]], weights: tuple[float, float, float, float]) -> float:
     per: dict[str, list[np.ndarray]] = {}
     for kind, e, parts in data:
-        var = np.maximum(parts.combine(weights)[:, -1], 1e-12)
-        per.setdefault(kind, []).append(np.sum(e[:, -1] ** 2 / var, axis=-1) <= CHI2_3DOF_95)
+        m, _ = parts.mahalanobis(e, weights)
+        per.setdefault(kind, []).append(m[:, -1] <= CHI2_3DOF_95)
     return float(np.mean([np.mean(np.concatenate(v)) for v in per.values()]))
 
 
@@ -58,7 +58,9 @@ def fit_weights(
     fc = KinematicForecaster(kind, weights=(1.0, 1.0, 1.0, 1.0))
     data = [d for s in noise_levels for d in _collect(fc, flights, s, seed)]
     E = np.concatenate([d[1] for d in data])
-    parts = [np.concatenate([getattr(d[2], f) for d in data]) for f in VarianceParts.__dataclass_fields__]
+    allparts = VarianceParts(
+        *(np.concatenate([getattr(d[2], f) for d in data]) for f in VarianceParts.__dataclass_fields__)
+    )
     active = [0, 1, 2, 3] if kind == "cv" else [0, 1]
 
     def weights_of(z: np.ndarray) -> np.ndarray:
@@ -67,11 +69,12 @@ def fit_weights(
         return w
 
     def nll(z: np.ndarray) -> float:
-        w = weights_of(z)
-        V = sum(wi * p for wi, p in zip(w, parts)) + 1e-12
-        return float(np.mean(0.5 * (E * E / V + np.log(V))))
+        m, logdet = allparts.mahalanobis(E, tuple(weights_of(z)))  # type: ignore[arg-type]
+        return float(np.mean(0.5 * (m + logdet)))
 
-    res = minimize(nll, np.zeros(len(active)), method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-4, "fatol": 1e-9})
+    res = minimize(
+        nll, np.zeros(len(active)), method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-4, "fatol": 1e-9}
+    )
     w = weights_of(res.x)
     at05 = _collect(fc, flights, 0.05, seed)
     lo, hi = -3.0, 3.0  # bisection on log of the common factor: coverage rises with it

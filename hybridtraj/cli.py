@@ -1,7 +1,7 @@
 """The ``hybridtraj`` command line.
 
-    hybridtraj demo                     forecasts on flights the package simulates: table and plot
-    hybridtraj compare FLIGHT.csv ...   the evaluation protocol on recorded flights (t,x,y,z CSV)
+hybridtraj demo                     forecasts on flights the package simulates: table and plot
+hybridtraj compare FLIGHT.csv ...   the evaluation protocol on recorded flights (t,x,y,z CSV)
 """
 
 from __future__ import annotations
@@ -14,7 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluation import Evaluation, InputCorruption, corrupt_windows, evaluate, flight_family, load_flight, make_windows, resample
+from .evaluation import (
+    Evaluation,
+    InputCorruption,
+    corrupt_windows,
+    evaluate,
+    flight_family,
+    load_flight,
+    make_windows,
+    resample,
+)
 from .forecaster import Forecaster
 from .predictor import METHODS, Predictor
 from .types import Track
@@ -29,11 +38,33 @@ def _forecasters(names: Sequence[str]) -> dict[str, Forecaster]:
     return out
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer; got {v}")
+    return v
+
+
+def _non_negative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number; got {text!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number; got {text}")
+    return v
+
+
 def _methods_arg(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
     bad = [n for n in names if n not in METHODS]
     if bad or not names:
-        raise argparse.ArgumentTypeError(f"--methods takes a comma-separated list from {', '.join(METHODS)}; got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"--methods takes a comma-separated list from {', '.join(METHODS)}; got {text!r}"
+        )
     return names
 
 
@@ -106,19 +137,19 @@ def _parser() -> argparse.ArgumentParser:
 
     def common(sp: argparse.ArgumentParser, plot_default: str | None) -> None:
         sp.add_argument("--methods", type=_methods_arg, default=list(METHODS), help="comma-separated methods")
-        sp.add_argument("--noise", type=float, default=0.05, help="Gaussian noise added to the inputs (m)")
+        sp.add_argument("--noise", type=_non_negative, default=0.05, help="Gaussian noise added to the inputs (m)")
         sp.add_argument("--seed", type=int, default=0)
         sp.add_argument("--json", default=None, help="write the figures as JSON here")
         sp.add_argument("--plot", default=plot_default, help="write a figure here (PNG/PDF/SVG)")
 
     d = sub.add_parser("demo", help="compare the forecasters on flights the package simulates")
-    d.add_argument("--flights", type=int, default=2, help="flights of each kind")
+    d.add_argument("--flights", type=_positive_int, default=2, help="flights of each kind")
     common(d, "hybridtraj_demo.png")
     d.set_defaults(func=_cmd_demo)
 
     c = sub.add_parser("compare", help="the evaluation protocol on recorded flights (CSV with t,x,y,z)")
     c.add_argument("logs", nargs="+", help="flight files")
-    c.add_argument("--stride", type=int, default=1, help="grid samples between windows (1: every window)")
+    c.add_argument("--stride", type=_positive_int, default=1, help="grid samples between windows (1: every window)")
     common(c, None)
     c.set_defaults(func=_cmd_compare)
     return p

@@ -55,8 +55,10 @@ def load_flight(path: str | Path) -> Track:
     if flight_family(path) in NED_FAMILIES:
         p = tr.positions
         enu = np.column_stack([p[:, 1], p[:, 0], -p[:, 2]])
-        vel = None if tr.velocities is None else np.column_stack(
-            [tr.velocities[:, 1], tr.velocities[:, 0], -tr.velocities[:, 2]]
+        vel = (
+            None
+            if tr.velocities is None
+            else np.column_stack([tr.velocities[:, 1], tr.velocities[:, 0], -tr.velocities[:, 2]])
         )
         tr = Track(tr.times, enu, vel, frame="ENU", name=tr.name)
     return tr
@@ -86,7 +88,9 @@ class Windows:
         return int(self.hist_t.shape[0])
 
 
-def make_windows(times: FloatArray, positions: FloatArray, history: int = 21, horizon: int = 10, stride: int = 5) -> Windows:
+def make_windows(
+    times: FloatArray, positions: FloatArray, history: int = 21, horizon: int = 10, stride: int = 5
+) -> Windows:
     """Cut a resampled track into windows of ``history`` inputs and ``horizon`` future samples."""
     check_int("history", history, 2)
     check_int("horizon", horizon, 1)
@@ -127,14 +131,33 @@ class InputCorruption:
     outlier_fraction: float = 0.0
     outlier_distance: float = 5.0
 
+    def __post_init__(self) -> None:
+        for name in ("noise_std", "jitter", "outlier_distance"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+        for name in ("drop_fraction", "outlier_fraction"):
+            v = check_positive(name, getattr(self, name), allow_zero=True)
+            if v >= 1.0:
+                raise ValidationError(f"{name} must be a share in [0, 1); got {v}")
 
-def corrupt_windows(windows: Windows, corruption: InputCorruption, rng: np.random.Generator, raw: Track | None = None) -> Windows:
+
+def corrupt_windows(
+    windows: Windows, corruption: InputCorruption, rng: np.random.Generator, raw: Track | None = None
+) -> Windows:
     """Apply ``corruption`` to the histories; ``raw`` (the un-resampled flight) is needed for jitter."""
     ht, hp = windows.hist_t.copy(), windows.hist_p.copy()
     W, N = ht.shape
+    if corruption.jitter > 0 and N > 1:
+        spacing = float(np.min(np.diff(ht, axis=1)))
+        if corruption.jitter >= 0.5 * spacing:
+            raise ValidationError(
+                f"jitter must be less than half the sample spacing ({0.5 * spacing:.3g} s) so that times stay in "
+                f"order; got {corruption.jitter} s"
+            )
     if corruption.jitter > 0:
         if raw is None:
-            raise ValidationError("raw must be the original track when jitter > 0 (positions are re-sampled at the jittered times)")
+            raise ValidationError(
+                "raw must be the original track when jitter > 0 (positions are re-sampled at the jittered times)"
+            )
         ht = ht + rng.uniform(-corruption.jitter, corruption.jitter, size=ht.shape)
         ht = np.clip(ht, raw.times[0], raw.times[-1])
         hp = np.stack([np.interp(ht, raw.times, raw.positions[:, a]) for a in range(3)], axis=-1)
@@ -146,7 +169,7 @@ def corrupt_windows(windows: Windows, corruption: InputCorruption, rng: np.rando
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         hp = np.where(hit[..., None], hp + corruption.outlier_distance * d, hp)
     if corruption.drop_fraction > 0:
-        n_drop = int(round(corruption.drop_fraction * N))
+        n_drop = int(np.floor(corruption.drop_fraction * N + 0.5))
         keep = np.argsort(rng.random((W, N)), axis=1)[:, : N - n_drop]
         keep.sort(axis=1)
         ht = np.take_along_axis(ht, keep, axis=1)
@@ -207,7 +230,9 @@ class Evaluation:
             lines.append(head)
             for m in self.methods:
                 fm = self.family_metric(m, metric)
-                lines.append(f"{m:<12}" + "".join(f"{fm[f]:>11.3f}" for f in fams) + f"{np.mean(list(fm.values())):>9.3f}")
+                lines.append(
+                    f"{m:<12}" + "".join(f"{fm[f]:>11.3f}" for f in fams) + f"{np.mean(list(fm.values())):>9.3f}"
+                )
         return "\n".join(lines)
 
 

@@ -92,8 +92,12 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
     c = as_float_array("cov", cov)
     if c.shape != p.shape + (3,):
         raise ValidationError(f"cov must have shape {p.shape + (3,)} to match pred; got {c.shape}")
+    check_finite("cov", c)
     e = p - t
-    sol = np.linalg.solve(c, e[..., None])[..., 0]
+    try:
+        sol = np.linalg.solve(c, e[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        raise ValidationError("cov must be positive definite (invertible); got a singular matrix") from None
     return np.sum(e * sol, axis=-1)
 
 

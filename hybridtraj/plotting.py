@@ -44,7 +44,7 @@ def plot_comparison(
     fig = plt.figure(figsize=(12, 5.2), constrained_layout=True)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax3.plot(*path_positions.T, color="0.55", lw=1.0, label="true path")
-    for c, (name, (origins, fpos)) in zip(_COLOURS, forecasts.items()):
+    for c, (name, (origins, fpos)) in zip(_COLOURS, forecasts.items(), strict=False):
         for k in range(fpos.shape[0]):
             seg = np.vstack([origins[k], fpos[k]])
             ax3.plot(*seg.T, color=c, lw=1.4, label=name if k == 0 else None)
@@ -55,7 +55,7 @@ def plot_comparison(
     ax3.legend(loc="upper left", fontsize=8)
 
     ax = fig.add_subplot(1, 2, 2)
-    for c, name in zip(_COLOURS, evaluation.methods):
+    for c, name in zip(_COLOURS, evaluation.methods, strict=False):
         steps = []
         for fam in evaluation.families:
             steps.append(np.asarray(evaluation.families[fam][name].summary["rmse_by_step"]))

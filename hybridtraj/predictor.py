@@ -104,7 +104,7 @@ class Predictor:
         return f"Predictor(method={self.method!r}, dt={self.dt!r}, steps={self.steps!r}, history={self.history!r})"
 
     @classmethod
-    def load(cls, path: Any = None) -> "Predictor":
+    def load(cls, path: Any = None) -> Predictor:
         """Load a learned model: the shipped default, or a checkpoint at ``path``.
 
         Raises
@@ -123,8 +123,7 @@ class Predictor:
     @property
     def min_samples(self) -> int:
         """Fewest history samples a forecast needs."""
-        m = int(self.forecaster.min_samples)
-        return 2 if (self.noise_std is not None and isinstance(self.forecaster, KinematicForecaster)) else m
+        return int(self.forecaster.min_samples)
 
     def _check_history(self, times: Any, positions: Any, batch: bool) -> tuple[FloatArray, FloatArray]:
         t = as_float_array("times", times)
@@ -149,7 +148,9 @@ class Predictor:
         check_shape("at", a, (t_last.shape[0], None), "(forecast times, one row per history)")
         check_times("at", a)
         if (a[:, 0] <= t_last).any():
-            raise ValidationError(f"at must lie after the last sample time {float(t_last.max())}; got {float(a[:, 0].min())}")
+            raise ValidationError(
+                f"at must lie after the last sample time {float(t_last.max())}; got {float(a[:, 0].min())}"
+            )
         return np.array(a, dtype=np.float64)
 
     def _trim(self, t: FloatArray) -> FloatArray:

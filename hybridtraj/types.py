@@ -9,7 +9,6 @@ Arrays are stored as read-only float64 copies, so a value, once built, cannot ch
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -55,7 +54,7 @@ class Track:
 
     times: FloatArray
     positions: FloatArray
-    velocities: Optional[FloatArray] = None
+    velocities: FloatArray | None = None
     frame: str = "ENU"
     name: str = ""
 
@@ -86,11 +85,13 @@ class Track:
         """Time from the first to the last sample, in seconds."""
         return float(self.times[-1] - self.times[0])
 
-    def slice_time(self, start: float, stop: float) -> "Track":
+    def slice_time(self, start: float, stop: float) -> Track:
         """The samples with ``start <= t < stop``, as a new track."""
         keep = (self.times >= start) & (self.times < stop)
         if not keep.any():
-            raise ValidationError(f"slice_time: no samples in [{start}, {stop}); the track spans [{self.times[0]}, {self.times[-1]}]")
+            raise ValidationError(
+                f"slice_time: no samples in [{start}, {stop}); the track spans [{self.times[0]}, {self.times[-1]}]"
+            )
         vel = None if self.velocities is None else self.velocities[keep]
         return Track(self.times[keep], self.positions[keep], vel, self.frame, self.name)
 
@@ -157,7 +158,7 @@ class Forecast:
     times: FloatArray
     positions: FloatArray
     velocities: FloatArray
-    position_cov: Optional[FloatArray]
+    position_cov: FloatArray | None
     method: str
 
     def __post_init__(self) -> None:
@@ -193,10 +194,9 @@ class Forecast:
     def __len__(self) -> int:
         return int(self.times.shape[0]) if self.is_batch else 1
 
-    def __getitem__(self, index: int) -> "Forecast":
+    def __getitem__(self, index: int) -> Forecast:
         """One forecast of a batch."""
         if not self.is_batch:
             raise TypeError("only a batch Forecast (times of shape (B, H)) can be indexed")
         cov = None if self.position_cov is None else self.position_cov[index]
         return Forecast(self.times[index], self.positions[index], self.velocities[index], cov, self.method)
-

@@ -6,13 +6,16 @@ filter by default) and extrapolate the filtered state at the last sample:
     cv:  p(t + tau) = p + v tau
     ca:  p(t + tau) = p + v tau + a tau^2 / 2
 
-The variance of a forecast point, per axis, is a weighted sum of four parts:
+The covariance of a forecast point is a weighted sum of four parts:
 
-    w0 J P J^T            the filter's state covariance mapped through the extrapolation
-    w1 q tau^5 / 20       the future jerk of the white-noise-jerk model (q: the density chosen for
+    w0 J P J^T I          the filter's state covariance mapped through the extrapolation
+    w1 q tau^5 / 20 I     the future jerk of the white-noise-jerk model (q: the density chosen for
                           that history, so an agile history gets a wide cone, a steady one a narrow one)
-    w2 a^2 tau^4 / 4      cv only: the acceleration it ignores (per axis)
-    w3 P_aa tau^4 / 4     cv only: the uncertainty of that acceleration
+    w2 u u^T              cv only: the acceleration it ignores, u = a tau^2 / 2 (along a, so the
+                          cone stretches in the direction the vehicle is turning)
+    w3 P_aa tau^4 / 4 I   cv only: the uncertainty of that acceleration
+
+(I the 3x3 identity; every part turns with the frame, so the forecast is rotation-equivariant.)
 
 With all weights 1 this is the model's own figure. The default weights were fitted on the project's
 simulated flights (Gaussian likelihood of the forecast errors, then one common factor so that the 95%
@@ -35,24 +38,41 @@ __all__ = ["KinematicForecaster", "VarianceParts", "DEFAULT_WEIGHTS"]
 
 #: Weights (w0, w1, w2, w3) of the variance parts, fitted on simulated flights (see module docstring).
 DEFAULT_WEIGHTS: dict[str, tuple[float, float, float, float]] = {
-    "cv": (1.114, 0.225, 1.148, 0.115),
-    "ca": (0.734, 0.112, 0.0, 0.0),
+    "cv": (1.158, 0.292, 1.014, 0.272),
+    "ca": (0.714, 0.110, 0.0, 0.0),
 }
 
 
 @dataclass(frozen=True)
 class VarianceParts:
-    """The unweighted parts of the per-axis forecast variance, each (B, H, 3)."""
+    """The unweighted parts of the forecast covariance: isotropic variances ``state``, ``jerk`` and
+    ``acceleration_uncertainty`` (B, H), and the ignored-acceleration displacement ``u`` (B, H, 3)."""
 
     state: FloatArray
     jerk: FloatArray
-    ignored_acceleration: FloatArray
+    u: FloatArray
     acceleration_uncertainty: FloatArray
 
+    def isotropic(self, weights: tuple[float, float, float, float]) -> FloatArray:
+        """The isotropic variance w0 state + w1 jerk + w3 acceleration_uncertainty, (B, H)."""
+        w0, w1, _, w3 = weights
+        return w0 * self.state + w1 * self.jerk + w3 * self.acceleration_uncertainty
+
     def combine(self, weights: tuple[float, float, float, float]) -> FloatArray:
-        """sum_i w_i part_i, (B, H, 3)."""
-        w0, w1, w2, w3 = weights
-        return w0 * self.state + w1 * self.jerk + w2 * self.ignored_acceleration + w3 * self.acceleration_uncertainty
+        """The covariance (B, H, 3, 3): isotropic part times I plus w2 u u^T."""
+        iso = np.maximum(self.isotropic(weights), 1e-12)
+        return iso[..., None, None] * np.eye(3) + weights[2] * self.u[..., :, None] * self.u[..., None, :]
+
+    def mahalanobis(self, e: FloatArray, weights: tuple[float, float, float, float]) -> tuple[FloatArray, FloatArray]:
+        """e^T C^-1 e and log det C for errors e (B, H, 3), in closed form (Sherman-Morrison)."""
+        a = np.maximum(self.isotropic(weights), 1e-12)
+        b = weights[2]
+        uu = np.sum(self.u * self.u, axis=-1)
+        ue = np.sum(self.u * e, axis=-1)
+        ee = np.sum(e * e, axis=-1)
+        m = (ee - b * ue * ue / (a + b * uu)) / a
+        logdet = 2.0 * np.log(a) + np.log(a + b * uu)
+        return m, logdet
 
 
 class KinematicForecaster:
@@ -68,8 +88,6 @@ class KinematicForecaster:
         Weights of the variance parts (see the module docstring); None takes ``DEFAULT_WEIGHTS``.
     """
 
-    min_samples = 5
-
     def __init__(
         self,
         kind: str = "cv",
@@ -80,11 +98,21 @@ class KinematicForecaster:
         if frontend is not None and not isinstance(frontend, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {type(frontend).__name__}")
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
+        if kind == "ca" and self.frontend.model != "ca":
+            raise ValidationError(
+                "kind 'ca' needs a constant-acceleration front end (KalmanFrontEnd(model='ca')); "
+                f"got model={self.frontend.model!r}"
+            )
         w = DEFAULT_WEIGHTS[kind] if weights is None else tuple(float(x) for x in weights)
         if len(w) != 4 or not all(np.isfinite(x) and x >= 0 for x in w):
             raise ValidationError(f"weights must be four finite non-negative numbers; got {weights!r}")
         self.weights: tuple[float, float, float, float] = w  # type: ignore[assignment]
         self.name = kind
+
+    @property
+    def min_samples(self) -> int:
+        """2 when the front end is told the noise, else the 5 the noise estimate needs."""
+        return 2 if self.frontend.noise_std is not None else 5
 
     def __repr__(self) -> str:
         return f"KinematicForecaster(kind={self.kind!r}, frontend={self.frontend!r}, weights={self.weights!r})"
@@ -92,11 +120,7 @@ class KinematicForecaster:
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
         pos, vel, parts = self.forecast_parts(times, positions, future_times)
-        var = parts.combine(self.weights)
-        cov = np.zeros(pos.shape + (3,))
-        idx = np.arange(3)
-        cov[..., idx, idx] = np.maximum(var, 1e-12)
-        return Forecast(future_times, pos, vel, cov, self.name)
+        return Forecast(future_times, pos, vel, parts.combine(self.weights), self.name)
 
     def forecast_parts(
         self, times: FloatArray, positions: FloatArray, future_times: FloatArray
@@ -121,14 +145,12 @@ class KinematicForecaster:
         if use_a:
             pos = pos + 0.5 * a[:, None] * t1**2
             vel = vel + a[:, None] * t1
-        ones = np.ones(pos.shape)
-        state = np.einsum("bhi,bij,bhj->bh", J, P, J)[..., None] * ones
+        state = np.einsum("bhi,bij,bhj->bh", J, P, J)
         q = st.process_density[:, None]
-        jerk = (q * tau**5 / 20.0 if n == 3 else q * tau**3 / 3.0)[..., None] * ones
-        zero = np.zeros(pos.shape)
+        jerk = q * tau**5 / 20.0 if n == 3 else q * tau**3 / 3.0
         if not use_a and n == 3:
-            ignored = a[:, None] ** 2 * t1**4 / 4.0
-            a_unc = (P[:, None, 2, 2] * tau**4 / 4.0)[..., None] * ones
+            u = 0.5 * a[:, None] * t1**2
+            a_unc = P[:, None, 2, 2] * tau**4 / 4.0
         else:
-            ignored, a_unc = zero, zero
-        return pos, vel, VarianceParts(state, jerk, ignored, a_unc)
+            u, a_unc = np.zeros(pos.shape), np.zeros(tau.shape)
+        return pos, vel, VarianceParts(state, jerk, u, a_unc)

@@ -38,6 +38,7 @@ from ..types import StateEstimate, Track
 from .kalman import FilterResult, kalman_filter, rts_smooth
 from .motion import KinematicModel, transition_matrix
 from .noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
+from .robust import robust_initial_state
 
 __all__ = ["KalmanFrontEnd", "LastState"]
 
@@ -159,6 +160,7 @@ class KalmanFrontEnd:
     def _filter(
         self, times: FloatArray, z: FloatArray, std: FloatArray, q: FloatArray, observed: np.ndarray | None = None
     ) -> FilterResult:
+        initial = robust_initial_state(times, z, std, self.order, observed) if self.gate is not None else None
         return kalman_filter(
             times,
             z,
@@ -169,6 +171,7 @@ class KalmanFrontEnd:
             gate=self.gate,
             min_outlier=self.min_outlier,
             max_gap=self.max_gap,
+            initial=initial,
         )
 
     def select_density(self, times: FloatArray, positions: FloatArray, std: FloatArray) -> FloatArray:
@@ -247,7 +250,9 @@ class KalmanFrontEnd:
         if before.any():
             back = transition_matrix(grid - times[:, :1], self.order)  # exact for negative steps too
             first = mean[:, :1]  # the state at the first sample (grid clipped to it)
-            mean = np.where(before[..., None, None], np.einsum("bmij,bmaj->bmai", back, np.broadcast_to(first, mean.shape)), mean)
+            mean = np.where(
+                before[..., None, None], np.einsum("bmij,bmaj->bmai", back, np.broadcast_to(first, mean.shape)), mean
+            )
         return mean, cov
 
     def smooth(self, track: Track, times: object = None) -> StateEstimate:

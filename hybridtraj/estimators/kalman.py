@@ -20,7 +20,9 @@ and the order of operations are identical, so both give the same numbers.
 Robustness: an update whose innovation fails a chi-square test on the 3-D innovation
 (``d^2 = |y|^2 / S > gate``) and is longer than ``min_outlier`` metres is skipped, so an outlier is
 rejected rather than followed; after ``max_rejections`` rejections in a row the filter concludes that the
-target really moved and accepts the sample with its prior covariance inflated to put it on the gate. A
+target really moved and accepts the sample with its prior position variance inflated to put it on the
+gate (and decorrelated from the higher states), so a jump moves the position without throwing the
+velocity estimate. A
 step longer than ``max_gap`` seconds re-initialises the filter from that sample; the smoother does not
 bridge it.
 """
@@ -158,6 +160,7 @@ def kalman_filter(
     max_gap: float = math.inf,
     min_outlier: float = 0.0,
     init_std: tuple[float, float] = (15.0, 15.0),
+    initial: tuple[FloatArray, FloatArray] | None = None,
 ) -> FilterResult:
     """Run the forward filter over B tracks at once.
 
@@ -187,6 +190,10 @@ def kalman_filter(
         slightly mis-modelled data must not be mistaken for outliers when the noise is tiny.
     init_std : (float, float)
         Prior standard deviations of velocity (m/s) and acceleration (m/s^2) at (re)initialisation.
+    initial : (mean (B, 3, n), cov (B, n, n)), optional
+        A prior at the first sample time instead of the diffuse one centred on the first measurement;
+        the first sample is then gated against it like any other (see
+        :func:`~hybridtraj.estimators.robust.robust_initial_state`).
     """
     B, N = times.shape
     n = model.order
@@ -198,8 +205,11 @@ def kalman_filter(
     if observed is None:
         observed = np.ones((B, N), dtype=bool)
     resets = np.zeros((B, N), dtype=bool)
+    # a restart happens at an observed sample that comes more than max_gap after the previous observed
+    # one (prediction-only grid points inside a gap neither restart the filter nor hide the gap)
+    prev_obs = np.maximum.accumulate(np.where(observed, times, -np.inf), axis=1)
     resets[:, 0] = True
-    resets[:, 1:] = dts[:, 1:] > max_gap
+    resets[:, 1:] = observed[:, 1:] & (times[:, 1:] - prev_obs[:, :-1] > max_gap)
     qv = model.q * (np.ones(B) if q_scale is None else np.asarray(q_scale, dtype=np.float64))
     g = math.inf if gate is None else float(gate)
     mo2 = float(min_outlier) ** 2
@@ -235,10 +245,20 @@ def kalman_filter(
 
     def flat(x: list[list[Any]], P: list[list[Any]]) -> tuple[Any, ...]:
         return (*x[0], *x[1], *x[2], *(v for row in P for v in row))
+
     x, P = fresh_state([Z[a][0] for a in range(3)])
+    if initial is not None:
+        m0, c0 = initial
+        if batched:
+            x = [[m0[:, a, i].copy() for i in range(n)] for a in range(3)]
+            P = [[c0[:, i, j].copy() for j in range(n)] for i in range(n)]
+        else:
+            x = m0[0].tolist()
+            P = c0[0].tolist()
+    RES0 = RES[0] if initial is None else (np.zeros(B, dtype=bool) if batched else False)
     for k in range(N):
         zk = [Z[0][k], Z[1][k], Z[2][k]]
-        fresh = RES[k]
+        fresh = RES[k] if k > 0 else RES0
         if k > 0:
             h = H[k]
             x = [_predict_mean(xa, h, n) for xa in x]
@@ -269,8 +289,17 @@ def kalman_filter(
             if inflate.any() if batched else inflate:
                 # The target has left the gate several times running: a manoeuvre, not an outlier.
                 # Inflate the prior so that the sample sits on the gate boundary, and follow it.
-                factor = where(inflate, d2 / g, 1.0)
-                P = [[P[i][j] * factor for j in range(n)] for i in range(n)]
+                # The position alone becomes uncertain enough to put the sample on the gate, and its
+                # correlation with the higher states is dropped: a persistent jump (a re-referenced
+                # sensor, a vehicle that was not where it seemed) then moves the position estimate
+                # without throwing the velocity and acceleration; a real manoeuvre reaches them
+                # through the following samples, which are back inside the gate.
+                f = where(inflate, d2 / g, 1.0)
+                keep = where(inflate, 0.0, 1.0)
+                P = [
+                    [P[i][j] * (f if i == j == 0 else (keep if (i == 0) != (j == 0) else 1.0)) for j in range(n)]
+                    for i in range(n)
+                ]
                 S = P[0][0] + rv
                 d2 = yy / S
         ll_term = -0.5 * (d2 + 3.0 * log(S) + 3.0 * _LOG2PI)

@@ -6,9 +6,10 @@ is fine). For a trajectory that is locally smooth (a cubic over +-2 samples) the
 
     e_k = z_k - sum_j w_j z_j,     Var(e_k) = sigma^2 (1 + sum_j w_j^2)
 
-so sigma^2 = e_k^2 / (1 + sum w^2) on average. A median replaces the mean (median of chi-square with
-one degree of freedom = 0.45494), which makes the estimate robust to outliers and to the occasional
-residual carried by a sharp manoeuvre. The estimate is pooled over the three axes (isotropic noise).
+so |e_k|^2 / (1 + sum w^2) is sigma^2 times a chi-square with three degrees of freedom (isotropic
+noise, the 3-D residual: the estimate does not depend on the orientation of the frame). A median
+replaces the mean (median of chi-square(3) = 2.36597), which makes the estimate robust to outliers and
+to the occasional residual carried by a sharp manoeuvre.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from .._validation import FloatArray
 
 __all__ = ["estimate_noise_std", "MIN_SAMPLES_FOR_NOISE"]
 
-_MEDIAN_CHI2_1 = 0.454936423119572
+_MEDIAN_CHI2_3 = 2.365973884375338
 #: Fewest samples from which a noise level can be estimated (one interior residual).
 MIN_SAMPLES_FOR_NOISE = 5
 
@@ -64,6 +65,6 @@ def estimate_noise_std(times: FloatArray, positions: FloatArray, floor: float = 
     nb = np.stack([z[:, :-4], z[:, 1:-3], z[:, 3:-1], z[:, 4:]], axis=-2)  # (B, M, 4, 3)
     e = z[:, 2:-2] - np.einsum("bmj,bmja->bma", w, nb)  # (B, M, 3)
     gain = 1.0 + np.sum(w * w, axis=-1)  # (B, M)
-    s2 = (e * e) / gain[..., None]
-    var = np.median(s2.reshape(s2.shape[0], -1), axis=1) / _MEDIAN_CHI2_1
+    s2 = np.sum(e * e, axis=-1) / gain  # (B, M)
+    var = np.median(s2, axis=1) / _MEDIAN_CHI2_3
     return np.maximum(np.sqrt(var), floor)

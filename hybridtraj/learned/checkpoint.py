@@ -68,7 +68,8 @@ def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{p.name}: its metadata is corrupt ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise CheckpointError(f"{p.name}: unknown checkpoint format {meta.get('format') if isinstance(meta, dict) else meta!r}; expected {FORMAT!r}")
+        found = meta.get("format") if isinstance(meta, dict) else meta
+        raise CheckpointError(f"{p.name}: unknown checkpoint format {found!r}; expected {FORMAT!r}")
     return meta, arrays
 
 
@@ -84,19 +85,30 @@ def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
         if set(arrays) != set(expected):
             missing = sorted(set(expected) - set(arrays))
             extra = sorted(set(arrays) - set(expected))
-            raise CheckpointError(f"{p.name}: weights do not match the configuration (missing {missing}, unexpected {extra})")
+            raise CheckpointError(
+                f"{p.name}: weights do not match the configuration (missing {missing}, unexpected {extra})"
+            )
         state = {}
         for k, v in expected.items():
             a = arrays[k]
             if a.shape != tuple(v.shape) or a.dtype.kind != "f" or not np.all(np.isfinite(a)):
-                raise CheckpointError(f"{p.name}: weight {k} must be finite floats of shape {tuple(v.shape)}; got {a.dtype} {a.shape}")
+                raise CheckpointError(
+                    f"{p.name}: weight {k} must be finite floats of shape {tuple(v.shape)}; got {a.dtype} {a.shape}"
+                )
             state[k] = torch.as_tensor(a, dtype=torch.float32)
         net.load_state_dict(state)
         net.eval()
         return LearnedModel(
-            config, normalizer, float(meta["output_scale"]), net, float(meta["variance_scale"]), dict(meta.get("info", {}))
+            config,
+            normalizer,
+            float(meta["output_scale"]),
+            net,
+            float(meta["variance_scale"]),
+            dict(meta.get("info", {})),
         )
     except CheckpointError:
         raise
     except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"{p.name}: the metadata does not describe a valid model ({type(exc).__name__}: {exc})") from None
+        raise CheckpointError(
+            f"{p.name}: the metadata does not describe a valid model ({type(exc).__name__}: {exc})"
+        ) from None

@@ -39,11 +39,15 @@ class WindowSet:
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
-    def subset(self, mask: np.ndarray) -> "WindowSet":
-        return WindowSet(self.x[mask], self.origin[mask], self.velocity[mask], self.target[mask], self.noise[mask], self.flight[mask])
+    def subset(self, mask: np.ndarray) -> WindowSet:
+        return WindowSet(
+            self.x[mask], self.origin[mask], self.velocity[mask], self.target[mask], self.noise[mask], self.flight[mask]
+        )
 
 
-def split_flights(n: int, fractions: tuple[float, float] = (0.8, 0.1), seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def split_flights(
+    n: int, fractions: tuple[float, float] = (0.8, 0.1), seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random train / validation / test flight indices."""
     perm = np.random.default_rng(seed).permutation(n)
     a = int(round(fractions[0] * n))

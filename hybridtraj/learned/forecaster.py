@@ -43,7 +43,9 @@ class LearnedForecaster:
 
     def __repr__(self) -> str:
         c = self.model.config
-        return f"LearnedForecaster({c.cell}{c.hidden_size}x{c.num_layers}, features={c.features!r}, residual={c.residual})"
+        return (
+            f"LearnedForecaster({c.cell}{c.hidden_size}x{c.num_layers}, features={c.features!r}, residual={c.residual})"
+        )
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""

@@ -83,7 +83,7 @@ class Normalizer:
     scale: float = 1.0
 
     @classmethod
-    def fit(cls, x: FloatArray, mode: str) -> "Normalizer":
+    def fit(cls, x: FloatArray, mode: str) -> Normalizer:
         """Statistics of features x (..., F)."""
         flat = x.reshape(-1, x.shape[-1]).astype(np.float64)
         if mode == "max":
@@ -101,11 +101,18 @@ class Normalizer:
         return (x - m) @ W.T
 
     def to_dict(self) -> dict[str, object]:
-        return {"mode": self.mode, "mean": np.asarray(self.mean).tolist(), "matrix": np.asarray(self.matrix).tolist(), "scale": self.scale}
+        return {
+            "mode": self.mode,
+            "mean": np.asarray(self.mean).tolist(),
+            "matrix": np.asarray(self.matrix).tolist(),
+            "scale": self.scale,
+        }
 
     @classmethod
-    def from_dict(cls, d: dict[str, object]) -> "Normalizer":
-        return cls(str(d["mode"]), np.asarray(d["mean"], dtype=float), np.asarray(d["matrix"], dtype=float), float(d["scale"]))  # type: ignore[arg-type]
+    def from_dict(cls, d: dict[str, object]) -> Normalizer:
+        return cls(
+            str(d["mode"]), np.asarray(d["mean"], dtype=float), np.asarray(d["matrix"], dtype=float), float(d["scale"])
+        )  # type: ignore[arg-type]
 
 
 @dataclass

@@ -64,7 +64,9 @@ class TrajectoryRNN(nn.Module):
         self.hidden_size = hidden_size
         self.num_layers = num_layers
         self.bidirectional = bidirectional
-        self.gru1 = rnn(input_size, hidden_size, num_layers, batch_first=True, dropout=drop, bidirectional=bidirectional)
+        self.gru1 = rnn(
+            input_size, hidden_size, num_layers, batch_first=True, dropout=drop, bidirectional=bidirectional
+        )
         self.gru2 = rnn(hidden_size, hidden_size, num_layers, batch_first=True, dropout=drop)
         self.fc = nn.Linear(hidden_size, 3)
         self.var_head = nn.Linear(hidden_size, 2) if uncertainty else None

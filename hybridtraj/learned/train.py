@@ -102,7 +102,6 @@ def train(
 ) -> LearnedModel:
     """Train a model of ``config``; returns the best model on the validation set, calibrated."""
     torch.manual_seed(tc.seed)
-    np.random.seed(tc.seed)
     torch.set_num_threads(tc.threads)
     norm = Normalizer.fit(train_set.x, config.normalisation)
     if config.residual:

@@ -81,7 +81,9 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
     try:
         sd = torch.load(p, weights_only=True, map_location="cpu")
     except Exception as exc:  # torch raises many types for bad files
-        raise CheckpointError(f"{p.name} is not a loadable weights-only PyTorch state_dict ({type(exc).__name__}: {exc})") from None
+        raise CheckpointError(
+            f"{p.name} is not a loadable weights-only PyTorch state_dict ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(sd, dict) or "gru1.weight_hh_l0" not in sd or "fc.weight" not in sd:
         raise CheckpointError(f"{p.name} does not hold VECTOR weights (gru1.*, gru2.*, fc.*)")
     H = int(sd["gru1.weight_hh_l0"].shape[1])

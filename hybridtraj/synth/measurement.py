@@ -37,14 +37,16 @@ def drop_samples(n: int, fraction: float, rng: np.random.Generator, keep_ends: b
 
 
 def jitter_times(times: FloatArray, jitter: float, rng: np.random.Generator) -> FloatArray:
-    """Sample times moved by up to +-``jitter`` s (uniform), kept strictly increasing and in range."""
+    """Sample times moved by up to +-``jitter`` s (uniform), clipped to [t_0, t_last].
+
+    ``jitter`` must be less than half the smallest spacing, so that the times stay strictly increasing.
+    """
     t = np.asarray(times, dtype=np.float64)
+    if t.size > 1:
+        half = 0.5 * float(np.min(np.diff(t)))
+        if jitter >= half:
+            raise ValueError(
+                f"jitter must be less than half the smallest sample spacing ({half:.3g} s); got {jitter} s"
+            )
     j = t + rng.uniform(-jitter, jitter, size=t.shape)
-    j = np.clip(j, t[0], t[-1])
-    # keep the order: a jitter larger than half the spacing could swap neighbours
-    j = np.maximum.accumulate(j)
-    dup = np.diff(j, prepend=-np.inf) <= 0
-    if dup.any():
-        eps = 1e-6 * max(float(np.median(np.diff(t))) if t.size > 1 else 1.0, 1e-9)
-        j = j + np.cumsum(dup) * eps
-    return j
+    return np.clip(j, t[0], t[-1])

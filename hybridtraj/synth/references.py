@@ -107,7 +107,9 @@ def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10
                     ),
                 ),
             )
-            sd = np.where(u < ta, am * u, np.where(u < ta + tc, vpk, np.where(u < 2 * ta + tc, vpk - am * (u - ta - tc), 0.0)))
+            sd = np.where(
+                u < ta, am * u, np.where(u < ta + tc, vpk, np.where(u < 2 * ta + tc, vpk - am * (u - ta - tc), 0.0))
+            )
             sdd = np.where(u < ta, am, np.where(u < ta + tc, 0.0, np.where(u < 2 * ta + tc, -am, 0.0)))
             pos[f, m] = ps + s_[:, None] * d
             vel[f, m] = sd[:, None] * d

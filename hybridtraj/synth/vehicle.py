@@ -78,7 +78,7 @@ def fly(
     p = rp[:, 0].copy()
     v = rv[:, 0].copy()
     ez = np.array([0.0, 0.0, G])
-    u = ra[:, 0] + ez + prm.drag[:, None] * v
+    u = _saturate(ra[:, 0] + ez + prm.drag[:, None] * v, prm)
     P = np.empty((F, S, 3))
     V = np.empty((F, S, 3))
     A = np.empty((F, S, 3))

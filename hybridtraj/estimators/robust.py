@@ -1,0 +1,55 @@
+"""A robust prior for the first sample of a history, so that an outlier among the first samples is
+rejected by the innovation gate instead of becoming the initial state.
+
+A Theil-Sen-like line through the first ``m`` samples, in 3-D: the velocity is the medoid of the
+pairwise slope vectors (the one closest, in summed distance, to all the others) and the position at the
+first time the medoid of z_i - v (t_i - t_0). Medoids of vectors turn with the frame, so the prior (and
+with it the forecast) is rotation-equivariant, which per-axis medians are not. With m = 5 it tolerates
+one outlier among them (two of five would break it; the gate then still has the rest of the history).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import FloatArray
+
+__all__ = ["robust_initial_state"]
+
+#: Prior standard deviations of the robust start: position (m), velocity (m/s), acceleration (m/s^2).
+#: Wide enough for a vehicle accelerating hard over the first samples, narrow enough to gate a 2 m outlier.
+START_STD = (0.5, 3.0, 15.0)
+
+
+def _medoid(x: FloatArray) -> FloatArray:
+    """The member of each set x (B, K, 3) with the least summed distance to the others, (B, 3)."""
+    d = np.linalg.norm(x[:, :, None] - x[:, None, :], axis=-1).sum(axis=2)  # (B, K)
+    return np.take_along_axis(x, np.argmin(d, axis=1)[:, None, None], axis=1)[:, 0]
+
+
+def robust_initial_state(
+    times: FloatArray, z: FloatArray, noise_std: FloatArray, order: int, observed: np.ndarray | None = None, m: int = 5
+) -> tuple[FloatArray, FloatArray]:
+    """Prior mean (B, 3, order) and covariance (B, order, order) at each history's first time."""
+    B, N = times.shape
+    if observed is not None:
+        first = np.argsort(~observed, axis=1, kind="stable")[:, : min(m, N)]
+        t = np.take_along_axis(times, first, axis=1)
+        p = np.take_along_axis(z, first[..., None], axis=1)
+    else:
+        t, p = times[:, :m], z[:, :m]
+    k = t.shape[1]
+    i, j = np.triu_indices(k, 1)
+    dt = (t[:, j] - t[:, i])[..., None]
+    slopes = (p[:, j] - p[:, i]) / np.maximum(dt, 1e-12)  # (B, pairs, 3)
+    v = _medoid(slopes) if k > 1 else np.zeros((B, 3))
+    t0 = times[:, :1]
+    p0 = _medoid(p - v[:, None] * (t - t0)[..., None])
+    mean = np.zeros((B, 3, order))
+    mean[..., 0] = p0
+    mean[..., 1] = v
+    cov = np.zeros((B, order, order))
+    cov[:, 0, 0] = noise_std**2 + START_STD[0] ** 2
+    for d in range(1, order):
+        cov[:, d, d] = START_STD[d] ** 2
+    return mean, cov

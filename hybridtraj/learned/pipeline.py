@@ -1,0 +1,119 @@
+"""The reproducible path from a seed to a shipped model: simulate flights, cut windows, train, save.
+
+    hybridtraj simulate --flights 5000 --seed 0 --out flights.npz
+    hybridtraj train --flights 5000 --seed 0 --max-minutes 40 --out model.npz --record model.json
+
+Only the project's simulated flights are used; nothing of the recorded flights takes part.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from ..estimators import KalmanFrontEnd
+from ..synth import SimulatedFlights, simulate_flights
+from ..synth.vehicle import VehicleParams
+from .checkpoint import save_checkpoint
+from .dataset import WindowSet, build_windows, split_flights
+from .model import LearnedModel, ModelConfig
+from .train import TrainConfig, train
+
+__all__ = ["save_flights", "load_flights", "make_datasets", "train_model"]
+
+
+def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int) -> Path:
+    """Write simulated flights (float32 truth, 0.1 s grid... as simulated) and their parameters to ``.npz``."""
+    p = Path(path)
+    prm = {f"param_{k}": v for k, v in asdict(sim.params).items()}
+    meta = json.dumps({"format": "hybridtraj-flights-1", "seed": seed, "flights": len(sim)})
+    np.savez_compressed(
+        p,
+        times=sim.times,
+        positions=sim.positions.astype(np.float32),
+        velocities=sim.velocities.astype(np.float32),
+        accelerations=sim.accelerations.astype(np.float32),
+        kinds=sim.kinds.astype("U16"),
+        metadata=np.frombuffer(meta.encode(), dtype=np.uint8),
+        **prm,
+    )
+    return p
+
+
+def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
+    """Read flights written by :func:`save_flights` (no pickle)."""
+    with np.load(path, allow_pickle=False) as z:
+        prm = VehicleParams(**{k[6:]: z[k] for k in z.files if k.startswith("param_")})
+        return SimulatedFlights(
+            z["times"],
+            z["positions"].astype(float),
+            z["velocities"].astype(float),
+            z["accelerations"].astype(float),
+            z["kinds"],
+            prm,
+        )
+
+
+def make_datasets(
+    sim: SimulatedFlights,
+    config: ModelConfig,
+    *,
+    seed: int = 0,
+    stride: int = 5,
+    frontend: KalmanFrontEnd | None = None,
+) -> tuple[WindowSet, WindowSet, WindowSet]:
+    """Train / validation / test windows, split 80 / 10 / 10 by flight."""
+    fe = frontend if frontend is not None else KalmanFrontEnd()
+    tr, va, te = split_flights(len(sim), seed=seed)
+    return (
+        build_windows(sim, tr, fe, config.features, stride=stride, seed=seed + 1),
+        build_windows(sim, va, fe, config.features, stride=2 * stride, seed=seed + 2),
+        build_windows(sim, te, fe, config.features, stride=2 * stride, seed=seed + 3),
+    )
+
+
+def train_model(
+    config: ModelConfig,
+    *,
+    flights: int = 5000,
+    flights_path: str | None = None,
+    seed: int = 0,
+    stride: int = 5,
+    train_config: TrainConfig = TrainConfig(),
+    out: str | os.PathLike[str] | None = None,
+    record: str | os.PathLike[str] | None = None,
+    progress: bool = True,
+) -> LearnedModel:
+    """Simulate (or read) flights, build windows, train, calibrate, and optionally save."""
+    t0 = time.time()
+    sim = load_flights(flights_path) if flights_path else simulate_flights(flights, seed=seed)
+    ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride)
+    data_minutes = (time.time() - t0) / 60
+    info = {
+        "data": {
+            "source": flights_path or "hybridtraj.synth.simulate_flights",
+            "flights": len(sim),
+            "seed": seed,
+            "stride": stride,
+            "split": "80/10/10 by flight",
+            "kinds": sorted(set(str(k) for k in sim.kinds)),
+            "preparation_minutes": data_minutes,
+        }
+    }
+    del sim
+    model = train(config, ws, vs, train_config, progress=progress, info=info)
+    from .train import predict_windows
+
+    d, _ = predict_windows(model, ts)
+    e = d - (ts.target - ts.origin[:, None])
+    model.info["test_rmse_sim"] = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+    if out is not None:
+        save_checkpoint(model, out)
+    if record is not None:
+        Path(record).write_text(json.dumps({"config": config.to_dict(), **model.info}, indent=2))
+    return model

@@ -1,0 +1,135 @@
+"""The command line: `hybridtraj demo` and `hybridtraj compare`."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hybridtraj.cli import main
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    rc = main(["demo", "--flights", "1", "--plot", str(out / "d.png"), "--json", str(out / "d.json")])
+    return rc, out
+
+
+def test_demo_writes_plot_and_json(demo_run, capsys):
+    rc, out = demo_run
+    assert rc == 0
+    png = out / "d.png"
+    assert png.is_file() and png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 10_000
+    data = json.loads((out / "d.json").read_text())
+    assert set(data["methods"]) == {"cv", "ca", "poly"}
+    for name, m in data["methods"].items():
+        assert np.isfinite(m["rmse"]) and m["rmse"] > 0, name
+        assert len(m["rmse_by_step"]) == 10 and all(np.isfinite(m["rmse_by_step"]))
+        assert np.all(np.diff(m["rmse_by_step"]) > -1e-9)  # errors grow with the horizon
+        assert 0.0 <= m["coverage"] <= 1.0
+        assert set(m["families"]) == {"circle", "infinity", "line", "tour"}
+        # the headline figure is the mean over families
+        assert m["rmse"] == pytest.approx(np.mean([f["rmse"] for f in m["families"].values()]))
+    assert data["noise_std"] == 0.05
+    assert data["windows"] == sum(data["windows_by_family"].values()) > 0
+
+
+def test_demo_prints_a_table(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc = main(
+        [
+            "demo",
+            "--flights",
+            "1",
+            "--methods",
+            "cv",
+            "--plot",
+            str(tmp_path / "p.png"),
+            "--json",
+            str(tmp_path / "j.json"),
+        ]
+    )
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "4 simulated flights" in text and "[rmse, sigma=0.05 m]" in text and "cv" in text
+    data = json.loads((tmp_path / "j.json").read_text())
+    assert list(data["methods"]) == ["cv"]
+    assert (tmp_path / "p.png").is_file()
+
+
+def test_demo_is_reproducible_and_seeded(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    runs = []
+    for name, seed in (("a", "3"), ("b", "3"), ("c", "4")):
+        assert (
+            main(
+                [
+                    "demo",
+                    "--flights",
+                    "1",
+                    "--methods",
+                    "poly",
+                    "--seed",
+                    seed,
+                    "--noise",
+                    "0.1",
+                    "--plot",
+                    str(tmp_path / f"{name}.png"),
+                    "--json",
+                    str(tmp_path / f"{name}.json"),
+                ]
+            )
+            == 0
+        )
+        runs.append(json.loads((tmp_path / f"{name}.json").read_text())["methods"]["poly"]["rmse"])
+    assert runs[0] == runs[1] and runs[0] != runs[2]
+
+
+@pytest.mark.parametrize("methods", ["kalman", "cv,xx", ",", ""])
+def test_invalid_methods_exit_2(methods, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", "--methods", methods])
+    assert exc.value.code == 2
+    assert "--methods takes a comma-separated list from cv, ca, poly" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+@pytest.mark.parametrize("argv", [[], ["fly"], ["demo", "--flights", "two"], ["compare"]])
+def test_bad_command_lines_exit_2(argv, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+
+
+def test_help_exits_0(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    assert "demo" in capsys.readouterr().out
+
+
+def test_demo_zero_flights_is_a_usage_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(["demo", "--flights", "0", "--plot", str(tmp_path / "x.png")])
+    assert exc.value.code == 2
+
+
+@pytest.mark.shared
+def test_compare_on_recorded_flights(flights_dir, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    logs = [str(flights_dir / "ansfl_straight_3.csv"), str(flights_dir / "uzhfpv_indoor_forward_5.csv")]
+    rc = main(["compare", *logs, "--methods", "cv,poly", "--stride", "5", "--json", str(tmp_path / "c.json")])
+    assert rc == 0
+    data = json.loads((tmp_path / "c.json").read_text())
+    assert set(data["methods"]) == {"cv", "poly"}
+    assert set(data["windows_by_family"]) == {"ansfl", "uzhfpv"}
+    for m in data["methods"].values():
+        assert np.isfinite(m["rmse"]) and len(m["rmse_by_step"]) == 10
+    assert not (tmp_path / "hybridtraj_demo.png").exists()  # compare draws only when asked

@@ -1,0 +1,118 @@
+"""Measurement-noise estimation from the positions themselves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridtraj.estimators.noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
+
+
+def _smooth_curves(t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Smooth 3-D curves (B, N, 3) on times (B, N), a different one per track."""
+    B = t.shape[0]
+    amp = rng.uniform(1.0, 4.0, (B, 1, 3))
+    w = rng.uniform(0.2, 0.6, (B, 1, 3))
+    ph = rng.uniform(0, 2 * np.pi, (B, 1, 3))
+    return amp * np.sin(w * t[..., None] + ph) + 0.5 * t[..., None]
+
+
+@pytest.mark.parametrize("sigma", [0.05, 0.2])
+@pytest.mark.parametrize("irregular", [False, True])
+def test_recovers_sigma(sigma, irregular):
+    rng = np.random.default_rng(int(sigma * 100) + 7 * irregular)
+    B, N = 16, 200
+    if irregular:
+        t = np.cumsum(rng.uniform(0.05, 0.15, (B, N)), axis=1)  # 10 Hz on average, +-50 % spacing
+    else:
+        t = np.tile(0.1 * np.arange(N), (B, 1))
+    p = _smooth_curves(t, rng) + rng.normal(0.0, sigma, (B, N, 3))
+    est = estimate_noise_std(t, p)
+    assert est.shape == (B,)
+    # each 200-sample track within 25 % (~4 standard deviations of the estimator), the batch mean within 5 %
+    assert np.all(np.abs(est / sigma - 1.0) < 0.25), est / sigma
+    assert abs(np.mean(est) / sigma - 1.0) < 0.05
+
+
+def test_single_track_within_15_percent():
+    rng = np.random.default_rng(21)
+    t = 0.1 * np.arange(200)
+    for sigma in (0.05, 0.2):
+        p = _smooth_curves(t[None], rng) + rng.normal(0.0, sigma, (1, 200, 3))
+        est = estimate_noise_std(t[None], p)[0]
+        assert abs(est / sigma - 1.0) < 0.15
+
+
+def test_long_track_is_accurate():
+    rng = np.random.default_rng(22)
+    t = np.cumsum(rng.uniform(0.02, 0.08, 3000))[None]
+    p = _smooth_curves(t, rng) + rng.normal(0.0, 0.1, (1, 3000, 3))
+    assert estimate_noise_std(t, p)[0] == pytest.approx(0.1, rel=0.05)
+
+
+def test_robust_to_outliers():
+    rng = np.random.default_rng(23)
+    t = 0.1 * np.arange(200)[None]
+    clean = _smooth_curves(t, rng) + rng.normal(0.0, 0.05, (1, 200, 3))
+    dirty = clean.copy()
+    dirty[0, [20, 70, 120, 170]] += np.array([5.0, -3.0, 4.0])
+    a, b = estimate_noise_std(t, clean)[0], estimate_noise_std(t, dirty)[0]
+    # each outlier spoils its own residual and its four neighbours' (10 % of them here): a small upward bias
+    assert 1.0 <= b / a < 1.15
+    assert abs(b / 0.05 - 1.0) < 0.2
+    # a plain RMS of the same residual would be ruined by them: the robustness is real
+    assert np.std(np.diff(dirty[0], n=4, axis=0)) > 10 * np.std(np.diff(clean[0], n=4, axis=0))
+
+
+def test_noise_free_straight_line_returns_floor(line_track):
+    t, p = line_track(n=50, dt=0.1)
+    assert estimate_noise_std(t[None], p[None])[0] == 1e-3
+    assert estimate_noise_std(t[None], p[None], floor=0.02)[0] == 0.02
+    # a cubic is also predicted exactly by the cubic through the neighbours
+    rng = np.random.default_rng(24)
+    ti = np.cumsum(rng.uniform(0.05, 0.15, 50))
+    cubic = np.column_stack([ti**3 * 0.01, 1.0 - ti**2, 3.0 + 0 * ti])
+    assert estimate_noise_std(ti[None], cubic[None], floor=1e-6)[0] < 1e-6 * 1.000001
+
+
+def test_batch_rows_independent():
+    rng = np.random.default_rng(25)
+    t = np.cumsum(rng.uniform(0.05, 0.15, (3, 60)), axis=1)
+    p = _smooth_curves(t, rng) + rng.normal(0.0, 1.0, (3, 60, 3)) * np.array([0.01, 0.1, 0.3])[:, None, None]
+    batch = estimate_noise_std(t, p)
+    for b in range(3):
+        np.testing.assert_array_equal(batch[b], estimate_noise_std(t[b : b + 1], p[b : b + 1])[0])
+    assert batch[0] < batch[1] < batch[2]
+
+
+def test_invariant_to_translation_and_time_shift():
+    rng = np.random.default_rng(26)
+    t = np.cumsum(rng.uniform(0.05, 0.15, (1, 100)), axis=1)
+    p = _smooth_curves(t, rng) + rng.normal(0.0, 0.05, (1, 100, 3))
+    a = estimate_noise_std(t, p)[0]
+    assert estimate_noise_std(t + 1000.0, p + np.array([1e3, -1e3, 50.0]))[0] == pytest.approx(a, rel=1e-6)
+
+
+def test_invariant_to_rotation_about_z():
+    rng = np.random.default_rng(27)
+    t = 0.1 * np.arange(21)[None]
+    p = _smooth_curves(t, rng) + rng.normal(0.0, 0.05, (1, 21, 3))
+    th = 0.7
+    R = np.array([[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0], [0.0, 0.0, 1.0]])
+    a = estimate_noise_std(t, p)[0]
+    b = estimate_noise_std(t, p @ R.T)[0]
+    assert b == pytest.approx(a, rel=1e-6)
+
+
+@pytest.mark.parametrize("n", [1, 2, MIN_SAMPLES_FOR_NOISE - 1])
+def test_too_few_samples(n):
+    t = 0.1 * np.arange(n)[None]
+    with pytest.raises(ValueError, match=rf"estimating the noise needs at least 5 samples per track; got {n}"):
+        estimate_noise_std(t, np.zeros((1, n, 3)))
+
+
+def test_five_samples_is_enough():
+    rng = np.random.default_rng(28)
+    t = 0.1 * np.arange(5)[None]
+    est = estimate_noise_std(t, rng.normal(0, 0.1, (1, 5, 3)))
+    assert est.shape == (1,) and np.isfinite(est[0]) and est[0] > 1e-3

@@ -1,0 +1,283 @@
+"""Simulated flights: references, the multirotor model and its limits, measurement models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridtraj import Track, ValidationError
+from hybridtraj.synth import (
+    KINDS,
+    VehicleParams,
+    add_noise,
+    add_outliers,
+    circles,
+    drop_samples,
+    fly,
+    infinities,
+    jitter_times,
+    lines,
+    random_params,
+    simulate_flights,
+    tours,
+)
+from hybridtraj.synth.vehicle import G
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return simulate_flights(8, duration=20.0, rate=100.0, seed=1)
+
+
+def _thrust(sim, i: int) -> np.ndarray:
+    """Specific thrust u_k from the recorded a_k = u_k - g e_z - c_d v_(k-1) (v before the step)."""
+    V = sim.velocities[i]
+    v_prev = np.vstack([V[:1], V[:-1]])
+    return sim.accelerations[i] + np.array([0.0, 0.0, G]) + sim.params.drag[i] * v_prev
+
+
+# ---------------------------------------------------------------- simulate_flights
+def test_shapes_and_kinds(sim):
+    S = 2001
+    assert len(sim) == 8 and sim.times.shape == (S,)
+    np.testing.assert_allclose(sim.times, np.arange(S) / 100.0)
+    for a in (sim.positions, sim.velocities, sim.accelerations):
+        assert a.shape == (8, S, 3) and np.all(np.isfinite(a))
+    assert list(sim.kinds) == list(KINDS) * 2  # round-robin
+    for f in VehicleParams.__dataclass_fields__:
+        assert getattr(sim.params, f).shape == (8,)
+
+
+def test_reproducible_from_seed(sim):
+    again = simulate_flights(8, duration=20.0, rate=100.0, seed=1)
+    other = simulate_flights(8, duration=20.0, rate=100.0, seed=2)
+    np.testing.assert_array_equal(again.positions, sim.positions)
+    np.testing.assert_array_equal(again.params.kp, sim.params.kp)
+    assert not np.allclose(other.positions, sim.positions)
+
+
+def test_kinematics_are_consistent(sim):
+    """Semi-implicit Euler: v_k = v_(k-1) + a_k dt and p_k = p_(k-1) + v_k dt."""
+    dt = 0.01
+    np.testing.assert_allclose(np.diff(sim.velocities, axis=1), sim.accelerations[:, 1:] * dt, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.diff(sim.positions, axis=1), sim.velocities[:, 1:] * dt, rtol=0, atol=1e-9)
+
+
+def test_params_in_documented_ranges(sim):
+    p = sim.params
+    assert np.all((1.6 <= p.thrust_to_weight) & (p.thrust_to_weight <= 3.5))
+    assert np.all((np.deg2rad(25) <= p.max_tilt) & (p.max_tilt <= np.deg2rad(55)))
+    assert np.all((0.04 <= p.tau) & (p.tau <= 0.2)) and np.all((0.05 <= p.drag) & (p.drag <= 0.4))
+    wn = np.sqrt(p.kp)
+    assert np.all((1.5 <= wn) & (wn <= 4.0))
+    zeta = p.kd / (2 * wn)
+    assert np.all((0.6 <= zeta) & (zeta <= 1.0))
+
+
+def _limits_ok(u: np.ndarray, tw: float, tilt_max: float, rtol: float = 1e-9) -> np.ndarray:
+    tilt = np.arctan2(np.linalg.norm(u[:, :2], axis=1), u[:, 2])
+    return (
+        (np.linalg.norm(u, axis=1) <= tw * G * (1 + rtol))
+        & (tilt <= tilt_max * (1 + rtol))
+        & (u[:, 2] >= 0.2 * G * (1 - rtol))
+    )
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_vehicle_respects_thrust_and_tilt_limits(seed):
+    """After the first second (see the xfail below for the start) the thrust obeys every limit."""
+    s = simulate_flights(8, duration=20.0, rate=100.0, seed=seed)
+    for i in range(len(s)):
+        u = _thrust(s, i)
+        ok = _limits_ok(u, s.params.thrust_to_weight[i], s.params.max_tilt[i])
+        assert ok[100:].all(), (s.kinds[i], np.flatnonzero(~ok)[:5])
+        # hence the acceleration is bounded: |a| <= |u - g e_z| + c_d |v|
+        a_max = (s.params.thrust_to_weight[i] + 1) * G + s.params.drag[i] * np.linalg.norm(
+            s.velocities[i], axis=1
+        ).max()
+        assert np.linalg.norm(s.accelerations[i], axis=1).max() <= a_max
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_vehicle_respects_limits_from_the_first_sample(seed):
+    s = simulate_flights(8, duration=20.0, rate=100.0, seed=seed)
+    for i in range(len(s)):
+        u = _thrust(s, i)
+        assert _limits_ok(u, s.params.thrust_to_weight[i], s.params.max_tilt[i]).all(), (s.kinds[i], i)
+
+
+def test_fly_saturates_the_initial_thrust():
+    t = np.arange(50) / 100.0
+    ref = (np.zeros((1, 50, 3)), np.zeros((1, 50, 3)), np.zeros((1, 50, 3)))
+    ref[2][0, :, 0] = 50.0  # an impossible 5 g sideways
+    prm = VehicleParams(*(np.array([v]) for v in (2.0, np.deg2rad(30.0), 0.1, 0.1, 4.0, 4.0)))
+    _, _, A = fly(t, ref, prm)
+    u0 = A[0, 0] + np.array([0.0, 0.0, G])  # v = 0 at the start
+    assert _limits_ok(u0[None], 2.0, np.deg2rad(30.0)).all()
+
+
+def test_hover_does_not_accelerate():
+    t = np.arange(300) / 100.0
+    F = 3
+    rng = np.random.default_rng(0)
+    pos = np.broadcast_to(np.array([1.0, -2.0, 10.0]), (F, 300, 3)).copy()
+    ref = (pos, np.zeros((F, 300, 3)), np.zeros((F, 300, 3)))
+    P, V, A = fly(t, ref, random_params(rng, F))
+    np.testing.assert_allclose(A, 0.0, atol=1e-12)
+    np.testing.assert_allclose(V, 0.0, atol=1e-12)
+    np.testing.assert_allclose(P, pos, atol=1e-12)
+
+
+def test_vehicle_tracks_a_gentle_reference():
+    t = np.arange(1000) / 100.0
+    rng = np.random.default_rng(1)
+    ref = circles(t, rng, 2)
+    prm = random_params(rng, 2)
+    P, _, _ = fly(t, ref, prm)
+    err = np.linalg.norm(P - ref[0], axis=-1)
+    assert err[:, 300:].max() < 0.5  # a few tens of cm of lag on a <= 5 m/s circle
+
+
+def test_track_measurement(sim):
+    tr = sim.track(2)
+    assert isinstance(tr, Track) and tr.name == "sim-line-2" and tr.frame == "ENU"
+    np.testing.assert_array_equal(tr.positions, sim.positions[2])
+    noisy = sim.track(2, noise_std=0.1, rng=np.random.default_rng(5))
+    assert np.std(noisy.positions - sim.positions[2]) == pytest.approx(0.1, rel=0.05)
+    again = sim.track(2, noise_std=0.1, rng=np.random.default_rng(5))
+    np.testing.assert_array_equal(noisy.positions, again.positions)
+    dropped = sim.track(0, drop_fraction=0.3, jitter=0.003, rng=np.random.default_rng(6))
+    assert 0.6 * len(sim.times) < len(dropped) < 0.8 * len(sim.times)
+    assert dropped.times[0] == sim.times[0] and dropped.times[-1] == sim.times[-1]
+    for a in range(3):  # positions are the truth at the jittered times
+        np.testing.assert_allclose(
+            dropped.positions[:, a], np.interp(dropped.times, sim.times, sim.positions[0, :, a]), atol=1e-12
+        )
+    out = sim.track(1, outlier_fraction=0.05, outlier_distance=3.0, rng=np.random.default_rng(7))
+    d = np.linalg.norm(out.positions - sim.positions[1], axis=1)
+    np.testing.assert_allclose(d[d > 0], 3.0, rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "kwargs, exc, match",
+    [
+        (dict(n=0), ValidationError, "n must be an integer >= 1; got 0"),
+        (dict(n=2, duration=0.0), ValidationError, "duration must be a positive finite number"),
+        (dict(n=2, rate=-1.0), ValidationError, "rate must be a positive finite number"),
+        (dict(n=2, kinds=("circle", "spiral")), ValidationError, "kinds must be a non-empty tuple from"),
+        (dict(n=2, kinds=()), ValidationError, "kinds must be a non-empty tuple from"),
+        (dict(n=1.5), TypeError, "n must be an integer"),
+    ],
+)
+def test_simulate_bad_arguments(kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        simulate_flights(**kwargs)
+
+
+# ---------------------------------------------------------------- references
+T_REF = np.arange(0, 30, 0.01)
+
+
+@pytest.mark.parametrize("gen", [circles, infinities])
+def test_periodic_references_derivatives(gen):
+    pos, vel, acc = gen(T_REF, np.random.default_rng(2), 5)
+    assert pos.shape == vel.shape == acc.shape == (5, T_REF.shape[0], 3)
+    np.testing.assert_allclose(np.gradient(pos, T_REF, axis=1)[:, 1:-1], vel[:, 1:-1], rtol=0, atol=1e-3)
+    np.testing.assert_allclose(np.gradient(vel, T_REF, axis=1)[:, 1:-1], acc[:, 1:-1], rtol=0, atol=1e-3)
+
+
+def test_circle_radius_rate_and_centre():
+    pos, vel, acc = circles(T_REF, np.random.default_rng(3), 50)
+    speed = np.linalg.norm(vel, axis=-1)
+    amag = np.linalg.norm(acc, axis=-1)
+    w = amag / speed  # uniform circular motion: |a| = r w^2, |v| = r w
+    r = speed**2 / amag
+    assert np.ptp(w, axis=1).max() < 1e-9 and np.ptp(r, axis=1).max() < 1e-9
+    assert np.all((1.0 <= r) & (r <= 5.0)) and np.all((0.3 <= w) & (w <= 1.0))
+    centre = pos + acc / w[..., None] ** 2  # p - c = -a / w^2
+    assert np.ptp(centre, axis=1).max() < 1e-9
+    c = centre[:, 0]
+    assert np.all(np.abs(c[:, :2]) <= 40.0) and np.all((5.0 <= c[:, 2]) & (c[:, 2] <= 20.0))
+    # planar: the normal v x a is constant
+    n = np.cross(vel, acc)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    np.testing.assert_allclose(n, np.broadcast_to(n[:, :1], n.shape), atol=1e-9)
+
+
+def test_infinity_is_a_figure_eight_in_a_plane():
+    pos, vel, acc = infinities(T_REF, np.random.default_rng(4), 20)
+    d = pos - pos.mean(axis=1, keepdims=True)
+    # all points in one plane: the smallest singular value of the centred cloud is zero
+    sv = np.linalg.svd(d, compute_uv=False)
+    assert np.all(sv[:, 2] < 1e-8 * sv[:, 0])
+    assert np.linalg.norm(d, axis=-1).max() <= np.sqrt(2) * 5.0 + 1e-9
+
+
+def test_lines_speed_and_acceleration_limits():
+    max_speed = 7.0
+    pos, vel, acc = lines(T_REF, np.random.default_rng(5), 6, max_speed)
+    speed = np.linalg.norm(vel, axis=-1)
+    assert speed.max() <= max_speed + 1e-9
+    assert np.linalg.norm(acc, axis=-1).max() <= 6.0 + 1e-9
+    # straight legs: velocity and acceleration are parallel
+    np.testing.assert_allclose(np.linalg.norm(np.cross(vel, acc), axis=-1), 0.0, atol=1e-9)
+    assert (speed < 1e-12).any()  # hovers between legs
+    np.testing.assert_allclose(np.gradient(pos, T_REF, axis=1)[:, 2:-2], vel[:, 2:-2], atol=0.05)
+
+
+def test_tours_are_smooth_and_start_at_rest():
+    pos, vel, acc = tours(T_REF, np.random.default_rng(6), 6, 10.0)
+    np.testing.assert_allclose(vel[:, 0], 0.0, atol=1e-9)  # clamped spline
+    np.testing.assert_allclose(np.gradient(pos, T_REF, axis=1)[:, 1:-1], vel[:, 1:-1], atol=1e-2)
+    assert np.linalg.norm(vel, axis=-1).max() < 25.0
+
+
+# ---------------------------------------------------------------- measurement models
+def test_add_noise():
+    rng = np.random.default_rng(7)
+    p = np.zeros((5000, 3))
+    q = add_noise(p, 0.3, rng)
+    assert np.std(q) == pytest.approx(0.3, rel=0.03) and abs(np.mean(q)) < 0.01
+    np.testing.assert_array_equal(p, 0.0)  # the input is not mutated
+
+
+def test_add_outliers():
+    rng = np.random.default_rng(8)
+    p = rng.normal(0, 1, (4000, 3))
+    keep = p.copy()
+    q = add_outliers(p, 0.1, 5.0, rng)
+    np.testing.assert_array_equal(p, keep)
+    d = np.linalg.norm(q - p, axis=1)
+    hit = d > 0
+    np.testing.assert_allclose(d[hit], 5.0, rtol=1e-9)
+    assert hit.mean() == pytest.approx(0.1, abs=0.015)
+    dirs = (q - p)[hit] / 5.0
+    assert np.abs(dirs.mean(axis=0)).max() < 0.1  # random directions
+
+
+def test_drop_samples():
+    rng = np.random.default_rng(9)
+    idx = drop_samples(10_000, 0.3, rng)
+    assert idx[0] == 0 and idx[-1] == 9999 and np.all(np.diff(idx) > 0)
+    assert len(idx) / 10_000 == pytest.approx(0.7, abs=0.015)
+    idx = drop_samples(20, 1.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(idx, [0, 19])
+    assert len(drop_samples(20, 1.0, np.random.default_rng(0), keep_ends=False)) == 0
+    assert len(drop_samples(0, 0.5, np.random.default_rng(0))) == 0
+
+
+@pytest.mark.parametrize("jitter", [0.001, 0.004, 0.0049])
+def test_jitter_times(jitter):
+    t = np.arange(500) * 0.01
+    keep = t.copy()
+    j = jitter_times(t, jitter, np.random.default_rng(10))
+    np.testing.assert_array_equal(t, keep)
+    assert np.all(np.diff(j) > 0) and j[0] >= t[0] and j[-1] <= t[-1]
+    assert np.abs(j - t).max() <= jitter
+    assert np.abs(j - t).max() > 0.5 * jitter
+
+
+def test_jitter_times_refuses_jitter_of_half_the_spacing():
+    t = np.arange(500) * 0.01
+    with pytest.raises(ValueError, match="jitter must be less than half the smallest sample spacing"):
+        jitter_times(t, 0.005, np.random.default_rng(10))
