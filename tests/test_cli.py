@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from hybridtraj.cli import main
+from hybridtraj.synth import KINDS
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -31,7 +32,7 @@ def test_demo_writes_plot_and_json(demo_run, capsys):
         assert len(m["rmse_by_step"]) == 10 and all(np.isfinite(m["rmse_by_step"]))
         assert np.all(np.diff(m["rmse_by_step"]) > -1e-9)  # errors grow with the horizon
         assert 0.0 <= m["coverage"] <= 1.0
-        assert set(m["families"]) == {"circle", "infinity", "line", "tour"}
+        assert set(m["families"]) == set(KINDS)
         # the headline figure is the mean over families
         assert m["rmse"] == pytest.approx(np.mean([f["rmse"] for f in m["families"].values()]))
     assert data["noise_std"] == 0.05
@@ -55,7 +56,7 @@ def test_demo_prints_a_table(tmp_path, capsys, monkeypatch):
     )
     assert rc == 0
     text = capsys.readouterr().out
-    assert "4 simulated flights" in text and "[rmse, sigma=0.05 m]" in text and "cv" in text
+    assert f"{len(KINDS)} simulated flights" in text and "[rmse, sigma=0.05 m]" in text and "cv" in text
     data = json.loads((tmp_path / "j.json").read_text())
     assert list(data["methods"]) == ["cv"]
     assert (tmp_path / "p.png").is_file()

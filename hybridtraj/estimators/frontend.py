@@ -210,7 +210,14 @@ class KalmanFrontEnd:
         res = self._filter(times, positions, std, q)
         return LastState(times[:, -1].copy(), res.x_filt[:, -1], res.P_filt[:, -1], std, q)
 
-    def smooth_at(self, times: FloatArray, positions: FloatArray, grid: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def smooth_at(
+        self,
+        times: FloatArray,
+        positions: FloatArray,
+        grid: FloatArray,
+        noise_std: FloatArray | None = None,
+        density: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
         """Smoothed states of B histories at requested times, vectorised over the batch.
 
         Parameters
@@ -223,6 +230,9 @@ class KalmanFrontEnd:
             Non-decreasing times (s) at which to report the state, at most the last sample time of each
             row. Grid times before a row's first sample get that sample's smoothed state propagated
             backwards by the motion model (a mean only; the covariance is the first sample's).
+        noise_std, density : (B,), optional
+            The noise level and process density to use, as :meth:`noise_variance` and
+            :meth:`select_density` return them (computed here when not given).
 
         Returns
         -------
@@ -231,8 +241,8 @@ class KalmanFrontEnd:
         """
         B, N = times.shape
         M = grid.shape[1]
-        std = self.noise_variance(times, positions)
-        q = self.select_density(times, positions, std)
+        std = self.noise_variance(times, positions) if noise_std is None else noise_std
+        q = self.select_density(times, positions, std) if density is None else density
         g = np.maximum(grid, times[:, :1])
         all_t = np.concatenate([times, g], axis=1)
         order = np.argsort(all_t, axis=1, kind="stable")

@@ -1,9 +1,10 @@
 """Training windows from the project's own simulated flights, split by flight.
 
 Each flight is sampled on the protocol's 0.1 s grid, given a few centimetres of smooth "truth jitter"
-(recorded reference tracks carry high-frequency motion of their own), rotated by a random yaw, cut into
-windows of 21 history and 10 future samples, and its histories get Gaussian noise of a level drawn per
-window from 0 to ``max_noise``. The histories then go through the same front end as at inference
+(recorded reference tracks carry high-frequency motion of their own), for a share of flights a quantised
+height, rotated by a random yaw, cut into windows of 21 history and 10 future samples, and its histories
+get Gaussian noise of a level drawn per window (none for a quarter, log-uniform from 5 mm to
+``max_noise`` for the rest). The histories then go through the same front end as at inference
 (:func:`~hybridtraj.learned.features.window_features`). Windows of one flight never straddle the
 train / validation / test split.
 """
@@ -74,8 +75,9 @@ def build_windows(
     *,
     stride: int = 5,
     max_noise: float = 0.3,
-    zero_noise_share: float = 0.2,
+    zero_noise_share: float = 0.25,
     max_truth_jitter: float = 0.04,
+    quantised_share: float = 0.1,
     yaw: bool = True,
     seed: int = 0,
     chunk: int = 20000,
@@ -90,6 +92,11 @@ def build_windows(
     P = sim.positions[flights][:, ::every]  # (F, S, 3)
     Fn = P.shape[0]
     P = P + _smooth_jitter(P.shape, rng.uniform(0.0, max_truth_jitter, Fn), rng)
+    # some sensors quantise height (barometers, RTK-GNSS logs at 0.1 m): so do a share of the flights
+    quant = rng.random(Fn) < quantised_share
+    if quant.any():
+        qz = rng.uniform(0.02, 0.1, int(quant.sum()))[:, None]
+        P[quant, :, 2] = np.round(P[quant, :, 2] / qz) * qz
     if yaw:
         ang = rng.uniform(0, 2 * np.pi, Fn)
         c, s = np.cos(ang), np.sin(ang)
@@ -103,7 +110,8 @@ def build_windows(
     win_p = P[:, idx].reshape(-1, L, 3)
     fid = np.repeat(flights, starts.shape[0])
     W = win_t.shape[0]
-    sigma = np.where(rng.random(W) < zero_noise_share, 0.0, rng.uniform(0.0, max_noise, W))
+    # noise levels: a share noise-free, the rest log-uniform from 5 mm to max_noise
+    sigma = np.where(rng.random(W) < zero_noise_share, 0.0, np.exp(rng.uniform(np.log(0.005), np.log(max_noise), W)))
     hist_t = win_t[:, :HISTORY_STEPS] - win_t[:, HISTORY_STEPS - 1 : HISTORY_STEPS]  # times relative to the last
     hist_p = win_p[:, :HISTORY_STEPS] + rng.normal(size=(W, HISTORY_STEPS, 3)) * sigma[:, None, None]
     xs, org, vel = [], [], []

@@ -3,7 +3,7 @@ measurement models (noise, outliers, dropped samples, timestamp jitter). Everyth
 
 from .flights import KINDS, SimulatedFlights, simulate_flights
 from .measurement import add_noise, add_outliers, drop_samples, jitter_times
-from .references import circles, infinities, lines, tours
+from .references import circles, hovers, infinities, lines, tours
 from .vehicle import VehicleParams, fly, random_params
 
 __all__ = [
@@ -18,6 +18,7 @@ __all__ = [
     "infinities",
     "lines",
     "tours",
+    "hovers",
     "VehicleParams",
     "fly",
     "random_params",

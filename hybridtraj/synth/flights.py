@@ -15,12 +15,13 @@ from .vehicle import VehicleParams, fly, random_params
 
 __all__ = ["KINDS", "SimulatedFlights", "simulate_flights"]
 
-KINDS = ("circle", "infinity", "line", "tour")
+KINDS = ("circle", "infinity", "line", "tour", "hover")
 _GENERATORS = {
     "circle": references.circles,
     "infinity": references.infinities,
     "line": references.lines,
     "tour": references.tours,
+    "hover": references.hovers,
 }
 
 

@@ -9,7 +9,9 @@ time axis ``t`` (S,), for F flights drawn from ``rng``. The shapes follow the VE
 with the centre's x, y in [-40, 40] m and z in [5, 20] m, a random plane normal (v1, v2 spanning the
 plane), r in [1, 5] m and w in [0.3, 1.0] rad/s. ``lines`` flies straight legs between random
 waypoints with trapezoidal speed profiles (accelerate, cruise, decelerate, stop); ``tours`` flies a
-smooth curve through random waypoints at up to ~10 m/s.
+smooth curve through random waypoints at up to ~10 m/s (cruise speeds log-uniform, so slow flights are
+as common as fast ones); ``hovers`` is a tour at walking pace within a few metres (station keeping,
+inspection).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from scipy.interpolate import CubicSpline
 
 from .._validation import FloatArray
 
-__all__ = ["circles", "infinities", "lines", "tours", "Reference"]
+__all__ = ["circles", "infinities", "lines", "tours", "hovers", "Reference"]
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
 
@@ -79,8 +81,8 @@ def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10
             d[2] *= 0.3
             d /= np.linalg.norm(d)
             L = rng.uniform(5.0, 40.0)
-            vmax = rng.uniform(1.0, max_speed)
-            amax = rng.uniform(1.0, 6.0)
+            vmax = float(np.exp(rng.uniform(np.log(0.3), np.log(max_speed))))
+            amax = rng.uniform(0.5, 8.0)
             ta = vmax / amax
             if amax * ta * ta > L:  # triangular profile
                 ta = np.sqrt(L / amax)
@@ -117,15 +119,22 @@ def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10
     return pos, vel, acc
 
 
-def tours(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10.0) -> Reference:
-    """Smooth curves (cubic splines) through random waypoints, timed for a random cruise speed."""
+def tours(
+    t: FloatArray,
+    rng: np.random.Generator,
+    F: int,
+    max_speed: float = 10.0,
+    min_speed: float = 0.3,
+    spread_range: tuple[float, float] = (3.0, 15.0),
+) -> Reference:
+    """Smooth curves (cubic splines) through random waypoints, timed for a log-uniform cruise speed."""
     S = t.shape[0]
     pos = np.empty((F, S, 3))
     vel = np.empty((F, S, 3))
     acc = np.empty((F, S, 3))
     for f in range(F):
-        speed = rng.uniform(1.0, max_speed)
-        spread = rng.uniform(3.0, 15.0)
+        speed = float(np.exp(rng.uniform(np.log(min_speed), np.log(max_speed))))
+        spread = rng.uniform(*spread_range)
         pts = [_centres(rng, 1)[0]]
         times = [t[0]]
         while times[-1] <= t[-1] + 2.0:
@@ -136,3 +145,8 @@ def tours(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10
         cs = CubicSpline(np.array(times), np.array(pts), bc_type="clamped")
         pos[f], vel[f], acc[f] = cs(t), cs(t, 1), cs(t, 2)
     return pos, vel, acc
+
+
+def hovers(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Station keeping with slow wandering: tours at 0.05-0.8 m/s within 0.3-3 m."""
+    return tours(t, rng, F, max_speed=0.8, min_speed=0.05, spread_range=(0.3, 3.0))
