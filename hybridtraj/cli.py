@@ -58,6 +58,13 @@ def _non_negative(text: str) -> float:
     return v
 
 
+def _available_methods() -> list[str]:
+    """The built-in methods this installation can run ("default" needs the shipped model)."""
+    from ._paths import default_model_path
+
+    return [m for m in METHODS if m != "default" or default_model_path().is_file()]
+
+
 def _methods_arg(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
     bad = [n for n in names if n not in METHODS]
@@ -112,6 +119,7 @@ def _report(ev: Evaluation, args: argparse.Namespace, flights: list[tuple[str, T
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    args.methods = args.methods or _available_methods()
     from .synth import KINDS, simulate_flights
 
     sim = simulate_flights(len(KINDS) * args.flights, duration=60.0, rate=100.0, seed=args.seed)
@@ -123,6 +131,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
+    args.methods = args.methods or _available_methods()
     flights = [(flight_family(p), load_flight(p)) for p in args.logs]
     ev = evaluate(
         _forecasters(args.methods), flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed
@@ -131,12 +140,70 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .learned.pipeline import save_flights
+    from .synth import simulate_flights
+
+    sim = simulate_flights(args.flights, duration=args.duration, rate=args.rate, seed=args.seed)
+    out = save_flights(sim, args.out, args.seed)
+    print(f"wrote {len(sim)} flights of {args.duration:g} s at {args.rate:g} Hz to {out}")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from .learned.model import ModelConfig
+    from .learned.pipeline import train_model
+    from .learned.train import TrainConfig
+
+    cfg = ModelConfig(
+        features=args.features,
+        hidden_size=args.hidden,
+        num_layers=args.layers,
+        cell=args.cell,
+        bidirectional=args.bidirectional,
+        residual=not args.absolute,
+        normalisation=args.normalisation,
+    )
+    tc = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, max_minutes=args.max_minutes)
+    model = train_model(
+        cfg,
+        flights=args.flights,
+        flights_path=args.data,
+        seed=args.seed,
+        stride=args.stride,
+        train_config=tc,
+        out=args.out,
+        record=args.record,
+        progress=not args.quiet,
+        flown=not args.ideal,
+    )
+    print(
+        f"trained {cfg.cell}{cfg.hidden_size}x{cfg.num_layers} in {model.info['minutes']:.1f} min: "
+        f"validation RMSE {model.info['best_val_rmse']:.3f} m, test RMSE {model.info['test_rmse_sim']:.3f} m "
+        f"(simulated flights); wrote {args.out}"
+    )
+    return 0
+
+
+def _cmd_grid(args: argparse.Namespace) -> int:
+    from .learned.pipeline import run_grid
+    from .learned.train import TrainConfig
+
+    tc = TrainConfig(epochs=args.epochs, seed=args.seed, max_minutes=args.max_minutes)
+    rows = run_grid(args.out, flights=args.flights, seed=args.seed, train_config=tc, progress=not args.quiet)
+    for r in rows:
+        print(f"{r['name']:<28} test RMSE (simulated) {r['test_rmse_sim']:.3f} m  ({r['minutes']:.1f} min)")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hybridtraj", description="Drone trajectory forecasts and comparisons.")
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp: argparse.ArgumentParser, plot_default: str | None) -> None:
-        sp.add_argument("--methods", type=_methods_arg, default=list(METHODS), help="comma-separated methods")
+        sp.add_argument(
+            "--methods", type=_methods_arg, default=None, help="comma-separated methods (default: all available)"
+        )
         sp.add_argument("--noise", type=_non_negative, default=0.05, help="Gaussian noise added to the inputs (m)")
         sp.add_argument("--seed", type=int, default=0)
         sp.add_argument("--json", default=None, help="write the figures as JSON here")
@@ -152,6 +219,44 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--stride", type=_positive_int, default=1, help="grid samples between windows (1: every window)")
     common(c, None)
     c.set_defaults(func=_cmd_compare)
+
+    s = sub.add_parser("simulate", help="write simulated flights to a .npz file")
+    s.add_argument("--flights", type=_positive_int, default=5000)
+    s.add_argument("--duration", type=_non_negative, default=60.0, help="seconds per flight")
+    s.add_argument("--rate", type=_non_negative, default=100.0, help="Hz")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_simulate)
+
+    t = sub.add_parser("train", help="train a learned forecaster on simulated flights")
+    t.add_argument("--out", required=True, help="checkpoint to write (.npz)")
+    t.add_argument("--record", default=None, help="JSON record of configuration, data and metrics")
+    t.add_argument("--data", default=None, help="flights written by `hybridtraj simulate` (default: simulate)")
+    t.add_argument("--flights", type=_positive_int, default=5000)
+    t.add_argument("--stride", type=_positive_int, default=5, help="grid samples between training windows")
+    t.add_argument("--features", default="vel+acc+levels", choices=["vel", "pos", "vel+acc", "vel+acc+levels"])
+    t.add_argument("--hidden", type=_positive_int, default=64)
+    t.add_argument("--layers", type=_positive_int, default=2)
+    t.add_argument("--cell", default="gru", choices=["gru", "lstm"])
+    t.add_argument("--bidirectional", action="store_true")
+    t.add_argument("--absolute", action="store_true", help="predict absolute velocities, not residuals on cv")
+    t.add_argument("--normalisation", default="white", choices=["white", "max"])
+    t.add_argument("--epochs", type=_positive_int, default=200)
+    t.add_argument("--batch-size", type=_positive_int, default=256)
+    t.add_argument("--max-minutes", type=float, default=None)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--quiet", action="store_true")
+    t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")
+    t.set_defaults(func=_cmd_train)
+
+    g = sub.add_parser("grid", help="train the VECTOR paper's 24 configurations (hours on a CPU)")
+    g.add_argument("--out", required=True, help="folder for checkpoints and grid.json")
+    g.add_argument("--flights", type=_positive_int, default=5000)
+    g.add_argument("--epochs", type=_positive_int, default=200)
+    g.add_argument("--max-minutes", type=float, default=None, help="per configuration")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--quiet", action="store_true")
+    g.set_defaults(func=_cmd_grid)
     return p
 
 

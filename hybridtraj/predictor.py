@@ -26,12 +26,16 @@ from .types import Forecast
 
 __all__ = ["Predictor", "METHODS"]
 
-#: Built-in method names.
-METHODS = ("cv", "ca", "poly")
+#: Built-in method names ("default": the shipped learned model, loaded on first use).
+METHODS = ("cv", "ca", "poly", "default")
 _TIME_TOL = 1e-9
 
 
 def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
+    if method == "default":
+        if noise_std is not None:
+            raise ValidationError("noise_std cannot be given to the learned 'default' method: it estimates the noise")
+        return Predictor.load(max_gap=max_gap).forecaster
     if method in ("cv", "ca"):
         return KinematicForecaster(method, KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
     if method == "poly":
@@ -44,9 +48,10 @@ class Predictor:
 
     Parameters
     ----------
-    method : {"cv", "ca", "poly"}
-        The forecaster: constant velocity or constant acceleration behind the Kalman front end, or a
-        quadratic least-squares fit. Ignored when ``forecaster`` is given.
+    method : {"cv", "ca", "poly", "default"}
+        The forecaster: constant velocity or constant acceleration behind the Kalman front end, a
+        quadratic least-squares fit, or the shipped learned model (the same as :meth:`load`). Ignored
+        when ``forecaster`` is given.
     dt : float
         Spacing of the forecast points (s).
     steps : int
@@ -104,20 +109,40 @@ class Predictor:
         return f"Predictor(method={self.method!r}, dt={self.dt!r}, steps={self.steps!r}, history={self.history!r})"
 
     @classmethod
-    def load(cls, path: Any = None) -> Predictor:
-        """Load a learned model: the shipped default, or a checkpoint at ``path``.
+    def load(
+        cls, path: Any = None, *, dt: float = 0.1, steps: int = 10, history: float = 2.0, max_gap: float = 1.0
+    ) -> Predictor:
+        """A predictor around a learned model: the shipped default, or the checkpoint at ``path``.
+
+        Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
+        foreign or corrupt file raises a clear error. Imports torch.
 
         Raises
         ------
         ModelNotAvailableError
-            Always, in this version: the learned forecaster has not been released yet. Use
-            ``Predictor("cv")`` meanwhile.
+            No checkpoint at ``path`` (or no shipped model in this installation).
+        hybridtraj.learned.CheckpointError
+            The file is not a valid hybridtraj checkpoint.
         """
-        where = "the shipped default model" if path is None else f"the checkpoint {str(path)!r}"
-        raise ModelNotAvailableError(
-            f"cannot load {where}: this version of hybridtraj ships no learned model yet; "
-            "use Predictor('cv'), Predictor('ca') or Predictor('poly')"
-        )
+        from ._paths import default_model_path
+        from .estimators import KalmanFrontEnd as _FrontEnd
+        from .learned import LearnedForecaster, load_checkpoint
+
+        if path is None:
+            ref = default_model_path()
+            if not ref.is_file():
+                raise ModelNotAvailableError(
+                    "this installation of hybridtraj ships no default model (hybridtraj/learned/models/default.npz "
+                    "is missing); train one with `hybridtraj train --out model.npz` and call "
+                    "Predictor.load('model.npz')"
+                )
+            path = str(ref)
+            name = "default"
+        else:
+            name = "learned"
+        model = load_checkpoint(path)
+        fc = LearnedForecaster(model, _FrontEnd(max_gap=max_gap), name=name)
+        return cls(dt=dt, steps=steps, history=history, max_gap=max_gap, forecaster=fc)
 
     # ------------------------------------------------------------------ validation
     @property

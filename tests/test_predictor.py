@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from hybridtraj import METHODS, Forecast, ModelNotAvailableError, Predictor, ValidationError
+
+CLASSICAL = ("cv", "ca", "poly")
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
 
 
@@ -18,7 +20,7 @@ def _history(seed: int = 0, N: int = 21, dt: float = 0.1, sigma: float = 0.05):
 
 # ---------------------------------------------------------------- construction
 def test_defaults_and_methods():
-    assert METHODS == ("cv", "ca", "poly")
+    assert METHODS == ("cv", "ca", "poly", "default")
     p = Predictor()
     assert p.method == "cv" and p.dt == 0.1 and p.steps == 10 and p.history == 2.0
     assert isinstance(Predictor("ca").forecaster, KinematicForecaster)
@@ -48,7 +50,7 @@ def test_min_samples():
 
 @pytest.mark.parametrize("method", ["xx", "CV", None, 3, ""])
 def test_bad_method(method):
-    with pytest.raises(ValidationError, match="method must be one of 'cv', 'ca', 'poly'; got"):
+    with pytest.raises(ValidationError, match="method must be one of 'cv', 'ca', 'poly', 'default'; got"):
         Predictor(method)
 
 
@@ -76,17 +78,16 @@ def test_bad_parameters(kwargs, exc, match):
         Predictor("cv", **kwargs)
 
 
-def test_load_not_available():
-    with pytest.raises(ModelNotAvailableError, match="cannot load the shipped default model"):
-        Predictor.load()
-    with pytest.raises(ModelNotAvailableError, match="cannot load the checkpoint 'model.pt'"):
-        Predictor.load("model.pt")
+def test_load_missing_checkpoint(tmp_path):
+    missing = tmp_path / "model.npz"
+    with pytest.raises(ModelNotAvailableError, match="path must name an existing checkpoint file; got .*model.npz"):
+        Predictor.load(missing)
     with pytest.raises(FileNotFoundError):  # a built-in base class
-        Predictor.load()
+        Predictor.load(missing)
 
 
 # ---------------------------------------------------------------- single and batch
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", CLASSICAL)
 def test_predict_times_and_shapes(method):
     t, p = _history()
     f = Predictor(method).predict(t, p)
@@ -118,7 +119,7 @@ def test_predict_uses_only_the_last_history_seconds():
     assert not np.array_equal(longer.positions, full.positions)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", CLASSICAL)
 def test_predict_batch_equals_loop(method):
     rng = np.random.default_rng(1)
     B, N = 6, 40
@@ -160,7 +161,7 @@ def _stream_samples(n: int, rate: float, seed: int = 3):
     return t, p
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", CLASSICAL)
 def test_stream_equals_predict(method):
     t, p = _stream_samples(15, 10.0)  # 1.4 s: nothing trimmed yet
     pred = Predictor(method)
@@ -172,7 +173,7 @@ def test_stream_equals_predict(method):
         assert np.array_equal(getattr(a, f), getattr(b, f)), f
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", CLASSICAL)
 def test_stream_equals_predict_after_trimming(method):
     t, p = _stream_samples(700, 100.0)  # 7 s at 100 Hz: the stream keeps the last 2 s
     pred = Predictor(method)

@@ -9,8 +9,9 @@ A history (any timing) goes through the Kalman front end, which reports its smoo
     kind "vel+acc+levels": the nine above, and log10 of the noise level and of the process density
                      the front end estimated for the history (the same at every step)   (11)
 
-(all in m, m/s, m/s^2). The network is never told the noise: the levels are the front end's estimates. The baseline is constant velocity from the last filtered state, the origin of
-the forecast is the last filtered position. Nothing here imports torch.
+(all in m, m/s, m/s^2). The network is never told the noise: the levels are the front end's estimates.
+The baseline is constant velocity from the last filtered state, the origin of the forecast is the last
+filtered position. Nothing here imports torch.
 """
 
 from __future__ import annotations

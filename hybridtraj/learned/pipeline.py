@@ -24,7 +24,19 @@ from .dataset import WindowSet, build_windows, split_flights
 from .model import LearnedModel, ModelConfig
 from .train import TrainConfig, train
 
-__all__ = ["save_flights", "load_flights", "make_datasets", "train_model"]
+__all__ = ["save_flights", "load_flights", "make_datasets", "train_model", "PAPER_GRID", "run_grid"]
+
+#: The VECTOR paper's 24 configurations: input (positions, velocities) x normalisation (max, whitening)
+#: x size (64x2, 128x3, 256x5) x dataset. The paper's two datasets were simulation and simulation plus
+#: real flights; the project trains on simulation only, so its two are the ideal curves and the same
+#: references flown by the multirotor model.
+PAPER_GRID = [
+    (features, norm, size, dataset)
+    for dataset in ("ideal", "flown")
+    for features in ("pos", "vel")
+    for norm in ("max", "white")
+    for size in ((64, 2), (128, 3), (256, 5))
+]
 
 
 def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int) -> Path:
@@ -88,15 +100,17 @@ def train_model(
     out: str | os.PathLike[str] | None = None,
     record: str | os.PathLike[str] | None = None,
     progress: bool = True,
+    flown: bool = True,
 ) -> LearnedModel:
     """Simulate (or read) flights, build windows, train, calibrate, and optionally save."""
     t0 = time.time()
-    sim = load_flights(flights_path) if flights_path else simulate_flights(flights, seed=seed)
+    sim = load_flights(flights_path) if flights_path else simulate_flights(flights, seed=seed, flown=flown)
     ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride)
     data_minutes = (time.time() - t0) / 60
     info = {
         "data": {
             "source": flights_path or "hybridtraj.synth.simulate_flights",
+            "flown": flown,
             "flights": len(sim),
             "seed": seed,
             "stride": stride,
@@ -117,3 +131,55 @@ def train_model(
     if record is not None:
         Path(record).write_text(json.dumps({"config": config.to_dict(), **model.info}, indent=2))
     return model
+
+
+def run_grid(
+    out_dir: str | os.PathLike[str],
+    *,
+    flights: int = 5000,
+    seed: int = 0,
+    stride: int = 5,
+    train_config: TrainConfig = TrainConfig(),
+    progress: bool = True,
+) -> list[dict[str, object]]:
+    """Train the paper's 24 configurations (:data:`PAPER_GRID`) and write checkpoints, records and a
+    summary ``grid.json`` to ``out_dir``. The paper's models predict absolute velocities or positions;
+    here they sit behind the project's front end. Hours on two CPU cores at the default sizes."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict[str, object]] = []
+    for dataset in ("ideal", "flown"):
+        sim = simulate_flights(flights, seed=seed, flown=dataset == "flown")
+        for features in ("pos", "vel"):
+            base = ModelConfig(features=features, residual=False, uncertainty=False)
+            ws, vs, ts = make_datasets(sim, base, seed=seed, stride=stride)
+            for f_, norm, (h, layers), d_ in PAPER_GRID:
+                if f_ != features or d_ != dataset:
+                    continue
+                cfg = ModelConfig(
+                    features=features,
+                    hidden_size=h,
+                    num_layers=layers,
+                    normalisation=norm,
+                    residual=False,
+                    uncertainty=False,
+                )
+                name = f"{dataset}_{features}_{norm}_{h}x{layers}"
+                model = train(cfg, ws, vs, train_config, progress=progress, info={"grid": name})
+                from .train import predict_windows
+
+                d, _ = predict_windows(model, ts)
+                e = d - (ts.target - ts.origin[:, None])
+                rmse = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+                save_checkpoint(model, out / f"{name}.npz")
+                rows.append(
+                    {
+                        "name": name,
+                        "config": cfg.to_dict(),
+                        "test_rmse_sim": rmse,
+                        "minutes": model.info["minutes"],
+                        "epochs": len(model.info["history"]),
+                    }
+                )
+                (out / "grid.json").write_text(json.dumps(rows, indent=2))
+    return rows

@@ -79,6 +79,7 @@ def simulate_flights(
     rate: float = 100.0,
     kinds: tuple[str, ...] = KINDS,
     max_speed: float = 10.0,
+    flown: bool = True,
     seed: int = 0,
 ) -> SimulatedFlights:
     """Simulate ``n`` flights, the kinds in equal shares (round-robin), reproducibly from ``seed``.
@@ -95,6 +96,10 @@ def simulate_flights(
         Reference shapes, from ``KINDS``.
     max_speed : float
         Cruise-speed bound of lines and tours (m/s).
+    flown : bool
+        True: the multirotor model flies the references (lag, overshoot, saturation). False: the ideal
+        curves themselves, as the VECTOR paper's synthetic shapes (the vehicle parameters are still
+        drawn, so both variants of one seed share the same references).
     seed : int
         Seed of every random draw.
     """
@@ -118,5 +123,8 @@ def simulate_flights(
         gen = _GENERATORS[kind]
         ref = gen(t, rng, sel.size, max_speed) if kind in ("line", "tour") else gen(t, rng, sel.size)
         sub = VehicleParams(*(getattr(prm, f)[sel] for f in VehicleParams.__dataclass_fields__))
-        P[sel], V[sel], A[sel] = fly(t, ref, sub)
+        if flown:
+            P[sel], V[sel], A[sel] = fly(t, ref, sub)
+        else:
+            P[sel], V[sel], A[sel] = ref
     return SimulatedFlights(t, P, V, A, which, prm)

@@ -1,0 +1,78 @@
+"""Accuracy targets of the learned-forecaster issue, on the recorded dev flights.
+
+For input noise 0, 0.05 and 0.2 m: the mean over the six families of the per-window RMSE of the 1 s
+forecast (the predictors are not told the noise) for a learned checkpoint (the shipped default unless
+--model), its blend with cv, the classical forecasters, and the published VECTOR checkpoints (their
+authors' pipeline and behind our front end); the 95% coverage at 1 s; and, per family, the ratio of the
+learned model to the best classical forecaster (the issue allows at most 1.05).
+
+    python benchmarks/accuracy_learned.py [--model M.npz] [--vector DIR] [--flights DIR] [--stride 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hybridtraj import Predictor  # noqa: E402
+from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
+from hybridtraj.blend import BlendedForecaster  # noqa: E402
+from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight  # noqa: E402
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    ap.add_argument("--flights", default=str(SHARED / "flights"))
+    ap.add_argument("--vector", default=str(SHARED / "vector"), help="published checkpoints ('' to skip)")
+    ap.add_argument("--stride", type=int, default=5)
+    args = ap.parse_args()
+    files = sorted(Path(args.flights).glob("*.csv"))
+    if not files:
+        sys.exit(f"no flights in {args.flights}")
+    flights = [(flight_family(f), load_flight(f)) for f in files]
+    learned = Predictor.load(args.model).forecaster
+    cv = KinematicForecaster("cv")
+    fcs = {
+        "learned": learned,
+        "learned+cv": BlendedForecaster(learned, cv, name="learned+cv"),
+        "cv": cv,
+        "ca": KinematicForecaster("ca"),
+        "poly": PolynomialForecaster(2),
+    }
+    if args.vector and Path(args.vector).is_dir():
+        from hybridtraj.learned import VectorForecaster, load_vector
+
+        for sub, name in (("mixed", "vel_max_128x3"), ("sim", "vel_white_64x2")):
+            p = Path(args.vector) / sub / f"{name}.pth"
+            if p.is_file():
+                ck = load_vector(p)
+                fcs[f"V-{sub}-{name}"] = VectorForecaster(ck)
+                fcs[f"V-{sub}-{name}+kf"] = VectorForecaster(ck, KalmanFrontEnd())
+    t0 = time.time()
+    targets = {0.0: 0.45, 0.05: 0.60, 0.2: 0.90}
+    for sigma, target in targets.items():
+        ev = evaluate(fcs, flights, InputCorruption(noise_std=sigma), stride=args.stride)
+        print(ev.table(("rmse",)))
+        print(ev.table(("coverage",)).split("\n", 1)[1].replace("method", "coverage@1s", 1))
+        for m in ("learned", "learned+cv"):
+            fam = ev.family_metric(m)
+            best = {f: min(ev.family_metric(c)[f] for c in ("cv", "ca", "poly")) for f in fam}
+            worst = max(fam[f] / best[f] for f in fam)
+            ratios = ", ".join(f"{f} {fam[f] / best[f]:.3f}" for f in fam)
+            ok = "met" if ev.score(m) <= target else "NOT met"
+            print(f"{m}: {ev.score(m):.3f} m (target <= {target} m: {ok}); vs best classical per family: {ratios}; "
+                  f"worst {worst:.3f} (<= 1.05: {'met' if worst <= 1.05 else 'NOT met'})")
+        print()
+    print(f"({len(files)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
