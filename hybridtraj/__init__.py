@@ -12,6 +12,7 @@ the only class most users need::
 
 from ._version import __version__
 from .exceptions import ModelNotAvailableError, NotFittedError, ValidationError
+from .io import load_track
 from .predictor import METHODS, Predictor
 from .types import Forecast, StateEstimate, Track
 
@@ -22,6 +23,7 @@ __all__ = [
     "Track",
     "StateEstimate",
     "Forecast",
+    "load_track",
     "ValidationError",
     "ModelNotAvailableError",
     "NotFittedError",

@@ -1,7 +1,8 @@
 """The ``hybridtraj`` command line.
 
 hybridtraj demo                     forecasts on flights the package simulates: table and plot
-hybridtraj compare FLIGHT.csv ...   the evaluation protocol on recorded flights (t,x,y,z CSV)
+hybridtraj compare LOG ...          the evaluation protocol on recorded logs (ULog, ROS bags, CSV, TUM, EuRoC)
+hybridtraj predict LOG --out F.csv  a forecast at every sample of a log, streaming, as a node would
 """
 
 from __future__ import annotations
@@ -132,11 +133,84 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     args.methods = args.methods or _available_methods()
-    flights = [(flight_family(p), load_flight(p)) for p in args.logs]
+    flights = list(zip(map(flight_family, args.logs), _load_logs(args.logs, args.topic or []), strict=True))
     ev = evaluate(
         _forecasters(args.methods), flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed
     )
     _report(ev, args, flights, "hybridtraj compare")
+    return 0
+
+
+def _load_logs(paths: Sequence[str], topics: Sequence[str]) -> list[Track]:
+    """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
+
+    ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
+    must be used by some log.
+    """
+    from .io import detect_format, load_track
+    from .io.ulog import ULOG_TOPICS
+
+    ulog_topics = [t for t in topics if t in ULOG_TOPICS]
+    bag_topics = [t for t in topics if t not in ULOG_TOPICS]
+    if len(ulog_topics) > 1 or len(bag_topics) > 1:
+        raise SystemExit(f"hybridtraj: --topic takes one ULog topic and one bag topic at most; got {', '.join(topics)}")
+    tracks: list[Track] = []
+    used: set[str | None] = set()
+    for path in paths:
+        try:
+            fmt = detect_format(path)
+            choices = {"ulog": ulog_topics, "ros1": bag_topics, "ros2": bag_topics}.get(fmt, [])
+            topic = choices[0] if choices else None
+            used.add(topic)
+            # a flight CSV keeps the family rule of load_flight: NED families are turned into ENU
+            tracks.append(load_flight(path) if fmt == "csv" else load_track(path, topic))
+        except (ValueError, TypeError, FileNotFoundError) as exc:
+            raise SystemExit(f"hybridtraj: cannot read {path}: {exc}") from None
+    if unused := [t for t in topics if t not in used]:
+        raise SystemExit(
+            f"hybridtraj: --topic {unused[0]} applies to none of the logs (ULog files and bags have topics)"
+        )
+    return tracks
+
+
+PREDICT_COLUMNS = ("t", "k", "t_forecast", "x", "y", "z", "sxx", "syy", "szz")
+
+
+def _cmd_predict(args: argparse.Namespace) -> int:
+    import warnings
+
+    from tqdm import tqdm
+
+    (track,) = _load_logs([args.log], [] if args.topic is None else [args.topic])
+    try:
+        predictor = Predictor(args.method)
+    except (ValueError, FileNotFoundError) as exc:  # no shipped model for "default"
+        raise SystemExit(f"hybridtraj predict: {exc}") from None
+    rows: list[np.ndarray] = []
+    rejected = 0
+    steps = np.arange(1, predictor.steps + 1, dtype=np.float64)
+    for t, p in tqdm(zip(track.times, track.positions, strict=True), total=len(track), desc="forecasts", disable=None):
+        try:
+            predictor.update(float(t), p)
+        except (ValueError, TypeError):
+            rejected += 1  # a node would log the sample and carry on
+            continue
+        if predictor.stream_length < predictor.min_samples:
+            continue  # warming up
+        f = predictor.forecast()
+        var = (
+            np.full((f.horizon, 3), np.nan) if f.position_cov is None else np.diagonal(f.position_cov, axis1=1, axis2=2)
+        )
+        rows.append(np.column_stack([np.full(f.horizon, t), steps[: f.horizon], f.times, f.positions, var]))
+    if rejected:
+        warnings.warn(f"{args.log}: the stream rejected {rejected} of {len(track)} samples", stacklevel=1)
+    table = np.concatenate(rows) if rows else np.zeros((0, len(PREDICT_COLUMNS)))
+    fmt = ["%.17g", "%d"] + ["%.17g"] * (len(PREDICT_COLUMNS) - 2)
+    np.savetxt(args.out, table, fmt=fmt, delimiter=",", header=",".join(PREDICT_COLUMNS), comments="")
+    print(
+        f"{track.name}: {len(track)} samples, {len(rows)} forecasts of {predictor.steps} steps ({predictor.method}), "
+        f"{rejected} samples rejected; wrote {args.out}"
+    )
     return 0
 
 
@@ -214,11 +288,24 @@ def _parser() -> argparse.ArgumentParser:
     common(d, "hybridtraj_demo.png")
     d.set_defaults(func=_cmd_demo)
 
-    c = sub.add_parser("compare", help="the evaluation protocol on recorded flights (CSV with t,x,y,z)")
-    c.add_argument("logs", nargs="+", help="flight files")
+    c = sub.add_parser("compare", help="the evaluation protocol on recorded logs (ULog, ROS bags, CSV, TUM, EuRoC)")
+    c.add_argument("logs", nargs="+", help="log files or ROS 2 bag directories")
+    c.add_argument(
+        "--topic",
+        action="append",
+        default=None,
+        help="topic of the bags, and/or (given again) vehicle_local_position or vehicle_odometry for ULog files",
+    )
     c.add_argument("--stride", type=_positive_int, default=1, help="grid samples between windows (1: every window)")
     common(c, None)
     c.set_defaults(func=_cmd_compare)
+
+    pr = sub.add_parser("predict", help="a forecast at every sample of a log, streaming, written as CSV")
+    pr.add_argument("log", help="log file or ROS 2 bag directory")
+    pr.add_argument("--out", required=True, help="CSV to write: " + ",".join(PREDICT_COLUMNS))
+    pr.add_argument("--method", default="cv", choices=METHODS, help="forecaster (default: cv)")
+    pr.add_argument("--topic", default=None, help="ULog topic or bag topic to read (ULog files and bags only)")
+    pr.set_defaults(func=_cmd_predict)
 
     s = sub.add_parser("simulate", help="write simulated flights to a .npz file")
     s.add_argument("--flights", type=_positive_int, default=5000)

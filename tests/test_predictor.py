@@ -7,8 +7,9 @@ import pytest
 
 from hybridtraj import METHODS, Forecast, ModelNotAvailableError, Predictor, ValidationError
 
-CLASSICAL = ("cv", "ca", "poly")
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
+
+CLASSICAL = ("cv", "ca", "poly")
 
 
 def _history(seed: int = 0, N: int = 21, dt: float = 0.1, sigma: float = 0.05):

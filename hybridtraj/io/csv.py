@@ -1,4 +1,8 @@
-"""CSV tracks: a header row naming at least ``t, x, y, z`` (optionally ``vx, vy, vz``), comma-separated."""
+"""CSV tracks: a header row naming at least ``t, x, y, z`` (optionally ``vx, vy, vz``), comma-separated.
+
+Rows that are not finite, out of order or repeat a time are repaired with a warning (see
+:func:`hybridtraj.io._samples.make_track`).
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,7 @@ import numpy as np
 
 from ..exceptions import ValidationError
 from ..types import Track
+from ._samples import make_track
 
 __all__ = ["read_csv"]
 
@@ -33,6 +38,18 @@ def read_csv(
         Header names of velocity columns (m/s), used when all three are present.
     frame : str
         Frame name stored on the track.
+
+    Returns
+    -------
+    Track
+        ``times`` (N,) in seconds, ``positions`` (N, 3) in metres, ``velocities`` (N, 3) in m/s or None.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValidationError
+        The header lacks a needed column, a row does not match the header, or no valid sample is left.
     """
     p = Path(path)
     if not p.is_file():
@@ -56,4 +73,4 @@ def read_csv(
     vel = None
     if velocity_columns is not None and all(c in col for c in velocity_columns):
         vel = data[:, [col[c] for c in velocity_columns]]
-    return Track(t, pos, vel, frame=frame, name=p.stem)
+    return make_track(t, pos, vel, frame=frame, name=p.stem, source=p.name)

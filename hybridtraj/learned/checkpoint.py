@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ import torch
 
 from .._version import __version__
 from ..exceptions import ModelNotAvailableError, ValidationError
+from .features import feature_size
 from .model import LearnedModel, ModelConfig, Normalizer
 
 __all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "FORMAT"]
@@ -57,7 +59,7 @@ def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     try:
         with np.load(p, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
         raise CheckpointError(
             f"{p.name} is not a readable hybridtraj checkpoint (truncated or not an .npz archive: {exc})"
         ) from None
@@ -80,6 +82,21 @@ def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
     try:
         config = ModelConfig(**meta["config"])
         normalizer = Normalizer.from_dict(meta["normalizer"])
+        F = feature_size(config.features)
+        if normalizer.mode not in ("max", "white"):
+            raise CheckpointError(f"{p.name}: normalisation mode must be 'max' or 'white'; got {normalizer.mode!r}")
+        if normalizer.mean.shape != (F,) or normalizer.matrix.shape != (F, F):
+            raise CheckpointError(
+                f"{p.name}: the normaliser must have a mean of shape ({F},) and a matrix of shape ({F}, {F}) for "
+                f"features {config.features!r}; got {normalizer.mean.shape} and {normalizer.matrix.shape}"
+            )
+        values = np.concatenate([normalizer.mean, normalizer.matrix.ravel(), [normalizer.scale]])
+        if not np.all(np.isfinite(values)) or not normalizer.scale > 0:
+            raise CheckpointError(f"{p.name}: the normaliser holds non-finite values or a non-positive scale")
+        for key in ("output_scale", "variance_scale"):
+            v = float(meta[key])
+            if not (np.isfinite(v) and v > 0):
+                raise CheckpointError(f"{p.name}: {key} must be a positive finite number; got {meta[key]!r}")
         net = config.build()
         expected = net.state_dict()
         if set(arrays) != set(expected):

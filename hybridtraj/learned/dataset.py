@@ -17,6 +17,7 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
+from ..exceptions import ValidationError
 from ..synth import SimulatedFlights
 from .features import HISTORY_STEPS, STEP, window_features
 
@@ -50,9 +51,13 @@ def split_flights(
     n: int, fractions: tuple[float, float] = (0.8, 0.1), seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random train / validation / test flight indices."""
+    if n < 3:
+        raise ValidationError(f"training needs at least 3 flights (one per split: train, validation, test); got {n}")
     perm = np.random.default_rng(seed).permutation(n)
-    a = int(round(fractions[0] * n))
-    b = a + int(round(fractions[1] * n))
+    n_val = max(1, int(np.floor(fractions[1] * n + 0.5)))
+    n_test = max(1, n - int(np.floor(fractions[0] * n + 0.5)) - n_val)
+    a = n - n_val - n_test
+    b = a + n_val
     return np.sort(perm[:a]), np.sort(perm[a:b]), np.sort(perm[b:])
 
 
@@ -83,6 +88,8 @@ def build_windows(
     chunk: int = 20000,
 ) -> WindowSet:
     """Windows of the given flights (see module docstring), reproducible from ``seed``."""
+    if len(flights) == 0:
+        raise ValueError("flights must name at least one flight; got none")
     rng = np.random.default_rng(seed)
     dt_sim = float(sim.times[1] - sim.times[0])
     every = int(round(STEP / dt_sim))
@@ -111,7 +118,11 @@ def build_windows(
     fid = np.repeat(flights, starts.shape[0])
     W = win_t.shape[0]
     # noise levels: a share noise-free, the rest log-uniform from 5 mm to max_noise
-    sigma = np.where(rng.random(W) < zero_noise_share, 0.0, np.exp(rng.uniform(np.log(0.005), np.log(max_noise), W)))
+    if max_noise > 0.005:
+        levels = np.exp(rng.uniform(np.log(0.005), np.log(max_noise), W))
+    else:
+        levels = np.full(W, float(max_noise))
+    sigma = np.where(rng.random(W) < zero_noise_share, 0.0, levels)
     hist_t = win_t[:, :HISTORY_STEPS] - win_t[:, HISTORY_STEPS - 1 : HISTORY_STEPS]  # times relative to the last
     hist_p = win_p[:, :HISTORY_STEPS] + rng.normal(size=(W, HISTORY_STEPS, 3)) * sigma[:, None, None]
     xs, org, vel = [], [], []

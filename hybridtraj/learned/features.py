@@ -33,7 +33,10 @@ HISTORY_STEPS = 21
 
 def feature_size(kind: str) -> int:
     """Features per step of a feature kind."""
-    return {"vel": 3, "pos": 3, "vel+acc": 9, "vel+acc+levels": 11}[kind]
+    sizes = {"vel": 3, "pos": 3, "vel+acc": 9, "vel+acc+levels": 11}
+    if kind not in sizes:
+        raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
+    return sizes[kind]
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,16 @@ class ModelConfig:
             raise ValueError(f"normalisation must be 'white' or 'max'; got {self.normalisation!r}")
         if self.cell not in ("gru", "lstm"):
             raise ValueError(f"cell must be 'gru' or 'lstm'; got {self.cell!r}")
+        for name in ("hidden_size", "num_layers"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer; got {v!r}")
+        if self.horizon != 10:
+            raise ValueError(f"horizon must be 10 (the 1 s forecast at 0.1 s the datasets hold); got {self.horizon!r}")
+        if self.step != STEP:
+            raise ValueError(f"step must be {STEP} s (the grid of the features); got {self.step!r}")
+        if not (0.0 <= float(self.dropout) < 1.0):
+            raise ValueError(f"dropout must be in [0, 1); got {self.dropout!r}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)

@@ -42,6 +42,8 @@ PAPER_GRID = [
 def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int) -> Path:
     """Write simulated flights (float32 truth, 0.1 s grid... as simulated) and their parameters to ``.npz``."""
     p = Path(path)
+    if p.suffix != ".npz":
+        p = p.with_name(p.name + ".npz")  # what numpy would write anyway
     prm = {f"param_{k}": v for k, v in asdict(sim.params).items()}
     meta = json.dumps({"format": "hybridtraj-flights-1", "seed": seed, "flights": len(sim)})
     np.savez_compressed(
@@ -110,7 +112,7 @@ def train_model(
     info = {
         "data": {
             "source": flights_path or "hybridtraj.synth.simulate_flights",
-            "flown": flown,
+            "flown": None if flights_path else flown,
             "flights": len(sim),
             "seed": seed,
             "stride": stride,

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import os
 import re
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -94,8 +96,20 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
     except RuntimeError as exc:
         raise CheckpointError(f"{p.name}: weights do not fit a {H}x{L} VECTOR network ({exc})") from None
     net.eval()
-    with np.load(sp, allow_pickle=False) as z:
-        st = {k: np.asarray(z[k], dtype=np.float64) for k in z.files}
+    try:
+        with np.load(sp, allow_pickle=False) as z:
+            st = {k: np.asarray(z[k], dtype=np.float64) for k in z.files}
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
+        raise CheckpointError(
+            f"{sp.name} is not a readable statistics file (truncated, corrupt or pickled: {exc})"
+        ) from None
+    need = {"white": ("input_mean", "L_matrix"), "max": ("max_velocity" if kind == "vel" else "max_length",)}[norm]
+    missing = [k for k in need if k not in st]
+    if missing:
+        raise CheckpointError(f"{sp.name} lacks {', '.join(missing)}, which a {norm!r} {kind} model needs")
+    shapes_ok = norm == "max" or (st["input_mean"].shape == (3,) and st["L_matrix"].shape == (3, 3))
+    if not shapes_ok or not all(np.all(np.isfinite(st[k])) for k in need):
+        raise CheckpointError(f"{sp.name}: the statistics must be finite, input_mean (3,) and L_matrix (3, 3)")
     return VectorCheckpoint(net, kind, norm, st, p.stem)
 
 

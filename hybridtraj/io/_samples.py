@@ -1,0 +1,100 @@
+"""Turn raw samples read from a log into a valid :class:`~hybridtraj.types.Track`.
+
+Logs break the guarantees of a track in ordinary ways: a tracker publishes a sample twice, messages
+arrive out of order, an estimator writes NaN before it converges. Every reader hands its samples to
+:func:`make_track`, which repairs these in one documented way and says so with a warning:
+
+1. samples whose time, position or (recorded) velocity is not finite are dropped;
+2. the rest are sorted by time (a stable sort, so equal times keep their order in the file);
+3. of samples with exactly the same time, the first one in the file is kept.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+from .._validation import FloatArray, as_float_array, check_shape
+from ..exceptions import ValidationError
+from ..types import Track
+
+__all__ = ["make_track"]
+
+
+def make_track(
+    times: Any,
+    positions: Any,
+    velocities: Any = None,
+    *,
+    frame: str,
+    name: str,
+    source: str,
+) -> Track:
+    """Build a track from raw samples, dropping, sorting and de-duplicating them with a warning.
+
+    Parameters
+    ----------
+    times : array_like, shape (N,)
+        Sample times (s), in file order.
+    positions : array_like, shape (N, 3)
+        Positions (m).
+    velocities : array_like, shape (N, 3), optional
+        Velocities (m/s) where the log records them.
+    frame : str
+        Frame name stored on the track.
+    name : str
+        Track name (usually the file's stem).
+    source : str
+        What was read, for messages, for example ``"flight.ulg, topic vehicle_local_position"``.
+
+    Returns
+    -------
+    Track
+        Finite samples with strictly increasing times.
+
+    Raises
+    ------
+    ValidationError
+        No valid sample is left.
+    """
+    t = as_float_array("times", times)
+    check_shape("times", t, (None,))
+    p = as_float_array("positions", positions)
+    check_shape("positions", p, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
+    v: FloatArray | None = None
+    if velocities is not None:
+        v = as_float_array("velocities", velocities)
+        check_shape("velocities", v, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
+
+    finite = np.isfinite(t) & np.isfinite(p).all(axis=1)
+    if v is not None:
+        finite &= np.isfinite(v).all(axis=1)
+    n_bad = int((~finite).sum())
+    if n_bad:
+        warnings.warn(
+            f"{source}: dropped {n_bad} of {t.shape[0]} samples whose time, position or velocity is not finite",
+            stacklevel=3,
+        )
+        t, p = t[finite], p[finite]
+        v = None if v is None else v[finite]
+    if t.shape[0] < 1:
+        raise ValidationError(f"{source}: a track needs at least 1 valid sample; got none (of {finite.shape[0]} read)")
+
+    order = np.argsort(t, kind="stable")
+    n_moved = int((order != np.arange(order.shape[0])).sum())
+    t, p = t[order], p[order]
+    v = None if v is None else v[order]
+    keep = np.ones(t.shape[0], dtype=bool)
+    keep[1:] = np.diff(t) != 0
+    n_dup = int((~keep).sum())
+    if n_moved or n_dup:
+        warnings.warn(
+            f"{source}: {n_moved} of {t.shape[0]} samples were out of time order and were sorted; "
+            f"dropped {n_dup} samples that repeat an earlier sample's time (the first one is kept)",
+            stacklevel=3,
+        )
+        t, p = t[keep], p[keep]
+        v = None if v is None else v[keep]
+    return Track(t, p, v, frame=frame, name=name)

@@ -1,0 +1,176 @@
+"""One entry point for every log format: :func:`load_track` looks at the file and calls its reader.
+
+=====================================  ==========  =========================================
+file                                   format      reader
+=====================================  ==========  =========================================
+``.ulg`` (starts with ``ULog``)        ``ulog``    :func:`~hybridtraj.io.read_ulog`
+``.bag`` (starts with ``#ROSBAG``)     ``ros1``    :func:`~hybridtraj.io.read_rosbag`
+directory with ``metadata.yaml``,      ``ros2``    :func:`~hybridtraj.io.read_rosbag`
+a ``.db3`` or a ``.mcap`` file
+``.csv`` with ``#timestamp`` header    ``euroc``   :func:`~hybridtraj.io.read_euroc`
+other ``.csv`` (``t,x,y,z`` header)    ``csv``     :func:`~hybridtraj.io.read_csv`
+``.txt`` / ``.tum``                    ``tum``     :func:`~hybridtraj.io.read_tum`
+=====================================  ==========  =========================================
+
+The first bytes decide for the binary formats whatever the suffix (a ULog file named ``.bin`` is
+read as a ULog); a binary suffix whose file does not start with its format's magic bytes is an error.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .._validation import describe
+from ..exceptions import ValidationError
+from ..types import Track
+from ._bag1_salvage import ROS1_MAGIC
+from .csv import read_csv
+from .rosbag import read_rosbag
+from .tum import EUROC_HEADER_START, read_euroc, read_tum
+from .ulog import ULOG_MAGIC, read_ulog
+
+__all__ = ["load_track", "detect_format", "FORMATS", "TOPIC_FORMATS"]
+
+#: Formats :func:`detect_format` names.
+FORMATS = ("ulog", "ros1", "ros2", "euroc", "csv", "tum")
+#: Formats whose files hold several topics, so that ``topic`` applies.
+TOPIC_FORMATS = ("ulog", "ros1", "ros2")
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_MAGIC = {"ulog": ULOG_MAGIC, "ros1": ROS1_MAGIC, "mcap": _MCAP_MAGIC, "sqlite": _SQLITE_MAGIC}
+_SUFFIX = {".ulg": "ulog", ".bag": "ros1", ".mcap": "mcap", ".db3": "sqlite"}
+_SUPPORTED = (
+    "a PX4 ULog (.ulg), a ROS 1 bag (.bag), a ROS 2 bag (a directory with metadata.yaml, or a .db3 or .mcap "
+    "file), a CSV (.csv with a t,x,y,z header, or EuRoC ground truth), or a TUM trajectory (.txt, .tum)"
+)
+
+
+def _magic_kind(head: bytes) -> str | None:
+    return next((kind for kind, magic in _MAGIC.items() if head.startswith(magic)), None)
+
+
+def detect_format(path: str | os.PathLike[str]) -> str:
+    """The format of a log file, one of :data:`FORMATS` (see the module docstring).
+
+    Parameters
+    ----------
+    path : path-like
+        The log file, or a ROS 2 bag directory.
+
+    Returns
+    -------
+    str
+        "ulog", "ros1", "ros2", "euroc", "csv" or "tum".
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValidationError
+        The file is of no supported format, or its suffix promises a format its content is not.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"path must be a path (str or os.PathLike); got {describe(path)}")
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"path must name an existing log file or ROS 2 bag directory; got {str(p)!r}")
+    if p.is_dir():
+        if (p / "metadata.yaml").is_file() or any(p.glob("*.db3")) or any(p.glob("*.mcap")):
+            return "ros2"
+        raise ValidationError(
+            f"path {p.name!r} is a directory without metadata.yaml, .db3 or .mcap files; {_SUPPORTED}"
+        )
+    with p.open("rb") as fh:
+        head = fh.read(16)
+    kind = _magic_kind(head)
+    suffix = p.suffix.lower()
+    expected = _SUFFIX.get(suffix)
+    if expected is not None and kind != expected:
+        raise ValidationError(
+            f"{p.name}: a {suffix} file must start with {_MAGIC[expected]!r}; it starts with {head[:8]!r} "
+            "(the file is damaged or not of that format)"
+        )
+    if kind is not None:
+        return {"mcap": "ros2", "sqlite": "ros2"}.get(kind, kind)
+    if suffix == ".csv":
+        return "euroc" if head.lstrip().startswith(EUROC_HEADER_START.encode()) else "csv"
+    if suffix in (".txt", ".tum"):
+        return "tum"
+    raise ValidationError(
+        f"{p.name}: cannot tell the format from the suffix {suffix!r} or the first bytes; {_SUPPORTED}"
+    )
+
+
+def _ros2_target(p: Path) -> Path:
+    """What rosbags opens for a ROS 2 bag: the directory with metadata.yaml, or its one storage file."""
+    if p.is_file() or (p / "metadata.yaml").is_file():
+        return p
+    files = sorted([*p.glob("*.db3"), *p.glob("*.mcap")])
+    if len(files) != 1:
+        raise ValidationError(
+            f"path {p.name!r} must be a ROS 2 bag directory with metadata.yaml, or hold exactly one .db3 or .mcap "
+            f"file; it holds {', '.join(f.name for f in files)} and no metadata.yaml"
+        )
+    return files[0]
+
+
+def load_track(path: str | os.PathLike[str], topic: str | None = None, *, index: int | None = None) -> Track:
+    """Read a track from any supported log (see the module docstring for the dispatch).
+
+    Parameters
+    ----------
+    path : path-like
+        The log file, or a ROS 2 bag directory.
+    topic : str, optional
+        For ULog files: ``"vehicle_local_position"`` (default) or ``"vehicle_odometry"``; for bags: the
+        pose topic (default: the bag's only pose topic). Not allowed for CSV and TUM files.
+    index : int, optional
+        For bags with a ``geometry_msgs/msg/PoseArray`` topic: which pose (target) to read.
+
+    Returns
+    -------
+    Track
+        Times in seconds, positions in metres. ULog tracks are converted to ENU; bags keep the frame
+        of their ``header.frame_id``; TUM and EuRoC tracks are in frame "world"; a CSV is read as is
+        (frame "ENU").
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValidationError
+        Unknown format, unknown topic (the message lists the topics present), ``topic`` or ``index`` for
+        a format without them, or no valid sample. ``ValidationError`` is a ``ValueError``.
+
+    Warns
+    -----
+    UserWarning
+        Samples were dropped (not finite), sorted or de-duplicated, or a truncated file was read as far
+        as it is complete.
+
+    Examples
+    --------
+    >>> from hybridtraj import load_track
+    >>> track = load_track("flight.ulg")                              # doctest: +SKIP
+    >>> track = load_track("run.bag", topic="groundtruth")            # doctest: +SKIP
+    >>> track = load_track("tracker_bag/", topic="/targets", index=2)  # doctest: +SKIP
+    """
+    fmt = detect_format(path)
+    p = Path(path)
+    if fmt not in TOPIC_FORMATS and topic is not None:
+        raise ValidationError(f"topic applies to ULog files and bags; {p.name} is a {fmt} file, so pass topic=None")
+    if fmt not in ("ros1", "ros2") and index is not None:
+        raise ValidationError(f"index applies to bags with a PoseArray topic; {p.name} is a {fmt} file")
+    if fmt == "ulog":
+        return read_ulog(p) if topic is None else read_ulog(p, topic)
+    if fmt == "ros1":
+        return read_rosbag(p, topic, index=index)
+    if fmt == "ros2":
+        return read_rosbag(_ros2_target(p), topic, index=index)
+    if fmt == "euroc":
+        return read_euroc(p)
+    if fmt == "tum":
+        return read_tum(p)
+    return read_csv(p)

@@ -1,0 +1,230 @@
+"""ROS 1 bags and ROS 2 bags (sqlite3 or MCAP storage), read with rosbags' ``AnyReader``.
+
+One topic of one of the pose types below becomes a track. Times are the messages' header stamps,
+``stamp.sec + stamp.nanosec * 1e-9`` (s); positions stay in the bag's frame, whose name (the header's
+``frame_id``) becomes the track's frame, since a bag does not say which way is up. rosbags is
+imported when a bag is read, not when :mod:`hybridtraj` is.
+
+A ROS 1 bag without its index (a recording that was cut off) is read record by record
+(:mod:`hybridtraj.io._bag1_salvage`) with a warning. A ROS 2 bag whose storage file is cut off cannot
+be read: rosbags needs the whole sqlite3 database or the MCAP footer.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._validation import check_int
+from ..exceptions import ValidationError
+from ..types import Track
+from ._bag1_salvage import ROS1_MAGIC, salvage_ros1
+from ._samples import make_track
+
+__all__ = ["read_rosbag", "POSE_TYPES"]
+
+#: Message types :func:`read_rosbag` turns into tracks (ROS 2 names; ROS 1 bags use the same types).
+POSE_TYPES = (
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "nav_msgs/msg/Odometry",
+    "geometry_msgs/msg/PoseArray",
+)
+_POSE_ARRAY = "geometry_msgs/msg/PoseArray"
+
+
+def _listing(topics: dict[str, tuple[str | None, int]]) -> str:
+    if not topics:
+        return "none"
+    return ", ".join(f"{name} ({typ}, {count} messages)" for name, (typ, count) in sorted(topics.items()))
+
+
+def _choose_topic(topics: dict[str, tuple[str | None, int]], topic: str | None, where: str) -> str:
+    """The topic to read: the one asked for, or the only pose topic of the bag."""
+    if topic is None:
+        poses = [name for name, (typ, _) in topics.items() if typ in POSE_TYPES]
+        if len(poses) == 1:
+            return poses[0]
+        why = "it has several" if poses else "it has none"
+        raise ValidationError(
+            f"topic must name one pose topic of {where} ({', '.join(POSE_TYPES)}); got None and {why}; "
+            f"pass topic=...; topics present: {_listing(topics)}"
+        )
+    if not isinstance(topic, str):
+        raise TypeError(f"topic must be a string or None; got {type(topic).__name__} {topic!r}")
+    for name in (topic, "/" + topic.lstrip("/"), topic.lstrip("/")):
+        if name in topics:
+            typ = topics[name][0]
+            if typ not in POSE_TYPES:
+                raise ValidationError(
+                    f"topic {name!r} of {where} holds {typ}; a track needs one of {', '.join(POSE_TYPES)}"
+                )
+            return name
+    raise ValidationError(f"topic must be a topic of {where}; got {topic!r}; topics present: {_listing(topics)}")
+
+
+def _point(p: Any) -> tuple[float, float, float]:
+    return (float(p.x), float(p.y), float(p.z))
+
+
+def _collect(messages: Iterable[tuple[Any, int]], msgtype: str, index: int | None, name: str, source: str) -> Track:
+    """A track from (deserialised message, receive time in ns) pairs of one pose topic."""
+    if index is not None and msgtype != _POSE_ARRAY:
+        raise ValidationError(f"index selects a pose of a {_POSE_ARRAY} topic; {source} holds {msgtype}")
+    sec, nsec, recv, frames, pos, vel = [], [], [], [], [], []
+    poses: list[list[tuple[float, float, float]]] = []
+    twist_frames_match = True
+    for msg, recv_ns in messages:
+        stamp = msg.header.stamp
+        sec.append(int(stamp.sec))
+        nsec.append(int(stamp.nanosec))
+        recv.append(int(recv_ns))
+        frames.append(str(msg.header.frame_id))
+        if msgtype == "geometry_msgs/msg/PoseStamped":
+            pos.append(_point(msg.pose.position))
+        elif msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":
+            pos.append(_point(msg.pose.pose.position))
+        elif msgtype == "nav_msgs/msg/Odometry":
+            pos.append(_point(msg.pose.pose.position))
+            vel.append(_point(msg.twist.twist.linear))
+            twist_frames_match &= msg.child_frame_id in ("", msg.header.frame_id)
+        else:
+            poses.append([_point(q.position) for q in msg.poses])
+    if not sec:
+        raise ValidationError(f"{source}: a track needs at least 1 valid sample; the topic has no messages")
+
+    keep = np.ones(len(sec), dtype=bool)
+    if msgtype == _POSE_ARRAY:
+        sizes = np.array([len(q) for q in poses])
+        if index is None:
+            if sizes.max() == 0:
+                raise ValidationError(f"{source}: a track needs at least 1 valid sample; no PoseArray holds a pose")
+            if not np.all(sizes == 1):
+                raise ValidationError(
+                    f"index must choose a target of {source}: its PoseArray messages hold {sizes.min()} to "
+                    f"{sizes.max()} poses; pass index=0..{max(sizes.max() - 1, 0)}"
+                )
+            index = 0
+        keep = sizes > index
+        n_short = int((~keep).sum())
+        if n_short:
+            warnings.warn(
+                f"{source}: skipped {n_short} of {len(sizes)} messages with no pose at index {index}", stacklevel=3
+            )
+        pos = [q[index] for q, k in zip(poses, keep, strict=True) if k]
+
+    frame_ids = sorted({f for f, k in zip(frames, keep, strict=True) if k})
+    if len(frame_ids) > 1:
+        raise ValidationError(
+            f"{source}: the messages' header.frame_id must be one frame for one track; got {', '.join(frame_ids)}"
+        )
+    frame = frame_ids[0] if frame_ids and frame_ids[0] else "unknown"
+    s, ns = np.array(sec, dtype=np.int64)[keep], np.array(nsec, dtype=np.int64)[keep]
+    if s.shape[0] and not (s.any() or ns.any()):
+        warnings.warn(f"{source}: every header stamp is zero; using the bag's receive times instead", stacklevel=3)
+        r = np.array(recv, dtype=np.int64)[keep]
+        s, ns = r // 10**9, r % 10**9
+    times = s.astype(np.float64) + ns.astype(np.float64) * 1e-9
+    velocities = np.array(vel)[keep] if vel and twist_frames_match else None
+    return make_track(
+        times, np.array(pos, dtype=np.float64).reshape(-1, 3), velocities, frame=frame, name=name, source=source
+    )
+
+
+def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index: int | None = None) -> Track:
+    """Read one pose topic of a ROS 1 or ROS 2 bag as a track.
+
+    Parameters
+    ----------
+    path : path-like
+        A ROS 1 ``.bag`` file, a ROS 2 bag directory (with ``metadata.yaml``), or a ROS 2 storage file
+        (``.db3`` or ``.mcap``).
+    topic : str, optional
+        The topic; None reads the bag's only topic of a type in :data:`POSE_TYPES`.
+    index : int, optional
+        Which pose of a ``geometry_msgs/msg/PoseArray`` topic (one target of a multi-target log);
+        messages without a pose at ``index`` are skipped with a warning. May be None when every message
+        holds exactly one pose.
+
+    Returns
+    -------
+    Track
+        ``times`` (N,) header stamps in seconds, ``positions`` (N, 3) in metres, in the frame named by
+        ``header.frame_id`` ("unknown" when empty). ``nav_msgs/msg/Odometry`` also gives ``velocities``
+        (m/s) when its twist is in the header's frame (``child_frame_id`` empty or equal to it).
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValidationError
+        The bag cannot be read, ``topic`` is not in it or is not a pose type (the message lists the
+        topics with their types), the frames differ between messages, or no valid sample is left.
+
+    Warns
+    -----
+    UserWarning
+        A ROS 1 bag lacks its index (it was cut off); samples were dropped, sorted or de-duplicated.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"path must name an existing bag (file or ROS 2 directory); got {str(p)!r}")
+    if index is not None:
+        index = check_int("index", index, 0)
+    is_ros1 = False
+    if p.is_file():
+        with p.open("rb") as fh:
+            is_ros1 = fh.read(len(ROS1_MAGIC)) == ROS1_MAGIC
+    if is_ros1 and p.suffix != ".bag":
+        raise ValidationError(f"{p.name}: a ROS 1 bag must have the suffix .bag to be read (rosbags requires it)")
+
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        with AnyReader([p], default_typestore=get_typestore(Stores.LATEST)) as reader:
+            topics = {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
+            chosen = _choose_topic(topics, topic, p.name)
+            msgtype = str(topics[chosen][0])
+            conns = [c for c in reader.connections if c.topic == chosen]
+            msgs = ((reader.deserialize(raw, c.msgtype), t) for c, t, raw in reader.messages(connections=conns))
+            return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
+    except AnyReaderError as exc:
+        if not is_ros1:
+            raise ValidationError(
+                f"{p.name}: rosbags cannot read this ROS 2 bag ({exc}); a bag whose .db3 or .mcap file was cut "
+                "off cannot be read (rosbags needs the whole sqlite3 database or the MCAP footer)"
+            ) from None
+        error = str(exc)
+    return _read_salvaged(p, topic, index, error)
+
+
+def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str) -> Track:
+    """Read a ROS 1 bag without its index, record by record."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    listed = salvage_ros1(p, None)
+    if not listed.connections:
+        raise ValidationError(f"{p.name}: rosbags cannot read this ROS 1 bag ({error}) and no message is recoverable")
+    topics: dict[str, tuple[str | None, int]] = {}
+    for cid, (name, typ, _) in listed.connections.items():
+        topics[name] = (typ, topics.get(name, (typ, 0))[1] + listed.counts.get(cid, 0))
+    chosen = _choose_topic(topics, topic, p.name)
+    bag = salvage_ros1(p, chosen)
+    what = "is truncated" if bag.truncated else "cannot be read through its index"
+    warnings.warn(
+        f"{p.name} {what} (rosbags: {error}); read the {len(bag.messages)} complete messages of {chosen} "
+        "record by record",
+        stacklevel=3,
+    )
+    store = get_typestore(Stores.EMPTY)
+    for _, typ, msgdef in {bag.connections[c] for c, _, _ in bag.messages}:
+        store.register(get_types_from_msg(msgdef, typ))
+    msgtype = str(topics[chosen][0])
+    msgs = ((store.deserialize_ros1(raw, bag.connections[c][1]), t) for c, t, raw in bag.messages)
+    return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")

@@ -1,0 +1,147 @@
+"""Trajectory text files of two public benchmark formats.
+
+TUM RGB-D (``.txt`` / ``.tum``): one pose per line, ``t x y z qx qy qz qw``, separated by white space,
+time in seconds, lines starting with ``#`` are comments.
+
+EuRoC MAV ground truth (``state_groundtruth_estimate0/data.csv``, ``leica0/data.csv``, ``vicon0/data.csv``):
+comma-separated with a header line ``#timestamp [ns], p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], ...``; time
+in integer nanoseconds, converted exactly as ROS stamps are: ``ns // 10**9 + (ns % 10**9) * 1e-9`` (s).
+Velocities ``v_RS_R_x..z`` (m/s) are kept when the file has them.
+
+Both are in the benchmark's world frame, which the track calls "world".
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..exceptions import ValidationError
+from ..types import Track
+from ._samples import make_track
+
+__all__ = ["read_tum", "read_euroc", "EUROC_HEADER_START"]
+
+#: How the header line of a EuRoC ground-truth CSV starts.
+EUROC_HEADER_START = "#timestamp"
+_TUM_COLUMNS = 8
+
+
+def _existing(path: str | os.PathLike[str], what: str) -> Path:
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"path must name an existing {what} file; got {str(p)!r}")
+    return p
+
+
+def _load_text(p: Path, delimiter: str | None, what: str) -> NDArray[np.str_]:
+    """The file's data rows as a (rows, columns) array of strings, comments dropped."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # numpy's "input contains no data"
+            rows = np.loadtxt(p, delimiter=delimiter, comments="#", dtype=str, ndmin=2)
+    except ValueError as exc:
+        raise ValidationError(
+            f"{p.name}: not a {what} file: every data row must have the same columns ({exc})"
+        ) from None
+    if rows.shape[0] == 0:
+        raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the {what} file has no data rows")
+    return np.char.strip(rows)
+
+
+def _as_float(p: Path, cells: NDArray[np.str_], what: str) -> NDArray[np.float64]:
+    try:
+        return cells.astype(np.float64)
+    except ValueError as exc:
+        raise ValidationError(f"{p.name}: the {what} columns must hold numbers ({exc})") from None
+
+
+def read_tum(path: str | os.PathLike[str]) -> Track:
+    """Read a TUM RGB-D trajectory file (``t x y z qx qy qz qw`` per line).
+
+    Parameters
+    ----------
+    path : path-like
+        The text file.
+
+    Returns
+    -------
+    Track
+        ``times`` (N,) in seconds, ``positions`` (N, 3) in metres, frame "world" (orientations are
+        not used).
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValidationError
+        A row does not have 8 numbers, or no valid sample is left.
+    """
+    p = _existing(path, "TUM trajectory")
+    rows = _load_text(p, None, "TUM trajectory")
+    if rows.shape[1] != _TUM_COLUMNS:
+        raise ValidationError(
+            f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw); got {rows.shape[1]}"
+        )
+    data = _as_float(p, rows[:, :4], "t, x, y, z")
+    return make_track(data[:, 0], data[:, 1:4], frame="world", name=p.stem, source=p.name)
+
+
+def _euroc_names(p: Path) -> list[str]:
+    with p.open("r", encoding="utf-8") as fh:
+        header = fh.readline().strip()
+    if not header.startswith(EUROC_HEADER_START):
+        raise ValidationError(
+            f"{p.name}: a EuRoC CSV must start with a header line {EUROC_HEADER_START!r}; got {header[:60]!r}"
+        )
+    # "#timestamp [ns]", " p_RS_R_x [m]" -> "timestamp", "p_RS_R_x"
+    return [h.strip().lstrip("#").split("[")[0].strip() for h in header.split(",")]
+
+
+def read_euroc(path: str | os.PathLike[str]) -> Track:
+    """Read a EuRoC MAV ground-truth CSV (nanosecond timestamps, ``p_RS_R_x..z``).
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV file.
+
+    Returns
+    -------
+    Track
+        ``times`` (N,) in seconds, ``positions`` (N, 3) in metres, ``velocities`` (N, 3) in m/s when the
+        file has ``v_RS_R_x..z``, frame "world".
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist.
+    ValidationError
+        The header lacks ``p_RS_R_x, p_RS_R_y, p_RS_R_z``, a row does not match it, or no valid sample
+        is left.
+    """
+    p = _existing(path, "EuRoC CSV")
+    names = _euroc_names(p)
+    pos_names = ("p_RS_R_x", "p_RS_R_y", "p_RS_R_z")
+    missing = [n for n in pos_names if n not in names]
+    if missing:
+        raise ValidationError(
+            f"{p.name}: the EuRoC header must name {', '.join(pos_names)}; missing {', '.join(missing)}"
+        )
+    rows = _load_text(p, ",", "EuRoC CSV")
+    if rows.shape[1] != len(names):
+        raise ValidationError(f"{p.name}: rows must have {len(names)} values like the header; got {rows.shape[1]}")
+    try:
+        ns = rows[:, 0].astype(np.int64)
+    except ValueError as exc:
+        raise ValidationError(f"{p.name}: the timestamp column must hold integer nanoseconds ({exc})") from None
+    times = (ns // 10**9).astype(np.float64) + (ns % 10**9).astype(np.float64) * 1e-9
+    col = {n: i for i, n in enumerate(names)}
+    pos = _as_float(p, rows[:, [col[n] for n in pos_names]], "position")
+    vel_names = ("v_RS_R_x", "v_RS_R_y", "v_RS_R_z")
+    vel = _as_float(p, rows[:, [col[n] for n in vel_names]], "velocity") if all(n in col for n in vel_names) else None
+    return make_track(times, pos, vel, frame="world", name=p.stem, source=p.name)

@@ -1,0 +1,206 @@
+"""The reproducible path from a seed to a model: `hybridtraj simulate` and `hybridtraj train`
+(hybridtraj.cli, hybridtraj.learned.pipeline), kept tiny."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+from hybridtraj import ValidationError
+from hybridtraj.cli import main
+from hybridtraj.learned import LearnedForecaster, ModelConfig, TrainConfig, load_checkpoint
+from hybridtraj.learned.pipeline import load_flights, make_datasets, save_flights
+from hybridtraj.synth import simulate_flights
+
+
+@dataclass(frozen=True)
+class _OneThread(TrainConfig):
+    """The CLI's training configuration on one thread: train() sets torch's process-wide thread count to
+    ``threads`` (2 by default, no CLI option), and tiny RNNs on two threads of a busy 2-core machine run
+    ~100x slower than on one."""
+
+    threads: int = 1
+
+
+@pytest.fixture(autouse=True)
+def _one_thread(monkeypatch):
+    old = torch.get_num_threads()
+    # the module: the attribute hybridtraj.learned.train is the function train()
+    monkeypatch.setattr(sys.modules["hybridtraj.learned.train"], "TrainConfig", _OneThread)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def flights_file(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "f.npz"
+    assert main(["simulate", "--flights", "10", "--duration", "6", "--seed", "2", "--out", str(out)]) == 0
+    return out
+
+
+def test_simulate_writes_flights(tmp_path, capsys):
+    out = tmp_path / "f.npz"
+    rc = main(["simulate", "--flights", "3", "--duration", "5", "--out", str(out)])
+    assert rc == 0
+    assert f"wrote 3 flights of 5 s at 100 Hz to {out}" in capsys.readouterr().out
+    sim = load_flights(out)
+    ref = simulate_flights(3, duration=5.0, rate=100.0, seed=0)
+    assert len(sim) == 3
+    assert sim.positions.shape == sim.velocities.shape == sim.accelerations.shape == (3, 501, 3)
+    np.testing.assert_array_equal(sim.times, ref.times)
+    assert list(sim.kinds) == list(ref.kinds)
+    np.testing.assert_allclose(sim.positions, ref.positions, rtol=1e-6, atol=1e-4)  # stored as float32
+    for f in ref.params.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(sim.params, f), getattr(ref.params, f))
+    with np.load(out, allow_pickle=False) as z:
+        meta = json.loads(z["metadata"].tobytes())
+    assert meta == {"format": "hybridtraj-flights-1", "seed": 0, "flights": 3}
+
+
+def test_simulate_is_seeded(tmp_path):
+    paths = []
+    for name, seed in (("a", "1"), ("b", "1"), ("c", "2")):
+        p = tmp_path / f"{name}.npz"
+        assert main(["simulate", "--flights", "2", "--duration", "3", "--seed", seed, "--out", str(p)]) == 0
+        paths.append(load_flights(p).positions)
+    np.testing.assert_array_equal(paths[0], paths[1])
+    assert not np.array_equal(paths[0], paths[2])
+
+
+def test_train_writes_checkpoint_and_record(flights_file, tmp_path, capsys):
+    m, r = tmp_path / "m.npz", tmp_path / "r.json"
+    argv = [
+        "train",
+        "--data",
+        str(flights_file),
+        "--flights",
+        "3",
+        "--hidden",
+        "8",
+        "--layers",
+        "1",
+        "--epochs",
+        "2",
+        "--out",
+        str(m),
+        "--record",
+        str(r),
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("trained gru8x1 in ") and f"wrote {m}" in text
+    model = load_checkpoint(m)
+    assert model.config == ModelConfig(features="vel+acc+levels", hidden_size=8, num_layers=1)
+    rec = json.loads(r.read_text())
+    assert {"config", "history", "data"} <= set(rec)
+    assert rec["config"] == model.config.to_dict()
+    assert [h["epoch"] for h in rec["history"]] == [1, 2]
+    assert rec["data"]["source"] == str(flights_file) and rec["data"]["flights"] == 10  # --flights is ignored
+    assert rec["data"]["split"] == "80/10/10 by flight"
+    assert np.isfinite(rec["test_rmse_sim"]) and np.isfinite(rec["best_val_rmse"])
+    assert rec["train_config"]["epochs"] == 2 and rec["train_config"]["threads"] == 1
+    assert model.info == {k: v for k, v in rec.items() if k != "config"}  # the record is the checkpoint's info
+    assert np.isfinite(model.variance_scale) and model.variance_scale > 0
+    # the checkpoint forecasts
+    t = np.arange(21)[None] * 0.1
+    p = np.stack([2.0 * t, -t, 0.5 * t + 3.0], axis=-1)
+    f = LearnedForecaster(model).predict(t, p, t[:, -1:] + 0.1 * np.arange(1, 11))
+    assert np.all(np.isfinite(f.positions))
+
+
+def test_train_options_reach_the_config(flights_file, tmp_path):
+    m = tmp_path / "m.npz"
+    argv = [
+        "train",
+        "--data",
+        str(flights_file),
+        "--hidden",
+        "8",
+        "--layers",
+        "1",
+        "--epochs",
+        "1",
+        "--features",
+        "vel",
+        "--cell",
+        "lstm",
+        "--bidirectional",
+        "--absolute",
+        "--normalisation",
+        "max",
+        "--stride",
+        "10",
+        "--out",
+        str(m),
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    cfg = load_checkpoint(m).config
+    assert (cfg.features, cfg.cell, cfg.bidirectional, cfg.residual, cfg.normalisation) == (
+        "vel",
+        "lstm",
+        True,
+        False,
+        "max",
+    )
+    assert load_checkpoint(m).info["data"]["stride"] == 10
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train"],  # --out is required
+        ["train", "--out", "m.npz", "--features", "acc"],
+        ["train", "--out", "m.npz", "--hidden", "0"],
+        ["simulate", "--flights", "-1", "--out", "f.npz"],
+        ["simulate"],
+    ],
+)
+def test_bad_arguments_exit_2(argv, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert not any(tmp_path.iterdir())
+
+
+def test_make_datasets_splits_by_flight():
+    sim = simulate_flights(10, duration=6.0, rate=100.0, seed=4)
+    tr, va, te = make_datasets(sim, ModelConfig(features="vel"), seed=0)
+    sets = [set(s.flight) for s in (tr, va, te)]
+    assert all(sets) and not (sets[0] & sets[1] or sets[0] & sets[2] or sets[1] & sets[2])
+    assert sets[0] | sets[1] | sets[2] == set(range(10))
+
+
+def test_train_on_too_few_flights_says_so(tmp_path):
+    f = tmp_path / "f.npz"
+    assert main(["simulate", "--flights", "2", "--duration", "5", "--out", str(f)]) == 0
+    with pytest.raises(ValidationError, match="training needs at least 3 flights"):
+        main(
+            [
+                "train",
+                "--data",
+                str(f),
+                "--hidden",
+                "8",
+                "--layers",
+                "1",
+                "--epochs",
+                "1",
+                "--out",
+                str(tmp_path / "m.npz"),
+                "--quiet",
+            ]
+        )
+
+
+def test_save_flights_returns_the_written_path(tmp_path):
+    sim = simulate_flights(1, duration=2.0, rate=100.0, seed=0)
+    out = save_flights(sim, tmp_path / "flights.dat", seed=0)
+    assert out.is_file(), sorted(p.name for p in tmp_path.iterdir())

@@ -1,0 +1,110 @@
+"""Inputs of the learned forecaster: ``window_features`` (hybridtraj.learned.features)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridtraj.estimators import KalmanFrontEnd
+from hybridtraj.learned.features import FEATURE_KINDS, HISTORY_STEPS, STEP, feature_size, window_features
+
+V = np.array([2.0, -1.0, 0.5])
+P0 = np.array([10.0, -20.0, 5.0])
+
+
+def _line_rows(seed: int = 0, N: int = 31):
+    """Four noise-free constant-velocity histories of N samples: regular 0.1 s over 3 s, irregular
+    (0.05-0.15 s steps), 1.2 s long (shorter than the 2 s grid), and 2.5 s starting at t = 3 s."""
+    rng = np.random.default_rng(seed)
+    rows = [
+        0.1 * np.arange(N),
+        np.concatenate([[0.0], np.cumsum(rng.uniform(0.05, 0.15, N - 1))]),
+        np.linspace(0.0, 1.2, N),
+        3.0 + np.linspace(0.0, 2.5, N),
+    ]
+    T = np.array(rows)
+    P = P0 + T[..., None] * V
+    return T, P
+
+
+def test_feature_sizes():
+    assert FEATURE_KINDS == ("vel", "pos", "vel+acc", "vel+acc+levels")
+    assert [feature_size(k) for k in FEATURE_KINDS] == [3, 3, 9, 11]
+    assert HISTORY_STEPS == 21 and STEP == 0.1
+
+
+@pytest.mark.parametrize("kind", FEATURE_KINDS)
+def test_shapes(kind):
+    T, P = _line_rows()
+    f = window_features(KalmanFrontEnd(), T, P, kind)
+    B = T.shape[0]
+    assert f.x.shape == (B, 21, feature_size(kind))
+    assert f.origin.shape == f.velocity.shape == (B, 3)
+    assert f.time.shape == f.origin_var.shape == f.velocity_var.shape == (B,)
+    assert np.all(np.isfinite(f.x))
+    np.testing.assert_array_equal(f.time, T[:, -1])
+    assert np.all(f.origin_var > 0) and np.all(f.velocity_var > 0)
+
+
+def test_constant_velocity_line_is_recovered():
+    T, P = _line_rows()
+    fe = KalmanFrontEnd()
+    f = window_features(fe, T, P, "vel+acc+levels")
+    grid_rel = -STEP * np.arange(20, -1, -1)  # grid times relative to the last sample
+    rel_true = grid_rel[None, :, None] * V  # (1, 21, 3)
+    vel, acc, rel = f.x[..., 0:3], f.x[..., 3:6], f.x[..., 6:9]
+    np.testing.assert_allclose(vel, np.broadcast_to(V, vel.shape), rtol=0, atol=1e-3)
+    np.testing.assert_allclose(acc, 0.0, rtol=0, atol=1e-3)
+    np.testing.assert_allclose(rel, np.broadcast_to(rel_true, rel.shape), rtol=0, atol=1e-3)
+    np.testing.assert_array_equal(rel[:, -1], 0.0)  # relative to the last smoothed position itself
+    np.testing.assert_allclose(f.origin, P[:, -1], rtol=0, atol=1e-3)  # origin = last position
+    np.testing.assert_allclose(f.velocity, np.broadcast_to(V, (4, 3)), rtol=0, atol=1e-3)
+    # the other kinds are the matching slices
+    np.testing.assert_array_equal(window_features(fe, T, P, "vel").x, vel)
+    np.testing.assert_array_equal(window_features(fe, T, P, "pos").x, rel)
+    np.testing.assert_array_equal(window_features(fe, T, P, "vel+acc").x, f.x[..., :9])
+
+
+def test_rows_are_independent():
+    T, P = _line_rows()
+    fe = KalmanFrontEnd()
+    all_rows = window_features(fe, T, P, "vel+acc")
+    one = window_features(fe, T[1:2], P[1:2], "vel+acc")
+    np.testing.assert_allclose(one.x[0], all_rows.x[1], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(one.origin[0], all_rows.origin[1], rtol=0, atol=1e-9)
+
+
+def test_levels_are_the_front_end_estimates():
+    rng = np.random.default_rng(1)
+    T, P = _line_rows(seed=2)
+    P = P + rng.normal(scale=0.05, size=P.shape)
+    fe = KalmanFrontEnd()
+    f = window_features(fe, T, P, "vel+acc+levels")
+    std = fe.noise_variance(T, P)
+    q = fe.select_density(T, P, std)
+    lv = f.x[..., 9:]
+    np.testing.assert_allclose(lv[..., 0], np.broadcast_to(np.log10(std)[:, None], (4, 21)), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lv[..., 1], np.broadcast_to(np.log10(q)[:, None], (4, 21)), rtol=0, atol=1e-12)
+    # the noise estimate sees the 5 cm the histories were given (not the floor)
+    assert np.all((std > 0.025) & (std < 0.1)), std
+    # noise-free histories sit at the noise floor instead
+    T0, P0_ = _line_rows(seed=2)
+    lv0 = window_features(fe, T0, P0_, "vel+acc+levels").x[..., 9]
+    np.testing.assert_allclose(lv0, np.log10(fe.noise_floor), rtol=0, atol=1e-12)
+
+
+def test_features_depend_on_the_history_not_the_absolute_frame():
+    """Shifting times changes nothing; shifting positions changes only the origin."""
+    T, P = _line_rows()
+    fe = KalmanFrontEnd()
+    a = window_features(fe, T, P, "vel+acc+levels")
+    b = window_features(fe, T + 100.0, P + np.array([50.0, -30.0, 2.0]), "vel+acc+levels")
+    np.testing.assert_allclose(b.x, a.x, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(b.origin - a.origin, np.broadcast_to([50.0, -30.0, 2.0], (4, 3)), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(b.time - a.time, 100.0, rtol=0, atol=1e-9)
+
+
+def test_unknown_kind():
+    T, P = _line_rows()
+    with pytest.raises(ValueError, match="kind must be one of"):
+        window_features(KalmanFrontEnd(), T, P, "acc")

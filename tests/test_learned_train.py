@@ -1,0 +1,250 @@
+"""Training windows and training (hybridtraj.learned.dataset / train), on a few tiny simulated flights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from hybridtraj.estimators import KalmanFrontEnd
+from hybridtraj.learned import ModelConfig, TrainConfig, train
+from hybridtraj.learned.dataset import HORIZON_STEPS, build_windows, split_flights
+from hybridtraj.learned.train import calibrate_variance, position_loss, predict_windows
+from hybridtraj.metrics import CHI2_3DOF_95
+from hybridtraj.synth import simulate_flights
+
+N_FLIGHTS = 12
+EVERY = 10  # 100 Hz simulation, 0.1 s grid
+
+
+@pytest.fixture(autouse=True)
+def _restore_threads():
+    old = torch.get_num_threads()
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return simulate_flights(N_FLIGHTS, duration=12.0, rate=100.0, seed=3)
+
+
+@pytest.fixture(scope="module")
+def splits():
+    return split_flights(N_FLIGHTS, seed=0)
+
+
+@pytest.fixture(scope="module")
+def windows(sim, splits):
+    tr, va, _ = splits
+    fe = KalmanFrontEnd()
+    return (
+        build_windows(sim, tr, fe, "vel+acc", stride=3, seed=1),
+        build_windows(sim, va, fe, "vel+acc", stride=3, seed=2),
+    )
+
+
+def _train(windows, seed=0, **kw):
+    ws, vs = windows
+    cfg = ModelConfig(hidden_size=16, num_layers=1, features="vel+acc", **kw)
+    return train(cfg, ws, vs, TrainConfig(epochs=4, batch_size=64, seed=seed, threads=1), progress=False)
+
+
+@pytest.fixture(scope="module")
+def trained(windows):
+    old = torch.get_num_threads()
+    model = _train(windows)
+    torch.set_num_threads(old)
+    return model
+
+
+# ---------------------------------------------------------------- split and windows
+@pytest.mark.parametrize("n", [10, 12, 37, 100])
+def test_split_flights_is_a_partition(n):
+    tr, va, te = split_flights(n, seed=4)
+    both = np.concatenate([tr, va, te])
+    assert np.array_equal(np.sort(both), np.arange(n))  # every flight exactly once: no flight in two splits
+    assert not (set(tr) & set(va) or set(tr) & set(te) or set(va) & set(te))
+    assert len(tr) == round(0.8 * n) and len(va) >= 1 and len(te) >= 1
+    for s in (tr, va, te):
+        assert np.all(np.diff(s) > 0)
+    # seeded: reproducible, and another seed gives another split
+    assert all(np.array_equal(a, b) for a, b in zip((tr, va, te), split_flights(n, seed=4), strict=True))
+    assert not np.array_equal(tr, split_flights(n, seed=5)[0])
+
+
+def _grid_starts(sim, stride):
+    S = sim.times[::EVERY].shape[0]
+    return np.arange(0, S - 21 - HORIZON_STEPS + 1, stride)
+
+
+def test_windows_carry_their_flight_and_only_its_truth(sim):
+    """Without jitter, quantisation or yaw the targets are the simulated truth of the window's own flight."""
+    flights = np.array([1, 4, 7])
+    stride = 4
+    ws = build_windows(
+        sim,
+        flights,
+        KalmanFrontEnd(),
+        "vel",
+        stride=stride,
+        max_truth_jitter=0.0,
+        quantised_share=0.0,
+        yaw=False,
+        seed=5,
+    )
+    starts = _grid_starts(sim, stride)
+    assert len(ws) == flights.size * starts.size
+    assert ws.x.shape == (len(ws), 21, 3) and ws.target.shape == (len(ws), 10, 3) and ws.noise.shape == (len(ws),)
+    assert set(np.unique(ws.flight)) == set(flights)
+    truth = sim.positions[:, ::EVERY]
+    for f in flights:
+        rows = np.flatnonzero(ws.flight == f)
+        assert rows.size == starts.size
+        expect = np.stack([truth[f, s + 21 : s + 31] for s in starts])
+        np.testing.assert_allclose(ws.target[rows], expect, rtol=0, atol=1e-9)
+        # and not some other flight's truth
+        other = flights[flights != f][0]
+        assert np.abs(ws.target[rows] - np.stack([truth[other, s + 21 : s + 31] for s in starts])).max() > 1.0
+    # histories are the 21 samples before the target: the last one is close to the origin
+    last_hist = np.stack([truth[f, s + 20] for f in flights for s in starts])
+    assert np.median(np.linalg.norm(ws.origin - last_hist, axis=1)) < 0.3
+
+
+def test_targets_are_noise_free(sim, splits):
+    tr = splits[0][:4]
+    fe = KalmanFrontEnd()
+    kw = dict(stride=6, seed=6)
+    clean = build_windows(sim, tr, fe, "vel", max_noise=0.3, zero_noise_share=1.0, **kw)
+    noisy = build_windows(sim, tr, fe, "vel", max_noise=0.3, zero_noise_share=0.0, **kw)
+    assert np.all(clean.noise == 0.0)
+    assert np.all((noisy.noise >= 0.005 - 1e-12) & (noisy.noise <= 0.3 + 1e-12))
+    np.testing.assert_array_equal(noisy.target, clean.target)  # the same truth: noise only on histories
+    np.testing.assert_array_equal(noisy.flight, clean.flight)
+    assert np.abs(noisy.x - clean.x).max() > 0.05  # ... which did get the noise
+    assert np.abs(noisy.origin - clean.origin).max() > 1e-3
+
+
+def test_noise_levels_mix(sim, splits):
+    ws = build_windows(sim, splits[0], KalmanFrontEnd(), "vel", stride=3, seed=7)
+    zero = ws.noise == 0
+    assert 0.1 < zero.mean() < 0.4  # about a quarter noise-free
+    assert np.all((ws.noise[~zero] >= 0.005 - 1e-12) & (ws.noise[~zero] <= 0.3 + 1e-12))
+
+
+@pytest.mark.filterwarnings("ignore:divide by zero encountered in log:RuntimeWarning")
+def test_zero_max_noise_means_noise_free(sim, splits):
+    ws = build_windows(sim, splits[0][:2], KalmanFrontEnd(), "vel", stride=6, max_noise=0.0, seed=6)
+    assert np.all(ws.noise == 0.0)
+
+
+def test_windows_are_reproducible(sim, splits):
+    fe = KalmanFrontEnd()
+    a = build_windows(sim, splits[1], fe, "vel+acc", stride=5, seed=8)
+    b = build_windows(sim, splits[1], fe, "vel+acc", stride=5, seed=8)
+    c = build_windows(sim, splits[1], fe, "vel+acc", stride=5, seed=9)
+    for name in ("x", "origin", "velocity", "target", "noise", "flight"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert not np.array_equal(a.x, c.x)
+
+
+def test_subset(windows):
+    ws = windows[0]
+    mask = ws.flight == ws.flight[0]
+    sub = ws.subset(mask)
+    assert len(sub) == int(mask.sum())
+    np.testing.assert_array_equal(sub.target, ws.target[mask])
+    assert set(sub.flight) == {ws.flight[0]}
+
+
+def test_simulation_step_must_divide_the_grid():
+    sim = simulate_flights(1, duration=4.0, rate=15.0, seed=0)
+    with pytest.raises(ValueError, match="must divide the grid step"):
+        build_windows(sim, np.array([0]), KalmanFrontEnd(), "vel")
+
+
+# ---------------------------------------------------------------- loss
+def test_position_loss_is_the_mean_per_window_rmse():
+    rng = np.random.default_rng(10)
+    disp = torch.as_tensor(rng.normal(size=(5, 10, 3)))
+    tgt = torch.as_tensor(rng.normal(size=(5, 10, 3)))
+    total, rmse = position_loss(disp, None, tgt, 0.05)
+    e = (disp - tgt).numpy()
+    ref = np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1)))
+    assert float(rmse) == pytest.approx(ref, rel=1e-6) and float(total) == float(rmse)
+    lv = torch.zeros(5, 10, 2, requires_grad=True)
+    total2, rmse2 = position_loss(disp, lv, tgt, 0.05)
+    assert float(rmse2.detach()) == float(rmse) and float(total2.detach()) > float(rmse2.detach())
+    # the NLL term does not pull on the mean: its gradient with respect to the displacement is the RMSE's
+    d1 = disp.clone().requires_grad_(True)
+    position_loss(d1, lv, tgt, 0.05)[0].backward()
+    d2 = disp.clone().requires_grad_(True)
+    position_loss(d2, None, tgt, 0.05)[0].backward()
+    torch.testing.assert_close(d1.grad, d2.grad)
+    assert lv.grad is not None and torch.count_nonzero(lv.grad) > 0
+
+
+# ---------------------------------------------------------------- training
+def test_training_smoke(trained, windows):
+    ws, vs = windows
+    hist = trained.info["history"]
+    assert [h["epoch"] for h in hist] == [1, 2, 3, 4]
+    assert hist[-1]["train_rmse"] < hist[0]["train_rmse"]  # the loss falls
+    assert all(np.isfinite(h["val_rmse"]) for h in hist)
+    assert trained.info["best_val_rmse"] == pytest.approx(min(h["val_rmse"] for h in hist))
+    assert trained.info["train_windows"] == len(ws) and trained.info["val_windows"] == len(vs)
+    assert trained.info["train_config"]["seed"] == 0
+    assert np.isfinite(trained.variance_scale) and trained.variance_scale > 0
+    assert np.isfinite(trained.output_scale) and trained.output_scale > 0
+    # the returned model is the best on the validation set
+    d, lv = predict_windows(trained, vs)
+    e = d - (vs.target - vs.origin[:, None])
+    val = np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1)))
+    assert val == pytest.approx(trained.info["best_val_rmse"], rel=1e-5)
+    assert lv.shape == (len(vs), 10, 2)
+
+
+def test_variance_scale_calibrates_the_95_percent_ellipsoid(trained, windows):
+    vs = windows[1]
+    assert calibrate_variance(trained, vs) == pytest.approx(trained.variance_scale, rel=1e-12)
+    d, lv = predict_windows(trained, vs)
+    e = d[:, -1] - (vs.target[:, -1] - vs.origin)
+    v = np.exp(lv[:, -1]) * trained.variance_scale
+    m = (e[:, 0] ** 2 + e[:, 1] ** 2) / v[:, 0] + e[:, 2] ** 2 / v[:, 1]
+    inside = np.mean(m <= CHI2_3DOF_95 * (1 + 1e-9))
+    assert abs(inside - 0.95) <= 1.0 / len(vs) + 1e-9
+
+
+def test_training_is_reproducible(trained, windows):
+    again = _train(windows, seed=0)
+    a, b = trained.net.state_dict(), again.net.state_dict()
+    assert set(a) == set(b)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert again.variance_scale == trained.variance_scale
+    assert [h["train_rmse"] for h in again.info["history"]] == [h["train_rmse"] for h in trained.info["history"]]
+    other = _train(windows, seed=1)
+    assert not torch.equal(other.net.state_dict()["gru1.weight_ih_l0"], a["gru1.weight_ih_l0"])
+
+
+def test_training_without_uncertainty_and_record(windows, tmp_path):
+    import json
+
+    ws, vs = windows
+    cfg = ModelConfig(
+        hidden_size=8, num_layers=2, features="vel+acc", uncertainty=False, residual=False, normalisation="max"
+    )
+    rec = tmp_path / "r.json"
+    m = train(
+        cfg,
+        ws,
+        vs,
+        TrainConfig(epochs=2, batch_size=64, seed=0, threads=1),
+        progress=False,
+        record=rec,
+        info={"note": "x"},
+    )
+    assert m.variance_scale == 1.0
+    assert predict_windows(m, vs)[1] is None
+    data = json.loads(rec.read_text())
+    assert data["config"] == cfg.to_dict() and data["note"] == "x" and len(data["history"]) == 2
