@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from hybridtraj import METHODS, Forecast, ModelNotAvailableError, Predictor, ValidationError
-
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
 
 CLASSICAL = ("cv", "ca", "poly")
