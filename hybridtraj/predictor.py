@@ -110,9 +110,21 @@ class Predictor:
 
     @classmethod
     def load(
-        cls, path: Any = None, *, dt: float = 0.1, steps: int = 10, history: float = 2.0, max_gap: float = 1.0
+        cls,
+        path: Any = None,
+        *,
+        fallback: str | None = "cv",
+        dt: float = 0.1,
+        steps: int = 10,
+        history: float = 2.0,
+        max_gap: float = 1.0,
     ) -> Predictor:
         """A predictor around a learned model: the shipped default, or the checkpoint at ``path``.
+
+        With ``fallback="cv"`` (the default) the network's forecast is blended, point by point, with the
+        constant-velocity forecast by their own uncertainties (:class:`~hybridtraj.blend.BlendedForecaster`):
+        where the network is unsure the physics carries the forecast, and the covariance covers both
+        when they disagree. ``fallback=None`` returns the network alone.
 
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
         foreign or corrupt file raises a clear error. Imports torch.
@@ -140,8 +152,15 @@ class Predictor:
             name = "default"
         else:
             name = "learned"
+        if fallback not in ("cv", None):
+            raise ValidationError(f"fallback must be 'cv' or None; got {describe(fallback)}")
         model = load_checkpoint(path)
-        fc = LearnedForecaster(model, _FrontEnd(max_gap=max_gap), name=name)
+        frontend = _FrontEnd(max_gap=max_gap)
+        fc: Forecaster = LearnedForecaster(model, frontend, name=name if fallback is None else f"{name}-net")
+        if fallback == "cv":
+            from .blend import BlendedForecaster
+
+            fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
         return cls(dt=dt, steps=steps, history=history, max_gap=max_gap, forecaster=fc)
 
     # ------------------------------------------------------------------ validation

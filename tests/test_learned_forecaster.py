@@ -166,7 +166,7 @@ def test_rows_are_independent():
 
 # ---------------------------------------------------------------- Predictor.load
 def test_predictor_load_predicts_like_the_forecaster(ckpt_path):
-    pred = Predictor.load(ckpt_path)
+    pred = Predictor.load(ckpt_path, fallback=None)
     assert pred.method == "learned" and isinstance(pred.forecaster, LearnedForecaster)
     t, p = _histories(B=1, N=20, seed=10)  # within the 2 s history
     assert t[0, -1] - t[0, 0] < 2.0
@@ -179,7 +179,7 @@ def test_predictor_load_predicts_like_the_forecaster(ckpt_path):
 
 
 def test_predictor_stream_equals_predict(ckpt_path):
-    pred = Predictor.load(ckpt_path, dt=0.2, steps=6)
+    pred = Predictor.load(ckpt_path, fallback=None, dt=0.2, steps=6)
     t, p = _histories(B=1, N=45, seed=11)  # longer than the 2 s history: the stream drops old samples
     assert t[0, -1] - t[0, 0] > 2.5
     for ti, pi in zip(t[0], p[0], strict=True):
@@ -217,3 +217,23 @@ def test_predictor_load_default(monkeypatch, tmp_path, ckpt_path):
     np.testing.assert_allclose(
         pred.predict(t[0], p[0]).positions, Predictor.load(ckpt_path).predict(t[0], p[0]).positions, rtol=0, atol=0
     )
+
+
+def test_shipped_model_loads_and_forecasts_with_covariance():
+    """The model shipped inside the package: loads offline, finite forecasts, SPD covariance, calibrated."""
+    from hybridtraj._paths import default_model_path
+    from hybridtraj.learned import load_checkpoint
+
+    assert default_model_path().is_file()
+    model = load_checkpoint(str(default_model_path()))
+    assert model.info["data"]["source"] == "hybridtraj.synth.simulate_flights"  # simulated flights only
+    assert np.isfinite(model.variance_scale) and model.variance_scale > 0
+    rng = np.random.default_rng(3)
+    t = np.arange(21) * 0.1
+    p = np.column_stack([4.0 * t, 2.0 * np.sin(t), 10.0 + 0.5 * t]) + rng.normal(0, 0.05, (21, 3))
+    for fallback in ("cv", None):
+        f = Predictor.load(fallback=fallback).predict(t, p)
+        assert f.positions.shape == (10, 3) and np.all(np.isfinite(f.positions))
+        assert np.all(np.linalg.eigvalsh(f.position_cov) > 0)
+        # a smooth, almost straight flight: the forecast 1 s ahead lands within a metre of the truth
+        assert np.linalg.norm(f.positions[-1] - np.array([12.0, 2 * np.sin(3.0), 11.5])) < 1.0
