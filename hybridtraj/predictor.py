@@ -243,25 +243,26 @@ class Predictor:
     def _predict(self, t: FloatArray, p: FloatArray, at: Any) -> Forecast:
         fut = self._future(t[:, -1], at)
         n_keep = self._trim(t)
-        counts = np.unique(n_keep)
-        if counts.shape[0] == 1:
-            n = int(counts[0])
-            return self.forecaster.predict(t[:, -n:], p[:, -n:], fut)
-        # histories of different lengths within ``history``: one vectorised call per length
+        # Forecasters work relative to each history's last sample time and position, so positions far
+        # from the origin (1e5-1e6 m) and Unix timestamps (~1.7e9 s) cost no precision: float64 then
+        # resolves micrometres and nanoseconds within a history.
+        t_ref = t[:, -1:]
+        p_ref = p[:, -1:]
+        tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
         H = fut.shape[1]
         pos = np.empty((t.shape[0], H, 3))
         vel = np.empty_like(pos)
         cov = np.empty((t.shape[0], H, 3, 3))
         has_cov = True
-        for n in counts:
-            rows = np.flatnonzero(n_keep == n)
-            f = self.forecaster.predict(t[rows, -n:], p[rows, -n:], fut[rows])
+        for n in np.unique(n_keep):  # one vectorised call per history length within ``history``
+            rows = np.flatnonzero(n_keep == n) if n_keep.min() != n_keep.max() else slice(None)
+            f = self.forecaster.predict(tr[rows, -n:], pr[rows, -n:], fr[rows])
             pos[rows], vel[rows] = f.positions, f.velocities
             if f.position_cov is None:
                 has_cov = False
             else:
                 cov[rows] = f.position_cov
-        return Forecast(fut, pos, vel, cov if has_cov else None, self.method)
+        return Forecast(fut, pos + p_ref, vel, cov if has_cov else None, self.method)
 
     # ------------------------------------------------------------------ streaming
     def update(self, t: Any, position: Any) -> None:

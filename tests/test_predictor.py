@@ -34,8 +34,12 @@ def test_custom_forecaster():
     p = Predictor(forecaster=fc)
     assert p.forecaster is fc and p.method == "poly" and p.min_samples == 5
     t, x = _history()
-    np.testing.assert_array_equal(
-        p.predict(t, x).positions, fc.predict(t[None], x[None], t[None, -1:] + 0.1 * np.arange(1, 11)).positions[0]
+    # the Predictor hands the forecaster times and positions relative to the last sample (rounding only)
+    np.testing.assert_allclose(
+        p.predict(t, x).positions,
+        fc.predict(t[None], x[None], t[None, -1:] + 0.1 * np.arange(1, 11)).positions[0],
+        rtol=0,
+        atol=1e-9,
     )
 
 
