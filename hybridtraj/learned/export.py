@@ -1,0 +1,47 @@
+"""ONNX export of a learned model: normalisation, network and trapezoidal integration in one graph.
+
+The graph takes the features (B, 21, F) and the filtered velocity v0 (B, 3), float32, and returns the
+displacements from the filtered position (B, 10, 3), the velocities (B, 10, 3) and, with an uncertainty
+head, the log-variances (B, 10, 2), exactly as :func:`~hybridtraj.learned.model.displacements`.
+``onnxruntime`` can then run the network without torch.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from .model import LearnedModel, displacements
+
+__all__ = ["export_onnx"]
+
+
+class _Graph(torch.nn.Module):
+    def __init__(self, model: LearnedModel) -> None:
+        super().__init__()
+        self.model = model
+        self.net = model.net  # registered, so its weights are exported
+
+    def forward(self, x: torch.Tensor, v0: torch.Tensor):  # noqa: ANN201
+        d, v, lv = displacements(self.model, x, v0)
+        return (d, v) if lv is None else (d, v, lv)
+
+
+def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 17) -> Path:
+    """Write ``model`` as an ONNX graph with a dynamic batch axis; returns the path."""
+    p = Path(path)
+    model.net.eval()
+    graph = _Graph(model).eval()
+    F = model.net.gru1.input_size
+    x = torch.zeros(2, 21, F)
+    v0 = torch.zeros(2, 3)
+    outs = ["displacement", "velocity"] + (["logvar"] if model.config.uncertainty else [])
+    dyn = {"features": {0: "batch"}, "v0": {0: "batch"}, **{o: {0: "batch"} for o in outs}}
+    with torch.no_grad():
+        torch.onnx.export(
+            graph, (x, v0), str(p), input_names=["features", "v0"], output_names=outs,
+            dynamic_axes=dyn, opset_version=opset, dynamo=False,
+        )
+    return p
