@@ -15,16 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluation import (
-    Evaluation,
-    InputCorruption,
-    corrupt_windows,
-    evaluate,
-    flight_family,
-    load_flight,
-    make_windows,
-    resample,
-)
+from .evaluation import Evaluation, InputCorruption, evaluate, flight_family, load_flight
 from .forecaster import Forecaster
 from .predictor import METHODS, Predictor
 from .types import Track
@@ -97,26 +88,22 @@ def _to_json(ev: Evaluation) -> dict[str, object]:
     }
 
 
-def _report(ev: Evaluation, args: argparse.Namespace, flights: list[tuple[str, Track]], title: str) -> None:
+def _report(
+    ev: Evaluation,
+    args: argparse.Namespace,
+    flights: list[tuple[str, Track]],
+    forecasters: dict[str, Forecaster],
+    title: str,
+) -> None:
     print(ev.table(("rmse", "ade", "fde", "coverage")))
     if args.json:
         Path(args.json).write_text(json.dumps(_to_json(ev), indent=2))
         print(f"wrote {args.json}")
     if args.plot:
-        from .plotting import plot_comparison
+        from .plotting import plot_evaluation
 
-        fam, track = max(flights, key=lambda ft: ft[1].duration)
-        gt, gp = resample(track)
-        win = make_windows(gt, gp, stride=20)
-        win = corrupt_windows(win, InputCorruption(noise_std=args.noise), np.random.default_rng(args.seed))
-        sel = slice(0, min(len(win), 12))
-        fcs = {}
-        for name, fc in _forecasters(args.methods).items():
-            f = fc.predict(win.hist_t[sel], win.hist_p[sel], win.fut_t[sel])
-            fcs[name] = (win.hist_p[sel, -1], f.positions)
-        end = gt <= win.fut_t[sel][-1, -1]
-        out = plot_comparison(ev, gt[end], gp[end], fcs, args.plot, title=f"{title}: {track.name}")
-        print(f"wrote {out}")
+        for out in plot_evaluation(ev, flights, forecasters, args.plot, title=title):
+            print(f"wrote {out}")
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -126,18 +113,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     sim = simulate_flights(len(KINDS) * args.flights, duration=60.0, rate=100.0, seed=args.seed)
     flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
     print(f"{len(flights)} simulated flights of 60 s at 100 Hz ({', '.join(KINDS)}), input noise {args.noise} m")
-    ev = evaluate(_forecasters(args.methods), flights, InputCorruption(noise_std=args.noise), stride=5, seed=args.seed)
-    _report(ev, args, flights, "hybridtraj demo")
+    fcs = _forecasters(args.methods)
+    ev = evaluate(fcs, flights, InputCorruption(noise_std=args.noise), stride=5, seed=args.seed, progress=True)
+    _report(ev, args, flights, fcs, "hybridtraj demo")
     return 0
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     args.methods = args.methods or _available_methods()
     flights = list(zip(map(flight_family, args.logs), _load_logs(args.logs, args.topic or []), strict=True))
+    fcs = _forecasters(args.methods)
     ev = evaluate(
-        _forecasters(args.methods), flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed
+        fcs, flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed, progress=True
     )
-    _report(ev, args, flights, "hybridtraj compare")
+    _report(ev, args, flights, fcs, "hybridtraj compare")
     return 0
 
 
@@ -281,7 +270,13 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--noise", type=_non_negative, default=0.05, help="Gaussian noise added to the inputs (m)")
         sp.add_argument("--seed", type=int, default=0)
         sp.add_argument("--json", default=None, help="write the figures as JSON here")
-        sp.add_argument("--plot", default=plot_default, help="write a figure here (PNG/PDF/SVG)")
+        sp.add_argument(
+            "--plot",
+            default=plot_default,
+            help="write figures (PNG/PDF/SVG by the suffix): PATH gets the longest flight's busiest 12 s in 3-D "
+            "with forecasts and the error against horizon; PATH with _time before the suffix (out.png -> "
+            "out_time.png) gets that flight's 1 s error of every method and its true speed against time",
+        )
 
     d = sub.add_parser("demo", help="compare the forecasters on flights the package simulates")
     d.add_argument("--flights", type=_positive_int, default=2, help="flights of each kind")

@@ -36,6 +36,7 @@ __all__ = [
     "make_windows",
     "InputCorruption",
     "corrupt_windows",
+    "flight_windows",
     "MethodScore",
     "Evaluation",
     "evaluate",
@@ -177,6 +178,26 @@ def corrupt_windows(
     return Windows(ht, hp, windows.fut_t, windows.fut_p)
 
 
+def flight_windows(
+    track: Track,
+    corruption: InputCorruption = InputCorruption(),
+    *,
+    seed: int = 0,
+    stride: int = 5,
+    dt: float = 0.1,
+    history: int = 21,
+    horizon: int = 10,
+) -> tuple[Windows, Windows]:
+    """The clean and the corrupted windows of one flight, exactly as :func:`evaluate` builds them.
+
+    ``seed`` is the flight's own seed (:func:`evaluate` passes ``seed + i`` for flight i), so that
+    ``flight_windows(track, c, seed=s + i)`` reproduces the inputs the evaluation gave the forecasters.
+    """
+    gt, gp = resample(track, dt)
+    win = make_windows(gt, gp, history, horizon, stride)
+    return win, corrupt_windows(win, corruption, np.random.default_rng(seed), raw=track)
+
+
 @dataclass
 class MethodScore:
     """Per-window figures of one method on one family (arrays over windows)."""
@@ -186,6 +207,8 @@ class MethodScore:
     fde: FloatArray
     step_sq: FloatArray  # (W, H) squared step errors
     inside: FloatArray  # (W,) 1 if the 1 s truth is inside the 95% ellipsoid, NaN without covariance
+    time: FloatArray | None = None  # (W,) time of each window's last history sample (s, grid time)
+    flight: np.ndarray | None = None  # (W,) index of each window's flight in the flights evaluated
 
     @property
     def summary(self) -> dict[str, object]:
@@ -206,6 +229,8 @@ class Evaluation:
     corruption: InputCorruption
     families: dict[str, dict[str, MethodScore]] = field(default_factory=dict)  # family -> method -> score
     windows: dict[str, int] = field(default_factory=dict)
+    seed: int = 0  # flight i was corrupted with seed + i (see flight_windows)
+    stride: int = 5  # grid samples between window starts
 
     @property
     def methods(self) -> list[str]:
@@ -223,7 +248,9 @@ class Evaluation:
     def table(self, metrics_: Sequence[str] = ("rmse", "coverage")) -> str:
         """A plain-text table: one row per method, one column per family and metric, then the mean."""
         fams = list(self.families)
-        head = f"{'method':<12}" + "".join(f"{f:>11}" for f in fams) + f"{'mean':>9}"
+        w = max([12] + [len(m) + 2 for m in self.methods])  # long method names keep the columns aligned
+        cw = {f: max(11, len(f) + 2) for f in fams}
+        head = f"{'method':<{w}}" + "".join(f"{f:>{cw[f]}}" for f in fams) + f"{'mean':>9}"
         lines = []
         for metric in metrics_:
             lines.append(f"[{metric}, sigma={self.corruption.noise_std} m]")
@@ -231,7 +258,7 @@ class Evaluation:
             for m in self.methods:
                 fm = self.family_metric(m, metric)
                 lines.append(
-                    f"{m:<12}" + "".join(f"{fm[f]:>11.3f}" for f in fams) + f"{np.mean(list(fm.values())):>9.3f}"
+                    f"{m:<{w}}" + "".join(f"{fm[f]:>{cw[f]}.3f}" for f in fams) + f"{np.mean(list(fm.values())):>9.3f}"
                 )
         return "\n".join(lines)
 
@@ -246,6 +273,7 @@ def evaluate(
     dt: float = 0.1,
     history: int = 21,
     horizon: int = 10,
+    progress: bool = False,
 ) -> Evaluation:
     """Run every forecaster over every flight with the protocol of this module.
 
@@ -259,29 +287,44 @@ def evaluate(
     stride : int
         Grid samples between window starts (5: every 0.5 s).
     seed : int
-        Seed of the corruption; flight i uses ``seed + i``.
+        Seed of the corruption; flight i uses ``seed + i`` (see :func:`flight_windows`).
+    progress : bool
+        Show a progress bar (per flight and method) when the output is a terminal.
+
+    Returns
+    -------
+    Evaluation
+        Per family and method the per-window figures, with each window's time and flight index.
     """
-    ev = Evaluation(corruption)
-    per_family: dict[str, list[tuple[Windows, dict[str, tuple]]]] = {}
+    from tqdm import tqdm
+
+    ev = Evaluation(corruption, seed=seed, stride=stride)
+    per_family: dict[str, list[tuple[Windows, dict[str, tuple], FloatArray, np.ndarray]]] = {}
+    bar = tqdm(total=len(flights) * len(forecasters), desc="forecasts", unit="run", disable=None if progress else True)
     for i, (family, track) in enumerate(flights):
-        gt, gp = resample(track, dt)
-        win = make_windows(gt, gp, history, horizon, stride)
+        win, cw = flight_windows(
+            track, corruption, seed=seed + i, stride=stride, dt=dt, history=history, horizon=horizon
+        )
         if len(win) == 0:
+            bar.update(len(forecasters))
             continue
-        rng = np.random.default_rng(seed + i)
-        cw = corrupt_windows(win, corruption, rng, raw=track)
         out = {}
         for name, fc in forecasters.items():
+            bar.set_postfix_str(f"{track.name or f'flight {i}'}: {name}", refresh=False)
             fcst = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
             out[name] = (fcst.positions, fcst.position_cov)
-        per_family.setdefault(family, []).append((cw, out))
+            bar.update(1)
+        per_family.setdefault(family, []).append((cw, out, win.hist_t[:, -1], np.full(len(win), i)))
+    bar.close()
     for family, items in per_family.items():
-        truth = np.concatenate([w.fut_p for w, _ in items])
+        truth = np.concatenate([w.fut_p for w, *_ in items])
+        times = np.concatenate([t for *_, t, _ in items])
+        index = np.concatenate([k for *_, k in items])
         ev.windows[family] = int(truth.shape[0])
         ev.families[family] = {}
         for name in forecasters:
-            pred = np.concatenate([o[name][0] for _, o in items])
-            covs = [o[name][1] for _, o in items]
+            pred = np.concatenate([o[name][0] for _, o, *_ in items])
+            covs = [o[name][1] for _, o, *_ in items]
             e = metrics.step_errors(pred, truth)
             if all(c is not None for c in covs):
                 c10 = np.concatenate(covs)[:, -1:]
@@ -289,6 +332,12 @@ def evaluate(
             else:
                 inside = np.full(truth.shape[0], np.nan)
             ev.families[family][name] = MethodScore(
-                rmse=np.sqrt(np.mean(e**2, axis=1)), ade=e.mean(axis=1), fde=e[:, -1], step_sq=e**2, inside=inside
+                rmse=np.sqrt(np.mean(e**2, axis=1)),
+                ade=e.mean(axis=1),
+                fde=e[:, -1],
+                step_sq=e**2,
+                inside=inside,
+                time=times,
+                flight=index,
             )
     return ev

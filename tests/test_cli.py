@@ -23,8 +23,8 @@ def demo_run(tmp_path_factory):
 def test_demo_writes_plot_and_json(demo_run, capsys):
     rc, out = demo_run
     assert rc == 0
-    png = out / "d.png"
-    assert png.is_file() and png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 10_000
+    for png in (out / "d.png", out / "d_time.png"):  # (a)+(b), and (c) beside it with _time before the suffix
+        assert png.is_file() and png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 10_000
     data = json.loads((out / "d.json").read_text())
     assert set(data["methods"]) == {"cv", "ca", "poly", "default"}  # the shipped model is available
     for name, m in data["methods"].items():

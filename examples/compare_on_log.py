@@ -1,0 +1,107 @@
+"""Learned against model-based forecasts on recorded logs.
+
+Runs the evaluation protocol (every 5th window, Gaussian input noise) over one or more logs in any
+format :func:`hybridtraj.load_track` reads (PX4 ULog, ROS 1/2 bags, CSV, TUM, EuRoC), with
+
+- the model-based forecasters cv, ca and poly;
+- the shipped learned model (``Predictor.load()``), when this installation has one;
+- the published VECTOR checkpoints (velocity input: the authors' way and behind our Kalman front end;
+  position input: the authors' way), when ../shared/data/vector is present.
+
+It prints RMSE, ADE, FDE (metres) and the 95% coverage per family of logs, and writes the figures of
+``hybridtraj compare --plot``::
+
+    python examples/compare_on_log.py                       # the flights of ../shared/data/flights
+    python examples/compare_on_log.py flight.ulg run.bag --topic /mocap/pose --noise 0.02
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from hybridtraj import ModelNotAvailableError, Predictor, load_track
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight
+from hybridtraj.forecaster import Forecaster
+from hybridtraj.io import detect_format
+from hybridtraj.plotting import plot_evaluation
+from hybridtraj.types import Track
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+FLIGHTS = SHARED / "flights"
+VECTOR = SHARED / "vector" / "sim"
+
+
+def read_log(path: str | Path, topic: str | None = None) -> Track:
+    """A log as a z-up track: flight CSVs through load_flight (it turns the NED ansfl family into ENU)."""
+    fmt = detect_format(path)
+    if fmt == "csv":
+        return load_flight(path)
+    return load_track(path, topic if fmt in ("ulog", "ros1", "ros2") else None)
+
+
+def forecasters(vector_dir: Path | None, vector_models: Sequence[str]) -> dict[str, Forecaster]:
+    """cv, ca, poly, the shipped learned model if any, and the published VECTOR models if present."""
+    out: dict[str, Forecaster] = {m: Predictor(m).forecaster for m in ("cv", "ca", "poly")}
+    try:
+        out["learned"] = Predictor.load().forecaster
+    except ModelNotAvailableError as exc:
+        print(f"learned model skipped: {exc}")
+    if vector_dir is None or not vector_dir.is_dir():
+        print(f"published VECTOR models skipped: no folder {vector_dir}")
+        return out
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.learned import VectorForecaster, load_vector
+
+    for stem in vector_models:
+        ckpt = load_vector(vector_dir / f"{stem}.pth")
+        out[f"{stem} (authors)"] = VectorForecaster(ckpt)
+        if ckpt.kind == "vel":
+            out[f"{stem} (filtered)"] = VectorForecaster(ckpt, KalmanFrontEnd())
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("logs", nargs="*", help=f"log files or ROS 2 bag folders (default: the CSVs in {FLIGHTS})")
+    ap.add_argument("--topic", default=None, help="pose topic of bags, or the ULog topic")
+    ap.add_argument("--noise", type=float, default=0.05, help="Gaussian noise on the inputs (m); default 0.05")
+    ap.add_argument("--stride", type=int, default=5, help="grid samples between windows; default 5 (0.5 s)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--vector", type=Path, default=VECTOR, help=f"folder of published VECTOR checkpoints (default {VECTOR})"
+    )
+    ap.add_argument(
+        "--vector-models",
+        default="vel_white_64x2,pos_white_64x2",
+        help="comma-separated checkpoint names in --vector (default vel_white_64x2,pos_white_64x2)",
+    )
+    ap.add_argument("--plot", default="compare_on_log.png", help="figure (and its _time companion) to write")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads for the networks (default 1)")
+    args = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.threads)  # small batches: one thread is fastest, and far faster on a busy machine
+
+    paths = [Path(p) for p in args.logs] or sorted(FLIGHTS.glob("*.csv"))
+    if not paths:
+        ap.error(f"give log files (no flights found in {FLIGHTS})")
+    flights = [(flight_family(p), read_log(p, args.topic)) for p in paths]
+    fcs = forecasters(args.vector, [s.strip() for s in args.vector_models.split(",") if s.strip()])
+    print(f"{len(flights)} logs, {len(fcs)} methods, input noise {args.noise} m, every {args.stride} grid samples")
+    ev = evaluate(
+        fcs, flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed, progress=True
+    )
+    print(ev.table(("rmse", "ade", "fde", "coverage")))
+    print("\nmean over families (m):")
+    for m in ev.methods:
+        print(f"  {m:<28} RMSE {ev.score(m, 'rmse'):.3f}  ADE {ev.score(m, 'ade'):.3f}  FDE {ev.score(m, 'fde'):.3f}")
+    for out in plot_evaluation(ev, flights, fcs, args.plot, title="learned against model-based forecasts"):
+        print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,216 @@
+"""Fine-tuning a learned checkpoint on your own logs, and evaluating it on others.
+
+The shipped model was trained on the project's simulated flights only. This script continues its
+training on recorded logs (default: the EuRoC Machine Hall flights of ../shared/data/flights, the last
+one held out for validation) at a low learning rate for a few epochs, saves the fine-tuned checkpoint,
+and compares it with the original on held-out logs (default: the EuRoC Vicon Room flights) with the
+evaluation protocol (every 5th window, 0.05 m input noise). Both are compared as networks behind the
+Kalman front end (``Predictor.load(path)`` would blend each with constant velocity). Errors are in metres::
+
+    python examples/finetune_on_logs.py
+    python examples/finetune_on_logs.py --train a.csv b.ulg --val c.csv --test d.bag --model my.npz
+
+Training windows are made the way :func:`hybridtraj.learned.dataset.build_windows` makes them from
+simulated flights: resampled to 0.1 s, 21 + 10 samples, Gaussian noise of a level drawn per window
+(none for a quarter, log-uniform from 5 mm to 0.3 m for the rest), then the model's own features from
+the Kalman front end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from hybridtraj import ModelNotAvailableError, Predictor, load_track
+from hybridtraj.estimators import KalmanFrontEnd
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight, make_windows, resample
+from hybridtraj.forecaster import Forecaster
+from hybridtraj.io import detect_format
+from hybridtraj.plotting import plot_horizon
+from hybridtraj.types import Track
+
+FLIGHTS = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights"
+
+
+def read_log(path: str | Path) -> Track:
+    """A log as a z-up track: flight CSVs through load_flight (it turns the NED ansfl family into ENU)."""
+    return load_flight(path) if detect_format(path) == "csv" else load_track(path)
+
+
+def windows_from_logs(
+    tracks: Sequence[Track],
+    features: str,
+    frontend: KalmanFrontEnd,
+    *,
+    stride: int = 5,
+    max_noise: float = 0.3,
+    zero_noise_share: float = 0.25,
+    seed: int = 0,
+):
+    """A :class:`~hybridtraj.learned.dataset.WindowSet` from recorded tracks, as build_windows makes one.
+
+    Positions are taken relative to each window's last input, as the learned forecaster does at
+    inference, so that a log far from the origin costs no precision.
+    """
+    from hybridtraj.learned.dataset import WindowSet
+    from hybridtraj.learned.features import window_features
+
+    rng = np.random.default_rng(seed)
+    parts = []
+    for k, track in enumerate(tracks):
+        gt, gp = resample(track)
+        win = make_windows(gt, gp, stride=stride)
+        W = len(win)
+        if W == 0:
+            continue
+        levels = np.exp(rng.uniform(np.log(0.005), np.log(max_noise), W))
+        sigma = np.where(rng.random(W) < zero_noise_share, 0.0, levels)
+        hist_p = win.hist_p + rng.normal(size=win.hist_p.shape) * sigma[:, None, None]
+        p0 = hist_p[:, -1:]
+        f = window_features(frontend, win.hist_t - win.hist_t[:, -1:], hist_p - p0, features)
+        parts.append((f.x.astype(np.float32), f.origin, f.velocity, win.fut_p - p0, sigma, np.full(W, k)))
+    if not parts:
+        raise SystemExit("finetune_on_logs: no log is long enough for one window (3.1 s at 0.1 s)")
+    return WindowSet(*(np.concatenate(a) for a in zip(*parts, strict=True)))
+
+
+def _val_rmse(model, ws) -> float:
+    from hybridtraj.learned.train import predict_windows
+
+    d, _ = predict_windows(model, ws)
+    e = d - (ws.target - ws.origin[:, None])
+    return float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+
+
+def finetune(model, train_set, val_set, *, epochs: int, lr: float, batch_size: int = 256, seed: int = 0):
+    """Continue training a copy of ``model``; keeps the best epoch on ``val_set`` and recalibrates its variances."""
+    import torch
+
+    from hybridtraj.learned.model import displacements
+    from hybridtraj.learned.train import calibrate_variance, position_loss
+
+    torch.manual_seed(seed)
+    model = copy.deepcopy(model)
+    nll_weight = float(model.info.get("train_config", {}).get("nll_weight", 0.05))
+    opt = torch.optim.Adam(model.net.parameters(), lr=lr)
+    x = torch.as_tensor(train_set.x, dtype=torch.float32)
+    v0 = torch.as_tensor(train_set.velocity, dtype=torch.float32)
+    d = torch.as_tensor(train_set.target - train_set.origin[:, None], dtype=torch.float32)
+    gen = torch.Generator().manual_seed(seed)
+    best, best_state = _val_rmse(model, val_set), copy.deepcopy(model.net.state_dict())
+    history = [{"epoch": 0, "val_rmse": best}]
+    print(f"validation RMSE before fine-tuning: {best:.3f} m")
+    for epoch in range(1, epochs + 1):
+        model.net.train()
+        perm = torch.randperm(x.shape[0], generator=gen)
+        total = 0.0
+        for a in range(0, x.shape[0], batch_size):
+            idx = perm[a : a + batch_size]
+            disp, _, logvar = displacements(model, x[idx], v0[idx])
+            loss, rmse = position_loss(disp, logvar, d[idx], nll_weight)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.net.parameters(), 5.0)
+            opt.step()
+            total += float(rmse.detach()) * idx.shape[0]
+        val = _val_rmse(model, val_set)
+        history.append({"epoch": epoch, "train_rmse": total / x.shape[0], "val_rmse": val})
+        print(f"epoch {epoch}: training RMSE {total / x.shape[0]:.3f} m, validation RMSE {val:.3f} m")
+        if val < best:
+            best, best_state = val, copy.deepcopy(model.net.state_dict())
+    model.net.load_state_dict(best_state)
+    model.net.eval()
+    if model.config.uncertainty:
+        model.variance_scale = calibrate_variance(model, val_set)
+    return model, history
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--model", default=None, help="checkpoint to fine-tune (default: the shipped model)")
+    ap.add_argument("--train", nargs="*", default=None, help=f"training logs (default: euroc_MH_* in {FLIGHTS})")
+    ap.add_argument("--val", nargs="*", default=None, help="validation logs (default: the last training log)")
+    ap.add_argument("--test", nargs="*", default=None, help=f"held-out logs (default: euroc_V* in {FLIGHTS})")
+    ap.add_argument("--epochs", type=int, default=2)
+    ap.add_argument("--lr", type=float, default=1e-4, help="learning rate (default 1e-4, a tenth of training's)")
+    ap.add_argument("--stride", type=int, default=5, help="grid samples between training windows (default 5)")
+    ap.add_argument("--noise", type=float, default=0.05, help="input noise of the evaluation (m); default 0.05")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="finetuned.npz", help="where to save the fine-tuned checkpoint")
+    ap.add_argument("--plot", default="finetune_on_logs.png", help="figure to write")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest for these small batches)")
+    args = ap.parse_args(argv)
+
+    from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint, save_checkpoint
+
+    path = Path(args.model) if args.model else Path(str(default_model_path()))
+    try:
+        original = load_checkpoint(path)
+    except ModelNotAvailableError as exc:
+        raise SystemExit(
+            f"finetune_on_logs: no learned model to fine-tune ({exc}); pass --model PATH to a checkpoint "
+            "written by `hybridtraj train`"
+        ) from None
+    import torch
+
+    torch.set_num_threads(args.threads)
+
+    train = [Path(p) for p in args.train] if args.train else sorted(FLIGHTS.glob("euroc_MH_*.csv"))
+    test = [Path(p) for p in args.test] if args.test else sorted(FLIGHTS.glob("euroc_V*.csv"))
+    if args.val:
+        val = [Path(p) for p in args.val]
+    else:
+        train, val = train[:-1], train[-1:]
+    if not train or not val or not test:
+        ap.error(f"give --train (two logs at least, or --val) and --test logs (found none in {FLIGHTS})")
+    print(f"fine-tuning {path.name} ({original.config.features}) on {', '.join(p.name for p in train)}")
+    print(f"validation on {', '.join(p.name for p in val)}; evaluation on {', '.join(p.name for p in test)}")
+
+    t0 = time.time()
+    frontend = KalmanFrontEnd()
+    kind = original.config.features
+    train_set = windows_from_logs([read_log(p) for p in train], kind, frontend, stride=args.stride, seed=args.seed)
+    val_set = windows_from_logs([read_log(p) for p in val], kind, frontend, stride=args.stride, seed=args.seed + 1)
+    print(f"{len(train_set)} training and {len(val_set)} validation windows ({time.time() - t0:.0f} s)")
+    tuned, history = finetune(original, train_set, val_set, epochs=args.epochs, lr=args.lr, seed=args.seed)
+    tuned.info = {
+        **tuned.info,
+        "finetune": {
+            "from": path.name,
+            "logs": [p.name for p in train],
+            "validation_logs": [p.name for p in val],
+            "epochs": args.epochs,
+            "lr": args.lr,
+            "stride": args.stride,
+            "history": history,
+        },
+    }
+    print(f"wrote {save_checkpoint(tuned, args.out)}")
+
+    fcs: dict[str, Forecaster] = {
+        "cv": Predictor("cv").forecaster,
+        "original": LearnedForecaster(original, KalmanFrontEnd(), name="original"),
+        "fine-tuned": LearnedForecaster(tuned, KalmanFrontEnd(), name="fine-tuned"),
+    }
+    flights = [(flight_family(p), read_log(p)) for p in test]
+    ev = evaluate(fcs, flights, InputCorruption(noise_std=args.noise), stride=5, seed=args.seed, progress=True)
+    print(ev.table(("rmse", "fde", "coverage")))
+    before, after = ev.score("original"), ev.score("fine-tuned")
+    print(
+        f"\nheld-out RMSE: cv {ev.score('cv'):.3f} m, original {before:.3f} m, fine-tuned {after:.3f} m "
+        f"({100 * (after - before) / before:+.1f}%); 95% coverage {ev.score('original', 'coverage'):.3f} -> "
+        f"{ev.score('fine-tuned', 'coverage'):.3f}"
+    )
+    out = plot_horizon(ev, args.plot, title=f"fine-tuned on {len(train)} logs, evaluated on {len(test)} others")
+    print(f"wrote {out} ({time.time() - t0:.0f} s in all)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
