@@ -259,6 +259,17 @@ def _cmd_grid(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from ._paths import default_model_path
+    from .learned import load_checkpoint
+    from .learned.export import export_onnx
+
+    src = args.model or str(default_model_path())
+    out = export_onnx(load_checkpoint(src), args.onnx)
+    print(f"wrote {out} (from {src})")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hybridtraj", description="Drone trajectory forecasts and comparisons.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -339,6 +350,11 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--quiet", action="store_true")
     g.set_defaults(func=_cmd_grid)
+
+    x = sub.add_parser("export", help="write a learned model as ONNX")
+    x.add_argument("--onnx", required=True, help="the .onnx file to write")
+    x.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    x.set_defaults(func=_cmd_export)
     return p
 
 

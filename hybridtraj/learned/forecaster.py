@@ -10,7 +10,7 @@ from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 from ..types import Forecast
 from .features import window_features
-from .model import LearnedModel, displacements
+from .model import LearnedModel, displacements, single_thread
 
 __all__ = ["LearnedForecaster"]
 
@@ -54,7 +54,7 @@ class LearnedForecaster:
         p0 = positions[:, -1:]
         f = window_features(self.frontend, times - t0, positions - p0, self.model.config.features)
         self.model.net.eval()
-        with torch.no_grad():
+        with torch.no_grad(), single_thread():
             d, v, lv = displacements(
                 self.model, torch.as_tensor(f.x, dtype=torch.float32), torch.as_tensor(f.velocity, dtype=torch.float32)
             )

@@ -15,6 +15,8 @@ at every step.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -24,7 +26,19 @@ from .._validation import FloatArray
 from .features import FEATURE_KINDS, STEP, feature_size
 from .network import TrajectoryRNN
 
-__all__ = ["ModelConfig", "Normalizer", "LearnedModel", "displacements"]
+__all__ = ["ModelConfig", "Normalizer", "LearnedModel", "displacements", "single_thread"]
+
+
+@contextmanager
+def single_thread() -> Iterator[None]:
+    """Run torch on one thread inside the block (restored after). The networks are small: on a shared
+    two-core machine one thread is 15-90x faster than two for inference batches, whose matrices are tiny."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
 
 
 @dataclass(frozen=True)

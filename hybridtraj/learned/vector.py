@@ -32,6 +32,7 @@ from ..exceptions import ModelNotAvailableError
 from ..types import Forecast
 from .checkpoint import CheckpointError
 from .features import HISTORY_STEPS, STEP, window_features
+from .model import single_thread
 from .network import TrajectoryRNN
 
 __all__ = ["VectorCheckpoint", "load_vector", "VectorForecaster"]
@@ -63,7 +64,7 @@ class VectorCheckpoint:
 
     def run(self, x: FloatArray) -> FloatArray:
         """Raw outputs (B, 10, 3) in physical units for inputs (B, 21, 3) in physical units."""
-        with torch.no_grad():
+        with torch.no_grad(), single_thread():
             y, _ = self.net(torch.as_tensor(self.normalise(x), dtype=torch.float32))
         return self.denormalise(y.numpy().astype(np.float64))
 
