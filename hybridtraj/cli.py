@@ -96,6 +96,7 @@ def _report(
     title: str,
 ) -> None:
     print(ev.table(("rmse", "ade", "fde", "coverage")))
+    print(ev.step_table())
     if args.json:
         Path(args.json).write_text(json.dumps(_to_json(ev), indent=2))
         print(f"wrote {args.json}")

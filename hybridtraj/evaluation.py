@@ -262,6 +262,20 @@ class Evaluation:
                 )
         return "\n".join(lines)
 
+    def rmse_by_step(self, method: str) -> FloatArray:
+        """RMSE over windows at each horizon step, mean over families, (H,) metres."""
+        return np.mean([np.asarray(self.families[f][method].summary["rmse_by_step"]) for f in self.families], axis=0)
+
+    def step_table(self, dt: float = 0.1) -> str:
+        """A plain-text table of the RMSE at each horizon step (mean over families), one row per method."""
+        w = max([12] + [len(m) + 2 for m in self.methods])
+        H = len(self.rmse_by_step(self.methods[0])) if self.methods else 0
+        head = f"{'method':<{w}}" + "".join(f"{f'{(k + 1) * dt:.1f} s':>8}" for k in range(H))
+        lines = [f"[rmse by horizon step, mean over families, sigma={self.corruption.noise_std} m]", head]
+        for m in self.methods:
+            lines.append(f"{m:<{w}}" + "".join(f"{v:>8.3f}" for v in self.rmse_by_step(m)))
+        return "\n".join(lines)
+
 
 def evaluate(
     forecasters: Mapping[str, Forecaster],

@@ -301,3 +301,15 @@ def test_evaluate_cv_on_two_recorded_flights(flights_dir):
         assert np.isfinite(s["rmse"]) and 0 < s["rmse"] < 10.0
         assert all(np.isfinite(s["rmse_by_step"])) and 0.0 <= s["coverage"] <= 1.0
     assert np.isfinite(ev.score("cv"))
+
+
+def test_step_table_lists_the_rmse_at_every_step(sim_flights):
+    fcs = {m: Predictor(m).forecaster for m in ("cv", "ca")}
+    ev = evaluate(fcs, sim_flights, InputCorruption(noise_std=0.05), stride=5, seed=11)
+    text = ev.step_table()
+    for m in fcs:
+        row = next(line for line in text.splitlines() if line.startswith(m + " "))
+        np.testing.assert_allclose([float(v) for v in row.split()[1:]], ev.rmse_by_step(m), atol=5e-4)
+        direct = np.mean([np.sqrt(np.mean(ev.families[f][m].step_sq, axis=0)) for f in ev.families], axis=0)
+        np.testing.assert_allclose(ev.rmse_by_step(m), direct, rtol=1e-12)
+    assert "1.0 s" in text.splitlines()[1]
