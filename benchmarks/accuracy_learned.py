@@ -38,7 +38,7 @@ def main() -> None:
     if not files:
         sys.exit(f"no flights in {args.flights}")
     flights = [(flight_family(f), load_flight(f)) for f in files]
-    learned = Predictor.load(args.model).forecaster
+    learned = Predictor.load(args.model, fallback=None).forecaster
     cv = KinematicForecaster("cv")
     fcs = {
         "learned": learned,
@@ -57,6 +57,7 @@ def main() -> None:
                 fcs[f"V-{sub}-{name}"] = VectorForecaster(ck)
                 fcs[f"V-{sub}-{name}+kf"] = VectorForecaster(ck, KalmanFrontEnd())
     t0 = time.time()
+    base = None
     targets = {0.0: 0.45, 0.05: 0.60, 0.2: 0.90}
     for sigma, target in targets.items():
         ev = evaluate(fcs, flights, InputCorruption(noise_std=sigma), stride=args.stride)
@@ -68,9 +69,21 @@ def main() -> None:
             worst = max(fam[f] / best[f] for f in fam)
             ratios = ", ".join(f"{f} {fam[f] / best[f]:.3f}" for f in fam)
             ok = "met" if ev.score(m) <= target else "NOT met"
-            print(f"{m}: {ev.score(m):.3f} m (target <= {target} m: {ok}); vs best classical per family: {ratios}; "
-                  f"worst {worst:.3f} (<= 1.05: {'met' if worst <= 1.05 else 'NOT met'})")
+            print(
+                f"{m}: {ev.score(m):.3f} m (target <= {target} m: {ok}); vs best classical per family: {ratios}; "
+                f"worst {worst:.3f} (<= 1.05: {'met' if worst <= 1.05 else 'NOT met'})"
+            )
         print()
+        if sigma == 0.05:
+            base = ev
+    dirty = {m: fcs[m] for m in ("learned", "learned+cv", "cv")}
+    for label, cor in (
+        ("20% dropped + jitter +-30 ms", InputCorruption(noise_std=0.05, drop_fraction=0.2, jitter=0.03)),
+        ("3% outliers of 5 m", InputCorruption(noise_std=0.05, outlier_fraction=0.03)),
+    ):
+        ev = evaluate(dirty, flights, cor, stride=args.stride)
+        ratios = ", ".join(f"{m} {ev.score(m):.3f} m ({ev.score(m) / base.score(m):.3f}x)" for m in dirty)
+        print(f"{label} at 0.05 m noise: {ratios}")
     print(f"({len(files)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
 
 

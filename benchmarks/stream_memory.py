@@ -1,4 +1,4 @@
-"""A long stream: 10^6 updates at 100 Hz through Predictor.update(), a forecast every 100 samples.
+"""A long stream: 10^6 updates at 100 Hz through Predictor.update(), a forecast every 1,000 samples.
 
 Prints the stream's length (bounded by the 2 s history), the Python heap growth (tracemalloc) and
 whether every forecast covariance stayed symmetric positive definite.
@@ -25,7 +25,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--updates", type=int, default=1_000_000)
     ap.add_argument("--method", default="cv")
-    ap.add_argument("--every", type=int, default=100)
+    ap.add_argument("--every", type=int, default=1000)
     args = ap.parse_args()
     pred = Predictor(args.method)
     rng = np.random.default_rng(0)
