@@ -22,7 +22,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight  # noqa: E402
+from hybridtraj.evaluation import (  # noqa: E402
+    InputCorruption,
+    dirty_input_report,
+    evaluate,
+    flight_family,
+    load_flight,
+)
 from hybridtraj.types import Forecast  # noqa: E402
 
 
@@ -78,13 +84,8 @@ def main() -> None:
         best_ref = min(ev.score(n) for n in fcs if n.startswith("told"))
         print(f"cv / best told-noise reference = {ev.score('cv') / best_ref:.4f}\n")
     base = clean[0.05]
-    for label, cor in (
-        ("20% dropped + jitter +-30 ms", InputCorruption(noise_std=0.05, drop_fraction=0.2, jitter=0.03)),
-        ("3% outliers of 5 m", InputCorruption(noise_std=0.05, outlier_fraction=0.03)),
-    ):
-        ev = evaluate(ours, flights, cor, stride=args.stride)
-        ratios = ", ".join(f"{m} {ev.score(m):.3f} m ({ev.score(m) / base.score(m):.3f}x)" for m in ours)
-        print(f"{label} at 0.05 m noise: {ratios}")
+    for line in dirty_input_report(ours, flights, base, stride=args.stride):
+        print(line)
     print(f"\n({len(files)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
 
 

@@ -22,7 +22,13 @@ from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
 from hybridtraj.blend import BlendedForecaster  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight  # noqa: E402
+from hybridtraj.evaluation import (  # noqa: E402
+    InputCorruption,
+    dirty_input_report,
+    evaluate,
+    flight_family,
+    load_flight,
+)
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -77,13 +83,8 @@ def main() -> None:
         if sigma == 0.05:
             base = ev
     dirty = {m: fcs[m] for m in ("learned", "learned+cv", "cv")}
-    for label, cor in (
-        ("20% dropped + jitter +-30 ms", InputCorruption(noise_std=0.05, drop_fraction=0.2, jitter=0.03)),
-        ("3% outliers of 5 m", InputCorruption(noise_std=0.05, outlier_fraction=0.03)),
-    ):
-        ev = evaluate(dirty, flights, cor, stride=args.stride)
-        ratios = ", ".join(f"{m} {ev.score(m):.3f} m ({ev.score(m) / base.score(m):.3f}x)" for m in dirty)
-        print(f"{label} at 0.05 m noise: {ratios}")
+    for line in dirty_input_report(dirty, flights, base, stride=args.stride):
+        print(line)
     print(f"({len(files)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
 
 

@@ -40,6 +40,7 @@ __all__ = [
     "MethodScore",
     "Evaluation",
     "evaluate",
+    "dirty_input_report",
 ]
 
 NED_FAMILIES = ("ansfl",)
@@ -196,6 +197,22 @@ def flight_windows(
     gt, gp = resample(track, dt)
     win = make_windows(gt, gp, history, horizon, stride)
     return win, corrupt_windows(win, corruption, np.random.default_rng(seed), raw=track)
+
+
+def dirty_input_report(
+    forecasters: Mapping[str, Forecaster], flights: Sequence[tuple[str, Track]], clean: Evaluation, *, stride: int = 5
+) -> list[str]:
+    """The issues' dirty-input scenarios at 0.05 m noise (20% dropped + jitter +-30 ms; 3% outliers of 5 m):
+    one line per scenario with each method's score and its ratio to ``clean`` (the same flights at 0.05 m)."""
+    lines = []
+    for label, cor in (
+        ("20% dropped + jitter +-30 ms", InputCorruption(noise_std=0.05, drop_fraction=0.2, jitter=0.03)),
+        ("3% outliers of 5 m", InputCorruption(noise_std=0.05, outlier_fraction=0.03)),
+    ):
+        ev = evaluate(forecasters, flights, cor, stride=stride)
+        ratios = ", ".join(f"{m} {ev.score(m):.3f} m ({ev.score(m) / clean.score(m):.3f}x)" for m in forecasters)
+        lines.append(f"{label} at 0.05 m noise: {ratios}")
+    return lines
 
 
 @dataclass
