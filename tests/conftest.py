@@ -55,3 +55,14 @@ def assert_sym_psd():
 def line_track():
     """``line_track(n, dt, p0, v, t0)``: a noise-free constant-velocity track (times, positions)."""
     return _line_track
+
+
+@pytest.fixture
+def torch_one_thread():
+    """Run torch on one thread in the test (small networks; much faster on a shared machine)."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

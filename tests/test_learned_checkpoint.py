@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import pathlib
 import struct
 import zipfile
 
 import numpy as np
 import pytest
 import torch
+from _helpers import Touch
 
 from hybridtraj import ModelNotAvailableError, ValidationError
 from hybridtraj.estimators import KalmanFrontEnd
@@ -30,22 +30,7 @@ from hybridtraj.learned.train import predict_windows
 META = "__metadata__"
 
 
-class _Touch:
-    """Unpickling this object creates ``marker``: a stand-in for a hostile payload."""
-
-    def __init__(self, marker: pathlib.Path) -> None:
-        self.marker = marker
-
-    def __reduce__(self):
-        return (pathlib.Path.touch, (self.marker,))
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def _histories(B: int = 4, seed: int = 0):
@@ -291,7 +276,7 @@ def test_hostile_object_array_is_never_unpickled(saved, tmp_path):
     _, path = saved
     marker = tmp_path / "pwned"
     hostile = tmp_path / "hostile.npz"
-    _rewrite(path, hostile, **{"fc.bias": np.array([_Touch(marker)], dtype=object)})
+    _rewrite(path, hostile, **{"fc.bias": np.array([Touch(marker)], dtype=object)})
     with pytest.raises(CheckpointError, match="hostile.npz is not a readable hybridtraj checkpoint"):
         load_checkpoint(hostile)
     assert not marker.exists()
@@ -306,7 +291,7 @@ def test_hostile_metadata_is_never_unpickled(saved, tmp_path):
     marker = tmp_path / "pwned-meta"
     hostile = tmp_path / "meta-hostile.npz"
     a = _arrays(path)
-    a[META] = np.array([_Touch(marker)], dtype=object)
+    a[META] = np.array([Touch(marker)], dtype=object)
     np.savez(hostile, **a)
     with pytest.raises(CheckpointError):
         load_checkpoint(hostile)

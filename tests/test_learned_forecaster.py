@@ -21,13 +21,7 @@ from hybridtraj.learned import (
 )
 from hybridtraj.learned.features import window_features
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def _histories(B: int = 4, N: int = 30, seed: int = 0):

@@ -11,13 +11,7 @@ from hybridtraj.learned import TrajectoryRNN, gru_encoder_decoder
 from hybridtraj.learned.features import FEATURE_KINDS, STEP, feature_size
 from hybridtraj.learned.model import LearnedModel, ModelConfig, Normalizer, displacements, integrate
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def _x(B: int, F: int, seed: int, N: int = 21) -> torch.Tensor:

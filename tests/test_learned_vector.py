@@ -5,13 +5,13 @@ authors' pipeline. Tiny random checkpoints made here need no ../shared; the publ
 from __future__ import annotations
 
 import copy
-import pathlib
 import pickle
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from _helpers import Touch
 
 from hybridtraj import ModelNotAvailableError
 from hybridtraj.estimators import KalmanFrontEnd
@@ -23,22 +23,7 @@ VECTOR_FILES = sorted(p for sub in ("sim", "mixed") for p in (VECTOR / sub).glob
 _ABSENT = pytest.param(None, marks=pytest.mark.skip(reason=f"no VECTOR checkpoints under {VECTOR}"))
 
 
-class _Touch:
-    """Unpickling this object creates ``marker``: a stand-in for a hostile payload."""
-
-    def __init__(self, marker: pathlib.Path) -> None:
-        self.marker = marker
-
-    def __reduce__(self):
-        return (pathlib.Path.touch, (self.marker,))
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
 
 
 def _stats(seed: int = 0, kind: str = "vel") -> dict[str, np.ndarray]:
@@ -236,7 +221,7 @@ def test_hostile_pickle_is_never_run(tmp_path, writer):
     marker = tmp_path / "pwned"
     np.savez(tmp_path / "vel_stats.npz", **_stats())
     p = tmp_path / "vel_white_8x1.pth"
-    payload = {"gru1.weight_hh_l0": _Touch(marker), "fc.weight": _Touch(marker)}
+    payload = {"gru1.weight_hh_l0": Touch(marker), "fc.weight": Touch(marker)}
     if writer == "torch.save":
         torch.save(payload, p)
     else:
@@ -257,7 +242,7 @@ def test_hostile_pickle_is_never_run(tmp_path, writer):
 def test_hostile_stats_are_never_unpickled(tmp_path):
     path = _tiny(tmp_path, "vel_max_8x1.pth")
     marker = tmp_path / "pwned"
-    np.savez(tmp_path / "vel_stats.npz", **{**_stats(), "input_mean": np.array([_Touch(marker)], dtype=object)})
+    np.savez(tmp_path / "vel_stats.npz", **{**_stats(), "input_mean": np.array([Touch(marker)], dtype=object)})
     with pytest.raises(ValueError, match="Object arrays cannot be loaded"):
         load_vector(path)
     assert not marker.exists()
@@ -265,7 +250,7 @@ def test_hostile_stats_are_never_unpickled(tmp_path):
 
 def test_hostile_stats_raise_checkpoint_error(tmp_path):
     path = _tiny(tmp_path, "vel_max_8x1.pth")
-    np.savez(tmp_path / "vel_stats.npz", **{**_stats(), "input_mean": np.array([_Touch(tmp_path / "m")], dtype=object)})
+    np.savez(tmp_path / "vel_stats.npz", **{**_stats(), "input_mean": np.array([Touch(tmp_path / "m")], dtype=object)})
     with pytest.raises(CheckpointError, match="vel_stats.npz"):
         load_vector(path)
 
