@@ -3,6 +3,10 @@
 hybridtraj demo                     forecasts on flights the package simulates: table and plot
 hybridtraj compare LOG ...          the evaluation protocol on recorded logs (ULog, ROS bags, CSV, TUM, EuRoC)
 hybridtraj predict LOG --out F.csv  a forecast at every sample of a log, streaming, as a node would
+hybridtraj simulate --out F.npz     simulated training flights, reproducible from a seed
+hybridtraj train --out M.npz        train a learned forecaster on simulated flights
+hybridtraj grid --out DIR           the VECTOR paper's 24 training configurations
+hybridtraj export --onnx M.onnx     a learned model as ONNX
 """
 
 from __future__ import annotations
