@@ -98,10 +98,32 @@ def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9) -> None:
     asym = np.abs(cov - np.swapaxes(cov, -1, -2))
     if cov.size and asym.max() > tol * scale * 1e3:
         raise ValidationError(f"{name} must be symmetric; got an asymmetry of {asym.max():.3g}")
-    if cov.size:
+    if cov.size and not (cov.shape[-1] == 3 and _psd3(cov, 1e-8 * scale)):
         eig = np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
         if eig.min() < -1e-8 * scale:
             raise ValidationError(f"{name} must be positive semi-definite; got an eigenvalue of {eig.min():.3g}")
+
+
+def _psd3(cov: FloatArray, eps: float) -> bool:
+    """True when every 3x3 matrix of the stack has all eigenvalues >= -eps: the principal minors of
+    C + eps I are non-negative (Sylvester's criterion for semi-definiteness), in closed form. A False
+    sends the caller to the exact (slower) eigenvalue test."""
+    a = cov + eps * np.eye(3)
+    a00, a11, a22 = a[..., 0, 0], a[..., 1, 1], a[..., 2, 2]
+    a01, a02, a12 = a[..., 0, 1], a[..., 0, 2], a[..., 1, 2]
+    m01 = a00 * a11 - a01 * a01
+    m02 = a00 * a22 - a02 * a02
+    m12 = a11 * a22 - a12 * a12
+    det = a00 * m12 - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02)
+    return bool(
+        (a00 >= 0).all()
+        and (a11 >= 0).all()
+        and (a22 >= 0).all()
+        and (m01 >= 0).all()
+        and (m02 >= 0).all()
+        and (m12 >= 0).all()
+        and (det >= 0).all()
+    )
 
 
 def check_positive(name: str, value: Any, allow_zero: bool = False) -> float:

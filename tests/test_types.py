@@ -304,3 +304,17 @@ class TestForecast:
         kw[field] = value
         with pytest.raises(exc, match=match):
             Forecast(**kw)
+
+
+def test_fast_psd_test_agrees_with_eigenvalues():
+    from hybridtraj._validation import _psd3
+
+    rng = np.random.default_rng(12)
+    A = rng.normal(size=(4000, 3, 3))
+    psd = A @ np.swapaxes(A, -1, -2)
+    psd[:1000, :, 2] = psd[:1000, 2, :] = 0.0  # singular ones
+    indefinite = psd - 0.5 * np.linalg.eigvalsh(psd)[:, 1, None, None] * np.eye(3)
+    assert _psd3(psd, 1e-9)
+    for k in range(0, 4000, 97):
+        one = indefinite[k : k + 1]
+        assert _psd3(one, 1e-9) == bool(np.linalg.eigvalsh(one).min() >= -1e-9)

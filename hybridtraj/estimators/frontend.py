@@ -158,9 +158,16 @@ class KalmanFrontEnd:
         return estimate_noise_std(times, positions, floor=self.noise_floor)
 
     def _filter(
-        self, times: FloatArray, z: FloatArray, std: FloatArray, q: FloatArray, observed: np.ndarray | None = None
+        self,
+        times: FloatArray,
+        z: FloatArray,
+        std: FloatArray,
+        q: FloatArray,
+        observed: np.ndarray | None = None,
+        initial: tuple[FloatArray, FloatArray] | None = None,
     ) -> FilterResult:
-        initial = robust_initial_state(times, z, std, self.order, observed) if self.gate is not None else None
+        if initial is None and self.gate is not None:
+            initial = robust_initial_state(times, z, std, self.order, observed)
         return kalman_filter(
             times,
             z,
@@ -181,8 +188,16 @@ class KalmanFrontEnd:
             return np.full(B, float(self.process_density))
         grid = _BANK_LOG10[self.order]
         K = grid.shape[0]
+        initial = None
+        if self.gate is not None:  # the robust start does not depend on q: compute it once per history
+            m0, c0 = robust_initial_state(times, positions, std, self.order)
+            initial = (np.repeat(m0, K, axis=0), np.repeat(c0, K, axis=0))
         res = self._filter(
-            np.repeat(times, K, axis=0), np.repeat(positions, K, axis=0), np.repeat(std, K), np.tile(10.0**grid, B)
+            np.repeat(times, K, axis=0),
+            np.repeat(positions, K, axis=0),
+            np.repeat(std, K),
+            np.tile(10.0**grid, B),
+            initial=initial,
         )
         ll = res.loglik.reshape(B, K)
         best = np.clip(np.argmax(ll, axis=1), 1, K - 2)

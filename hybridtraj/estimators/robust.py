@@ -23,7 +23,8 @@ START_STD = (0.5, 3.0, 15.0)
 
 def _medoid(x: FloatArray) -> FloatArray:
     """The member of each set x (B, K, 3) with the least summed distance to the others, (B, 3)."""
-    d = np.linalg.norm(x[:, :, None] - x[:, None, :], axis=-1).sum(axis=2)  # (B, K)
+    diff = x[:, :, None] - x[:, None, :]
+    d = np.sqrt(np.einsum("bija,bija->bij", diff, diff)).sum(axis=2)  # (B, K) summed distances
     return np.take_along_axis(x, np.argmin(d, axis=1)[:, None, None], axis=1)[:, 0]
 
 
