@@ -207,15 +207,41 @@ def test_mixed_frames_and_zero_stamps(tmp_path, msgs):
     np.testing.assert_allclose(tr.times, 1.0 + 0.01 * np.arange(N), rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("storage", STORAGES)
-def test_truncated_ros2_bag_is_a_clear_error(tmp_path, msgs, storage):
+def test_truncated_sqlite3_bag_is_a_clear_error(tmp_path, msgs):
     pos, _ = _samples()
     poses = [(10**9 + i * 10**7, msgs.pose_stamped(_stamp_ns(i), pos[i])) for i in range(N)]
-    bag = write_ros2_bag(tmp_path / "bag", storage, [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
-    (storage_file,) = [f for f in bag.iterdir() if f.suffix in (".db3", ".mcap")]
+    bag = write_ros2_bag(tmp_path / "bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
+    (storage_file,) = [f for f in bag.iterdir() if f.suffix == ".db3"]
     data = storage_file.read_bytes()
     storage_file.write_bytes(data[: len(data) * 2 // 3])
-    with pytest.raises(ValidationError, match=r"rosbags cannot read this ROS 2 bag \(.*\); a bag whose .db3 or .mcap"):
+    with pytest.raises(ValidationError, match=r"rosbags cannot read this ROS 2 bag \(.*\); a bag whose .db3 file"):
+        load_track(bag)
+
+
+@pytest.mark.parametrize("keep", [0.3, 0.5, 2 / 3, 0.9])
+def test_truncated_mcap_bag_reads_what_is_complete(tmp_path, msgs, keep):
+    pos, _ = _samples()
+    poses = [(10**9 + i * 10**7, msgs.pose_stamped(10**9 + i * 10**7, pos[i])) for i in range(N)]
+    bag = write_ros2_bag(tmp_path / "bag", "mcap", [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
+    full = load_track(bag)
+    (storage_file,) = [f for f in bag.iterdir() if f.suffix == ".mcap"]
+    data = storage_file.read_bytes()
+    storage_file.write_bytes(data[: int(len(data) * keep)])
+    with pytest.warns(UserWarning, match=r"is truncated .*read the \d+ complete messages of /pose record by record"):
+        tr = load_track(bag)
+    n = len(tr)
+    assert 1 <= n <= len(full)
+    np.testing.assert_array_equal(tr.times, full.times[:n])  # a prefix of the whole bag, exactly
+    np.testing.assert_array_equal(tr.positions, full.positions[:n])
+
+
+def test_mcap_cut_inside_the_first_record_is_a_clear_error(tmp_path, msgs):
+    pos, _ = _samples()
+    poses = [(10**9 + i * 10**7, msgs.pose_stamped(10**9 + i * 10**7, pos[i])) for i in range(N)]
+    bag = write_ros2_bag(tmp_path / "bag", "mcap", [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
+    (storage_file,) = [f for f in bag.iterdir() if f.suffix == ".mcap"]
+    storage_file.write_bytes(storage_file.read_bytes()[:40])
+    with pytest.raises(ValidationError, match="no message is recoverable"):
         load_track(bag)
 
 

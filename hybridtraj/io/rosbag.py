@@ -6,8 +6,9 @@ One topic of one of the pose types below becomes a track. Times are the messages
 imported when a bag is read, not when :mod:`hybridtraj` is.
 
 A ROS 1 bag without its index (a recording that was cut off) is read record by record
-(:mod:`hybridtraj.io._bag1_salvage`) with a warning. A ROS 2 bag whose storage file is cut off cannot
-be read: rosbags needs the whole sqlite3 database or the MCAP footer.
+(:mod:`hybridtraj.io._bag1_salvage`) with a warning; so is a cut-off MCAP file
+(:mod:`hybridtraj.io._mcap_salvage`). A ROS 2 bag whose sqlite3 database is cut off cannot be read
+(clear error).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from .._validation import check_int
 from ..exceptions import ValidationError
 from ..types import Track
 from ._bag1_salvage import ROS1_MAGIC, salvage_ros1
+from ._mcap_salvage import salvage_mcap
 from ._samples import make_track
 
 __all__ = ["read_rosbag", "POSE_TYPES"]
@@ -196,12 +198,40 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
             return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
     except AnyReaderError as exc:
         if not is_ros1:
+            mcap = [p] if p.suffix == ".mcap" else (sorted(p.glob("*.mcap")) if p.is_dir() else [])
+            if len(mcap) == 1:
+                return _read_mcap_salvaged(mcap[0], p, topic, index, str(exc))
             raise ValidationError(
-                f"{p.name}: rosbags cannot read this ROS 2 bag ({exc}); a bag whose .db3 or .mcap file was cut "
-                "off cannot be read (rosbags needs the whole sqlite3 database or the MCAP footer)"
+                f"{p.name}: rosbags cannot read this ROS 2 bag ({exc}); a bag whose .db3 file was cut off cannot "
+                "be read (sqlite3 needs the whole database; a cut .mcap file is read as far as it is complete)"
             ) from None
         error = str(exc)
     return _read_salvaged(p, topic, index, error)
+
+
+def _read_mcap_salvaged(mcap: Path, p: Path, topic: str | None, index: int | None, error: str) -> Track:
+    """Read the complete messages of a cut-off MCAP file, record by record."""
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = salvage_mcap(mcap)
+    if not bag.messages:
+        raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({error}) and no message is recoverable")
+    topics: dict[str, tuple[str | None, int]] = {}
+    for cid, (name, typ) in bag.channels.items():
+        n = sum(1 for c, _, _ in bag.messages if c == cid)
+        topics[name] = (typ, topics.get(name, (typ, 0))[1] + n)
+    chosen = _choose_topic(topics, topic, p.name)
+    ids = {cid for cid, (name, _) in bag.channels.items() if name == chosen}
+    msgtype = str(topics[chosen][0])
+    store = get_typestore(Stores.LATEST)
+    kept = [(t, raw) for c, t, raw in bag.messages if c in ids]
+    warnings.warn(
+        f"{p.name} is truncated (rosbags: {error}); read the {len(kept)} complete messages of {chosen} "
+        "record by record",
+        stacklevel=3,
+    )
+    msgs = ((store.deserialize_cdr(raw, msgtype), t) for t, raw in kept)
+    return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
 
 
 def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str) -> Track:

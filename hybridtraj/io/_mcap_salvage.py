@@ -1,0 +1,87 @@
+"""Reading the complete messages of an MCAP file whose end was cut off (no summary, no footer).
+
+MCAP is a sequence of records ``opcode (u8) | length (u64 LE) | content``. Schemas (0x03), channels (0x04)
+and messages (0x05) may stand at the top level or inside uncompressed chunks (0x06); the records are walked in
+order and reading stops at the first record that does not fit in the file. Compressed chunks cannot be
+read in part and end the walk.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["MCAP_MAGIC", "SalvagedMcap", "salvage_mcap"]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass
+class SalvagedMcap:
+    """Channels ``{id: (topic, schema name)}``, messages ``[(channel id, log time ns, CDR bytes)]``."""
+
+    channels: dict[int, tuple[str, str]] = field(default_factory=dict)
+    messages: list[tuple[int, int, bytes]] = field(default_factory=list)
+    truncated: bool = False
+
+
+def _string(buf: bytes, pos: int) -> tuple[str, int]:
+    (n,) = struct.unpack_from("<I", buf, pos)
+    return buf[pos + 4 : pos + 4 + n].decode("utf-8", "replace"), pos + 4 + n
+
+
+def _walk(buf: bytes, out: SalvagedMcap, schemas: dict[int, str]) -> bool:
+    """Walk the records of ``buf``; returns False when a record was cut off."""
+    pos = 0
+    while pos < len(buf):
+        if pos + 9 > len(buf):
+            return False
+        op = buf[pos]
+        (length,) = struct.unpack_from("<Q", buf, pos + 1)
+        start, end = pos + 9, pos + 9 + length
+        if end > len(buf):
+            if op == 0x06:  # a chunk cut off: its complete records still count
+                return _chunk(buf[start:], out, schemas) and False
+            return False
+        rec = buf[start:end]
+        if op == 0x03:  # schema
+            (sid,) = struct.unpack_from("<H", rec, 0)
+            schemas[sid], _ = _string(rec, 2)
+        elif op == 0x04:  # channel
+            cid, sid = struct.unpack_from("<HH", rec, 0)
+            topic, _ = _string(rec, 4)
+            out.channels[cid] = (topic, schemas.get(sid, ""))
+        elif op == 0x05:  # message
+            cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", rec, 0)
+            out.messages.append((cid, log_time, rec[22:]))
+        elif op == 0x06 and not _chunk(rec, out, schemas):
+            return False
+        elif op == 0x0F:  # footer: the file is whole
+            return True
+        pos = end
+    return True
+
+
+def _chunk(rec: bytes, out: SalvagedMcap, schemas: dict[int, str]) -> bool:
+    if len(rec) < 32:
+        return False
+    compression, pos = _string(rec, 28)
+    if compression:
+        return False
+    if pos + 8 > len(rec):
+        return False
+    (n,) = struct.unpack_from("<Q", rec, pos)
+    body = rec[pos + 8 : pos + 8 + n]
+    return _walk(body, out, schemas) and len(body) == n
+
+
+def salvage_mcap(path: Path) -> SalvagedMcap:
+    """The channels and complete messages of an MCAP file, as far as it can be read."""
+    data = Path(path).read_bytes()
+    out = SalvagedMcap()
+    if not data.startswith(MCAP_MAGIC):
+        out.truncated = True
+        return out
+    out.truncated = not _walk(data[len(MCAP_MAGIC) :], out, {})
+    return out
