@@ -13,9 +13,7 @@ the published VECTOR 64x2 velocity model run its authors' way (finite difference
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,22 +21,14 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _timing import median_time  # noqa: E402
+
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
 from hybridtraj.learned import load_vector  # noqa: E402
 from hybridtraj.synth import simulate_flights  # noqa: E402
 
 DEFAULT_VECTOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "vector" / "sim" / "vel_white_64x2.pth"
-
-
-def med(fn, repeat: int) -> float:  # noqa: ANN001
-    fn()
-    out = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return statistics.median(out)
 
 
 def reference(ck, hist: np.ndarray) -> np.ndarray:  # noqa: ANN001
@@ -70,7 +60,7 @@ def main() -> None:
     pred = Predictor.load()
 
     torch.set_num_threads(1)
-    ref1 = med(lambda: reference(ck, X[:1]), args.repeat * 20)
+    ref1 = median_time(lambda: reference(ck, X[:1]), args.repeat * 20)
 
     def stream() -> None:
         pred.reset()
@@ -79,15 +69,15 @@ def main() -> None:
             if k >= 20:
                 pred.forecast()
 
-    ours1 = med(stream, args.repeat) / 40
+    ours1 = median_time(stream, args.repeat) / 40
     print(
         f"streaming, one thread: reference {ref1 * 1e3:.2f} ms per forecast, shipped model "
         f"{ours1 * 1e3:.2f} ms per update+forecast: {ref1 / ours1:.2f}x (target >= 6x)"
     )
 
     torch.set_num_threads(2)
-    refb = med(lambda: reference(ck, X), args.repeat)
-    oursb = med(lambda: pred.predict_batch(T, X), args.repeat)
+    refb = median_time(lambda: reference(ck, X), args.repeat)
+    oursb = median_time(lambda: pred.predict_batch(T, X), args.repeat)
     print(
         f"batch of 1024, two threads: reference {1024 / refb:,.0f} windows/s, shipped model "
         f"{1024 / oursb:,.0f} windows/s: {refb / oursb:.2f}x (target >= 2x)"
@@ -97,7 +87,7 @@ def main() -> None:
         0, noise_std=0.05, rng=np.random.default_rng(1)
     )
     fe = KalmanFrontEnd()
-    tf = med(lambda: fe.smooth(long), args.repeat)
+    tf = median_time(lambda: fe.smooth(long), args.repeat)
     print(f"front end: {len(long)} samples filtered and smoothed in {tf:.3f} s (target <= 0.2 s)")
 
 

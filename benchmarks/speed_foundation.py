@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -19,19 +18,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _timing import median_time  # noqa: E402
+
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
 from hybridtraj.synth import simulate_flights  # noqa: E402
-
-
-def median_time(fn, repeat: int) -> float:  # noqa: ANN001
-    fn()  # warm-up
-    out = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return statistics.median(out)
 
 
 def main() -> None:

@@ -58,7 +58,7 @@ def windows_from_logs(
     Positions are taken relative to each window's last input, as the learned forecaster does at
     inference, so that a log far from the origin costs no precision.
     """
-    from hybridtraj.learned.dataset import WindowSet
+    from hybridtraj.learned.dataset import WindowSet, sample_noise_levels
     from hybridtraj.learned.features import window_features
 
     rng = np.random.default_rng(seed)
@@ -69,8 +69,7 @@ def windows_from_logs(
         W = len(win)
         if W == 0:
             continue
-        levels = np.exp(rng.uniform(np.log(0.005), np.log(max_noise), W))
-        sigma = np.where(rng.random(W) < zero_noise_share, 0.0, levels)
+        sigma = sample_noise_levels(rng, W, max_noise, zero_noise_share)
         hist_p = win.hist_p + rng.normal(size=win.hist_p.shape) * sigma[:, None, None]
         p0 = hist_p[:, -1:]
         f = window_features(frontend, win.hist_t - win.hist_t[:, -1:], hist_p - p0, features)

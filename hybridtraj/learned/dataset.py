@@ -21,7 +21,7 @@ from ..exceptions import ValidationError
 from ..synth import SimulatedFlights
 from .features import HISTORY_STEPS, STEP, window_features
 
-__all__ = ["WindowSet", "build_windows", "split_flights"]
+__all__ = ["WindowSet", "build_windows", "split_flights", "sample_noise_levels"]
 
 HORIZON_STEPS = 10
 
@@ -72,6 +72,16 @@ def _smooth_jitter(shape: tuple[int, ...], std: FloatArray, rng: np.random.Gener
     return out * std[:, None, None]
 
 
+def sample_noise_levels(rng: np.random.Generator, n: int, max_noise: float, zero_noise_share: float) -> FloatArray:
+    """Input-noise levels (m) for ``n`` windows: none for a share ``zero_noise_share``, log-uniform from 5 mm
+    to ``max_noise`` for the rest."""
+    if max_noise > 0.005:
+        levels = np.exp(rng.uniform(np.log(0.005), np.log(max_noise), n))
+    else:
+        levels = np.full(n, float(max_noise))
+    return np.where(rng.random(n) < zero_noise_share, 0.0, levels)
+
+
 def build_windows(
     sim: SimulatedFlights,
     flights: np.ndarray,
@@ -118,11 +128,7 @@ def build_windows(
     fid = np.repeat(flights, starts.shape[0])
     W = win_t.shape[0]
     # noise levels: a share noise-free, the rest log-uniform from 5 mm to max_noise
-    if max_noise > 0.005:
-        levels = np.exp(rng.uniform(np.log(0.005), np.log(max_noise), W))
-    else:
-        levels = np.full(W, float(max_noise))
-    sigma = np.where(rng.random(W) < zero_noise_share, 0.0, levels)
+    sigma = sample_noise_levels(rng, W, max_noise, zero_noise_share)
     hist_t = win_t[:, :HISTORY_STEPS] - win_t[:, HISTORY_STEPS - 1 : HISTORY_STEPS]  # times relative to the last
     hist_p = win_p[:, :HISTORY_STEPS] + rng.normal(size=(W, HISTORY_STEPS, 3)) * sigma[:, None, None]
     xs, org, vel = [], [], []

@@ -41,7 +41,13 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
     dyn = {"features": {0: "batch"}, "v0": {0: "batch"}, **{o: {0: "batch"} for o in outs}}
     with torch.no_grad():
         torch.onnx.export(
-            graph, (x, v0), str(p), input_names=["features", "v0"], output_names=outs,
-            dynamic_axes=dyn, opset_version=opset, dynamo=False,
+            graph,
+            (x, v0),
+            str(p),
+            input_names=["features", "v0"],
+            output_names=outs,
+            dynamic_axes=dyn,
+            opset_version=opset,
+            dynamo=False,
         )
     return p
