@@ -92,7 +92,7 @@ def main() -> None:
     """Refit the default weights on 60 simulated flights (seed 123) and print them."""
     from .synth import simulate_flights
 
-    sim = simulate_flights(60, seed=123)
+    sim = simulate_flights(60, seed=123, vehicle="pointmass")  # the flights the weights were fitted on
     flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
     for kind in ("cv", "ca"):
         w = fit_weights(kind, flights)

@@ -212,9 +212,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .learned.pipeline import save_flights
     from .synth import simulate_flights
 
-    sim = simulate_flights(args.flights, duration=args.duration, rate=args.rate, seed=args.seed)
+    sim = simulate_flights(
+        args.flights, duration=args.duration, rate=args.rate, seed=args.seed, flown=not args.ideal, vehicle=args.vehicle
+    )
     out = save_flights(sim, args.out, args.seed)
-    print(f"wrote {len(sim)} flights of {args.duration:g} s at {args.rate:g} Hz to {out}")
+    how = "ideal curves" if args.ideal else f"flown by the {args.vehicle} model"
+    print(f"wrote {len(sim)} flights of {args.duration:g} s at {args.rate:g} Hz ({how}) to {out}")
     return 0
 
 
@@ -244,6 +247,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         record=args.record,
         progress=not args.quiet,
         flown=not args.ideal,
+        vehicle=args.vehicle,
     )
     print(
         f"trained {cfg.cell}{cfg.hidden_size}x{cfg.num_layers} in {model.info['minutes']:.1f} min: "
@@ -323,6 +327,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=_non_negative, default=60.0, help="seconds per flight")
     s.add_argument("--rate", type=_non_negative, default=100.0, help="Hz")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references")
+    s.add_argument("--ideal", action="store_true", help="write the ideal curves, not flown ones")
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_simulate)
 
@@ -345,6 +351,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")
+    t.add_argument("--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references")
     t.set_defaults(func=_cmd_train)
 
     g = sub.add_parser("grid", help="train the VECTOR paper's 24 configurations (hours on a CPU)")

@@ -47,7 +47,7 @@ def test_simulate_writes_flights(tmp_path, capsys):
     out = tmp_path / "f.npz"
     rc = main(["simulate", "--flights", "3", "--duration", "5", "--out", str(out)])
     assert rc == 0
-    assert f"wrote 3 flights of 5 s at 100 Hz to {out}" in capsys.readouterr().out
+    assert f"wrote 3 flights of 5 s at 100 Hz (flown by the quadrotor model) to {out}" in capsys.readouterr().out
     sim = load_flights(out)
     ref = simulate_flights(3, duration=5.0, rate=100.0, seed=0)
     assert len(sim) == 3
@@ -59,7 +59,8 @@ def test_simulate_writes_flights(tmp_path, capsys):
         np.testing.assert_array_equal(getattr(sim.params, f), getattr(ref.params, f))
     with np.load(out, allow_pickle=False) as z:
         meta = json.loads(z["metadata"].tobytes())
-    assert meta == {"format": "hybridtraj-flights-1", "seed": 0, "flights": 3}
+    assert meta == {"format": "hybridtraj-flights-1", "seed": 0, "flights": 3, "vehicle": "quadrotor"}
+    assert sim.vehicle == "quadrotor"
 
 
 def test_simulate_is_seeded(tmp_path):

@@ -26,7 +26,7 @@ from hybridtraj.synth.vehicle import G
 
 @pytest.fixture(scope="module")
 def sim():
-    return simulate_flights(8, duration=20.0, rate=100.0, seed=1)
+    return simulate_flights(8, duration=20.0, rate=100.0, seed=1, vehicle="pointmass")
 
 
 def _thrust(sim, i: int) -> np.ndarray:
@@ -49,8 +49,8 @@ def test_shapes_and_kinds(sim):
 
 
 def test_reproducible_from_seed(sim):
-    again = simulate_flights(8, duration=20.0, rate=100.0, seed=1)
-    other = simulate_flights(8, duration=20.0, rate=100.0, seed=2)
+    again = simulate_flights(8, duration=20.0, rate=100.0, seed=1, vehicle="pointmass")
+    other = simulate_flights(8, duration=20.0, rate=100.0, seed=2, vehicle="pointmass")
     np.testing.assert_array_equal(again.positions, sim.positions)
     np.testing.assert_array_equal(again.params.kp, sim.params.kp)
     assert not np.allclose(other.positions, sim.positions)
@@ -86,7 +86,7 @@ def _limits_ok(u: np.ndarray, tw: float, tilt_max: float, rtol: float = 1e-9) ->
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_vehicle_respects_thrust_and_tilt_limits(seed):
     """After the first second (see the xfail below for the start) the thrust obeys every limit."""
-    s = simulate_flights(8, duration=20.0, rate=100.0, seed=seed)
+    s = simulate_flights(8, duration=20.0, rate=100.0, seed=seed, vehicle="pointmass")
     for i in range(len(s)):
         u = _thrust(s, i)
         ok = _limits_ok(u, s.params.thrust_to_weight[i], s.params.max_tilt[i])
@@ -100,7 +100,7 @@ def test_vehicle_respects_thrust_and_tilt_limits(seed):
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_vehicle_respects_limits_from_the_first_sample(seed):
-    s = simulate_flights(8, duration=20.0, rate=100.0, seed=seed)
+    s = simulate_flights(8, duration=20.0, rate=100.0, seed=seed, vehicle="pointmass")
     for i in range(len(s)):
         u = _thrust(s, i)
         assert _limits_ok(u, s.params.thrust_to_weight[i], s.params.max_tilt[i]).all(), (s.kinds[i], i)

@@ -1,7 +1,7 @@
 """The reproducible path from a seed to a shipped model: simulate flights, cut windows, train, save.
 
     hybridtraj simulate --flights 5000 --seed 0 --out flights.npz
-    hybridtraj train --flights 5000 --seed 0 --max-minutes 40 --out model.npz --record model.json
+    hybridtraj train --flights 5000 --seed 0 --max-minutes 40 --vehicle quadrotor --out model.npz --record model.json
 
 Only the project's simulated flights are used; nothing of the recorded flights takes part.
 """
@@ -18,6 +18,7 @@ import numpy as np
 
 from ..estimators import KalmanFrontEnd
 from ..synth import SimulatedFlights, simulate_flights
+from ..physics.params import QuadrotorParams
 from ..synth.vehicle import VehicleParams
 from .checkpoint import save_checkpoint
 from .dataset import WindowSet, build_windows, split_flights
@@ -44,8 +45,8 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int)
     p = Path(path)
     if p.suffix != ".npz":
         p = p.with_name(p.name + ".npz")  # what numpy would write anyway
-    prm = {f"param_{k}": v for k, v in asdict(sim.params).items()}
-    meta = json.dumps({"format": "hybridtraj-flights-1", "seed": seed, "flights": len(sim)})
+    prm = {f"param_{k}": np.broadcast_to(v, (len(sim),)) for k, v in asdict(sim.params).items()}
+    meta = json.dumps({"format": "hybridtraj-flights-1", "seed": seed, "flights": len(sim), "vehicle": sim.vehicle})
     np.savez_compressed(
         p,
         times=sim.times,
@@ -62,7 +63,11 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int)
 def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
     """Read flights written by :func:`save_flights` (no pickle)."""
     with np.load(path, allow_pickle=False) as z:
-        prm = VehicleParams(**{k[6:]: z[k] for k in z.files if k.startswith("param_")})
+        meta = json.loads(bytes(z["metadata"]).decode()) if "metadata" in z.files else {}
+        vehicle = meta.get("vehicle", "pointmass")  # files written before the quadrotor existed
+        values = {k[6:]: z[k] for k in z.files if k.startswith("param_")}
+        prm: VehicleParams | QuadrotorParams
+        prm = QuadrotorParams(**values) if vehicle == "quadrotor" else VehicleParams(**values)
         return SimulatedFlights(
             z["times"],
             z["positions"].astype(float),
@@ -70,6 +75,7 @@ def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
             z["accelerations"].astype(float),
             z["kinds"],
             prm,
+            vehicle,
         )
 
 
@@ -103,16 +109,25 @@ def train_model(
     record: str | os.PathLike[str] | None = None,
     progress: bool = True,
     flown: bool = True,
+    vehicle: str = "quadrotor",
 ) -> LearnedModel:
-    """Simulate (or read) flights, build windows, train, calibrate, and optionally save."""
+    """Simulate (or read) flights, build windows, train, calibrate, and optionally save.
+
+    ``flown`` and ``vehicle`` go to :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``).
+    """
     t0 = time.time()
-    sim = load_flights(flights_path) if flights_path else simulate_flights(flights, seed=seed, flown=flown)
+    sim = (
+        load_flights(flights_path)
+        if flights_path
+        else simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle)
+    )
     ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride)
     data_minutes = (time.time() - t0) / 60
     info = {
         "data": {
             "source": flights_path or "hybridtraj.synth.simulate_flights",
             "flown": None if flights_path else flown,
+            "vehicle": sim.vehicle if flown or flights_path else None,
             "flights": len(sim),
             "seed": seed,
             "stride": stride,

@@ -1,21 +1,33 @@
-"""Simulated flights: references flown by the multirotor model, vectorised over flights."""
+"""Simulated flights: references flown by a vehicle model, vectorised over flights.
+
+Two vehicles fly the references: the quadrotor of :mod:`hybridtraj.physics` (rigid body with attitude,
+rate loop, rotor drag, flown by a PX4-like cascaded controller; the default) and the earlier point mass
+of :mod:`hybridtraj.synth.vehicle` (a thrust vector with a first-order lag), kept because the shipped
+model up to version 0.1 was trained on it and so that its training can be reproduced.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._validation import FloatArray, check_int, check_positive
+from .._validation import FloatArray, check_choice, check_int, check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from . import references
 from .measurement import add_noise, add_outliers, drop_samples, jitter_times
 from .vehicle import VehicleParams, fly, random_params
 
-__all__ = ["KINDS", "SimulatedFlights", "simulate_flights"]
+if TYPE_CHECKING:
+    from ..physics.params import QuadrotorParams
+
+__all__ = ["KINDS", "VEHICLES", "SimulatedFlights", "simulate_flights"]
 
 KINDS = ("circle", "infinity", "line", "tour", "hover")
+VEHICLES = ("quadrotor", "pointmass")
+_CHUNK = 512  #: quadrotor flights integrated together
 _GENERATORS = {
     "circle": references.circles,
     "infinity": references.infinities,
@@ -30,7 +42,9 @@ class SimulatedFlights:
     """True states of F flights on a common time axis.
 
     ``times`` (S,) s; ``positions``, ``velocities``, ``accelerations`` (F, S, 3) in an ENU-like
-    z-up frame; ``kinds`` (F,) the reference shape of each flight; ``params`` the vehicle parameters.
+    z-up frame; ``kinds`` (F,) the reference shape of each flight; ``params`` the vehicle parameters
+    (:class:`~hybridtraj.synth.vehicle.VehicleParams` for the point mass,
+    :class:`~hybridtraj.physics.QuadrotorParams` for the quadrotor); ``vehicle`` which one flew.
     """
 
     times: FloatArray
@@ -38,7 +52,8 @@ class SimulatedFlights:
     velocities: FloatArray
     accelerations: FloatArray
     kinds: np.ndarray
-    params: VehicleParams
+    params: VehicleParams | QuadrotorParams
+    vehicle: str = "pointmass"
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
@@ -80,6 +95,7 @@ def simulate_flights(
     kinds: tuple[str, ...] = KINDS,
     max_speed: float = 10.0,
     flown: bool = True,
+    vehicle: str = "quadrotor",
     seed: int = 0,
 ) -> SimulatedFlights:
     """Simulate ``n`` flights, the kinds in equal shares (round-robin), reproducibly from ``seed``.
@@ -97,9 +113,12 @@ def simulate_flights(
     max_speed : float
         Cruise-speed bound of lines and tours (m/s).
     flown : bool
-        True: the multirotor model flies the references (lag, overshoot, saturation). False: the ideal
-        curves themselves, as the VECTOR paper's synthetic shapes (the vehicle parameters are still
-        drawn, so both variants of one seed share the same references).
+        True: the vehicle flies the references (lag, overshoot, saturation). False: the ideal curves
+        themselves, as the VECTOR paper's synthetic shapes (the vehicle parameters are still drawn, so
+        both variants of one seed share the same references).
+    vehicle : {"quadrotor", "pointmass"}
+        Which model flies (see module docstring). Each draws its own parameters after the references'
+        common draws, so one seed gives the same references to both.
     seed : int
         Seed of every random draw.
     """
@@ -109,6 +128,7 @@ def simulate_flights(
     bad = [k for k in kinds if k not in KINDS]
     if bad or not kinds:
         raise ValidationError(f"kinds must be a non-empty tuple from {KINDS}; got {kinds!r}")
+    check_choice("vehicle", vehicle, VEHICLES)
     rng = np.random.default_rng(seed)
     t = np.arange(int(round(duration * rate)) + 1) / rate
     which = np.array([kinds[i % len(kinds)] for i in range(n)])
@@ -116,15 +136,34 @@ def simulate_flights(
     V = np.empty_like(P)
     A = np.empty_like(P)
     prm = random_params(rng, n)
+    refs = {}
     for kind in kinds:
         sel = np.flatnonzero(which == kind)
         if sel.size == 0:
             continue
         gen = _GENERATORS[kind]
-        ref = gen(t, rng, sel.size, max_speed) if kind in ("line", "tour") else gen(t, rng, sel.size)
-        sub = VehicleParams(*(getattr(prm, f)[sel] for f in VehicleParams.__dataclass_fields__))
-        if flown:
-            P[sel], V[sel], A[sel] = fly(t, ref, sub)
-        else:
+        refs[kind] = (sel, gen(t, rng, sel.size, max_speed) if kind in ("line", "tour") else gen(t, rng, sel.size))
+    if vehicle == "quadrotor":
+        from ..physics.control import random_gains
+        from ..physics.params import random_params as quad_params
+        from ..physics.simulator import fly as fly_quadrotor
+
+        qprm = quad_params(rng, n)
+        gains = random_gains(rng, qprm)
+    for sel, ref in refs.values():
+        if not flown:
             P[sel], V[sel], A[sel] = ref
-    return SimulatedFlights(t, P, V, A, which, prm)
+        elif vehicle == "pointmass":
+            sub = VehicleParams(*(getattr(prm, f)[sel] for f in VehicleParams.__dataclass_fields__))
+            P[sel], V[sel], A[sel] = fly(t, ref, sub)
+        else:  # gather the references; all kinds fly together below
+            P[sel], V[sel], A[sel] = ref
+    if flown and vehicle == "quadrotor":
+        for lo in range(0, n, _CHUNK):  # chunks keep the working set in cache
+            part = slice(lo, lo + _CHUNK)
+            sub_g = type(gains)(*(getattr(gains, f)[part] for f in gains.__dataclass_fields__))
+            res = fly_quadrotor(t, (P[part], V[part], A[part]), qprm.select(part), sub_g)
+            P[part], V[part], A[part] = res.positions, res.velocities, res.accelerations
+    if vehicle == "quadrotor":
+        return SimulatedFlights(t, P, V, A, which, qprm, "quadrotor")
+    return SimulatedFlights(t, P, V, A, which, prm, "pointmass")

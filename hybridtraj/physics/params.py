@@ -1,0 +1,116 @@
+"""Physical parameters of a quadrotor, for one vehicle or a batch of vehicles.
+
+Units are SI. The thrust is the collective of the four rotors along the body z axis; the model works
+with the mass-normalised collective ``c = T / m`` (m/s^2), so the mass matters only where a thrust in
+newtons is asked for. Drag is linear rotor drag in the body frame (the dominant aerodynamic effect of a
+multirotor below ~15 m/s, proportional to the airspeed): ``-R diag(d_xy, d_xy, d_z) R^T v``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .._validation import FloatArray, as_float_array, check_finite
+from ..exceptions import ValidationError
+
+__all__ = ["G", "QuadrotorParams", "random_params"]
+
+#: Standard gravity (m/s^2).
+G = 9.81
+
+#: Allowed range of each parameter: (low, high), inclusive.
+_RANGES: dict[str, tuple[float, float]] = {
+    "mass": (1e-3, 1e3),
+    "drag_xy": (0.0, 5.0),
+    "drag_z": (0.0, 5.0),
+    "thrust_to_weight": (1.05, 10.0),
+    "max_tilt": (np.deg2rad(5.0), np.deg2rad(85.0)),
+    "max_rate": (0.1, 50.0),
+    "rate_time_constant": (1e-3, 1.0),
+}
+
+
+@dataclass(frozen=True)
+class QuadrotorParams:
+    """Parameters of one quadrotor (floats) or of a batch of F quadrotors (arrays of shape (F,)).
+
+    Attributes
+    ----------
+    mass : kg.
+    drag_xy, drag_z : linear rotor-drag coefficients along the body x/y and z axes (1/s).
+    thrust_to_weight : maximum collective thrust over weight (> 1).
+    max_tilt : largest angle between the body z axis and the vertical that the controller commands (rad).
+    max_rate : limit of each commanded body rate (rad/s).
+    rate_time_constant : first-order time constant of the body-rate loop (motors and rate controller), s.
+    """
+
+    mass: float | FloatArray = 1.0
+    drag_xy: float | FloatArray = 0.2
+    drag_z: float | FloatArray = 0.1
+    thrust_to_weight: float | FloatArray = 2.5
+    max_tilt: float | FloatArray = float(np.deg2rad(40.0))
+    max_rate: float | FloatArray = 6.0
+    rate_time_constant: float | FloatArray = 0.04
+
+    def __post_init__(self) -> None:
+        shape: tuple[int, ...] | None = None
+        for f in fields(self):
+            value = getattr(self, f.name)
+            arr = as_float_array(f.name, value)
+            check_finite(f.name, arr)
+            if arr.ndim > 1:
+                raise ValidationError(f"{f.name} must be a float or an array of shape (F,); got shape {arr.shape}")
+            lo, hi = _RANGES[f.name]
+            if np.any(arr < lo) or np.any(arr > hi):
+                bad = arr[(arr < lo) | (arr > hi)].ravel()[0]
+                raise ValidationError(f"{f.name} must lie in [{lo:g}, {hi:g}]; got {bad:g}")
+            if arr.ndim == 1:
+                if shape is not None and arr.shape != shape:
+                    raise ValidationError(
+                        f"{f.name} must have the batch shape {shape} of the other parameters; got {arr.shape}"
+                    )
+                shape = arr.shape
+            object.__setattr__(self, f.name, arr if arr.ndim == 1 else float(arr))
+
+    @property
+    def batch(self) -> int | None:
+        """The number F of vehicles, or None for a single vehicle."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                return int(value.shape[0])
+        return None
+
+    @property
+    def max_collective(self) -> float | FloatArray:
+        """Largest mass-normalised collective thrust (m/s^2)."""
+        return self.thrust_to_weight * G
+
+    def broadcast(self, F: int) -> QuadrotorParams:
+        """Every parameter as an array of shape (F,)."""
+        if self.batch not in (None, F):
+            raise ValidationError(f"params hold {self.batch} vehicles; {F} were asked for")
+        return QuadrotorParams(**{f.name: np.broadcast_to(getattr(self, f.name), (F,)).astype(float) for f in fields(self)})
+
+    def select(self, index: int | np.ndarray) -> QuadrotorParams:
+        """The vehicle(s) at ``index`` of a batch (a single vehicle for an int)."""
+        b = self.broadcast(self.batch or 1)
+        return QuadrotorParams(**{f.name: getattr(b, f.name)[index] for f in fields(self)})
+
+    def as_dict(self) -> dict[str, float | FloatArray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def random_params(rng: np.random.Generator, F: int) -> QuadrotorParams:
+    """F vehicles drawn from ranges spanning small indoor quadrotors, camera drones and racers."""
+    return QuadrotorParams(
+        mass=np.exp(rng.uniform(np.log(0.03), np.log(3.0), F)),
+        drag_xy=rng.uniform(0.05, 0.4, F),
+        drag_z=rng.uniform(0.02, 0.2, F),
+        thrust_to_weight=rng.uniform(1.6, 4.0, F),
+        max_tilt=np.deg2rad(rng.uniform(25.0, 55.0, F)),
+        max_rate=rng.uniform(3.0, 12.0, F),
+        rate_time_constant=rng.uniform(0.02, 0.08, F),
+    )

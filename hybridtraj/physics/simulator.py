@@ -1,0 +1,84 @@
+"""The quadrotor flown by the cascaded controller along references, vectorised over flights.
+
+The controller runs at the output rate (zero-order hold, as an autopilot's loop would) and the rigid
+body is integrated with ``substeps`` RK4 steps per output step. Flights start on their reference,
+already tilted for the reference's acceleration, so there is no take-off transient.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validation import FloatArray, check_int
+from ..exceptions import ValidationError
+from .control import ControllerGains, control_inputs, saturate_thrust
+from .dynamics import rk4_step, state_derivative
+from .params import G, QuadrotorParams
+
+__all__ = ["QuadrotorFlights", "fly", "initial_states"]
+
+
+@dataclass(frozen=True)
+class QuadrotorFlights:
+    """What :func:`fly` returns: ``times`` (S,), and per flight (F, S, ...) positions, velocities and
+    accelerations (3), attitude quaternions (4), body rates (3) and the inputs applied (4)."""
+
+    times: FloatArray
+    positions: FloatArray
+    velocities: FloatArray
+    accelerations: FloatArray
+    attitudes: FloatArray
+    rates: FloatArray
+    inputs: FloatArray
+
+
+def initial_states(p: FloatArray, v: FloatArray, a: FloatArray, params: QuadrotorParams) -> FloatArray:
+    """States (F, 13) at p, v, tilted (yaw 0) so that the thrust gives acceleration a, rates zero."""
+    f = saturate_thrust(a + np.array([0.0, 0.0, G]) + np.asarray(params.drag_xy, dtype=float)[:, None] * v, params)
+    bz = f / np.linalg.norm(f, axis=1, keepdims=True)
+    ez = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(ez, bz)
+    s = np.linalg.norm(axis, axis=1)
+    angle = np.arctan2(s, bz[:, 2])
+    axis = np.where(s[:, None] > 1e-12, axis / np.maximum(s, 1e-12)[:, None], 0.0)
+    x = np.zeros((p.shape[0], 13))
+    x[:, 0:3], x[:, 3:6] = p, v
+    x[:, 6] = np.cos(angle / 2)
+    x[:, 7:10] = axis * np.sin(angle / 2)[:, None]
+    return x
+
+
+def fly(
+    t: FloatArray,
+    reference: tuple[FloatArray, FloatArray, FloatArray],
+    params: QuadrotorParams,
+    gains: ControllerGains,
+    substeps: int = 1,
+) -> QuadrotorFlights:
+    """Fly F quadrotors along references (p, v, a), each (F, S, 3), sampled on ``t`` (S,), uniform.
+
+    Returns the true states at ``t`` (the accelerations are the model's, at each sample).
+    """
+    check_int("substeps", substeps, 1)
+    rp, rv, ra = reference
+    F, S, _ = rp.shape
+    if t.shape != (S,):
+        raise ValidationError(f"t must have shape ({S},) to match the references; got {t.shape}")
+    prm = params.broadcast(F)
+    if gains.position.shape != (F,):
+        raise ValidationError(f"gains must hold {F} vehicles; got {gains.position.shape[0]}")
+    dt = float(t[1] - t[0]) if S > 1 else 0.0
+    out = {k: np.empty((F, S, n)) for k, n in (("p", 3), ("v", 3), ("a", 3), ("q", 4), ("w", 3), ("u", 4))}
+    x = initial_states(rp[:, 0], rv[:, 0], ra[:, 0], prm)
+    h = dt / substeps
+    for k in range(S):
+        u = control_inputs(x, rp[:, k], rv[:, k], ra[:, k], gains, prm)
+        xd = state_derivative(x, u, prm)
+        out["p"][:, k], out["v"][:, k], out["a"][:, k] = x[:, 0:3], x[:, 3:6], xd[:, 3:6]
+        out["q"][:, k], out["w"][:, k], out["u"][:, k] = x[:, 6:10], x[:, 10:13], u
+        if k + 1 < S:
+            for _ in range(substeps):
+                x = rk4_step(x, u, h, prm)
+    return QuadrotorFlights(t, out["p"], out["v"], out["a"], out["q"], out["w"], out["u"])
