@@ -5,7 +5,7 @@ autopilot:
 
     v_sp   = v_ref + k_p (p_ref - p), the correction <= 3 m/s     position loop (P)
     a_sp   = a_ref + k_v (v_sp - v)                                velocity loop (P, with feed-forward)
-    f      = a_sp + g e_z + d_xy v                                 thrust vector (drag feed-forward)
+    f      = a_sp + g e_z + R D R^T v                              thrust vector (drag feed-forward)
     f      <- tilt and collective limits (altitude first)
     c      = f . b_z                                               collective along the body z axis
     w_cmd  = k_att * angle(b_z, f) * axis (body frame), yaw held   reduced attitude (P)
@@ -27,10 +27,10 @@ import numpy as np
 
 from .._validation import FloatArray, as_float_array
 from ..exceptions import ValidationError
-from .dynamics import rotation, yaw_of
+from .dynamics import drag_acceleration, rotation, yaw_of
 from .params import G, QuadrotorParams
 
-__all__ = ["ControllerGains", "design_gains", "random_gains", "control_inputs", "saturate_thrust"]
+__all__ = ["ControllerGains", "design_gains", "random_gains", "control_inputs", "thrust_inputs", "saturate_thrust"]
 
 MIN_COLLECTIVE = 0.1 * G  #: the controller never asks for less collective than this (m/s^2)
 MAX_CORRECTION = 3.0  #: the position loop adds at most this speed to the reference velocity (m/s)
@@ -113,8 +113,20 @@ def control_inputs(
     n = np.linalg.norm(corr, axis=1, keepdims=True)
     v_sp = v_ref + corr * np.minimum(1.0, MAX_CORRECTION / np.maximum(n, 1e-12))
     a_sp = a_ref + gains.velocity[:, None] * (v_sp - v)
-    f = a_sp + np.array([0.0, 0.0, G]) + np.asarray(params.drag_xy, dtype=float)[:, None] * v
-    f = saturate_thrust(f, params)
+    f = a_sp + np.array([0.0, 0.0, G]) + drag_acceleration(rotation(q), v, params)
+    return thrust_inputs(q, saturate_thrust(f, params), gains, params, yaw_ref)
+
+
+def thrust_inputs(
+    q: FloatArray,
+    f: FloatArray,
+    gains: ControllerGains,
+    params: QuadrotorParams,
+    yaw_ref: FloatArray | float | None = 0.0,
+) -> FloatArray:
+    """Inputs (F, 4) that turn attitudes q (F, 4) towards thrust vectors f (F, 3) (already saturated):
+    the collective along the current body z axis, and the reduced-attitude rate command (yaw held at
+    ``yaw_ref``, or left free with None)."""
     R = rotation(q)
     bz = R[:, :, 2]
     fn = np.linalg.norm(f, axis=1)
@@ -125,7 +137,8 @@ def control_inputs(
     angle = np.arctan2(s, np.sum(bz * bz_des, axis=1))
     axis_w = np.where(s[:, None] > 1e-12, axis / np.maximum(s, 1e-12)[:, None], 0.0)
     rate = np.einsum("fji,fj->fi", R, axis_w) * (gains.attitude * angle)[:, None]
-    yaw_err = np.angle(np.exp(1j * (np.asarray(yaw_ref) - yaw_of(q))))
-    rate[:, 2] += gains.yaw * yaw_err
+    if yaw_ref is not None:
+        yaw_err = np.angle(np.exp(1j * (np.asarray(yaw_ref) - yaw_of(q))))
+        rate[:, 2] += gains.yaw * yaw_err
     lim = np.asarray(params.max_rate, dtype=float)[:, None]
     return np.column_stack([c, np.clip(rate, -lim, lim)])

@@ -20,7 +20,7 @@ import numpy as np
 from .._validation import FloatArray
 from .params import G, QuadrotorParams
 
-__all__ = ["rotation", "quat_multiply", "state_derivative", "rk4_step", "hover_state", "tilt_of", "yaw_of"]
+__all__ = ["rotation", "quat_multiply", "drag_acceleration", "state_derivative", "rk4_step", "hover_state", "tilt_of", "yaw_of"]
 
 
 def rotation(q: FloatArray) -> FloatArray:
@@ -58,18 +58,22 @@ def _param(prm: QuadrotorParams, name: str) -> FloatArray:
     return np.asarray(getattr(prm, name), dtype=float)[..., None]
 
 
-def state_derivative(x: FloatArray, u: FloatArray, prm: QuadrotorParams) -> FloatArray:
-    """x' for states (F, 13) or (13,) and inputs of matching shape (see module docstring)."""
-    v, q, w = x[..., 3:6], x[..., 6:10], x[..., 10:13]
-    R = rotation(q)
+def drag_acceleration(R: FloatArray, v: FloatArray, prm: QuadrotorParams) -> FloatArray:
+    """Rotor drag R diag(d_xy, d_xy, d_z) R^T v (..., 3) of velocities v (..., 3) at attitudes R (..., 3, 3)."""
     vb = np.einsum("...ji,...j->...i", R, v)  # velocity in the body frame
     d = np.concatenate(
         [np.broadcast_to(_param(prm, "drag_xy"), vb.shape[:-1] + (1,))] * 2
         + [np.broadcast_to(_param(prm, "drag_z"), vb.shape[:-1] + (1,))],
         axis=-1,
     )
-    drag = np.einsum("...ij,...j->...i", R, d * vb)
-    acc = R[..., :, 2] * u[..., :1] - drag
+    return np.einsum("...ij,...j->...i", R, d * vb)
+
+
+def state_derivative(x: FloatArray, u: FloatArray, prm: QuadrotorParams) -> FloatArray:
+    """x' for states (F, 13) or (13,) and inputs of matching shape (see module docstring)."""
+    v, q, w = x[..., 3:6], x[..., 6:10], x[..., 10:13]
+    R = rotation(q)
+    acc = R[..., :, 2] * u[..., :1] - drag_acceleration(R, v, prm)
     acc[..., 2] -= G
     qdot = 0.5 * quat_multiply(q, np.concatenate([np.zeros(w.shape[:-1] + (1,)), w], axis=-1))
     wdot = (u[..., 1:4] - w) / _param(prm, "rate_time_constant")

@@ -1,0 +1,295 @@
+"""Moving-horizon estimation of a quadrotor's state and inputs from recent positions (CasADi Opti, IPOPT).
+
+A non-cooperative drone's inputs are unknown, so they are estimated with its state. Over the last
+``window`` seconds, split into M intervals of length h, the unknowns are the state at the window's start
+(position, velocity, the tilt of the body z axis) and, per interval, the collective and the roll and
+pitch rates (the model is symmetric about the body z axis, so yaw and yaw rate are a gauge: they are
+fixed at zero). The rate loop is taken as ideal at this resolution (``QuadrotorModel.rate_dynamics``)
+and the states at the M + 1 knots follow by RK4 (single shooting). The fit minimises
+
+    sum_k  w_k |p_k + v_k d_k - y_k|^2 / sigma^2                            the positions seen
+  + |a_0|^2 / s^2 + sum_k |a_k - phi a_(k-1)|^2 / (s^2 (1 - phi^2))          the manoeuvre prior
+  + sum_k |w_k|^2 / w_max^2                                                 small rates preferred
+
+where y_k is the median of the samples within h/2 of knot k (d_k their mean offset from the knot, w_k
+their count; empty bins weigh nothing) and a_k the vehicle's acceleration at knot k. Outliers are
+removed before the fit (by the caller, against the front end's smoothed track): a robust loss here made
+IPOPT wander on real flights, where the plain least-squares problem converges in a few iterations. The prior says that a multirotor's
+acceleration is a manoeuvre that comes and goes: an Ornstein-Uhlenbeck process of standard deviation s
+and time constant T (phi = exp(-h / T)). It is what shrinks the estimated acceleration towards steady
+flight when the positions are too noisy to tell, and it is the same process the rollout continues. The
+collective, the rates and the tilt are held to the vehicle's limits at every knot.
+
+The problem is built once (``Opti.to_function``), so a fit is one call; streaming use warm-starts it
+from the previous solution shifted by the elapsed intervals.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .._validation import FloatArray, check_int, check_positive
+from ..exceptions import ValidationError
+from .model import QuadrotorModel
+from .params import G, QuadrotorParams
+
+__all__ = ["MovingHorizonEstimator", "MheSolution", "bin_measurements"]
+
+
+def _yaw_free(bz: FloatArray) -> FloatArray:
+    """The yaw-free quaternion whose body z axis is bz."""
+    axis = np.array([-bz[1], bz[0], 0.0])
+    s = np.linalg.norm(axis)
+    angle = np.arctan2(s, bz[2])
+    axis = axis / s if s > 1e-12 else np.zeros(3)
+    return np.concatenate([[np.cos(angle / 2)], axis * np.sin(angle / 2)])
+
+
+def _rot(q: FloatArray) -> FloatArray:
+    from .dynamics import rotation
+
+    return rotation(q)
+
+_ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class MheSolution:
+    """One fit: the decision vector ``z``, the knot states (M + 1, 10) (p, v, q), the inputs (M, 3)
+    (collective, roll rate, pitch rate), the knot accelerations (M + 1, 3), whether IPOPT converged, and
+    the Gauss-Newton covariance (12, 12) of the last knot's (p, v, a, tilt x/y, collective) ... see
+    :meth:`MovingHorizonEstimator.terminal_covariance`."""
+
+    z: FloatArray
+    states: FloatArray
+    inputs: FloatArray
+    accelerations: FloatArray
+    success: bool
+
+
+def bin_measurements(
+    times: FloatArray, positions: FloatArray, t_end: float, window: float, intervals: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Median position (M + 1, 3), mean time offset (M + 1,) and count (M + 1,) of the samples within half
+    an interval of each knot t_end - window + k h (samples outside the window are ignored)."""
+    h = window / intervals
+    knots = t_end - window + h * np.arange(intervals + 1)
+    k = np.rint((times - knots[0]) / h).astype(int)
+    ok = (k >= 0) & (k <= intervals) & (times > knots[0] - 0.5 * h - 1e-9)
+    y = np.zeros((intervals + 1, 3))
+    d = np.zeros(intervals + 1)
+    n = np.zeros(intervals + 1)
+    for j in np.unique(k[ok]):
+        sel = ok & (k == j)
+        y[j] = np.median(positions[sel], axis=0)
+        d[j] = float(np.mean(times[sel] - knots[j]))
+        n[j] = float(sel.sum())
+    return y, d, n
+
+
+class MovingHorizonEstimator:
+    """Fit a quadrotor's state and inputs to the recent history (see module docstring).
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+        The nominal vehicle (one set of floats): its drag, and the limits the fit respects.
+    window : float
+        Length of the fitted history (s).
+    intervals : int
+        Number M of piecewise-constant input intervals over the window.
+    manoeuvre_std : float
+        Standard deviation s of the manoeuvre acceleration prior (m/s^2).
+    manoeuvre_time : float
+        Time constant T of the manoeuvre prior (s).
+    max_iter : int
+        IPOPT's iteration limit per fit.
+    """
+
+    def __init__(
+        self,
+        params: QuadrotorParams = QuadrotorParams(),
+        *,
+        window: float = 1.0,
+        intervals: int = 10,
+        manoeuvre_std: float = 2.0,
+        manoeuvre_time: float = 0.5,
+        max_iter: int = 60,
+    ) -> None:
+        self.model = QuadrotorModel(params)
+        self.params = params
+        self.window = check_positive("window", window)
+        self.intervals = check_int("intervals", intervals, 2)
+        self.manoeuvre_std = check_positive("manoeuvre_std", manoeuvre_std)
+        self.manoeuvre_time = check_positive("manoeuvre_time", manoeuvre_time)
+        self.max_iter = check_int("max_iter", max_iter, 1)
+        self._build()
+
+    def __repr__(self) -> str:
+        return (
+            f"MovingHorizonEstimator(window={self.window:g}, intervals={self.intervals}, "
+            f"manoeuvre_std={self.manoeuvre_std:g}, manoeuvre_time={self.manoeuvre_time:g})"
+        )
+
+    @property
+    def nz(self) -> int:
+        """Size of the decision vector: p0 (3), v0 (3), tilt (2), then (c, w_x, w_y) per interval."""
+        return 8 + 3 * self.intervals
+
+    # -- symbolic problem ------------------------------------------------------------------------
+    def _shoot(self, z: ca.SX | ca.MX) -> tuple[list, list, list]:
+        """Knot states, inputs and accelerations of decision vector z (symbolic)."""
+        M, h = self.intervals, self.window / self.intervals
+        qx, qy = z[6], z[7]
+        q0 = ca.vertcat(1, qx, qy, 0) / ca.sqrt(1 + qx * qx + qy * qy)  # tilt tan(angle/2) about (qx, qy)
+        x = ca.vertcat(z[0:3], z[3:6], q0)
+        states, inputs, accels = [x], [], []
+        for k in range(M):
+            uk = z[8 + 3 * k : 11 + 3 * k]
+            u = ca.vertcat(uk[0], uk[1], uk[2], 0)
+            inputs.append(uk)
+            accels.append(self.model.rate_dynamics(x, u)[3:6])
+            x = QuadrotorModel.rk4(self.model.rate_dynamics, x, u, h)
+            states.append(x)
+        u_last = ca.vertcat(inputs[-1][0], inputs[-1][1], inputs[-1][2], 0)
+        accels.append(self.model.rate_dynamics(x, u_last)[3:6])
+        return states, inputs, accels
+
+    def _residuals(self, z: ca.SX, Y: ca.SX, D: ca.SX, W: ca.SX, sigma: ca.SX) -> tuple[ca.SX, ca.SX]:
+        """Weighted residual vector (for Gauss-Newton) and the robust cost."""
+        states, inputs, accels = self._shoot(z)
+        M = self.intervals
+        h = self.window / M
+        phi = float(np.exp(-h / self.manoeuvre_time))
+        s = self.manoeuvre_std
+        meas, cost = [], 0
+        for k in range(M + 1):
+            e = (states[k][0:3] + states[k][3:6] * D[k] - Y[:, k]) / sigma
+            r2 = ca.sumsqr(e)
+            cost += W[k] * r2
+            meas.append(ca.sqrt(W[k]) * e)
+        prior = [accels[0] / s]
+        for k in range(1, M + 1):
+            prior.append((accels[k] - phi * accels[k - 1]) / (s * np.sqrt(1 - phi**2)))
+        rates = [ca.vertcat(u[1], u[2]) / self.params.max_rate for u in inputs]
+        r = ca.vertcat(*meas, *prior, *rates)
+        cost += ca.sumsqr(ca.vertcat(*prior)) + ca.sumsqr(ca.vertcat(*rates))
+        return r, cost
+
+    def _build(self) -> None:
+        M, prm = self.intervals, self.params
+        opti = ca.Opti()
+        z = opti.variable(self.nz)
+        Y = opti.parameter(3, M + 1)
+        D = opti.parameter(M + 1)
+        W = opti.parameter(M + 1)
+        sigma = opti.parameter()
+        _, cost = self._residuals(z, Y, D, W, sigma)
+        opti.minimize(cost)
+        cmin, cmax = 0.1 * G, float(prm.max_collective)
+        tilt_cos = float(np.cos(prm.max_tilt))
+        opti.subject_to(opti.bounded(-1.0, z[6:8], 1.0))  # tilts up to 90 degrees
+        for k in range(M):
+            opti.subject_to(opti.bounded(cmin, z[8 + 3 * k], cmax))
+            opti.subject_to(opti.bounded(-prm.max_rate, z[9 + 3 * k : 11 + 3 * k], prm.max_rate))
+        states, _, _ = self._shoot(z)
+        for x in states:  # the body z axis's vertical component: 1 - 2 (qx^2 + qy^2) >= cos(max_tilt)
+            opti.subject_to(1 - 2 * (x[7] ** 2 + x[8] ** 2) >= tilt_cos)
+        opti.solver(
+            "ipopt",
+            {"print_time": False, "error_on_fail": False, "expand": True},
+            {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": self.max_iter,
+                "tol": 1e-6,
+                "acceptable_tol": 1e-4,
+                "acceptable_iter": 3,
+                "mu_strategy": "adaptive",
+            },
+        )
+        # a variable among the inputs of to_function is its initial guess
+        self._solve = opti.to_function("mhe", [Y, D, W, sigma, z], [z], ["Y", "D", "W", "sigma", "z0"], ["z"])
+        # numeric helpers: knot states / accelerations, and the residual Jacobian for the covariance
+        zs = ca.SX.sym("z", self.nz)
+        st, inp, acc = self._shoot(zs)
+        self._knots = ca.Function("knots", [zs], [ca.horzcat(*st).T, ca.horzcat(*acc).T])
+        Ys, Ds, Ws, sg = ca.SX.sym("Y", 3, M + 1), ca.SX.sym("D", M + 1), ca.SX.sym("W", M + 1), ca.SX.sym("s")
+        r, _ = self._residuals(zs, Ys, Ds, Ws, sg)
+        term = ca.vertcat(st[-1][0:6], acc[-1])
+        self._jac = ca.Function("mhe_jac", [zs, Ys, Ds, Ws, sg], [ca.jacobian(r, zs), ca.jacobian(term, zs)])
+
+    # -- numeric use -----------------------------------------------------------------------------
+    def initial_guess(self, velocity: FloatArray, acceleration: FloatArray, position: FloatArray) -> FloatArray:
+        """A decision vector that follows smoothed knot states (M + 1, 3) each: the knot-0 position and
+        velocity, the attitude that gives each knot's acceleration, the collective and the roll and pitch
+        rates that turn one knot's attitude into the next."""
+        M, h = self.intervals, self.window / self.intervals
+        prm = self.params
+        d = np.array([prm.drag_xy, prm.drag_xy, prm.drag_z])
+        f = acceleration + d * velocity + np.array([0.0, 0.0, G])  # thrust vectors, drag in the world frame
+        fn = np.linalg.norm(f, axis=1)
+        bz = f / np.maximum(fn, 1e-9)[:, None]
+        cos_max = np.cos(float(prm.max_tilt)) + 1e-6
+        z = np.zeros(self.nz)
+        z[0:3], z[3:6] = position[0], velocity[0]
+        tilt = np.arccos(np.clip(bz[0, 2], cos_max, 1.0))
+        axis = np.array([-bz[0, 1], bz[0, 0]])
+        axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-9 else np.zeros(2)
+        z[6:8] = axis * np.tan(tilt / 2)
+        for k in range(M):
+            # body rates ~ b_z x (b_z' - b_z) / h, in the (yaw-free) body frame of knot k: x, y parts
+            w_world = np.cross(bz[k], bz[k + 1]) / h
+            q = _yaw_free(bz[k])
+            R = _rot(q)
+            wb = R.T @ w_world
+            z[8 + 3 * k] = np.clip(fn[k], 0.1 * G + 1e-3, float(prm.max_collective) - 1e-3)
+            z[9 + 3 * k : 11 + 3 * k] = np.clip(wb[:2], -0.99 * prm.max_rate, 0.99 * prm.max_rate)
+        return z
+
+    def shift(self, sol: MheSolution, steps: int) -> FloatArray:
+        """The previous solution moved ``steps`` intervals later: a warm start for the next fit."""
+        M = self.intervals
+        steps = int(min(max(steps, 0), M))
+        x = sol.states[steps]
+        z = np.empty(self.nz)
+        z[0:6] = x[0:6]
+        q = x[6:10] / np.linalg.norm(x[6:10])
+        # remove the yaw (the model is symmetric about the vertical): keep the body z axis only
+        bz = np.array([2 * (q[1] * q[3] + q[0] * q[2]), 2 * (q[2] * q[3] - q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2)])
+        tilt = np.arccos(np.clip(bz[2], -1, 1))
+        axis = np.array([-bz[1], bz[0]])
+        axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-9 else np.zeros(2)
+        z[6:8] = axis * np.tan(tilt / 2)
+        u = np.vstack([sol.inputs[steps:], np.repeat(sol.inputs[-1:], steps, axis=0)])
+        z[8:] = u.ravel()
+        return z
+
+    def fit(
+        self, y: FloatArray, d: FloatArray, w: FloatArray, sigma: float, z0: FloatArray
+    ) -> tuple[MheSolution, FloatArray]:
+        """Solve one fit from binned measurements (see :func:`bin_measurements`) and a start ``z0``.
+
+        Returns the solution and the Gauss-Newton covariance (9, 9) of the last knot's position,
+        velocity and acceleration.
+        """
+        if y.shape != (self.intervals + 1, 3):
+            raise ValidationError(f"y must have shape ({self.intervals + 1}, 3); got {y.shape}")
+        z = np.asarray(self._solve(y.T, d, w, sigma, z0)).ravel()
+        stats = self._solve.stats()
+        self.last_stats = {"status": stats.get("return_status"), "iterations": stats.get("iter_count")}
+        ok = bool(np.all(np.isfinite(z))) and stats.get("return_status") in _ACCEPTED
+        if not np.all(np.isfinite(z)):
+            z = z0
+        st, acc = self._knots(z)
+        st, acc = np.asarray(st), np.asarray(acc)
+        Jr, Jt = self._jac(z, y.T, d, w, sigma)
+        Jr, Jt = np.asarray(Jr), np.asarray(Jt)
+        H = Jr.T @ Jr + 1e-9 * np.eye(self.nz)
+        cov = Jt @ np.linalg.solve(H, Jt.T)
+        cov = 0.5 * (cov + cov.T)
+        inputs = z[8:].reshape(self.intervals, 3)
+        return MheSolution(z, st, inputs, acc, ok), cov

@@ -1,0 +1,73 @@
+"""Fit the ``quadrotor`` forecaster's manoeuvre process and covariance scale on simulated flights.
+
+    python -m hybridtraj.physics.tune [--flights 20] [--seed 7]
+
+Simulated quadrotor flights (the project's own, never the recorded dev flights) are cut into windows
+with the evaluation protocol (2 s of history at 0.1 s, 1 s ahead) and corrupted with noise 0, 0.05 and
+0.2 m. For every (standard deviation, time constant) of the manoeuvre process on a small grid, the mean
+RMSE over the three noise levels is printed; the best pair is the default
+(:data:`hybridtraj.physics.forecaster.DEFAULT_MANOEUVRE`). Then the covariance scale that puts 95% of the
+simulated truths inside the 95% ellipsoid 1 s ahead at 0.05 m noise is printed
+(:data:`~hybridtraj.physics.forecaster.DEFAULT_COVARIANCE_SCALE`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+
+import numpy as np
+from scipy.stats import chi2
+
+from ..baselines import KinematicForecaster
+from ..evaluation import InputCorruption, evaluate, flight_windows
+from ..metrics import nees
+from ..synth import simulate_flights
+from .forecaster import QuadrotorForecaster
+
+
+def _flights(n: int, seed: int) -> list[tuple[str, object]]:
+    sim = simulate_flights(n, duration=30.0, rate=100.0, seed=seed, vehicle="quadrotor")
+    return [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--flights", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--stride", type=int, default=15)
+    ap.add_argument("--stds", type=float, nargs="+", default=[0.5, 1.0, 2.0, 4.0])
+    ap.add_argument("--times", type=float, nargs="+", default=[0.25, 0.5, 1.0])
+    args = ap.parse_args(argv)
+    flights = _flights(args.flights, args.seed)
+    cv = KinematicForecaster("cv")
+    ref = [evaluate({"cv": cv}, flights, InputCorruption(noise_std=x), stride=args.stride).score("cv") for x in (0.0, 0.05, 0.2)]
+    print("cv (reference)          : RMSE " + " / ".join(f"{x:.3f}" for x in ref) + f"  mean {np.mean(ref):.3f}")
+    best: tuple[float, float, float] | None = None
+    for s, T in itertools.product(args.stds, args.times):
+        fc = QuadrotorForecaster(manoeuvre_std=s, manoeuvre_time=T)
+        scores = [
+            evaluate({"q": fc}, flights, InputCorruption(noise_std=sigma), stride=args.stride).score("q")
+            for sigma in (0.0, 0.05, 0.2)
+        ]
+        mean = float(np.mean(scores))
+        print(f"std {s:4.2f} m/s^2  time {T:4.2f} s: RMSE " + " / ".join(f"{x:.3f}" for x in scores) + f"  mean {mean:.3f}")
+        if best is None or mean < best[0]:
+            best = (mean, s, T)
+    assert best is not None
+    _, s, T = best
+    print(f"best manoeuvre: std {s:g} m/s^2, time {T:g} s")
+    fc = QuadrotorForecaster(manoeuvre_std=s, manoeuvre_time=T, covariance_scale=1.0)
+    m = []
+    for i, (_, track) in enumerate(flights):
+        clean, noisy = flight_windows(track, InputCorruption(noise_std=0.05), seed=i, stride=args.stride)
+        if len(noisy) == 0:
+            continue
+        f = fc.predict(noisy.hist_t, noisy.hist_p, noisy.fut_t)
+        m.append(nees(f.positions[:, -1], clean.fut_p[:, -1], f.position_cov[:, -1]))
+    scale = float(np.quantile(np.concatenate(m), 0.95) / chi2.ppf(0.95, 3))
+    print(f"covariance scale for 95% coverage at 0.05 m: {scale:.3f}")
+
+
+if __name__ == "__main__":
+    main()

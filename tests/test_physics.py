@@ -1,0 +1,278 @@
+"""The quadrotor model, controller, simulator and moving-horizon fit (hybridtraj.physics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridtraj import ValidationError
+from hybridtraj.physics import G, QuadrotorParams, random_params
+from hybridtraj.physics.control import (
+    MIN_COLLECTIVE,
+    ControllerGains,
+    control_inputs,
+    design_gains,
+    random_gains,
+    saturate_thrust,
+)
+from hybridtraj.physics.dynamics import hover_state, quat_multiply, rk4_step, rotation, state_derivative, tilt_of
+from hybridtraj.physics.model import NU, NX, QuadrotorModel
+from hybridtraj.physics.rollout import manoeuvre_variance, rollout
+from hybridtraj.physics.simulator import fly, initial_states
+from hybridtraj.synth import references, simulate_flights
+
+PRM = QuadrotorParams()
+
+
+def _random_state(rng: np.random.Generator) -> np.ndarray:
+    x = np.concatenate([rng.normal(0, 5, 3), rng.normal(0, 3, 3), rng.normal(size=4), rng.normal(0, 1, 3)])
+    x[6:10] /= np.linalg.norm(x[6:10])
+    return x
+
+
+# ---------------------------------------------------------------- parameters
+def test_params_validate_ranges_and_shapes():
+    with pytest.raises(ValidationError, match=r"thrust_to_weight must lie in \[1.05, 10\]; got 0.5"):
+        QuadrotorParams(thrust_to_weight=0.5)
+    with pytest.raises(ValidationError, match="drag_xy must be finite"):
+        QuadrotorParams(drag_xy=float("nan"))
+    with pytest.raises(ValidationError, match=r"drag_xy must have the batch shape \(2,\) of the other parameters; got \(3,\)"):
+        QuadrotorParams(drag_xy=np.full(3, 0.1), mass=np.ones(2))
+    with pytest.raises(TypeError, match="max_rate must be an array of real numbers; got None"):
+        QuadrotorParams(max_rate=None)  # type: ignore[arg-type]
+    b = random_params(np.random.default_rng(0), 5)
+    assert b.batch == 5 and QuadrotorParams().batch is None
+    assert b.select(2).batch is None and b.select(2).mass == b.mass[2]
+    assert QuadrotorParams().broadcast(4).max_tilt.shape == (4,)
+
+
+# ---------------------------------------------------------------- dynamics
+def test_hover_thrust_gives_no_acceleration():
+    x = hover_state(np.array([1.0, 2.0, 3.0]))
+    xd = state_derivative(x, np.array([G, 0.0, 0.0, 0.0]), PRM)
+    np.testing.assert_allclose(xd, 0.0, atol=1e-12)
+    # and it stays put over many steps
+    for _ in range(500):
+        x = rk4_step(x, np.array([G, 0.0, 0.0, 0.0]), 0.01, PRM)
+    np.testing.assert_allclose(x[:3], [1.0, 2.0, 3.0], atol=1e-9)
+
+
+def test_free_fall_falls_at_g():
+    prm = QuadrotorParams(drag_xy=0.0, drag_z=0.0)
+    x = hover_state(np.zeros(3))
+    for _ in range(100):
+        x = rk4_step(x, np.zeros(4), 0.01, prm)
+    np.testing.assert_allclose(x[2], -0.5 * G * 1.0**2, rtol=1e-9)
+    np.testing.assert_allclose(x[5], -G, rtol=1e-9)
+
+
+def test_drag_brakes_towards_terminal_velocity():
+    prm = QuadrotorParams(drag_xy=0.3, drag_z=0.1)
+    x = hover_state(np.zeros(3), velocity=np.array([5.0, 0.0, 0.0]))
+    xd = state_derivative(x, np.array([G, 0, 0, 0]), prm)
+    np.testing.assert_allclose(xd[3:6], [-1.5, 0.0, 0.0], atol=1e-12)
+
+
+def test_rate_loop_is_first_order():
+    x = hover_state(np.zeros(3))
+    u = np.array([G, 1.0, 0.0, 0.0])
+    t = 0.0
+    for _ in range(40):
+        x = rk4_step(x, u, 0.001, PRM)
+        t += 0.001
+    np.testing.assert_allclose(x[10], 1.0 - np.exp(-t / PRM.rate_time_constant), rtol=1e-6)
+
+
+def test_rotation_and_quaternion_product():
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=(5, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    R = rotation(q)
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), (5, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    np.testing.assert_allclose(rotation(quat_multiply(q[:1], q[1:2])), R[:1] @ R[1:2], atol=1e-12)
+
+
+def test_casadi_matches_numpy_dynamics():
+    rng = np.random.default_rng(2)
+    m = QuadrotorModel(PRM)
+    step = m.step_function(0.02)
+    for _ in range(5):
+        x = _random_state(rng)
+        u = np.concatenate([[rng.uniform(2, 20)], rng.normal(0, 2, 3)])
+        np.testing.assert_allclose(np.asarray(m.dynamics(x, u)).ravel(), state_derivative(x, u, PRM), atol=1e-10)
+        xn = np.asarray(step(x, u)).ravel()
+        xn[6:10] /= np.linalg.norm(xn[6:10])
+        np.testing.assert_allclose(xn, rk4_step(x, u, 0.02, PRM), atol=1e-10)
+
+
+def test_casadi_jacobians_match_finite_differences():
+    rng = np.random.default_rng(3)
+    m = QuadrotorModel(PRM)
+    x = _random_state(rng)
+    u = np.array([12.0, 0.5, -0.3, 0.2])
+    A, B = m.linearize(x, u)
+    assert A.shape == (NX, NX) and B.shape == (NX, NU)
+    eps = 1e-6
+    f0 = state_derivative(x, u, PRM)
+    for j in range(NX):
+        dx = np.zeros(NX)
+        dx[j] = eps
+        fd = (state_derivative(x + dx, u, PRM) - state_derivative(x - dx, u, PRM)) / (2 * eps)
+        np.testing.assert_allclose(A[:, j], fd, atol=1e-6)
+    for j in range(NU):
+        du = np.zeros(NU)
+        du[j] = eps
+        fd = (state_derivative(x, u + du, PRM) - state_derivative(x, u - du, PRM)) / (2 * eps)
+        np.testing.assert_allclose(B[:, j], fd, atol=1e-6)
+    assert np.all(np.isfinite(f0))
+
+
+def test_model_rejects_a_batch():
+    with pytest.raises(ValidationError, match="one vehicle"):
+        QuadrotorModel(random_params(np.random.default_rng(0), 3))
+    with pytest.raises(TypeError, match="params must be a QuadrotorParams"):
+        QuadrotorModel({"mass": 1.0})  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- linearisation and control design
+def test_hover_linearisation_is_a_chain_of_integrators_with_drag():
+    sys = QuadrotorModel(PRM).hover_system()
+    A, B = sys.A, sys.B
+    assert A.shape == (12, 12) and B.shape == (12, 4)
+    np.testing.assert_allclose(A[3, 7], G)  # pitch tilts the thrust towards +x
+    np.testing.assert_allclose(A[4, 6], -G)  # roll towards -y
+    np.testing.assert_allclose(A[3, 3], -PRM.drag_xy)
+    np.testing.assert_allclose(B[5, 0], 1.0)  # the collective accelerates upwards
+
+
+def test_closed_loop_at_hover_is_stable():
+    """The cascade, linearised at hover by finite differences through the controller, has stable poles."""
+    import control
+
+    prm = PRM.broadcast(1)
+    gains = design_gains(prm)
+    x0 = hover_state(np.zeros((1, 3)))
+
+    def closed(x):
+        u = control_inputs(x[None], np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), gains, prm)
+        return state_derivative(x[None], u, prm)[0]
+
+    eps = 1e-6
+    A = np.zeros((NX, NX))
+    for j in range(NX):
+        d = np.zeros(NX)
+        d[j] = eps
+        A[:, j] = (closed(x0[0] + d) - closed(x0[0] - d)) / (2 * eps)
+    # drop the quaternion's scalar part (second order at hover)
+    keep = [i for i in range(NX) if i != 6]
+    poles = control.ss(A[np.ix_(keep, keep)], np.zeros((12, 1)), np.eye(12), np.zeros((12, 1))).poles()
+    assert np.all(poles.real < 1e-9), poles
+
+
+def test_design_gains_give_the_asked_bandwidth_without_drag():
+    prm = QuadrotorParams(drag_xy=0.0)
+    g = design_gains(prm, bandwidth=2.0, damping=0.9)
+    kp_total = g.position[0] * g.velocity[0]
+    np.testing.assert_allclose(kp_total, 4.0, rtol=1e-6)  # wn^2
+    np.testing.assert_allclose(g.velocity[0], 2 * 0.9 * 2.0, rtol=1e-6)  # 2 zeta wn
+    with pytest.raises(ValidationError, match="damping must lie in"):
+        design_gains(prm, damping=0.5)
+    with pytest.raises(ValidationError, match="bandwidth must be positive"):
+        design_gains(prm, bandwidth=-1.0)
+
+
+def test_saturation_limits_tilt_and_collective():
+    prm = QuadrotorParams(thrust_to_weight=2.0, max_tilt=np.deg2rad(30.0)).broadcast(3)
+    f = np.array([[100.0, 0.0, G], [0.0, 0.0, 100.0], [0.0, 0.0, -5.0]])
+    s = saturate_thrust(f, prm)
+    tilt = np.arctan2(np.linalg.norm(s[:, :2], axis=1), s[:, 2])
+    assert np.all(tilt <= np.deg2rad(30.0) + 1e-9)
+    assert np.all(np.linalg.norm(s, axis=1) <= 2.0 * G + 1e-9)
+    assert np.all(s[:, 2] >= MIN_COLLECTIVE - 1e-12)
+
+
+def test_controller_tracks_a_step_within_its_limits():
+    prm = QuadrotorParams(thrust_to_weight=2.0, max_tilt=np.deg2rad(35.0), max_rate=5.0).broadcast(1)
+    gains = design_gains(prm, bandwidth=2.0)
+    t = np.arange(1001) * 0.01
+    rp = np.zeros((1, t.size, 3))
+    rp[0, t >= 1.0] = [5.0, -3.0, 2.0]  # a 6.2 m step at t = 1 s
+    zero = np.zeros_like(rp)
+    res = fly(t, (rp, zero, zero), prm, gains)
+    err = np.linalg.norm(res.positions[0] - rp[0], axis=1)
+    assert err[t >= 8.0].max() < 0.05  # settled
+    assert err[t >= 1.0].max() <= np.linalg.norm([5.0, -3.0, 2.0]) * 1.1  # overshoot under 10%
+    assert np.all(tilt_of(res.attitudes[0]) <= np.deg2rad(35.0) + 0.05)  # the attitude lags the limit by little
+    assert np.all(np.abs(res.inputs[0, :, 1:]) <= 5.0 + 1e-9)
+    assert np.all(res.inputs[0, :, 0] <= 2.0 * G + 1e-9)
+
+
+def test_simulator_is_vectorised_and_starts_on_the_reference():
+    rng = np.random.default_rng(4)
+    t = np.arange(301) * 0.01
+    ref = references.circles(t, rng, 3)
+    prm = random_params(rng, 3)
+    gains = random_gains(rng, prm)
+    res = fly(t, ref, prm, gains)
+    np.testing.assert_allclose(res.positions[:, 0], ref[0][:, 0])
+    # starting tilted for the reference's acceleration: no transient beyond a few cm
+    assert np.abs(res.positions - ref[0]).max() < 0.3
+    one = fly(t, tuple(r[1:2] for r in ref), prm.select(np.array([1])), ControllerGains(*(v[1:2] for v in gains.__dict__.values())))
+    np.testing.assert_allclose(one.positions[0], res.positions[1], atol=1e-12)
+    with pytest.raises(ValidationError, match="t must have shape"):
+        fly(t[:-1], ref, prm, gains)
+
+
+def test_initial_states_give_the_asked_acceleration():
+    prm = PRM.broadcast(2)
+    a = np.array([[2.0, -1.0, 0.5], [0.0, 0.0, 0.0]])
+    v = np.array([[3.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    x = initial_states(np.zeros((2, 3)), v, a, prm)
+    R = rotation(x[:, 6:10])
+    f = R[:, :, 2] * np.linalg.norm(a + [0, 0, G] + 0.2 * v, axis=1)[:, None]
+    np.testing.assert_allclose(f - [0, 0, G] - 0.2 * v, a, atol=0.05)  # body-frame drag differs a little
+
+
+def test_simulate_flights_with_the_quadrotor():
+    sim = simulate_flights(5, duration=10.0, rate=100.0, seed=3)
+    assert sim.vehicle == "quadrotor" and isinstance(sim.params, QuadrotorParams)
+    assert np.all(np.isfinite(sim.positions))
+    # kinematics are consistent: velocity is the derivative of position
+    dv = np.gradient(sim.positions, sim.times, axis=1)
+    assert np.abs(dv[:, 5:-5] - sim.velocities[:, 5:-5]).max() < 0.05
+    again = simulate_flights(5, duration=10.0, rate=100.0, seed=3)
+    np.testing.assert_array_equal(again.positions, sim.positions)
+    ideal = simulate_flights(5, duration=10.0, rate=100.0, seed=3, flown=False)
+    assert 0.0 < np.abs(ideal.positions - sim.positions).max() < 20.0
+    with pytest.raises(ValidationError, match="vehicle must be one of"):
+        simulate_flights(2, vehicle="glider")
+
+
+# ---------------------------------------------------------------- rollout
+def test_rollout_without_acceleration_flies_straight():
+    prm = QuadrotorParams(drag_xy=0.2)
+    p = np.zeros((2, 3))
+    v = np.array([[4.0, -2.0, 0.5], [0.0, 0.0, 0.0]])
+    T, P, V = rollout(p, v, np.zeros((2, 3)), prm, duration=1.0, dt=0.05, manoeuvre_time=0.5)
+    assert T.shape == (21,) and P.shape == (2, 21, 3)
+    np.testing.assert_allclose(P[:, -1], v * 1.0, atol=2e-3)  # the thrust holds the speed against drag
+
+
+def test_rollout_manoeuvre_relaxes():
+    prm = QuadrotorParams()
+    a = np.array([[3.0, 0.0, 0.0]])
+    T, P, _ = rollout(np.zeros((1, 3)), np.zeros((1, 3)), a, prm, duration=1.0, dt=0.01, manoeuvre_time=0.3)
+    ca_ = 0.5 * 3.0 * T**2
+    damped = 3.0 * 0.3**2 * (T / 0.3 - 1 + np.exp(-T / 0.3))
+    assert np.all(P[0, 1:, 0] < ca_[1:])  # less than constant acceleration
+    # the attitude loop lags the command, so the vehicle relaxes a little later than commanded
+    assert damped[-1] < P[0, -1, 0] < damped[-1] + 0.5 * (ca_[-1] - damped[-1])
+
+
+def test_manoeuvre_variance_small_time_limit():
+    tau = np.array([1e-2, 2e-2])
+    s, T = 2.0, 0.5
+    q = 2 * s * s / T
+    np.testing.assert_allclose(manoeuvre_variance(tau, s, T), q * tau**5 / 20, rtol=0.05)
+    assert manoeuvre_variance(np.array([0.0]), s, T)[0] == pytest.approx(0.0, abs=1e-15)
