@@ -233,6 +233,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cell=args.cell,
         bidirectional=args.bidirectional,
         residual=not args.absolute,
+        baseline=args.baseline,
         normalisation=args.normalisation,
     )
     tc = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, max_minutes=args.max_minutes)
@@ -343,7 +344,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--layers", type=_positive_int, default=2)
     t.add_argument("--cell", default="gru", choices=["gru", "lstm"])
     t.add_argument("--bidirectional", action="store_true")
-    t.add_argument("--absolute", action="store_true", help="predict absolute velocities, not residuals on cv")
+    t.add_argument("--absolute", action="store_true", help="predict absolute velocities, not residuals")
+    t.add_argument("--baseline", default="cv", choices=["cv", "quadrotor"], help="what the residuals correct")
     t.add_argument("--normalisation", default="white", choices=["white", "max"])
     t.add_argument("--epochs", type=_positive_int, default=200)
     t.add_argument("--batch-size", type=_positive_int, default=256)

@@ -27,7 +27,7 @@ from .types import Forecast
 __all__ = ["Predictor", "METHODS"]
 
 #: Built-in method names ("default": the shipped learned model, loaded on first use).
-METHODS = ("cv", "ca", "poly", "default")
+METHODS = ("cv", "ca", "poly", "quadrotor", "default")
 _TIME_TOL = 1e-9
 
 
@@ -40,6 +40,10 @@ def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
         return KinematicForecaster(method, KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
     if method == "poly":
         return PolynomialForecaster(degree=2, noise_std=noise_std)
+    if method == "quadrotor":
+        from .physics.forecaster import QuadrotorForecaster  # imports casadi: only when asked for
+
+        return QuadrotorForecaster(frontend=KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
     raise ValidationError(f"method must be one of {', '.join(repr(m) for m in METHODS)}; got {describe(method)}")
 
 
@@ -48,10 +52,11 @@ class Predictor:
 
     Parameters
     ----------
-    method : {"cv", "ca", "poly", "default"}
+    method : {"cv", "ca", "poly", "quadrotor", "default"}
         The forecaster: constant velocity or constant acceleration behind the Kalman front end, a
-        quadratic least-squares fit, or the shipped learned model (the same as :meth:`load`). Ignored
-        when ``forecaster`` is given.
+        quadratic least-squares fit, the quadrotor model fitted to the history and flown forward
+        (:class:`~hybridtraj.physics.QuadrotorForecaster`; needs casadi), or the shipped learned model
+        (the same as :meth:`load`). Ignored when ``forecaster`` is given.
     dt : float
         Spacing of the forecast points (s).
     steps : int
@@ -302,9 +307,12 @@ class Predictor:
         return self.predict(np.fromiter(self._times, float), np.array(self._positions), at)
 
     def reset(self) -> None:
-        """Forget the stream."""
+        """Forget the stream (and any warm start the forecaster keeps)."""
         self._times.clear()
         self._positions.clear()
+        reset = getattr(self.forecaster, "reset", None)
+        if callable(reset):
+            reset()
 
     @property
     def stream_length(self) -> int:

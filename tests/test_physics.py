@@ -276,3 +276,96 @@ def test_manoeuvre_variance_small_time_limit():
     q = 2 * s * s / T
     np.testing.assert_allclose(manoeuvre_variance(tau, s, T), q * tau**5 / 20, rtol=0.05)
     assert manoeuvre_variance(np.array([0.0]), s, T)[0] == pytest.approx(0.0, abs=1e-15)
+
+
+# ---------------------------------------------------------------- moving-horizon fit
+def _mhe_flight(mhe, inputs, x0, sigma, rng):
+    """Positions at the knots of the MHE's window from its own model (rate loop ideal) and the inputs."""
+    from hybridtraj.physics.model import QuadrotorModel
+
+    h = mhe.window / mhe.intervals
+    f = mhe.model.rate_dynamics
+    xs = [x0]
+    x = x0
+    for u in inputs:
+        uu = np.array([u[0], u[1], u[2], 0.0])
+        x = np.asarray(QuadrotorModel.rk4(f, x, uu, h)).ravel()
+        xs.append(x)
+    xs = np.array(xs)
+    t = 100.0 + h * np.arange(mhe.intervals + 1)
+    return t, xs, xs[:, :3] + rng.normal(0.0, sigma, (len(xs), 3))
+
+
+def test_mhe_recovers_the_state_and_inputs_it_generated():
+    from hybridtraj.physics.mhe import MovingHorizonEstimator, bin_measurements
+
+    rng = np.random.default_rng(7)
+    mhe = MovingHorizonEstimator(QuadrotorParams(), manoeuvre_std=3.0, manoeuvre_time=1.0)
+    x0 = np.zeros(10)
+    x0[3:6] = [3.0, -1.0, 0.5]
+    x0[6:10] = [np.cos(0.1), np.sin(0.1), 0.0, 0.0]  # 11 degrees of roll
+    inputs = np.column_stack([np.full(10, 11.0), np.linspace(0.5, -0.5, 10), np.full(10, 0.3)])
+    t, xs, y = _mhe_flight(mhe, inputs, x0, 0.002, rng)
+    yb, d, w = bin_measurements(t, y - y[-1], t[-1], mhe.window, mhe.intervals)
+    assert np.all(w == 1) and np.allclose(d, 0.0, atol=1e-9)
+    z0 = mhe.initial_guess(np.zeros((11, 3)), np.zeros((11, 3)), np.zeros((11, 3)))
+    sol, cov = mhe.fit(yb, d, w, 0.002, z0)
+    assert sol.success
+    np.testing.assert_allclose(sol.states[:, :3], xs[:, :3] - y[-1], atol=0.01)
+    np.testing.assert_allclose(sol.states[-1, 3:6], xs[-1, 3:6], atol=0.05)
+    np.testing.assert_allclose(sol.inputs[:, 0], inputs[:, 0], atol=0.6)  # collective (m/s^2)
+    from hybridtraj.physics.dynamics import rotation
+
+    bz_fit = rotation(sol.states[:, 6:10])[:, :, 2]
+    bz_true = rotation(xs[:, 6:10])[:, :, 2]
+    err = np.degrees(np.arccos(np.clip(np.sum(bz_fit * bz_true, axis=1), -1, 1)))  # the thrust's direction
+    assert err[2:9].max() < 2.0 and err.max() < 5.0  # the ends are seen from one side only
+    assert cov.shape == (9, 9) and np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_mhe_respects_the_limits():
+    from hybridtraj.physics.mhe import MovingHorizonEstimator, bin_measurements
+
+    prm = QuadrotorParams(max_tilt=np.deg2rad(20.0), thrust_to_weight=1.5, max_rate=2.0)
+    mhe = MovingHorizonEstimator(prm)
+    # a history far beyond what the vehicle can do: 15 m/s^2 sideways
+    t = 0.1 * np.arange(11)
+    y = np.column_stack([7.5 * t**2, np.zeros(11), np.zeros(11)])
+    yb, d, w = bin_measurements(t, y - y[-1], t[-1], 1.0, 10)
+    z0 = mhe.initial_guess(np.zeros((11, 3)), np.zeros((11, 3)), np.zeros((11, 3)))
+    sol, _ = mhe.fit(yb, d, w, 0.05, z0)
+    assert np.all(tilt_of(sol.states[:, 6:10]) <= np.deg2rad(20.0) + 1e-4)
+    assert np.all(sol.inputs[:, 0] <= 1.5 * G + 1e-6) and np.all(np.abs(sol.inputs[:, 1:]) <= 2.0 + 1e-6)
+
+
+def test_bin_measurements_median_and_offsets():
+    from hybridtraj.physics.mhe import bin_measurements
+
+    t = np.array([0.0, 0.04, 0.1, 0.5, 0.52, 0.54, 1.0])
+    p = np.zeros((7, 3))
+    p[3:6, 0] = [1.0, 50.0, 2.0]  # a wild sample in the middle bin: the median ignores it
+    y, d, n = bin_measurements(t, p, 1.0, 1.0, 10)
+    assert n.tolist() == [2, 1, 0, 0, 0, 3, 0, 0, 0, 0, 1]
+    assert y[5, 0] == 2.0
+    np.testing.assert_allclose(d[5], 0.02, atol=1e-12)
+
+
+def test_quadrotor_forecaster_warm_start_matches_a_cold_fit():
+    from hybridtraj.physics.forecaster import QuadrotorForecaster
+
+    sim = simulate_flights(1, duration=8.0, rate=100.0, seed=11, kinds=("circle",))
+    tr = sim.track(0, noise_std=0.02, rng=np.random.default_rng(0))
+    idx = np.arange(0, 800, 10)
+    t, p = tr.times[idx], tr.positions[idx]
+    warm = QuadrotorForecaster()
+    cold = QuadrotorForecaster()
+    for end in range(30, 40):
+        h_t, h_p = t[end - 21 : end][None], p[end - 21 : end][None]
+        fut = h_t[:, -1:] + 0.1 * np.arange(1, 11)
+        fw = warm.predict(h_t, h_p, fut)
+        cold.reset()
+        fc = cold.predict(h_t, h_p, fut)
+        np.testing.assert_allclose(fw.positions, fc.positions, atol=2e-3)
+    assert warm._last is not None
+    warm.reset()
+    assert warm._last is None

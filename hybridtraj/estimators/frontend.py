@@ -210,7 +210,13 @@ class KalmanFrontEnd:
         return 10.0 ** np.clip(log_q, grid[0], grid[-1]) * self.responsiveness
 
     # ------------------------------------------------------------------ public
-    def filter_last(self, times: FloatArray, positions: FloatArray) -> LastState:
+    def filter_last(
+        self,
+        times: FloatArray,
+        positions: FloatArray,
+        noise_std: FloatArray | None = None,
+        density: FloatArray | None = None,
+    ) -> LastState:
         """Filter B histories and return the state at each one's last sample.
 
         Parameters
@@ -219,9 +225,12 @@ class KalmanFrontEnd:
             Strictly increasing times (s).
         positions : (B, N, 3)
             Measured positions (m).
+        noise_std, density : (B,), optional
+            The noise level and process density to use, as :meth:`noise_variance` and
+            :meth:`select_density` return them (computed here when not given).
         """
-        std = self.noise_variance(times, positions)
-        q = self.select_density(times, positions, std)
+        std = self.noise_variance(times, positions) if noise_std is None else noise_std
+        q = self.select_density(times, positions, std) if density is None else density
         res = self._filter(times, positions, std, q)
         return LastState(times[:, -1].copy(), res.x_filt[:, -1], res.P_filt[:, -1], std, q)
 

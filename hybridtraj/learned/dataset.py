@@ -21,7 +21,7 @@ from ..exceptions import ValidationError
 from ..synth import SimulatedFlights
 from .features import HISTORY_STEPS, STEP, window_features
 
-__all__ = ["WindowSet", "build_windows", "split_flights", "sample_noise_levels"]
+__all__ = ["WindowSet", "build_windows", "split_flights", "sample_noise_levels", "baseline_velocities"]
 
 HORIZON_STEPS = 10
 
@@ -29,7 +29,8 @@ HORIZON_STEPS = 10
 @dataclass(frozen=True)
 class WindowSet:
     """Windows ready for training: ``x`` (W, 21, F), ``origin`` (W, 3), ``velocity`` (W, 3),
-    ``target`` (W, 10, 3) true future positions, ``noise`` (W,) input noise (m), ``flight`` (W,) ids."""
+    ``target`` (W, 10, 3) true future positions, ``noise`` (W,) input noise (m), ``flight`` (W,) ids,
+    ``baseline`` (W, 10, 3) the baseline's velocities for a non-cv baseline (None for cv)."""
 
     x: FloatArray
     origin: FloatArray
@@ -37,14 +38,43 @@ class WindowSet:
     target: FloatArray
     noise: FloatArray
     flight: np.ndarray
+    baseline: FloatArray | None = None
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
     def subset(self, mask: np.ndarray) -> WindowSet:
         return WindowSet(
-            self.x[mask], self.origin[mask], self.velocity[mask], self.target[mask], self.noise[mask], self.flight[mask]
+            self.x[mask],
+            self.origin[mask],
+            self.velocity[mask],
+            self.target[mask],
+            self.noise[mask],
+            self.flight[mask],
+            None if self.baseline is None else self.baseline[mask],
         )
+
+
+def baseline_velocities(
+    baseline: str, frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray, progress: bool = False
+) -> FloatArray | None:
+    """The velocities (B, 10, 3) of a non-cv baseline at the 10 steps after each history's last sample
+    (None for "cv", whose baseline is the filtered velocity itself)."""
+    if baseline == "cv":
+        return None
+    if baseline != "quadrotor":
+        raise ValueError(f"baseline must be 'cv' or 'quadrotor'; got {baseline!r}")
+    from ..physics.forecaster import QuadrotorForecaster  # casadi: only for this baseline
+
+    fc = QuadrotorForecaster(frontend=frontend)
+    fut = times[:, -1:] + STEP * np.arange(1, HORIZON_STEPS + 1)
+    out = np.empty((times.shape[0], HORIZON_STEPS, 3))
+    step = 256
+    from tqdm import tqdm
+
+    for a in tqdm(range(0, times.shape[0], step), desc="quadrotor baseline", disable=not progress):
+        out[a : a + step] = fc.predict(times[a : a + step], positions[a : a + step], fut[a : a + step]).velocities
+    return out
 
 
 def split_flights(
@@ -96,6 +126,8 @@ def build_windows(
     yaw: bool = True,
     seed: int = 0,
     chunk: int = 20000,
+    baseline: str = "cv",
+    progress: bool = False,
 ) -> WindowSet:
     """Windows of the given flights (see module docstring), reproducible from ``seed``."""
     if len(flights) == 0:
@@ -137,6 +169,7 @@ def build_windows(
         xs.append(f.x)
         org.append(f.origin)
         vel.append(f.velocity)
+    base = baseline_velocities(baseline, frontend, hist_t, hist_p, progress)
     return WindowSet(
         np.concatenate(xs).astype(np.float32),
         np.concatenate(org),
@@ -144,4 +177,5 @@ def build_windows(
         win_p[:, HISTORY_STEPS:],
         sigma,
         fid,
+        None if base is None else base.astype(np.float32),
     )

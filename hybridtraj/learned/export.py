@@ -13,6 +13,7 @@ from pathlib import Path
 
 import torch
 
+from ..exceptions import ValidationError
 from .model import LearnedModel, displacements
 
 __all__ = ["export_onnx"]
@@ -30,7 +31,16 @@ class _Graph(torch.nn.Module):
 
 
 def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 17) -> Path:
-    """Write ``model`` as an ONNX graph with a dynamic batch axis; returns the path."""
+    """Write ``model`` as an ONNX graph with a dynamic batch axis; returns the path.
+
+    Models on the cv baseline (or absolute) only: a quadrotor baseline is computed outside the network
+    (an optimisation per history), so the graph alone could not reproduce the forecast.
+    """
+    if model.config.residual and model.config.baseline != "cv":
+        raise ValidationError(
+            f"export_onnx handles models on the cv baseline; this one corrects the {model.config.baseline!r} "
+            "baseline, which is computed outside the network"
+        )
     p = Path(path)
     model.net.eval()
     graph = _Graph(model).eval()

@@ -9,6 +9,7 @@ import torch
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 from ..types import Forecast
+from .dataset import baseline_velocities
 from .features import window_features
 from .model import LearnedModel, displacements, single_thread
 
@@ -53,10 +54,19 @@ class LearnedForecaster:
         t0 = times[:, -1:]
         p0 = positions[:, -1:]
         f = window_features(self.frontend, times - t0, positions - p0, self.model.config.features)
+        base = None
+        if self.model.config.residual and self.model.config.baseline != "cv":
+            base = torch.as_tensor(
+                baseline_velocities(self.model.config.baseline, self.frontend, times - t0, positions - p0),
+                dtype=torch.float32,
+            )
         self.model.net.eval()
         with torch.no_grad(), single_thread():
             d, v, lv = displacements(
-                self.model, torch.as_tensor(f.x, dtype=torch.float32), torch.as_tensor(f.velocity, dtype=torch.float32)
+                self.model,
+                torch.as_tensor(f.x, dtype=torch.float32),
+                torch.as_tensor(f.velocity, dtype=torch.float32),
+                base,
             )
         disp = d.numpy().astype(np.float64)
         vel = v.numpy().astype(np.float64)

@@ -5,11 +5,12 @@ output scale and the network. :func:`displacements` is the one forward map used 
 inference alike:
 
     out            = net(normalise(x))                           (B, H, 3), and log-variances (B, H, 2)
-    v_k            = v_0 + s out_k     (residual on constant velocity)    or    s out_k   (absolute)
+    v_k            = b_k + s out_k     (residual on a baseline)    or    s out_k   (absolute)
     d_k            = d_{k-1} + dt (v_{k-1} + v_k) / 2,   d_0 = 0, v_{-1} = v_0       (trapezoidal rule)
 
-with v_0 the filtered velocity at the last sample and s the output scale; positions are the filtered
-last position plus d. The log-variance head gives the horizontal and vertical position-error variance
+with v_0 the filtered velocity at the last sample, s the output scale and b_k the baseline's velocity
+at step k: v_0 for the constant-velocity baseline ("cv"), the rollout of the fitted quadrotor model
+for "quadrotor" (:mod:`hybridtraj.physics`); positions are the filtered last position plus d. The log-variance head gives the horizontal and vertical position-error variance
 at every step.
 """
 
@@ -26,7 +27,10 @@ from .._validation import FloatArray
 from .features import FEATURE_KINDS, STEP, feature_size
 from .network import TrajectoryRNN
 
-__all__ = ["ModelConfig", "Normalizer", "LearnedModel", "displacements", "single_thread"]
+__all__ = ["ModelConfig", "Normalizer", "LearnedModel", "displacements", "single_thread", "BASELINES"]
+
+#: Physical baselines a residual model can correct.
+BASELINES = ("cv", "quadrotor")
 
 
 @contextmanager
@@ -52,6 +56,7 @@ class ModelConfig:
     bidirectional: bool = False
     dropout: float = 0.5
     residual: bool = True
+    baseline: str = "cv"
     uncertainty: bool = True
     normalisation: str = "white"
     horizon: int = 10
@@ -62,6 +67,10 @@ class ModelConfig:
             raise ValueError(f"features must be one of {FEATURE_KINDS}; got {self.features!r}")
         if self.normalisation not in ("white", "max"):
             raise ValueError(f"normalisation must be 'white' or 'max'; got {self.normalisation!r}")
+        if self.baseline not in BASELINES:
+            raise ValueError(f"baseline must be one of {BASELINES}; got {self.baseline!r}")
+        if self.baseline != "cv" and not self.residual:
+            raise ValueError(f"baseline {self.baseline!r} needs residual=True (an absolute model has no baseline)")
         if self.cell not in ("gru", "lstm"):
             raise ValueError(f"cell must be 'gru' or 'lstm'; got {self.cell!r}")
         for name in ("hidden_size", "num_layers"):
@@ -159,12 +168,12 @@ def integrate(v0: torch.Tensor, v: torch.Tensor, dt: float) -> torch.Tensor:
 
 
 def displacements(
-    model: LearnedModel, x: torch.Tensor, v0: torch.Tensor
+    model: LearnedModel, x: torch.Tensor, v0: torch.Tensor, baseline: torch.Tensor | None = None
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """Displacements from the last filtered position (B, H, 3), velocities (B, H, 3) and
-    log-variances (B, H, 2) or None."""
+    log-variances (B, H, 2) or None. ``baseline`` (B, H, 3): the baseline's velocities (None: v0)."""
     out, logvar = model.net(model.normalizer.apply(x))
     vel = model.output_scale * out
     if model.config.residual:
-        vel = v0[:, None] + vel
+        vel = (v0[:, None] if baseline is None else baseline) + vel
     return integrate(v0, vel, model.config.step), vel, logvar

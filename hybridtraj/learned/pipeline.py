@@ -86,14 +86,16 @@ def make_datasets(
     seed: int = 0,
     stride: int = 5,
     frontend: KalmanFrontEnd | None = None,
+    progress: bool = False,
 ) -> tuple[WindowSet, WindowSet, WindowSet]:
     """Train / validation / test windows, split 80 / 10 / 10 by flight."""
     fe = frontend if frontend is not None else KalmanFrontEnd()
     tr, va, te = split_flights(len(sim), seed=seed)
+    base = config.baseline if config.residual else "cv"
     return (
-        build_windows(sim, tr, fe, config.features, stride=stride, seed=seed + 1),
-        build_windows(sim, va, fe, config.features, stride=2 * stride, seed=seed + 2),
-        build_windows(sim, te, fe, config.features, stride=2 * stride, seed=seed + 3),
+        build_windows(sim, tr, fe, config.features, stride=stride, seed=seed + 1, baseline=base, progress=progress),
+        build_windows(sim, va, fe, config.features, stride=2 * stride, seed=seed + 2, baseline=base),
+        build_windows(sim, te, fe, config.features, stride=2 * stride, seed=seed + 3, baseline=base),
     )
 
 
@@ -121,7 +123,7 @@ def train_model(
         if flights_path
         else simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle)
     )
-    ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride)
+    ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride, progress=progress)
     data_minutes = (time.time() - t0) / 60
     info = {
         "data": {

@@ -42,11 +42,18 @@ class TrainConfig:
     max_minutes: float | None = None
 
 
-def _tensors(ws: WindowSet) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _tensors(ws: WindowSet, config: ModelConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
     x = torch.as_tensor(ws.x, dtype=torch.float32)
     v0 = torch.as_tensor(ws.velocity, dtype=torch.float32)
     d = torch.as_tensor(ws.target - ws.origin[:, None], dtype=torch.float32)
-    return x, v0, d
+    if config.residual and config.baseline != "cv":
+        if ws.baseline is None:
+            raise ValueError(
+                f"the model's baseline is {config.baseline!r} but the windows carry no baseline velocities "
+                f"(build them with baseline={config.baseline!r})"
+            )
+        return x, v0, d, torch.as_tensor(ws.baseline, dtype=torch.float32)
+    return x, v0, d, None
 
 
 def position_loss(
@@ -67,12 +74,13 @@ def position_loss(
 
 def predict_windows(model: LearnedModel, ws: WindowSet, batch: int = 4096) -> tuple[np.ndarray, np.ndarray | None]:
     """Displacements (W, H, 3) and log-variances (W, H, 2) or None, in evaluation mode."""
-    x, v0, _ = _tensors(ws)
+    x, v0, _, base = _tensors(ws, model.config)
     model.net.eval()
     outs, lvs = [], []
     with torch.no_grad():
         for a in range(0, x.shape[0], batch):
-            d, _, lv = displacements(model, x[a : a + batch], v0[a : a + batch])
+            b = None if base is None else base[a : a + batch]
+            d, _, lv = displacements(model, x[a : a + batch], v0[a : a + batch], b)
             outs.append(d.numpy())
             if lv is not None:
                 lvs.append(lv.numpy())
@@ -108,13 +116,14 @@ def train(
         # residual velocities are small: scale them by the spread of the true future velocity change
         d_true = train_set.target - train_set.origin[:, None]
         v_mean = d_true[:, -1] / (config.horizon * config.step)
-        out_scale = float(np.std(v_mean - train_set.velocity)) or 1.0
+        ref = train_set.velocity if train_set.baseline is None else train_set.baseline.mean(axis=1)
+        out_scale = float(np.std(v_mean - ref)) or 1.0
     else:
         out_scale = float(np.std(train_set.velocity)) or 1.0
     model = LearnedModel(config, norm, out_scale, config.build(), 1.0, dict(info or {}))
     opt = torch.optim.Adam(model.net.parameters(), lr=tc.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=tc.step_size, gamma=tc.gamma)
-    x, v0, d = _tensors(train_set)
+    x, v0, d, base = _tensors(train_set, config)
     gen = torch.Generator().manual_seed(tc.seed)
     best, best_state, bad, hist = np.inf, None, 0, []
     t0 = time.time()
@@ -129,7 +138,7 @@ def train(
         tot, n = 0.0, 0
         for a in range(0, x.shape[0], tc.batch_size):
             idx = perm[a : a + tc.batch_size]
-            disp, _, lv = displacements(model, x[idx], v0[idx])
+            disp, _, lv = displacements(model, x[idx], v0[idx], None if base is None else base[idx])
             loss, rmse = position_loss(disp, lv, d[idx], tc.nll_weight)
             opt.zero_grad()
             loss.backward()

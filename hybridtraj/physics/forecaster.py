@@ -19,19 +19,21 @@ import numpy as np
 
 from .._validation import FloatArray, check_positive
 from ..estimators.frontend import KalmanFrontEnd
+from ..estimators.motion import process_noise, transition_matrix
 from ..exceptions import ValidationError
 from ..types import Forecast
 from .mhe import MheSolution, MovingHorizonEstimator, bin_measurements
 from .params import QuadrotorParams
 from .rollout import manoeuvre_variance, rollout
 
-__all__ = ["QuadrotorForecaster", "DEFAULT_MANOEUVRE"]
+__all__ = ["QuadrotorForecaster", "DEFAULT_MANOEUVRE_TIME", "DEFAULT_COVARIANCE_SCALE"]
 
-#: (standard deviation m/s^2, time constant s) of the manoeuvre process, fitted on simulated quadrotor
-#: flights (``python -m hybridtraj.physics.tune``).
-DEFAULT_MANOEUVRE = (2.0, 0.5)
-#: Factor on the sampled covariance, fitted on simulated quadrotor flights (95% coverage at 0.05 m).
-DEFAULT_COVARIANCE_SCALE = 1.0
+#: Time constant of the manoeuvre process (s), chosen on simulated quadrotor flights
+#: (``python -m hybridtraj.physics.tune``: 0.2 / 0.3 / 0.45 / 0.6 / 0.9 s gave a mean RMSE of
+#: 0.761 / 0.720 / 0.706 / 0.712 / 0.738 m over noise 0, 0.05 and 0.2 m; cv 0.767 m).
+DEFAULT_MANOEUVRE_TIME = 0.45
+#: Factor on the covariance, fitted on the same flights (95% of truths in the 95% ellipsoid at 0.05 m).
+DEFAULT_COVARIANCE_SCALE = 1.08
 #: Position mismatch (m) between the nominal model and a real vehicle, added to the noise in the fit.
 MODEL_MISMATCH = 0.02
 #: Samples farther than this many (noise + mismatch) deviations from the smoothed track are outliers.
@@ -52,8 +54,11 @@ class QuadrotorForecaster:
         Seconds of history fitted.
     intervals : int
         Input intervals over the window.
-    manoeuvre_std, manoeuvre_time : float
-        The manoeuvre process (m/s^2, s); None takes :data:`DEFAULT_MANOEUVRE`.
+    manoeuvre_std : float, optional
+        Standard deviation of the manoeuvre process (m/s^2); None (default) adapts it to each history
+        (:meth:`manoeuvre_stds`).
+    manoeuvre_time : float, optional
+        Time constant of the manoeuvre process (s); None takes :data:`DEFAULT_MANOEUVRE_TIME`.
     dt : float
         Step of the rollout (s).
     covariance_scale : float
@@ -78,15 +83,15 @@ class QuadrotorForecaster:
         frontend: KalmanFrontEnd | None = None,
     ) -> None:
         self.params = params
-        self.manoeuvre_std = check_positive("manoeuvre_std", DEFAULT_MANOEUVRE[0] if manoeuvre_std is None else manoeuvre_std)
+        self.fixed_std = None if manoeuvre_std is None else check_positive("manoeuvre_std", manoeuvre_std)
         self.manoeuvre_time = check_positive(
-            "manoeuvre_time", DEFAULT_MANOEUVRE[1] if manoeuvre_time is None else manoeuvre_time
+            "manoeuvre_time", DEFAULT_MANOEUVRE_TIME if manoeuvre_time is None else manoeuvre_time
         )
         self.mhe = MovingHorizonEstimator(
             params,
             window=window,
             intervals=intervals,
-            manoeuvre_std=self.manoeuvre_std,
+            manoeuvre_std=2.0 if manoeuvre_std is None else manoeuvre_std,  # overridden per fit when adaptive
             manoeuvre_time=self.manoeuvre_time,
         )
         self.dt = check_positive("dt", dt)
@@ -97,7 +102,7 @@ class QuadrotorForecaster:
     def __repr__(self) -> str:
         return (
             f"QuadrotorForecaster(window={self.mhe.window:g}, intervals={self.mhe.intervals}, "
-            f"manoeuvre_std={self.manoeuvre_std:g}, manoeuvre_time={self.manoeuvre_time:g})"
+            f"manoeuvre_std={self.fixed_std}, manoeuvre_time={self.manoeuvre_time:g})"
         )
 
     def reset(self) -> None:
@@ -109,9 +114,15 @@ class QuadrotorForecaster:
         v, a), their Gauss-Newton covariances (B, 9, 9), and the solutions."""
         B = times.shape[0]
         sigma = self.frontend.noise_variance(times, positions)
+        density = self.frontend.select_density(times, positions, sigma)
         h = self.mhe.window / self.mhe.intervals
         knots = times[:, -1:] - self.mhe.window + h * np.arange(self.mhe.intervals + 1)
-        sm, _ = self.frontend.smooth_at(times, positions, np.maximum(knots, times[:, :1]), noise_std=sigma)
+        sm, _ = self.frontend.smooth_at(
+            times, positions, np.maximum(knots, times[:, :1]), noise_std=sigma, density=density
+        )
+        stds = self.manoeuvre_stds(density)
+        self._last_stds = stds
+        arrivals = self._arrivals(times, positions, knots[:, 0] - 0.5 * h, knots[:, 0], sigma, density)
         # the model cannot follow a real drone to the millimetre: its mismatch adds to the noise
         sigma_fit = np.sqrt(sigma**2 + MODEL_MISMATCH**2)
         out = np.empty((B, 3, 3))
@@ -135,7 +146,8 @@ class QuadrotorForecaster:
                 if 0 <= steps < self.mhe.intervals and abs(t[-1] - t_prev - steps * h) < 0.25 * h:
                     z0 = self.mhe.shift(sol_prev, steps)
                     z0[0:3] += p_prev - p_last  # into the new frame (relative to the new last sample)
-            sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0)
+            arr = None if arrivals[b] is None else (arrivals[b][0] - np.r_[p_last, 0, 0, 0], arrivals[b][1])
+            sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(stds[b]))
             sols.append(sol)
             out[b, 0], out[b, 1], out[b, 2] = sol.states[-1, 0:3], sol.states[-1, 3:6], sol.accelerations[-1]
             covs[b] = cov
@@ -143,12 +155,52 @@ class QuadrotorForecaster:
                 self._last = (float(t[-1]), p_last.copy(), sol)
         return out, covs, sols
 
+    def manoeuvre_stds(self, density: FloatArray) -> FloatArray:
+        """Per history, the manoeuvre process's standard deviation (m/s^2): fixed if ``manoeuvre_std`` was
+        given, else from the jerk density q the front end chose for that history: an Ornstein-Uhlenbeck
+        acceleration of time constant T whose increments match that density has s^2 = q T / 2."""
+        if self.fixed_std is not None:
+            return np.full(density.shape, self.fixed_std)
+        return np.clip(np.sqrt(density * self.manoeuvre_time / 2.0), 0.2, 50.0)
+
+    def _arrivals(
+        self,
+        times: FloatArray,
+        positions: FloatArray,
+        cut: FloatArray,
+        at: FloatArray,
+        sigma: FloatArray,
+        density: FloatArray,
+    ) -> list[tuple[FloatArray, FloatArray] | None]:
+        """Per history, the front end's filtered (p, v) (6,) and covariance (6, 6) at time ``at`` from the
+        samples before ``cut`` only (None where fewer than 3 are), rows with equally many filtered together."""
+        B = times.shape[0]
+        counts = np.sum(times < cut[:, None], axis=1)
+        out: list[tuple[FloatArray, FloatArray] | None] = [None] * B
+        order = self.frontend.order
+        for n in np.unique(counts):
+            if n < 3:
+                continue
+            rows = np.flatnonzero(counts == n)
+            st = self.frontend.filter_last(times[rows, :n], positions[rows, :n], sigma[rows], density[rows])
+            dt = at[rows] - st.time
+            Fm = transition_matrix(dt, order)
+            Qm = process_noise(dt, order, 1.0) * density[rows][:, None, None]
+            m = np.einsum("bij,bkj->bki", Fm, st.mean)  # (G, 3, n)
+            P = Fm @ st.cov @ np.swapaxes(Fm, 1, 2) + Qm
+            for g, b in enumerate(rows):
+                mean = np.concatenate([m[g, :, 0], m[g, :, 1]])
+                cov = np.kron(P[g, :2, :2], np.eye(3))  # the axes share the per-axis covariance
+                out[b] = (mean, cov + 1e-12 * np.eye(6))
+        return out
+
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
         B = times.shape[0]
         if times.shape[1] < self.min_samples:
             raise ValidationError(f"times must hold at least {self.min_samples} samples per history; got {times.shape[1]}")
         state, covs, _ = self.fit(times, positions)
+        stds = self._last_stds
         tau = future_times - times[:, -1:]
         # sigma points of the fitted (p, v, a): the centre and +-sqrt(9 lambda_i) along each eigenvector
         lam, vec = np.linalg.eigh(covs)
@@ -182,7 +234,9 @@ class QuadrotorForecaster:
         nominal = Ph[:, 0]
         dev = Ph[:, 1:] - nominal[:, None]
         cov = np.einsum("bshi,bshj->bhij", dev, dev) / (S - 1)
-        cov = cov + manoeuvre_variance(tau, self.manoeuvre_std, self.manoeuvre_time)[..., None, None] * np.eye(3)
+        cov = cov + manoeuvre_variance(tau, 1.0, self.manoeuvre_time)[..., None, None] * (stds**2)[
+            :, None, None, None
+        ] * np.eye(3)
         cov = self.covariance_scale * 0.5 * (cov + np.swapaxes(cov, -1, -2)) + 1e-9 * np.eye(3)
         pos = nominal + positions[:, -1][:, None]
         return Forecast(future_times, pos, Vh[:, 0], cov, self.name)

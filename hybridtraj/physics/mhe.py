@@ -10,6 +10,7 @@ and the states at the M + 1 knots follow by RK4 (single shooting). The fit minim
     sum_k  w_k |p_k + v_k d_k - y_k|^2 / sigma^2                            the positions seen
   + |a_0|^2 / s^2 + sum_k |a_k - phi a_(k-1)|^2 / (s^2 (1 - phi^2))          the manoeuvre prior
   + sum_k |w_k|^2 / w_max^2                                                 small rates preferred
+  + |L0 ((p_0, v_0) - x_arrival)|^2                                         the arrival cost
 
 where y_k is the median of the samples within h/2 of knot k (d_k their mean offset from the knot, w_k
 their count; empty bins weigh nothing) and a_k the vehicle's acceleration at knot k. Outliers are
@@ -18,7 +19,9 @@ IPOPT wander on real flights, where the plain least-squares problem converges in
 acceleration is a manoeuvre that comes and goes: an Ornstein-Uhlenbeck process of standard deviation s
 and time constant T (phi = exp(-h / T)). It is what shrinks the estimated acceleration towards steady
 flight when the positions are too noisy to tell, and it is the same process the rollout continues. The
-collective, the rates and the tilt are held to the vehicle's limits at every knot.
+arrival cost (L0^T L0 the inverse covariance) carries what the history before the window says about
+the first knot, as a filter sums it up: the window stays short (the fit fast) without discarding the
+older samples. The collective, the rates and the tilt are held to the vehicle's limits at every knot.
 
 The problem is built once (``Opti.to_function``), so a fit is one call; streaming use warm-starts it
 from the previous solution shifted by the elapsed intervals.
@@ -158,13 +161,14 @@ class MovingHorizonEstimator:
         accels.append(self.model.rate_dynamics(x, u_last)[3:6])
         return states, inputs, accels
 
-    def _residuals(self, z: ca.SX, Y: ca.SX, D: ca.SX, W: ca.SX, sigma: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """Weighted residual vector (for Gauss-Newton) and the robust cost."""
+    def _residuals(
+        self, z: ca.SX, Y: ca.SX, D: ca.SX, W: ca.SX, sigma: ca.SX, X0: ca.SX, L0: ca.SX, s: ca.SX
+    ) -> tuple[ca.SX, ca.SX]:
+        """Weighted residual vector (for Gauss-Newton) and the cost."""
         states, inputs, accels = self._shoot(z)
         M = self.intervals
         h = self.window / M
         phi = float(np.exp(-h / self.manoeuvre_time))
-        s = self.manoeuvre_std
         meas, cost = [], 0
         for k in range(M + 1):
             e = (states[k][0:3] + states[k][3:6] * D[k] - Y[:, k]) / sigma
@@ -175,8 +179,9 @@ class MovingHorizonEstimator:
         for k in range(1, M + 1):
             prior.append((accels[k] - phi * accels[k - 1]) / (s * np.sqrt(1 - phi**2)))
         rates = [ca.vertcat(u[1], u[2]) / self.params.max_rate for u in inputs]
-        r = ca.vertcat(*meas, *prior, *rates)
-        cost += ca.sumsqr(ca.vertcat(*prior)) + ca.sumsqr(ca.vertcat(*rates))
+        arrival = L0 @ (z[0:6] - X0)
+        r = ca.vertcat(*meas, *prior, *rates, arrival)
+        cost += ca.sumsqr(ca.vertcat(*prior)) + ca.sumsqr(ca.vertcat(*rates)) + ca.sumsqr(arrival)
         return r, cost
 
     def _build(self) -> None:
@@ -187,7 +192,10 @@ class MovingHorizonEstimator:
         D = opti.parameter(M + 1)
         W = opti.parameter(M + 1)
         sigma = opti.parameter()
-        _, cost = self._residuals(z, Y, D, W, sigma)
+        X0 = opti.parameter(6)
+        L0 = opti.parameter(6, 6)
+        S = opti.parameter()
+        _, cost = self._residuals(z, Y, D, W, sigma, X0, L0, S)
         opti.minimize(cost)
         cmin, cmax = 0.1 * G, float(prm.max_collective)
         tilt_cos = float(np.cos(prm.max_tilt))
@@ -212,15 +220,20 @@ class MovingHorizonEstimator:
             },
         )
         # a variable among the inputs of to_function is its initial guess
-        self._solve = opti.to_function("mhe", [Y, D, W, sigma, z], [z], ["Y", "D", "W", "sigma", "z0"], ["z"])
+        self._solve = opti.to_function(
+            "mhe", [Y, D, W, sigma, X0, L0, S, z], [z], ["Y", "D", "W", "sigma", "X0", "L0", "s", "z0"], ["z"]
+        )
         # numeric helpers: knot states / accelerations, and the residual Jacobian for the covariance
         zs = ca.SX.sym("z", self.nz)
         st, inp, acc = self._shoot(zs)
         self._knots = ca.Function("knots", [zs], [ca.horzcat(*st).T, ca.horzcat(*acc).T])
         Ys, Ds, Ws, sg = ca.SX.sym("Y", 3, M + 1), ca.SX.sym("D", M + 1), ca.SX.sym("W", M + 1), ca.SX.sym("s")
-        r, _ = self._residuals(zs, Ys, Ds, Ws, sg)
+        X0s, L0s, Ss = ca.SX.sym("X0", 6), ca.SX.sym("L0", 6, 6), ca.SX.sym("S")
+        r, _ = self._residuals(zs, Ys, Ds, Ws, sg, X0s, L0s, Ss)
         term = ca.vertcat(st[-1][0:6], acc[-1])
-        self._jac = ca.Function("mhe_jac", [zs, Ys, Ds, Ws, sg], [ca.jacobian(r, zs), ca.jacobian(term, zs)])
+        self._jac = ca.Function(
+            "mhe_jac", [zs, Ys, Ds, Ws, sg, X0s, L0s, Ss], [ca.jacobian(r, zs), ca.jacobian(term, zs)]
+        )
 
     # -- numeric use -----------------------------------------------------------------------------
     def initial_guess(self, velocity: FloatArray, acceleration: FloatArray, position: FloatArray) -> FloatArray:
@@ -269,16 +282,32 @@ class MovingHorizonEstimator:
         return z
 
     def fit(
-        self, y: FloatArray, d: FloatArray, w: FloatArray, sigma: float, z0: FloatArray
+        self,
+        y: FloatArray,
+        d: FloatArray,
+        w: FloatArray,
+        sigma: float,
+        z0: FloatArray,
+        arrival: tuple[FloatArray, FloatArray] | None = None,
+        manoeuvre_std: float | None = None,
     ) -> tuple[MheSolution, FloatArray]:
         """Solve one fit from binned measurements (see :func:`bin_measurements`) and a start ``z0``.
 
+        ``arrival`` is the arrival cost: a prior mean (6,) and covariance (6, 6) of the window's first
+        position and velocity, summarising the history before the window (from a filter); None: none.
+        ``manoeuvre_std`` overrides the estimator's for this fit (an agile history wants a wider prior).
         Returns the solution and the Gauss-Newton covariance (9, 9) of the last knot's position,
         velocity and acceleration.
         """
+        if arrival is None:
+            X0, L0 = np.zeros(6), np.zeros((6, 6))
+        else:
+            X0 = np.asarray(arrival[0], dtype=float)
+            L0 = np.linalg.cholesky(np.linalg.inv(np.asarray(arrival[1], dtype=float))).T  # L0^T L0 = P^-1
         if y.shape != (self.intervals + 1, 3):
             raise ValidationError(f"y must have shape ({self.intervals + 1}, 3); got {y.shape}")
-        z = np.asarray(self._solve(y.T, d, w, sigma, z0)).ravel()
+        s = self.manoeuvre_std if manoeuvre_std is None else check_positive("manoeuvre_std", manoeuvre_std)
+        z = np.asarray(self._solve(y.T, d, w, sigma, X0, L0, s, z0)).ravel()
         stats = self._solve.stats()
         self.last_stats = {"status": stats.get("return_status"), "iterations": stats.get("iter_count")}
         ok = bool(np.all(np.isfinite(z))) and stats.get("return_status") in _ACCEPTED
@@ -286,7 +315,7 @@ class MovingHorizonEstimator:
             z = z0
         st, acc = self._knots(z)
         st, acc = np.asarray(st), np.asarray(acc)
-        Jr, Jt = self._jac(z, y.T, d, w, sigma)
+        Jr, Jt = self._jac(z, y.T, d, w, sigma, X0, L0, s)
         Jr, Jt = np.asarray(Jr), np.asarray(Jt)
         H = Jr.T @ Jr + 1e-9 * np.eye(self.nz)
         cov = Jt @ np.linalg.solve(H, Jt.T)

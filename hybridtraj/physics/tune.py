@@ -5,8 +5,9 @@
 Simulated quadrotor flights (the project's own, never the recorded dev flights) are cut into windows
 with the evaluation protocol (2 s of history at 0.1 s, 1 s ahead) and corrupted with noise 0, 0.05 and
 0.2 m. For every (standard deviation, time constant) of the manoeuvre process on a small grid, the mean
-RMSE over the three noise levels is printed; the best pair is the default
-(:data:`hybridtraj.physics.forecaster.DEFAULT_MANOEUVRE`). Then the covariance scale that puts 95% of the
+RMSE over the three noise levels is printed (a deviation of 0 stands for the adaptive one, from each
+history's jerk density); the best is the default (:data:`hybridtraj.physics.forecaster.DEFAULT_MANOEUVRE_TIME`).
+Then the covariance scale that puts 95% of the
 simulated truths inside the 95% ellipsoid 1 s ahead at 0.05 m noise is printed
 (:data:`~hybridtraj.physics.forecaster.DEFAULT_COVARIANCE_SCALE`).
 """
@@ -36,8 +37,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--flights", type=int, default=20)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--stride", type=int, default=15)
-    ap.add_argument("--stds", type=float, nargs="+", default=[0.5, 1.0, 2.0, 4.0])
-    ap.add_argument("--times", type=float, nargs="+", default=[0.25, 0.5, 1.0])
+    ap.add_argument("--stds", type=float, nargs="+", default=[0.0], help="fixed deviations (m/s^2); 0: adaptive")
+    ap.add_argument("--times", type=float, nargs="+", default=[0.2, 0.3, 0.45, 0.6, 0.9])
     args = ap.parse_args(argv)
     flights = _flights(args.flights, args.seed)
     cv = KinematicForecaster("cv")
@@ -45,7 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     print("cv (reference)          : RMSE " + " / ".join(f"{x:.3f}" for x in ref) + f"  mean {np.mean(ref):.3f}")
     best: tuple[float, float, float] | None = None
     for s, T in itertools.product(args.stds, args.times):
-        fc = QuadrotorForecaster(manoeuvre_std=s, manoeuvre_time=T)
+        fc = QuadrotorForecaster(manoeuvre_std=s or None, manoeuvre_time=T)
         scores = [
             evaluate({"q": fc}, flights, InputCorruption(noise_std=sigma), stride=args.stride).score("q")
             for sigma in (0.0, 0.05, 0.2)
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> None:
     assert best is not None
     _, s, T = best
     print(f"best manoeuvre: std {s:g} m/s^2, time {T:g} s")
-    fc = QuadrotorForecaster(manoeuvre_std=s, manoeuvre_time=T, covariance_scale=1.0)
+    fc = QuadrotorForecaster(manoeuvre_std=s or None, manoeuvre_time=T, covariance_scale=1.0)
     m = []
     for i, (_, track) in enumerate(flights):
         clean, noisy = flight_windows(track, InputCorruption(noise_std=0.05), seed=i, stride=args.stride)
