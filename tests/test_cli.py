@@ -26,7 +26,7 @@ def test_demo_writes_plot_and_json(demo_run, capsys):
     for png in (out / "d.png", out / "d_time.png"):  # (a)+(b), and (c) beside it with _time before the suffix
         assert png.is_file() and png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 10_000
     data = json.loads((out / "d.json").read_text())
-    assert set(data["methods"]) == {"cv", "ca", "poly", "default"}  # the shipped model is available
+    assert set(data["methods"]) == {"cv", "ca", "poly", "quadrotor", "default"}  # the shipped model is available
     for name, m in data["methods"].items():
         assert np.isfinite(m["rmse"]) and m["rmse"] > 0, name
         assert len(m["rmse_by_step"]) == 10 and all(np.isfinite(m["rmse_by_step"]))

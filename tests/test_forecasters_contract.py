@@ -9,6 +9,7 @@ from hybridtraj import Forecast, Predictor, ValidationError
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
 from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.forecaster import Forecaster
+from hybridtraj.physics import QuadrotorForecaster
 
 
 class _PredictorAdapter:
@@ -30,6 +31,8 @@ FACTORIES = {
     "Predictor-cv": (lambda: _PredictorAdapter("cv"), "cv"),
     "Predictor-ca": (lambda: _PredictorAdapter("ca"), "ca"),
     "Predictor-poly": (lambda: _PredictorAdapter("poly"), "poly"),
+    "QuadrotorForecaster": (lambda: QuadrotorForecaster(), "quadrotor"),
+    "Predictor-quadrotor": (lambda: _PredictorAdapter("quadrotor"), "quadrotor"),
 }
 IDS = list(FACTORIES)
 KINEMATIC = {"KinematicForecaster-cv", "KinematicForecaster-ca", "Predictor-cv", "Predictor-ca"}
@@ -86,13 +89,15 @@ def test_output_contract(case, assert_sym_psd):
 
 
 def test_batch_of_one_and_rows_independent(case):
-    _, fc, _ = case
+    cid, fc, _ = case
     t, p, fut = _history(1)
     f = fc.predict(t, p, fut)
+    # an optimiser's answer is exact only to its tolerance (and a stream of one warm-starts it)
+    tol, ctol = (1e-6, 1e-8) if "uadrotor" in cid else (1e-9, 1e-15)
     for b in range(t.shape[0]):
         g = fc.predict(t[b : b + 1], p[b : b + 1], fut[b : b + 1])
-        np.testing.assert_allclose(g.positions[0], f.positions[b], rtol=0, atol=1e-9)
-        np.testing.assert_allclose(g.position_cov[0], f.position_cov[b], rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(g.positions[0], f.positions[b], rtol=0, atol=tol)
+        np.testing.assert_allclose(g.position_cov[0], f.position_cov[b], rtol=tol, atol=ctol)
 
 
 def test_translation_invariance(case):

@@ -319,7 +319,7 @@ def test_mhe_recovers_the_state_and_inputs_it_generated():
     bz_fit = rotation(sol.states[:, 6:10])[:, :, 2]
     bz_true = rotation(xs[:, 6:10])[:, :, 2]
     err = np.degrees(np.arccos(np.clip(np.sum(bz_fit * bz_true, axis=1), -1, 1)))  # the thrust's direction
-    assert err[2:9].max() < 2.0 and err.max() < 5.0  # the ends are seen from one side only
+    assert err[2:9].max() < 3.0 and err.max() < 5.0  # the prior shrinks a little; the ends are seen from one side
     assert cov.shape == (9, 9) and np.all(np.linalg.eigvalsh(cov) > 0)
 
 

@@ -20,12 +20,15 @@ def _history(seed: int = 0, N: int = 21, dt: float = 0.1, sigma: float = 0.05):
 
 # ---------------------------------------------------------------- construction
 def test_defaults_and_methods():
-    assert METHODS == ("cv", "ca", "poly", "default")
+    assert METHODS == ("cv", "ca", "poly", "quadrotor", "default")
     p = Predictor()
     assert p.method == "cv" and p.dt == 0.1 and p.steps == 10 and p.history == 2.0
     assert isinstance(Predictor("ca").forecaster, KinematicForecaster)
     assert isinstance(Predictor("poly").forecaster, PolynomialForecaster)
     assert Predictor("poly").method == "poly"
+    from hybridtraj.physics import QuadrotorForecaster
+
+    assert isinstance(Predictor("quadrotor").forecaster, QuadrotorForecaster)
     assert repr(Predictor("ca", steps=5)) == "Predictor(method='ca', dt=0.1, steps=5, history=2.0)"
 
 
@@ -54,7 +57,7 @@ def test_min_samples():
 
 @pytest.mark.parametrize("method", ["xx", "CV", None, 3, ""])
 def test_bad_method(method):
-    with pytest.raises(ValidationError, match="method must be one of 'cv', 'ca', 'poly', 'default'; got"):
+    with pytest.raises(ValidationError, match="method must be one of 'cv', 'ca', 'poly', 'quadrotor', 'default'; got"):
         Predictor(method)
 
 

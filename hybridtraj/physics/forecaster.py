@@ -22,6 +22,7 @@ from ..estimators.frontend import KalmanFrontEnd
 from ..estimators.motion import process_noise, transition_matrix
 from ..exceptions import ValidationError
 from ..types import Forecast
+from .control import ControllerGains, design_gains
 from .mhe import MheSolution, MovingHorizonEstimator, bin_measurements
 from .params import QuadrotorParams
 from .rollout import manoeuvre_variance, rollout
@@ -97,6 +98,8 @@ class QuadrotorForecaster:
         self.dt = check_positive("dt", dt)
         self.covariance_scale = check_positive("covariance_scale", covariance_scale)
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
+        g = design_gains(params)  # the rollout's attitude loop (designed once: an LQR per call is not free)
+        self._gains = tuple(float(getattr(g, k)[0]) for k in g.__dataclass_fields__)
         self._last: tuple[float, FloatArray, MheSolution] | None = None  # (t_end, last position, solution)
 
     def __repr__(self) -> str:
@@ -208,6 +211,8 @@ class QuadrotorForecaster:
         offsets = np.concatenate([np.zeros((B, 1, 9)), spread.transpose(0, 2, 1), -spread.transpose(0, 2, 1)], axis=1)
         S = offsets.shape[1]
         draws = (state.reshape(B, 1, 9) + offsets).reshape(B * S, 3, 3)
+        n = draws.shape[0]
+        gains = ControllerGains(*(np.broadcast_to(v, (n,)) for v in self._gains))
         T, P, V = rollout(
             draws[:, 0],
             draws[:, 1],
@@ -216,6 +221,7 @@ class QuadrotorForecaster:
             duration=float(tau.max()),
             dt=self.dt,
             manoeuvre_time=self.manoeuvre_time,
+            gains=gains,
         )
         P = P.reshape(B, S, -1, 3)
         V = V.reshape(B, S, -1, 3)
