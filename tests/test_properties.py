@@ -74,3 +74,33 @@ def test_rotation_equivariance_about_z(hist, method, angle):
     b = PREDICTORS[method].predict(t, (p - centre) @ R.T + centre)
     scale = 1e-6 * max(1.0, np.abs(a.positions - centre).max())
     np.testing.assert_allclose(b.positions - centre, (a.positions - centre) @ R.T, rtol=0, atol=max(1e-4, scale))
+
+
+QUAD = Predictor("quadrotor")
+QUAD_SETTINGS = settings(
+    max_examples=15, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
+)
+
+
+@QUAD_SETTINGS
+@given(histories())
+def test_quadrotor_any_valid_history_gives_a_finite_forecast_with_psd_covariance(hist):
+    t, p = hist
+    f = QUAD.predict(t, p)
+    assert np.all(np.isfinite(f.positions)) and np.all(np.isfinite(f.position_cov))
+    c = f.position_cov
+    np.testing.assert_allclose(c, np.swapaxes(c, -1, -2), atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(c) > -1e-12)
+    assert np.all(np.linalg.norm(f.positions - p[-1], axis=-1) < 100.0)
+
+
+@QUAD_SETTINGS
+@given(histories(), st.floats(-1e6, 1e6), st.floats(0.0, 1e9))
+def test_quadrotor_translation_invariance(hist, dx, dt):
+    t, p = hist
+    off = np.array([dx, -dx, 0.5 * dx])
+    QUAD.reset()
+    a = QUAD.predict(t, p)
+    QUAD.reset()
+    b = QUAD.predict(t + dt, p + off)
+    np.testing.assert_allclose(b.positions - off, a.positions, rtol=0, atol=1e-3)

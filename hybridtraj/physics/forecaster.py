@@ -23,20 +23,23 @@ from ..estimators.motion import process_noise, transition_matrix
 from ..exceptions import ValidationError
 from ..types import Forecast
 from .control import ControllerGains, design_gains
-from .mhe import MheSolution, MovingHorizonEstimator, bin_measurements
+from .mhe import MheSolution, MovingHorizonEstimator, bin_measurements, knot_index
 from .params import QuadrotorParams
 from .rollout import manoeuvre_variance, rollout
 
 __all__ = ["QuadrotorForecaster", "DEFAULT_MANOEUVRE_TIME", "DEFAULT_COVARIANCE_SCALE"]
 
-#: Time constant of the manoeuvre process (s), chosen on simulated quadrotor flights
-#: (``python -m hybridtraj.physics.tune``: 0.2 / 0.3 / 0.45 / 0.6 / 0.9 s gave a mean RMSE of
-#: 0.761 / 0.720 / 0.706 / 0.712 / 0.738 m over noise 0, 0.05 and 0.2 m; cv 0.767 m).
+#: Time constant of the manoeuvre process (s), chosen on simulated quadrotor flights with jittered
+#: "true" tracks (``python -m hybridtraj.physics.tune``: 0.2 / 0.3 / 0.45 / 0.6 s gave a mean RMSE of
+#: 0.776 / 0.746 / 0.744 / 0.759 m over noise 0, 0.05 and 0.2 m with a 2 cm model mismatch; cv 0.802 m).
 DEFAULT_MANOEUVRE_TIME = 0.45
 #: Factor on the covariance, fitted on the same flights (95% of truths in the 95% ellipsoid at 0.05 m).
-DEFAULT_COVARIANCE_SCALE = 1.08
-#: Position mismatch (m) between the nominal model and a real vehicle, added to the noise in the fit.
+DEFAULT_COVARIANCE_SCALE = 0.97
+#: Position mismatch (m) between the nominal model and a real vehicle, added to the noise in the fit
+#: (0.02 and 0.04 m tie in the tuning: 0.744 / 0.745 m).
 MODEL_MISMATCH = 0.02
+#: Fewest knots with samples for a fit (half the window); a shorter history is forecast from the front end's state.
+MIN_BINS = 6
 #: Samples farther than this many (noise + mismatch) deviations from the smoothed track are outliers.
 OUTLIER_GATE = 6.0
 #: The nominal vehicle of the forecaster: the tracked drone is unknown, so its limits are generous
@@ -63,7 +66,9 @@ class QuadrotorForecaster:
     dt : float
         Step of the rollout (s).
     covariance_scale : float
-        Factor on the sampled covariance.
+        Factor on the covariance.
+    model_mismatch : float
+        Position error (m) the nominal model is allowed beside the measurement noise in the fit.
     frontend : KalmanFrontEnd, optional
         Estimates the noise level and the starting point of each fit.
     """
@@ -81,6 +86,7 @@ class QuadrotorForecaster:
         manoeuvre_time: float | None = None,
         dt: float = 0.05,
         covariance_scale: float = DEFAULT_COVARIANCE_SCALE,
+        model_mismatch: float = MODEL_MISMATCH,
         frontend: KalmanFrontEnd | None = None,
     ) -> None:
         self.params = params
@@ -97,6 +103,7 @@ class QuadrotorForecaster:
         )
         self.dt = check_positive("dt", dt)
         self.covariance_scale = check_positive("covariance_scale", covariance_scale)
+        self.model_mismatch = check_positive("model_mismatch", model_mismatch, allow_zero=True)
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
         g = design_gains(params)  # the rollout's attitude loop (designed once: an LQR per call is not free)
         self._gains = tuple(float(getattr(g, k)[0]) for k in g.__dataclass_fields__)
@@ -112,22 +119,30 @@ class QuadrotorForecaster:
         """Forget the warm start."""
         self._last = None
 
-    def fit(self, times: FloatArray, positions: FloatArray) -> tuple[FloatArray, FloatArray, list[MheSolution]]:
+    def fit(
+        self, times: FloatArray, positions: FloatArray
+    ) -> tuple[FloatArray, FloatArray, list[MheSolution | None]]:
         """Fit every history: the last knot's (p, v, a) relative to the last sample (B, 3, 3) (rows p,
-        v, a), their Gauss-Newton covariances (B, 9, 9), and the solutions."""
+        v, a), their Gauss-Newton covariances (B, 9, 9), and the solutions (None where the history
+        covers fewer than :data:`MIN_BINS` knots and the front end's smoothed state stands in)."""
         B = times.shape[0]
+        # work relative to each history's last sample: Unix times and far-away positions cost no precision
+        t_abs, p_abs = times[:, -1].copy(), positions[:, -1].copy()
+        times = times - t_abs[:, None]
+        positions = positions - p_abs[:, None]
         sigma = self.frontend.noise_variance(times, positions)
         density = self.frontend.select_density(times, positions, sigma)
         h = self.mhe.window / self.mhe.intervals
         knots = times[:, -1:] - self.mhe.window + h * np.arange(self.mhe.intervals + 1)
-        sm, _ = self.frontend.smooth_at(
+        sm, smc = self.frontend.smooth_at(
             times, positions, np.maximum(knots, times[:, :1]), noise_std=sigma, density=density
         )
         stds = self.manoeuvre_stds(density)
         self._last_stds = stds
-        arrivals = self._arrivals(times, positions, knots[:, 0] - 0.5 * h, knots[:, 0], sigma, density)
+        before = np.sum(knot_index(times, knots[:, :1], h) < 0, axis=1)  # samples before the window's first bin
+        arrivals = self._arrivals(times, positions, before, knots[:, 0], sigma, density)
         # the model cannot follow a real drone to the millimetre: its mismatch adds to the noise
-        sigma_fit = np.sqrt(sigma**2 + MODEL_MISMATCH**2)
+        sigma_fit = np.sqrt(sigma**2 + self.model_mismatch**2)
         out = np.empty((B, 3, 3))
         covs = np.empty((B, 9, 9))
         sols = []
@@ -136,7 +151,7 @@ class QuadrotorForecaster:
             rel = positions[b] - p_last
             m = sm[b]  # (M + 1, 3, n)
             # outliers: samples far from the smoothed track (nearest knot, first order) are left out
-            k = np.clip(np.rint((t - knots[b, 0]) / h).astype(int), 0, self.mhe.intervals)
+            k = np.clip(knot_index(t, knots[b, 0], h), 0, self.mhe.intervals)
             pred = m[k, :, 0] + m[k, :, 1] * (t - knots[b, k])[:, None]
             keep = np.linalg.norm(positions[b] - pred, axis=1) <= OUTLIER_GATE * sigma_fit[b]
             keep[-1] = True  # the frame's origin; a wild last sample is gated by the front end's state
@@ -145,17 +160,29 @@ class QuadrotorForecaster:
             z0 = self.mhe.initial_guess(m[..., 1], acc, m[..., 0] - p_last)
             if B == 1 and self._last is not None:
                 t_prev, p_prev, sol_prev = self._last
-                steps = int(round((t[-1] - t_prev) / h))
-                if 0 <= steps < self.mhe.intervals and abs(t[-1] - t_prev - steps * h) < 0.25 * h:
+                elapsed = float(t_abs[b] - t_prev)
+                steps = int(round(elapsed / h))
+                if 0 <= steps < self.mhe.intervals and abs(elapsed - steps * h) < 0.25 * h:
                     z0 = self.mhe.shift(sol_prev, steps)
-                    z0[0:3] += p_prev - p_last  # into the new frame (relative to the new last sample)
+                    z0[0:3] += p_prev - p_abs[b]  # into the new frame (relative to the new last sample)
+            if np.count_nonzero(w) < MIN_BINS:
+                # too short a history for the fit to see a velocity: the front end's smoothed state
+                sols.append(None)
+                out[b, 0], out[b, 1], out[b, 2] = m[-1, :, 0], m[-1, :, 1], acc[-1]
+                n = smc.shape[-1]
+                P = np.zeros((3, 3))
+                P[:n, :n] = smc[b, -1]
+                covs[b] = np.kron(P, np.eye(3)) + 1e-12 * np.eye(9)
+                continue
             arr = None if arrivals[b] is None else (arrivals[b][0] - np.r_[p_last, 0, 0, 0], arrivals[b][1])
             sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(stds[b]))
             sols.append(sol)
             out[b, 0], out[b, 1], out[b, 2] = sol.states[-1, 0:3], sol.states[-1, 3:6], sol.accelerations[-1]
             covs[b] = cov
             if B == 1:
-                self._last = (float(t[-1]), p_last.copy(), sol)
+                self._last = (float(t_abs[b]), p_abs[b].copy(), sol)
+            elif self._last is not None:
+                self._last = None
         return out, covs, sols
 
     def manoeuvre_stds(self, density: FloatArray) -> FloatArray:
@@ -170,15 +197,14 @@ class QuadrotorForecaster:
         self,
         times: FloatArray,
         positions: FloatArray,
-        cut: FloatArray,
+        counts: np.ndarray,
         at: FloatArray,
         sigma: FloatArray,
         density: FloatArray,
     ) -> list[tuple[FloatArray, FloatArray] | None]:
-        """Per history, the front end's filtered (p, v) (6,) and covariance (6, 6) at time ``at`` from the
-        samples before ``cut`` only (None where fewer than 3 are), rows with equally many filtered together."""
+        """Per history, the front end's filtered (p, v) (6,) and covariance (6, 6) at time ``at`` from its
+        first ``counts`` samples only (None where fewer than 3), rows with equally many filtered together."""
         B = times.shape[0]
-        counts = np.sum(times < cut[:, None], axis=1)
         out: list[tuple[FloatArray, FloatArray] | None] = [None] * B
         order = self.frontend.order
         for n in np.unique(counts):

@@ -39,7 +39,7 @@ from ..exceptions import ValidationError
 from .model import QuadrotorModel
 from .params import G, QuadrotorParams
 
-__all__ = ["MovingHorizonEstimator", "MheSolution", "bin_measurements"]
+__all__ = ["MovingHorizonEstimator", "MheSolution", "bin_measurements", "knot_index"]
 
 
 def _yaw_free(bz: FloatArray) -> FloatArray:
@@ -73,6 +73,12 @@ class MheSolution:
     success: bool
 
 
+def knot_index(times: FloatArray, first: float | FloatArray, h: float) -> np.ndarray:
+    """The nearest knot of each time, a sample half-way between two going to the later one. (The small
+    margin keeps rounding from flipping such ties, so shifting all times by a constant changes nothing.)"""
+    return np.floor((times - first) / h + 0.5 + 1e-6).astype(int)
+
+
 def bin_measurements(
     times: FloatArray, positions: FloatArray, t_end: float, window: float, intervals: int
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -80,7 +86,7 @@ def bin_measurements(
     an interval of each knot t_end - window + k h (samples outside the window are ignored)."""
     h = window / intervals
     knots = t_end - window + h * np.arange(intervals + 1)
-    k = np.rint((times - knots[0]) / h).astype(int)
+    k = knot_index(times, knots[0], h)
     ok = (k >= 0) & (k <= intervals) & (times > knots[0] - 0.5 * h - 1e-9)
     y = np.zeros((intervals + 1, 3))
     d = np.zeros(intervals + 1)
