@@ -52,10 +52,14 @@ def main() -> None:
         fc.predict(h_t, h_p, fut)
         cold.append(time.perf_counter() - t0)
     ms = 1000 * np.median(stream)
-    print(f"streaming update + forecast (warm start): median {ms:.1f} ms, p90 {1000 * np.percentile(stream, 90):.1f} ms "
-          f"over {len(stream)} forecasts (target <= 30 ms)")
-    print(f"cold fit + forecast per window:          median {1000 * np.median(cold):.1f} ms, "
-          f"p90 {1000 * np.percentile(cold, 90):.1f} ms over {len(cold)}")
+    print(
+        f"streaming update + forecast (warm start): median {ms:.1f} ms, p90 {1000 * np.percentile(stream, 90):.1f} ms "
+        f"over {len(stream)} forecasts (target <= 30 ms)"
+    )
+    print(
+        f"cold fit + forecast per window:          median {1000 * np.median(cold):.1f} ms, "
+        f"p90 {1000 * np.percentile(cold, 90):.1f} ms over {len(cold)}"
+    )
 
 
 if __name__ == "__main__":

@@ -64,17 +64,27 @@ def main() -> None:
         t0 = time.time()
         ws, vs, _ = make_datasets(sim, cfg, seed=args.seed, progress=False)
         prep = (time.time() - t0) / 60
-        model = train(cfg, ws, vs, TrainConfig(epochs=args.epochs, seed=args.seed, threads=args.threads), progress=False)
+        model = train(
+            cfg, ws, vs, TrainConfig(epochs=args.epochs, seed=args.seed, threads=args.threads), progress=False
+        )
         if out:
             from hybridtraj.learned.checkpoint import save_checkpoint
 
             save_checkpoint(model, out / f"{name}.npz")
         fc = LearnedForecaster(model)
-        res: dict[str, object] = {"epochs": len(model.info["history"]), "prep_minutes": prep, "val_rmse_sim": model.info["best_val_rmse"]}
+        res: dict[str, object] = {
+            "epochs": len(model.info["history"]),
+            "prep_minutes": prep,
+            "val_rmse_sim": model.info["best_val_rmse"],
+        }
         for sigma in (0.0, 0.05, 0.2):
             ev = evaluate({name: fc}, dev, InputCorruption(noise_std=sigma), stride=args.stride)
             fam = ev.family_metric(name)
-            res[str(sigma)] = {"mean": ev.score(name), "agile": float(np.mean([fam[f] for f in AGILE if f in fam])), "families": fam}
+            res[str(sigma)] = {
+                "mean": ev.score(name),
+                "agile": float(np.mean([fam[f] for f in AGILE if f in fam])),
+                "families": fam,
+            }
         res["minutes"] = (time.time() - t0) / 60
         rows[name] = res
         r = {s: res[s] for s in ("0.0", "0.05", "0.2")}

@@ -328,7 +328,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=_non_negative, default=60.0, help="seconds per flight")
     s.add_argument("--rate", type=_non_negative, default=100.0, help="Hz")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references")
+    s.add_argument(
+        "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
+    )
     s.add_argument("--ideal", action="store_true", help="write the ideal curves, not flown ones")
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_simulate)
@@ -353,7 +355,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")
-    t.add_argument("--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references")
+    t.add_argument(
+        "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
+    )
     t.set_defaults(func=_cmd_train)
 
     g = sub.add_parser("grid", help="train the VECTOR paper's 24 configurations (hours on a CPU)")

@@ -36,7 +36,9 @@ def test_params_validate_ranges_and_shapes():
         QuadrotorParams(thrust_to_weight=0.5)
     with pytest.raises(ValidationError, match="drag_xy must be finite"):
         QuadrotorParams(drag_xy=float("nan"))
-    with pytest.raises(ValidationError, match=r"drag_xy must have the batch shape \(2,\) of the other parameters; got \(3,\)"):
+    with pytest.raises(
+        ValidationError, match=r"drag_xy must have the batch shape \(2,\) of the other parameters; got \(3,\)"
+    ):
         QuadrotorParams(drag_xy=np.full(3, 0.1), mass=np.ones(2))
     with pytest.raises(TypeError, match="max_rate must be an array of real numbers; got None"):
         QuadrotorParams(max_rate=None)  # type: ignore[arg-type]
@@ -218,7 +220,12 @@ def test_simulator_is_vectorised_and_starts_on_the_reference():
     np.testing.assert_allclose(res.positions[:, 0], ref[0][:, 0])
     # starting tilted for the reference's acceleration: no transient beyond a few cm
     assert np.abs(res.positions - ref[0]).max() < 0.3
-    one = fly(t, tuple(r[1:2] for r in ref), prm.select(np.array([1])), ControllerGains(*(v[1:2] for v in gains.__dict__.values())))
+    one = fly(
+        t,
+        tuple(r[1:2] for r in ref),
+        prm.select(np.array([1])),
+        ControllerGains(*(v[1:2] for v in gains.__dict__.values())),
+    )
     np.testing.assert_allclose(one.positions[0], res.positions[1], atol=1e-12)
     with pytest.raises(ValidationError, match="t must have shape"):
         fly(t[:-1], ref, prm, gains)

@@ -10,8 +10,8 @@ inference alike:
 
 with v_0 the filtered velocity at the last sample, s the output scale and b_k the baseline's velocity
 at step k: v_0 for the constant-velocity baseline ("cv"), the rollout of the fitted quadrotor model
-for "quadrotor" (:mod:`hybridtraj.physics`); positions are the filtered last position plus d. The log-variance head gives the horizontal and vertical position-error variance
-at every step.
+for "quadrotor" (:mod:`hybridtraj.physics`); positions are the filtered last position plus d. The
+log-variance head gives the horizontal and vertical position-error variance at every step.
 """
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from ..estimators import KalmanFrontEnd
-from ..synth import SimulatedFlights, simulate_flights
 from ..physics.params import QuadrotorParams
+from ..synth import SimulatedFlights, simulate_flights
 from ..synth.vehicle import VehicleParams
 from .checkpoint import save_checkpoint
 from .dataset import WindowSet, build_windows, split_flights

@@ -42,7 +42,9 @@ class TrainConfig:
     max_minutes: float | None = None
 
 
-def _tensors(ws: WindowSet, config: ModelConfig) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+def _tensors(
+    ws: WindowSet, config: ModelConfig
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
     x = torch.as_tensor(ws.x, dtype=torch.float32)
     v0 = torch.as_tensor(ws.velocity, dtype=torch.float32)
     d = torch.as_tensor(ws.target - ws.origin[:, None], dtype=torch.float32)

@@ -20,7 +20,16 @@ import numpy as np
 from .._validation import FloatArray
 from .params import G, QuadrotorParams
 
-__all__ = ["rotation", "quat_multiply", "drag_acceleration", "state_derivative", "rk4_step", "hover_state", "tilt_of", "yaw_of"]
+__all__ = [
+    "rotation",
+    "quat_multiply",
+    "drag_acceleration",
+    "state_derivative",
+    "rk4_step",
+    "hover_state",
+    "tilt_of",
+    "yaw_of",
+]
 
 
 def rotation(q: FloatArray) -> FloatArray:

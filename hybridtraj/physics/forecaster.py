@@ -119,9 +119,7 @@ class QuadrotorForecaster:
         """Forget the warm start."""
         self._last = None
 
-    def fit(
-        self, times: FloatArray, positions: FloatArray
-    ) -> tuple[FloatArray, FloatArray, list[MheSolution | None]]:
+    def fit(self, times: FloatArray, positions: FloatArray) -> tuple[FloatArray, FloatArray, list[MheSolution | None]]:
         """Fit every history: the last knot's (p, v, a) relative to the last sample (B, 3, 3) (rows p,
         v, a), their Gauss-Newton covariances (B, 9, 9), and the solutions (None where the history
         covers fewer than :data:`MIN_BINS` knots and the front end's smoothed state stands in)."""
@@ -227,7 +225,9 @@ class QuadrotorForecaster:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
         B = times.shape[0]
         if times.shape[1] < self.min_samples:
-            raise ValidationError(f"times must hold at least {self.min_samples} samples per history; got {times.shape[1]}")
+            raise ValidationError(
+                f"times must hold at least {self.min_samples} samples per history; got {times.shape[1]}"
+            )
         state, covs, _ = self.fit(times, positions)
         stds = self._last_stds
         tau = future_times - times[:, -1:]

@@ -15,8 +15,8 @@ and the states at the M + 1 knots follow by RK4 (single shooting). The fit minim
 where y_k is the median of the samples within h/2 of knot k (d_k their mean offset from the knot, w_k
 their count; empty bins weigh nothing) and a_k the vehicle's acceleration at knot k. Outliers are
 removed before the fit (by the caller, against the front end's smoothed track): a robust loss here made
-IPOPT wander on real flights, where the plain least-squares problem converges in a few iterations. The prior says that a multirotor's
-acceleration is a manoeuvre that comes and goes: an Ornstein-Uhlenbeck process of standard deviation s
+IPOPT wander on real flights, where the plain least-squares problem converges in a few iterations. The
+prior says that a multirotor's acceleration is a manoeuvre that comes and goes: an Ornstein-Uhlenbeck process of standard deviation s
 and time constant T (phi = exp(-h / T)). It is what shrinks the estimated acceleration towards steady
 flight when the positions are too noisy to tell, and it is the same process the rollout continues. The
 arrival cost (L0^T L0 the inverse covariance) carries what the history before the window says about
@@ -55,6 +55,7 @@ def _rot(q: FloatArray) -> FloatArray:
     from .dynamics import rotation
 
     return rotation(q)
+
 
 _ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -278,7 +279,9 @@ class MovingHorizonEstimator:
         z[0:6] = x[0:6]
         q = x[6:10] / np.linalg.norm(x[6:10])
         # remove the yaw (the model is symmetric about the vertical): keep the body z axis only
-        bz = np.array([2 * (q[1] * q[3] + q[0] * q[2]), 2 * (q[2] * q[3] - q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2)])
+        bz = np.array(
+            [2 * (q[1] * q[3] + q[0] * q[2]), 2 * (q[2] * q[3] - q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2)]
+        )
         tilt = np.arccos(np.clip(bz[2], -1, 1))
         axis = np.array([-bz[1], bz[0]])
         axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 1e-9 else np.zeros(2)

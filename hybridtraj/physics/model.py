@@ -71,9 +71,7 @@ class QuadrotorModel:
         u = ca.SX.sym("u", NU)
         self.dynamics = ca.Function("quadrotor", [x, u], [self._xdot(x, u)], ["x", "u"], ["xdot"])
         xr = ca.SX.sym("x", 10)
-        self.rate_dynamics = ca.Function(
-            "quadrotor_rates", [xr, u], [self._xdot_rates(xr, u)], ["x", "u"], ["xdot"]
-        )
+        self.rate_dynamics = ca.Function("quadrotor_rates", [xr, u], [self._xdot_rates(xr, u)], ["x", "u"], ["xdot"])
         self.jacobians = ca.Function(
             "quadrotor_jac", [x, u], [ca.jacobian(self._xdot(x, u), x), ca.jacobian(self._xdot(x, u), u)]
         )
@@ -115,7 +113,9 @@ class QuadrotorModel:
         """``x_next = F(x, u)``: an RK4 discretisation over ``dt`` of the full model."""
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
-        return ca.Function("quadrotor_rk4", [x, u], [self.rk4(self.dynamics, x, u, dt, substeps)], ["x", "u"], ["x_next"])
+        return ca.Function(
+            "quadrotor_rk4", [x, u], [self.rk4(self.dynamics, x, u, dt, substeps)], ["x", "u"], ["x_next"]
+        )
 
     # -- linearisation ---------------------------------------------------------------------------
     @staticmethod

@@ -92,7 +92,9 @@ class QuadrotorParams:
         """Every parameter as an array of shape (F,)."""
         if self.batch not in (None, F):
             raise ValidationError(f"params hold {self.batch} vehicles; {F} were asked for")
-        return QuadrotorParams(**{f.name: np.broadcast_to(getattr(self, f.name), (F,)).astype(float) for f in fields(self)})
+        return QuadrotorParams(
+            **{f.name: np.broadcast_to(getattr(self, f.name), (F,)).astype(float) for f in fields(self)}
+        )
 
     def select(self, index: int | np.ndarray) -> QuadrotorParams:
         """The vehicle(s) at ``index`` of a batch (a single vehicle for an int)."""

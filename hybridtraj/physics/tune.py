@@ -60,7 +60,10 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     flights = _flights(args.flights, args.seed)
     cv = KinematicForecaster("cv")
-    ref = [evaluate({"cv": cv}, flights, InputCorruption(noise_std=x), stride=args.stride).score("cv") for x in (0.0, 0.05, 0.2)]
+    ref = [
+        evaluate({"cv": cv}, flights, InputCorruption(noise_std=x), stride=args.stride).score("cv")
+        for x in (0.0, 0.05, 0.2)
+    ]
     print("cv (reference)          : RMSE " + " / ".join(f"{x:.3f}" for x in ref) + f"  mean {np.mean(ref):.3f}")
     best: tuple[float, float, float] | None = None
     for s, T, mm in itertools.product(args.stds, args.times, args.mismatches):
