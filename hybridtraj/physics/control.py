@@ -71,13 +71,14 @@ def design_gains(
     kp = np.empty(F)
     kv = np.empty(F)
     B = np.array([[0.0], [1.0]])
+    drag = np.asarray(prm.drag_xy, dtype=float)
     for i in range(F):
         # per-axis translational model (p, v) with linear drag; Q gives s^2 + 2 zeta wn s + wn^2 without drag
-        A = np.array([[0.0, 1.0], [0.0, -prm.drag_xy[i]]])
+        A = np.array([[0.0, 1.0], [0.0, -drag[i]]])
         Q = np.diag([wn[i] ** 4, 2 * wn[i] ** 2 * (2 * zeta[i] ** 2 - 1)])
         K, _, _ = control.lqr(A, B, Q, np.eye(1))
         kp[i], kv[i] = K[0, 0], K[0, 1]
-    k_att = 1.0 / (4 * attitude_damping**2 * prm.rate_time_constant)
+    k_att = 1.0 / (4 * attitude_damping**2 * np.asarray(prm.rate_time_constant, dtype=float))
     return ControllerGains(position=kp / kv, velocity=kv, attitude=k_att, yaw=np.full(F, 1.0))
 
 

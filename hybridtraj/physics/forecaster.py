@@ -143,7 +143,7 @@ class QuadrotorForecaster:
         sigma_fit = np.sqrt(sigma**2 + self.model_mismatch**2)
         out = np.empty((B, 3, 3))
         covs = np.empty((B, 9, 9))
-        sols = []
+        sols: list[MheSolution | None] = []
         for b in range(B):
             t, p_last = times[b], positions[b, -1]
             rel = positions[b] - p_last
@@ -172,7 +172,8 @@ class QuadrotorForecaster:
                 P[:n, :n] = smc[b, -1]
                 covs[b] = np.kron(P, np.eye(3)) + 1e-12 * np.eye(9)
                 continue
-            arr = None if arrivals[b] is None else (arrivals[b][0] - np.r_[p_last, 0, 0, 0], arrivals[b][1])
+            ab = arrivals[b]
+            arr = None if ab is None else (ab[0] - np.r_[p_last, 0, 0, 0], ab[1])
             sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(stds[b]))
             sols.append(sol)
             out[b, 0], out[b, 1], out[b, 2] = sol.states[-1, 0:3], sol.states[-1, 3:6], sol.accelerations[-1]

@@ -16,8 +16,8 @@ where y_k is the median of the samples within h/2 of knot k (d_k their mean offs
 their count; empty bins weigh nothing) and a_k the vehicle's acceleration at knot k. Outliers are
 removed before the fit (by the caller, against the front end's smoothed track): a robust loss here made
 IPOPT wander on real flights, where the plain least-squares problem converges in a few iterations. The
-prior says that a multirotor's acceleration is a manoeuvre that comes and goes: an Ornstein-Uhlenbeck process of standard deviation s
-and time constant T (phi = exp(-h / T)). It is what shrinks the estimated acceleration towards steady
+prior says that a multirotor's acceleration is a manoeuvre that comes and goes: an Ornstein-Uhlenbeck
+process of standard deviation s and time constant T (phi = exp(-h / T)). It is what shrinks the estimated acceleration towards steady
 flight when the positions are too noisy to tell, and it is the same process the rollout continues. The
 arrival cost (L0^T L0 the inverse covariance) carries what the history before the window says about
 the first knot, as a filter sums it up: the window stays short (the fit fast) without discarding the
@@ -30,6 +30,7 @@ from the previous solution shifted by the elapsed intervals.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -38,6 +39,8 @@ from .._validation import FloatArray, check_int, check_positive
 from ..exceptions import ValidationError
 from .model import QuadrotorModel
 from .params import G, QuadrotorParams
+
+Sym = Any  #: a CasADi expression (SX, or MX inside Opti); casadi has no usable static types
 
 __all__ = ["MovingHorizonEstimator", "MheSolution", "bin_measurements", "knot_index"]
 
@@ -150,7 +153,7 @@ class MovingHorizonEstimator:
         return 8 + 3 * self.intervals
 
     # -- symbolic problem ------------------------------------------------------------------------
-    def _shoot(self, z: ca.SX | ca.MX) -> tuple[list, list, list]:
+    def _shoot(self, z: Sym) -> tuple[list, list, list]:
         """Knot states, inputs and accelerations of decision vector z (symbolic)."""
         M, h = self.intervals, self.window / self.intervals
         qx, qy = z[6], z[7]
@@ -168,9 +171,7 @@ class MovingHorizonEstimator:
         accels.append(self.model.rate_dynamics(x, u_last)[3:6])
         return states, inputs, accels
 
-    def _residuals(
-        self, z: ca.SX, Y: ca.SX, D: ca.SX, W: ca.SX, sigma: ca.SX, X0: ca.SX, L0: ca.SX, s: ca.SX
-    ) -> tuple[ca.SX, ca.SX]:
+    def _residuals(self, z: Sym, Y: Sym, D: Sym, W: Sym, sigma: Sym, X0: Sym, L0: Sym, s: Sym) -> tuple[Sym, Sym]:
         """Weighted residual vector (for Gauss-Newton) and the cost."""
         states, inputs, accels = self._shoot(z)
         M = self.intervals

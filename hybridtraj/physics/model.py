@@ -9,6 +9,8 @@ gains are designed on (:mod:`hybridtraj.physics.control`).
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 import control
 import numpy as np
@@ -17,13 +19,15 @@ from .._validation import FloatArray
 from ..exceptions import ValidationError
 from .params import G, QuadrotorParams
 
+Sym = Any  #: a CasADi expression (SX, or MX inside Opti); casadi has no usable static types
+
 __all__ = ["QuadrotorModel", "NX", "NU"]
 
 NX = 13  #: state size: p (3), v (3), q (4), w (3)
 NU = 4  #: input size: collective (1), commanded body rates (3)
 
 
-def _rotation(q: ca.SX) -> ca.SX:
+def _rotation(q: Sym) -> Sym:
     w, x, y, z = q[0], q[1], q[2], q[3]
     return ca.vertcat(
         ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
@@ -32,7 +36,7 @@ def _rotation(q: ca.SX) -> ca.SX:
     )
 
 
-def _quat_rate(q: ca.SX, w: ca.SX) -> ca.SX:
+def _quat_rate(q: Sym, w: Sym) -> Sym:
     """q (x) (0, w) / 2."""
     qw, qx, qy, qz = q[0], q[1], q[2], q[3]
     return 0.5 * ca.vertcat(
@@ -80,25 +84,25 @@ class QuadrotorModel:
         return f"QuadrotorModel({self.params!r})"
 
     # -- equations -------------------------------------------------------------------------------
-    def _accel(self, v: ca.SX, q: ca.SX, c: ca.SX) -> ca.SX:
+    def _accel(self, v: Sym, q: Sym, c: Sym) -> Sym:
         p = self.params
         R = _rotation(q)
         vb = R.T @ v
         drag = R @ ca.vertcat(p.drag_xy * vb[0], p.drag_xy * vb[1], p.drag_z * vb[2])
         return R[:, 2] * c - drag - ca.vertcat(0, 0, G)
 
-    def _xdot(self, x: ca.SX, u: ca.SX) -> ca.SX:
+    def _xdot(self, x: Sym, u: Sym) -> Sym:
         v, q, w = x[3:6], x[6:10], x[10:13]
         wdot = (u[1:4] - w) / self.params.rate_time_constant
         return ca.vertcat(v, self._accel(v, q, u[0]), _quat_rate(q, w), wdot)
 
-    def _xdot_rates(self, x: ca.SX, u: ca.SX) -> ca.SX:
+    def _xdot_rates(self, x: Sym, u: Sym) -> Sym:
         v, q = x[3:6], x[6:10]
         return ca.vertcat(v, self._accel(v, q, u[0]), _quat_rate(q, u[1:4]))
 
     # -- discretisation --------------------------------------------------------------------------
     @staticmethod
-    def rk4(f: ca.Function, x: ca.SX | ca.MX, u: ca.SX | ca.MX, dt: float | ca.SX, substeps: int = 1) -> ca.SX:
+    def rk4(f: ca.Function, x: Sym, u: Sym, dt: float | ca.SX, substeps: int = 1) -> Sym:
         """``substeps`` classical Runge-Kutta steps of ``f`` over ``dt`` with ``u`` held (symbolic)."""
         h = dt / substeps
         for _ in range(substeps):

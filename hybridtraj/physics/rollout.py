@@ -3,8 +3,8 @@
 What the unknown pilot or autopilot will command is modelled as the same Ornstein-Uhlenbeck manoeuvre
 the moving-horizon fit assumed: the commanded acceleration relaxes from the one estimated now,
 ``a_sp(tau) = exp(-tau / T) a_now`` (the process's mean; its noise enters the covariance in closed
-form), on top of steady flight (gravity and drag compensated). The vehicle then flies it with its own physics: the thrust vector
-is saturated by the tilt and collective limits, the attitude follows through the attitude loop and the
+form), on top of steady flight (gravity and drag compensated). The vehicle then flies it with its own
+physics: the thrust vector is saturated by the tilt and collective limits, the attitude follows through the attitude loop and the
 lagged rate loop, drag acts on the velocity. All in NumPy, vectorised over every history and sample.
 """
 
@@ -73,7 +73,7 @@ def rollout(
         x = rk4_step(x, u, dt, prm)
         P[:, k], V[:, k] = x[:, 0:3], x[:, 3:6]
         a_sp = phi * a_sp
-    return dt * np.arange(K), P, V
+    return dt * np.arange(K, dtype=float), P, V
 
 
 def manoeuvre_variance(tau: FloatArray, std: float, time_constant: float) -> FloatArray:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -59,13 +60,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--mismatches", type=float, nargs="+", default=[0.02, 0.04])
     args = ap.parse_args(argv)
     flights = _flights(args.flights, args.seed)
-    cv = KinematicForecaster("cv")
+    cv: Any = KinematicForecaster("cv")  # (its read-only min_samples trips mypy's protocol check)
     ref = [
         evaluate({"cv": cv}, flights, InputCorruption(noise_std=x), stride=args.stride).score("cv")
         for x in (0.0, 0.05, 0.2)
     ]
     print("cv (reference)          : RMSE " + " / ".join(f"{x:.3f}" for x in ref) + f"  mean {np.mean(ref):.3f}")
-    best: tuple[float, float, float] | None = None
+    best: tuple[float, float, float, float] | None = None
     for s, T, mm in itertools.product(args.stds, args.times, args.mismatches):
         fc = QuadrotorForecaster(manoeuvre_std=s or None, manoeuvre_time=T, model_mismatch=mm)
         scores = [
@@ -86,12 +87,13 @@ def main(argv: list[str] | None = None) -> None:
     _, s, T, mm = best
     print(f"best: std {s:g} m/s^2, time {T:g} s, mismatch {mm:g} m")
     fc = QuadrotorForecaster(manoeuvre_std=s or None, manoeuvre_time=T, model_mismatch=mm, covariance_scale=1.0)
-    m = []
+    m: list[np.ndarray] = []
     for i, (_, track) in enumerate(flights):
         clean, noisy = flight_windows(track, InputCorruption(noise_std=0.05), seed=i, stride=args.stride)
         if len(noisy) == 0:
             continue
         f = fc.predict(noisy.hist_t, noisy.hist_p, noisy.fut_t)
+        assert f.position_cov is not None  # the quadrotor forecaster always gives one
         m.append(nees(f.positions[:, -1], clean.fut_p[:, -1], f.position_cov[:, -1]))
     scale = float(np.quantile(np.concatenate(m), 0.95) / chi2.ppf(0.95, 3))
     print(f"covariance scale for 95% coverage at 0.05 m: {scale:.3f}")
