@@ -18,10 +18,11 @@ removed before the fit (by the caller, against the front end's smoothed track): 
 IPOPT wander on real flights, where the plain least-squares problem converges in a few iterations. The
 prior says that a multirotor's acceleration is a manoeuvre that comes and goes: an Ornstein-Uhlenbeck
 process of standard deviation s and time constant T (phi = exp(-h / T)). It is what shrinks the
-estimated acceleration towards steady flight when the positions are too noisy to tell, and it is the same process the rollout continues. The
-arrival cost (L0^T L0 the inverse covariance) carries what the history before the window says about
-the first knot, as a filter sums it up: the window stays short (the fit fast) without discarding the
-older samples. The collective, the rates and the tilt are held to the vehicle's limits at every knot.
+estimated acceleration towards steady flight when the positions are too noisy to tell, and it is the
+same process the rollout continues. The arrival cost (L0^T L0 the inverse covariance) carries what the
+history before the window says about the first knot, as a filter sums it up: the window stays short (the
+fit fast) without discarding the older samples. The collective, the rates and the tilt are held to the
+vehicle's limits at every knot.
 
 The problem is built once (``Opti.to_function``), so a fit is one call; streaming use warm-starts it
 from the previous solution shifted by the elapsed intervals.

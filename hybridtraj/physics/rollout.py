@@ -4,8 +4,9 @@ What the unknown pilot or autopilot will command is modelled as the same Ornstei
 the moving-horizon fit assumed: the commanded acceleration relaxes from the one estimated now,
 ``a_sp(tau) = exp(-tau / T) a_now`` (the process's mean; its noise enters the covariance in closed
 form), on top of steady flight (gravity and drag compensated). The vehicle then flies it with its own
-physics: the thrust vector is saturated by the tilt and collective limits, the attitude follows
-through the attitude loop and the lagged rate loop, drag acts on the velocity. All in NumPy, vectorised over every history and sample.
+physics: the thrust vector is saturated by the tilt and collective limits, the attitude follows through
+the attitude loop and the lagged rate loop, drag acts on the velocity. All in NumPy, vectorised over
+every history and sample.
 """
 
 from __future__ import annotations
