@@ -50,10 +50,12 @@ def main() -> None:
     if not Path(args.vector).is_file():
         sys.exit(f"the reference checkpoint {args.vector} is missing")
     ck = load_vector(args.vector)
-    sim = simulate_flights(8, duration=60.0, rate=10.0, seed=2)
+    # flown at 100 Hz (the quadrotor's integration rate) and sampled at 10 Hz: integrating the vehicle at
+    # 10 Hz itself diverges for some flights
+    sim = simulate_flights(8, duration=60.0, rate=100.0, seed=2)
     rng = np.random.default_rng(0)
-    P = sim.positions + rng.normal(0, 0.05, sim.positions.shape)
-    t = sim.times
+    t = sim.times[::10]
+    P = sim.positions[:, ::10] + rng.normal(0, 0.05, sim.positions[:, ::10].shape)
     idx = rng.integers(0, t.shape[0] - 21, 1024)[:, None] + np.arange(21)
     which = rng.integers(0, 8, 1024)
     T, X = t[idx], P[which[:, None], idx]
@@ -82,6 +84,11 @@ def main() -> None:
         f"batch of 1024, two threads: reference {1024 / refb:,.0f} windows/s, shipped model "
         f"{1024 / oursb:,.0f} windows/s: {refb / oursb:.2f}x (target >= 2x)"
     )
+    # on a shared two-core machine torch's two-thread run of the reference can be many times slower than
+    # its one-thread run: print both, so that the ratio above can be read
+    torch.set_num_threads(1)
+    refb1 = median_time(lambda: reference(ck, X), args.repeat)
+    print(f"  (the reference on one thread: {1024 / refb1:,.0f} windows/s; shipped model {refb1 / oursb:.2f}x that)")
 
     long = simulate_flights(1, duration=100.0, rate=200.0, kinds=("tour",), seed=3).track(
         0, noise_std=0.05, rng=np.random.default_rng(1)

@@ -14,9 +14,12 @@ which is honest about the disagreement: when the two forecasts part, the ellipso
 
 from __future__ import annotations
 
+from contextlib import nullcontext
+
 import numpy as np
 
 from ._validation import FloatArray
+from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
 from .forecaster import Forecaster
 from .types import Forecast
@@ -33,15 +36,21 @@ class BlendedForecaster:
         Both must return a position covariance.
     name : str
         Method name in tables.
+    shared_frontend : bool
+        Run both forecasts inside one :func:`~hybridtraj.estimators.sharing.shared_passes` block, so that
+        a front end both forecasters use filters each history once (the same forecasts, to rounding).
     """
 
-    def __init__(self, primary: Forecaster, fallback: Forecaster, name: str = "blend") -> None:
+    def __init__(
+        self, primary: Forecaster, fallback: Forecaster, name: str = "blend", shared_frontend: bool = True
+    ) -> None:
         for arg, f in (("primary", primary), ("fallback", fallback)):
             if not isinstance(f, Forecaster):
                 raise TypeError(f"{arg} must follow the Forecaster protocol; got {type(f).__name__}")
         self.primary = primary
         self.fallback = fallback
         self.name = name
+        self.shared_frontend = bool(shared_frontend)
 
     @property
     def min_samples(self) -> int:
@@ -53,8 +62,9 @@ class BlendedForecaster:
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
-        a = self.primary.predict(times, positions, future_times)
-        b = self.fallback.predict(times, positions, future_times)
+        with shared_passes() if self.shared_frontend else nullcontext():
+            a = self.primary.predict(times, positions, future_times)
+            b = self.fallback.predict(times, positions, future_times)
         if a.position_cov is None or b.position_cov is None:
             raise ValidationError("both forecasters of a blend must return a position covariance")
         ta = np.trace(a.position_cov, axis1=-2, axis2=-1)

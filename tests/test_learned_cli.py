@@ -153,10 +153,31 @@ def test_train_options_reach_the_config(flights_file, tmp_path):
     assert load_checkpoint(m).info["data"]["stride"] == 10
 
 
+def test_train_with_the_quadrotor_baseline(flights_file, tmp_path):
+    m = tmp_path / "h.npz"
+    argv = ["train", "--data", str(flights_file), "--hidden", "8", "--layers", "1", "--epochs", "1"]
+    argv += ["--stride", "20", "--baseline", "quadrotor", "--out", str(m), "--quiet"]
+    assert main(argv) == 0
+    cfg = load_checkpoint(m).config
+    assert cfg.residual and cfg.baseline == "quadrotor"
+
+
+def test_simulate_point_mass_and_ideal(tmp_path):
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    assert main(["simulate", "--flights", "3", "--duration", "3", "--vehicle", "pointmass", "--out", str(a)]) == 0
+    assert main(["simulate", "--flights", "3", "--duration", "3", "--ideal", "--out", str(b)]) == 0
+    fa, fb = load_flights(a), load_flights(b)
+    assert fa.vehicle == "pointmass" and type(fa.params).__name__ == "VehicleParams"
+    ref = simulate_flights(3, duration=3.0, rate=100.0, seed=0, flown=False)
+    np.testing.assert_allclose(fb.positions, ref.positions, atol=1e-4)
+
+
 @pytest.mark.parametrize(
     "argv",
     [
         ["train"],  # --out is required
+        ["train", "--out", "m.npz", "--baseline", "ekf"],
+        ["simulate", "--out", "f.npz", "--vehicle", "glider"],
         ["train", "--out", "m.npz", "--features", "acc"],
         ["train", "--out", "m.npz", "--hidden", "0"],
         ["simulate", "--flights", "-1", "--out", "f.npz"],

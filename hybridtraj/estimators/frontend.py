@@ -35,10 +35,11 @@ from .._validation import (
 )
 from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
-from .kalman import FilterResult, kalman_filter, rts_smooth
+from .kalman import FilterResult, kalman_filter, kalman_loglik, rts_smooth
 from .motion import KinematicModel, transition_matrix
 from .noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
 from .robust import robust_initial_state
+from .sharing import active, lookup, remember
 
 __all__ = ["KalmanFrontEnd", "LastState"]
 
@@ -155,7 +156,11 @@ class KalmanFrontEnd:
                 f"estimating the measurement noise needs at least {MIN_SAMPLES_FOR_NOISE} samples; got "
                 f"{times.shape[1]} (pass noise_std to the front end, or give a longer history)"
             )
-        return estimate_noise_std(times, positions, floor=self.noise_floor)
+        std = lookup(self, "noise", (times, positions))
+        if std is None:
+            std = estimate_noise_std(times, positions, floor=self.noise_floor)
+            remember(self, "noise", (times, positions), std)
+        return std
 
     def _filter(
         self,
@@ -186,20 +191,32 @@ class KalmanFrontEnd:
         B = times.shape[0]
         if not isinstance(self.process_density, str):
             return np.full(B, float(self.process_density))
+        q = lookup(self, "density", (times, positions, std))
+        if q is None:
+            q = self._bank_density(times, positions, std)
+            remember(self, "density", (times, positions, std), q)
+        return q
+
+    def _bank_density(self, times: FloatArray, positions: FloatArray, std: FloatArray) -> FloatArray:
+        B = times.shape[0]
         grid = _BANK_LOG10[self.order]
         K = grid.shape[0]
         initial = None
         if self.gate is not None:  # the robust start does not depend on q: compute it once per history
             m0, c0 = robust_initial_state(times, positions, std, self.order)
             initial = (np.repeat(m0, K, axis=0), np.repeat(c0, K, axis=0))
-        res = self._filter(
+        std_k = np.repeat(std, K)
+        ll = kalman_loglik(  # the bank needs the likelihoods only
             np.repeat(times, K, axis=0),
             np.repeat(positions, K, axis=0),
-            np.repeat(std, K),
-            np.tile(10.0**grid, B),
+            KinematicModel(self.order, 1.0),
+            std_k * std_k,
+            q_scale=np.tile(10.0**grid, B),
+            gate=self.gate,
+            min_outlier=self.min_outlier,
+            max_gap=self.max_gap,
             initial=initial,
-        )
-        ll = res.loglik.reshape(B, K)
+        ).reshape(B, K)
         best = np.clip(np.argmax(ll, axis=1), 1, K - 2)
         rows = np.arange(B)
         lm, l0, lp = ll[rows, best - 1], ll[rows, best], ll[rows, best + 1]
@@ -231,8 +248,11 @@ class KalmanFrontEnd:
         """
         std = self.noise_variance(times, positions) if noise_std is None else noise_std
         q = self.select_density(times, positions, std) if density is None else density
-        res = self._filter(times, positions, std, q)
-        return LastState(times[:, -1].copy(), res.x_filt[:, -1], res.P_filt[:, -1], std, q)
+        last = lookup(self, "last", (times, positions, std, q))
+        if last is None:
+            res = self._filter(times, positions, std, q)
+            last = LastState(times[:, -1].copy(), res.x_filt[:, -1], res.P_filt[:, -1], std, q)
+        return last
 
     def smooth_at(
         self,
@@ -276,6 +296,11 @@ class KalmanFrontEnd:
         z[:, :N] = positions
         z = np.take_along_axis(z, order[..., None], axis=1)
         res = self._filter(merged, z, std, q, observed)
+        if active():  # the state at the last sample, for a filter_last on the same histories
+            j = (N - 1) + np.sum(g < times[:, -1:], axis=1)  # where the last sample sits in the merged rows
+            rows = np.arange(B)
+            last = LastState(times[:, -1].copy(), res.x_filt[rows, j], res.P_filt[rows, j], std, q)
+            remember(self, "last", (times, positions, std, q), last)
         xs, Ps = rts_smooth(res)
         pick = ~observed  # grid entries, in grid order within each row
         mean = xs[pick].reshape(B, M, 3, self.order)

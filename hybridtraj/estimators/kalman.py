@@ -32,15 +32,19 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import FloatArray
+from ._kalman_one import filter_one_ca, unpack_one
 from .motion import KinematicModel, transition_matrix
 
-__all__ = ["FilterResult", "kalman_filter", "rts_smooth", "DEFAULT_GATE"]
+__all__ = ["FilterResult", "kalman_filter", "kalman_loglik", "rts_smooth", "DEFAULT_GATE"]
+
+#: Batches up to this size run one track at a time in :func:`kalman_loglik` (constant acceleration).
+_SMALL_BATCH = 16
 
 #: chi-square(3 dof) quantile 0.9999: a genuine sample is rejected once in 10,000.
 DEFAULT_GATE = 21.108
@@ -195,11 +199,61 @@ def kalman_filter(
         the first sample is then gated against it like any other (see
         :func:`~hybridtraj.estimators.robust.robust_initial_state`).
     """
+    res, _ = _run(
+        times, z, model, r, observed, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, True
+    )
+    return cast(FilterResult, res)  # store=True: always a result
+
+
+def kalman_loglik(
+    times: FloatArray,
+    z: FloatArray,
+    model: KinematicModel,
+    r: FloatArray,
+    *,
+    q_scale: FloatArray | None = None,
+    gate: float | None = DEFAULT_GATE,
+    max_rejections: int = 3,
+    max_gap: float = math.inf,
+    min_outlier: float = 0.0,
+    init_std: tuple[float, float] = (15.0, 15.0),
+    initial: tuple[FloatArray, FloatArray] | None = None,
+) -> FloatArray:
+    """The log-likelihoods (B,) that :func:`kalman_filter` would report, without keeping the states.
+
+    The arguments are those of :func:`kalman_filter` (every sample observed). A bank of filters that is
+    only asked which process density explains the data best needs nothing else, and a small batch of
+    constant-acceleration tracks then runs one track at a time on Python floats, which is faster than
+    NumPy on arrays of a few elements (the same arithmetic; ``np.log`` and ``math.log`` may differ in
+    the last bit).
+    """
     B, N = times.shape
-    n = model.order
-    batched = B > 1
-    ops = _Ops(batched)
-    where, NOT, log = ops.where, ops.NOT, ops.log
+    if 1 < B <= _SMALL_BATCH and model.order == 3:
+        qv = (model.q * (np.ones(B) if q_scale is None else np.asarray(q_scale, dtype=np.float64))).tolist()
+        rv = (np.asarray(r, dtype=np.float64).reshape(B) + 0.0).tolist()
+        dts, observed, resets = _steps(times, None, max_gap)
+        prior = [0.0] + [s * s for s in init_std[:2]]
+        mo2 = float(min_outlier) ** 2
+        D, O, R = dts.tolist(), observed.tolist(), resets.tolist()
+        Zb = np.moveaxis(z, -1, 1).tolist()  # (B, 3, N)
+        out = np.empty(B)
+        for b in range(B):
+            init = None if initial is None else (initial[0][b : b + 1], initial[1][b : b + 1])
+            out[b] = filter_one_ca(
+                D[b], Zb[b], O[b], R[b], qv[b], rv[b], gate, max_rejections, mo2, prior, init, False
+            )[3]
+        return out
+    _, ll = _run(
+        times, z, model, r, None, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, False
+    )
+    return ll
+
+
+def _steps(
+    times: FloatArray, observed: NDArray[np.bool_] | None, max_gap: float
+) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_]]:
+    """The step into each sample (B, N), the observed flags and where the filter (re)starts."""
+    B, N = times.shape
     dts = np.zeros((B, N))
     dts[:, 1:] = np.diff(times, axis=1)
     if observed is None:
@@ -210,10 +264,59 @@ def kalman_filter(
     prev_obs = np.maximum.accumulate(np.where(observed, times, -np.inf), axis=1)
     resets[:, 0] = True
     resets[:, 1:] = observed[:, 1:] & (times[:, 1:] - prev_obs[:, :-1] > max_gap)
+    return dts, observed, resets
+
+
+def _run(
+    times: FloatArray,
+    z: FloatArray,
+    model: KinematicModel,
+    r: FloatArray,
+    observed: NDArray[np.bool_] | None,
+    q_scale: FloatArray | None,
+    gate: float | None,
+    max_rejections: int,
+    max_gap: float,
+    min_outlier: float,
+    init_std: tuple[float, float],
+    initial: tuple[FloatArray, FloatArray] | None,
+    store: bool,
+) -> tuple[FilterResult | None, FloatArray]:
+    """The forward filter behind :func:`kalman_filter` and :func:`kalman_loglik`: returns the result, or
+    with ``store=False`` only the log-likelihoods (B,) (nothing per sample is kept)."""
+    B, N = times.shape
+    n = model.order
+    batched = B > 1
+    ops = _Ops(batched)
+    where, NOT, log = ops.where, ops.NOT, ops.log
+    dts, observed, resets = _steps(times, observed, max_gap)
     qv = model.q * (np.ones(B) if q_scale is None else np.asarray(q_scale, dtype=np.float64))
     g = math.inf if gate is None else float(gate)
     mo2 = float(min_outlier) ** 2
     prior = [0.0] + [s * s for s in init_std[: n - 1]]
+    if not batched and n == 3:  # one constant-acceleration track: the hand-written scalar loop
+        Zl = [z[0, :, a].tolist() for a in range(3)]
+        rv1 = float(np.asarray(r, dtype=np.float64).reshape(-1)[0]) + 0.0
+        sf, sp, acc, ll1 = filter_one_ca(
+            dts[0].tolist(),
+            Zl,
+            observed[0].tolist(),
+            resets[0].tolist(),
+            float(qv[0]),
+            rv1,
+            gate,
+            max_rejections,
+            mo2,
+            prior,
+            initial,
+            store,
+        )
+        if not store:
+            return None, np.array([ll1])
+        xf, Pf = unpack_one(sf, N)
+        xp, Pp = unpack_one(sp, N)
+        ll = np.array([ll1])
+        return FilterResult(xf, Pf, xp, Pp, dts, np.array(acc, dtype=bool)[None], resets, ll), ll
 
     def col(a: FloatArray) -> list[Any]:
         return list(a.T) if batched else a[0].tolist()
@@ -239,12 +342,12 @@ def kalman_filter(
 
     # storage: arrays (N, 3n + n^2, B) written per step (batched), or flat tuples (one track)
     width = 3 * n + n * n
-    store_f: Any = np.empty((N, width, B)) if batched else []
-    store_p: Any = np.empty((N, width, B)) if batched else []
+    store_f: Any = np.empty((N, width, B)) if batched and store else []
+    store_p: Any = np.empty((N, width, B)) if batched and store else []
     acc_rows: list[Any] = []
 
     def flat(x: list[list[Any]], P: list[list[Any]]) -> tuple[Any, ...]:
-        return (*x[0], *x[1], *x[2], *(v for row in P for v in row))
+        return (*x[0], *x[1], *x[2], *P[0], *P[1], *P[2]) if n == 3 else (*x[0], *x[1], *x[2], *P[0], *P[1])
 
     x, P = fresh_state([Z[a][0] for a in range(3)])
     if initial is not None:
@@ -268,7 +371,9 @@ def kalman_filter(
                 x = [[where(fresh, x0[a][i], x[a][i]) for i in range(n)] for a in range(3)]
                 P = [[where(fresh, P0[i][j], P[i][j]) for j in range(n)] for i in range(n)]
                 rejections = where(fresh, 0, rejections)
-        if batched:
+        if not store:
+            pass
+        elif batched:
             store_p[k] = flat(x, P)
         else:
             store_p.append(flat(x, P))
@@ -316,6 +421,8 @@ def kalman_filter(
             x, P = xn, Pn
         elif ok:
             x, P = xn, Pn
+        if not store:
+            continue
         acc_rows.append(ok)
         if batched:
             store_f[k] = flat(x, P)
@@ -326,36 +433,39 @@ def kalman_filter(
         arr = np.moveaxis(store, -1, 0) if batched else np.asarray(store, dtype=np.float64)[None]
         return arr[..., : 3 * n].reshape(B, N, 3, n), arr[..., 3 * n :].reshape(B, N, n, n)
 
+    ll = np.asarray(loglik, dtype=np.float64).reshape(B)
+    if not store:
+        return None, ll
     xf, Pf = unpack(store_f)
     xp, Pp = unpack(store_p)
     accepted = np.asarray(acc_rows, dtype=bool)
     accepted = accepted.T if batched else accepted[None]
-    ll = np.asarray(loglik, dtype=np.float64).reshape(B)
-    return FilterResult(xf, Pf, xp, Pp, dts, accepted, resets, ll)
+    return FilterResult(xf, Pf, xp, Pp, dts, accepted, resets, ll), ll
 
 
-def _suffix_compose(A: FloatArray, b: FloatArray, quadratic: bool) -> tuple[FloatArray, FloatArray]:
-    """Compose the maps f_k(x) = A_k x + b_k (or A_k X A_k^T + b_k) from each k to the end.
+def _suffix_compose(A: FloatArray, bx: FloatArray, bP: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Compose the maps f_k(x) = A_k x + bx_k and g_k(X) = A_k X A_k^T + bP_k from each k to the end.
 
-    Returns G_k = f_k o f_{k+1} o ... o f_{M-1} as (A, b) arrays of the input shapes, by recursive
-    doubling over the time axis (axis 1): log2(M) vectorised steps instead of M scalar ones.
-    ``A`` is (B, M, n, n); ``b`` is (B, M, 3, n) for means or (B, M, n, n) for covariances.
+    Returns the composite maps G_k = f_k o f_{k+1} o ... o f_{M-1} (and likewise for g) as (A, bx, bP)
+    arrays of the input shapes, by recursive doubling over the time axis (axis 1): log2(M) vectorised
+    steps instead of M scalar ones. The two recursions share their matrices A, which are composed once.
+    ``A`` is (B, M, n, n); ``bx`` is (B, M, 3, n) for means (one row per axis), ``bP`` (B, M, n, n).
     """
     A = A.copy()
-    b = b.copy()
+    bx = bx.copy()
+    bP = bP.copy()
     M = A.shape[1]
     span = 1
     while span < M:
-        A2, b2 = A[:, span:], b[:, span:]  # the maps that follow each k by ``span``
-        A1, b1 = A[:, : M - span], b[:, : M - span]
-        if quadratic:
-            nb = A1 @ b2 @ np.swapaxes(A1, -1, -2) + b1
-        else:
-            nb = np.einsum("bmij,bmaj->bmai", A1, b2) + b1
-        A[:, : M - span] = A1 @ A2
-        b[:, : M - span] = nb
+        A1 = A[:, : M - span]  # the maps at k, and (below) those that follow each k by ``span``
+        A1t = np.swapaxes(A1, -1, -2)
+        nbx = bx[:, span:] @ A1t + bx[:, : M - span]  # row per axis: (A1 b)^T = b^T A1^T
+        nbP = A1 @ bP[:, span:] @ A1t + bP[:, : M - span]
+        A[:, : M - span] = A1 @ A[:, span:]
+        bx[:, : M - span] = nbx
+        bP[:, : M - span] = nbP
         span *= 2
-    return A, b
+    return A, bx, bP
 
 
 def rts_smooth(result: FilterResult) -> tuple[FloatArray, FloatArray]:
@@ -384,15 +494,15 @@ def rts_smooth(result: FilterResult) -> tuple[FloatArray, FloatArray]:
     Ct = np.linalg.solve(Pp[:, 1:], F @ Pf[:, :-1])
     Ct[result.reset[:, 1:]] = 0.0  # never smooth across a restart
     C = np.swapaxes(Ct, -1, -2)
-    bx = xf[:, :-1] - np.einsum("bkij,bkaj->bkai", C, xp[:, 1:])
+    bx = xf[:, :-1] - xp[:, 1:] @ Ct  # x_k - C_k x-_{k+1}, one row per axis
     bP = Pf[:, :-1] - C @ Pp[:, 1:] @ Ct
-    GA, Gb = _suffix_compose(C, bx, quadratic=False)
+    GA, Gx, GP = _suffix_compose(C, bx, bP)
+    GAt = np.swapaxes(GA, -1, -2)
     xs = np.empty_like(xf)
     xs[:, -1] = xf[:, -1]
-    xs[:, :-1] = np.einsum("bkij,baj->bkai", GA, xf[:, -1]) + Gb
-    GA, Gb = _suffix_compose(C, bP, quadratic=True)
+    xs[:, :-1] = xf[:, -1, None] @ GAt + Gx
     Ps = np.empty_like(Pf)
     Ps[:, -1] = Pf[:, -1]
-    Ps[:, :-1] = GA @ Pf[:, -1, None] @ np.swapaxes(GA, -1, -2) + Gb
+    Ps[:, :-1] = GA @ Pf[:, -1, None] @ GAt + GP
     Ps = 0.5 * (Ps + np.swapaxes(Ps, -1, -2))
     return xs, Ps

@@ -12,8 +12,26 @@ from ..types import Forecast
 from .dataset import baseline_velocities
 from .features import window_features
 from .model import LearnedModel, displacements, single_thread
+from .numpy_rnn import NumpyGRUNet
 
-__all__ = ["LearnedForecaster"]
+__all__ = ["LearnedForecaster", "ENGINES"]
+
+#: How the network runs at inference: "auto" (NumPy for unidirectional GRU networks, else torch),
+#: "numpy" or "torch".
+ENGINES = ("auto", "numpy", "torch")
+
+
+def _interp_rows(x: FloatArray, xp: FloatArray, fp: FloatArray) -> FloatArray:
+    """``np.interp(x[b], xp, fp[b, :, c])`` for every row b and channel c at once: x (B, H) within
+    [xp[0], xp[-1]], xp (K,) increasing, fp (B, K, C); returns (B, H, C). The formula is np.interp's own,
+    slope (fp[j+1] - fp[j]) / (xp[j+1] - xp[j]) times (x - xp[j]) plus fp[j], so the numbers are the same."""
+    K = xp.shape[0]
+    j = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, K - 2)  # xp[j] <= x < xp[j+1]
+    rows = np.arange(x.shape[0])[:, None]
+    f0, f1 = fp[rows, j], fp[rows, j + 1]  # (B, H, C)
+    slope = (f1 - f0) / (xp[j + 1] - xp[j])[..., None]
+    out = slope * (x - xp[j])[..., None] + f0
+    return np.where((x == xp[-1])[..., None], fp[:, -1:], out)
 
 
 class LearnedForecaster:
@@ -27,6 +45,10 @@ class LearnedForecaster:
         The filter feeding the network; by default the one the model was trained behind.
     name : str
         Method name in tables.
+    engine : {"auto", "numpy", "torch"}
+        How the network runs: "numpy" (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`, float32, for
+        unidirectional GRU networks; its weights are copied when the forecaster is built), "torch" (the
+        module itself, one thread), or "auto": NumPy where it applies, torch otherwise.
 
     Forecasts at the network's own grid (t_last + 0.1 k, k = 1..10) come straight from it; other
     future times are interpolated along the forecast (linearly in position and variance), and times
@@ -35,12 +57,31 @@ class LearnedForecaster:
 
     min_samples = 5
 
-    def __init__(self, model: LearnedModel, frontend: KalmanFrontEnd | None = None, name: str = "gru") -> None:
+    def __init__(
+        self, model: LearnedModel, frontend: KalmanFrontEnd | None = None, name: str = "gru", engine: str = "auto"
+    ) -> None:
         if not isinstance(model, LearnedModel):
             raise TypeError(f"model must be a LearnedModel; got {type(model).__name__}")
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}; got {engine!r}")
+        c = model.config
+        plain_gru = c.cell == "gru" and not c.bidirectional
+        if engine == "numpy" and not plain_gru:
+            raise ValueError(
+                f"engine 'numpy' runs unidirectional GRU networks; this one is a "
+                f"{'bidirectional ' if c.bidirectional else ''}{c.cell} (use engine='torch' or 'auto')"
+            )
         self.model = model
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
         self.name = name
+        self.engine = engine
+        self._numpy: NumpyGRUNet | None = None
+        if engine != "torch" and plain_gru:
+            weights = {k: v.detach().cpu().numpy() for k, v in model.net.state_dict().items()}
+            self._numpy = NumpyGRUNet(weights, c.horizon)
+            norm = model.normalizer
+            self._norm_mean = np.asarray(norm.mean, dtype=np.float32)
+            self._norm_matrix_t = np.ascontiguousarray(np.asarray(norm.matrix, dtype=np.float32).T)
 
     def __repr__(self) -> str:
         c = self.model.config
@@ -56,42 +97,23 @@ class LearnedForecaster:
         f = window_features(self.frontend, times - t0, positions - p0, self.model.config.features)
         base = None
         if self.model.config.residual and self.model.config.baseline != "cv":
-            base = torch.as_tensor(
-                baseline_velocities(self.model.config.baseline, self.frontend, times - t0, positions - p0),
-                dtype=torch.float32,
-            )
-        self.model.net.eval()
-        with torch.no_grad(), single_thread():
-            d, v, lv = displacements(
-                self.model,
-                torch.as_tensor(f.x, dtype=torch.float32),
-                torch.as_tensor(f.velocity, dtype=torch.float32),
-                base,
-            )
-        disp = d.numpy().astype(np.float64)
-        vel = v.numpy().astype(np.float64)
+            base = baseline_velocities(self.model.config.baseline, self.frontend, times - t0, positions - p0)
+        disp, vel, lv = self._network(f.x, f.velocity, base)
         B, H, _ = disp.shape
         step = self.model.config.step
         tau_grid = step * np.arange(0, H + 1)
         if lv is not None:
-            var = np.exp(lv.numpy().astype(np.float64)) * self.model.variance_scale  # (B, H, 2)
+            var = np.exp(lv) * self.model.variance_scale  # (B, H, 2)
         else:
             var = (f.origin_var[:, None] + f.velocity_var[:, None] * tau_grid[None, 1:] ** 2)[..., None].repeat(2, -1)
         disp = np.concatenate([np.zeros((B, 1, 3)), disp], axis=1)
         vel = np.concatenate([f.velocity[:, None], vel], axis=1)
         var = np.concatenate([np.repeat(f.origin_var[:, None, None], 2, axis=2), var], axis=1)
         tau = future_times - t0  # (B, Hf)
-        pos_f = np.empty(tau.shape + (3,))
-        vel_f = np.empty_like(pos_f)
-        var_f = np.empty(tau.shape + (2,))
         end = tau_grid[-1]
-        for b in range(B):  # np.interp is 1-D; B x 8 cheap calls
-            tb = np.minimum(tau[b], end)
-            for a in range(3):
-                pos_f[b, :, a] = np.interp(tb, tau_grid, disp[b, :, a])
-                vel_f[b, :, a] = np.interp(tb, tau_grid, vel[b, :, a])
-            for a in range(2):
-                var_f[b, :, a] = np.interp(tb, tau_grid, var[b, :, a])
+        # linear in position, velocity and variance along the forecast (the 8 channels at once)
+        both = _interp_rows(np.minimum(tau, end), tau_grid, np.concatenate([disp, vel, var], axis=-1))
+        pos_f, vel_f, var_f = both[..., :3], both[..., 3:6], both[..., 6:]
         beyond = tau > end
         if beyond.any():
             extra = np.where(beyond, tau - end, 0.0)[..., None]
@@ -102,3 +124,35 @@ class LearnedForecaster:
         cov[..., 2, 2] = var_f[..., 1]
         pos_abs = pos_f + (f.origin + p0[:, 0])[:, None]
         return Forecast(future_times, pos_abs, vel_f, cov, self.name)
+
+    def _network(
+        self, x: FloatArray, v0: FloatArray, baseline: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """Displacements (B, H, 3), velocities (B, H, 3) and log-variances (B, H, 2) or None, float64:
+        :func:`~hybridtraj.learned.model.displacements` run by the engine (see the class docstring)."""
+        if self._numpy is None:
+            self.model.net.eval()
+            base = None if baseline is None else torch.as_tensor(baseline, dtype=torch.float32)
+            with torch.no_grad(), single_thread():
+                d, v, lv = displacements(
+                    self.model, torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(v0, dtype=torch.float32), base
+                )
+            return (
+                d.numpy().astype(np.float64),
+                v.numpy().astype(np.float64),
+                None if lv is None else lv.numpy().astype(np.float64),
+            )
+        m = self.model
+        x32 = np.asarray(x, dtype=np.float32)
+        if m.normalizer.mode == "max":
+            xn = x32 / np.float32(m.normalizer.scale)
+        else:
+            xn = (x32 - self._norm_mean) @ self._norm_matrix_t
+        out, lv32 = self._numpy(xn)
+        vel = m.output_scale * out.astype(np.float64)
+        if m.config.residual:
+            vel = (v0[:, None] if baseline is None else baseline) + vel
+        # trapezoidal rule from the filtered velocity (model.integrate)
+        prev = np.concatenate([v0[:, None], vel[:, :-1]], axis=1)
+        disp = np.cumsum(0.5 * m.config.step * (prev + vel), axis=1)
+        return disp, vel, None if lv32 is None else lv32.astype(np.float64)
