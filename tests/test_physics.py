@@ -376,3 +376,11 @@ def test_quadrotor_forecaster_warm_start_matches_a_cold_fit():
     assert warm._last is not None
     warm.reset()
     assert warm._last is None
+
+
+def test_a_low_output_rate_keeps_the_autopilot_rate():
+    """At 10 Hz output the controller and integrator still step at 100 Hz: same flight as at 100 Hz."""
+    slow = simulate_flights(4, duration=10.0, rate=10.0, seed=2)
+    fast = simulate_flights(4, duration=10.0, rate=100.0, seed=2)
+    assert np.all(np.isfinite(slow.positions))
+    np.testing.assert_allclose(slow.positions, fast.positions[:, ::10], atol=0.05)

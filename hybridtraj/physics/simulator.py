@@ -1,7 +1,8 @@
 """The quadrotor flown by the cascaded controller along references, vectorised over flights.
 
-The controller runs at the output rate (zero-order hold, as an autopilot's loop would) and the rigid
-body is integrated with ``substeps`` RK4 steps per output step. Flights start on their reference,
+The controller runs at the output rate or faster (zero-order hold, as an autopilot's loop would: at
+least 100 Hz, :data:`MAX_STEP`, the reference interpolated between output samples) and the rigid body is
+integrated with one RK4 step per control step. Flights start on their reference,
 already tilted for the reference's acceleration, so there is no take-off transient.
 """
 
@@ -17,7 +18,10 @@ from .control import ControllerGains, control_inputs, saturate_thrust
 from .dynamics import rk4_step, state_derivative
 from .params import G, QuadrotorParams
 
-__all__ = ["QuadrotorFlights", "fly", "initial_states"]
+__all__ = ["QuadrotorFlights", "fly", "initial_states", "MAX_STEP"]
+
+#: Longest integration and control step (s).
+MAX_STEP = 0.01
 
 
 @dataclass(frozen=True)
@@ -59,7 +63,9 @@ def fly(
 ) -> QuadrotorFlights:
     """Fly F quadrotors along references (p, v, a), each (F, S, 3), sampled on ``t`` (S,), uniform.
 
-    Returns the true states at ``t`` (the accelerations are the model's, at each sample).
+    ``substeps``: control and RK4 steps per output step, at least (more where the output step is longer
+    than :data:`MAX_STEP`). Returns the true states at ``t`` (the accelerations are the model's, at each
+    sample).
     """
     check_int("substeps", substeps, 1)
     rp, rv, ra = reference
@@ -70,15 +76,22 @@ def fly(
     if gains.position.shape != (F,):
         raise ValidationError(f"gains must hold {F} vehicles; got {gains.position.shape[0]}")
     dt = float(t[1] - t[0]) if S > 1 else 0.0
-    out = {k: np.empty((F, S, n)) for k, n in (("p", 3), ("v", 3), ("a", 3), ("q", 4), ("w", 3), ("u", 4))}
+    # the autopilot's loop runs at least at 1 / MAX_STEP whatever the output rate (a 10 Hz output would
+    # otherwise hold the attitude command for 0.1 s and integrate a 20 ms rate loop in one RK4 step)
+    n = max(substeps, int(np.ceil(dt / MAX_STEP - 1e-9))) if dt > 0 else 1
+    h = dt / n
+    out = {k: np.empty((F, S, m)) for k, m in (("p", 3), ("v", 3), ("a", 3), ("q", 4), ("w", 3), ("u", 4))}
     x = initial_states(rp[:, 0], rv[:, 0], ra[:, 0], prm)
-    h = dt / substeps
     for k in range(S):
         u = control_inputs(x, rp[:, k], rv[:, k], ra[:, k], gains, prm)
         xd = state_derivative(x, u, prm)
         out["p"][:, k], out["v"][:, k], out["a"][:, k] = x[:, 0:3], x[:, 3:6], xd[:, 3:6]
         out["q"][:, k], out["w"][:, k], out["u"][:, k] = x[:, 6:10], x[:, 10:13], u
         if k + 1 < S:
-            for _ in range(substeps):
+            for j in range(n):
+                if j > 0:  # the reference between samples, linearly interpolated
+                    f = j / n
+                    r = [(1 - f) * ref[:, k] + f * ref[:, k + 1] for ref in (rp, rv, ra)]
+                    u = control_inputs(x, r[0], r[1], r[2], gains, prm)
                 x = rk4_step(x, u, h, prm)
     return QuadrotorFlights(t, out["p"], out["v"], out["a"], out["q"], out["w"], out["u"])
