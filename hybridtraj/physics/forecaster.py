@@ -38,8 +38,9 @@ DEFAULT_COVARIANCE_SCALE = 0.97
 #: Position mismatch (m) between the nominal model and a real vehicle, added to the noise in the fit
 #: (0.02 and 0.04 m tie in the tuning: 0.744 / 0.745 m).
 MODEL_MISMATCH = 0.02
-#: Fewest knots with samples for a fit (half the window); a shorter history is forecast from the front end's state.
-MIN_BINS = 6
+#: Fewest knots with samples for a fit (0.7 s of a 1 s window: shorter fits were ill-posed, their answer
+#: sensitive to rounding); a shorter history is forecast from the front end's state.
+MIN_BINS = 8
 #: Samples farther than this many (noise + mismatch) deviations from the smoothed track are outliers.
 OUTLIER_GATE = 6.0
 #: The nominal vehicle of the forecaster: the tracked drone is unknown, so its limits are generous

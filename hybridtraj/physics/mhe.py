@@ -79,9 +79,10 @@ class MheSolution:
 
 
 def knot_index(times: FloatArray, first: float | FloatArray, h: float) -> np.ndarray:
-    """The nearest knot of each time, a sample half-way between two going to the later one. (The small
-    margin keeps rounding from flipping such ties, so shifting all times by a constant changes nothing.)"""
-    return np.floor((times - first) / h + 0.5 + 1e-6).astype(int)
+    """The nearest knot of each time, a sample half-way between two going to the later one. (The margin,
+    1e-4 of an interval, keeps rounding from flipping such ties, so shifting all times by a constant,
+    even to Unix times where a double resolves only ~0.5 us, changes nothing.)"""
+    return np.floor((times - first) / h + 0.5 + 1e-4).astype(int)
 
 
 def bin_measurements(
