@@ -98,10 +98,22 @@ def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9) -> None:
     asym = np.abs(cov - np.swapaxes(cov, -1, -2))
     if cov.size and asym.max() > tol * scale * 1e3:
         raise ValidationError(f"{name} must be symmetric; got an asymmetry of {asym.max():.3g}")
-    if cov.size and not (cov.shape[-1] == 3 and _psd3(cov, 1e-8 * scale)):
+    if cov.size and not (cov.shape[-1] == 3 and _psd3(cov, 1e-8 * scale)) and not _chol_psd(cov, 1e-8 * scale):
         eig = np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
         if eig.min() < -1e-8 * scale:
             raise ValidationError(f"{name} must be positive semi-definite; got an eigenvalue of {eig.min():.3g}")
+
+
+def _chol_psd(cov: FloatArray, eps: float) -> bool:
+    """True when every matrix of the stack plus 2 eps I has a Cholesky factor (so all its eigenvalues are
+    above -2 eps): one batched factorisation, several times cheaper than the eigenvalues. A False sends
+    the caller to the exact eigenvalue test (which decides, with the message)."""
+    n = cov.shape[-1]
+    try:
+        np.linalg.cholesky(0.5 * (cov + np.swapaxes(cov, -1, -2)) + 2 * eps * np.eye(n))
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def _psd3(cov: FloatArray, eps: float) -> bool:

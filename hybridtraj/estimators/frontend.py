@@ -382,10 +382,8 @@ class KalmanFrontEnd:
         N, _, n = xs.shape
         mean = np.zeros((N, 3, 3))
         mean[..., :n] = xs
-        cov = np.zeros((N, 9, 9))
-        eye = np.eye(3)
-        for i in range(n):
-            for j in range(n):
-                # state order (p_xyz, v_xyz, a_xyz): block (i, j) is diagonal over the axes
-                cov[:, 3 * i : 3 * i + 3, 3 * j : 3 * j + 3] = Ps[:, i, j, None, None] * eye
+        P3 = np.zeros((N, 3, 3))
+        P3[:, :n, :n] = Ps
+        # state order (p_xyz, v_xyz, a_xyz): block (i, j) is P_ij times the 3x3 identity over the axes
+        cov = (P3[:, :, None, :, None] * np.eye(3)[None, None, :, None, :]).reshape(N, 9, 9)
         return StateEstimate(t, mean[..., 0], mean[..., 1], mean[..., 2], cov)
