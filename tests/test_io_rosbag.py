@@ -207,14 +207,35 @@ def test_mixed_frames_and_zero_stamps(tmp_path, msgs):
     np.testing.assert_allclose(tr.times, 1.0 + 0.01 * np.arange(N), rtol=0, atol=1e-12)
 
 
-def test_truncated_sqlite3_bag_is_a_clear_error(tmp_path, msgs):
+@pytest.mark.parametrize("keep", [0.3, 0.5, 2 / 3, 0.9])
+def test_truncated_sqlite3_bag_reads_what_remains(tmp_path, msgs, keep):
+    n_msgs = 2000  # the messages table spans many pages (the first seven hold the bag's schema)
+    rng = np.random.default_rng(1)
+    pos = np.cumsum(rng.normal(scale=0.1, size=(n_msgs, 3)), axis=0)
+    poses = [(10**9 + i * 10**7, msgs.pose_stamped(10**9 + i * 10**7, pos[i])) for i in range(n_msgs)]
+    bag = write_ros2_bag(tmp_path / "bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
+    full = load_track(bag)
+    (storage_file,) = [f for f in bag.iterdir() if f.suffix == ".db3"]
+    data = storage_file.read_bytes()
+    storage_file.write_bytes(data[: int(len(data) * keep)])
+    with pytest.warns(UserWarning, match=r"is truncated .*read the \d+ complete messages of /pose from the pages"):
+        tr = load_track(bag)
+    n = len(tr)
+    assert 0.5 * keep * n_msgs <= n < n_msgs  # most of what was kept, never more than was written
+    np.testing.assert_array_equal(tr.times, full.times[:n])  # a prefix of the whole bag, exactly
+    np.testing.assert_array_equal(tr.positions, full.positions[:n])
+    assert storage_file.stat().st_size == int(len(data) * keep)  # the file itself is left alone
+
+
+def test_sqlite3_bag_cut_inside_its_header_is_a_clear_error(tmp_path, msgs):
     pos, _ = _samples()
     poses = [(10**9 + i * 10**7, msgs.pose_stamped(_stamp_ns(i), pos[i])) for i in range(N)]
     bag = write_ros2_bag(tmp_path / "bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
     (storage_file,) = [f for f in bag.iterdir() if f.suffix == ".db3"]
-    data = storage_file.read_bytes()
-    storage_file.write_bytes(data[: len(data) * 2 // 3])
-    with pytest.raises(ValidationError, match=r"rosbags cannot read this ROS 2 bag \(.*\); a bag whose .db3 file"):
+    storage_file.write_bytes(storage_file.read_bytes()[:300])
+    with pytest.raises(
+        ValidationError, match=r"rosbags cannot read this ROS 2 bag \(.*\) and no message is recoverable"
+    ):
         load_track(bag)
 
 

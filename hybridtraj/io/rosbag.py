@@ -7,8 +7,8 @@ imported when a bag is read, not when :mod:`hybridtraj` is.
 
 A ROS 1 bag without its index (a recording that was cut off) is read record by record
 (:mod:`hybridtraj.io._bag1_salvage`) with a warning; so is a cut-off MCAP file
-(:mod:`hybridtraj.io._mcap_salvage`). A ROS 2 bag whose sqlite3 database is cut off cannot be read
-(clear error).
+(:mod:`hybridtraj.io._mcap_salvage`), and a cut-off sqlite3 database as far as its remaining pages reach
+(:mod:`hybridtraj.io._sqlite_salvage`).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from ..types import Track
 from ._bag1_salvage import ROS1_MAGIC, salvage_ros1
 from ._mcap_salvage import salvage_mcap
 from ._samples import make_track
+from ._sqlite_salvage import salvage_sqlite
 
 __all__ = ["read_rosbag", "POSE_TYPES"]
 
@@ -171,7 +172,8 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
     Warns
     -----
     UserWarning
-        A ROS 1 bag lacks its index (it was cut off); samples were dropped, sorted or de-duplicated.
+        A ROS 1 bag lacks its index, or a ROS 2 bag's MCAP or sqlite3 file was cut off (what is complete is
+        read); samples were dropped, sorted or de-duplicated.
     """
     p = Path(path)
     if not p.exists():
@@ -201,12 +203,38 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
             mcap = [p] if p.suffix == ".mcap" else (sorted(p.glob("*.mcap")) if p.is_dir() else [])
             if len(mcap) == 1:
                 return _read_mcap_salvaged(mcap[0], p, topic, index, str(exc))
-            raise ValidationError(
-                f"{p.name}: rosbags cannot read this ROS 2 bag ({exc}); a bag whose .db3 file was cut off cannot "
-                "be read (sqlite3 needs the whole database; a cut .mcap file is read as far as it is complete)"
-            ) from None
+            db3 = [p] if p.suffix == ".db3" else (sorted(p.glob("*.db3")) if p.is_dir() else [])
+            if len(db3) == 1:
+                return _read_sqlite_salvaged(db3[0], p, topic, index, str(exc))
+            raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({exc})") from None
         error = str(exc)
     return _read_salvaged(p, topic, index, error)
+
+
+def _read_sqlite_salvaged(db3: Path, p: Path, topic: str | None, index: int | None, error: str) -> Track:
+    """Read the messages of a cut-off sqlite3 bag that SQLite can still reach (a prefix of the recording)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = salvage_sqlite(db3)
+    if not bag.messages:
+        raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({error}) and no message is recoverable")
+    topics: dict[str, tuple[str | None, int]] = {}
+    for tid, (name, typ) in bag.topics.items():
+        n = sum(1 for c, _, _ in bag.messages if c == tid)
+        topics[name] = (typ, topics.get(name, (typ, 0))[1] + n)
+    chosen = _choose_topic(topics, topic, p.name)
+    ids = {tid for tid, (name, _) in bag.topics.items() if name == chosen}
+    msgtype = str(topics[chosen][0])
+    store = get_typestore(Stores.LATEST)
+    kept = [(t, raw) for c, t, raw in bag.messages if c in ids]
+    what = "is truncated" if bag.truncated else "cannot be read by rosbags"
+    warnings.warn(
+        f"{p.name} {what} (rosbags: {error}); read the {len(kept)} complete messages of {chosen} "
+        "from the pages of its sqlite3 database that remain",
+        stacklevel=3,
+    )
+    msgs = ((store.deserialize_cdr(raw, msgtype), t) for t, raw in kept)
+    return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
 
 
 def _read_mcap_salvaged(mcap: Path, p: Path, topic: str | None, index: int | None, error: str) -> Track:
