@@ -397,3 +397,26 @@ def test_noise_std_with_custom_forecaster():
     pred = Predictor(noise_std=0.1, forecaster=KinematicForecaster("cv"))
     with pytest.raises(ValidationError, match="times must hold at least 5 samples; got 3"):
         pred.predict(_T[:3], _P[:3])
+
+
+def test_quadrotor_through_the_predictor():
+    """The quadrotor method behind the facade: shapes, batch = loop, a stream (warm-started fits) = predict,
+    and a bad sample rejected without touching the stream (all to the optimiser's tolerance)."""
+    t, p = _stream_samples(40, 10.0)
+    pred = Predictor("quadrotor")
+    f = pred.predict(t, p)
+    assert f.method == "quadrotor" and f.positions.shape == (10, 3) and f.position_cov.shape == (10, 3, 3)
+    T = np.stack([t[-21:], t[-21:] + 0.0])
+    P = np.stack([p[-21:], p[-21:] + [5.0, -3.0, 1.0]])
+    fb = pred.predict_batch(T, P)
+    np.testing.assert_allclose(fb.positions[0], f.positions, atol=1e-6)
+    np.testing.assert_allclose(fb.positions[1], f.positions + [5.0, -3.0, 1.0], atol=1e-6)
+    pred.reset()
+    for ti, pi in zip(t, p, strict=True):
+        pred.update(ti, pi)
+        if pred.stream_length >= pred.min_samples:
+            pred.forecast()  # each fit warm-starts the next
+    with pytest.raises(ValidationError, match="position"):
+        pred.update(t[-1] + 0.1, [np.nan, 0.0, 0.0])
+    assert pred.stream_length == 21
+    np.testing.assert_allclose(pred.forecast().positions, f.positions, atol=1e-4)
