@@ -29,15 +29,16 @@ from .rollout import manoeuvre_variance, rollout
 
 __all__ = ["QuadrotorForecaster", "DEFAULT_MANOEUVRE_TIME", "DEFAULT_COVARIANCE_SCALE"]
 
-#: Time constant of the manoeuvre process (s), chosen on simulated quadrotor flights with jittered
-#: "true" tracks (``python -m hybridtraj.physics.tune``: 0.2 / 0.3 / 0.45 / 0.6 s gave a mean RMSE of
-#: 0.776 / 0.746 / 0.744 / 0.759 m over noise 0, 0.05 and 0.2 m with a 2 cm model mismatch; cv 0.802 m).
-DEFAULT_MANOEUVRE_TIME = 0.45
+#: Time constant of the manoeuvre process (s), chosen on simulated quadrotor flights whose "true"
+#: tracks carry jitter and (a tenth of them) quantised heights (``python -m hybridtraj.physics.tune``:
+#: 0.3 / 0.45 / 0.6 s gave a mean RMSE over noise 0, 0.05 and 0.2 m of 0.561 / 0.580 / 0.604 m with a
+#: 2 cm model mismatch and 0.556 / 0.566 / 0.585 m with 4 cm; cv 0.607 m).
+DEFAULT_MANOEUVRE_TIME = 0.3
 #: Factor on the covariance, fitted on the same flights (95% of truths in the 95% ellipsoid at 0.05 m).
-DEFAULT_COVARIANCE_SCALE = 0.97
+DEFAULT_COVARIANCE_SCALE = 1.57
 #: Position mismatch (m) between the nominal model and a real vehicle, added to the noise in the fit
-#: (0.02 and 0.04 m tie in the tuning: 0.744 / 0.745 m).
-MODEL_MISMATCH = 0.02
+#: (chosen with the time constant, above).
+MODEL_MISMATCH = 0.04
 #: Fewest knots with samples for a fit (0.7 s of a 1 s window: shorter fits were ill-posed, their answer
 #: sensitive to rounding); a shorter history is forecast from the front end's state.
 MIN_BINS = 8

@@ -1,16 +1,15 @@
 """Fit the ``quadrotor`` forecaster's manoeuvre process and covariance scale on simulated flights.
 
-    python -m hybridtraj.physics.tune [--flights 15] [--seed 7]
+    python -m hybridtraj.physics.tune [--flights 20] [--seed 7]
 
 Simulated quadrotor flights (the project's own, never the recorded dev flights; their "true" tracks
-given a few cm of smooth jitter, as recorded reference tracks have) are cut into windows
-with the evaluation protocol (2 s of history at 0.1 s, 1 s ahead) and corrupted with noise 0, 0.05 and
-0.2 m. For every (standard deviation, time constant) of the manoeuvre process and model mismatch on a
-small grid, the mean
-RMSE over the three noise levels is printed (a deviation of 0 stands for the adaptive one, from each
-history's jerk density); the best is the default (:data:`hybridtraj.physics.forecaster.DEFAULT_MANOEUVRE_TIME`).
-Then the covariance scale that puts 95% of the
-simulated truths inside the 95% ellipsoid 1 s ahead at 0.05 m noise is printed
+given a few cm of smooth jitter and a tenth of them a quantised height, as recorded reference tracks
+have) are cut into windows with the evaluation protocol (2 s of history at 0.1 s, 1 s ahead) and
+corrupted with noise 0, 0.05 and 0.2 m. For every (standard deviation, time constant) of the manoeuvre
+process and model mismatch on a small grid, the mean RMSE over the three noise levels is printed (a
+deviation of 0 stands for the adaptive one, from each history's jerk density); the best is the default
+(:data:`hybridtraj.physics.forecaster.DEFAULT_MANOEUVRE_TIME`). Then the covariance scale that puts 95%
+of the simulated truths inside the 95% ellipsoid 1 s ahead at 0.05 m noise is printed
 (:data:`~hybridtraj.physics.forecaster.DEFAULT_COVARIANCE_SCALE`).
 """
 
@@ -30,11 +29,13 @@ from ..synth import simulate_flights
 from ..types import Track
 from .forecaster import QuadrotorForecaster
 
+QUANTISED_SHARE = 0.1  #: flights whose height is quantised, as in the learned model's training windows
+
 
 def _flights(n: int, seed: int, jitter: float = 0.04) -> list[tuple[str, Track]]:
     """Simulated quadrotor flights whose "true" tracks carry up to ``jitter`` m of smooth high-frequency
-    motion, as recorded reference tracks do (GNSS, motion capture, autopilot estimates; the learned
-    model's training windows get the same)."""
+    motion, as recorded reference tracks do (GNSS, motion capture, autopilot estimates), and for a tenth
+    of them a quantised height (2-10 cm steps): the learned model's training windows get the same."""
     sim = simulate_flights(n, duration=30.0, rate=100.0, seed=seed, vehicle="quadrotor")
     rng = np.random.default_rng(seed + 1)
     out = []
@@ -46,17 +47,20 @@ def _flights(n: int, seed: int, jitter: float = 0.04) -> list[tuple[str, Track]]
         for k in range(1, len(e)):
             ar[k] = rho * ar[k - 1] + np.sqrt(1 - rho * rho) * e[k]
         p = sim.positions[i] + rng.uniform(0.0, jitter) * ar
+        if rng.random() < QUANTISED_SHARE:  # barometers and RTK-GNSS logs quantise height
+            step = rng.uniform(0.02, 0.1)
+            p[:, 2] = np.round(p[:, 2] / step) * step
         out.append((str(sim.kinds[i]), Track(sim.times, p, frame="ENU", name=f"sim-{i}")))
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--flights", type=int, default=15)
+    ap.add_argument("--flights", type=int, default=20)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--stride", type=int, default=15)
     ap.add_argument("--stds", type=float, nargs="+", default=[0.0], help="fixed deviations (m/s^2); 0: adaptive")
-    ap.add_argument("--times", type=float, nargs="+", default=[0.2, 0.3, 0.45, 0.6])
+    ap.add_argument("--times", type=float, nargs="+", default=[0.3, 0.45, 0.6])
     ap.add_argument("--mismatches", type=float, nargs="+", default=[0.02, 0.04])
     args = ap.parse_args(argv)
     flights = _flights(args.flights, args.seed)
