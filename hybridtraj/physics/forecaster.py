@@ -15,6 +15,8 @@ from the previous solution, shifted by the elapsed intervals.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .._validation import FloatArray, check_positive
@@ -27,7 +29,7 @@ from .mhe import MheSolution, MovingHorizonEstimator, bin_measurements, knot_ind
 from .params import QuadrotorParams
 from .rollout import manoeuvre_variance, rollout
 
-__all__ = ["QuadrotorForecaster", "DEFAULT_MANOEUVRE_TIME", "DEFAULT_COVARIANCE_SCALE"]
+__all__ = ["QuadrotorForecaster", "QuadrotorFit", "DEFAULT_MANOEUVRE_TIME", "DEFAULT_COVARIANCE_SCALE"]
 
 #: Time constant of the manoeuvre process (s), chosen on simulated quadrotor flights whose "true"
 #: tracks carry jitter and (a tenth of them) quantised heights (``python -m hybridtraj.physics.tune``:
@@ -47,6 +49,20 @@ OUTLIER_GATE = 6.0
 #: The nominal vehicle of the forecaster: the tracked drone is unknown, so its limits are generous
 #: (a racer's tilt and rates), its drag and rate loop those of a typical multirotor.
 NOMINAL = QuadrotorParams(thrust_to_weight=4.0, max_tilt=float(np.deg2rad(70.0)), max_rate=15.0)
+
+
+@dataclass(frozen=True)
+class QuadrotorFit:
+    """The fits of B histories: the last knot's position, velocity and acceleration relative to each
+    history's last sample ``state`` (B, 3, 3) (rows p, v, a), their Gauss-Newton ``covariances``
+    (B, 9, 9), the manoeuvre deviation used per history ``manoeuvre_stds`` (B,) (m/s^2), and the
+    ``solutions`` (None where the history was too short to fit and the front end's smoothed state
+    stood in)."""
+
+    state: FloatArray
+    covariances: FloatArray
+    manoeuvre_stds: FloatArray
+    solutions: list[MheSolution | None]
 
 
 class QuadrotorForecaster:
@@ -121,10 +137,9 @@ class QuadrotorForecaster:
         """Forget the warm start."""
         self._last = None
 
-    def fit(self, times: FloatArray, positions: FloatArray) -> tuple[FloatArray, FloatArray, list[MheSolution | None]]:
-        """Fit every history: the last knot's (p, v, a) relative to the last sample (B, 3, 3) (rows p,
-        v, a), their Gauss-Newton covariances (B, 9, 9), and the solutions (None where the history
-        covers fewer than :data:`MIN_BINS` knots and the front end's smoothed state stands in)."""
+    def fit(self, times: FloatArray, positions: FloatArray) -> QuadrotorFit:
+        """Fit every history (see :class:`QuadrotorFit`; where a history covers fewer than :data:`MIN_BINS`
+        knots, the front end's smoothed state stands in for the fit)."""
         B = times.shape[0]
         # work relative to each history's last sample: Unix times and far-away positions cost no precision
         t_abs, p_abs = times[:, -1].copy(), positions[:, -1].copy()
@@ -138,7 +153,6 @@ class QuadrotorForecaster:
             times, positions, np.maximum(knots, times[:, :1]), noise_std=sigma, density=density
         )
         stds = self.manoeuvre_stds(density)
-        self._last_stds = stds
         before = np.sum(knot_index(times, knots[:, :1], h) < 0, axis=1)  # samples before the window's first bin
         arrivals = self._arrivals(times, positions, before, knots[:, 0], sigma, density)
         # the model cannot follow a real drone to the millimetre: its mismatch adds to the noise
@@ -182,9 +196,9 @@ class QuadrotorForecaster:
             covs[b] = cov
             if B == 1:
                 self._last = (float(t_abs[b]), p_abs[b].copy(), sol)
-            elif self._last is not None:
-                self._last = None
-        return out, covs, sols
+        if B != 1:
+            self._last = None  # a batch is no stream: nothing to warm-start from
+        return QuadrotorFit(out, covs, stds, sols)
 
     def manoeuvre_stds(self, density: FloatArray) -> FloatArray:
         """Per history, the manoeuvre process's standard deviation (m/s^2): fixed if ``manoeuvre_std`` was
@@ -231,8 +245,8 @@ class QuadrotorForecaster:
             raise ValidationError(
                 f"times must hold at least {self.min_samples} samples per history; got {times.shape[1]}"
             )
-        state, covs, _ = self.fit(times, positions)
-        stds = self._last_stds
+        fitted = self.fit(times, positions)
+        state, covs, stds = fitted.state, fitted.covariances, fitted.manoeuvre_stds
         tau = future_times - times[:, -1:]
         # sigma points of the fitted (p, v, a): the centre and +-sqrt(9 lambda_i) along each eigenvector
         lam, vec = np.linalg.eigh(covs)
