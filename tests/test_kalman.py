@@ -7,8 +7,9 @@ import pytest
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter, rts_smoother
 
-from hybridtraj.estimators.kalman import DEFAULT_GATE, kalman_filter, rts_smooth
+from hybridtraj.estimators.kalman import DEFAULT_GATE, kalman_filter
 from hybridtraj.estimators.motion import KinematicModel
+from hybridtraj.estimators.smoother import rts_smooth
 
 INIT_STD = 15.0  # the filter's default prior std of velocity and acceleration
 

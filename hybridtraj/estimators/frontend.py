@@ -35,11 +35,12 @@ from .._validation import (
 )
 from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
-from .kalman import FilterResult, kalman_filter, kalman_loglik, rts_smooth
+from .kalman import FilterResult, kalman_filter, kalman_loglik
 from .motion import KinematicModel, transition_matrix
 from .noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
 from .robust import robust_initial_state
 from .sharing import active, lookup, remember
+from .smoother import rts_smooth
 
 __all__ = ["KalmanFrontEnd", "LastState"]
 
