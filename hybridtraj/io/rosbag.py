@@ -213,50 +213,45 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
 
 def _read_sqlite_salvaged(db3: Path, p: Path, topic: str | None, index: int | None, error: str) -> Track:
     """Read the messages of a cut-off sqlite3 bag that SQLite can still reach (a prefix of the recording)."""
-    from rosbags.typesys import Stores, get_typestore
-
     bag = salvage_sqlite(db3)
-    if not bag.messages:
-        raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({error}) and no message is recoverable")
-    topics: dict[str, tuple[str | None, int]] = {}
-    for tid, (name, typ) in bag.topics.items():
-        n = sum(1 for c, _, _ in bag.messages if c == tid)
-        topics[name] = (typ, topics.get(name, (typ, 0))[1] + n)
-    chosen = _choose_topic(topics, topic, p.name)
-    ids = {tid for tid, (name, _) in bag.topics.items() if name == chosen}
-    msgtype = str(topics[chosen][0])
-    store = get_typestore(Stores.LATEST)
-    kept = [(t, raw) for c, t, raw in bag.messages if c in ids]
     what = "is truncated" if bag.truncated else "cannot be read by rosbags"
-    warnings.warn(
-        f"{p.name} {what} (rosbags: {error}); read the {len(kept)} complete messages of {chosen} "
-        "from the pages of its sqlite3 database that remain",
-        stacklevel=3,
-    )
-    msgs = ((store.deserialize_cdr(raw, msgtype), t) for t, raw in kept)
-    return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
+    how = "from the pages of its sqlite3 database that remain"
+    return _read_cdr_records(p, bag.topics, bag.messages, topic, index, error, what, how)
 
 
 def _read_mcap_salvaged(mcap: Path, p: Path, topic: str | None, index: int | None, error: str) -> Track:
     """Read the complete messages of a cut-off MCAP file, record by record."""
+    bag = salvage_mcap(mcap)
+    return _read_cdr_records(p, bag.channels, bag.messages, topic, index, error, "is truncated", "record by record")
+
+
+def _read_cdr_records(
+    p: Path,
+    channels: dict[int, tuple[str, str]],
+    messages: list[tuple[int, int, bytes]],
+    topic: str | None,
+    index: int | None,
+    error: str,
+    what: str,
+    how: str,
+) -> Track:
+    """One topic of salvaged ROS 2 messages (channel id -> (topic, type); (channel id, time ns, CDR))."""
     from rosbags.typesys import Stores, get_typestore
 
-    bag = salvage_mcap(mcap)
-    if not bag.messages:
+    if not messages:
         raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({error}) and no message is recoverable")
     topics: dict[str, tuple[str | None, int]] = {}
-    for cid, (name, typ) in bag.channels.items():
-        n = sum(1 for c, _, _ in bag.messages if c == cid)
+    for cid, (name, typ) in channels.items():
+        n = sum(1 for c, _, _ in messages if c == cid)
         topics[name] = (typ, topics.get(name, (typ, 0))[1] + n)
     chosen = _choose_topic(topics, topic, p.name)
-    ids = {cid for cid, (name, _) in bag.channels.items() if name == chosen}
+    ids = {cid for cid, (name, _) in channels.items() if name == chosen}
     msgtype = str(topics[chosen][0])
     store = get_typestore(Stores.LATEST)
-    kept = [(t, raw) for c, t, raw in bag.messages if c in ids]
+    kept = [(t, raw) for c, t, raw in messages if c in ids]
     warnings.warn(
-        f"{p.name} is truncated (rosbags: {error}); read the {len(kept)} complete messages of {chosen} "
-        "record by record",
-        stacklevel=3,
+        f"{p.name} {what} (rosbags: {error}); read the {len(kept)} complete messages of {chosen} {how}",
+        stacklevel=4,
     )
     msgs = ((store.deserialize_cdr(raw, msgtype), t) for t, raw in kept)
     return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
