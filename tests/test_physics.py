@@ -384,3 +384,20 @@ def test_a_low_output_rate_keeps_the_autopilot_rate():
     fast = simulate_flights(4, duration=10.0, rate=100.0, seed=2)
     assert np.all(np.isfinite(slow.positions))
     np.testing.assert_allclose(slow.positions, fast.positions[:, ::10], atol=0.05)
+
+
+def test_a_fit_that_does_not_converge_falls_back_on_the_front_end():
+    from hybridtraj.physics.forecaster import QuadrotorForecaster
+
+    sim = simulate_flights(1, duration=6.0, rate=100.0, seed=4, kinds=("tour",))
+    tr = sim.track(0, noise_std=0.05, rng=np.random.default_rng(1))
+    t, p = tr.times[::10][-21:][None], tr.positions[::10][-21:][None]
+    fc = QuadrotorForecaster()
+    fc.mhe.max_iter = 1  # not enough for IPOPT: the fit reports failure
+    fc.mhe._build()
+    fitted = fc.fit(t, p)
+    assert fitted.solutions == [None]
+    st = fc.frontend.smooth_at(t - t[:, -1:], p - p[:, -1:], np.zeros((1, 1)))[0]
+    np.testing.assert_allclose(fitted.state[0, 1], st[0, -1, :, 1], atol=1e-9)  # the smoothed velocity
+    f = fc.predict(t, p, t[:, -1:] + 0.1 * np.arange(1, 11))
+    assert np.all(np.isfinite(f.positions)) and np.all(np.isfinite(f.position_cov))

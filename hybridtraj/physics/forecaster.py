@@ -56,8 +56,8 @@ class QuadrotorFit:
     """The fits of B histories: the last knot's position, velocity and acceleration relative to each
     history's last sample ``state`` (B, 3, 3) (rows p, v, a), their Gauss-Newton ``covariances``
     (B, 9, 9), the manoeuvre deviation used per history ``manoeuvre_stds`` (B,) (m/s^2), and the
-    ``solutions`` (None where the history was too short to fit and the front end's smoothed state
-    stood in)."""
+    ``solutions`` (None where the history was too short to fit, or the fit did not converge, and the
+    front end's smoothed state stood in)."""
 
     state: FloatArray
     covariances: FloatArray
@@ -139,7 +139,7 @@ class QuadrotorForecaster:
 
     def fit(self, times: FloatArray, positions: FloatArray) -> QuadrotorFit:
         """Fit every history (see :class:`QuadrotorFit`; where a history covers fewer than :data:`MIN_BINS`
-        knots, the front end's smoothed state stands in for the fit)."""
+        knots, or IPOPT does not converge, the front end's smoothed state stands in for the fit)."""
         B = times.shape[0]
         # work relative to each history's last sample: Unix times and far-away positions cost no precision
         t_abs, p_abs = times[:, -1].copy(), positions[:, -1].copy()
@@ -179,8 +179,16 @@ class QuadrotorForecaster:
                 if 0 <= steps < self.mhe.intervals and abs(elapsed - steps * h) < 0.25 * h:
                     z0 = self.mhe.shift(sol_prev, steps)
                     z0[0:3] += p_prev - p_abs[b]  # into the new frame (relative to the new last sample)
-            if np.count_nonzero(w) < MIN_BINS:
-                # too short a history for the fit to see a velocity: the front end's smoothed state
+            sol = None
+            if np.count_nonzero(w) >= MIN_BINS:
+                ab = arrivals[b]
+                arr = None if ab is None else (ab[0] - np.r_[p_last, 0, 0, 0], ab[1])
+                sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(stds[b]))
+                if not sol.success:
+                    sol = None
+            if sol is None:
+                # too short a history for the fit to see a velocity, or IPOPT did not converge: the front
+                # end's smoothed state (and covariance) stands in
                 sols.append(None)
                 out[b, 0], out[b, 1], out[b, 2] = m[-1, :, 0], m[-1, :, 1], acc[-1]
                 n = smc.shape[-1]
@@ -188,9 +196,6 @@ class QuadrotorForecaster:
                 P[:n, :n] = smc[b, -1]
                 covs[b] = np.kron(P, np.eye(3)) + 1e-12 * np.eye(9)
                 continue
-            ab = arrivals[b]
-            arr = None if ab is None else (ab[0] - np.r_[p_last, 0, 0, 0], ab[1])
-            sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(stds[b]))
             sols.append(sol)
             out[b, 0], out[b, 1], out[b, 2] = sol.states[-1, 0:3], sol.states[-1, 3:6], sol.accelerations[-1]
             covs[b] = cov
