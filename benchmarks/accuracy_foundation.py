@@ -20,14 +20,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
+
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
 from hybridtraj.evaluation import (  # noqa: E402
     InputCorruption,
     dirty_input_report,
     evaluate,
-    flight_family,
-    load_flight,
 )
 from hybridtraj.types import Forecast  # noqa: E402
 
@@ -61,13 +61,10 @@ class ToldCV:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--flights", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "flights"))
+    ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--stride", type=int, default=5)
     args = ap.parse_args()
-    files = sorted(Path(args.flights).glob("*.csv"))
-    if not files:
-        sys.exit(f"no flights in {args.flights}")
-    flights = [(flight_family(f), load_flight(f)) for f in files]
+    flights = dev_flights(args.flights)
     ours = {"cv": KinematicForecaster("cv"), "ca": KinematicForecaster("ca"), "poly": PolynomialForecaster(2)}
     t0 = time.time()
     clean = {}
@@ -86,7 +83,7 @@ def main() -> None:
     base = clean[0.05]
     for line in dirty_input_report(ours, flights, base, stride=args.stride):
         print(line)
-    print(f"\n({len(files)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
+    print(f"\n({len(flights)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -18,6 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _dev import DEV_FLIGHTS, SHARED, dev_flights  # noqa: E402
+
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
 from hybridtraj.blend import BlendedForecaster  # noqa: E402
@@ -26,24 +28,17 @@ from hybridtraj.evaluation import (  # noqa: E402
     InputCorruption,
     dirty_input_report,
     evaluate,
-    flight_family,
-    load_flight,
 )
-
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
-    ap.add_argument("--flights", default=str(SHARED / "flights"))
+    ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--vector", default=str(SHARED / "vector"), help="published checkpoints ('' to skip)")
     ap.add_argument("--stride", type=int, default=5)
     args = ap.parse_args()
-    files = sorted(Path(args.flights).glob("*.csv"))
-    if not files:
-        sys.exit(f"no flights in {args.flights}")
-    flights = [(flight_family(f), load_flight(f)) for f in files]
+    flights = dev_flights(args.flights)
     learned = Predictor.load(args.model, fallback=None).forecaster
     cv = KinematicForecaster("cv")
     fcs = {
@@ -85,7 +80,7 @@ def main() -> None:
     dirty = {m: fcs[m] for m in ("learned", "learned+cv", "cv")}
     for line in dirty_input_report(dirty, flights, base, stride=args.stride):
         print(line)
-    print(f"({len(files)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
+    print(f"({len(flights)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
 
 
 if __name__ == "__main__":

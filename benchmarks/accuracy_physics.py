@@ -17,22 +17,19 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hybridtraj.baselines import KinematicForecaster  # noqa: E402
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight  # noqa: E402
-from hybridtraj.physics import QuadrotorForecaster  # noqa: E402
+from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+from hybridtraj.baselines import KinematicForecaster  # noqa: E402
+from hybridtraj.evaluation import InputCorruption, evaluate  # noqa: E402
+from hybridtraj.physics import QuadrotorForecaster  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--flights", default=str(SHARED / "flights"))
+    ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--stride", type=int, default=5)
     args = ap.parse_args()
-    files = sorted(Path(args.flights).glob("*.csv"))
-    if not files:
-        sys.exit(f"no flights in {args.flights}")
-    flights = [(flight_family(f), load_flight(f)) for f in files]
+    flights = dev_flights(args.flights)
     rows = []
     for sigma in (0.0, 0.05, 0.2):
         fcs = {"quadrotor": QuadrotorForecaster(), "cv": KinematicForecaster("cv"), "ca": KinematicForecaster("ca")}

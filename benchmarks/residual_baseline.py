@@ -23,14 +23,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight  # noqa: E402
+from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
+
+from hybridtraj.evaluation import InputCorruption, evaluate  # noqa: E402
 from hybridtraj.learned import LearnedForecaster  # noqa: E402
 from hybridtraj.learned.model import ModelConfig  # noqa: E402
 from hybridtraj.learned.pipeline import make_datasets  # noqa: E402
 from hybridtraj.learned.train import TrainConfig, train  # noqa: E402
 from hybridtraj.synth import simulate_flights  # noqa: E402
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 AGILE = ("blackbird", "uzhfpv", "gazebo")
 VARIANTS = {
     "absolute": ModelConfig(features="vel+acc+levels", residual=False),
@@ -47,13 +48,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--stride", type=int, default=5, help="dev-flight windows every this many grid samples")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    ap.add_argument("--dev", default=str(SHARED / "flights"))
+    ap.add_argument("--dev", default=str(DEV_FLIGHTS))
     ap.add_argument("--out", default=None, help="folder for checkpoints and results.json")
     args = ap.parse_args()
-    files = sorted(Path(args.dev).glob("*.csv"))
-    if not files:
-        sys.exit(f"no flights in {args.dev}")
-    dev = [(flight_family(f), load_flight(f)) for f in files]
+    dev = dev_flights(args.dev)
     out = Path(args.out) if args.out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)

@@ -20,13 +20,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight  # noqa: E402
+from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
+
+from hybridtraj.evaluation import InputCorruption, evaluate  # noqa: E402
 from hybridtraj.learned import LearnedForecaster  # noqa: E402
 from hybridtraj.learned.model import ModelConfig  # noqa: E402
 from hybridtraj.learned.pipeline import train_model  # noqa: E402
 from hybridtraj.learned.train import TrainConfig  # noqa: E402
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 VARIANTS = {"ideal": (False, "quadrotor"), "pointmass": (True, "pointmass"), "quadrotor": (True, "quadrotor")}
 
 
@@ -37,13 +38,10 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
-    ap.add_argument("--dev", default=str(SHARED / "flights"))
+    ap.add_argument("--dev", default=str(DEV_FLIGHTS))
     ap.add_argument("--out", default=None, help="folder for the checkpoints and results.json")
     args = ap.parse_args()
-    files = sorted(Path(args.dev).glob("*.csv"))
-    if not files:
-        sys.exit(f"no flights in {args.dev}")
-    dev = [(flight_family(f), load_flight(f)) for f in files]
+    dev = dev_flights(args.dev)
     out = Path(args.out) if args.out else None
     if out:
         out.mkdir(parents=True, exist_ok=True)
