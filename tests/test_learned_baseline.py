@@ -16,12 +16,7 @@ from hybridtraj.learned.model import displacements
 from hybridtraj.physics import QuadrotorForecaster
 from hybridtraj.synth import simulate_flights
 
-
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    old = torch.get_num_threads()
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")  # training sets the thread count
 
 
 @pytest.fixture(scope="module")

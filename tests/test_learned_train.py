@@ -17,11 +17,7 @@ N_FLIGHTS = 12
 EVERY = 10  # 100 Hz simulation, 0.1 s grid
 
 
-@pytest.fixture(autouse=True)
-def _restore_threads():
-    old = torch.get_num_threads()
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")  # training sets the thread count
 
 
 @pytest.fixture(scope="module")
