@@ -84,8 +84,13 @@ def test_hybrid_trains_saves_loads_and_forecasts(windows, tmp_path):
     assert back.config.baseline == "quadrotor"
     t = np.arange(21)[None] * 0.1
     p = np.column_stack([3 * t[0], np.cos(t[0]), 5 + 0 * t[0]])[None]
-    f = LearnedForecaster(back).predict(t, p, t[:, -1:] + 0.1 * np.arange(1, 11))
+    fc = LearnedForecaster(back)
+    f = fc.predict(t, p, t[:, -1:] + 0.1 * np.arange(1, 11))
     assert np.all(np.isfinite(f.positions)) and f.position_cov.shape == (1, 10, 3, 3)
+    kept = fc._baseline
+    g = fc.predict(t + 1000.0, p + 5.0, t[:, -1:] + 1000.0 + 0.1 * np.arange(1, 11))
+    assert fc._baseline is kept is not None  # the baseline's optimisation problem is built once
+    np.testing.assert_allclose(g.positions - 5.0, f.positions, atol=1e-6)
     with pytest.raises(ValidationError, match="computed outside the network"):
         export_onnx(back, tmp_path / "h.onnx")
 

@@ -18,10 +18,18 @@ import numpy as np
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
+from ..forecaster import Forecaster
 from ..synth import SimulatedFlights
 from .features import HISTORY_STEPS, STEP, window_features
 
-__all__ = ["WindowSet", "build_windows", "split_flights", "sample_noise_levels", "baseline_velocities"]
+__all__ = [
+    "WindowSet",
+    "build_windows",
+    "split_flights",
+    "sample_noise_levels",
+    "baseline_velocities",
+    "baseline_forecaster",
+]
 
 HORIZON_STEPS = 10
 
@@ -55,18 +63,32 @@ class WindowSet:
         )
 
 
-def baseline_velocities(
-    baseline: str, frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray, progress: bool = False
-) -> FloatArray | None:
-    """The velocities (B, 10, 3) of a non-cv baseline at the 10 steps after each history's last sample
-    (None for "cv", whose baseline is the filtered velocity itself)."""
+def baseline_forecaster(baseline: str, frontend: KalmanFrontEnd) -> Forecaster | None:
+    """The forecaster behind a non-cv baseline (None for "cv", whose baseline is the filtered velocity).
+    Building one sets up its optimisation problem: build it once and reuse it."""
     if baseline == "cv":
         return None
     if baseline != "quadrotor":
         raise ValueError(f"baseline must be 'cv' or 'quadrotor'; got {baseline!r}")
     from ..physics.forecaster import QuadrotorForecaster  # casadi: only for this baseline
 
-    fc = QuadrotorForecaster(frontend=frontend)
+    return QuadrotorForecaster(frontend=frontend)
+
+
+def baseline_velocities(
+    baseline: str,
+    frontend: KalmanFrontEnd,
+    times: FloatArray,
+    positions: FloatArray,
+    progress: bool = False,
+    forecaster: Forecaster | None = None,
+) -> FloatArray | None:
+    """The velocities (B, 10, 3) of a non-cv baseline at the 10 steps after each history's last sample
+    (None for "cv", whose baseline is the filtered velocity itself). ``forecaster``: the baseline's
+    forecaster from :func:`baseline_forecaster`, if one is kept (else one is built for this call)."""
+    fc = forecaster if forecaster is not None else baseline_forecaster(baseline, frontend)
+    if fc is None:
+        return None
     fut = times[:, -1:] + STEP * np.arange(1, HORIZON_STEPS + 1)
     out = np.empty((times.shape[0], HORIZON_STEPS, 3))
     step = 256

@@ -8,8 +8,9 @@ import torch
 
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
+from ..forecaster import Forecaster
 from ..types import Forecast
-from .dataset import baseline_velocities
+from .dataset import baseline_forecaster, baseline_velocities
 from .features import window_features
 from .model import LearnedModel, displacements, single_thread
 from .numpy_rnn import NumpyGRUNet
@@ -74,6 +75,7 @@ class LearnedForecaster:
         self.model = model
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
         self.name = name
+        self._baseline: Forecaster | None = None  # the non-cv baseline's forecaster, built on first use
         self.engine = engine
         self._numpy: NumpyGRUNet | None = None
         if engine != "torch" and plain_gru:
@@ -97,7 +99,11 @@ class LearnedForecaster:
         f = window_features(self.frontend, times - t0, positions - p0, self.model.config.features)
         base = None
         if self.model.config.residual and self.model.config.baseline != "cv":
-            base = baseline_velocities(self.model.config.baseline, self.frontend, times - t0, positions - p0)
+            if self._baseline is None:  # its optimisation problem is built once, and warm-starts in a stream
+                self._baseline = baseline_forecaster(self.model.config.baseline, self.frontend)
+            base = baseline_velocities(
+                self.model.config.baseline, self.frontend, times, positions, forecaster=self._baseline
+            )
         disp, vel, lv = self._network(f.x, f.velocity, base)
         B, H, _ = disp.shape
         step = self.model.config.step
