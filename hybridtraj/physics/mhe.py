@@ -38,27 +38,14 @@ import numpy as np
 
 from .._validation import FloatArray, check_int, check_positive
 from ..exceptions import ValidationError
+from .dynamics import rotation
 from .model import QuadrotorModel
 from .params import G, QuadrotorParams
+from .rollout import attitude_for
 
 Sym = Any  #: a CasADi expression (SX, or MX inside Opti); casadi has no usable static types
 
 __all__ = ["MovingHorizonEstimator", "MheSolution", "bin_measurements", "knot_index"]
-
-
-def _yaw_free(bz: FloatArray) -> FloatArray:
-    """The yaw-free quaternion whose body z axis is bz."""
-    axis = np.array([-bz[1], bz[0], 0.0])
-    s = np.linalg.norm(axis)
-    angle = np.arctan2(s, bz[2])
-    axis = axis / s if s > 1e-12 else np.zeros(3)
-    return np.concatenate([[np.cos(angle / 2)], axis * np.sin(angle / 2)])
-
-
-def _rot(q: FloatArray) -> FloatArray:
-    from .dynamics import rotation
-
-    return rotation(q)
 
 
 _ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -266,8 +253,8 @@ class MovingHorizonEstimator:
         for k in range(M):
             # body rates ~ b_z x (b_z' - b_z) / h, in the (yaw-free) body frame of knot k: x, y parts
             w_world = np.cross(bz[k], bz[k + 1]) / h
-            q = _yaw_free(bz[k])
-            R = _rot(q)
+            q = attitude_for(bz[k][None])[0]
+            R = rotation(q)
             wb = R.T @ w_world
             z[8 + 3 * k] = np.clip(fn[k], 0.1 * G + 1e-3, float(prm.max_collective) - 1e-3)
             z[9 + 3 * k : 11 + 3 * k] = np.clip(wb[:2], -0.99 * prm.max_rate, 0.99 * prm.max_rate)
