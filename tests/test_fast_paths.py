@@ -12,9 +12,11 @@ from hybridtraj import Predictor
 from hybridtraj.baselines import KinematicForecaster
 from hybridtraj.blend import BlendedForecaster
 from hybridtraj.estimators import KalmanFrontEnd, KinematicModel, kalman_filter
+from hybridtraj.estimators import kalman as kalman_mod
 from hybridtraj.estimators.kalman import kalman_loglik
 from hybridtraj.estimators.robust import robust_initial_state
 from hybridtraj.estimators.sharing import lookup, remember, shared_passes
+from hybridtraj.estimators.smoother import rts_smooth
 from hybridtraj.learned import LearnedForecaster, LearnedModel, ModelConfig, Normalizer, default_model_path
 from hybridtraj.learned.checkpoint import load_checkpoint
 from hybridtraj.learned.features import window_features
@@ -63,22 +65,51 @@ def test_loglik_only_equals_full_filter(order, B, robust_start):
     np.testing.assert_allclose(ll, full.loglik, rtol=1e-13, atol=0)
 
 
-def test_scalar_filter_equals_generic_on_a_long_track():
-    """One constant-acceleration track runs the hand-written loop; in a batch of two it runs the generic
-    array code: the same numbers, bit for bit, through outliers, a manoeuvre and a gap."""
+def _long_track():
     rng = np.random.default_rng(4)
     t = np.cumsum(rng.uniform(0.005, 0.02, 3000))
     t[1500:] += 2.0  # a gap: the filter restarts
     p = np.column_stack([np.sin(t), np.cos(0.5 * t), 0.1 * t**2]) + rng.normal(0, 0.02, (3000, 3))
     p[rng.integers(0, 3000, 30)] += 5.0
     p[2000:] += np.array([3.0, 0.0, 0.0])  # a persistent jump
+    return t, p
+
+
+@pytest.mark.parametrize("robust_start", [False, True])
+def test_compiled_filter_equals_generic_on_a_long_track(robust_start):
+    """Constant-acceleration tracks run the compiled kernel; the generic code runs on Python floats for one
+    track and on arrays for a batch: the same numbers, bit for bit, through outliers, a manoeuvre, a gap."""
+    t, p = _long_track()
     model = KinematicModel(3, 5.0)
-    kw = dict(gate=21.108, max_gap=1.0, min_outlier=0.2)
-    one = kalman_filter(t[None], p[None], model, np.array([4e-4]), **kw)
-    two = kalman_filter(np.stack([t, t]), np.stack([p, p]), model, np.array([4e-4, 4e-4]), **kw)
-    for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "reset"):
-        np.testing.assert_array_equal(getattr(one, f)[0], getattr(two, f)[0], err_msg=f)
-    assert (~one.accepted).sum() > 10 and one.reset.sum() == 2
+    r = np.array([4e-4])
+    init = robust_initial_state(t[None], p[None], np.sqrt(r), 3) if robust_start else None
+    kw = dict(gate=21.108, max_gap=1.0, min_outlier=0.2, initial=init)
+    fast = kalman_filter(t[None], p[None], model, r, **kw)
+    args = (model, r, None, None, 21.108, 3, 1.0, 0.2, (15.0, 15.0))
+    scalar, _ = kalman_mod._run(t[None], p[None], *args, init, True, compiled=False)
+    init2 = None if init is None else tuple(np.repeat(a, 2, axis=0) for a in init)
+    args2 = (model, np.repeat(r, 2), None, None, 21.108, 3, 1.0, 0.2, (15.0, 15.0))
+    arrays, _ = kalman_mod._run(np.stack([t, t]), np.stack([p, p]), *args2, init2, True, compiled=False)
+    for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "reset", "loglik"):
+        np.testing.assert_array_equal(getattr(fast, f)[0], getattr(scalar, f)[0], err_msg=f)
+        np.testing.assert_array_equal(getattr(fast, f)[0], getattr(arrays, f)[1], err_msg=f)
+    assert (~fast.accepted).sum() > 10 and fast.reset.sum() == 2
+
+
+def test_compiled_smoother_equals_recursive_doubling():
+    """The compiled RTS recursion and the vectorised recursive doubling solve the same recursions."""
+    t, p = _long_track()
+    t2, p2 = _histories(7, 40, seed=3)
+    for times, pos in ((t[None], p[None]), (t2, p2)):
+        B = times.shape[0]
+        obs = np.ones(times.shape, dtype=bool)
+        obs[:, 5::7] = False  # prediction-only steps, as on a requested grid
+        res = kalman_filter(times, pos, KinematicModel(3, 5.0), np.full(B, 4e-4), observed=obs, max_gap=1.0)
+        xs, Ps = rts_smooth(res)
+        xd, Pd = rts_smooth(res, compiled=False)
+        np.testing.assert_allclose(xs, xd, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(Ps, Pd, rtol=1e-7, atol=1e-12)
+        np.testing.assert_array_equal(Ps, np.swapaxes(Ps, -1, -2))
 
 
 # ---------------------------------------------------------------- network

@@ -38,13 +38,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import FloatArray
-from ._kalman_one import filter_one_ca, unpack_one
+from ._ca_kernels import ca_filter
 from .motion import KinematicModel
 
 __all__ = ["FilterResult", "kalman_filter", "kalman_loglik", "DEFAULT_GATE"]
-
-#: Batches up to this size run one track at a time in :func:`kalman_loglik` (constant acceleration).
-_SMALL_BATCH = 16
 
 #: chi-square(3 dof) quantile 0.9999: a genuine sample is rejected once in 10,000.
 DEFAULT_GATE = 21.108
@@ -222,27 +219,8 @@ def kalman_loglik(
     """The log-likelihoods (B,) that :func:`kalman_filter` would report, without keeping the states.
 
     The arguments are those of :func:`kalman_filter` (every sample observed). A bank of filters that is
-    only asked which process density explains the data best needs nothing else, and a small batch of
-    constant-acceleration tracks then runs one track at a time on Python floats, which is faster than
-    NumPy on arrays of a few elements (the same arithmetic; ``np.log`` and ``math.log`` may differ in
-    the last bit).
+    only asked which process density explains the data best needs nothing else.
     """
-    B, N = times.shape
-    if 1 < B <= _SMALL_BATCH and model.order == 3:
-        qv = (model.q * (np.ones(B) if q_scale is None else np.asarray(q_scale, dtype=np.float64))).tolist()
-        rv = (np.asarray(r, dtype=np.float64).reshape(B) + 0.0).tolist()
-        dts, observed, resets = _steps(times, None, max_gap)
-        prior = [0.0] + [s * s for s in init_std[:2]]
-        mo2 = float(min_outlier) ** 2
-        D, O, R = dts.tolist(), observed.tolist(), resets.tolist()
-        Zb = np.moveaxis(z, -1, 1).tolist()  # (B, 3, N)
-        out = np.empty(B)
-        for b in range(B):
-            init = None if initial is None else (initial[0][b : b + 1], initial[1][b : b + 1])
-            out[b] = filter_one_ca(
-                D[b], Zb[b], O[b], R[b], qv[b], rv[b], gate, max_rejections, mo2, prior, init, False
-            )[3]
-        return out
     _, ll = _run(
         times, z, model, r, None, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, False
     )
@@ -281,9 +259,12 @@ def _run(
     init_std: tuple[float, float],
     initial: tuple[FloatArray, FloatArray] | None,
     store: bool,
+    compiled: bool = True,
 ) -> tuple[FilterResult | None, FloatArray]:
     """The forward filter behind :func:`kalman_filter` and :func:`kalman_loglik`: returns the result, or
-    with ``store=False`` only the log-likelihoods (B,) (nothing per sample is kept)."""
+    with ``store=False`` only the log-likelihoods (B,) (nothing per sample is kept). Constant-acceleration
+    tracks run the compiled kernel unless ``compiled`` is False (the generic code below, on arrays for a
+    batch and on Python floats for one track, is the reference the kernel is tested against)."""
     B, N = times.shape
     n = model.order
     batched = B > 1
@@ -294,29 +275,8 @@ def _run(
     g = math.inf if gate is None else float(gate)
     mo2 = float(min_outlier) ** 2
     prior = [0.0] + [s * s for s in init_std[: n - 1]]
-    if not batched and n == 3:  # one constant-acceleration track: the hand-written scalar loop
-        Zl = [z[0, :, a].tolist() for a in range(3)]
-        rv1 = float(np.asarray(r, dtype=np.float64).reshape(-1)[0]) + 0.0
-        sf, sp, acc, ll1 = filter_one_ca(
-            dts[0].tolist(),
-            Zl,
-            observed[0].tolist(),
-            resets[0].tolist(),
-            float(qv[0]),
-            rv1,
-            gate,
-            max_rejections,
-            mo2,
-            prior,
-            initial,
-            store,
-        )
-        if not store:
-            return None, np.array([ll1])
-        xf, Pf = unpack_one(sf, N)
-        xp, Pp = unpack_one(sp, N)
-        ll = np.array([ll1])
-        return FilterResult(xf, Pf, xp, Pp, dts, np.array(acc, dtype=bool)[None], resets, ll), ll
+    if n == 3 and compiled:  # constant acceleration: the compiled kernel, written out entry by entry
+        return _run_ca(times, z, dts, observed, resets, qv, r, gate, max_rejections, mo2, prior, initial, store)
 
     def col(a: FloatArray) -> list[Any]:
         return list(a.T) if batched else a[0].tolist()
@@ -441,3 +401,45 @@ def _run(
     accepted = np.asarray(acc_rows, dtype=bool)
     accepted = accepted.T if batched else accepted[None]
     return FilterResult(xf, Pf, xp, Pp, dts, accepted, resets, ll), ll
+
+
+def _run_ca(
+    times: FloatArray,
+    z: FloatArray,
+    dts: FloatArray,
+    observed: NDArray[np.bool_],
+    resets: NDArray[np.bool_],
+    qv: FloatArray,
+    r: FloatArray,
+    gate: float | None,
+    max_rejections: int,
+    mo2: float,
+    prior: list[float],
+    initial: tuple[FloatArray, FloatArray] | None,
+    store: bool,
+) -> tuple[FilterResult | None, FloatArray]:
+    """:func:`_run` for the constant-acceleration model, by the compiled kernel
+    (:func:`~hybridtraj.estimators._ca_kernels.ca_filter`)."""
+    B, N = times.shape
+    if initial is None:
+        m0 = c0 = np.zeros((B, 3, 3))
+    else:
+        m0 = np.ascontiguousarray(initial[0], dtype=np.float64)
+        c0 = np.ascontiguousarray(initial[1], dtype=np.float64)
+    width = N if store else 0
+    sf = np.empty((B, width, 18))
+    sp = np.empty((B, width, 18))
+    acc = np.zeros((B, width), dtype=np.bool_)
+    ll = np.empty(B)
+    rv = np.broadcast_to(np.asarray(r, dtype=np.float64).reshape(-1), (B,)) + 0.0
+    ca_filter(
+        np.ascontiguousarray(dts), np.ascontiguousarray(z, dtype=np.float64), np.ascontiguousarray(observed),
+        np.ascontiguousarray(resets), np.ascontiguousarray(qv, dtype=np.float64), rv,
+        math.inf if gate is None else float(gate), gate is not None, int(max_rejections), float(mo2),
+        float(prior[1]), float(prior[2]), initial is not None, m0, c0, store, sf, sp, acc, ll,
+    )  # fmt: skip
+    if not store:
+        return None, ll
+    xf, Pf = sf[..., :9].reshape(B, N, 3, 3), sf[..., 9:].reshape(B, N, 3, 3)
+    xp, Pp = sp[..., :9].reshape(B, N, 3, 3), sp[..., 9:].reshape(B, N, 3, 3)
+    return FilterResult(xf, Pf, xp, Pp, dts, acc, resets, ll), ll

@@ -1,11 +1,13 @@
-"""Rauch-Tung-Striebel smoothing of a :class:`~hybridtraj.estimators.kalman.FilterResult`, with its two
-backward recursions solved by recursive doubling (vectorised over time)."""
+"""Rauch-Tung-Striebel smoothing of a :class:`~hybridtraj.estimators.kalman.FilterResult`: the compiled
+textbook recursion for constant-acceleration tracks, and for other orders the two backward recursions
+solved by recursive doubling (vectorised over time)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from .._validation import FloatArray
+from ._ca_kernels import ca_smooth
 from .kalman import FilterResult
 from .motion import transition_matrix
 
@@ -37,8 +39,11 @@ def _suffix_compose(A: FloatArray, bx: FloatArray, bP: FloatArray) -> tuple[Floa
     return A, bx, bP
 
 
-def rts_smooth(result: FilterResult) -> tuple[FloatArray, FloatArray]:
+def rts_smooth(result: FilterResult, compiled: bool = True) -> tuple[FloatArray, FloatArray]:
     """Rauch-Tung-Striebel smoother over a :class:`FilterResult`.
+
+    Constant-acceleration results (n = 3) go through the compiled recursion
+    (:func:`~hybridtraj.estimators._ca_kernels.ca_smooth`) unless ``compiled`` is False; otherwise:
 
     The gains C_k depend on the covariances alone, so they are computed for all steps at once. The
     two backward recursions are affine in the smoothed quantity,
@@ -58,6 +63,15 @@ def rts_smooth(result: FilterResult) -> tuple[FloatArray, FloatArray]:
     B, N, _, n = xf.shape
     if N == 1:
         return xf.copy(), Pf.copy()
+    if n == 3 and compiled:
+        xs, Ps = np.empty_like(xf), np.empty_like(Pf)
+        ca_smooth(
+            *(np.ascontiguousarray(a, dtype=np.float64) for a in (xf, Pf, xp, Pp, result.dt)),
+            np.ascontiguousarray(result.reset),
+            xs,
+            Ps,
+        )
+        return xs, Ps
     F = transition_matrix(result.dt[:, 1:], n)  # (B, N-1, n, n): step k -> k+1
     # C_k^T = (P-_{k+1})^-1 F_{k+1} P_k   (both covariances symmetric)
     Ct = np.linalg.solve(Pp[:, 1:], F @ Pf[:, :-1])

@@ -9,12 +9,14 @@ GRU cells) and computes, per layer and step, PyTorch's GRU equations
     h' = (1 - z) * n + z * h
 
 so it serves as an independent check of the published checkpoints' forward pass
-(:func:`gru_encoder_decoder`, float64), and as the inference path that needs no torch
-(:class:`NumpyGRUNet`, float32 like the network, used by the learned forecaster). The inference path
-prepares the weights once: the input projection of every step is one matrix product per layer, the
-decoder's first layer (whose input is zero) needs none, both biases of the r and z gates are summed, and
-the r and z columns are halved so that sigmoid(a) = 0.5 + 0.5 tanh(a / 2) costs one tanh (halving is
-exact in binary floating point).
+(:func:`gru_encoder_decoder`, float64 NumPy), and as the inference path that needs no torch
+(:class:`NumpyGRUNet`, float32 like the network, used by the learned forecaster): a compiled kernel
+(:mod:`hybridtraj._jit`) that runs one window at a time (batches of ``PARALLEL_MIN_BATCH`` or more on
+numba's threads). It prepares the weights once: the decoder's first layer (whose input is zero) needs no
+input projection, both biases of the r and z gates are summed, and the r and z columns are halved so that
+sigmoid(a) = 0.5 + 0.5 tanh(a / 2) costs one tanh (halving is exact in binary floating point); tanh
+itself is a rational approximation within 3.5e-7 (see ``_tanh32``). The outputs agree with torch's to
+float32 rounding (about 1e-6; tested).
 """
 
 from __future__ import annotations
@@ -22,30 +24,20 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import njit
 from .._validation import FloatArray
 
 __all__ = ["gru_encoder_decoder", "NumpyGRUNet"]
 
 F32 = NDArray[np.float32]
 
-#: Entries (rows x inner size) of the left factor per matrix product in :class:`NumpyGRUNet`: OpenBLAS
-#: keeps products this small on one thread, and on a shared two-core machine a threaded product of these
-#: small matrices is several times slower (see ``single_thread`` in :mod:`~hybridtraj.learned.model`).
-_BLOCK = 64 * 64
-
-
-def _matmul(a: F32, w: F32) -> F32:
-    """a (B, K) @ w (K, M), in blocks of rows of at most ``_BLOCK`` entries."""
-    rows = max(1, _BLOCK // a.shape[1])
-    if a.shape[0] <= rows:
-        return a @ w
-    out = np.empty((a.shape[0], w.shape[1]), dtype=np.float32)
-    for i in range(0, a.shape[0], rows):
-        np.matmul(a[i : i + rows], w, out=out[i : i + rows])
-    return out
+#: Batches from this size run on numba's threads, in chunks of ``_CHUNK`` windows.
+PARALLEL_MIN_BATCH = 128
+_CHUNK = 32
 
 
 def _sigmoid(x: FloatArray) -> FloatArray:
@@ -119,25 +111,6 @@ class _Layer:
             bh[2 * H :].astype(f32),
         )
 
-    def run(self, gi: F32, h: F32) -> tuple[F32, F32]:
-        """Outputs (B, T, H) and the last state (B, H) from the input projections gi (B or 1, T, 3H)."""
-        H = self.b_hn.shape[0]
-        T = gi.shape[1]
-        out = np.empty((h.shape[0], T, H), dtype=np.float32)
-        w_h, b_hn = self.w_h, self.b_hn
-        tanh = np.tanh
-        for t in range(T):
-            g = gi[:, t]
-            gh = _matmul(h, w_h)
-            rz = tanh(g[:, : 2 * H] + gh[:, : 2 * H])
-            rz *= 0.5
-            rz += 0.5  # sigmoid of the full pre-activation (the columns were halved)
-            r, z = rz[:, :H], rz[:, H:]
-            n = tanh(g[:, 2 * H :] + r * (gh[:, 2 * H :] + b_hn))
-            h = n + z * (h - n)  # (1 - z) n + z h
-            out[:, t] = h
-        return out, h
-
 
 class NumpyGRUNet:
     """The encoder-decoder GRU with its output heads in NumPy float32, for inference without torch.
@@ -173,28 +146,187 @@ class NumpyGRUNet:
             self.var_b: F32 | None = np.asarray(w["var_head.bias"], dtype=f32)
         else:
             self.var_w = self.var_b = None
+        H, V = self.fc_w.shape[0], 0 if self.var_w is None else self.var_w.shape[1]
+
+        def stack(layers: list[_Layer], name: str, skip: int = 0) -> F32:
+            parts = [getattr(layer, name) for layer in layers[skip:]]
+            shape = (0, H, 3 * H) if not parts else None
+            return np.ascontiguousarray(np.stack(parts) if parts else np.zeros(shape, dtype=f32), dtype=f32)
+
+        # the prepared weights as the compiled kernel (_forward) takes them
+        self._packed = (
+            self.encoder[0].w_in,
+            stack(self.encoder, "w_in", 1),
+            stack(self.encoder, "w_h"),
+            stack(self.encoder, "b_in"),
+            stack(self.encoder, "b_hn"),
+            stack(self.decoder, "w_in", 1),
+            stack(self.decoder, "w_h"),
+            stack(self.decoder, "b_in"),
+            stack(self.decoder, "b_hn"),
+            self.fc_w,
+            self.fc_b,
+            np.zeros((H, 0), dtype=f32) if self.var_w is None else self.var_w,
+            np.zeros(0, dtype=f32) if self.var_b is None else self.var_b,
+        )
+        self._V = V
 
     def __call__(self, x: F32) -> tuple[F32, F32 | None]:
-        seq = np.asarray(x, dtype=np.float32)
+        seq = np.ascontiguousarray(x, dtype=np.float32)
+        if seq.ndim != 3 or seq.shape[2] != self._packed[0].shape[0]:
+            raise ValueError(
+                f"x must be (B, T, {self._packed[0].shape[0]}) inputs of this network; got shape {seq.shape}"
+            )
         B = seq.shape[0]
-        H = self.fc_w.shape[0]
-        states = []
-        for layer in self.encoder:
-            seq, h = layer.run(self._project(seq, layer), np.zeros((B, H), dtype=np.float32))
-            states.append(h)
-        first = self.decoder[0]
-        gi = np.broadcast_to(first.b_in, (1, self.horizon, first.b_in.shape[0]))  # zero input: bias only
-        seq, _ = first.run(gi, states[0])
-        for layer, h0 in zip(self.decoder[1:], states[1:], strict=True):
-            seq, _ = layer.run(self._project(seq, layer), h0)
-        flat = seq.reshape(-1, H)
-        y = (_matmul(flat, self.fc_w) + self.fc_b).reshape(B, self.horizon, 3)
-        if self.var_w is None or self.var_b is None:
-            return y, None
-        return y, (_matmul(flat, self.var_w) + self.var_b).reshape(B, self.horizon, -1)
+        y = np.empty((B, self.horizon, 3), dtype=np.float32)
+        lv = np.empty((B, self.horizon, self._V), dtype=np.float32)
+        if B >= PARALLEL_MIN_BATCH:
+            _forward_parallel(seq, *self._packed, y, lv, _CHUNK)
+        else:
+            _forward(seq, *self._packed, y, lv)
+        return y, (lv if self._V else None)
 
-    @staticmethod
-    def _project(seq: F32, layer: _Layer) -> F32:
-        """Input projections of every step at once, (B, T, 3H)."""
-        B, T, _ = seq.shape
-        return (_matmul(seq.reshape(B * T, -1), layer.w_in) + layer.b_in).reshape(B, T, -1)
+
+# ------------------------------------------------------------------ compiled forward pass
+_f32 = np.float32
+_HALF = _f32(0.5)
+#: Eigen's rational approximation of tanh on float32 (odd numerator of degree 13, even denominator of
+#: degree 6, inputs clamped to +-7.9053...): within 3.5e-7 of tanh everywhere, and written as plain
+#: arithmetic so that the compiler vectorises it, where a call to the C library's tanhf would not be.
+_TANH_CLAMP = _f32(7.90531110763549805)
+_TA = (
+    _f32(4.89352455891786e-03),
+    _f32(6.37261928875436e-04),
+    _f32(1.48572235717979e-05),
+    _f32(5.12229709037114e-08),
+    _f32(-8.60467152213735e-11),
+    _f32(2.00018790482477e-13),
+    _f32(-2.76076847742355e-16),
+)
+_TB = (_f32(4.89352518554385e-03), _f32(2.26843463243900e-03), _f32(1.18534705686654e-04), _f32(1.19825839466702e-06))
+_TA1, _TA3, _TA5, _TA7, _TA9, _TA11, _TA13 = _TA
+_TB0, _TB2, _TB4, _TB6 = _TB
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _tanh32(x):
+    x = min(max(x, -_TANH_CLAMP), _TANH_CLAMP)
+    x2 = x * x
+    p = x2 * _TA13 + _TA11
+    p = x2 * p + _TA9
+    p = x2 * p + _TA7
+    p = x2 * p + _TA5
+    p = x2 * p + _TA3
+    p = x2 * p + _TA1
+    q = x2 * _TB6 + _TB4
+    q = x2 * q + _TB2
+    q = x2 * q + _TB0
+    return x * p / q
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _accumulate(v, w, out):
+    """out += v @ w, eight rows of w per pass over out (fewer loads and stores of out)."""
+    n, G = w.shape
+    i = 0
+    while i + 8 <= n:
+        v0, v1, v2, v3, v4, v5, v6, v7 = v[i], v[i + 1], v[i + 2], v[i + 3], v[i + 4], v[i + 5], v[i + 6], v[i + 7]
+        for j in range(G):
+            out[j] += (v0 * w[i, j] + v1 * w[i + 1, j] + v2 * w[i + 2, j] + v3 * w[i + 3, j]) + (
+                v4 * w[i + 4, j] + v5 * w[i + 5, j] + v6 * w[i + 6, j] + v7 * w[i + 7, j]
+            )
+        i += 8
+    while i < n:
+        vi = v[i]
+        for j in range(G):
+            out[j] += vi * w[i, j]
+        i += 1
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _project(seq, w_in, b_in, gi):
+    """gi[t] = seq[t] @ w_in + b_in for every step t."""
+    T, I = seq.shape
+    G = b_in.shape[0]
+    for t in range(T):
+        for j in range(G):
+            gi[t, j] = b_in[j]
+    for t in range(T):
+        _accumulate(seq[t], w_in, gi[t])
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _recur(gi, h, w_h, b_hn, gh, out):
+    """One prepared layer (see :class:`_Layer`) over the input projections gi (T, 3H) from the state h
+    (H,), updated in place; writes the outputs (T, H)."""
+    T = gi.shape[0]
+    H = h.shape[0]
+    for t in range(T):
+        for j in range(3 * H):
+            gh[j] = _f32(0.0)
+        _accumulate(h, w_h, gh)
+        for j in range(H):
+            r = _HALF + _HALF * _tanh32(gi[t, j] + gh[j])
+            z = _HALF + _HALF * _tanh32(gi[t, H + j] + gh[H + j])
+            n = _tanh32(gi[t, 2 * H + j] + r * (gh[2 * H + j] + b_hn[j]))
+            h[j] = n + z * (h[j] - n)
+            out[t, j] = h[j]
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _head(seq, w, b, out):
+    for k in range(seq.shape[0]):
+        for c in range(b.shape[0]):
+            out[k, c] = b[c]
+        for i in range(seq.shape[1]):
+            s = seq[k, i]
+            for c in range(b.shape[0]):
+                out[k, c] += s * w[i, c]
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _forward(x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc_b, var_w, var_b, y, lv):
+    """The encoder-decoder over windows x (B, T, I), one window at a time; writes y (B, K, 3) and, when
+    ``var_w`` has columns, lv (B, K, V). Layer l >= 1 reads its input weights from ``e_wi[l - 1]``
+    (``d_wi[l - 1]`` in the decoder), whose first layer has a zero input: its projections are the bias."""
+    B, T, _ = x.shape
+    L, H, G = e_wh.shape
+    K = y.shape[1]
+    states = np.zeros((L, H), dtype=np.float32)
+    seq_e = np.empty((T, H), dtype=np.float32)
+    gi_e = np.empty((T, G), dtype=np.float32)
+    seq_d = np.empty((K, H), dtype=np.float32)
+    gi_d = np.empty((K, G), dtype=np.float32)
+    gh = np.empty(G, dtype=np.float32)
+    for b in range(B):
+        states[:] = _f32(0.0)
+        _project(x[b], e_w0, e_bi[0], gi_e)
+        _recur(gi_e, states[0], e_wh[0], e_bhn[0], gh, seq_e)
+        for layer in range(1, L):
+            _project(seq_e, e_wi[layer - 1], e_bi[layer], gi_e)
+            _recur(gi_e, states[layer], e_wh[layer], e_bhn[layer], gh, seq_e)
+        for k in range(K):
+            for j in range(G):
+                gi_d[k, j] = d_bi[0, j]
+        _recur(gi_d, states[0], d_wh[0], d_bhn[0], gh, seq_d)
+        for layer in range(1, L):
+            _project(seq_d, d_wi[layer - 1], d_bi[layer], gi_d)
+            _recur(gi_d, states[layer], d_wh[layer], d_bhn[layer], gh, seq_d)
+        _head(seq_d, fc_w, fc_b, y[b])
+        if var_w.shape[1] > 0:
+            _head(seq_d, var_w, var_b, lv[b])
+
+
+@njit(parallel=True)
+def _forward_parallel(
+    x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc_b, var_w, var_b, y, lv, chunk
+):
+    """:func:`_forward` over chunks of ``chunk`` windows on numba's threads."""
+    n = (x.shape[0] + chunk - 1) // chunk
+    for c in numba.prange(n):
+        lo = c * chunk
+        hi = min(x.shape[0], lo + chunk)
+        _forward(
+            x[lo:hi], e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc_b, var_w, var_b,
+            y[lo:hi], lv[lo:hi],
+        )  # fmt: skip

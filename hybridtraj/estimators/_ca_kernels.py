@@ -1,0 +1,227 @@
+"""Compiled kernels of the constant-acceleration filter and smoother (:mod:`hybridtraj._jit`).
+
+:func:`ca_filter` is the forward filter of :func:`~hybridtraj.estimators.kalman.kalman_filter` for
+``n = 3`` written out entry by entry: the same equations in the same order of operations as the generic
+path (so the same numbers, bit for bit, as that path on Python floats; the tests check it), run over a
+batch of tracks one track at a time. :func:`ca_smooth` is the textbook RTS recursion over its result.
+
+The state per axis is (position, velocity, acceleration); the covariance, shared by the axes, is held by
+its upper triangle ``p00 p01 p02 p11 p12 p22``. Stored rows have the layout of the generic path: the 9
+means (axis by axis) then the 9 covariance entries row by row.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import njit
+
+__all__ = ["ca_filter", "ca_smooth"]
+
+_LOG2PI = math.log(2.0 * math.pi)
+
+
+@njit
+def _store(out, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, p22):
+    out[k, 0], out[k, 1], out[k, 2] = x0, x1, x2
+    out[k, 3], out[k, 4], out[k, 5] = y0, y1, y2
+    out[k, 6], out[k, 7], out[k, 8] = w0, w1, w2
+    out[k, 9], out[k, 10], out[k, 11] = p00, p01, p02
+    out[k, 12], out[k, 13], out[k, 14] = p01, p11, p12
+    out[k, 15], out[k, 16], out[k, 17] = p02, p12, p22
+
+
+@njit
+def _track(dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, has_init, m0, c0, store, sf, sp, acc):
+    """One track (see :func:`ca_filter`); returns its log-likelihood."""
+    N = dts.shape[0]
+    r_init = max(rv, 1e-12)
+    if not has_init:
+        x0, x1, x2 = Z[0, 0], 0.0, 0.0
+        y0, y1, y2 = Z[0, 1], 0.0, 0.0
+        w0, w1, w2 = Z[0, 2], 0.0, 0.0
+        p00, p01, p02 = r_init, 0.0, 0.0
+        p11, p12, p22 = pv0, 0.0, pa0
+        fresh0 = RES[0]
+    else:
+        x0, x1, x2 = m0[0, 0], m0[0, 1], m0[0, 2]
+        y0, y1, y2 = m0[1, 0], m0[1, 1], m0[1, 2]
+        w0, w1, w2 = m0[2, 0], m0[2, 1], m0[2, 2]
+        p00, p01, p02 = c0[0, 0], c0[0, 1], c0[0, 2]
+        p11, p12, p22 = c0[1, 1], c0[1, 2], c0[2, 2]
+        fresh0 = False
+    rejections = 0
+    loglik = 0.0
+    for k in range(N):
+        a_z, b_z, c_z = Z[k, 0], Z[k, 1], Z[k, 2]
+        if k > 0:
+            fresh = RES[k]
+            h = dts[k]
+            # F(h) x per axis, then F P F^T + Q(h) (see kalman._predict_mean / _predict_cov)
+            x0, x1 = x0 + h * x1 + 0.5 * h * h * x2, x1 + h * x2
+            y0, y1 = y0 + h * y1 + 0.5 * h * h * y2, y1 + h * y2
+            w0, w1 = w0 + h * w1 + 0.5 * h * h * w2, w1 + h * w2
+            b = 0.5 * h * h
+            m00 = p00 + h * p01 + b * p02
+            m01 = p01 + h * p11 + b * p12
+            m02 = p02 + h * p12 + b * p22
+            m11 = p11 + h * p12
+            m12 = p12 + h * p22
+            h2 = h * h
+            h3 = h2 * h
+            p00 = m00 + h * m01 + b * m02 + q * h3 * h2 / 20.0
+            p01 = m01 + h * m02 + q * h2 * h2 / 8.0
+            p02 = m02 + q * h3 / 6.0
+            p11 = m11 + h * m12 + q * h3 / 3.0
+            p12 = m12 + q * h2 / 2.0
+            p22 = p22 + q * h
+            if fresh:
+                x0, x1, x2 = a_z, 0.0, 0.0
+                y0, y1, y2 = b_z, 0.0, 0.0
+                w0, w1, w2 = c_z, 0.0, 0.0
+                p00, p01, p02 = r_init, 0.0, 0.0
+                p11, p12, p22 = pv0, 0.0, pa0
+                rejections = 0
+        else:
+            fresh = fresh0
+        if store:
+            _store(sp, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, p22)
+        obs = OBS[k]
+        ea, eb, ec = a_z - x0, b_z - y0, c_z - w0
+        yy = ea * ea + eb * eb + ec * ec
+        S = p00 + rv
+        d2 = yy / S
+        if not gated:
+            ok = obs
+        else:
+            forced = rejections >= max_rejections
+            inside = (d2 <= g) or (yy <= mo2)
+            ok = obs and (inside or fresh or forced)
+            if obs and forced and not (inside or fresh):
+                # a manoeuvre, not an outlier: the prior position variance is inflated to put the sample
+                # on the gate, and decorrelated from the higher states (see kalman.kalman_filter)
+                f = d2 / g
+                p00 = p00 * f
+                p01 = p01 * 0.0
+                p02 = p02 * 0.0
+                S = p00 + rv
+                d2 = yy / S
+        if ok and not fresh:
+            loglik = loglik + -0.5 * (d2 + 3.0 * math.log(S) + 3.0 * _LOG2PI)
+        if ok:
+            rejections = 0
+            k0, k1, k2 = p00 / S, p01 / S, p02 / S
+            x0, x1, x2 = x0 + k0 * ea, x1 + k1 * ea, x2 + k2 * ea
+            y0, y1, y2 = y0 + k0 * eb, y1 + k1 * eb, y2 + k2 * eb
+            w0, w1, w2 = w0 + k0 * ec, w1 + k1 * ec, w2 + k2 * ec
+            # P - P H^T H P / S (kalman._update_cov)
+            a01 = p01 - k1 * p00
+            a02 = p02 - k2 * p00
+            a12 = p12 - k2 * p01
+            p00, p11, p22 = p00 - k0 * p00, p11 - k1 * p01, p22 - k2 * p02
+            p01, p02, p12 = a01, a02, a12
+        elif obs:
+            rejections = rejections + 1
+        if store:
+            acc[k] = ok
+            _store(sf, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, p22)
+    return loglik
+
+
+@njit
+def ca_filter(
+    dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, has_init, m0, c0, store, sf, sp, acc, ll
+):
+    """Filter B constant-acceleration tracks.
+
+    ``dts`` (B, N) steps into each sample, ``Z`` (B, N, 3) measurements, ``OBS``/``RES`` (B, N) observed
+    and restart flags, ``q``/``rv`` (B,) process densities and measurement variances, ``g`` the gate
+    (used when ``gated``), ``mo2`` the squared never-rejected innovation length, ``pv0``/``pa0`` the
+    velocity/acceleration prior variances at a (re)start, ``m0``/``c0`` (B, 3, 3) a prior at the first
+    sample when ``has_init``. Writes the log-likelihoods into ``ll`` (B,) and, when ``store``, the
+    filtered and predicted rows into ``sf``/``sp`` (B, N, 18) and the accepted flags into ``acc`` (B, N).
+    """
+    for b in range(dts.shape[0]):
+        ll[b] = _track(
+            dts[b], Z[b], OBS[b], RES[b], q[b], rv[b], g, gated, max_rejections, mo2, pv0, pa0, has_init,
+            m0[b], c0[b], store, sf[b], sp[b], acc[b],
+        )  # fmt: skip
+
+
+@njit
+def _solve_spd3(P, Y, X):
+    """X = P^-1 Y for a symmetric positive definite 3x3 P (Cholesky) and a 3x3 Y."""
+    l00 = math.sqrt(P[0, 0])
+    l10 = P[1, 0] / l00
+    l20 = P[2, 0] / l00
+    l11 = math.sqrt(P[1, 1] - l10 * l10)
+    l21 = (P[2, 1] - l20 * l10) / l11
+    l22 = math.sqrt(P[2, 2] - l20 * l20 - l21 * l21)
+    for j in range(3):
+        u0 = Y[0, j] / l00
+        u1 = (Y[1, j] - l10 * u0) / l11
+        u2 = (Y[2, j] - l20 * u0 - l21 * u1) / l22
+        v2 = u2 / l22
+        v1 = (u1 - l21 * v2) / l11
+        X[0, j] = (u0 - l10 * v1 - l20 * v2) / l00
+        X[1, j] = v1
+        X[2, j] = v2
+
+
+@njit
+def ca_smooth(xf, Pf, xp, Pp, dt, reset, xs, Ps):
+    """Rauch-Tung-Striebel smoothing of B filtered tracks (n = 3), written into ``xs`` (B, N, 3, 3) and
+    ``Ps`` (B, N, 3, 3):
+
+        C_k^T = (P-_{k+1})^-1 F_{k+1} P_k       (zero where the filter restarts at k + 1)
+        xs_k = x_k + C_k (xs_{k+1} - x-_{k+1}),   Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T
+    """
+    B, N = dt.shape
+    FP = np.empty((3, 3))
+    Ct = np.empty((3, 3))
+    D = np.empty((3, 3))
+    E = np.empty((3, 3))
+    for b in range(B):
+        for i in range(3):
+            for j in range(3):
+                xs[b, N - 1, i, j] = xf[b, N - 1, i, j]
+                Ps[b, N - 1, i, j] = Pf[b, N - 1, i, j]
+        for k in range(N - 2, -1, -1):
+            P = Pf[b, k]
+            if reset[b, k + 1]:
+                for i in range(3):
+                    for j in range(3):
+                        xs[b, k, i, j] = xf[b, k, i, j]
+                        Ps[b, k, i, j] = P[i, j]
+                continue
+            h = dt[b, k + 1]
+            hh = 0.5 * h * h
+            for j in range(3):  # F P, F = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]]
+                FP[0, j] = P[0, j] + h * P[1, j] + hh * P[2, j]
+                FP[1, j] = P[1, j] + h * P[2, j]
+                FP[2, j] = P[2, j]
+            _solve_spd3(Pp[b, k + 1], FP, Ct)
+            for a in range(3):  # xs_k = x_k + (xs_{k+1} - x-_{k+1}) C_k^T, one row per axis
+                for j in range(3):
+                    s = xf[b, k, a, j]
+                    for i in range(3):
+                        s += (xs[b, k + 1, a, i] - xp[b, k + 1, a, i]) * Ct[i, j]
+                    xs[b, k, a, j] = s
+            for i in range(3):  # D = Ps_{k+1} - P-_{k+1}; E = D C^T; Ps_k = P_k + C E
+                for j in range(3):
+                    D[i, j] = Ps[b, k + 1, i, j] - Pp[b, k + 1, i, j]
+            for i in range(3):
+                for j in range(3):
+                    s = 0.0
+                    for m in range(3):
+                        s += D[i, m] * Ct[m, j]
+                    E[i, j] = s
+            for i in range(3):
+                for j in range(i, 3):
+                    s = P[i, j]
+                    for m in range(3):
+                        s += Ct[m, i] * E[m, j]
+                    Ps[b, k, i, j] = s
+                    Ps[b, k, j, i] = s
