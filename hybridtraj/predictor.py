@@ -132,7 +132,8 @@ class Predictor:
         when they disagree. ``fallback=None`` returns the network alone.
 
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
-        foreign or corrupt file raises a clear error. Imports torch.
+        foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
+        (the shipped model's) runs in NumPy; only an LSTM or bidirectional one imports torch to run.
 
         Raises
         ------

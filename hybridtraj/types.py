@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import forecast_ok
 from ._validation import (
     FloatArray,
     as_float_array,
@@ -23,6 +24,8 @@ from ._validation import (
 from .exceptions import ValidationError
 
 __all__ = ["Track", "StateEstimate", "Forecast"]
+
+_NO_COV = np.zeros((0, 3, 3))
 
 
 def _frozen(arr: FloatArray) -> FloatArray:
@@ -165,20 +168,30 @@ class Forecast:
         t = as_float_array("times", self.times)
         if t.ndim not in (1, 2):
             raise ValidationError(f"times must have shape (H,) or (B, H); got {t.shape}")
-        check_times("times", t)
         lead = t.shape
+        arrays = {}
         for nm in ("positions", "velocities"):
-            a = as_float_array(nm, getattr(self, nm))
-            check_shape(nm, a, (*lead, 3), f"to match times {lead}")
-            check_finite(nm, a)
-            object.__setattr__(self, nm, _frozen(a))
+            arrays[nm] = as_float_array(nm, getattr(self, nm))
+            check_shape(nm, arrays[nm], (*lead, 3), f"to match times {lead}")
+        c = None
         if self.position_cov is not None:
             c = as_float_array("position_cov", self.position_cov)
             check_shape("position_cov", c, (*lead, 3, 3), f"to match times {lead}")
-            check_covariance("position_cov", c)
-            object.__setattr__(self, "position_cov", _frozen(c))
         if not isinstance(self.method, str) or not self.method:
             raise TypeError(f"method must be a non-empty string; got {self.method!r}")
+        pos, vel = arrays["positions"], arrays["velocities"]
+        flat_cov = _NO_COV if c is None else c.reshape(-1, 3, 3)
+        if not forecast_ok(t.reshape(-1, t.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), flat_cov, c is not None):
+            # something is wrong: the checks below find it and say what (the compiled test is an all-clear)
+            check_times("times", t)
+            check_finite("positions", pos)
+            check_finite("velocities", vel)
+            if c is not None:
+                check_covariance("position_cov", c)
+        object.__setattr__(self, "positions", _frozen(pos))
+        object.__setattr__(self, "velocities", _frozen(vel))
+        if c is not None:
+            object.__setattr__(self, "position_cov", _frozen(c))
         object.__setattr__(self, "times", _frozen(t))
 
     @property

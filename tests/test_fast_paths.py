@@ -255,3 +255,58 @@ def test_streaming_equals_predict_on_the_shipped_model():
     f = pred.forecast()
     g = pred.predict(t[0], p[0])
     np.testing.assert_array_equal(f.positions, g.positions)
+
+
+# ---------------------------------------------------------------- forecast validation
+def _slow_checks_pass(t, pos, vel, cov) -> bool:
+    from hybridtraj._validation import check_covariance, check_finite, check_times
+    from hybridtraj.exceptions import ValidationError
+
+    try:
+        check_times("times", t)
+        check_finite("positions", pos)
+        check_finite("velocities", vel)
+        if cov is not None:
+            check_covariance("position_cov", cov)
+    except ValidationError:
+        return False
+    return True
+
+
+def test_compiled_forecast_check_is_an_all_clear_of_the_detailed_checks():
+    """forecast_ok is True exactly when the detailed checks pass, on valid forecasts and on each fault
+    (placed away from the tolerances); a fault still raises the detailed message."""
+    from hybridtraj._checks import forecast_ok
+    from hybridtraj.types import Forecast
+
+    rng = np.random.default_rng(11)
+    faults = ["none", "nan_pos", "inf_vel", "nan_cov", "repeated_time", "decreasing_time", "asym", "negative"]
+    for trial in range(40):
+        B, H = int(rng.integers(1, 4)), int(rng.integers(1, 12))
+        t = 100.0 + np.cumsum(rng.uniform(0.01, 0.2, (B, H)), axis=1)
+        pos, vel = rng.normal(size=(B, H, 3)) * 50, rng.normal(size=(B, H, 3))
+        L = rng.normal(size=(B, H, 3, 3))
+        cov = L @ np.swapaxes(L, -1, -2) * 10.0 ** rng.uniform(-4, 3)
+        fault = faults[trial % len(faults)]
+        b, k = int(rng.integers(B)), int(rng.integers(H))
+        if fault == "nan_pos":
+            pos[b, k, 1] = np.nan
+        elif fault == "inf_vel":
+            vel[b, k, 2] = np.inf
+        elif fault == "nan_cov":
+            cov[b, k, 0, 0] = np.nan
+        elif fault in ("repeated_time", "decreasing_time") and H > 1:
+            k = max(k, 1)
+            t[b, k] = t[b, k - 1] if fault == "repeated_time" else t[b, k - 1] - 0.5
+        elif fault == "asym":
+            cov[b, k, 0, 2] += 1e-3 * np.abs(cov).max() + 1e-3
+        elif fault == "negative":
+            cov[b, k] = -np.eye(3) * (1.0 + np.abs(cov[b, k]).max())
+        flat = (t, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True)
+        expect = _slow_checks_pass(t, pos, vel, cov)
+        assert forecast_ok(*flat) == expect, (fault, B, H)
+        if expect:
+            Forecast(t, pos, vel, cov, "m")
+        else:
+            with pytest.raises(ValueError, match="must be"):
+                Forecast(t, pos, vel, cov, "m")

@@ -3,7 +3,9 @@
 Loading uses ``numpy.load(..., allow_pickle=False)``: no pickle is ever executed, whatever the file
 holds. The metadata records the format version, the model configuration, the normalisation, the output
 and variance scales, and what data and recipe trained the model. A missing, truncated, foreign or
-tampered file raises :class:`CheckpointError` saying which.
+tampered file raises :class:`CheckpointError` saying which. Neither saving nor loading needs torch: the
+weights are checked against the names and shapes the configuration implies
+(:meth:`~hybridtraj.learned.model.ModelConfig.parameter_shapes`) and kept as NumPy arrays.
 """
 
 from __future__ import annotations
@@ -16,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from .._version import __version__
 from ..exceptions import ModelNotAvailableError, ValidationError
@@ -34,9 +35,9 @@ class CheckpointError(ValidationError):
 
 
 def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
-    """Write ``model`` to ``path`` (``.npz``)."""
+    """Write ``model`` to ``path`` (``.npz``): its weights as float32 arrays and its metadata; returns the path."""
     p = Path(path)
-    arrays = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in model.net.state_dict().items()}
+    arrays: dict[str, np.ndarray] = dict(model.weights)
     meta = {
         "format": FORMAT,
         "hybridtraj_version": __version__,
@@ -76,7 +77,11 @@ def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
-    """Read a checkpoint written by :func:`save_checkpoint` (no pickle is executed)."""
+    """Read a checkpoint written by :func:`save_checkpoint` (no pickle is executed, torch is not imported).
+
+    The model holds the weights as float32 arrays; its torch network is built only when ``model.net`` is
+    first used (training, ``engine="torch"``, ONNX export).
+    """
     p = Path(path)
     meta, arrays = _read(p)
     try:
@@ -97,32 +102,12 @@ def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
             v = float(meta[key])
             if not (np.isfinite(v) and v > 0):
                 raise CheckpointError(f"{p.name}: {key} must be a positive finite number; got {meta[key]!r}")
-        net = config.build()
-        expected = net.state_dict()
-        if set(arrays) != set(expected):
-            missing = sorted(set(expected) - set(arrays))
-            extra = sorted(set(arrays) - set(expected))
-            raise CheckpointError(
-                f"{p.name}: weights do not match the configuration (missing {missing}, unexpected {extra})"
-            )
-        state = {}
-        for k, v in expected.items():
-            a = arrays[k]
-            if a.shape != tuple(v.shape) or a.dtype.kind != "f" or not np.all(np.isfinite(a)):
-                raise CheckpointError(
-                    f"{p.name}: weight {k} must be finite floats of shape {tuple(v.shape)}; got {a.dtype} {a.shape}"
-                )
-            state[k] = torch.as_tensor(a, dtype=torch.float32)
-        net.load_state_dict(state)
-        net.eval()
-        return LearnedModel(
-            config,
-            normalizer,
-            float(meta["output_scale"]),
-            net,
-            float(meta["variance_scale"]),
-            dict(meta.get("info", {})),
-        )
+        output_scale, variance_scale = float(meta["output_scale"]), float(meta["variance_scale"])
+        info = dict(meta.get("info", {}))
+        try:
+            return LearnedModel(config, normalizer, output_scale, None, variance_scale, info, weights=arrays)
+        except ValueError as exc:  # the weights do not fit the configuration
+            raise CheckpointError(f"{p.name}: {exc}") from None
     except CheckpointError:
         raise
     except (KeyError, TypeError, ValueError) as exc:

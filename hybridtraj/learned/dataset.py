@@ -12,6 +12,7 @@ train / validation / test split.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,8 +20,10 @@ from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..forecaster import Forecaster
-from ..synth import SimulatedFlights
 from .features import HISTORY_STEPS, STEP, window_features
+
+if TYPE_CHECKING:  # the simulator (and scipy) stay off the inference path, which imports the baselines from here
+    from ..synth import SimulatedFlights
 
 __all__ = [
     "WindowSet",

@@ -1,10 +1,10 @@
 """The learned forecaster: Kalman front end -> features -> network -> integrated positions, with a
-position covariance at every forecast point."""
+position covariance at every forecast point. Torch is imported only when the network runs in torch
+(``engine="torch"``, or an LSTM or bidirectional network under "auto")."""
 
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
@@ -48,8 +48,9 @@ class LearnedForecaster:
         Method name in tables.
     engine : {"auto", "numpy", "torch"}
         How the network runs: "numpy" (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`, float32, for
-        unidirectional GRU networks; its weights are copied when the forecaster is built), "torch" (the
-        module itself, one thread), or "auto": NumPy where it applies, torch otherwise.
+        unidirectional GRU networks, built from ``model.weights`` as they are when the forecaster is built;
+        needs no torch), "torch" (the module ``model.net`` itself, one thread), or "auto": NumPy where it
+        applies, torch otherwise.
 
     Forecasts at the network's own grid (t_last + 0.1 k, k = 1..10) come straight from it; other
     future times are interpolated along the forecast (linearly in position and variance), and times
@@ -79,8 +80,7 @@ class LearnedForecaster:
         self.engine = engine
         self._numpy: NumpyGRUNet | None = None
         if engine != "torch" and plain_gru:
-            weights = {k: v.detach().cpu().numpy() for k, v in model.net.state_dict().items()}
-            self._numpy = NumpyGRUNet(weights, c.horizon)
+            self._numpy = NumpyGRUNet(model.weights, c.horizon)
             norm = model.normalizer
             self._norm_mean = np.asarray(norm.mean, dtype=np.float32)
             self._norm_matrix_t = np.ascontiguousarray(np.asarray(norm.matrix, dtype=np.float32).T)
@@ -137,6 +137,8 @@ class LearnedForecaster:
         """Displacements (B, H, 3), velocities (B, H, 3) and log-variances (B, H, 2) or None, float64:
         :func:`~hybridtraj.learned.model.displacements` run by the engine (see the class docstring)."""
         if self._numpy is None:
+            import torch
+
             self.model.net.eval()
             base = None if baseline is None else torch.as_tensor(baseline, dtype=torch.float32)
             with torch.no_grad(), single_thread():

@@ -1,8 +1,8 @@
 """A learned forecaster's configuration, normalisation and forward map from features to positions.
 
 ``LearnedModel`` bundles what a checkpoint stores: the configuration, the input normalisation, the
-output scale and the network. :func:`displacements` is the one forward map used by training and
-inference alike:
+output scale and the network's weights. :func:`displacements` is the one forward map used by training
+and the torch engine alike:
 
     out            = net(normalise(x))                           (B, H, 3), and log-variances (B, H, 2)
     v_k            = b_k + s out_k     (residual on a baseline)    or    s out_k   (absolute)
@@ -12,22 +12,39 @@ with v_0 the filtered velocity at the last sample, s the output scale and b_k th
 at step k: v_0 for the constant-velocity baseline ("cv"), the rollout of the fitted quadrotor model
 for "quadrotor" (:mod:`hybridtraj.physics`); positions are the filtered last position plus d. The
 log-variance head gives the horizontal and vertical position-error variance at every step.
+
+Nothing here imports torch at import time: a model loaded from a checkpoint holds its weights as NumPy
+arrays, and the functions on tensors (:func:`displacements`, :func:`integrate`, :func:`single_thread`,
+:meth:`Normalizer.apply`) import torch when called.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
+from numpy.typing import NDArray
 
 from .._validation import FloatArray
 from .features import FEATURE_KINDS, STEP, feature_size
-from .network import TrajectoryRNN
 
-__all__ = ["ModelConfig", "Normalizer", "LearnedModel", "displacements", "single_thread", "BASELINES"]
+if TYPE_CHECKING:
+    import torch
+
+    from .network import TrajectoryRNN
+
+__all__ = [
+    "ModelConfig",
+    "Normalizer",
+    "LearnedModel",
+    "displacements",
+    "integrate",
+    "single_thread",
+    "BASELINES",
+]
 
 #: Physical baselines a residual model can correct.
 BASELINES = ("cv", "quadrotor")
@@ -37,6 +54,8 @@ BASELINES = ("cv", "quadrotor")
 def single_thread() -> Iterator[None]:
     """Run torch on one thread inside the block (restored after). The networks are small: on a shared
     two-core machine one thread is 15-90x faster than two for inference batches, whose matrices are tiny."""
+    import torch
+
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -87,8 +106,44 @@ class ModelConfig:
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
 
+    def parameter_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Name and shape of every parameter of this configuration's network, in ``state_dict`` order,
+        computed without torch (the network, :class:`~hybridtraj.learned.network.TrajectoryRNN`, is not built).
+
+        A torch GRU (G = 3 gates) or LSTM (G = 4) of width H holds, per layer l and direction (name
+        suffix "" and, for a bidirectional one, "_reverse"): ``weight_ih_l{l}`` (G H, I_l),
+        ``weight_hh_l{l}`` (G H, H), ``bias_ih_l{l}`` and ``bias_hh_l{l}`` (G H,). I_0 is the input width
+        (the features for the encoder ``gru1``, H for the decoder ``gru2``, which is unidirectional); a
+        deeper layer reads the previous layer's outputs, H wide per direction. The heads are ``fc``
+        (3, H) and (3,), and with uncertainty ``var_head`` (2, H) and (2,).
+        """
+        H = self.hidden_size
+        G = 3 if self.cell == "gru" else 4
+        shapes: dict[str, tuple[int, ...]] = {}
+        rnns = (
+            ("gru1", feature_size(self.features), ("", "_reverse") if self.bidirectional else ("",)),
+            ("gru2", H, ("",)),
+        )
+        for prefix, input_size, directions in rnns:
+            for layer in range(self.num_layers):
+                width = input_size if layer == 0 else H * len(directions)
+                for suffix in directions:
+                    shapes[f"{prefix}.weight_ih_l{layer}{suffix}"] = (G * H, width)
+                    shapes[f"{prefix}.weight_hh_l{layer}{suffix}"] = (G * H, H)
+                    shapes[f"{prefix}.bias_ih_l{layer}{suffix}"] = (G * H,)
+                    shapes[f"{prefix}.bias_hh_l{layer}{suffix}"] = (G * H,)
+        shapes["fc.weight"], shapes["fc.bias"] = (3, H), (3,)
+        if self.uncertainty:
+            shapes["var_head.weight"], shapes["var_head.bias"] = (2, H), (2,)
+        return shapes
+
     def build(self) -> TrajectoryRNN:
-        """A freshly initialised network of this configuration (output layer zero: starts at the baseline)."""
+        """A freshly initialised network of this configuration (output layer zero: starts at the baseline).
+        Imports torch."""
+        import torch
+
+        from .network import TrajectoryRNN
+
         net = TrajectoryRNN(
             feature_size(self.features),
             self.hidden_size,
@@ -127,6 +182,9 @@ class Normalizer:
         return cls("white", mean, W, 1.0)
 
     def apply(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised features, a tensor of the dtype of x (..., F)."""
+        import torch
+
         if self.mode == "max":
             return x / self.scale
         m = torch.as_tensor(self.mean, dtype=x.dtype)
@@ -142,27 +200,139 @@ class Normalizer:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, object]) -> Normalizer:
+    def from_dict(cls, d: Mapping[str, Any]) -> Normalizer:
         return cls(
             str(d["mode"]), np.asarray(d["mean"], dtype=float), np.asarray(d["matrix"], dtype=float), float(d["scale"])
-        )  # type: ignore[arg-type]
+        )
 
 
-@dataclass
+def _checked_weights(config: ModelConfig, weights: Mapping[str, Any]) -> dict[str, NDArray[np.float32]]:
+    """``weights`` as read-only float32 copies in ``state_dict`` order, after checking their names and
+    shapes against :meth:`ModelConfig.parameter_shapes` and that they are finite floats."""
+    if not isinstance(weights, Mapping):
+        raise TypeError(f"weights must be a mapping of parameter names to arrays; got {type(weights).__name__}")
+    expected = config.parameter_shapes()
+    if set(weights) != set(expected):
+        missing = sorted(set(expected) - set(weights))
+        extra = sorted(set(weights) - set(expected), key=str)
+        raise ValueError(f"weights do not match the configuration (missing {missing}, unexpected {extra})")
+    out = {}
+    for name, shape in expected.items():
+        a = np.asarray(weights[name])
+        if a.shape != shape or a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+            raise ValueError(f"weight {name} must be finite floats of shape {shape}; got {a.dtype} {a.shape}")
+        a = a.astype(np.float32)  # a copy: the model's arrays are its own
+        a.flags.writeable = False
+        out[name] = a
+    return out
+
+
 class LearnedModel:
     """A trained (or training) model: configuration, normalisation, output scale, network, and the
-    calibration factor of its variances (1 until calibrated)."""
+    calibration factor of its variances (1 until calibrated).
 
-    config: ModelConfig
-    normalizer: Normalizer
-    output_scale: float
-    net: TrajectoryRNN
-    variance_scale: float = 1.0
-    info: dict[str, object] = field(default_factory=dict)
+    The network is held in one of two forms. A model loaded from a checkpoint holds its ``weights``,
+    float32 arrays by their torch parameter names, and needs no torch to forecast (the NumPy engine of
+    :class:`~hybridtraj.learned.forecaster.LearnedForecaster` runs them); the torch module ``net`` is
+    built from them on first access. A model given a torch network (training builds one) holds it, and
+    its ``weights`` are read from it on demand.
+
+    Parameters
+    ----------
+    config : ModelConfig
+        Architecture, inputs and outputs.
+    normalizer : Normalizer
+        Input normalisation.
+    output_scale : float
+        Scale s of the network's outputs (m/s).
+    net : TrajectoryRNN, optional
+        The torch network, of the architecture of ``config``. Give either ``net`` or ``weights``.
+    variance_scale : float
+        Calibration factor of the head's variances.
+    info : dict or None
+        What data and recipe made the model (stored in checkpoints); None: empty.
+    weights : mapping of str to array, optional
+        The network's parameters by their torch names (``net.state_dict()`` as arrays, or a checkpoint's
+        arrays), finite floats of the shapes of :meth:`ModelConfig.parameter_shapes`; kept as read-only
+        float32 copies.
+
+    Raises
+    ------
+    TypeError
+        ``config`` is not a ModelConfig, ``net`` not a TrajectoryRNN, or ``weights`` not a mapping.
+    ValueError
+        Both or neither of ``net`` and ``weights`` given, or either does not match ``config``.
+    """
+
+    def __init__(
+        self,
+        config: ModelConfig,
+        normalizer: Normalizer,
+        output_scale: float,
+        net: TrajectoryRNN | None = None,
+        variance_scale: float = 1.0,
+        info: dict[str, object] | None = None,
+        *,
+        weights: Mapping[str, Any] | None = None,
+    ) -> None:
+        if not isinstance(config, ModelConfig):
+            raise TypeError(f"config must be a ModelConfig; got {type(config).__name__}")
+        if (net is None) == (weights is None):
+            got = "both" if net is not None else "neither"
+            raise ValueError(f"give exactly one of net (a TrajectoryRNN) and weights (arrays by name); got {got}")
+        self.config = config
+        self.normalizer = normalizer
+        self.output_scale = output_scale
+        self.variance_scale = variance_scale
+        self.info: dict[str, object] = {} if info is None else info
+        self._params: TrajectoryRNN | dict[str, NDArray[np.float32]]
+        if weights is not None:
+            self._params = _checked_weights(config, weights)
+        else:
+            from .network import TrajectoryRNN  # a torch module was given: torch is loaded already
+
+            if not isinstance(net, TrajectoryRNN):
+                raise TypeError(f"net must be a TrajectoryRNN; got {type(net).__name__}")
+            shapes = {k: tuple(v.shape) for k, v in net.state_dict().items()}
+            expected = config.parameter_shapes()
+            wrong = [k for k in {**expected, **shapes} if shapes.get(k) != expected.get(k)]
+            if wrong:
+                k = wrong[0]
+                raise ValueError(
+                    f"net must have the architecture of config (as config.build() makes it); parameter {k}: "
+                    f"config needs shape {expected.get(k, 'none')}, the net has {shapes.get(k, 'none')}"
+                )
+            self._params = net
+
+    def __repr__(self) -> str:
+        held = "weights" if isinstance(self._params, dict) else "net"
+        return f"LearnedModel({self.config!r}, output_scale={self.output_scale!r}, holds={held})"
+
+    @property
+    def net(self) -> TrajectoryRNN:
+        """The torch network (imports torch). Built from the weights on first access, in evaluation mode,
+        and kept: from then on it holds the parameters (training changes them in place)."""
+        if isinstance(self._params, dict):
+            import torch
+
+            net = self.config.build()
+            net.load_state_dict({k: torch.tensor(v) for k, v in self._params.items()})
+            self._params = net.eval()
+        return self._params
+
+    @property
+    def weights(self) -> dict[str, NDArray[np.float32]]:
+        """The network's parameters as float32 arrays by their torch names, in ``state_dict`` order: the
+        model's own read-only arrays, or, once it holds a torch network, a copy read from it."""
+        if isinstance(self._params, dict):
+            return dict(self._params)
+        return {k: v.detach().cpu().numpy().astype(np.float32) for k, v in self._params.state_dict().items()}
 
 
 def integrate(v0: torch.Tensor, v: torch.Tensor, dt: float) -> torch.Tensor:
     """Trapezoidal displacement (B, H, 3) from the velocity at 0 (B, 3) and at the H steps (B, H, 3)."""
+    import torch
+
     prev = torch.cat([v0[:, None], v[:, :-1]], dim=1)
     return torch.cumsum(0.5 * dt * (prev + v), dim=1)
 

@@ -4,7 +4,9 @@ An encoder RNN reads the 2 s history (one feature vector per 0.1 s step); a deco
 size runs for the horizon's steps on a fixed all-zero input, starting from the encoder's final state;
 a linear head maps each decoder output to three numbers (a velocity, or a velocity residual on a
 physical baseline). The parameter names ``gru1.*`` (encoder), ``gru2.*`` (decoder) and ``fc.*`` (head)
-are those of the published checkpoints, so those load unchanged.
+are those of the published checkpoints, so those load unchanged; their names and shapes are tabulated
+without torch by :meth:`~hybridtraj.learned.model.ModelConfig.parameter_shapes` (checkpoints are checked
+against it), which must follow any change of the layers here.
 
 Options beyond the paper: the cell (GRU by default, LSTM), a bidirectional encoder (its two final
 states are summed per layer to seed the unidirectional decoder), any number of input features, and

@@ -128,7 +128,7 @@ class NumpyGRUNet:
     rounding).
     """
 
-    def __init__(self, weights: Mapping[str, FloatArray], horizon: int) -> None:
+    def __init__(self, weights: Mapping[str, NDArray[np.floating]], horizon: int) -> None:
         w = {k: np.asarray(v) for k, v in weights.items()}
         if any(k.endswith("_reverse") for k in w):
             raise ValueError("NumpyGRUNet handles unidirectional GRU networks; got a bidirectional one")

@@ -6,6 +6,9 @@ windows of the per-window RMSE of the 3-D position error, plus (with an uncertai
 negative log-likelihood of the detached errors that trains the variance head without pulling on the
 mean. After training, one factor scales the variances so that the 95% ellipsoid 1 s ahead holds 95%
 of the validation truths.
+
+Torch is imported by the functions that run the network, not by this module: importing it (and
+:mod:`hybridtraj.learned`, which re-exports :func:`train`) stays cheap for inference.
 """
 
 from __future__ import annotations
@@ -15,13 +18,16 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from ..metrics import CHI2_3DOF_95
 from .dataset import WindowSet
 from .model import LearnedModel, ModelConfig, Normalizer, displacements
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = ["TrainConfig", "train", "position_loss", "predict_windows", "calibrate_variance"]
 
@@ -45,6 +51,8 @@ class TrainConfig:
 def _tensors(
     ws: WindowSet, config: ModelConfig
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    import torch
+
     x = torch.as_tensor(ws.x, dtype=torch.float32)
     v0 = torch.as_tensor(ws.velocity, dtype=torch.float32)
     d = torch.as_tensor(ws.target - ws.origin[:, None], dtype=torch.float32)
@@ -62,6 +70,8 @@ def position_loss(
     disp: torch.Tensor, logvar: torch.Tensor | None, target: torch.Tensor, nll_weight: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(total loss, mean per-window RMSE) for predicted and true displacements (B, H, 3)."""
+    import torch
+
     err = disp - target
     rmse = torch.sqrt(torch.mean(torch.sum(err * err, dim=-1), dim=-1) + 1e-8).mean()
     if logvar is None or nll_weight == 0:
@@ -76,6 +86,8 @@ def position_loss(
 
 def predict_windows(model: LearnedModel, ws: WindowSet, batch: int = 4096) -> tuple[np.ndarray, np.ndarray | None]:
     """Displacements (W, H, 3) and log-variances (W, H, 2) or None, in evaluation mode."""
+    import torch
+
     x, v0, _, base = _tensors(ws, model.config)
     model.net.eval()
     outs, lvs = [], []
@@ -111,6 +123,8 @@ def train(
     info: dict[str, object] | None = None,
 ) -> LearnedModel:
     """Train a model of ``config``; returns the best model on the validation set, calibrated."""
+    import torch
+
     torch.manual_seed(tc.seed)
     torch.set_num_threads(tc.threads)
     norm = Normalizer.fit(train_set.x, config.normalisation)
