@@ -5,7 +5,10 @@ the published VECTOR 64x2 velocity model run its authors' way (finite difference
   forecast, one thread (target: 6x faster);
 - batch: ``predict_batch`` of 1,024 windows, front end included, vs the reference's throughput, two threads
   (target: 2x);
-- front end: a 20,000-sample flight filtered and smoothed (target: at most 0.2 s).
+- front end: a 20,000-sample flight filtered and smoothed (target: at most 0.2 s);
+- the network alone, by engine (the compiled default, onnxruntime on the exported graph, torch), for one
+  window and for 1,024, and how close the batch comes to the compute bound: the network's multiply-adds
+  per forecast counted from its shapes against NumPy's float32 matrix product measured here.
 
     python benchmarks/realtime.py [--vector ../shared/data/vector/sim/vel_white_64x2.pth] [--repeat 5]
 """
@@ -25,7 +28,9 @@ from _timing import median_time  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
-from hybridtraj.learned import load_vector  # noqa: E402
+from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint, load_vector  # noqa: E402
+from hybridtraj.learned.export import export_onnx  # noqa: E402
+from hybridtraj.learned.model import displacements  # noqa: E402
 from hybridtraj.synth import simulate_flights  # noqa: E402
 
 DEFAULT_VECTOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "vector" / "sim" / "vel_white_64x2.pth"
@@ -96,6 +101,73 @@ def main() -> None:
     fe = KalmanFrontEnd()
     tf = median_time(lambda: fe.smooth(long), args.repeat)
     print(f"front end: {len(long)} samples filtered and smoothed in {tf:.3f} s (target <= 0.2 s)")
+    network_alone(args.repeat)
+
+
+def network_flops(model) -> float:  # noqa: ANN001
+    """Floating-point operations (2 per multiply-add) of one forecast's matrix products."""
+    c = model.config
+    H, L, Fin, K, T = c.hidden_size, c.num_layers, model.net.gru1.input_size, c.horizon, 21
+    enc = T * (Fin * 3 * H + H * 3 * H) + (L - 1) * T * 2 * (H * 3 * H)
+    dec = K * (H * 3 * H) + (L - 1) * K * 2 * (H * 3 * H)  # the decoder's first input is zero
+    heads = K * H * (3 + (2 if c.uncertainty else 0))
+    return 2.0 * (enc + dec + heads)
+
+
+def network_alone(repeat: int) -> None:
+    import tempfile
+
+    import onnxruntime as ort
+
+    model = load_checkpoint(default_model_path())
+    fc = LearnedForecaster(model)
+    rng = np.random.default_rng(4)
+    F = model.net.gru1.input_size
+    x = rng.normal(size=(1024, 21, F)).astype(np.float32)
+    v0 = rng.normal(size=(1024, 3)).astype(np.float32)
+    with tempfile.TemporaryDirectory() as tmp:
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        path = export_onnx(model, Path(tmp) / "m.onnx")
+        s1 = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        opts2 = ort.SessionOptions()
+        opts2.intra_op_num_threads = 2
+        s2 = ort.InferenceSession(str(path), opts2, providers=["CPUExecutionProvider"])
+
+    def torch_run(xb, vb):  # noqa: ANN001, ANN202
+        with torch.no_grad():
+            return displacements(model, torch.as_tensor(xb), torch.as_tensor(vb))
+
+    print("network alone (features -> displacements), median:")
+    torch.set_num_threads(1)
+    one = {
+        "compiled (default)": lambda: fc._network(x[:1], v0[:1], None),
+        "onnxruntime": lambda: s1.run(None, {"features": x[:1], "v0": v0[:1]}),
+        "torch": lambda: torch_run(x[:1], v0[:1]),
+    }
+    for name, fn in one.items():
+        print(f"  one window, one thread, {name:>18}: {median_time(fn, repeat * 40) * 1e6:8.1f} us")
+    torch.set_num_threads(2)
+    flops = network_flops(model)
+    batch = {
+        "compiled (default)": lambda: fc._network(x, v0, None),
+        "onnxruntime": lambda: s2.run(None, {"features": x, "v0": v0}),
+        "torch": lambda: torch_run(x, v0),
+    }
+    rates = {}
+    for name, fn in batch.items():
+        rates[name] = 1024 / median_time(fn, repeat)
+        print(f"  1,024 windows, two threads, {name:>18}: {rates[name]:10,.0f} windows/s")
+    torch.set_num_threads(1)
+    a = rng.normal(size=(1024, 1024)).astype(np.float32)
+    gemm = 2 * 1024**3 / median_time(lambda: a @ a, repeat)
+    bound = gemm / flops
+    best = max(rates.values())
+    print(
+        f"  compute bound: {flops / 1e6:.2f} MFLOP per forecast; NumPy float32 matmul here {gemm / 1e9:.0f} GFLOP/s "
+        f"-> {bound:,.0f} forecasts/s; the compiled network reaches {rates['compiled (default)'] / bound:.0%} of it "
+        f"(best engine {best / bound:.0%})"
+    )
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ histories, or a stream of samples."""
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Any
 
@@ -129,7 +130,9 @@ class Predictor:
         With ``fallback="cv"`` (the default) the network's forecast is blended, point by point, with the
         constant-velocity forecast by their own uncertainties (:class:`~hybridtraj.blend.BlendedForecaster`):
         where the network is unsure the physics carries the forecast, and the covariance covers both
-        when they disagree. ``fallback=None`` returns the network alone.
+        when they disagree. ``fallback=None`` returns the network alone. A GRU model with a variance head
+        (the shipped one) runs that blend as one compiled pass
+        (:class:`~hybridtraj.learned.fused.FusedForecaster`, the same forecasts to float32 rounding).
 
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
         foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
@@ -165,8 +168,12 @@ class Predictor:
         fc: Forecaster = LearnedForecaster(model, frontend, name=name if fallback is None else f"{name}-net")
         if fallback == "cv":
             from .blend import BlendedForecaster
+            from .learned.fused import FusedForecaster, fusable
 
-            fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
+            if fusable(model, frontend):  # the same blend, in one compiled pass
+                fc = FusedForecaster(model, frontend, name=name)
+            else:
+                fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
         return cls(dt=dt, steps=steps, history=history, max_gap=max_gap, forecaster=fc)
 
     # ------------------------------------------------------------------ validation
@@ -255,20 +262,30 @@ class Predictor:
         t_ref = t[:, -1:]
         p_ref = p[:, -1:]
         tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
-        H = fut.shape[1]
-        pos = np.empty((t.shape[0], H, 3))
-        vel = np.empty_like(pos)
-        cov = np.empty((t.shape[0], H, 3, 3))
-        has_cov = True
-        for n in np.unique(n_keep):  # one vectorised call per history length within ``history``
-            rows = np.flatnonzero(n_keep == n) if n_keep.min() != n_keep.max() else slice(None)
-            f = self.forecaster.predict(tr[rows, -n:], pr[rows, -n:], fr[rows])
-            pos[rows], vel[rows] = f.positions, f.velocities
-            if f.position_cov is None:
-                has_cov = False
-            else:
-                cov[rows] = f.position_cov
-        return Forecast(fut, pos + p_ref, vel, cov if has_cov else None, self.method)
+        lengths = np.unique(n_keep)
+        if lengths.shape[0] == 1:  # one length: one call (a stream, most batches)
+            n = int(lengths[0])
+            f = self.forecaster.predict(tr[:, -n:], pr[:, -n:], fr)
+            pos, vel, cov, has_cov = f.positions, f.velocities, f.position_cov, f.position_cov is not None
+        else:  # one vectorised call per history length within ``history``
+            H = fut.shape[1]
+            pos = np.empty((t.shape[0], H, 3))
+            vel = np.empty_like(pos)
+            cov = np.empty((t.shape[0], H, 3, 3))
+            has_cov = True
+            for n in lengths:
+                rows = np.flatnonzero(n_keep == n)
+                f = self.forecaster.predict(tr[rows, -n:], pr[rows, -n:], fr[rows])
+                pos[rows], vel[rows] = f.positions, f.velocities
+                if f.position_cov is None:
+                    has_cov = False
+                else:
+                    cov[rows] = f.position_cov
+        # every row comes from a validated Forecast; the offset keeps them finite unless it overflows
+        out_pos = pos + p_ref
+        if not np.isfinite(out_pos).all():
+            return Forecast(fut, out_pos, vel, cov if has_cov else None, self.method)  # names the problem
+        return Forecast._derived(fut, out_pos, vel, cov if has_cov else None, self.method)
 
     # ------------------------------------------------------------------ streaming
     def update(self, t: Any, position: Any) -> None:
@@ -281,18 +298,20 @@ class Predictor:
         if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
             raise TypeError(f"t must be a real number (seconds); got {describe(t)}")
         tf = float(t)
-        if not np.isfinite(tf):
+        if not math.isfinite(tf):
             raise ValidationError(f"t must be finite; got {tf}")
         p = as_float_array("position", position)
         check_shape("position", p, (3,))
-        check_finite("position", p)
+        x, y, z = p.tolist()
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            check_finite("position", p)  # names the bad coordinate
         if self._times and tf <= self._times[-1]:
             raise ValidationError(
                 f"t must be later than the previous sample ({self._times[-1]} s); got {tf} s "
                 "(the sample was ignored; the stream is unchanged)"
             )
         self._times.append(tf)
-        self._positions.append((float(p[0]), float(p[1]), float(p[2])))
+        self._positions.append((x, y, z))
         horizon = tf - self.history * (1 + _TIME_TOL) - _TIME_TOL
         while len(self._times) > self.min_samples and self._times[0] < horizon:
             self._times.popleft()
@@ -305,7 +324,10 @@ class Predictor:
                 f"forecast needs at least {self.min_samples} samples in the stream; got {len(self._times)} "
                 "(call update() with more samples first)"
             )
-        return self.predict(np.fromiter(self._times, float), np.array(self._positions), at)
+        # the samples were validated one by one in update(): finite, 3-D, strictly increasing times
+        t = np.fromiter(self._times, float)
+        p = np.array(self._positions)
+        return self._predict(t[None], p[None], at)[0]
 
     def reset(self) -> None:
         """Forget the stream (and any warm start the forecaster keeps)."""

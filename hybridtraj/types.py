@@ -194,6 +194,21 @@ class Forecast:
             object.__setattr__(self, "position_cov", _frozen(c))
         object.__setattr__(self, "times", _frozen(t))
 
+    @classmethod
+    def _derived(
+        cls, times: FloatArray, positions: FloatArray, velocities: FloatArray, cov: FloatArray | None, method: str
+    ) -> Forecast:
+        """A forecast from parts of forecasts that were validated when they were built (a slice of a batch,
+        a validated forecast moved by a finite offset, validated rows put together): the arrays are
+        copied and frozen as by the constructor, and not checked again. For the library's own use."""
+        f = object.__new__(cls)
+        object.__setattr__(f, "times", _frozen(times))
+        object.__setattr__(f, "positions", _frozen(positions))
+        object.__setattr__(f, "velocities", _frozen(velocities))
+        object.__setattr__(f, "position_cov", None if cov is None else _frozen(cov))
+        object.__setattr__(f, "method", method)
+        return f
+
     @property
     def is_batch(self) -> bool:
         """True when the forecast carries a leading batch axis."""
@@ -212,4 +227,4 @@ class Forecast:
         if not self.is_batch:
             raise TypeError("only a batch Forecast (times of shape (B, H)) can be indexed")
         cov = None if self.position_cov is None else self.position_cov[index]
-        return Forecast(self.times[index], self.positions[index], self.velocities[index], cov, self.method)
+        return Forecast._derived(self.times[index], self.positions[index], self.velocities[index], cov, self.method)

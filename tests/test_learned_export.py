@@ -39,3 +39,33 @@ def test_onnxruntime_matches_torch(tmp_path, uncertainty):
         np.testing.assert_allclose(out[1], v.numpy(), rtol=0, atol=1e-5)
         if uncertainty:
             np.testing.assert_allclose(out[2], lv.numpy(), rtol=0, atol=1e-5)
+
+
+def test_shipped_model_export_command_matches_torch_and_the_default_engine(tmp_path):
+    """`hybridtraj export --onnx` writes the shipped model; onnxruntime reproduces the torch forward map
+    and the compiled default engine to 1e-5 m on real front-end features."""
+    from hybridtraj.cli import main
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint
+    from hybridtraj.learned.features import window_features
+    from hybridtraj.synth import simulate_flights
+
+    out = tmp_path / "shipped.onnx"
+    assert main(["export", "--onnx", str(out)]) == 0
+    model = load_checkpoint(default_model_path())
+    sim = simulate_flights(3, duration=20.0, rate=10.0, seed=5)
+    rng = np.random.default_rng(3)
+    idx = rng.integers(0, sim.times.shape[0] - 21, 40)[:, None] + np.arange(21)
+    t = sim.times[idx]
+    p = sim.positions[rng.integers(0, 3, 40)[:, None], idx] + rng.normal(0, 0.05, (40, 21, 3))
+    f = window_features(KalmanFrontEnd(), t - t[:, -1:], p - p[:, -1:], model.config.features)
+    x, v0 = f.x.astype(np.float32), f.velocity.astype(np.float32)
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    d_ort, v_ort, lv_ort = sess.run(None, {"features": x, "v0": v0})
+    with torch.no_grad():
+        d_t, _, lv_t = displacements(model, torch.as_tensor(x), torch.as_tensor(v0))
+    d_np, _, lv_np = LearnedForecaster(model)._network(f.x, f.velocity, None)
+    assert np.abs(d_t.numpy()).max() > 0.5  # real displacements, not a vacuous comparison
+    np.testing.assert_allclose(d_ort, d_t.numpy(), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(lv_ort, lv_t.numpy(), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(d_ort, d_np, rtol=0, atol=1e-5)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .._jit import njit
 
-__all__ = ["ca_filter", "ca_smooth"]
+__all__ = ["ca_filter", "ca_smooth", "filter_track", "smooth_track"]
 
 _LOG2PI = math.log(2.0 * math.pi)
 
@@ -34,8 +34,10 @@ def _store(out, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, 
 
 
 @njit
-def _track(dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, has_init, m0, c0, store, sf, sp, acc):
-    """One track (see :func:`ca_filter`); returns its log-likelihood."""
+def filter_track(
+    dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, has_init, m0, c0, store, sf, sp, acc
+):
+    """One track (see :func:`ca_filter`: the arguments without the batch axis); returns its log-likelihood."""
     N = dts.shape[0]
     r_init = max(rv, 1e-12)
     if not has_init:
@@ -144,7 +146,7 @@ def ca_filter(
     filtered and predicted rows into ``sf``/``sp`` (B, N, 18) and the accepted flags into ``acc`` (B, N).
     """
     for b in range(dts.shape[0]):
-        ll[b] = _track(
+        ll[b] = filter_track(
             dts[b], Z[b], OBS[b], RES[b], q[b], rv[b], g, gated, max_rejections, mo2, pv0, pa0, has_init,
             m0[b], c0[b], store, sf[b], sp[b], acc[b],
         )  # fmt: skip
@@ -173,55 +175,62 @@ def _solve_spd3(P, Y, X):
 @njit
 def ca_smooth(xf, Pf, xp, Pp, dt, reset, xs, Ps):
     """Rauch-Tung-Striebel smoothing of B filtered tracks (n = 3), written into ``xs`` (B, N, 3, 3) and
-    ``Ps`` (B, N, 3, 3):
+    ``Ps`` (B, N, 3, 3) (see :func:`smooth_track`)."""
+    for b in range(dt.shape[0]):
+        smooth_track(xf[b], Pf[b], xp[b], Pp[b], dt[b], reset[b], xs[b], Ps[b])
+
+
+@njit
+def smooth_track(xf, Pf, xp, Pp, dt, reset, xs, Ps):
+    """Rauch-Tung-Striebel smoothing of one filtered track (n = 3): means (N, 3, 3), covariances (N, 3, 3),
+    steps and restart flags (N,); writes ``xs`` and ``Ps``:
 
         C_k^T = (P-_{k+1})^-1 F_{k+1} P_k       (zero where the filter restarts at k + 1)
         xs_k = x_k + C_k (xs_{k+1} - x-_{k+1}),   Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T
     """
-    B, N = dt.shape
+    N = dt.shape[0]
     FP = np.empty((3, 3))
     Ct = np.empty((3, 3))
     D = np.empty((3, 3))
     E = np.empty((3, 3))
-    for b in range(B):
+    for i in range(3):
+        for j in range(3):
+            xs[N - 1, i, j] = xf[N - 1, i, j]
+            Ps[N - 1, i, j] = Pf[N - 1, i, j]
+    for k in range(N - 2, -1, -1):
+        P = Pf[k]
+        if reset[k + 1]:
+            for i in range(3):
+                for j in range(3):
+                    xs[k, i, j] = xf[k, i, j]
+                    Ps[k, i, j] = P[i, j]
+            continue
+        h = dt[k + 1]
+        hh = 0.5 * h * h
+        for j in range(3):  # F P, F = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]]
+            FP[0, j] = P[0, j] + h * P[1, j] + hh * P[2, j]
+            FP[1, j] = P[1, j] + h * P[2, j]
+            FP[2, j] = P[2, j]
+        _solve_spd3(Pp[k + 1], FP, Ct)
+        for a in range(3):  # xs_k = x_k + (xs_{k+1} - x-_{k+1}) C_k^T, one row per axis
+            for j in range(3):
+                s = xf[k, a, j]
+                for i in range(3):
+                    s += (xs[k + 1, a, i] - xp[k + 1, a, i]) * Ct[i, j]
+                xs[k, a, j] = s
+        for i in range(3):  # D = Ps_{k+1} - P-_{k+1}; E = D C^T; Ps_k = P_k + C E
+            for j in range(3):
+                D[i, j] = Ps[k + 1, i, j] - Pp[k + 1, i, j]
         for i in range(3):
             for j in range(3):
-                xs[b, N - 1, i, j] = xf[b, N - 1, i, j]
-                Ps[b, N - 1, i, j] = Pf[b, N - 1, i, j]
-        for k in range(N - 2, -1, -1):
-            P = Pf[b, k]
-            if reset[b, k + 1]:
-                for i in range(3):
-                    for j in range(3):
-                        xs[b, k, i, j] = xf[b, k, i, j]
-                        Ps[b, k, i, j] = P[i, j]
-                continue
-            h = dt[b, k + 1]
-            hh = 0.5 * h * h
-            for j in range(3):  # F P, F = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]]
-                FP[0, j] = P[0, j] + h * P[1, j] + hh * P[2, j]
-                FP[1, j] = P[1, j] + h * P[2, j]
-                FP[2, j] = P[2, j]
-            _solve_spd3(Pp[b, k + 1], FP, Ct)
-            for a in range(3):  # xs_k = x_k + (xs_{k+1} - x-_{k+1}) C_k^T, one row per axis
-                for j in range(3):
-                    s = xf[b, k, a, j]
-                    for i in range(3):
-                        s += (xs[b, k + 1, a, i] - xp[b, k + 1, a, i]) * Ct[i, j]
-                    xs[b, k, a, j] = s
-            for i in range(3):  # D = Ps_{k+1} - P-_{k+1}; E = D C^T; Ps_k = P_k + C E
-                for j in range(3):
-                    D[i, j] = Ps[b, k + 1, i, j] - Pp[b, k + 1, i, j]
-            for i in range(3):
-                for j in range(3):
-                    s = 0.0
-                    for m in range(3):
-                        s += D[i, m] * Ct[m, j]
-                    E[i, j] = s
-            for i in range(3):
-                for j in range(i, 3):
-                    s = P[i, j]
-                    for m in range(3):
-                        s += Ct[m, i] * E[m, j]
-                    Ps[b, k, i, j] = s
-                    Ps[b, k, j, i] = s
+                s = 0.0
+                for m in range(3):
+                    s += D[i, m] * Ct[m, j]
+                E[i, j] = s
+        for i in range(3):
+            for j in range(i, 3):
+                s = P[i, j]
+                for m in range(3):
+                    s += Ct[m, i] * E[m, j]
+                Ps[k, i, j] = s
+                Ps[k, j, i] = s

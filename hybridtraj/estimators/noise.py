@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import FloatArray
+from ._start_kernels import noise_level
 
 __all__ = ["estimate_noise_std", "MIN_SAMPLES_FOR_NOISE"]
 
@@ -38,7 +39,9 @@ def _neighbour_weights(times: FloatArray) -> FloatArray:
     return w
 
 
-def estimate_noise_std(times: FloatArray, positions: FloatArray, floor: float = 1e-3) -> FloatArray:
+def estimate_noise_std(
+    times: FloatArray, positions: FloatArray, floor: float = 1e-3, *, compiled: bool = True
+) -> FloatArray:
     """Robust estimate of the isotropic position-noise standard deviation of each track.
 
     Parameters
@@ -50,6 +53,10 @@ def estimate_noise_std(times: FloatArray, positions: FloatArray, floor: float = 
     floor : float
         Lower bound of the estimate (m): no sensor is perfect, and a zero variance would make the
         filter trust every sample exactly.
+    compiled : bool
+        Float64 ``times`` and ``positions`` with a scalar ``floor`` go through the compiled kernel
+        (:func:`~hybridtraj.estimators._start_kernels.noise_level`) unless this is False; anything else
+        (and ``compiled=False``) through the NumPy reference, which gives the same numbers.
 
     Returns
     -------
@@ -60,6 +67,28 @@ def estimate_noise_std(times: FloatArray, positions: FloatArray, floor: float = 
             f"estimating the noise needs at least {MIN_SAMPLES_FOR_NOISE} samples per track; got {times.shape[1]} "
             "(pass the measurement noise explicitly instead)"
         )
+    if compiled and _compilable(times, positions, floor):
+        out = np.empty(times.shape[0])
+        noise_level(np.ascontiguousarray(times), np.ascontiguousarray(positions), float(floor), _MEDIAN_CHI2_3, out)
+        return out
+    return _estimate_noise_std_numpy(times, positions, floor)
+
+
+def _compilable(times: FloatArray, positions: FloatArray, floor: float) -> bool:
+    """Whether the arguments are of the kinds the kernel takes (the reference handles, or rejects, the rest)."""
+    return (
+        isinstance(times, np.ndarray)
+        and times.dtype == np.float64
+        and times.ndim == 2
+        and isinstance(positions, np.ndarray)
+        and positions.dtype == np.float64
+        and positions.shape == (*times.shape, 3)
+        and isinstance(floor, (int, float, np.integer, np.floating))
+    )
+
+
+def _estimate_noise_std_numpy(times: FloatArray, positions: FloatArray, floor: float = 1e-3) -> FloatArray:
+    """The NumPy reference of :func:`estimate_noise_std` (N >= 5 checked by the caller)."""
     w = _neighbour_weights(times)  # (B, M, 4)
     z = positions
     nb = np.stack([z[:, :-4], z[:, 1:-3], z[:, 3:-1], z[:, 4:]], axis=-2)  # (B, M, 4, 3)

@@ -13,12 +13,17 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import FloatArray
+from ._start_kernels import robust_start
 
 __all__ = ["robust_initial_state"]
 
 #: Prior standard deviations of the robust start: position (m), velocity (m/s), acceleration (m/s^2).
 #: Wide enough for a vehicle accelerating hard over the first samples, narrow enough to gate a 2 m outlier.
 START_STD = (0.5, 3.0, 15.0)
+#: The squared START_STD of each order, the diagonal of the prior covariance less the position's noise.
+_START_VAR = {n: np.array([s**2 for s in START_STD[:n]]) for n in (2, 3)}
+#: Stands in for the ``observed`` mask when there is none (the kernel does not read it then).
+_NO_MASK = np.zeros((0, 0), dtype=np.bool_)
 
 
 def _medoid(x: FloatArray) -> FloatArray:
@@ -29,9 +34,66 @@ def _medoid(x: FloatArray) -> FloatArray:
 
 
 def robust_initial_state(
+    times: FloatArray,
+    z: FloatArray,
+    noise_std: FloatArray,
+    order: int,
+    observed: np.ndarray | None = None,
+    m: int = 5,
+    *,
+    compiled: bool = True,
+) -> tuple[FloatArray, FloatArray]:
+    """Prior mean (B, 3, order) and covariance (B, order, order) at each history's first time.
+
+    Float64 ``times`` (B, N), ``z`` (B, N, 3) and ``noise_std`` (B,), with a boolean ``observed`` (B, N) or
+    none, go through the compiled kernel (:func:`~hybridtraj.estimators._start_kernels.robust_start`)
+    unless ``compiled`` is False; anything else (and ``compiled=False``) through the NumPy reference,
+    which gives the same numbers.
+    """
+    if compiled and _compilable(times, z, noise_std, order, observed, m):
+        B = times.shape[0]
+        mean = np.empty((B, 3, order))
+        cov = np.empty((B, order, order))
+        mask = _NO_MASK if observed is None else np.ascontiguousarray(observed)
+        robust_start(
+            np.ascontiguousarray(times),
+            np.ascontiguousarray(z),
+            np.ascontiguousarray(noise_std),
+            mask,
+            observed is not None,
+            int(m),
+            _START_VAR[order],
+            mean,
+            cov,
+        )
+        return mean, cov
+    return _robust_initial_state_numpy(times, z, noise_std, order, observed, m)
+
+
+def _compilable(
+    times: FloatArray, z: FloatArray, noise_std: FloatArray, order: int, observed: np.ndarray | None, m: int
+) -> bool:
+    """Whether the arguments are of the kinds the kernel takes (the reference handles, or rejects, the rest)."""
+    f64 = np.float64
+    if not (isinstance(times, np.ndarray) and times.dtype == f64 and times.ndim == 2 and times.shape[1] >= 1):
+        return False
+    B, N = times.shape
+    if not (isinstance(z, np.ndarray) and z.dtype == f64 and z.shape == (B, N, 3)):
+        return False
+    if not (isinstance(noise_std, np.ndarray) and noise_std.dtype == f64 and noise_std.shape == (B,)):
+        return False
+    if observed is not None and not (
+        isinstance(observed, np.ndarray) and observed.dtype == np.bool_ and observed.shape == (B, N)
+    ):
+        return False
+    integer = (int, np.integer)
+    return isinstance(order, integer) and order in (2, 3) and isinstance(m, integer) and m >= 1
+
+
+def _robust_initial_state_numpy(
     times: FloatArray, z: FloatArray, noise_std: FloatArray, order: int, observed: np.ndarray | None = None, m: int = 5
 ) -> tuple[FloatArray, FloatArray]:
-    """Prior mean (B, 3, order) and covariance (B, order, order) at each history's first time."""
+    """The NumPy reference of :func:`robust_initial_state`, vectorised over the batch."""
     B, N = times.shape
     if observed is not None:
         first = np.argsort(~observed, axis=1, kind="stable")[:, : min(m, N)]

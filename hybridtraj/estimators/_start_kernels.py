@@ -1,0 +1,270 @@
+"""Compiled kernels of the robust start and of the noise estimate (:mod:`hybridtraj._jit`).
+
+:func:`robust_start` is :func:`~hybridtraj.estimators.robust.robust_initial_state` and :func:`noise_level`
+the core of :func:`~hybridtraj.estimators.noise.estimate_noise_std`, run over a batch of histories one
+history at a time. Both are called once or twice per forecast on a few histories of ~21 samples, where
+the vectorised NumPy versions spend nearly all their time in per-call overhead; the NumPy versions stay,
+as the reference the tests compare these kernels with.
+
+The arithmetic is that of the NumPy code, expression by expression and sum by sum: the same slopes,
+weights and residuals, the summed distances of a medoid added in NumPy's pairwise order and the squares
+inside them in the order of its einsum, the same order statistics for the median, the same NaN
+propagation (a NaN summed distance wins the medoid as it wins ``np.argmin``, a NaN residual makes the
+median NaN). That matters: the medoid velocity is the slope of one pair, whose two positions carried
+back along it coincide to rounding, so the position medoid often ties to the last bit and only NumPy's
+sums break the tie as NumPy does. The results are NumPy's to the bit on this x86-64 NumPy; where NumPy
+itself adds in another order (another SIMD width or fused multiply-adds in einsum; intermediates whose
+memory layout puts the batch axis innermost, as a large gathered batch does) a tie can break the other
+way, which moves the start by an ulp of the positions, or, when time steps out of order were clamped to
+1e-12 and the slopes are 1e12 m/s, picks another of several slopes whose sums tie to rounding.
+Divisions by a zero time step of degenerate input give infinities and NaNs as in NumPy
+(``error_model="numpy"``), without NumPy's warnings.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import njit
+
+__all__ = ["robust_start", "noise_level"]
+
+
+@njit
+def _block_sum(a, lo, n):
+    """``a[lo:lo + n].sum()`` for n <= 128 in NumPy's order: left to right below 8 terms, else eight
+    partial sums combined as a tree."""
+    if n < 8:
+        res = -0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        j = lo + i
+        r0, r1, r2, r3 = r0 + a[j], r1 + a[j + 1], r2 + a[j + 2], r3 + a[j + 3]
+        r4, r5, r6, r7 = r4 + a[j + 4], r5 + a[j + 5], r6 + a[j + 6], r7 + a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit
+def _pairwise_sum(a, lo, n):
+    """``a[lo:lo + n].sum()`` added in NumPy's order (its pairwise summation), so NumPy's sum to the bit."""
+    if n <= 128:
+        return _block_sum(a, lo, n)
+    return _tree_sum(a, lo, n)
+
+
+@njit
+def _tree_sum(a, lo, n):
+    """:func:`_pairwise_sum` of a run longer than 128, which NumPy halves recursively (the first half a
+    multiple of 8) down to blocks; here that tree is walked in post-order with explicit stacks, as numba's
+    on-disk cache cannot hold a recursive function (and kept apart, so the common case stays inlined)."""
+    los = np.empty(192, dtype=np.int64)  # pending nodes, ``ns < 0`` marking "add the last two sums"
+    ns = np.empty(192, dtype=np.int64)
+    vals = np.empty(64)
+    los[0], ns[0] = lo, n
+    top, nv = 1, 0
+    while top > 0:
+        top -= 1
+        l, m = los[top], ns[top]
+        if m < 0:
+            nv -= 1
+            vals[nv - 1] = vals[nv - 1] + vals[nv]
+        elif m <= 128:
+            vals[nv] = _block_sum(a, l, m)
+            nv += 1
+        else:
+            h = m // 2
+            h -= h % 8
+            ns[top] = -1  # then add the two halves
+            los[top + 1], ns[top + 1] = l + h, m - h  # the second half, summed second
+            los[top + 2], ns[top + 2] = l, h  # the first half, summed first
+            top += 3
+    return vals[0]
+
+
+@njit
+def _medoid(x, K, dist, out):
+    """The member of ``x[:K]`` (K >= 1, 3) with the least summed distance to the others, into ``out`` (3,).
+
+    ``dist`` (>= K * K,) is scratch for the distance matrix (symmetric to the bit, so each distance is
+    computed once). Each sum runs over all K members (itself included) in NumPy's order: the medoid slope
+    is the slope of one pair, whose two positions carried back along it then coincide to rounding, so ties
+    to the last bit are common and only NumPy's sums break them as NumPy does. The first of equal sums
+    wins, and a NaN sum wins outright (as ``np.argmin``).
+    """
+    for i in range(K):
+        a = x[i, 0] - x[i, 0]  # 0 but for an infinite or NaN member, whose sums are then NaN (as NumPy's)
+        b = x[i, 1] - x[i, 1]
+        c = x[i, 2] - x[i, 2]
+        dist[i * K + i] = math.sqrt((a * a + c * c) + b * b)
+        for j in range(i + 1, K):
+            a = x[i, 0] - x[j, 0]
+            b = x[i, 1] - x[j, 1]
+            c = x[i, 2] - x[j, 2]
+            d = math.sqrt((a * a + c * c) + b * b)  # the order of NumPy's einsum (two SIMD lanes)
+            dist[i * K + j] = d
+            dist[j * K + i] = d
+    best = 0
+    best_d = math.inf
+    for i in range(K):
+        d = _block_sum(dist, i * K, K) if K <= 128 else _tree_sum(dist, i * K, K)  # _pairwise_sum, inlined
+        if math.isnan(d):
+            best = i
+            break
+        if i == 0 or d < best_d:
+            best = i
+            best_d = d
+    out[0], out[1], out[2] = x[best, 0], x[best, 1], x[best, 2]
+
+
+@njit(error_model="numpy")
+def robust_start(times, z, std, observed, use_observed, m, start_var, mean, cov):  # noqa: ANN001, ANN201
+    """Robust prior of B histories, written into ``mean`` (B, 3, order) and ``cov`` (B, order, order).
+
+    ``times`` (B, N) and ``z`` (B, N, 3) with N >= 1; ``std`` (B,) the noise standard deviations;
+    ``observed`` (B, N) booleans, read when ``use_observed``; ``m >= 1`` the samples of the line fit;
+    ``start_var`` (order,) the squared START_STD (order 2 or 3). ``mean`` and ``cov`` need not be zeroed.
+    """
+    B, N = times.shape
+    order = start_var.shape[0]
+    k = min(m, N)
+    npairs = k * (k - 1) // 2
+    idx = np.empty(k, dtype=np.int64)
+    t = np.empty(k)
+    p = np.empty((k, 3))
+    slopes = np.empty((max(npairs, 1), 3))
+    dist = np.empty(max(npairs, k) ** 2)
+    v = np.zeros(3)
+    p0 = np.empty(3)
+    for r in range(B):
+        # the first k observed samples, then (if fewer are observed) the first unobserved ones: the order of
+        # np.argsort(~observed, kind="stable")
+        if use_observed:
+            n = 0
+            for s in range(N):
+                if n == k:
+                    break
+                if observed[r, s]:
+                    idx[n] = s
+                    n += 1
+            for s in range(N):
+                if n == k:
+                    break
+                if not observed[r, s]:
+                    idx[n] = s
+                    n += 1
+        else:
+            for s in range(k):
+                idx[s] = s
+        for s in range(k):
+            t[s] = times[r, idx[s]]
+            for a in range(3):
+                p[s, a] = z[r, idx[s], a]
+        # pairwise slopes, pairs (i, j > i) in the order of np.triu_indices
+        if k > 1:
+            n = 0
+            for i in range(k):
+                for j in range(i + 1, k):
+                    dt = t[j] - t[i]
+                    if dt < 1e-12:  # np.maximum(dt, 1e-12): a NaN stays NaN
+                        dt = 1e-12
+                    for a in range(3):
+                        slopes[n, a] = (p[j, a] - p[i, a]) / dt
+                    n += 1
+            _medoid(slopes, npairs, dist, v)
+        # the positions carried back to the history's first time along the medoid velocity
+        t0 = times[r, 0]
+        for s in range(k):
+            h = t[s] - t0
+            for a in range(3):
+                p[s, a] = p[s, a] - v[a] * h
+        _medoid(p, k, dist, p0)
+        for a in range(3):
+            for d in range(order):
+                mean[r, a, d] = 0.0
+            mean[r, a, 0] = p0[a]
+            mean[r, a, 1] = v[a]
+        for d in range(order):
+            for e in range(order):
+                cov[r, d, e] = 0.0
+        cov[r, 0, 0] = std[r] * std[r] + start_var[0]
+        for d in range(1, order):
+            cov[r, d, d] = start_var[d]
+
+
+@njit
+def _sort(a):
+    """Sort ``a`` in place (no NaN in it): insertion sort for the ~20 residuals of a short history."""
+    n = a.shape[0]
+    if n > 32:
+        a.sort()
+        return
+    for i in range(1, n):
+        x = a[i]
+        j = i - 1
+        while j >= 0 and a[j] > x:
+            a[j + 1] = a[j]
+            j -= 1
+        a[j + 1] = x
+
+
+@njit(error_model="numpy")
+def noise_level(times, positions, floor, median_chi2, out):  # noqa: ANN001, ANN201
+    """Noise standard deviation of B tracks, ``times`` (B, N >= 5), ``positions`` (B, N, 3), into ``out`` (B,).
+
+    Each interior sample against the cubic through its four neighbours (Lagrange weights from the
+    timestamps), the squared residual over its gain 1 + sum w^2, the median of those over ``median_chi2``,
+    its square root, at least ``floor`` (NaN when the median or the floor is NaN, as ``np.maximum``).
+    """
+    B, N = times.shape
+    M = N - 4
+    s2 = np.empty(M)
+    nb = np.empty(4)
+    w = np.empty(4)
+    for r in range(B):
+        has_nan = False
+        for c in range(2, N - 2):
+            nb[0], nb[1], nb[2], nb[3] = times[r, c - 2], times[r, c - 1], times[r, c + 1], times[r, c + 2]
+            tk = times[r, c]
+            for j in range(4):
+                w[j] = 1.0
+                for q in range(4):
+                    if q != j:
+                        w[j] *= (tk - nb[q]) / (nb[j] - nb[q])
+            gain = 1.0 + (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
+            e2 = 0.0
+            for a in range(3):
+                pred = (
+                    w[0] * positions[r, c - 2, a]
+                    + w[1] * positions[r, c - 1, a]
+                    + w[2] * positions[r, c + 1, a]
+                    + w[3] * positions[r, c + 2, a]
+                )
+                e = positions[r, c, a] - pred
+                e2 += e * e
+            s = e2 / gain
+            s2[c - 2] = s
+            if math.isnan(s):
+                has_nan = True
+        if has_nan:
+            out[r] = math.nan
+            continue
+        _sort(s2)
+        h = M // 2
+        med = s2[h] if M % 2 == 1 else (s2[h - 1] + s2[h]) / 2.0
+        sd = math.sqrt(med / median_chi2)
+        if math.isnan(sd) or math.isnan(floor):
+            out[r] = math.nan
+        else:
+            out[r] = sd if sd >= floor else floor

@@ -1,0 +1,445 @@
+"""The shipped forecaster in one compiled pass: front end, network, constant-velocity fallback and blend.
+
+:class:`FusedForecaster` computes exactly what the modular path computes,
+``BlendedForecaster(LearnedForecaster(model, frontend), KinematicForecaster("cv", frontend))`` with one
+shared front-end pass, in the frame of each history's last sample (where
+:class:`~hybridtraj.predictor.Predictor` always calls its forecaster), but as one call into compiled code
+per batch instead of some two thousand NumPy calls per forecast. Per history:
+
+1. noise level (:func:`~hybridtraj.estimators._start_kernels.noise_level`), robust start
+   (:func:`~hybridtraj.estimators._start_kernels.robust_start`), the bank of five filters over process
+   densities a decade apart and the parabola through the best three log-likelihoods
+   (:meth:`~hybridtraj.estimators.KalmanFrontEnd.select_density`);
+2. one filter over the samples merged with the 21 points of the network's grid, the RTS smoother, the
+   grid states (propagated back by the motion model before the first sample) and the filtered state at
+   the last sample (:meth:`~hybridtraj.estimators.KalmanFrontEnd.smooth_at`);
+3. the features, their normalisation and the GRU (:func:`~hybridtraj.learned.numpy_rnn._forward`), the
+   residual on constant velocity, the trapezoidal rule and the variance head, interpolated to the
+   forecast times (:class:`~hybridtraj.learned.forecaster.LearnedForecaster`);
+4. the constant-velocity forecast from the filtered last state with its four variance parts
+   (:class:`~hybridtraj.baselines.KinematicForecaster`), and the uncertainty-weighted blend
+   (:class:`~hybridtraj.blend.BlendedForecaster`).
+
+The tests hold it to the modular path (to float32 rounding of the network, about 1e-6 m). Only what the
+kernel implements is fused: a unidirectional GRU with a variance head, absolute or residual on cv, any
+feature kind, behind a constant-acceleration front end that estimates noise and density itself;
+:func:`fusable` says whether a model and front end qualify (``Predictor.load`` falls back on the modular
+path otherwise).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .._jit import njit
+from .._validation import FloatArray
+from ..baselines.kinematic import KinematicForecaster
+from ..estimators import KalmanFrontEnd
+from ..estimators._ca_kernels import filter_track, smooth_track
+from ..estimators._start_kernels import noise_level, robust_start
+from ..estimators.frontend import _BANK_LOG10
+from ..estimators.noise import _MEDIAN_CHI2_3
+from ..estimators.robust import START_STD
+from ..types import Forecast
+from .features import FEATURE_KINDS, HISTORY_STEPS, STEP
+from .forecaster import LearnedForecaster
+from .model import LearnedModel
+from .numpy_rnn import _forward
+
+__all__ = ["FusedForecaster", "fusable"]
+
+#: Batches from this size run on numba's threads.
+PARALLEL_MIN_BATCH = 64
+
+_BANK = np.asarray(_BANK_LOG10[3], dtype=np.float64)  # log10 of the bank's densities (constant in the kernel)
+_START_STD = tuple(float(s) for s in START_STD)
+
+
+def fusable(model: LearnedModel, frontend: KalmanFrontEnd) -> bool:
+    """Whether :class:`FusedForecaster` computes this model behind this front end."""
+    c = model.config
+    return (
+        c.cell == "gru"
+        and not c.bidirectional
+        and c.uncertainty
+        and (not c.residual or c.baseline == "cv")
+        and c.features in FEATURE_KINDS
+        and c.step == STEP
+        and frontend.model == "ca"
+        and frontend.process_density == "auto"
+        and frontend.noise_std is None
+    )
+
+
+# ---------------------------------------------------------------------------------------------- kernel
+@njit(error_model="numpy")
+def _unpack(row, mean, cov):
+    """A stored filter row (9 means, 9 covariance entries) into mean (3, 3) and cov (3, 3)."""
+    for a in range(3):
+        for i in range(3):
+            mean[a, i] = row[3 * a + i]
+            cov[a, i] = row[9 + 3 * a + i]
+
+
+@njit(error_model="numpy")
+def _one(
+    t_in, p_in, fut, fe, kind, net, KH, norm_mean, norm_mat, norm_scale, white, out_scale, var_scale, residual, w_cv,
+    out_pos, out_vel, out_cov,
+):  # fmt: skip
+    """One history: times (N,), positions (N, 3), forecast times (H,) into positions, velocities (H, 3) and
+    covariances (H, 3, 3). ``fe`` = (noise floor, gate, gated, squared min outlier, max gap,
+    responsiveness); ``kind`` the index of the feature kind in FEATURE_KINDS; ``net`` the packed GRU
+    weights (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`) and ``KH`` its horizon; ``w_cv`` the cv
+    variance weights."""
+    floor, gate, gated, mo2, max_gap, resp = fe[0], fe[1], fe[2] > 0.0, fe[3], fe[4], fe[5]
+    N = t_in.shape[0]
+    G = HISTORY_STEPS
+    Hf = fut.shape[0]
+    # the frame of the last sample, as LearnedForecaster.predict (in the Predictor's frame: a no-op)
+    t_last0 = t_in[N - 1]
+    t = np.empty((1, N))
+    z = np.empty((1, N, 3))
+    for k in range(N):
+        t[0, k] = t_in[k] - t_last0
+        for a in range(3):
+            z[0, k, a] = p_in[k, a] - p_in[N - 1, a]
+    p_off = p_in[N - 1]
+    # ---- 1. noise, robust start, density bank
+    std1 = np.empty(1)
+    noise_level(t, z, floor, _MEDIAN_CHI2_3, std1)
+    std = std1[0]
+    rv = std * std
+    m0 = np.empty((1, 3, 3))
+    c0 = np.empty((1, 3, 3))
+    start_var = np.empty(3)
+    for d in range(3):
+        start_var[d] = _START_STD[d] ** 2
+    if gated:  # the robust start exists to gate outliers among the first samples (KalmanFrontEnd._filter)
+        robust_start(t, z, std1, np.ones((1, N), dtype=np.bool_), False, 5, start_var, m0, c0)
+    dts = np.zeros(N)
+    obs = np.ones(N, dtype=np.bool_)
+    res = np.zeros(N, dtype=np.bool_)
+    res[0] = True
+    for k in range(1, N):
+        dts[k] = t[0, k] - t[0, k - 1]
+        res[k] = t[0, k] - t[0, k - 1] > max_gap
+    empty = np.empty((0, 18))
+    no_acc = np.empty(0, dtype=np.bool_)
+    K = _BANK.shape[0]
+    ll = np.empty(K)
+    for i in range(K):
+        ll[i] = filter_track(
+            dts, z[0], obs, res, 1.0 * 10.0 ** _BANK[i], rv, gate, gated, 3, mo2, 225.0, 225.0, gated, m0[0], c0[0],
+            False, empty, empty, no_acc,
+        )  # fmt: skip
+    best = 0
+    for i in range(1, K):
+        if ll[i] > ll[best]:
+            best = i
+    best = min(max(best, 1), K - 2)
+    lm, l0, lp = ll[best - 1], ll[best], ll[best + 1]
+    curv = lm - 2.0 * l0 + lp
+    shift = 0.5 * (lm - lp) / curv if curv < 0 else 0.0
+    log_q = _BANK[best] + min(max(shift, -1.0), 1.0)
+    q = 10.0 ** min(max(log_q, _BANK[0]), _BANK[K - 1]) * resp
+    # ---- 2. the filter over the samples merged with the grid, and the smoother
+    tl = t[0, N - 1]
+    grid = np.empty(G)
+    for k in range(G):
+        grid[k] = tl - STEP * float(G - 1 - k)
+    M = N + G
+    mt = np.empty(M)
+    mz = np.zeros((M, 3))
+    mobs = np.zeros(M, dtype=np.bool_)
+    i = 0
+    j = 0
+    for r in range(M):  # a stable merge: a sample before a grid point at the same time
+        gj = max(grid[j], t[0, 0]) if j < G else math.inf
+        if i < N and t[0, i] <= gj:
+            mt[r] = t[0, i]
+            mobs[r] = True
+            for a in range(3):
+                mz[r, a] = z[0, i, a]
+            i += 1
+        else:
+            mt[r] = gj
+            j += 1
+    mdt = np.zeros(M)
+    mres = np.zeros(M, dtype=np.bool_)
+    mres[0] = True
+    prev = -math.inf
+    for r in range(M):
+        if r > 0:
+            mdt[r] = mt[r] - mt[r - 1]
+            mres[r] = mobs[r] and (mt[r] - prev > max_gap)
+        if mobs[r]:
+            prev = max(prev, mt[r])
+    sf = np.empty((M, 18))
+    sp = np.empty((M, 18))
+    acc = np.zeros(M, dtype=np.bool_)
+    filter_track(
+        mdt, mz, mobs, mres, 1.0 * q, rv, gate, gated, 3, mo2, 225.0, 225.0, gated, m0[0], c0[0], True, sf, sp, acc
+    )
+    xf = np.empty((M, 3, 3))
+    Pf = np.empty((M, 3, 3))
+    xp = np.empty((M, 3, 3))
+    Pp = np.empty((M, 3, 3))
+    for r in range(M):
+        _unpack(sf[r], xf[r], Pf[r])
+        _unpack(sp[r], xp[r], Pp[r])
+    xs = np.empty((M, 3, 3))
+    Ps = np.empty((M, 3, 3))
+    smooth_track(xf, Pf, xp, Pp, mdt, mres, xs, Ps)
+    mean = np.empty((G, 3, 3))
+    gcov = np.empty((G, 3, 3))
+    g = 0
+    last = -1
+    for r in range(M):
+        if mobs[r]:
+            last = r
+        else:
+            mean[g] = xs[r]
+            gcov[g] = Ps[r]
+            g += 1
+    first = mean[0].copy()  # the state at the first sample (the grid is clipped to it)
+    for k in range(G):  # grid points before the first sample: that state carried back by the model
+        if grid[k] < t[0, 0]:
+            h = grid[k] - t[0, 0]
+            f01, f02, f12 = h, h**2 / 2.0, h
+            for a in range(3):
+                s0, s1, s2 = first[a, 0], first[a, 1], first[a, 2]
+                mean[k, a, 0] = s0 + f01 * s1 + f02 * s2
+                mean[k, a, 1] = s1 + f12 * s2
+                mean[k, a, 2] = s2
+    # ---- 3. features, network, integration
+    F = net[0].shape[0]
+    x = np.zeros((G, F))
+    for k in range(G):
+        for a in range(3):
+            rel = mean[k, a, 0] - mean[G - 1, a, 0]
+            if kind == 0:  # vel
+                x[k, a] = mean[k, a, 1]
+            elif kind == 1:  # pos
+                x[k, a] = rel
+            else:  # vel+acc(+levels)
+                x[k, a] = mean[k, a, 1]
+                x[k, 3 + a] = mean[k, a, 2]
+                x[k, 6 + a] = rel
+        if kind == 3:
+            x[k, 9] = math.log10(std)
+            x[k, 10] = math.log10(q)
+    xn = np.zeros((1, G, F), dtype=np.float32)
+    for k in range(G):
+        if white:
+            for f in range(F):
+                s = np.float32(0.0)
+                for e in range(F):
+                    s += (np.float32(x[k, e]) - norm_mean[e]) * norm_mat[e, f]
+                xn[0, k, f] = s
+        else:
+            for f in range(F):
+                xn[0, k, f] = np.float32(x[k, f]) / norm_scale
+    y = np.empty((1, KH, 3), dtype=np.float32)
+    lv = np.empty((1, KH, net[11].shape[1]), dtype=np.float32)
+    _forward(
+        xn, net[0], net[1], net[2], net[3], net[4], net[5], net[6], net[7], net[8], net[9], net[10], net[11], net[12],
+        y, lv,
+    )  # fmt: skip
+    v0 = np.empty(3)
+    origin = np.empty(3)
+    for a in range(3):
+        v0[a] = mean[G - 1, a, 1]
+        origin[a] = mean[G - 1, a, 0]
+    # the grid channels at tau = 0, 0.1, ..., 1: displacement (3), velocity (3), variance (2)
+    fp = np.empty((KH + 1, 8))
+    for a in range(3):
+        fp[0, a] = 0.0
+        fp[0, 3 + a] = v0[a]
+    fp[0, 6] = gcov[G - 1, 0, 0]
+    fp[0, 7] = gcov[G - 1, 0, 0]
+    for k in range(KH):
+        for a in range(3):
+            v = out_scale * np.float64(y[0, k, a])
+            if residual:
+                v = v0[a] + v
+            fp[k + 1, 3 + a] = v
+            fp[k + 1, a] = fp[k, a] + 0.5 * STEP * (fp[k, 3 + a] + v)
+        for c in range(2):
+            fp[k + 1, 6 + c] = math.exp(np.float64(lv[0, k, c])) * var_scale
+    tg = np.empty(KH + 1)
+    for k in range(KH + 1):
+        tg[k] = STEP * float(k)
+    end = tg[KH]
+    # ---- 4. constant velocity from the filtered last sample, and the blend
+    ml = np.empty((3, 3))
+    Pl = np.empty((3, 3))
+    _unpack(sf[last], ml, Pl)
+    w0, w1, w2, w3 = w_cv[0], w_cv[1], w_cv[2], w_cv[3]
+    both = np.empty(8)
+    for h in range(Hf):
+        tau = fut[h] - t_last0 - tl
+        xq = min(tau, end)
+        jj = 0
+        while jj < KH - 1 and tg[jj + 1] <= xq:  # np.searchsorted(..., side="right") - 1, clipped
+            jj += 1
+        for c in range(8):
+            if xq == tg[KH]:
+                both[c] = fp[KH, c]
+            else:
+                slope = (fp[jj + 1, c] - fp[jj, c]) / (tg[jj + 1] - tg[jj])
+                both[c] = slope * (xq - tg[jj]) + fp[jj, c]
+        if tau > end:
+            for a in range(3):
+                both[a] = both[a] + (tau - end) * fp[KH, 3 + a]
+            ratio = (max(tau, end) / end) ** 3
+            both[6] = both[6] * ratio
+            both[7] = both[7] * ratio
+        ca_ = np.zeros((3, 3))
+        ca_[0, 0] = both[6]
+        ca_[1, 1] = both[6]
+        ca_[2, 2] = both[7]
+        # cv (KinematicForecaster.forecast_parts): the filtered state's time is the last sample's
+        tc = fut[h] - t_last0 - t[0, N - 1]
+        state = Pl[0, 0] + tc * Pl[1, 0] + (Pl[0, 1] + tc * Pl[1, 1]) * tc
+        jerk = q * tc**5 / 20.0
+        a_unc = Pl[2, 2] * tc**4 / 4.0
+        iso = max(w0 * state + w1 * jerk + w3 * a_unc, 1e-12)
+        pb = np.empty(3)
+        vb = np.empty(3)
+        u = np.empty(3)
+        pa = np.empty(3)
+        for a in range(3):
+            pb[a] = ml[a, 0] + ml[a, 1] * tc
+            vb[a] = ml[a, 1]
+            u[a] = 0.5 * ml[a, 2] * tc**2
+            pa[a] = both[a] + origin[a]
+        cb = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                cb[a, b] = (iso if a == b else 0.0) + w2 * u[a] * u[b]
+        ta = ca_[0, 0] + ca_[1, 1] + ca_[2, 2]
+        tb = cb[0, 0] + cb[1, 1] + cb[2, 2]
+        w = tb / max(ta + tb, 1e-300)
+        for a in range(3):
+            out_pos[h, a] = w * pa[a] + (1 - w) * pb[a] + p_off[a]
+            out_vel[h, a] = w * both[3 + a] + (1 - w) * vb[a]
+        for a in range(3):
+            da = pa[a] - pb[a]
+            for b in range(3):
+                db = pa[b] - pb[b]
+                out_cov[h, a, b] = w * ca_[a, b] + (1 - w) * cb[a, b] + w * (1 - w) * da * db
+
+
+@njit(error_model="numpy")
+def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos, vel, cov):
+    """:func:`_one` over B histories: t (B, N), p (B, N, 3), fut (B, H) into pos, vel (B, H, 3), cov."""
+    for b in range(t.shape[0]):
+        _one(
+            t[b], p[b], fut[b], fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos[b], vel[b], cov[b]
+        )
+
+
+@njit(error_model="numpy", parallel=True)
+def _batch_parallel(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos, vel, cov):
+    """:func:`_batch` on numba's threads."""
+    for b in numba.prange(t.shape[0]):
+        _one(
+            t[b], p[b], fut[b], fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos[b], vel[b], cov[b]
+        )
+
+
+# ---------------------------------------------------------------------------------------------- class
+class FusedForecaster:
+    """The blend of a learned model with its constant-velocity fallback, in one compiled pass.
+
+    Parameters
+    ----------
+    model : LearnedModel
+        A model :func:`fusable` accepts.
+    frontend : KalmanFrontEnd or None
+        The front end both forecasts run behind (its noise floor, gate, never-rejected innovation, gap and
+        responsiveness are honoured); by default ``KalmanFrontEnd()``.
+    cv_weights : tuple of 4 floats or None
+        The constant-velocity forecast's variance weights; None takes the ``KinematicForecaster`` default.
+    name : str
+        Method name in tables.
+
+    ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
+    KinematicForecaster("cv", frontend))`` returns for histories in their last sample's frame (see the
+    module docstring); the modular forecasters are kept as ``primary`` and ``fallback`` for inspection.
+    """
+
+    def __init__(
+        self,
+        model: LearnedModel,
+        frontend: KalmanFrontEnd | None = None,
+        cv_weights: tuple[float, float, float, float] | None = None,
+        name: str = "default",
+    ) -> None:
+        fe = frontend if frontend is not None else KalmanFrontEnd()
+        if not isinstance(model, LearnedModel):
+            raise TypeError(f"model must be a LearnedModel; got {type(model).__name__}")
+        if not fusable(model, fe):
+            raise ValueError(
+                "FusedForecaster computes a unidirectional GRU with a variance head (absolute or residual on cv) "
+                "behind a constant-acceleration front end that estimates noise and density; got "
+                f"{model!r} behind {fe!r} (use BlendedForecaster)"
+            )
+        self.model = model
+        self.frontend = fe
+        self.name = name
+        self.primary = LearnedForecaster(model, fe, name=f"{name}-net", engine="numpy")
+        self.fallback = KinematicForecaster("cv", fe, weights=cv_weights)
+        c = model.config
+        net = self.primary._numpy
+        assert net is not None  # engine="numpy" on a unidirectional GRU
+        norm = model.normalizer
+        gate = fe.gate
+        self._fe = np.array(
+            [
+                fe.noise_floor,
+                math.inf if gate is None else gate,
+                0.0 if gate is None else 1.0,
+                float(fe.min_outlier) ** 2,
+                fe.max_gap,
+                fe.responsiveness,
+            ]
+        )
+        self._args = (
+            self._fe,
+            FEATURE_KINDS.index(c.features),
+            net._packed,
+            int(c.horizon),
+            np.asarray(norm.mean, dtype=np.float32),
+            np.ascontiguousarray(np.asarray(norm.matrix, dtype=np.float32).T),
+            np.float32(norm.scale),
+            norm.mode == "white",
+            float(model.output_scale),
+            float(model.variance_scale),
+            bool(c.residual),
+            np.asarray(self.fallback.weights, dtype=np.float64),
+        )
+
+    @property
+    def min_samples(self) -> int:
+        """The 5 samples the noise estimate needs."""
+        return max(self.primary.min_samples, self.fallback.min_samples)
+
+    def __repr__(self) -> str:
+        return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r})"
+
+    def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
+        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
+        t = np.ascontiguousarray(times, dtype=np.float64)
+        p = np.ascontiguousarray(positions, dtype=np.float64)
+        fut = np.ascontiguousarray(future_times, dtype=np.float64)
+        B, H = fut.shape
+        pos = np.empty((B, H, 3))
+        vel = np.empty((B, H, 3))
+        cov = np.empty((B, H, 3, 3))
+        run = _batch_parallel if B >= PARALLEL_MIN_BATCH else _batch
+        run(t, p, fut, *self._args, pos, vel, cov)
+        return Forecast(future_times, pos, vel, cov, self.name)

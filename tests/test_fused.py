@@ -1,0 +1,130 @@
+"""The fused forecaster (hybridtraj.learned.fused) against the modular blend it compiles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from hybridtraj import Predictor
+from hybridtraj.baselines import KinematicForecaster
+from hybridtraj.blend import BlendedForecaster
+from hybridtraj.estimators import KalmanFrontEnd
+from hybridtraj.learned import LearnedForecaster, LearnedModel, ModelConfig, Normalizer, default_model_path
+from hybridtraj.learned.checkpoint import load_checkpoint
+from hybridtraj.learned.features import window_features
+from hybridtraj.learned.fused import FusedForecaster, fusable
+
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
+
+
+def _histories(B: int, seed: int):
+    """B noisy curved histories with irregular timing, lengths 5..40 samples (some shorter than the 2 s
+    the network sees, so grid points fall before the first sample), outliers, and a gap in a few."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for b in range(B):
+        N = int(rng.integers(5, 41))
+        t = 1e3 * b + np.cumsum(rng.uniform(0.03, 0.15, N))
+        if b % 5 == 4 and N > 12:
+            t[N // 2 :] += 1.5  # longer than max_gap: the filter restarts
+        v, a = rng.normal(0, 4, 3), rng.normal(0, 3, 3)
+        tt = t - t[0]
+        p = rng.normal(0, 100, 3) + v * tt[:, None] + 0.5 * a * tt[:, None] ** 2
+        p = p + rng.normal(0, [0.0, 0.01, 0.05, 0.2][b % 4], p.shape)
+        if b % 3 == 0:
+            p[int(rng.integers(0, N)), int(rng.integers(0, 3))] += 6.0
+        out.append((t, p))
+    return out
+
+
+def _model(seed: int = 0, **kw) -> LearnedModel:
+    torch.manual_seed(seed)
+    cfg = ModelConfig(**{"hidden_size": 12, "num_layers": 2, "features": "vel+acc+levels", **kw})
+    net = cfg.build()
+    torch.nn.init.normal_(net.fc.weight, std=0.3)
+    torch.nn.init.normal_(net.fc.bias, std=0.3)
+    h = _histories(12, seed + 50)
+    t = np.stack([x[0][-5:] for x in h])
+    p = np.stack([x[1][-5:] for x in h])
+    x = window_features(KalmanFrontEnd(), t - t[:, -1:], p - p[:, -1:], cfg.features).x
+    return LearnedModel(cfg, Normalizer.fit(x, cfg.normalisation), 1.3, net.eval(), 1.2)
+
+
+def _pair(model: LearnedModel, fe: KalmanFrontEnd) -> tuple[Predictor, Predictor]:
+    modular = BlendedForecaster(LearnedForecaster(model, fe, name="m-net"), KinematicForecaster("cv", fe), name="m")
+    return Predictor(forecaster=modular), Predictor(forecaster=FusedForecaster(model, fe, name="m"))
+
+
+def _assert_same(a, b, atol: float = 2e-5) -> None:
+    """Equal to the float32 rounding of the network (which runs with differently ordered sums)."""
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=atol)  # metres
+    np.testing.assert_allclose(b.velocities, a.velocities, rtol=0, atol=5 * atol)
+    # the blend's disagreement term w (1 - w) d d^T carries the positions' rounding into the covariance
+    scale = np.abs(a.position_cov).max(axis=(-2, -1), keepdims=True)  # (m^2): |d| is about its square root
+    bound = np.broadcast_to(20 * atol * np.sqrt(scale) + 1e-6 * scale, a.position_cov.shape)
+    np.testing.assert_array_less(np.abs(b.position_cov - a.position_cov), bound)
+    np.testing.assert_array_equal(b.times, a.times)
+
+
+def test_shipped_model_is_fused_and_equals_the_modular_blend():
+    pred = Predictor.load()
+    assert isinstance(pred.forecaster, FusedForecaster) and pred.method == "default"
+    model = load_checkpoint(default_model_path())
+    modular, fused = _pair(model, KalmanFrontEnd())
+    at_cases = [None, lambda t: t[-1] + np.array([0.05, 0.1, 0.37, 1.0, 1.6, 3.0])]  # between, on, past the grid
+    for i, (t, p) in enumerate(_histories(40, 1)):
+        at = at_cases[i % 2]
+        at = None if at is None else at(t)
+        a, b = modular.predict(t, p, at), fused.predict(t, p, at)
+        assert np.abs(a.positions - p[-1]).max() > 0.01  # a real forecast, not a vacuous comparison
+        _assert_same(a, b)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"features": "vel"},
+        {"features": "pos", "normalisation": "max"},
+        {"features": "vel+acc", "num_layers": 1},
+        {"features": "vel+acc+levels", "num_layers": 3, "residual": False},
+        {"features": "vel+acc+levels", "normalisation": "max"},
+    ],
+)
+def test_fused_equals_modular_for_each_supported_configuration(kw):
+    model = _model(3, **kw)
+    for fe in (KalmanFrontEnd(), KalmanFrontEnd(gate_probability=None, max_gap=0.5, min_outlier=0.3)):
+        modular, fused = _pair(model, fe)
+        for t, p in _histories(12, 2):  # random networks with large outputs: 1e-4 m
+            _assert_same(modular.predict(t, p), fused.predict(t, p), atol=1e-4)
+
+
+def test_fused_batch_threads_and_stream_agree():
+    model = load_checkpoint(default_model_path())
+    modular, fused = _pair(model, KalmanFrontEnd())
+    rng = np.random.default_rng(7)
+    B = 150  # past the parallel threshold
+    t = np.cumsum(rng.uniform(0.05, 0.12, (B, 21)), axis=1)
+    p = np.cumsum(rng.normal(0, 0.3, (B, 21, 3)), axis=1)
+    a, b = modular.predict_batch(t, p), fused.predict_batch(t, p)
+    _assert_same(a, b)
+    one = fused.predict(t[3], p[3])
+    np.testing.assert_array_equal(one.positions, b[3].positions)  # a row of a threaded batch = alone
+    fused.reset()
+    for k in range(21):
+        fused.update(float(t[5, k]), p[5, k])
+    np.testing.assert_array_equal(fused.forecast().position_cov, b[5].position_cov)
+
+
+def test_what_is_not_fused():
+    model = _model(0)
+    assert fusable(model, KalmanFrontEnd())
+    assert not fusable(model, KalmanFrontEnd(noise_std=0.05))
+    assert not fusable(model, KalmanFrontEnd(model="cv"))
+    assert not fusable(model, KalmanFrontEnd(process_density=10.0))
+    lstm = _model(0, cell="lstm")
+    assert not fusable(lstm, KalmanFrontEnd())
+    with pytest.raises(ValueError, match="FusedForecaster computes a unidirectional GRU"):
+        FusedForecaster(lstm)
+    with pytest.raises(TypeError, match="model must be a LearnedModel"):
+        FusedForecaster(object())  # type: ignore[arg-type]
