@@ -76,7 +76,7 @@ def main() -> None:
             if k >= 20:
                 pred.forecast()
 
-    ours1 = median_time(stream, args.repeat) / 40
+    ours1 = median_time(stream, args.repeat * 4) / 40
     print(
         f"streaming, one thread: reference {ref1 * 1e3:.2f} ms per forecast, shipped model "
         f"{ours1 * 1e3:.2f} ms per update+forecast: {ref1 / ours1:.2f}x (target >= 6x)"

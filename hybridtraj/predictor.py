@@ -262,9 +262,8 @@ class Predictor:
         t_ref = t[:, -1:]
         p_ref = p[:, -1:]
         tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
-        lengths = np.unique(n_keep)
-        if lengths.shape[0] == 1:  # one length: one call (a stream, most batches)
-            n = int(lengths[0])
+        n = int(n_keep[0])
+        if n_keep.shape[0] == 1 or (n_keep == n).all():  # one length: one call (a stream, most batches)
             f = self.forecaster.predict(tr[:, -n:], pr[:, -n:], fr)
             pos, vel, cov, has_cov = f.positions, f.velocities, f.position_cov, f.position_cov is not None
         else:  # one vectorised call per history length within ``history``
@@ -273,7 +272,7 @@ class Predictor:
             vel = np.empty_like(pos)
             cov = np.empty((t.shape[0], H, 3, 3))
             has_cov = True
-            for n in lengths:
+            for n in np.unique(n_keep):
                 rows = np.flatnonzero(n_keep == n)
                 f = self.forecaster.predict(tr[rows, -n:], pr[rows, -n:], fr[rows])
                 pos[rows], vel[rows] = f.positions, f.velocities

@@ -34,6 +34,7 @@ import math
 import numba
 import numpy as np
 
+from .._checks import forecast_ok
 from .._jit import njit
 from .._validation import FloatArray
 from ..baselines.kinematic import KinematicForecaster
@@ -442,4 +443,6 @@ class FusedForecaster:
         cov = np.empty((B, H, 3, 3))
         run = _batch_parallel if B >= PARALLEL_MIN_BATCH else _batch
         run(t, p, fut, *self._args, pos, vel, cov)
-        return Forecast(future_times, pos, vel, cov, self.name)
+        if forecast_ok(fut, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True):
+            return Forecast._derived(fut, pos, vel, cov, self.name)  # the constructor's checks, compiled
+        return Forecast(future_times, pos, vel, cov, self.name)  # a problem: the constructor names it
