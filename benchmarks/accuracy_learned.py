@@ -22,7 +22,6 @@ from _dev import DEV_FLIGHTS, SHARED, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
-from hybridtraj.blend import BlendedForecaster  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
 from hybridtraj.evaluation import (  # noqa: E402
     InputCorruption,
@@ -43,7 +42,7 @@ def main() -> None:
     cv = KinematicForecaster("cv")
     fcs = {
         "learned": learned,
-        "learned+cv": BlendedForecaster(learned, cv, name="learned+cv"),
+        "default": Predictor.load(args.model).forecaster,  # what Predictor.load() forecasts with (fused)
         "cv": cv,
         "ca": KinematicForecaster("ca"),
         "poly": PolynomialForecaster(2),
@@ -64,7 +63,7 @@ def main() -> None:
         ev = evaluate(fcs, flights, InputCorruption(noise_std=sigma), stride=args.stride)
         print(ev.table(("rmse",)))
         print(ev.table(("coverage",)).split("\n", 1)[1].replace("method", "coverage@1s", 1))
-        for m in ("learned", "learned+cv"):
+        for m in ("learned", "default"):
             fam = ev.family_metric(m)
             best = {f: min(ev.family_metric(c)[f] for c in ("cv", "ca", "poly")) for f in fam}
             worst = max(fam[f] / best[f] for f in fam)
@@ -77,7 +76,7 @@ def main() -> None:
         print()
         if sigma == 0.05:
             base = ev
-    dirty = {m: fcs[m] for m in ("learned", "learned+cv", "cv")}
+    dirty = {m: fcs[m] for m in ("learned", "default", "cv")}
     for line in dirty_input_report(dirty, flights, base, stride=args.stride):
         print(line)
     print(f"({len(flights)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
