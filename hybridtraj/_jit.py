@@ -22,13 +22,19 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numba
 
-__all__ = ["njit", "KERNEL_MODULES"]
+__all__ = ["njit", "KERNEL_MODULES", "PARALLEL_LOCK"]
+
+#: Held around every call of a ``parallel=True`` kernel: numba's default threading layer (workqueue)
+#: aborts the process when two threads launch parallel kernels at once, so concurrent callers take turns
+#: (they would share the same cores anyway).
+PARALLEL_LOCK = threading.Lock()
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -60,6 +66,12 @@ def _cache_dir() -> Path | None:
         return None
     return path if os.access(path, os.W_OK) else None
 
+
+# numba's own thread pool (workqueue) is safe across fork, where GNU OpenMP, which numba otherwise picks
+# on Linux, is not (a child process forked after a parallel kernel can hang); PARALLEL_LOCK makes it safe
+# across threads. A user's NUMBA_THREADING_LAYER is left alone.
+if not os.environ.get("NUMBA_THREADING_LAYER"):
+    numba.config.THREADING_LAYER = "workqueue"
 
 if not os.environ.get("NUMBA_CACHE_DIR"):
     _dir = _cache_dir()

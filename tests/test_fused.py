@@ -128,3 +128,32 @@ def test_what_is_not_fused():
         FusedForecaster(lstm)
     with pytest.raises(TypeError, match="model must be a LearnedModel"):
         FusedForecaster(object())  # type: ignore[arg-type]
+
+
+def test_threads_may_forecast_batches_at_once():
+    """Parallel kernels launched from several Python threads take turns (numba's default threading
+    layer would abort the process) and every thread gets its own, correct forecasts."""
+    import threading
+
+    pred = Predictor.load()
+    rng = np.random.default_rng(9)
+    t = np.cumsum(rng.uniform(0.05, 0.12, (100, 21)), axis=1)  # past both parallel thresholds
+    p = np.cumsum(rng.normal(0, 0.3, (100, 21, 3)), axis=1)
+    expect = pred.predict_batch(t, p).positions
+    out: list = [None] * 4
+    errors: list = []
+
+    def work(i: int) -> None:
+        try:
+            out[i] = pred.predict_batch(t + 10.0 * i, p).positions
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert not errors
+    for i in range(4):
+        np.testing.assert_allclose(out[i], expect, rtol=0, atol=1e-9)

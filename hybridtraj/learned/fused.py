@@ -35,7 +35,7 @@ import numba
 import numpy as np
 
 from .._checks import forecast_ok
-from .._jit import njit
+from .._jit import PARALLEL_LOCK, njit
 from .._validation import FloatArray
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
@@ -441,8 +441,11 @@ class FusedForecaster:
         pos = np.empty((B, H, 3))
         vel = np.empty((B, H, 3))
         cov = np.empty((B, H, 3, 3))
-        run = _batch_parallel if B >= PARALLEL_MIN_BATCH else _batch
-        run(t, p, fut, *self._args, pos, vel, cov)
+        if B >= PARALLEL_MIN_BATCH:
+            with PARALLEL_LOCK:
+                _batch_parallel(t, p, fut, *self._args, pos, vel, cov)
+        else:
+            _batch(t, p, fut, *self._args, pos, vel, cov)
         if forecast_ok(fut, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True):
             return Forecast._derived(fut, pos, vel, cov, self.name)  # the constructor's checks, compiled
         return Forecast(future_times, pos, vel, cov, self.name)  # a problem: the constructor names it

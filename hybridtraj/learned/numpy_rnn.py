@@ -28,7 +28,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .._jit import njit
+from .._jit import PARALLEL_LOCK, njit
 from .._validation import FloatArray
 
 __all__ = ["gru_encoder_decoder", "NumpyGRUNet"]
@@ -181,7 +181,8 @@ class NumpyGRUNet:
         y = np.empty((B, self.horizon, 3), dtype=np.float32)
         lv = np.empty((B, self.horizon, self._V), dtype=np.float32)
         if B >= PARALLEL_MIN_BATCH:
-            _forward_parallel(seq, *self._packed, y, lv, _CHUNK)
+            with PARALLEL_LOCK:
+                _forward_parallel(seq, *self._packed, y, lv, _CHUNK)
         else:
             _forward(seq, *self._packed, y, lv)
         return y, (lv if self._V else None)
