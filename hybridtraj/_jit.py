@@ -1,4 +1,4 @@
-"""Compiled kernels: numba's ``njit`` with the project's settings.
+"""Compiled kernels: numba's ``njit`` with the project's settings, and batches split over threads.
 
 The hot loops of the library (the constant-acceleration Kalman filter and RTS smoother, the robust start
 and the noise estimate, the GRU's recurrence, the fused forecast of the shipped model) are written once, in
@@ -8,10 +8,16 @@ how a kernel can be stepped through in a debugger.
 
 Caching: compiled code is kept on disk, so a process pays the compilation (seconds; the fused forecast
 about ten) once per installation. numba checks a cached function against its own source file only, not
-against the kernels of other modules it calls, so an edited callee could leave a caller's stale machine
-code in the cache (a crash, not just a wrong number). Unless ``NUMBA_CACHE_DIR`` is set, the cache
-therefore lives in a directory named after a hash of every kernel module's source
-(``~/.cache/hybridtraj/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit starts a fresh cache.
+against the kernels of other modules it calls or the constants it took from them, so an edited module
+could leave stale machine code in the cache (wrong numbers, or a crash). The kernels of this package are
+therefore cached in a directory named after a hash of the whole package's source
+(``~/.cache/hybridtraj/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit starts a fresh cache. This
+is a cache locator registered with numba for this package's files only; other numba code in the process
+is not affected. Old directories are not removed (a few MB each).
+
+Threads: kernels release the GIL; :func:`run_rows` splits a large batch over plain Python threads that
+live for one call, so there is no thread pool to be shared between callers or to break across ``fork``
+(numba's own ``parallel=True`` layers are either unsafe with concurrent callers or with ``fork``).
 
 Floating point: kernels are compiled without ``fastmath`` unless they say otherwise, so additions and
 products are not reassociated or contracted into fused multiply-adds, and the numbers are those of the
@@ -29,35 +35,22 @@ from typing import Any, TypeVar
 
 import numba
 
-__all__ = ["njit", "KERNEL_MODULES", "PARALLEL_LOCK"]
-
-#: Held around every call of a ``parallel=True`` kernel: numba's default threading layer (workqueue)
-#: aborts the process when two threads launch parallel kernels at once, so concurrent callers take turns
-#: (they would share the same cores anyway).
-PARALLEL_LOCK = threading.Lock()
+__all__ = ["njit", "run_rows", "CACHE_DIR"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-#: Modules (relative to the package) holding compiled kernels: their sources key the cache directory.
-KERNEL_MODULES = (
-    "_jit.py",
-    "_checks.py",
-    "estimators/_ca_kernels.py",
-    "estimators/_start_kernels.py",
-    "learned/numpy_rnn.py",
-    "learned/fused.py",
-)
+_ROOT = Path(__file__).resolve().parent
 
 
 def _cache_dir() -> Path | None:
-    """The cache directory for this exact set of kernel sources, created; None if it cannot be."""
-    root = Path(__file__).resolve().parent
+    """The cache directory for this exact package source, created; None if it cannot be."""
     h = hashlib.sha256(numba.__version__.encode())
-    for name in KERNEL_MODULES:
+    for path in sorted(_ROOT.rglob("*.py")):
+        h.update(path.relative_to(_ROOT).as_posix().encode())
         try:
-            h.update((root / name).read_bytes())
+            h.update(path.read_bytes())
         except OSError:
-            h.update(name.encode())
+            pass
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "hybridtraj" / "numba"
     path = base / h.hexdigest()[:16]
     try:
@@ -67,16 +60,44 @@ def _cache_dir() -> Path | None:
     return path if os.access(path, os.W_OK) else None
 
 
-# numba's own thread pool (workqueue) is safe across fork, where GNU OpenMP, which numba otherwise picks
-# on Linux, is not (a child process forked after a parallel kernel can hang); PARALLEL_LOCK makes it safe
-# across threads. A user's NUMBA_THREADING_LAYER is left alone.
-if not os.environ.get("NUMBA_THREADING_LAYER"):
-    numba.config.THREADING_LAYER = "workqueue"
+#: Where this package's kernels are cached (None: numba's own choice, next to the sources).
+CACHE_DIR: Path | None = None
 
-if not os.environ.get("NUMBA_CACHE_DIR"):
-    _dir = _cache_dir()
-    if _dir is not None:
-        numba.config.CACHE_DIR = str(_dir)
+
+def _register_locator() -> None:
+    """Put this package's kernels in :data:`CACHE_DIR` (a numba cache locator consulted first)."""
+    global CACHE_DIR
+    try:
+        from numba.core import caching
+
+        base = caching.UserProvidedCacheLocator
+        locators = caching.CacheImpl._locator_classes
+    except (ImportError, AttributeError):  # another numba: its default cache, next to the sources
+        return
+    target = _cache_dir()
+    if target is None:
+        return
+    CACHE_DIR = target
+
+    class _PackageLocator(base):  # type: ignore[misc, valid-type]
+        def __init__(self, py_func: Any, py_file: str) -> None:
+            self._py_file = py_file
+            self._lineno = py_func.__code__.co_firstlineno
+            rel = Path(py_file).resolve().parent.relative_to(_ROOT)
+            self._cache_path = str(target / rel)
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> Any:
+            try:
+                Path(py_file).resolve().relative_to(_ROOT)
+            except (ValueError, OSError):
+                return None  # not this package's: numba's other locators decide
+            return super(base, cls).from_function(py_func, py_file)
+
+    locators.insert(0, _PackageLocator)
+
+
+_register_locator()
 
 
 def njit(fn: F | None = None, **options: Any) -> Any:
@@ -85,3 +106,37 @@ def njit(fn: F | None = None, **options: Any) -> Any:
     if fn is None:
         return lambda f: numba.njit(**opts)(f)
     return numba.njit(**opts)(fn)
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def run_rows(work: Callable[[int, int], None], n_rows: int, min_rows: int = 32) -> None:
+    """Call ``work(lo, hi)`` over consecutive slices covering ``range(n_rows)``: one slice per core (at most
+    one per ``min_rows`` rows), all but the first on short-lived threads (``work`` must release the GIL to
+    gain anything: the compiled kernels do). The first exception of any slice is raised."""
+    n = max(1, min(_cores(), n_rows // max(min_rows, 1)))
+    if n == 1:
+        work(0, n_rows)
+        return
+    bounds = [round(i * n_rows / n) for i in range(n + 1)]
+    errors: list[BaseException] = []
+
+    def run(i: int) -> None:
+        try:
+            work(bounds[i], bounds[i + 1])
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(1, n)]
+    for th in threads:
+        th.start()
+    run(0)
+    for th in threads:
+        th.join()
+    if errors:
+        raise errors[0]

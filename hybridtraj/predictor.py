@@ -280,9 +280,10 @@ class Predictor:
                     has_cov = False
                 else:
                     cov[rows] = f.position_cov
-        # every row comes from a validated Forecast; the offset keeps them finite unless it overflows
+        # every row comes from a validated Forecast; the offset keeps them finite unless it overflows, and a
+        # forecaster that answered other times than it was asked is refused by the constructor
         out_pos = pos + p_ref
-        if not np.isfinite(out_pos).all():
+        if pos.shape != fut.shape + (3,) or not np.isfinite(out_pos).all():
             return Forecast(fut, out_pos, vel, cov if has_cov else None, self.method)  # names the problem
         return Forecast._derived(fut, out_pos, vel, cov if has_cov else None, self.method)
 

@@ -181,7 +181,9 @@ class Forecast:
             raise TypeError(f"method must be a non-empty string; got {self.method!r}")
         pos, vel = arrays["positions"], arrays["velocities"]
         flat_cov = _NO_COV if c is None else c.reshape(-1, 3, 3)
-        if not forecast_ok(t.reshape(-1, t.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), flat_cov, c is not None):
+        if t.size == 0 or not forecast_ok(
+            t.reshape(-1, t.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), flat_cov, c is not None
+        ):
             # something is wrong: the checks below find it and say what (the compiled test is an all-clear)
             check_times("times", t)
             check_finite("positions", pos)
@@ -226,5 +228,8 @@ class Forecast:
         """One forecast of a batch."""
         if not self.is_batch:
             raise TypeError("only a batch Forecast (times of shape (B, H)) can be indexed")
-        cov = None if self.position_cov is None else self.position_cov[index]
-        return Forecast._derived(self.times[index], self.positions[index], self.velocities[index], cov, self.method)
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)):
+            raise TypeError(f"a batch Forecast is indexed by an integer (one history); got {type(index).__name__}")
+        i = int(index)  # a row of a validated batch is a valid forecast: it is not checked again
+        cov = None if self.position_cov is None else self.position_cov[i]
+        return Forecast._derived(self.times[i], self.positions[i], self.velocities[i], cov, self.method)

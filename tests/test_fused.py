@@ -131,8 +131,8 @@ def test_what_is_not_fused():
 
 
 def test_threads_may_forecast_batches_at_once():
-    """Parallel kernels launched from several Python threads take turns (numba's default threading
-    layer would abort the process) and every thread gets its own, correct forecasts."""
+    """Batches forecast from several Python threads at once (each splitting its own batch over the cores)
+    all get their own, correct forecasts."""
     import threading
 
     pred = Predictor.load()
@@ -157,3 +157,57 @@ def test_threads_may_forecast_batches_at_once():
     assert not errors
     for i in range(4):
         np.testing.assert_allclose(out[i], expect, rtol=0, atol=1e-9)
+
+
+def test_a_forked_child_forecasts_after_the_parent_ran_batches():
+    """No thread pool outlives a call, so a process forked after batch forecasts forecasts too."""
+    import multiprocessing as mp
+
+    pred = Predictor.load()
+    rng = np.random.default_rng(10)
+    t = np.cumsum(rng.uniform(0.05, 0.12, (100, 21)), axis=1)
+    p = np.cumsum(rng.normal(0, 0.3, (100, 21, 3)), axis=1)
+    expect = pred.predict_batch(t, p).positions
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    child = ctx.Process(target=lambda: q.put(pred.predict_batch(t, p).positions))
+    child.start()
+    got = q.get(timeout=120)
+    child.join(timeout=60)
+    assert child.exitcode == 0
+    np.testing.assert_array_equal(got, expect)
+
+
+def test_direct_calls_are_checked_before_the_kernel_reads_them():
+    fused = FusedForecaster(load_checkpoint(default_model_path()))
+    t = np.cumsum(np.full((2, 4), 0.1), axis=1)
+    p = np.zeros((2, 4, 3))
+    with pytest.raises(ValueError, match="at least 5 samples"):
+        fused.predict(t, p, t[:, -1:] + 0.1)
+    t6, p6 = np.cumsum(np.full((2, 6), 0.1), axis=1), np.zeros((2, 6, 3))
+    with pytest.raises(ValueError, match="must agree"):
+        fused.predict(t6, p6, np.ones((3, 10)))
+    with pytest.raises(ValueError, match="must agree"):
+        fused.predict(t6, p6[:1], np.ones((2, 10)))
+
+
+def test_batch_rows_are_integers_and_a_wrong_answer_is_refused():
+    from hybridtraj.types import Forecast
+
+    pred = Predictor("cv")
+    t = np.cumsum(np.full((3, 10), 0.1), axis=1)
+    f = pred.predict_batch(t, np.zeros((3, 10, 3)))
+    assert f[1].times.shape == (10,)
+    for bad in (slice(0, 2), (0, 1), 1.0, True):
+        with pytest.raises(TypeError, match="indexed by an integer"):
+            f[bad]  # type: ignore[index]
+
+    class Short:
+        name, min_samples = "short", 2
+
+        def predict(self, times, positions, future_times):  # noqa: ANN001, ANN201
+            B = times.shape[0]
+            return Forecast(future_times[:, :5], np.zeros((B, 5, 3)), np.zeros((B, 5, 3)), None, "short")
+
+    with pytest.raises(ValueError, match="positions must have shape"):
+        Predictor(forecaster=Short()).predict(t[0], np.zeros((10, 3)))

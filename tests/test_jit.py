@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import hybridtraj
@@ -11,15 +10,14 @@ from hybridtraj import _jit
 ROOT = Path(hybridtraj.__file__).resolve().parent
 
 
-def test_every_module_with_kernels_keys_the_cache():
-    """A module that compiles kernels but is missing from KERNEL_MODULES could leave stale machine code of
-    its callers in the cache when edited (numba checks a function against its own file only)."""
-    users = set()
-    for path in ROOT.rglob("*.py"):
-        if re.search(r"^from \.+_jit import .*njit", path.read_text(), flags=re.M):
-            users.add(path.relative_to(ROOT).as_posix())
-    assert users, "no kernel modules found"
-    assert users | {"_jit.py"} == set(_jit.KERNEL_MODULES)
+def test_the_package_kernels_are_cached_in_the_source_keyed_directory():
+    """numba checks a cached function against its own file only: this package's kernels go to a directory
+    keyed on the whole package's source instead (other numba code is left to numba)."""
+    from hybridtraj.estimators import _ca_kernels
+
+    assert _jit.CACHE_DIR is not None
+    cache = _ca_kernels.ca_filter._cache
+    assert Path(cache._cache_path).resolve().is_relative_to(_jit.CACHE_DIR.resolve())
 
 
 def test_cache_directory_follows_the_sources(tmp_path, monkeypatch):
@@ -31,8 +29,31 @@ def test_cache_directory_follows_the_sources(tmp_path, monkeypatch):
 
     def edited(self: Path) -> bytes:
         data = original(self)
-        return data + b"\n# edited" if self.name == "_ca_kernels.py" else data
+        return data + b"\n# edited" if self.name == "robust.py" else data  # not a kernel module: constants
 
     monkeypatch.setattr(Path, "read_bytes", edited)
     b = _jit._cache_dir()
     assert b is not None and b != a  # one kernel edited: a fresh cache
+
+
+def test_run_rows_covers_every_row_once_and_raises_the_first_error():
+    import numpy as np
+    import pytest
+
+    seen = np.zeros(1000, dtype=int)
+
+    def work(lo: int, hi: int) -> None:
+        seen[lo:hi] += 1
+
+    _jit.run_rows(work, 1000, min_rows=10)
+    assert (seen == 1).all()
+    _jit.run_rows(work, 5, min_rows=10)  # too few rows for a thread: in the caller
+    assert (seen[:5] == 2).all()
+
+    def bad(lo: int, hi: int) -> None:
+        if lo > 0:
+            raise RuntimeError(f"slice {lo}")
+
+    if _jit._cores() > 1:
+        with pytest.raises(RuntimeError, match="slice"):
+            _jit.run_rows(bad, 1000, min_rows=10)

@@ -45,6 +45,10 @@ __all__ = ["FilterResult", "kalman_filter", "kalman_loglik", "DEFAULT_GATE"]
 
 #: chi-square(3 dof) quantile 0.9999: a genuine sample is rejected once in 10,000.
 DEFAULT_GATE = 21.108
+#: Consecutive rejections after which a sample is accepted with an inflated prior.
+DEFAULT_MAX_REJECTIONS = 3
+#: Prior standard deviations of velocity (m/s) and acceleration (m/s^2) at a (re)start.
+DEFAULT_INIT_STD = (15.0, 15.0)
 _LOG2PI = math.log(2.0 * math.pi)
 
 
@@ -157,10 +161,10 @@ def kalman_filter(
     observed: NDArray[np.bool_] | None = None,
     q_scale: FloatArray | None = None,
     gate: float | None = DEFAULT_GATE,
-    max_rejections: int = 3,
+    max_rejections: int = DEFAULT_MAX_REJECTIONS,
     max_gap: float = math.inf,
     min_outlier: float = 0.0,
-    init_std: tuple[float, float] = (15.0, 15.0),
+    init_std: tuple[float, float] = DEFAULT_INIT_STD,
     initial: tuple[FloatArray, FloatArray] | None = None,
 ) -> FilterResult:
     """Run the forward filter over B tracks at once.
@@ -210,10 +214,10 @@ def kalman_loglik(
     *,
     q_scale: FloatArray | None = None,
     gate: float | None = DEFAULT_GATE,
-    max_rejections: int = 3,
+    max_rejections: int = DEFAULT_MAX_REJECTIONS,
     max_gap: float = math.inf,
     min_outlier: float = 0.0,
-    init_std: tuple[float, float] = (15.0, 15.0),
+    init_std: tuple[float, float] = DEFAULT_INIT_STD,
     initial: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """The log-likelihoods (B,) that :func:`kalman_filter` would report, without keeping the states.

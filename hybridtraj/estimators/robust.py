@@ -20,6 +20,8 @@ __all__ = ["robust_initial_state"]
 #: Prior standard deviations of the robust start: position (m), velocity (m/s), acceleration (m/s^2).
 #: Wide enough for a vehicle accelerating hard over the first samples, narrow enough to gate a 2 m outlier.
 START_STD = (0.5, 3.0, 15.0)
+#: Samples of the line fit (one outlier among them is tolerated).
+START_SAMPLES = 5
 #: The squared START_STD of each order, the diagonal of the prior covariance less the position's noise.
 _START_VAR = {n: np.array([s**2 for s in START_STD[:n]]) for n in (2, 3)}
 #: Stands in for the ``observed`` mask when there is none (the kernel does not read it then).
@@ -39,7 +41,7 @@ def robust_initial_state(
     noise_std: FloatArray,
     order: int,
     observed: np.ndarray | None = None,
-    m: int = 5,
+    m: int = START_SAMPLES,
     *,
     compiled: bool = True,
 ) -> tuple[FloatArray, FloatArray]:
@@ -91,7 +93,12 @@ def _compilable(
 
 
 def _robust_initial_state_numpy(
-    times: FloatArray, z: FloatArray, noise_std: FloatArray, order: int, observed: np.ndarray | None = None, m: int = 5
+    times: FloatArray,
+    z: FloatArray,
+    noise_std: FloatArray,
+    order: int,
+    observed: np.ndarray | None = None,
+    m: int = START_SAMPLES,
 ) -> tuple[FloatArray, FloatArray]:
     """The NumPy reference of :func:`robust_initial_state`, vectorised over the batch."""
     B, N = times.shape

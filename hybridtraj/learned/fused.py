@@ -20,7 +20,8 @@ per batch instead of some two thousand NumPy calls per forecast. Per history:
    (:class:`~hybridtraj.baselines.KinematicForecaster`), and the uncertainty-weighted blend
    (:class:`~hybridtraj.blend.BlendedForecaster`).
 
-The tests hold it to the modular path (to float32 rounding of the network, about 1e-6 m). Only what the
+The tests hold it to the modular path to the float32 rounding of the network (1e-7 relative: ~2e-5 m at a
+few seconds ahead). Only what the
 kernel implements is fused: a unidirectional GRU with a variance head, absolute or residual on cv, any
 feature kind, behind a constant-acceleration front end that estimates noise and density itself;
 :func:`fusable` says whether a model and front end qualify (``Predictor.load`` falls back on the modular
@@ -31,19 +32,20 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from .._checks import forecast_ok
-from .._jit import PARALLEL_LOCK, njit
+from .._jit import njit, run_rows
 from .._validation import FloatArray
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..estimators._ca_kernels import filter_track, smooth_track
 from ..estimators._start_kernels import noise_level, robust_start
 from ..estimators.frontend import _BANK_LOG10
+from ..estimators.kalman import DEFAULT_INIT_STD, DEFAULT_MAX_REJECTIONS
 from ..estimators.noise import _MEDIAN_CHI2_3
-from ..estimators.robust import START_STD
+from ..estimators.robust import START_SAMPLES, START_STD
+from ..exceptions import ValidationError
 from ..types import Forecast
 from .features import FEATURE_KINDS, HISTORY_STEPS, STEP
 from .forecaster import LearnedForecaster
@@ -52,11 +54,16 @@ from .numpy_rnn import _forward
 
 __all__ = ["FusedForecaster", "fusable"]
 
-#: Batches from this size run on numba's threads.
+#: Batches from this size are split over the cores (:func:`~hybridtraj._jit.run_rows`).
 PARALLEL_MIN_BATCH = 64
 
-_BANK = np.asarray(_BANK_LOG10[3], dtype=np.float64)  # log10 of the bank's densities (constant in the kernel)
+# the front end's constants, frozen into the kernel (the cache is keyed on the whole package's source)
+_BANK = np.asarray(_BANK_LOG10[3], dtype=np.float64)  # log10 of the bank's densities
 _START_STD = tuple(float(s) for s in START_STD)
+_START_M = int(START_SAMPLES)
+_MAX_REJ = int(DEFAULT_MAX_REJECTIONS)
+_PV0 = float(DEFAULT_INIT_STD[0]) ** 2
+_PA0 = float(DEFAULT_INIT_STD[1]) ** 2
 
 
 def fusable(model: LearnedModel, frontend: KalmanFrontEnd) -> bool:
@@ -119,7 +126,7 @@ def _one(
     for d in range(3):
         start_var[d] = _START_STD[d] ** 2
     if gated:  # the robust start exists to gate outliers among the first samples (KalmanFrontEnd._filter)
-        robust_start(t, z, std1, np.ones((1, N), dtype=np.bool_), False, 5, start_var, m0, c0)
+        robust_start(t, z, std1, np.ones((1, N), dtype=np.bool_), False, _START_M, start_var, m0, c0)
     dts = np.zeros(N)
     obs = np.ones(N, dtype=np.bool_)
     res = np.zeros(N, dtype=np.bool_)
@@ -132,8 +139,9 @@ def _one(
     K = _BANK.shape[0]
     ll = np.empty(K)
     for i in range(K):
+        qi = 1.0 * 10.0 ** _BANK[i]
         ll[i] = filter_track(
-            dts, z[0], obs, res, 1.0 * 10.0 ** _BANK[i], rv, gate, gated, 3, mo2, 225.0, 225.0, gated, m0[0], c0[0],
+            dts, z[0], obs, res, qi, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, m0[0], c0[0],
             False, empty, empty, no_acc,
         )  # fmt: skip
     best = 0
@@ -182,7 +190,7 @@ def _one(
     sp = np.empty((M, 18))
     acc = np.zeros(M, dtype=np.bool_)
     filter_track(
-        mdt, mz, mobs, mres, 1.0 * q, rv, gate, gated, 3, mo2, 225.0, 225.0, gated, m0[0], c0[0], True, sf, sp, acc
+        mdt, mz, mobs, mres, 1.0 * q, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, m0[0], c0[0], True, sf, sp, acc
     )
     xf = np.empty((M, 3, 3))
     Pf = np.empty((M, 3, 3))
@@ -343,15 +351,6 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual
         )
 
 
-@njit(error_model="numpy", parallel=True)
-def _batch_parallel(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos, vel, cov):
-    """:func:`_batch` on numba's threads."""
-    for b in numba.prange(t.shape[0]):
-        _one(
-            t[b], p[b], fut[b], fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos[b], vel[b], cov[b]
-        )
-
-
 # ---------------------------------------------------------------------------------------------- class
 class FusedForecaster:
     """The blend of a learned model with its constant-velocity fallback, in one compiled pass.
@@ -371,6 +370,8 @@ class FusedForecaster:
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
     KinematicForecaster("cv", frontend))`` returns for histories in their last sample's frame (see the
     module docstring); the modular forecasters are kept as ``primary`` and ``fallback`` for inspection.
+    The front end's settings are read when the forecaster is built (the kernel takes them as numbers):
+    build a new one after changing them.
     """
 
     def __init__(
@@ -417,7 +418,7 @@ class FusedForecaster:
             np.asarray(norm.mean, dtype=np.float32),
             np.ascontiguousarray(np.asarray(norm.matrix, dtype=np.float32).T),
             np.float32(norm.scale),
-            norm.mode == "white",
+            norm.mode != "max",  # as LearnedForecaster: white unless max
             float(model.output_scale),
             float(model.variance_scale),
             bool(c.residual),
@@ -437,15 +438,27 @@ class FusedForecaster:
         t = np.ascontiguousarray(times, dtype=np.float64)
         p = np.ascontiguousarray(positions, dtype=np.float64)
         fut = np.ascontiguousarray(future_times, dtype=np.float64)
+        # the kernel reads what these shapes promise (compiled code checks no bounds)
+        if t.ndim != 2 or p.shape != t.shape + (3,) or fut.ndim != 2 or fut.shape[0] != t.shape[0]:
+            raise ValidationError(
+                "times (B, N), positions (B, N, 3) and future_times (B, H) must agree; got "
+                f"{t.shape}, {p.shape} and {fut.shape}"
+            )
+        if t.shape[1] < self.min_samples or fut.shape[1] < 1:
+            raise ValidationError(
+                f"each history needs at least {self.min_samples} samples and one forecast time; got "
+                f"N={t.shape[1]} and H={fut.shape[1]}"
+            )
         B, H = fut.shape
         pos = np.empty((B, H, 3))
         vel = np.empty((B, H, 3))
         cov = np.empty((B, H, 3, 3))
-        if B >= PARALLEL_MIN_BATCH:
-            with PARALLEL_LOCK:
-                _batch_parallel(t, p, fut, *self._args, pos, vel, cov)
-        else:
-            _batch(t, p, fut, *self._args, pos, vel, cov)
+        args = self._args
+
+        def work(lo: int, hi: int) -> None:
+            _batch(t[lo:hi], p[lo:hi], fut[lo:hi], *args, pos[lo:hi], vel[lo:hi], cov[lo:hi])
+
+        run_rows(work, B, PARALLEL_MIN_BATCH // 2)
         if forecast_ok(fut, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True):
             return Forecast._derived(fut, pos, vel, cov, self.name)  # the constructor's checks, compiled
         return Forecast(future_times, pos, vel, cov, self.name)  # a problem: the constructor names it

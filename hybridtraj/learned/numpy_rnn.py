@@ -11,8 +11,8 @@ GRU cells) and computes, per layer and step, PyTorch's GRU equations
 so it serves as an independent check of the published checkpoints' forward pass
 (:func:`gru_encoder_decoder`, float64 NumPy), and as the inference path that needs no torch
 (:class:`NumpyGRUNet`, float32 like the network, used by the learned forecaster): a compiled kernel
-(:mod:`hybridtraj._jit`) that runs one window at a time (batches of ``PARALLEL_MIN_BATCH`` or more on
-numba's threads). It prepares the weights once: the decoder's first layer (whose input is zero) needs no
+(:mod:`hybridtraj._jit`) that runs one window at a time (batches of ``PARALLEL_MIN_BATCH`` or more split
+over the cores). It prepares the weights once: the decoder's first layer (whose input is zero) needs no
 input projection, both biases of the r and z gates are summed, and the r and z columns are halved so that
 sigmoid(a) = 0.5 + 0.5 tanh(a / 2) costs one tanh (halving is exact in binary floating point); tanh
 itself is a rational approximation within 3.5e-7 (see ``_tanh32``). The outputs agree with torch's to
@@ -24,20 +24,18 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from .._jit import PARALLEL_LOCK, njit
+from .._jit import njit, run_rows
 from .._validation import FloatArray
 
 __all__ = ["gru_encoder_decoder", "NumpyGRUNet"]
 
 F32 = NDArray[np.float32]
 
-#: Batches from this size run on numba's threads, in chunks of ``_CHUNK`` windows.
+#: Batches from this size are split over the cores (:func:`~hybridtraj._jit.run_rows`).
 PARALLEL_MIN_BATCH = 128
-_CHUNK = 32
 
 
 def _sigmoid(x: FloatArray) -> FloatArray:
@@ -180,11 +178,12 @@ class NumpyGRUNet:
         B = seq.shape[0]
         y = np.empty((B, self.horizon, 3), dtype=np.float32)
         lv = np.empty((B, self.horizon, self._V), dtype=np.float32)
-        if B >= PARALLEL_MIN_BATCH:
-            with PARALLEL_LOCK:
-                _forward_parallel(seq, *self._packed, y, lv, _CHUNK)
-        else:
-            _forward(seq, *self._packed, y, lv)
+        packed = self._packed
+
+        def work(lo: int, hi: int) -> None:
+            _forward(seq[lo:hi], *packed, y[lo:hi], lv[lo:hi])
+
+        run_rows(work, B, PARALLEL_MIN_BATCH // 2)
         return y, (lv if self._V else None)
 
 
@@ -316,18 +315,3 @@ def _forward(x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc
         _head(seq_d, fc_w, fc_b, y[b])
         if var_w.shape[1] > 0:
             _head(seq_d, var_w, var_b, lv[b])
-
-
-@njit(parallel=True)
-def _forward_parallel(
-    x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc_b, var_w, var_b, y, lv, chunk
-):
-    """:func:`_forward` over chunks of ``chunk`` windows on numba's threads."""
-    n = (x.shape[0] + chunk - 1) // chunk
-    for c in numba.prange(n):
-        lo = c * chunk
-        hi = min(x.shape[0], lo + chunk)
-        _forward(
-            x[lo:hi], e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc_b, var_w, var_b,
-            y[lo:hi], lv[lo:hi],
-        )  # fmt: skip
