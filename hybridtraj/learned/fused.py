@@ -21,11 +21,12 @@ per batch instead of some two thousand NumPy calls per forecast. Per history:
    (:class:`~hybridtraj.blend.BlendedForecaster`).
 
 The tests hold it to the modular path to the float32 rounding of the network (1e-7 relative: ~2e-5 m at a
-few seconds ahead). Only what the
-kernel implements is fused: a unidirectional GRU with a variance head, absolute or residual on cv, any
-feature kind, behind a constant-acceleration front end that estimates noise and density itself;
-:func:`fusable` says whether a model and front end qualify (``Predictor.load`` falls back on the modular
-path otherwise).
+few seconds ahead). Only what the kernel implements is fused: a unidirectional GRU with a variance head,
+absolute or residual on cv, any feature kind, behind a constant-acceleration front end that estimates
+noise and density itself; :func:`fusable` says whether a model and front end qualify (``Predictor.load``
+falls back on the modular path otherwise). The front end's constants (the bank, the start, the priors)
+are frozen into the compiled code; :mod:`hybridtraj._jit` keys its cache on the whole package's source,
+so an edit anywhere recompiles it.
 """
 
 from __future__ import annotations
