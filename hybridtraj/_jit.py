@@ -13,7 +13,7 @@ could leave stale machine code in the cache (wrong numbers, or a crash). The ker
 therefore cached in a directory named after a hash of the whole package's source
 (``~/.cache/hybridtraj/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit starts a fresh cache. This
 is a cache locator registered with numba for this package's files only; other numba code in the process
-is not affected. Old directories are not removed (a few MB each).
+is not affected. A directory no process has used for 30 days is removed (a few MB each).
 
 Threads: kernels release the GIL; :func:`run_rows` splits a large batch over plain Python threads that
 live for one call, so there is no thread pool to be shared between callers or to break across ``fork``
@@ -28,7 +28,9 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -55,9 +57,30 @@ def _cache_dir() -> Path | None:
     path = base / h.hexdigest()[:16]
     try:
         path.mkdir(parents=True, exist_ok=True)
+        os.utime(path)  # in use: the pruning below keeps it
     except OSError:
         return None
+    _prune(base, keep=path)
     return path if os.access(path, os.W_OK) else None
+
+
+#: Cache directories of other sources unused for this long are removed (s).
+_PRUNE_AFTER = 30 * 24 * 3600.0
+
+
+def _prune(base: Path, keep: Path) -> None:
+    """Remove the cache directories of other package sources that no process has used for a month."""
+    now = time.time()
+    try:
+        entries = list(base.iterdir())
+    except OSError:
+        return
+    for d in entries:
+        try:
+            if d != keep and d.is_dir() and now - d.stat().st_mtime > _PRUNE_AFTER:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            continue
 
 
 #: Where this package's kernels are cached (None: numba's own choice, next to the sources).

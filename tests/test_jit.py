@@ -57,3 +57,20 @@ def test_run_rows_covers_every_row_once_and_raises_the_first_error():
     if _jit._cores() > 1:
         with pytest.raises(RuntimeError, match="slice"):
             _jit.run_rows(bad, 1000, min_rows=10)
+
+
+def test_stale_cache_directories_are_pruned(tmp_path, monkeypatch):
+    import os
+    import time
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    base = tmp_path / "hybridtraj" / "numba"
+    old, recent = base / "old", base / "recent"
+    for d in (old, recent):
+        d.mkdir(parents=True)
+        (d / "f.nbc").write_bytes(b"x")
+    long_ago = time.time() - 40 * 24 * 3600
+    os.utime(old, (long_ago, long_ago))
+    current = _jit._cache_dir()
+    assert current is not None and current.is_dir()
+    assert not old.exists() and recent.exists()
