@@ -13,3 +13,22 @@ class Touch:
 
     def __reduce__(self):  # noqa: ANN204
         return (pathlib.Path.touch, (self.marker,))
+
+
+def tiny_learned_model(t, p, seed: int = 0, **kw):  # noqa: ANN001, ANN201
+    """A small GRU model (12 x 2 by default; ``kw`` overrides the ModelConfig) with a non-trivial output
+    layer, so that comparisons between engines or paths can fail, normalised on the features of the
+    histories t (B, N), p (B, N, 3)."""
+    import torch
+
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.learned import LearnedModel, ModelConfig, Normalizer
+    from hybridtraj.learned.features import window_features
+
+    torch.manual_seed(seed)
+    cfg = ModelConfig(**{"hidden_size": 12, "num_layers": 2, "features": "vel+acc+levels", **kw})
+    net = cfg.build()
+    torch.nn.init.normal_(net.fc.weight, std=0.3)
+    torch.nn.init.normal_(net.fc.bias, std=0.3)
+    x = window_features(KalmanFrontEnd(), t - t[:, -1:], p - p[:, -1:], cfg.features).x
+    return LearnedModel(cfg, Normalizer.fit(x, cfg.normalisation), 1.3, net.eval(), 1.2)

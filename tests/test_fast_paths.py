@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from _helpers import tiny_learned_model
 
 from hybridtraj import Predictor
 from hybridtraj.baselines import KinematicForecaster
@@ -17,9 +18,8 @@ from hybridtraj.estimators.kalman import kalman_loglik
 from hybridtraj.estimators.robust import robust_initial_state
 from hybridtraj.estimators.sharing import lookup, remember, shared_passes
 from hybridtraj.estimators.smoother import rts_smooth
-from hybridtraj.learned import LearnedForecaster, LearnedModel, ModelConfig, Normalizer, default_model_path
+from hybridtraj.learned import LearnedForecaster, LearnedModel, default_model_path
 from hybridtraj.learned.checkpoint import load_checkpoint
-from hybridtraj.learned.features import window_features
 from hybridtraj.learned.forecaster import _interp_rows
 from hybridtraj.learned.numpy_rnn import NumpyGRUNet
 
@@ -40,14 +40,8 @@ def _histories(B: int = 6, N: int = 25, seed: int = 0, outliers: bool = True):
 
 
 def _model(seed: int = 0, **kw) -> LearnedModel:
-    torch.manual_seed(seed)
-    cfg = ModelConfig(**{"hidden_size": 12, "num_layers": 2, "features": "vel+acc+levels", **kw})
-    net = cfg.build()
-    torch.nn.init.normal_(net.fc.weight, std=0.3)
-    torch.nn.init.normal_(net.fc.bias, std=0.3)
     t, p = _histories(12, seed=seed + 50)
-    x = window_features(KalmanFrontEnd(), t - t[:, -1:], p - p[:, -1:], cfg.features).x
-    return LearnedModel(cfg, Normalizer.fit(x, cfg.normalisation), 1.3, net.eval(), 1.2)
+    return tiny_learned_model(t, p, seed, **kw)
 
 
 # ---------------------------------------------------------------- filter

@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
+from _helpers import tiny_learned_model
 
 from hybridtraj import Predictor
 from hybridtraj.baselines import KinematicForecaster
 from hybridtraj.blend import BlendedForecaster
 from hybridtraj.estimators import KalmanFrontEnd
-from hybridtraj.learned import LearnedForecaster, LearnedModel, ModelConfig, Normalizer, default_model_path
+from hybridtraj.learned import LearnedForecaster, LearnedModel, default_model_path
 from hybridtraj.learned.checkpoint import load_checkpoint
-from hybridtraj.learned.features import window_features
 from hybridtraj.learned.fused import FusedForecaster, fusable
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -39,16 +38,10 @@ def _histories(B: int, seed: int):
 
 
 def _model(seed: int = 0, **kw) -> LearnedModel:
-    torch.manual_seed(seed)
-    cfg = ModelConfig(**{"hidden_size": 12, "num_layers": 2, "features": "vel+acc+levels", **kw})
-    net = cfg.build()
-    torch.nn.init.normal_(net.fc.weight, std=0.3)
-    torch.nn.init.normal_(net.fc.bias, std=0.3)
     h = _histories(12, seed + 50)
     t = np.stack([x[0][-5:] for x in h])
     p = np.stack([x[1][-5:] for x in h])
-    x = window_features(KalmanFrontEnd(), t - t[:, -1:], p - p[:, -1:], cfg.features).x
-    return LearnedModel(cfg, Normalizer.fit(x, cfg.normalisation), 1.3, net.eval(), 1.2)
+    return tiny_learned_model(t, p, seed, **kw)
 
 
 def _pair(model: LearnedModel, fe: KalmanFrontEnd) -> tuple[Predictor, Predictor]:
