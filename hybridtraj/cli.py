@@ -208,12 +208,31 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _kinds(text: str) -> tuple[str, ...]:
+    from .synth.flights import ALL_KINDS
+
+    kinds = tuple(k.strip() for k in text.split(",") if k.strip())
+    bad = [k for k in kinds if k not in ALL_KINDS]
+    if bad or not kinds:
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated list from {','.join(ALL_KINDS)}; got {text!r}"
+            + (f" ({', '.join(bad)} unknown)" if bad else "")
+        )
+    return kinds
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .learned.pipeline import save_flights
     from .synth import simulate_flights
 
     sim = simulate_flights(
-        args.flights, duration=args.duration, rate=args.rate, seed=args.seed, flown=not args.ideal, vehicle=args.vehicle
+        args.flights,
+        duration=args.duration,
+        rate=args.rate,
+        seed=args.seed,
+        flown=not args.ideal,
+        vehicle=args.vehicle,
+        **({"kinds": args.kinds} if args.kinds else {}),
     )
     out = save_flights(sim, args.out, args.seed)
     how = "ideal curves" if args.ideal else f"flown by the {args.vehicle} model"
@@ -249,6 +268,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         flown=not args.ideal,
         vehicle=args.vehicle,
+        kinds=args.kinds,
     )
     print(
         f"trained {cfg.cell}{cfg.hidden_size}x{cfg.num_layers} in {model.info['minutes']:.1f} min: "
@@ -331,6 +351,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
     )
+    s.add_argument(
+        "--kinds", type=_kinds, default=None, help="reference shapes, comma-separated (default: all but sweep)"
+    )
     s.add_argument("--ideal", action="store_true", help="write the ideal curves, not flown ones")
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_simulate)
@@ -357,6 +380,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")
     t.add_argument(
         "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
+    )
+    t.add_argument(
+        "--kinds", type=_kinds, default=None, help="reference shapes, comma-separated (default: all but sweep)"
     )
     t.set_defaults(func=_cmd_train)
 

@@ -172,10 +172,27 @@ def test_simulate_point_mass_and_ideal(tmp_path):
     np.testing.assert_allclose(fb.positions, ref.positions, atol=1e-4)
 
 
+def test_simulate_kinds(tmp_path, capsys):
+    out = tmp_path / "s.npz"
+    argv = ["simulate", "--flights", "4", "--duration", "3", "--vehicle", "pointmass", "--kinds", "sweep,hover"]
+    assert main([*argv, "--out", str(out)]) == 0
+    f = load_flights(out)
+    assert list(f.kinds) == ["sweep", "hover", "sweep", "hover"]
+    ref = simulate_flights(4, duration=3.0, rate=100.0, seed=0, vehicle="pointmass", kinds=("sweep", "hover"))
+    np.testing.assert_allclose(f.positions, ref.positions, atol=1e-4)
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--out", str(tmp_path / "m.npz"), "--kinds", "circle,spiral"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--kinds: expected a comma-separated list from circle,infinity,line,tour,hover,sweep" in err
+    assert "spiral unknown" in err
+
+
 @pytest.mark.parametrize(
     "argv",
     [
         ["train"],  # --out is required
+        ["train", "--out", "m.npz", "--kinds", ""],
         ["train", "--out", "m.npz", "--baseline", "ekf"],
         ["simulate", "--out", "f.npz", "--vehicle", "glider"],
         ["train", "--out", "m.npz", "--features", "acc"],

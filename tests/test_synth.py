@@ -7,6 +7,7 @@ import pytest
 
 from hybridtraj import Track, ValidationError
 from hybridtraj.synth import (
+    ALL_KINDS,
     KINDS,
     VehicleParams,
     add_noise,
@@ -19,6 +20,7 @@ from hybridtraj.synth import (
     lines,
     random_params,
     simulate_flights,
+    sweeps,
     tours,
 )
 from hybridtraj.synth.vehicle import G
@@ -230,6 +232,46 @@ def test_tours_are_smooth_and_start_at_rest():
     np.testing.assert_allclose(vel[:, 0], 0.0, atol=1e-9)  # clamped spline
     np.testing.assert_allclose(np.gradient(pos, T_REF, axis=1)[:, 1:-1], vel[:, 1:-1], atol=1e-2)
     assert np.linalg.norm(vel, axis=-1).max() < 25.0
+
+
+def test_sweeps_oscillate_along_one_axis_in_bouts():
+    F = 12
+    pos, vel, acc = sweeps(T_REF, np.random.default_rng(7), F)
+    base, base_v, base_a = tours(T_REF, np.random.default_rng(7), F, max_speed=4.0, min_speed=0.2)
+    osc = pos - base
+    amp = np.linalg.norm(osc, axis=-1)
+    assert amp.max() <= 3.0 * (1 + 1 / 9) + 1e-9
+    vertical = 0
+    for f in range(F):
+        # one fixed axis: the oscillation is rank one, and vertical or horizontal
+        _, sv, vt = np.linalg.svd(osc[f], full_matrices=False)
+        assert sv[1] < 1e-9 * sv[0]
+        axis = vt[0]
+        assert abs(axis[2]) > 1 - 1e-9 or abs(axis[2]) < 1e-9
+        vertical += abs(axis[2]) > 0.5
+        y = osc[f] @ axis
+        # switched on and off in bouts: stretches of zero and of oscillation
+        off = np.abs(y) < 1e-12
+        assert 0 < off.mean() < 1 or T_REF[-1] < 20
+        # the frequency: 0.2-0.8 Hz, from the zero crossings (two per period) of the "on" stretches
+        on = ~off
+        crossings = np.count_nonzero(np.diff(np.sign(y[on])) != 0)
+        hz = crossings / 2 / (on.sum() * 0.01)
+        assert 0.1 <= hz <= 1.0, hz
+    assert 0 < vertical < F
+    # exact derivatives (the ramps' joins, where acceleration steps, aside)
+    np.testing.assert_allclose(np.gradient(pos, T_REF, axis=1)[:, 1:-1], vel[:, 1:-1], atol=2e-2)
+    err = np.abs(np.gradient(vel, T_REF, axis=1) - acc)[:, 1:-1].max(axis=-1)
+    assert np.quantile(err, 0.99) < 2e-2
+    # full-on stretches (no ramp: the oscillation's own acceleration) stay within A w^2 (1 + 9 |b|) <= 16 m/s^2
+    extra = np.linalg.norm(acc - base_a, axis=-1)
+    assert np.quantile(extra, 0.9) <= 16.0 and extra.max() < 40.0
+
+
+def test_sweep_kind_is_flown_but_not_in_the_default_mix():
+    assert "sweep" not in KINDS and ALL_KINDS[: len(KINDS)] == KINDS and "sweep" in ALL_KINDS
+    sim = simulate_flights(3, duration=20.0, kinds=("sweep", "line"), vehicle="pointmass", seed=4)
+    assert list(sim.kinds) == ["sweep", "line", "sweep"] and np.all(np.isfinite(sim.positions))
 
 
 # ---------------------------------------------------------------- measurement models

@@ -112,16 +112,18 @@ def train_model(
     progress: bool = True,
     flown: bool = True,
     vehicle: str = "quadrotor",
+    kinds: tuple[str, ...] | None = None,
 ) -> LearnedModel:
     """Simulate (or read) flights, build windows, train, calibrate, and optionally save.
 
-    ``flown`` and ``vehicle`` go to :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``).
+    ``flown``, ``vehicle`` and ``kinds`` (None: the simulator's default mix) go to
+    :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``).
     """
     t0 = time.time()
     sim = (
         load_flights(flights_path)
         if flights_path
-        else simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle)
+        else simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, **({"kinds": kinds} if kinds else {}))
     )
     ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride, progress=progress)
     data_minutes = (time.time() - t0) / 60

@@ -1,13 +1,14 @@
 """Simulated flights for training and tests: reference shapes, a multirotor that flies them, and
 measurement models (noise, outliers, dropped samples, timestamp jitter). Everything is seeded."""
 
-from .flights import KINDS, SimulatedFlights, simulate_flights
+from .flights import ALL_KINDS, KINDS, SimulatedFlights, simulate_flights
 from .measurement import add_noise, add_outliers, drop_samples, jitter_times
-from .references import circles, hovers, infinities, lines, tours
+from .references import circles, hovers, infinities, lines, sweeps, tours
 from .vehicle import VehicleParams, fly, random_params
 
 __all__ = [
     "KINDS",
+    "ALL_KINDS",
     "SimulatedFlights",
     "simulate_flights",
     "add_noise",
@@ -19,6 +20,7 @@ __all__ = [
     "lines",
     "tours",
     "hovers",
+    "sweeps",
     "VehicleParams",
     "fly",
     "random_params",

@@ -23,9 +23,10 @@ from .vehicle import VehicleParams, fly, random_params
 if TYPE_CHECKING:
     from ..physics.params import QuadrotorParams
 
-__all__ = ["KINDS", "VEHICLES", "SimulatedFlights", "simulate_flights"]
+__all__ = ["KINDS", "ALL_KINDS", "VEHICLES", "SimulatedFlights", "simulate_flights"]
 
-KINDS = ("circle", "infinity", "line", "tour", "hover")
+KINDS = ("circle", "infinity", "line", "tour", "hover")  #: the default mix (the VECTOR paper's shapes and more)
+ALL_KINDS = (*KINDS, "sweep")  #: every reference shape there is
 VEHICLES = ("quadrotor", "pointmass")
 _CHUNK = 512  #: quadrotor flights integrated together
 _GENERATORS = {
@@ -34,6 +35,7 @@ _GENERATORS = {
     "line": references.lines,
     "tour": references.tours,
     "hover": references.hovers,
+    "sweep": references.sweeps,
 }
 
 
@@ -109,7 +111,7 @@ def simulate_flights(
     rate : float
         Sample rate of the truth (Hz); also the integration rate.
     kinds : tuple of str
-        Reference shapes, from ``KINDS``.
+        Reference shapes, from ``ALL_KINDS``.
     max_speed : float
         Cruise-speed bound of lines and tours (m/s).
     flown : bool
@@ -125,9 +127,9 @@ def simulate_flights(
     check_int("n", n, 1)
     check_positive("duration", duration)
     check_positive("rate", rate)
-    bad = [k for k in kinds if k not in KINDS]
+    bad = [k for k in kinds if k not in ALL_KINDS]
     if bad or not kinds:
-        raise ValidationError(f"kinds must be a non-empty tuple from {KINDS}; got {kinds!r}")
+        raise ValidationError(f"kinds must be a non-empty tuple from {ALL_KINDS}; got {kinds!r}")
     check_choice("vehicle", vehicle, VEHICLES)
     rng = np.random.default_rng(seed)
     t = np.arange(int(round(duration * rate)) + 1) / rate

@@ -11,7 +11,9 @@ plane), r in [1, 5] m and w in [0.3, 1.0] rad/s. ``lines`` flies straight legs b
 waypoints with trapezoidal speed profiles (accelerate, cruise, decelerate, stop); ``tours`` flies a
 smooth curve through random waypoints at up to ~10 m/s (cruise speeds log-uniform, so slow flights are
 as common as fast ones); ``hovers`` is a tour at walking pace within a few metres (station keeping,
-inspection).
+inspection); ``sweeps`` are excitation manoeuvres as flown for system identification, dead-reckoning
+datasets and survey zig-zags: a slow tour with an oscillation of 0.2-0.8 Hz along one axis (vertical, or
+a horizontal direction), between sinusoidal and triangular in shape, switched on and off in bouts.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from scipy.interpolate import CubicSpline
 
 from .._validation import FloatArray
 
-__all__ = ["circles", "infinities", "lines", "tours", "hovers", "Reference"]
+__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "Reference"]
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
 
@@ -150,3 +152,60 @@ def tours(
 def hovers(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
     """Station keeping with slow wandering: tours at 0.05-0.8 m/s within 0.3-3 m."""
     return tours(t, rng, F, max_speed=0.8, min_speed=0.05, spread_range=(0.3, 3.0))
+
+
+def sweeps(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Excitation manoeuvres: a slow tour (0.2-4 m/s) plus an oscillation along one axis.
+
+    The axis is vertical for a third of the flights and a random horizontal direction otherwise; the
+    frequency is 0.2-0.8 Hz, the amplitude ``A`` at most 3 m with ``A w^2`` (the peak acceleration of the
+    fundamental) 1-8 m/s^2, and the wave ``A (sin(phi) + b sin(3 phi))`` with ``b`` in [-1/9, 1/9] runs from
+    rounded (b > 0) through sinusoidal to triangular (b = -1/9: a zig-zag; its turns take up to twice the
+    fundamental's acceleration). The oscillation is switched on
+    and off in bouts of 4-20 s with 1 s raised-cosine ramps. Velocity and acceleration of the sum are
+    exact: the base tour's from its spline, the oscillation's in closed form, the ramps included.
+    """
+    pos, vel, acc = tours(t, rng, F, max_speed=4.0, min_speed=0.2)
+    S = t.shape[0]
+    for f in range(F):
+        if rng.random() < 1 / 3:
+            axis = np.array([0.0, 0.0, 1.0])
+        else:
+            a = rng.uniform(0, 2 * np.pi)
+            axis = np.array([np.cos(a), np.sin(a), 0.0])
+        w = 2 * np.pi * rng.uniform(0.2, 0.8)
+        amp = min(3.0, rng.uniform(1.0, 8.0) / w**2)
+        b = rng.uniform(-1 / 9, 1 / 9)
+        phi = w * (t - t[0]) + rng.uniform(0, 2 * np.pi)
+        y = amp * (np.sin(phi) + b * np.sin(3 * phi))
+        yd = amp * w * (np.cos(phi) + 3 * b * np.cos(3 * phi))
+        ydd = -amp * w**2 * (np.sin(phi) + 9 * b * np.sin(3 * phi))
+        # envelope: bouts on and off, 1 s raised-cosine ramps between them
+        e, ed, edd = np.zeros(S), np.zeros(S), np.zeros(S)
+        tt, on = t[0] - rng.uniform(0, 10), bool(rng.random() < 0.7)
+        ramp = 1.0
+        while tt < t[-1]:
+            length = rng.uniform(4.0, 20.0)
+            if on:
+                u = t - tt
+                m = (u >= 0) & (u < length)
+                up = np.clip(u / ramp, 0, 1)
+                down = np.clip((length - u) / ramp, 0, 1)
+                r = np.minimum(up, down)
+                rising = up <= down
+                s_ = np.where(rising, up, down)
+                sgn = np.where(rising, 1.0, -1.0)
+                inside = (r > 0) & (r < 1)
+                g = 0.5 - 0.5 * np.cos(np.pi * s_)
+                gd = np.where(inside, sgn * 0.5 * np.pi / ramp * np.sin(np.pi * s_), 0.0)
+                gdd = np.where(inside, 0.5 * (np.pi / ramp) ** 2 * np.cos(np.pi * s_), 0.0)
+                e[m], ed[m], edd[m] = g[m], gd[m], gdd[m]
+            tt += length
+            on = not on
+        osc = e * y
+        osc_d = ed * y + e * yd
+        osc_dd = edd * y + 2 * ed * yd + e * ydd
+        pos[f] += osc[:, None] * axis
+        vel[f] += osc_d[:, None] * axis
+        acc[f] += osc_dd[:, None] * axis
+    return pos, vel, acc
