@@ -10,7 +10,7 @@ the published VECTOR 64x2 velocity model run its authors' way (finite difference
   window and for 1,024, and how close the batch comes to the compute bound: the network's multiply-adds
   per forecast counted from its shapes against NumPy's float32 matrix product measured here.
 
-    python benchmarks/realtime.py [--vector ../shared/data/vector/sim/vel_white_64x2.pth] [--repeat 5]
+    python benchmarks/realtime.py [--vector ../shared/data/vector/sim/vel_white_64x2.pth] [--repeat 5] [--model M.npz]
 """
 
 from __future__ import annotations
@@ -51,6 +51,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--vector", default=str(DEFAULT_VECTOR))
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--model", default=None, help="checkpoint to time in place of the shipped model")
     args = ap.parse_args()
     if not Path(args.vector).is_file():
         sys.exit(f"the reference checkpoint {args.vector} is missing")
@@ -64,7 +65,7 @@ def main() -> None:
     idx = rng.integers(0, t.shape[0] - 21, 1024)[:, None] + np.arange(21)
     which = rng.integers(0, 8, 1024)
     T, X = t[idx], P[which[:, None], idx]
-    pred = Predictor.load()
+    pred = Predictor.load(args.model)
 
     torch.set_num_threads(1)
     ref1 = median_time(lambda: reference(ck, X[:1]), args.repeat * 20)
@@ -101,7 +102,7 @@ def main() -> None:
     fe = KalmanFrontEnd()
     tf = median_time(lambda: fe.smooth(long), args.repeat)
     print(f"front end: {len(long)} samples filtered and smoothed in {tf:.3f} s (target <= 0.2 s)")
-    network_alone(args.repeat)
+    network_alone(args.repeat, args.model)
 
 
 def network_flops(model) -> float:  # noqa: ANN001
@@ -114,12 +115,12 @@ def network_flops(model) -> float:  # noqa: ANN001
     return 2.0 * (enc + dec + heads)
 
 
-def network_alone(repeat: int) -> None:
+def network_alone(repeat: int, path: str | None = None) -> None:
     import tempfile
 
     import onnxruntime as ort
 
-    model = load_checkpoint(default_model_path())
+    model = load_checkpoint(path or default_model_path())
     fc = LearnedForecaster(model)
     rng = np.random.default_rng(4)
     F = model.net.gru1.input_size

@@ -208,6 +208,26 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1); got {text!r}") from None
+    if not (0.0 < v < 1.0):
+        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1); got {v:g}")
+    return v
+
+
+def _unit_interval(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1); got {text!r}") from None
+    if not (0.0 <= v < 1.0):
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1); got {v:g}")
+    return v
+
+
 def _kinds(text: str) -> tuple[str, ...]:
     from .synth.flights import ALL_KINDS
 
@@ -254,8 +274,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
         residual=not args.absolute,
         baseline=args.baseline,
         normalisation=args.normalisation,
+        dropout=args.dropout,
     )
-    tc = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, seed=args.seed, max_minutes=args.max_minutes)
+    if args.anneal_at is not None and args.max_minutes is None:
+        print("hybridtraj train: --anneal-at needs --max-minutes (it is a share of the time budget)", file=sys.stderr)
+        return 2
+    tc = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        seed=args.seed,
+        max_minutes=args.max_minutes,
+        anneal_at=args.anneal_at,
+    )
     model = train_model(
         cfg,
         flights=args.flights,
@@ -375,6 +405,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=_positive_int, default=200)
     t.add_argument("--batch-size", type=_positive_int, default=256)
     t.add_argument("--max-minutes", type=float, default=None)
+    t.add_argument(
+        "--anneal-at",
+        type=_fraction,
+        default=None,
+        help="with --max-minutes: after this share of the budget, the learning rate drops by StepLR's gamma",
+    )
+    t.add_argument("--dropout", type=_unit_interval, default=0.5, help="between stacked layers (the paper: 0.5)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")

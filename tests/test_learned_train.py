@@ -244,3 +244,49 @@ def test_training_without_uncertainty_and_record(windows, tmp_path):
     assert predict_windows(m, vs)[1] is None
     data = json.loads(rec.read_text())
     assert data["config"] == cfg.to_dict() and data["note"] == "x" and len(data["history"]) == 2
+
+
+class _Clock:
+    """A stand-in for the training module's ``time``: each reading is ``step`` seconds after the last."""
+
+    def __init__(self, step: float) -> None:
+        self.now, self.step = 0.0, step
+
+    def time(self) -> float:
+        self.now += self.step
+        return self.now
+
+
+def test_anneal_lowers_the_learning_rate_once(windows, monkeypatch):
+    import sys
+
+    train_module = sys.modules["hybridtraj.learned.train"]  # the attribute of hybridtraj.learned is train()
+    ws, vs = windows
+    # three clock readings per epoch (record, budget, anneal): an epoch is 30 s; the budget of 2 minutes
+    # is four epochs, its first half two
+    monkeypatch.setattr(train_module, "time", _Clock(10.0))
+    cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc")
+    tc = TrainConfig(epochs=50, batch_size=64, seed=0, threads=1, max_minutes=2.0, anneal_at=0.5, gamma=0.1)
+    model = train(cfg, ws, vs, tc, progress=False)
+    lrs = [h["lr"] for h in model.info["history"]]
+    assert lrs[0] == pytest.approx(1e-3)
+    assert lrs[-1] == pytest.approx(1e-4)  # dropped once, by gamma
+    assert len(set(np.round(np.log10(lrs), 6))) == 2 and len(lrs) >= 4
+    assert model.info["train_config"]["anneal_at"] == 0.5
+    # without anneal_at the rate stays (StepLR's 50 epochs are far)
+    monkeypatch.setattr(train_module, "time", _Clock(10.0))
+    plain = train(cfg, ws, vs, TrainConfig(epochs=5, batch_size=64, seed=0, threads=1), progress=False)
+    assert all(h["lr"] == pytest.approx(1e-3) for h in plain.info["history"])
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(anneal_at=0.5), "anneal_at needs max_minutes"),
+        (dict(anneal_at=1.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 1.0"),
+        (dict(anneal_at=0.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 0.0"),
+    ],
+)
+def test_anneal_at_is_checked(kw, match):
+    with pytest.raises(ValueError, match=match):
+        TrainConfig(**kw)

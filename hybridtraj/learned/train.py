@@ -34,7 +34,12 @@ __all__ = ["TrainConfig", "train", "position_loss", "predict_windows", "calibrat
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimiser and schedule. ``max_minutes`` stops training early (after the current epoch)."""
+    """Optimiser and schedule. ``max_minutes`` stops training early (after the current epoch).
+
+    ``anneal_at`` (a fraction in (0, 1), with ``max_minutes``): once that share of the time budget has
+    passed, the learning rate is multiplied by ``gamma`` once more and the early-stopping patience starts
+    over: a budget too short for StepLR's first step (50 epochs) still ends on a lower learning rate.
+    """
 
     epochs: int = 60
     batch_size: int = 256
@@ -46,6 +51,14 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     max_minutes: float | None = None
+    anneal_at: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.anneal_at is not None:
+            if not (0.0 < float(self.anneal_at) < 1.0):
+                raise ValueError(f"anneal_at must be a fraction in (0, 1); got {self.anneal_at!r}")
+            if self.max_minutes is None:
+                raise ValueError("anneal_at needs max_minutes (it is a share of the time budget); got max_minutes=None")
 
 
 def _tensors(
@@ -142,6 +155,7 @@ def train(
     x, v0, d, base = _tensors(train_set, config)
     gen = torch.Generator().manual_seed(tc.seed)
     best, best_state, bad, hist = np.inf, None, 0, []
+    annealed = False
     t0 = time.time()
     try:
         from tqdm import tqdm
@@ -166,7 +180,10 @@ def train(
         pd, _ = predict_windows(model, val_set)
         e = pd - (val_set.target - val_set.origin[:, None])
         val = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
-        hist.append({"epoch": epoch + 1, "train_rmse": tot / n, "val_rmse": val, "seconds": time.time() - t0})
+        lr_now = float(opt.param_groups[0]["lr"])
+        hist.append(
+            {"epoch": epoch + 1, "train_rmse": tot / n, "val_rmse": val, "seconds": time.time() - t0, "lr": lr_now}
+        )
         if bar is not None:
             bar.set_postfix(train=f"{tot / n:.3f}", val=f"{val:.3f}")
             bar.update(1)
@@ -174,9 +191,17 @@ def train(
             best, best_state, bad = val, copy.deepcopy(model.net.state_dict()), 0
         else:
             bad += 1
-        if bad >= tc.patience:
-            break
         if tc.max_minutes is not None and time.time() - t0 > 60 * tc.max_minutes:
+            break
+        if tc.anneal_at is not None and not annealed and time.time() - t0 > 60 * tc.max_minutes * tc.anneal_at:
+            annealed = True
+            for group in opt.param_groups:
+                group["lr"] *= tc.gamma
+            if best_state is not None:  # go on from the best weights, at the lower rate
+                model.net.load_state_dict(best_state)
+            bad = 0
+            continue
+        if bad >= tc.patience:
             break
     if bar is not None:
         bar.close()
