@@ -275,6 +275,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         baseline=args.baseline,
         normalisation=args.normalisation,
         dropout=args.dropout,
+        frame=args.frame,
     )
     if args.anneal_at is not None and args.max_minutes is None:
         print("hybridtraj train: --anneal-at needs --max-minutes (it is a share of the time budget)", file=sys.stderr)
@@ -410,6 +411,12 @@ def _parser() -> argparse.ArgumentParser:
         type=_fraction,
         default=None,
         help="with --max-minutes: after this share of the budget, the learning rate drops by StepLR's gamma",
+    )
+    t.add_argument(
+        "--frame",
+        default="world",
+        choices=["world", "heading"],
+        help="axes of the features: the world's, or each history's heading (yaw of its last velocity)",
     )
     t.add_argument("--dropout", type=_unit_interval, default=0.5, help="between stacked layers (the paper: 0.5)")
     t.add_argument("--seed", type=int, default=0)

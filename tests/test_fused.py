@@ -82,6 +82,9 @@ def test_shipped_model_is_fused_and_equals_the_modular_blend():
         {"features": "vel+acc", "num_layers": 1},
         {"features": "vel+acc+levels", "num_layers": 3, "residual": False},
         {"features": "vel+acc+levels", "normalisation": "max"},
+        {"features": "vel+acc+levels", "frame": "heading"},
+        {"features": "vel", "frame": "heading", "residual": False},
+        {"features": "pos", "frame": "heading", "normalisation": "max"},
     ],
 )
 def test_fused_equals_modular_for_each_supported_configuration(kw):
@@ -204,3 +207,37 @@ def test_batch_rows_are_integers_and_a_wrong_answer_is_refused():
 
     with pytest.raises(ValueError, match="positions must have shape"):
         Predictor(forecaster=Short()).predict(t[0], np.zeros((10, 3)))
+
+
+def _yawed(p: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return p @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+
+
+@pytest.mark.parametrize("features", ["vel+acc+levels", "vel"])
+def test_a_heading_frame_model_turns_with_the_flight(features):
+    """Yawing a history about the vertical through its last sample yaws the forecast with it: exactly (to
+    float32 rounding) for a heading-frame model, in both paths; a world-frame model does not (the test can
+    fail)."""
+    heading_model = _model(4, features=features, frame="heading")
+    world_model = _model(4, features=features)
+    fe = KalmanFrontEnd()
+    worst_world = 0.0
+    for t, p in _histories(10, 5):
+        for angle in (0.7, -2.4):
+            q = p[-1] + _yawed(p - p[-1], angle)
+            for model, path in ((heading_model, 0), (heading_model, 1), (world_model, 0)):
+                pred = _pair(model, fe)[path]
+                a, b = pred.predict(t, p), pred.predict(t, q)
+                turned = p[-1] + _yawed(a.positions - p[-1], angle)
+                if model is world_model:
+                    worst_world = max(worst_world, float(np.abs(turned - b.positions).max()))
+                    continue
+                np.testing.assert_allclose(b.positions, turned, rtol=0, atol=2e-4)
+                np.testing.assert_allclose(b.velocities, _yawed(a.velocities, angle), rtol=0, atol=1e-3)
+                # the blend's covariance turns as well: R C R^T
+                c, s_ = np.cos(angle), np.sin(angle)
+                R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+                scale = np.abs(a.position_cov).max()
+                np.testing.assert_allclose(b.position_cov, R @ a.position_cov @ R.T, rtol=0, atol=1e-3 * scale)
+    assert worst_world > 1e-2  # the world-frame network sees the yaw

@@ -115,6 +115,7 @@ def test_round_trip_predicts_the_same(saved):
         dict(bidirectional=True, num_layers=2),
         dict(uncertainty=False, residual=False),
         dict(features="vel+acc+levels", normalisation="max"),
+        dict(features="vel+acc+levels", frame="heading"),
     ],
 )
 def test_round_trip_of_other_architectures(tmp_path, kw):
@@ -212,8 +213,9 @@ def test_metadata_not_an_object(saved, tmp_path):
         lambda m: m["config"].update(features="acc"),
         lambda m: m["config"].update(colour="red"),
         lambda m: m["normalizer"].pop("mean"),
+        lambda m: m["config"].update(frame="body"),
     ],
-    ids=["no-config", "no-output-scale", "bad-features", "unknown-field", "no-normalizer-mean"],
+    ids=["no-config", "no-output-scale", "bad-features", "unknown-field", "no-normalizer-mean", "bad-frame"],
 )
 def test_metadata_that_describes_no_valid_model(saved, tmp_path, change):
     _, path = saved

@@ -153,12 +153,14 @@ def test_train_options_reach_the_config(flights_file, tmp_path):
     assert load_checkpoint(m).info["data"]["stride"] == 10
 
 
-def test_train_dropout_and_anneal_reach_the_model(flights_file, tmp_path, capsys):
+def test_train_dropout_anneal_and_frame_reach_the_model(flights_file, tmp_path, capsys):
     m = tmp_path / "m.npz"
     base = ["train", "--data", str(flights_file), "--hidden", "8", "--layers", "2", "--epochs", "1", "--quiet"]
-    assert main([*base, "--dropout", "0.1", "--max-minutes", "30", "--anneal-at", "0.8", "--out", str(m)]) == 0
+    extra = ["--dropout", "0.1", "--max-minutes", "30", "--anneal-at", "0.8", "--frame", "heading"]
+    assert main([*base, *extra, "--out", str(m)]) == 0
     ck = load_checkpoint(m)
     assert ck.config.dropout == 0.1 and ck.info["train_config"]["anneal_at"] == 0.8
+    assert ck.config.frame == "heading"
     assert main([*base, "--anneal-at", "0.8", "--out", str(tmp_path / "n.npz")]) == 2
     assert "--anneal-at needs --max-minutes" in capsys.readouterr().err
     assert not (tmp_path / "n.npz").exists()
@@ -205,6 +207,7 @@ def test_simulate_kinds(tmp_path, capsys):
         ["train"],  # --out is required
         ["train", "--out", "m.npz", "--kinds", ""],
         ["train", "--out", "m.npz", "--dropout", "1"],
+        ["train", "--out", "m.npz", "--frame", "body"],
         ["train", "--out", "m.npz", "--max-minutes", "5", "--anneal-at", "1.5"],
         ["train", "--out", "m.npz", "--baseline", "ekf"],
         ["simulate", "--out", "f.npz", "--vehicle", "glider"],

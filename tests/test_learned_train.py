@@ -290,3 +290,32 @@ def test_anneal_lowers_the_learning_rate_once(windows, monkeypatch):
 def test_anneal_at_is_checked(kw, match):
     with pytest.raises(ValueError, match=match):
         TrainConfig(**kw)
+
+
+def test_heading_frame_windows(sim, splits):
+    """Each window turned about its origin so that its last velocity points along +x: same features up
+    to the turn, same distances, same noise draws."""
+    from hybridtraj.learned.features import from_heading, heading
+
+    tr, _, _ = splits
+    fe = KalmanFrontEnd()
+    world = build_windows(sim, tr[:3], fe, "vel+acc+levels", stride=7, seed=5)
+    head = build_windows(sim, tr[:3], fe, "vel+acc+levels", stride=7, seed=5, frame="heading")
+    np.testing.assert_array_equal(head.origin, world.origin)
+    np.testing.assert_array_equal(head.noise, world.noise)
+    moving = np.hypot(world.velocity[:, 0], world.velocity[:, 1]) > 1e-3
+    assert moving.mean() > 0.5
+    np.testing.assert_allclose(head.velocity[moving, 1], 0.0, atol=1e-12)
+    assert np.all(head.velocity[moving, 0] > 0)
+    c, s = heading(world.velocity)
+    np.testing.assert_allclose(from_heading(head.velocity, c, s), world.velocity, atol=1e-12)
+    np.testing.assert_allclose(
+        from_heading(head.target - head.origin[:, None], c, s), world.target - world.origin[:, None], atol=1e-9
+    )
+    for lo in (0, 3, 6):
+        np.testing.assert_allclose(from_heading(head.x[..., lo : lo + 3], c, s), world.x[..., lo : lo + 3], atol=1e-4)
+    np.testing.assert_array_equal(head.x[..., 9:], world.x[..., 9:])  # the levels do not turn
+    with pytest.raises(ValueError, match="frame must be one of"):
+        build_windows(sim, tr[:1], fe, "vel", frame="body")
+    with pytest.raises(ValueError, match="frame must be one of"):
+        ModelConfig(frame="body")

@@ -101,8 +101,9 @@ def test_weights_follow_the_net_once_it_exists():
     assert torch.all(net.fc.bias == 0.25)
 
 
-def test_numpy_and_torch_engines_agree_on_a_model_from_weights():
-    cfg = _cfg()
+@pytest.mark.parametrize("frame", ["world", "heading"])
+def test_numpy_and_torch_engines_agree_on_a_model_from_weights(frame):
+    cfg = _cfg(frame=frame)
     model = LearnedModel(cfg, _norm(cfg), 1.3, weights=_random_weights(cfg, seed=1))
     rng = np.random.default_rng(2)
     t = np.cumsum(rng.uniform(0.05, 0.12, size=(3, 25)), axis=1)

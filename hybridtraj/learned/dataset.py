@@ -20,7 +20,7 @@ from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..forecaster import Forecaster
-from .features import HISTORY_STEPS, STEP, window_features
+from .features import FRAMES, HISTORY_STEPS, STEP, heading, rotate_features, to_heading, window_features
 
 if TYPE_CHECKING:  # the simulator (and scipy) stay off the inference path, which imports the baselines from here
     from ..synth import SimulatedFlights
@@ -153,8 +153,14 @@ def build_windows(
     chunk: int = 20000,
     baseline: str = "cv",
     progress: bool = False,
+    frame: str = "world",
 ) -> WindowSet:
-    """Windows of the given flights (see module docstring), reproducible from ``seed``."""
+    """Windows of the given flights (see module docstring), reproducible from ``seed``.
+
+    ``frame="heading"``: each window's features, velocity, baseline velocities and true future positions
+    (about its origin) rotated into its heading frame (:func:`~hybridtraj.learned.features.heading`)."""
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {FRAMES}; got {frame!r}")
     if len(flights) == 0:
         raise ValueError("flights must name at least one flight; got none")
     rng = np.random.default_rng(seed)
@@ -195,12 +201,13 @@ def build_windows(
         org.append(f.origin)
         vel.append(f.velocity)
     base = baseline_velocities(baseline, frontend, hist_t, hist_p, progress)
+    x, origin, velocity, target = np.concatenate(xs), np.concatenate(org), np.concatenate(vel), win_p[:, HISTORY_STEPS:]
+    if frame == "heading":
+        c, s = heading(velocity)
+        x = rotate_features(x, kind, c, s)
+        target = origin[:, None] + to_heading(target - origin[:, None], c, s)
+        velocity = to_heading(velocity, c, s)
+        base = None if base is None else to_heading(base, c, s)
     return WindowSet(
-        np.concatenate(xs).astype(np.float32),
-        np.concatenate(org),
-        np.concatenate(vel),
-        win_p[:, HISTORY_STEPS:],
-        sigma,
-        fid,
-        None if base is None else base.astype(np.float32),
+        x.astype(np.float32), origin, velocity, target, sigma, fid, None if base is None else base.astype(np.float32)
     )

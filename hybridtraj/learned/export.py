@@ -3,7 +3,10 @@
 The graph takes the features (B, 21, F) and the filtered velocity v0 (B, 3), float32, and returns the
 displacements from the filtered position (B, 10, 3), the velocities (B, 10, 3) and, with an uncertainty
 head, the log-variances (B, 10, 2), exactly as :func:`~hybridtraj.learned.model.displacements`.
-``onnxruntime`` can then run the network without torch.
+``onnxruntime`` can then run the network without torch. For a model of ``frame="heading"`` the graph,
+like that map, works in each history's heading frame: turn the features and v0 in with
+:func:`~hybridtraj.learned.features.rotate_features` and :func:`~hybridtraj.learned.features.to_heading`,
+and the outputs back with :func:`~hybridtraj.learned.features.from_heading`.
 """
 
 from __future__ import annotations

@@ -12,6 +12,12 @@ A history (any timing) goes through the Kalman front end, which reports its smoo
 (all in m, m/s, m/s^2). The network is never told the noise: the levels are the front end's estimates.
 The baseline is constant velocity from the last filtered state, the origin of the forecast is the last
 filtered position. Nothing here imports torch.
+
+A model may read its features in the **heading frame** of each history (``ModelConfig(frame="heading")``):
+rotated about the vertical so that the last filtered velocity's horizontal part points along +x
+(:func:`heading`, :func:`to_heading`), its outputs rotated back (:func:`from_heading`). The rotation
+takes the yaw out of the problem, which the world-frame models learn only through yaw augmentation. A
+history with no horizontal velocity (below 1 mm/s) keeps the world axes.
 """
 
 from __future__ import annotations
@@ -23,12 +29,28 @@ import numpy as np
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 
-__all__ = ["FEATURE_KINDS", "WindowFeatures", "window_features", "feature_size", "STEP", "HISTORY_STEPS"]
+__all__ = [
+    "FEATURE_KINDS",
+    "FRAMES",
+    "WindowFeatures",
+    "window_features",
+    "feature_size",
+    "heading",
+    "to_heading",
+    "from_heading",
+    "rotate_features",
+    "STEP",
+    "HISTORY_STEPS",
+]
 
 FEATURE_KINDS = ("vel", "pos", "vel+acc", "vel+acc+levels")
 #: Grid spacing of the network (s) and number of history grid points (2 s).
 STEP = 0.1
 HISTORY_STEPS = 21
+#: Frames the features can be read in (see the module docstring).
+FRAMES = ("world", "heading")
+#: Horizontal speed (m/s) below which a history keeps the world axes.
+MIN_HEADING_SPEED = 1e-3
 
 
 def feature_size(kind: str) -> int:
@@ -79,3 +101,36 @@ def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: Floa
     else:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
     return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1])
+
+
+def heading(velocity: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Cosine and sine (B,) of the yaw of velocities (B, 3): (1, 0) below ``MIN_HEADING_SPEED``."""
+    v = np.asarray(velocity, dtype=np.float64)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    moving = speed >= MIN_HEADING_SPEED
+    safe = np.where(moving, speed, 1.0)
+    return np.where(moving, v[:, 0] / safe, 1.0), np.where(moving, v[:, 1] / safe, 0.0)
+
+
+def to_heading(a: FloatArray, c: FloatArray, s: FloatArray) -> FloatArray:
+    """Vectors a (B, ..., 3) from the world frame into the heading frames given by (c, s) (B,)."""
+    c = c.reshape(c.shape + (1,) * (a.ndim - 2))
+    s = s.reshape(s.shape + (1,) * (a.ndim - 2))
+    out = np.array(a, dtype=np.result_type(a, np.float64), copy=True)
+    out[..., 0] = c * a[..., 0] + s * a[..., 1]
+    out[..., 1] = c * a[..., 1] - s * a[..., 0]
+    return out
+
+
+def from_heading(a: FloatArray, c: FloatArray, s: FloatArray) -> FloatArray:
+    """Vectors a (B, ..., 3) from the heading frames given by (c, s) (B,) back into the world frame."""
+    return to_heading(a, c, -s)
+
+
+def rotate_features(x: FloatArray, kind: str, c: FloatArray, s: FloatArray) -> FloatArray:
+    """Features x (B, 21, F) of ``kind`` into the heading frames (c, s) (B,): every 3-vector channel
+    (velocity, acceleration, relative position) is rotated, the levels are not."""
+    out = np.array(x, copy=True)
+    for lo in range(0, 3 * (feature_size(kind) // 3), 3):
+        out[..., lo : lo + 3] = to_heading(x[..., lo : lo + 3], c, s)
+    return out

@@ -11,7 +11,7 @@ from ..estimators import KalmanFrontEnd
 from ..forecaster import Forecaster
 from ..types import Forecast
 from .dataset import baseline_forecaster, baseline_velocities
-from .features import window_features
+from .features import from_heading, heading, rotate_features, to_heading, window_features
 from .model import LearnedModel, displacements, single_thread
 from .numpy_rnn import NumpyGRUNet
 
@@ -104,7 +104,15 @@ class LearnedForecaster:
             base = baseline_velocities(
                 self.model.config.baseline, self.frontend, times, positions, forecaster=self._baseline
             )
-        disp, vel, lv = self._network(f.x, f.velocity, base)
+        if self.model.config.frame == "heading":  # in each history's heading frame, and back
+            c, s = heading(f.velocity)
+            if base is not None:
+                base = to_heading(base, c, s)
+            xh = rotate_features(f.x, self.model.config.features, c, s)
+            disp, vel, lv = self._network(xh, to_heading(f.velocity, c, s), base)
+            disp, vel = from_heading(disp, c, s), from_heading(vel, c, s)
+        else:
+            disp, vel, lv = self._network(f.x, f.velocity, base)
         B, H, _ = disp.shape
         step = self.model.config.step
         tau_grid = step * np.arange(0, H + 1)

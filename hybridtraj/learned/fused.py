@@ -48,7 +48,7 @@ from ..estimators.noise import _MEDIAN_CHI2_3
 from ..estimators.robust import START_SAMPLES, START_STD
 from ..exceptions import ValidationError
 from ..types import Forecast
-from .features import FEATURE_KINDS, HISTORY_STEPS, STEP
+from .features import FEATURE_KINDS, HISTORY_STEPS, MIN_HEADING_SPEED, STEP
 from .forecaster import LearnedForecaster
 from .model import LearnedModel
 from .numpy_rnn import _forward
@@ -65,6 +65,7 @@ _START_M = int(START_SAMPLES)
 _MAX_REJ = int(DEFAULT_MAX_REJECTIONS)
 _PV0 = float(DEFAULT_INIT_STD[0]) ** 2
 _PA0 = float(DEFAULT_INIT_STD[1]) ** 2
+_MIN_HEADING_SPEED = float(MIN_HEADING_SPEED)
 
 
 def fusable(model: LearnedModel, frontend: KalmanFrontEnd) -> bool:
@@ -96,7 +97,7 @@ def _unpack(row, mean, cov):
 @njit(error_model="numpy")
 def _one(
     t_in, p_in, fut, fe, kind, net, KH, norm_mean, norm_mat, norm_scale, white, out_scale, var_scale, residual, w_cv,
-    out_pos, out_vel, out_cov,
+    heading, out_pos, out_vel, out_cov,
 ):  # fmt: skip
     """One history: times (N,), positions (N, 3), forecast times (H,) into positions, velocities (H, 3) and
     covariances (H, 3, 3). ``fe`` = (noise floor, gate, gated, squared min outlier, max gap,
@@ -241,6 +242,18 @@ def _one(
         if kind == 3:
             x[k, 9] = math.log10(std)
             x[k, 10] = math.log10(q)
+    # the heading frame (features.heading / rotate_features): yaw of the last filtered velocity
+    hc, hs = 1.0, 0.0
+    if heading:
+        speed = math.hypot(mean[G - 1, 0, 1], mean[G - 1, 1, 1])
+        if speed >= _MIN_HEADING_SPEED:
+            hc, hs = mean[G - 1, 0, 1] / speed, mean[G - 1, 1, 1] / speed
+        triples = 1 if kind < 2 else 3
+        for k in range(G):
+            for j in range(triples):
+                xa, ya = x[k, 3 * j], x[k, 3 * j + 1]
+                x[k, 3 * j] = hc * xa + hs * ya
+                x[k, 3 * j + 1] = hc * ya - hs * xa
     xn = np.zeros((1, G, F), dtype=np.float32)
     for k in range(G):
         if white:
@@ -270,9 +283,16 @@ def _one(
         fp[0, 3 + a] = v0[a]
     fp[0, 6] = gcov[G - 1, 0, 0]
     fp[0, 7] = gcov[G - 1, 0, 0]
+    dv = np.empty(3)
     for k in range(KH):
         for a in range(3):
-            v = out_scale * np.float64(y[0, k, a])
+            dv[a] = out_scale * np.float64(y[0, k, a])
+        if heading:  # the network's velocities (or residuals) back from the heading frame
+            r0, r1 = dv[0], dv[1]
+            dv[0] = hc * r0 - hs * r1
+            dv[1] = hs * r0 + hc * r1
+        for a in range(3):
+            v = dv[a]
             if residual:
                 v = v0[a] + v
             fp[k + 1, 3 + a] = v
@@ -344,12 +364,13 @@ def _one(
 
 
 @njit(error_model="numpy")
-def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos, vel, cov):
+def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, heading, pos, vel, cov):
     """:func:`_one` over B histories: t (B, N), p (B, N, 3), fut (B, H) into pos, vel (B, H, 3), cov."""
     for b in range(t.shape[0]):
         _one(
-            t[b], p[b], fut[b], fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, pos[b], vel[b], cov[b]
-        )
+            t[b], p[b], fut[b], fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, heading,
+            pos[b], vel[b], cov[b],
+        )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------- class
@@ -424,6 +445,7 @@ class FusedForecaster:
             float(model.variance_scale),
             bool(c.residual),
             np.asarray(self.fallback.weights, dtype=np.float64),
+            c.frame == "heading",
         )
 
     @property

@@ -11,7 +11,10 @@ and the torch engine alike:
 with v_0 the filtered velocity at the last sample, s the output scale and b_k the baseline's velocity
 at step k: v_0 for the constant-velocity baseline ("cv"), the rollout of the fitted quadrotor model
 for "quadrotor" (:mod:`hybridtraj.physics`); positions are the filtered last position plus d. The
-log-variance head gives the horizontal and vertical position-error variance at every step.
+log-variance head gives the horizontal and vertical position-error variance at every step. A model
+of ``frame="heading"`` maps features in each history's heading frame to displacements in that frame
+(:mod:`hybridtraj.learned.features`): its training windows are rotated so, and its forecasters rotate
+the inputs in and the outputs back; this map itself is the same.
 
 Nothing here imports torch at import time: a model loaded from a checkpoint holds its weights as NumPy
 arrays, and the functions on tensors (:func:`displacements`, :func:`integrate`, :func:`single_thread`,
@@ -29,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import FloatArray
-from .features import FEATURE_KINDS, STEP, feature_size
+from .features import FEATURE_KINDS, FRAMES, STEP, feature_size
 
 if TYPE_CHECKING:
     import torch
@@ -80,8 +83,11 @@ class ModelConfig:
     normalisation: str = "white"
     horizon: int = 10
     step: float = STEP
+    frame: str = "world"
 
     def __post_init__(self) -> None:
+        if self.frame not in FRAMES:
+            raise ValueError(f"frame must be one of {FRAMES}; got {self.frame!r}")
         if self.features not in FEATURE_KINDS:
             raise ValueError(f"features must be one of {FEATURE_KINDS}; got {self.features!r}")
         if self.normalisation not in ("white", "max"):

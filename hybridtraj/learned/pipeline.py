@@ -92,10 +92,11 @@ def make_datasets(
     fe = frontend if frontend is not None else KalmanFrontEnd()
     tr, va, te = split_flights(len(sim), seed=seed)
     base = config.baseline if config.residual else "cv"
+    kw = {"baseline": base, "frame": config.frame}
     return (
-        build_windows(sim, tr, fe, config.features, stride=stride, seed=seed + 1, baseline=base, progress=progress),
-        build_windows(sim, va, fe, config.features, stride=2 * stride, seed=seed + 2, baseline=base),
-        build_windows(sim, te, fe, config.features, stride=2 * stride, seed=seed + 3, baseline=base),
+        build_windows(sim, tr, fe, config.features, stride=stride, seed=seed + 1, progress=progress, **kw),
+        build_windows(sim, va, fe, config.features, stride=2 * stride, seed=seed + 2, **kw),
+        build_windows(sim, te, fe, config.features, stride=2 * stride, seed=seed + 3, **kw),
     )
 
 
