@@ -3,7 +3,7 @@
 Two vehicles fly the references: the quadrotor of :mod:`hybridtraj.physics` (rigid body with attitude,
 rate loop, rotor drag, flown by a PX4-like cascaded controller; the default) and the earlier point mass
 of :mod:`hybridtraj.synth.vehicle` (a thrust vector with a first-order lag), kept because the shipped
-model up to version 0.1 was trained on it and so that its training can be reproduced.
+model was trained on it and so that its training can be reproduced.
 """
 
 from __future__ import annotations
