@@ -19,6 +19,7 @@ from hybridtraj.synth import (
     jitter_times,
     lines,
     random_params,
+    races,
     simulate_flights,
     sweeps,
     tours,
@@ -268,8 +269,24 @@ def test_sweeps_oscillate_along_one_axis_in_bouts():
     assert np.quantile(extra, 0.9) <= 16.0 and extra.max() < 40.0
 
 
+def test_races_fly_laps_within_their_limits():
+    F = 10
+    t = np.arange(0, 60, 0.01)
+    pos, vel, acc = races(t, np.random.default_rng(8), F)
+    np.testing.assert_allclose(np.gradient(pos, t, axis=1)[:, 1:-1], vel[:, 1:-1], atol=2e-2)
+    np.testing.assert_allclose(np.gradient(vel, t, axis=1)[:, 1:-1], acc[:, 1:-1], atol=5e-2)  # C2 across laps
+    assert np.linalg.norm(acc, axis=-1).max() <= 10.0 * 1.01  # the lap's peak, sampled finely
+    speed = np.linalg.norm(vel, axis=-1)
+    assert 1.0 < np.median(speed) < 20.0
+    for f in range(F):
+        # laps: the course comes back on itself, within 6-25 m (and 1-6 m above) its centre
+        d = np.linalg.norm(pos[f, :, None, :2] - pos[f, None, ::50, :2], axis=-1)
+        assert np.ptp(pos[f, :, 2]) <= 5.0 + 1.0 and np.ptp(pos[f, :, :2], axis=0).max() <= 2 * 25.0 * 1.2
+        assert (d[3000:, 0] < 0.5).any() or speed[f].mean() * 60 < 2 * np.pi * 6  # back at the start
+
+
 def test_sweep_kind_is_flown_but_not_in_the_default_mix():
-    assert "sweep" not in KINDS and ALL_KINDS[: len(KINDS)] == KINDS and "sweep" in ALL_KINDS
+    assert "sweep" not in KINDS and ALL_KINDS[: len(KINDS)] == KINDS and {"sweep", "race"} <= set(ALL_KINDS)
     sim = simulate_flights(3, duration=20.0, kinds=("sweep", "line"), vehicle="pointmass", seed=4)
     assert list(sim.kinds) == ["sweep", "line", "sweep"] and np.all(np.isfinite(sim.positions))
 

@@ -13,7 +13,8 @@ smooth curve through random waypoints at up to ~10 m/s (cruise speeds log-unifor
 as common as fast ones); ``hovers`` is a tour at walking pace within a few metres (station keeping,
 inspection); ``sweeps`` are excitation manoeuvres as flown for system identification, dead-reckoning
 datasets and survey zig-zags: a slow tour with an oscillation of 0.2-0.8 Hz along one axis (vertical, or
-a horizontal direction), between sinusoidal and triangular in shape, switched on and off in bouts.
+a horizontal direction), between sinusoidal and triangular in shape, switched on and off in bouts;
+``races`` fly laps of a closed gate course (5-8 gates within 6-25 m of its centre) at 3-14 m/s.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from scipy.interpolate import CubicSpline
 
 from .._validation import FloatArray
 
-__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "Reference"]
+__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "races", "Reference"]
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
 
@@ -208,4 +209,43 @@ def sweeps(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
         pos[f] += osc[:, None] * axis
         vel[f] += osc_d[:, None] * axis
         acc[f] += osc_dd[:, None] * axis
+    return pos, vel, acc
+
+
+def races(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Laps of a drone-racing course: a closed, periodic cubic spline through 5-8 gates.
+
+    The gates sit at increasing angles around the course's centre (even spacing, jittered by up to a
+    third of it), 6-25 m from it and 1-6 m above it; the legs between gates are timed for a cruise speed
+    log-uniform in 3-14 m/s (the spline's speed then varies along the lap), and the whole lap slowed
+    where needed so that its peak acceleration stays within the flight's limit, 4-10 m/s^2 (a vehicle
+    of little tilt may still fall behind on a tight course, and then chase it at its limits); the
+    flight starts at a random point of a lap. Each flight gets its own course. Position, velocity and
+    acceleration come from the spline, continuous across laps.
+    """
+    pos = np.empty((F, t.shape[0], 3))
+    vel = np.empty_like(pos)
+    acc = np.empty_like(pos)
+    for f in range(F):
+        n = int(rng.integers(5, 9))
+        base = 2 * np.pi * np.arange(n) / n
+        ang = base + rng.uniform(-1 / 3, 1 / 3, n) * (2 * np.pi / n) + rng.uniform(0, 2 * np.pi)
+        rad = rng.uniform(6.0, 25.0, n)
+        centre = _centres(rng, 1)[0]
+        gates = np.column_stack([rad * np.cos(ang), rad * np.sin(ang), rng.uniform(1.0, 6.0, n)]) + centre
+        if rng.random() < 0.5:  # either way round
+            gates = gates[::-1]
+        loop = np.vstack([gates, gates[:1]])
+        speed = float(np.exp(rng.uniform(np.log(3.0), np.log(14.0))))
+        legs = np.linalg.norm(np.diff(loop, axis=0), axis=1)
+        knots = np.concatenate([[0.0], np.cumsum(np.maximum(legs / speed, 0.3))])
+        cs = CubicSpline(knots, loop, bc_type="periodic")
+        # slower where the course asks more than 4-10 m/s^2: acceleration goes as 1 / time^2
+        a_lim = rng.uniform(4.0, 10.0)
+        peak = float(np.linalg.norm(cs(np.linspace(0, knots[-1], 400), 2), axis=1).max())
+        if peak > a_lim:
+            knots = knots * np.sqrt(peak / a_lim)
+            cs = CubicSpline(knots, loop, bc_type="periodic")
+        u = (t - t[0] + rng.uniform(0, knots[-1])) % knots[-1]
+        pos[f], vel[f], acc[f] = cs(u), cs(u, 1), cs(u, 2)
     return pos, vel, acc
