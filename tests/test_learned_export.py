@@ -47,7 +47,7 @@ def test_shipped_model_export_command_matches_torch_and_the_default_engine(tmp_p
     from hybridtraj.cli import main
     from hybridtraj.estimators import KalmanFrontEnd
     from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint
-    from hybridtraj.learned.features import window_features
+    from hybridtraj.learned.features import heading, rotate_features, to_heading, window_features
     from hybridtraj.synth import simulate_flights
 
     out = tmp_path / "shipped.onnx"
@@ -59,12 +59,16 @@ def test_shipped_model_export_command_matches_torch_and_the_default_engine(tmp_p
     t = sim.times[idx]
     p = sim.positions[rng.integers(0, 3, 40)[:, None], idx] + rng.normal(0, 0.05, (40, 21, 3))
     f = window_features(KalmanFrontEnd(), t - t[:, -1:], p - p[:, -1:], model.config.features)
-    x, v0 = f.x.astype(np.float32), f.velocity.astype(np.float32)
+    xw, vw = f.x, f.velocity
+    if model.config.frame == "heading":  # what the network sees: each history in its heading frame
+        c, s = heading(vw)
+        xw, vw = rotate_features(xw, model.config.features, c, s), to_heading(vw, c, s)
+    x, v0 = xw.astype(np.float32), vw.astype(np.float32)
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     d_ort, v_ort, lv_ort = sess.run(None, {"features": x, "v0": v0})
     with torch.no_grad():
         d_t, _, lv_t = displacements(model, torch.as_tensor(x), torch.as_tensor(v0))
-    d_np, _, lv_np = LearnedForecaster(model)._network(f.x, f.velocity, None)
+    d_np, _, lv_np = LearnedForecaster(model)._network(xw, vw, None)
     assert np.abs(d_t.numpy()).max() > 0.5  # real displacements, not a vacuous comparison
     np.testing.assert_allclose(d_ort, d_t.numpy(), rtol=0, atol=1e-5)
     np.testing.assert_allclose(lv_ort, lv_t.numpy(), rtol=0, atol=1e-5)
