@@ -208,24 +208,23 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fraction(text: str) -> float:
+def _below_one(text: str, zero_ok: bool) -> float:
+    what = "a number in [0, 1)" if zero_ok else "a fraction in (0, 1)"
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1); got {text!r}") from None
-    if not (0.0 < v < 1.0):
-        raise argparse.ArgumentTypeError(f"expected a fraction in (0, 1); got {v:g}")
+        raise argparse.ArgumentTypeError(f"expected {what}; got {text!r}") from None
+    if not ((v >= 0.0 if zero_ok else v > 0.0) and v < 1.0):
+        raise argparse.ArgumentTypeError(f"expected {what}; got {v:g}")
     return v
+
+
+def _fraction(text: str) -> float:
+    return _below_one(text, zero_ok=False)
 
 
 def _unit_interval(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1); got {text!r}") from None
-    if not (0.0 <= v < 1.0):
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1); got {v:g}")
-    return v
+    return _below_one(text, zero_ok=True)
 
 
 def _kinds(text: str) -> tuple[str, ...]:
