@@ -240,9 +240,17 @@ def _kinds(text: str) -> tuple[str, ...]:
     return kinds
 
 
+def _kinds_option(parser: argparse.ArgumentParser) -> None:
+    from .synth.flights import KINDS
+
+    parser.add_argument(
+        "--kinds", type=_kinds, default=None, help=f"reference shapes, comma-separated (default: {','.join(KINDS)})"
+    )
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .learned.pipeline import save_flights
-    from .synth import simulate_flights
+    from .synth import KINDS, simulate_flights
 
     sim = simulate_flights(
         args.flights,
@@ -251,7 +259,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         flown=not args.ideal,
         vehicle=args.vehicle,
-        **({"kinds": args.kinds} if args.kinds else {}),
+        kinds=args.kinds or KINDS,
     )
     out = save_flights(sim, args.out, args.seed)
     how = "ideal curves" if args.ideal else f"flown by the {args.vehicle} model"
@@ -381,9 +389,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
     )
-    s.add_argument(
-        "--kinds", type=_kinds, default=None, help="reference shapes, comma-separated (default: all but sweep)"
-    )
+    _kinds_option(s)
     s.add_argument("--ideal", action="store_true", help="write the ideal curves, not flown ones")
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_simulate)
@@ -424,9 +430,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
     )
-    t.add_argument(
-        "--kinds", type=_kinds, default=None, help="reference shapes, comma-separated (default: all but sweep)"
-    )
+    _kinds_option(t)
     t.set_defaults(func=_cmd_train)
 
     g = sub.add_parser("grid", help="train the VECTOR paper's 24 configurations (hours on a CPU)")

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..estimators import KalmanFrontEnd
 from ..physics.params import QuadrotorParams
-from ..synth import SimulatedFlights, simulate_flights
+from ..synth import KINDS, SimulatedFlights, simulate_flights
 from ..synth.vehicle import VehicleParams
 from .checkpoint import save_checkpoint
 from .dataset import WindowSet, build_windows, split_flights
@@ -124,7 +124,7 @@ def train_model(
     sim = (
         load_flights(flights_path)
         if flights_path
-        else simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, **({"kinds": kinds} if kinds else {}))
+        else simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds or KINDS)
     )
     ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride, progress=progress)
     data_minutes = (time.time() - t0) / 60

@@ -162,9 +162,9 @@ def sweeps(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
     frequency is 0.2-0.8 Hz, the amplitude ``A`` at most 3 m with ``A w^2`` (the peak acceleration of the
     fundamental) 1-8 m/s^2, and the wave ``A (sin(phi) + b sin(3 phi))`` with ``b`` in [-1/9, 1/9] runs from
     rounded (b > 0) through sinusoidal to triangular (b = -1/9: a zig-zag; its turns take up to twice the
-    fundamental's acceleration). The oscillation is switched on
-    and off in bouts of 4-20 s with 1 s raised-cosine ramps. Velocity and acceleration of the sum are
-    exact: the base tour's from its spline, the oscillation's in closed form, the ramps included.
+    fundamental's acceleration). The oscillation is switched on and off in bouts of 4-20 s with 1 s
+    raised-cosine ramps. Velocity and acceleration of the sum are exact: the base tour's from its spline,
+    the oscillation's in closed form, the ramps included.
     """
     pos, vel, acc = tours(t, rng, F, max_speed=4.0, min_speed=0.2)
     S = t.shape[0]
