@@ -428,7 +428,10 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")
     t.add_argument(
-        "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
+        "--vehicle",
+        default="quadrotor",
+        choices=["quadrotor", "pointmass", "mixed"],
+        help="what flies the references (mixed: half the flights each)",
     )
     _kinds_option(t)
     t.set_defaults(func=_cmd_train)

@@ -175,6 +175,23 @@ def test_train_with_the_quadrotor_baseline(flights_file, tmp_path):
     assert cfg.residual and cfg.baseline == "quadrotor"
 
 
+def test_train_on_a_mixed_fleet(tmp_path):
+    m, rec = tmp_path / "m.npz", tmp_path / "m.json"
+    argv = ["train", "--vehicle", "mixed", "--flights", "6", "--kinds", "hover,line", "--hidden", "8"]
+    argv += ["--layers", "1", "--epochs", "1", "--stride", "20", "--quiet", "--out", str(m), "--record", str(rec)]
+    assert main(argv) == 0
+    data = json.loads(rec.read_text())["data"]
+    assert data["vehicle"] == "mixed" and data["flights"] == 6
+    assert data["flights_per_vehicle"] == {"pointmass": 3, "quadrotor": 3}
+    assert data["kinds"] == ["hover", "line"]
+    # each vehicle's 3 flights split by flight, one per split: 1 + 1 training flights of 601 grid samples
+    assert load_checkpoint(m).info["train_windows"] == 2 * len(range(0, 601 - 31 + 1, 20))
+    with pytest.raises(ValidationError, match="a mixed fleet needs at least 6 flights"):
+        main([*argv[:4], "4", *argv[5:]])
+    with pytest.raises(ValidationError, match="simulates its own fleet of flown references; got flown=False"):
+        main([*argv, "--ideal"])
+
+
 def test_simulate_point_mass_and_ideal(tmp_path):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
     assert main(["simulate", "--flights", "3", "--duration", "3", "--vehicle", "pointmass", "--out", str(a)]) == 0

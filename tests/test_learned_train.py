@@ -8,7 +8,7 @@ import torch
 
 from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.learned import ModelConfig, TrainConfig, train
-from hybridtraj.learned.dataset import HORIZON_STEPS, build_windows, split_flights
+from hybridtraj.learned.dataset import HORIZON_STEPS, WindowSet, build_windows, concat_windows, split_flights
 from hybridtraj.learned.train import calibrate_variance, position_loss, predict_windows
 from hybridtraj.metrics import CHI2_3DOF_95
 from hybridtraj.synth import simulate_flights
@@ -151,6 +151,23 @@ def test_subset(windows):
     assert len(sub) == int(mask.sum())
     np.testing.assert_array_equal(sub.target, ws.target[mask])
     assert set(sub.flight) == {ws.flight[0]}
+
+
+def test_concat_windows_keeps_the_flights_of_each_set_apart(windows):
+    a, b = windows[0], windows[1]
+    both = concat_windows([a, b])
+    assert len(both) == len(a) + len(b)
+    np.testing.assert_array_equal(both.x[: len(a)], a.x)
+    np.testing.assert_array_equal(both.target[len(a) :], b.target)
+    first, second = set(both.flight[: len(a)]), set(both.flight[len(a) :])
+    assert first == set(a.flight) and not first & second  # b's ids moved past a's
+    assert len(second) == len(set(b.flight))
+    assert both.baseline is None
+    with_base = WindowSet(b.x, b.origin, b.velocity, b.target, b.noise, b.flight, np.zeros_like(b.target))
+    with pytest.raises(ValueError, match="all carry baseline velocities or all not"):
+        concat_windows([a, with_base])
+    with pytest.raises(ValueError, match="at least one window set"):
+        concat_windows([])
 
 
 def test_simulation_step_must_divide_the_grid():

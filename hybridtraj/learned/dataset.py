@@ -27,6 +27,7 @@ if TYPE_CHECKING:  # the simulator (and scipy) stay off the inference path, whic
 
 __all__ = [
     "WindowSet",
+    "concat_windows",
     "build_windows",
     "split_flights",
     "sample_noise_levels",
@@ -64,6 +65,29 @@ class WindowSet:
             self.flight[mask],
             None if self.baseline is None else self.baseline[mask],
         )
+
+
+def concat_windows(sets: list[WindowSet]) -> WindowSet:
+    """One window set from several (all with or all without baseline velocities). Flight ids are
+    renumbered so that each set's flights stay distinct: set k's ids are offset by the number of ids
+    (largest id + 1) of the sets before it."""
+    if not sets:
+        raise ValueError("sets must hold at least one window set; got none")
+    if len({s.baseline is None for s in sets}) != 1:
+        raise ValueError("sets must all carry baseline velocities or all not; got a mix")
+    offsets, off = [], 0
+    for s in sets:
+        offsets.append(off)
+        off += int(s.flight.max()) + 1 if len(s) else 0
+    return WindowSet(
+        np.concatenate([s.x for s in sets]),
+        np.concatenate([s.origin for s in sets]),
+        np.concatenate([s.velocity for s in sets]),
+        np.concatenate([s.target for s in sets]),
+        np.concatenate([s.noise for s in sets]),
+        np.concatenate([s.flight + o for s, o in zip(sets, offsets, strict=True)]),
+        None if sets[0].baseline is None else np.concatenate([s.baseline for s in sets]),  # type: ignore[misc]
+    )
 
 
 def baseline_forecaster(baseline: str, frontend: KalmanFrontEnd) -> Forecaster | None:

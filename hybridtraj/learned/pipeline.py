@@ -17,15 +17,32 @@ from pathlib import Path
 import numpy as np
 
 from ..estimators import KalmanFrontEnd
+from ..exceptions import ValidationError
 from ..physics.params import QuadrotorParams
 from ..synth import KINDS, SimulatedFlights, simulate_flights
 from ..synth.vehicle import VehicleParams
 from .checkpoint import save_checkpoint
-from .dataset import WindowSet, build_windows, split_flights
+from .dataset import WindowSet, build_windows, concat_windows, split_flights
 from .model import LearnedModel, ModelConfig
 from .train import TrainConfig, train
 
-__all__ = ["save_flights", "load_flights", "make_datasets", "train_model", "PAPER_GRID", "run_grid"]
+__all__ = [
+    "save_flights",
+    "load_flights",
+    "make_datasets",
+    "train_model",
+    "TRAIN_VEHICLES",
+    "PAPER_GRID",
+    "run_grid",
+]
+
+#: What may fly the training references: one of the simulator's vehicles, or "mixed", a fleet of both
+#: (the first half of the flights flown by the point mass, the rest by the quadrotor, on references of
+#: their own).
+TRAIN_VEHICLES = ("quadrotor", "pointmass", "mixed")
+#: Added to the seed for the quadrotor half of a mixed fleet, so that its references differ from the
+#: point mass half's (one seed gives both vehicles the same references).
+MIXED_SEED_OFFSET = 1_000_003
 
 #: The VECTOR paper's 24 configurations: input (positions, velocities) x normalisation (max, whitening)
 #: x size (64x2, 128x3, 256x5) x dataset. The paper's two datasets were simulation and simulation plus
@@ -118,30 +135,51 @@ def train_model(
     """Simulate (or read) flights, build windows, train, calibrate, and optionally save.
 
     ``flown``, ``vehicle`` and ``kinds`` (None: the simulator's default mix) go to
-    :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``).
+    :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``). ``vehicle="mixed"``
+    trains on a fleet of both vehicles (:data:`TRAIN_VEHICLES`), each split 80 / 10 / 10 by flight.
     """
+    if vehicle not in TRAIN_VEHICLES:
+        raise ValidationError(f"vehicle must be one of {TRAIN_VEHICLES}; got {vehicle!r}")
+    if vehicle == "mixed" and (flights_path or not flown):
+        raise ValidationError(
+            "vehicle='mixed' simulates its own fleet of flown references; got "
+            + (f"flights_path={flights_path!r}" if flights_path else "flown=False")
+        )
     t0 = time.time()
-    sim = (
-        load_flights(flights_path)
-        if flights_path
-        else simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds or KINDS)
-    )
-    ws, vs, ts = make_datasets(sim, config, seed=seed, stride=stride, progress=progress)
+    if flights_path:
+        sims = [load_flights(flights_path)]
+    elif vehicle == "mixed":
+        if flights < 6:
+            raise ValidationError(f"a mixed fleet needs at least 6 flights (3 per vehicle); got {flights}")
+        half = flights // 2
+        sims = [
+            simulate_flights(half, seed=seed, vehicle="pointmass", kinds=kinds or KINDS),
+            simulate_flights(flights - half, seed=seed + MIXED_SEED_OFFSET, vehicle="quadrotor", kinds=kinds or KINDS),
+        ]
+    else:
+        sims = [simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds or KINDS)]
+    parts = [
+        make_datasets(sim, config, seed=seed + k * MIXED_SEED_OFFSET, stride=stride, progress=progress)
+        for k, sim in enumerate(sims)
+    ]
+    ws, vs, ts = parts[0] if len(parts) == 1 else tuple(concat_windows([p[i] for p in parts]) for i in range(3))
     data_minutes = (time.time() - t0) / 60
     info = {
         "data": {
             "source": flights_path or "hybridtraj.synth.simulate_flights",
             "flown": None if flights_path else flown,
-            "vehicle": sim.vehicle if flown or flights_path else None,
-            "flights": len(sim),
+            "vehicle": "mixed" if len(sims) > 1 else (sims[0].vehicle if flown or flights_path else None),
+            "flights": sum(len(sim) for sim in sims),
             "seed": seed,
             "stride": stride,
             "split": "80/10/10 by flight",
-            "kinds": sorted(set(str(k) for k in sim.kinds)),
+            "kinds": sorted(set(str(k) for sim in sims for k in sim.kinds)),
             "preparation_minutes": data_minutes,
         }
     }
-    del sim
+    if len(sims) > 1:
+        info["data"]["flights_per_vehicle"] = {sim.vehicle: len(sim) for sim in sims}
+    del sims, parts
     model = train(config, ws, vs, train_config, progress=progress, info=info)
     from .train import predict_windows
 
