@@ -145,6 +145,7 @@ def train_model(
             "vehicle='mixed' simulates its own fleet of flown references; got "
             + (f"flights_path={flights_path!r}" if flights_path else "flown=False")
         )
+    kinds = kinds or KINDS
     t0 = time.time()
     if flights_path:
         sims = [load_flights(flights_path)]
@@ -153,11 +154,11 @@ def train_model(
             raise ValidationError(f"a mixed fleet needs at least 6 flights (3 per vehicle); got {flights}")
         half = flights // 2
         sims = [
-            simulate_flights(half, seed=seed, vehicle="pointmass", kinds=kinds or KINDS),
-            simulate_flights(flights - half, seed=seed + MIXED_SEED_OFFSET, vehicle="quadrotor", kinds=kinds or KINDS),
+            simulate_flights(half, seed=seed, vehicle="pointmass", kinds=kinds),
+            simulate_flights(flights - half, seed=seed + MIXED_SEED_OFFSET, vehicle="quadrotor", kinds=kinds),
         ]
     else:
-        sims = [simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds or KINDS)]
+        sims = [simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds)]
     parts = [
         make_datasets(sim, config, seed=seed + k * MIXED_SEED_OFFSET, stride=stride, progress=progress)
         for k, sim in enumerate(sims)
