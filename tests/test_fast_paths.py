@@ -125,6 +125,25 @@ def test_numpy_network_matches_torch(uncertainty, num_layers):
         assert lv2 is None
 
 
+@pytest.mark.parametrize("num_layers", [1, 2])
+def test_numpy_network_one_window_and_blocks_agree(num_layers):
+    # one history runs the compiled matrix-vector products, more run in blocks of TILE through the BLAS:
+    # the same network to float32 rounding, whatever the block a window falls in (full, partial, alone)
+    from hybridtraj.learned.numpy_rnn import TILE
+
+    model = _model(uncertainty=True, num_layers=num_layers)
+    net = NumpyGRUNet({k: v.numpy() for k, v in model.net.state_dict().items()}, 10)
+    x = np.random.default_rng(2).normal(size=(2 * TILE + 3, 21, 11)).astype(np.float32)
+    y, lv = net(x)
+    alone = [net(x[i : i + 1]) for i in (0, TILE - 1, TILE, 2 * TILE + 2)]
+    for (ya, lva), i in zip(alone, (0, TILE - 1, TILE, 2 * TILE + 2), strict=True):
+        np.testing.assert_allclose(ya[0], y[i], rtol=0, atol=2e-6)
+        np.testing.assert_allclose(lva[0], lv[i], rtol=0, atol=2e-6)
+    y2, _ = net(x[TILE - 5 : TILE + 5])  # other blocks around the same windows
+    np.testing.assert_allclose(y2, y[TILE - 5 : TILE + 5], rtol=0, atol=2e-6)
+    assert np.abs(y).max() > 0.1  # a network that computes something
+
+
 def test_numpy_network_errors():
     with pytest.raises(ValueError, match="GRU encoder-decoder"):
         NumpyGRUNet({"fc.weight": np.zeros((3, 4))}, 10)

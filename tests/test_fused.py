@@ -105,11 +105,15 @@ def test_fused_batch_threads_and_stream_agree():
     a, b = modular.predict_batch(t, p), fused.predict_batch(t, p)
     _assert_same(a, b)
     one = fused.predict(t[3], p[3])
-    np.testing.assert_array_equal(one.positions, b[3].positions)  # a row of a threaded batch = alone
+    # a row of a threaded batch is the history alone, to the float32 rounding of the network (a batch runs its
+    # windows in lockstep through the BLAS, one history alone through the compiled matrix-vector products)
+    np.testing.assert_allclose(one.positions, b[3].positions, rtol=0, atol=1e-5)
     fused.reset()
     for k in range(21):
         fused.update(float(t[5, k]), p[5, k])
-    np.testing.assert_array_equal(fused.forecast().position_cov, b[5].position_cov)
+    streamed = fused.forecast()
+    np.testing.assert_array_equal(streamed.position_cov, fused.predict(t[5], p[5]).position_cov)  # = alone
+    np.testing.assert_allclose(streamed.position_cov, b[5].position_cov, rtol=1e-5, atol=1e-12)
 
 
 def test_what_is_not_fused():

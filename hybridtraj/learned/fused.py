@@ -51,7 +51,7 @@ from ..types import Forecast
 from .features import FEATURE_KINDS, HISTORY_STEPS, MIN_HEADING_SPEED, STEP
 from .forecaster import LearnedForecaster
 from .model import LearnedModel
-from .numpy_rnn import _forward
+from .numpy_rnn import TILE, _forward, _forward_tiled
 
 __all__ = ["FusedForecaster", "fusable"]
 
@@ -94,20 +94,21 @@ def _unpack(row, mean, cov):
             cov[a, i] = row[9 + 3 * a + i]
 
 
+#: Length of the context a history's front end hands to its back end (:func:`_front`, :func:`_back`).
+_CTX = 33
+
+
 @njit(error_model="numpy")
-def _one(
-    t_in, p_in, fut, fe, kind, net, KH, norm_mean, norm_mat, norm_scale, white, out_scale, var_scale, residual, w_cv,
-    heading, out_pos, out_vel, out_cov,
-):  # fmt: skip
-    """One history: times (N,), positions (N, 3), forecast times (H,) into positions, velocities (H, 3) and
-    covariances (H, 3, 3). ``fe`` = (noise floor, gate, gated, squared min outlier, max gap,
-    responsiveness); ``kind`` the index of the feature kind in FEATURE_KINDS; ``net`` the packed GRU
-    weights (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`) and ``KH`` its horizon; ``w_cv`` the cv
-    variance weights."""
+def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading, xn, ctx):
+    """The front end of one history, times (N,) and positions (N, 3): writes the network's normalised
+    inputs xn (G, F) and the context ``_back`` needs, ctx (_CTX,): the last sample's time, the time of the
+    last sample in its own frame, the offset of that frame (3), the filtered velocity (3) and position (3)
+    at the last grid point, its position variance, the heading's cosine and sine, the process density and
+    the filter's packed row at the last sample (18). ``fe`` = (noise floor, gate, gated, squared min
+    outlier, max gap, responsiveness); ``kind`` the index of the feature kind in FEATURE_KINDS."""
     floor, gate, gated, mo2, max_gap, resp = fe[0], fe[1], fe[2] > 0.0, fe[3], fe[4], fe[5]
     N = t_in.shape[0]
     G = HISTORY_STEPS
-    Hf = fut.shape[0]
     # the frame of the last sample, as LearnedForecaster.predict (in the Predictor's frame: a no-op)
     t_last0 = t_in[N - 1]
     t = np.empty((1, N))
@@ -225,8 +226,8 @@ def _one(
                 mean[k, a, 0] = s0 + f01 * s1 + f02 * s2
                 mean[k, a, 1] = s1 + f12 * s2
                 mean[k, a, 2] = s2
-    # ---- 3. features, network, integration
-    F = net[0].shape[0]
+    # ---- 3. the network's inputs
+    F = xn.shape[1]
     x = np.zeros((G, F))
     for k in range(G):
         for a in range(3):
@@ -254,39 +255,53 @@ def _one(
                 xa, ya = x[k, 3 * j], x[k, 3 * j + 1]
                 x[k, 3 * j] = hc * xa + hs * ya
                 x[k, 3 * j + 1] = hc * ya - hs * xa
-    xn = np.zeros((1, G, F), dtype=np.float32)
     for k in range(G):
         if white:
             for f in range(F):
                 s = np.float32(0.0)
                 for e in range(F):
                     s += (np.float32(x[k, e]) - norm_mean[e]) * norm_mat[e, f]
-                xn[0, k, f] = s
+                xn[k, f] = s
         else:
             for f in range(F):
-                xn[0, k, f] = np.float32(x[k, f]) / norm_scale
-    y = np.empty((1, KH, 3), dtype=np.float32)
-    lv = np.empty((1, KH, net[11].shape[1]), dtype=np.float32)
-    _forward(
-        xn, net[0], net[1], net[2], net[3], net[4], net[5], net[6], net[7], net[8], net[9], net[10], net[11], net[12],
-        y, lv,
-    )  # fmt: skip
-    v0 = np.empty(3)
-    origin = np.empty(3)
+                xn[k, f] = np.float32(x[k, f]) / norm_scale
+    ctx[0] = t_last0
+    ctx[1] = t[0, N - 1]
     for a in range(3):
-        v0[a] = mean[G - 1, a, 1]
-        origin[a] = mean[G - 1, a, 0]
+        ctx[2 + a] = p_off[a]
+        ctx[5 + a] = mean[G - 1, a, 1]
+        ctx[8 + a] = mean[G - 1, a, 0]
+    ctx[11] = gcov[G - 1, 0, 0]
+    ctx[12] = hc
+    ctx[13] = hs
+    ctx[14] = q
+    for c in range(18):
+        ctx[15 + c] = sf[last, c]
+
+
+@njit(error_model="numpy")
+def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, out_pos, out_vel, out_cov):
+    """The forecast of one history from its context (:func:`_front`) and the network's outputs y (K, 3)
+    and log-variances lv (K, V), at the times fut (H,): positions, velocities (H, 3) and covariances
+    (H, 3, 3), the network's forecast blended with constant velocity (``w_cv`` its variance weights)."""
+    KH = y.shape[0]
+    Hf = fut.shape[0]
+    t_last0, tl, hc, hs, q = ctx[0], ctx[1], ctx[12], ctx[13], ctx[14]
+    p_off = ctx[2:5]
+    v0 = ctx[5:8]
+    origin = ctx[8:11]
+    # ---- 4. the network's velocities integrated
     # the grid channels at tau = 0, 0.1, ..., 1: displacement (3), velocity (3), variance (2)
     fp = np.empty((KH + 1, 8))
     for a in range(3):
         fp[0, a] = 0.0
         fp[0, 3 + a] = v0[a]
-    fp[0, 6] = gcov[G - 1, 0, 0]
-    fp[0, 7] = gcov[G - 1, 0, 0]
+    fp[0, 6] = ctx[11]
+    fp[0, 7] = ctx[11]
     dv = np.empty(3)
     for k in range(KH):
         for a in range(3):
-            dv[a] = out_scale * np.float64(y[0, k, a])
+            dv[a] = out_scale * np.float64(y[k, a])
         if heading:  # the network's velocities (or residuals) back from the heading frame
             r0, r1 = dv[0], dv[1]
             dv[0] = hc * r0 - hs * r1
@@ -298,15 +313,15 @@ def _one(
             fp[k + 1, 3 + a] = v
             fp[k + 1, a] = fp[k, a] + 0.5 * STEP * (fp[k, 3 + a] + v)
         for c in range(2):
-            fp[k + 1, 6 + c] = math.exp(np.float64(lv[0, k, c])) * var_scale
+            fp[k + 1, 6 + c] = math.exp(np.float64(lv[k, c])) * var_scale
     tg = np.empty(KH + 1)
     for k in range(KH + 1):
         tg[k] = STEP * float(k)
     end = tg[KH]
-    # ---- 4. constant velocity from the filtered last sample, and the blend
+    # ---- 5. constant velocity from the filtered last sample, and the blend
     ml = np.empty((3, 3))
     Pl = np.empty((3, 3))
-    _unpack(sf[last], ml, Pl)
+    _unpack(ctx[15:33], ml, Pl)
     w0, w1, w2, w3 = w_cv[0], w_cv[1], w_cv[2], w_cv[3]
     both = np.empty(8)
     for h in range(Hf):
@@ -332,7 +347,7 @@ def _one(
         ca_[1, 1] = both[6]
         ca_[2, 2] = both[7]
         # cv (KinematicForecaster.forecast_parts): the filtered state's time is the last sample's
-        tc = fut[h] - t_last0 - t[0, N - 1]
+        tc = fut[h] - t_last0 - tl
         state = Pl[0, 0] + tc * Pl[1, 0] + (Pl[0, 1] + tc * Pl[1, 1]) * tc
         jerk = q * tc**5 / 20.0
         a_unc = Pl[2, 2] * tc**4 / 4.0
@@ -365,12 +380,29 @@ def _one(
 
 @njit(error_model="numpy")
 def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, heading, pos, vel, cov):
-    """:func:`_one` over B histories: t (B, N), p (B, N, 3), fut (B, H) into pos, vel (B, H, 3), cov."""
-    for b in range(t.shape[0]):
-        _one(
-            t[b], p[b], fut[b], fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, heading,
-            pos[b], vel[b], cov[b],
-        )  # fmt: skip
+    """B histories, t (B, N), p (B, N, 3), at the times fut (B, H), into pos, vel (B, H, 3) and cov
+    (B, H, 3, 3): each history's front end (:func:`_front`), the network (one history alone:
+    :func:`~hybridtraj.learned.numpy_rnn._forward`; more: blocks of ``TILE`` in lockstep,
+    :func:`~hybridtraj.learned.numpy_rnn._forward_tiled`) and its back end (:func:`_back`). ``net`` is the
+    packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon."""
+    B = t.shape[0]
+    G = HISTORY_STEPS
+    F = net[0].shape[0]
+    V = net[11].shape[1]
+    for b0 in range(0, B, TILE):
+        nb = min(TILE, B - b0)
+        xn = np.zeros((nb, G, F), dtype=np.float32)
+        ctx = np.empty((nb, _CTX))
+        for b in range(nb):
+            _front(t[b0 + b], p[b0 + b], fe, kind, nm, nmat, ns, white, heading, xn[b], ctx[b])
+        y = np.empty((nb, KH, 3), dtype=np.float32)
+        lv = np.empty((nb, KH, V), dtype=np.float32)
+        if B == 1:
+            _forward(xn, *net, y, lv)
+        else:
+            _forward_tiled(xn, *net, y, lv)
+        for b in range(nb):
+            _back(ctx[b], fut[b0 + b], y[b], lv[b], osc, vsc, residual, w_cv, heading, pos[b0 + b], vel[b0 + b], cov[b0 + b])
 
 
 # ---------------------------------------------------------------------------------------------- class

@@ -180,8 +180,10 @@ class NumpyGRUNet:
         lv = np.empty((B, self.horizon, self._V), dtype=np.float32)
         packed = self._packed
 
+        kernel = _forward if B == 1 else _forward_tiled
+
         def work(lo: int, hi: int) -> None:
-            _forward(seq[lo:hi], *packed, y[lo:hi], lv[lo:hi])
+            kernel(seq[lo:hi], *packed, y[lo:hi], lv[lo:hi])
 
         run_rows(work, B, PARALLEL_MIN_BATCH // 2)
         return y, (lv if self._V else None)
@@ -315,3 +317,72 @@ def _forward(x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc
         _head(seq_d, fc_w, fc_b, y[b])
         if var_w.shape[1] > 0:
             _head(seq_d, var_w, var_b, lv[b])
+
+
+# ------------------------------------------------------------------ the batched forward pass
+#: Windows run in lockstep by :func:`_forward_tiled`: each step's recurrent products are then one matrix
+#: product of a (TILE, H) state block, which the BLAS (numba's ``np.dot``) runs at matrix-product speed,
+#: where one window at a time is a matrix-vector product bound by loading the weights. 16 keeps the
+#: products of a 64-unit network under OpenBLAS's threshold for threading (M N K < 262,144), so two
+#: threads of :func:`~hybridtraj._jit.run_rows` do not contend for BLAS threads.
+TILE = 16
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _tile_gates(gi, b_in, gh, b_hn, h):
+    """One step of a prepared layer for a block of windows: input products gi (nb, 3H) (their bias b_in
+    not yet added), recurrent products gh = h @ w_h (nb, 3H); the states h (nb, H) updated in place."""
+    nb, H = h.shape
+    for b in range(nb):
+        for j in range(H):
+            r = _HALF + _HALF * _tanh32((gi[b, j] + b_in[j]) + gh[b, j])
+            z = _HALF + _HALF * _tanh32((gi[b, H + j] + b_in[H + j]) + gh[b, H + j])
+            n = _tanh32((gi[b, 2 * H + j] + b_in[2 * H + j]) + r * (gh[b, 2 * H + j] + b_hn[j]))
+            h[b, j] = n + z * (h[b, j] - n)
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _tile_layer(inp, w_in, b_in, h, w_h, b_hn, out, zero_input):
+    """A prepared layer over the steps of a block: inputs inp (T, nb, I) step-major (ignored when
+    ``zero_input``), states h (nb, H) updated in place; writes the outputs out (T, nb, H), which may be inp
+    itself (each step's input is read before its output is written)."""
+    T = out.shape[0]
+    nb, H = h.shape
+    gi = np.zeros((nb, 3 * H), dtype=np.float32)
+    gh = np.empty((nb, 3 * H), dtype=np.float32)
+    for t in range(T):
+        if not zero_input:
+            np.dot(inp[t], w_in, gi)
+        np.dot(h, w_h, gh)
+        _tile_gates(gi, b_in, gh, b_hn, h)
+        out[t] = h
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
+def _forward_tiled(x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc_b, var_w, var_b, y, lv):
+    """:func:`_forward` for windows in blocks of :data:`TILE` run in lockstep (the same outputs to float32
+    rounding: the products are summed in the BLAS's order)."""
+    B, T, F = x.shape
+    L, H, G = e_wh.shape
+    K = y.shape[1]
+    V = var_w.shape[1]
+    for b0 in range(0, B, TILE):
+        nb = min(TILE, B - b0)
+        xin = np.empty((T, nb, F), dtype=np.float32)
+        for b in range(nb):
+            for t in range(T):
+                for f in range(F):
+                    xin[t, b, f] = x[b0 + b, t, f]
+        states = np.zeros((L, nb, H), dtype=np.float32)
+        seq_e = np.empty((T, nb, H), dtype=np.float32)
+        _tile_layer(xin, e_w0, e_bi[0], states[0], e_wh[0], e_bhn[0], seq_e, False)
+        for layer in range(1, L):
+            _tile_layer(seq_e, e_wi[layer - 1], e_bi[layer], states[layer], e_wh[layer], e_bhn[layer], seq_e, False)
+        seq_d = np.empty((K, nb, H), dtype=np.float32)
+        _tile_layer(seq_d, d_wi[0] if L > 1 else e_wh[0], d_bi[0], states[0], d_wh[0], d_bhn[0], seq_d, True)
+        for layer in range(1, L):
+            _tile_layer(seq_d, d_wi[layer - 1], d_bi[layer], states[layer], d_wh[layer], d_bhn[layer], seq_d, False)
+        for b in range(nb):
+            _head(seq_d[:, b, :], fc_w, fc_b, y[b0 + b])
+            if V > 0:
+                _head(seq_d[:, b, :], var_w, var_b, lv[b0 + b])
