@@ -4,7 +4,10 @@
 ``BlendedForecaster(LearnedForecaster(model, frontend), KinematicForecaster("cv", frontend))`` with one
 shared front-end pass, in the frame of each history's last sample (where
 :class:`~hybridtraj.predictor.Predictor` always calls its forecaster), but as one call into compiled code
-per batch instead of some two thousand NumPy calls per forecast. Per history:
+per batch instead of some two thousand NumPy calls per forecast. Per history (steps 1-3 in
+:func:`_front`, the rest of 4 and 5 in :func:`_back`; a batch runs the GRU of step 4 for blocks of
+:data:`~hybridtraj.learned.numpy_rnn.TILE` histories at once, as
+:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet` does):
 
 1. noise level (:func:`~hybridtraj.estimators._start_kernels.noise_level`), robust start
    (:func:`~hybridtraj.estimators._start_kernels.robust_start`), the bank of five filters over process
@@ -13,10 +16,11 @@ per batch instead of some two thousand NumPy calls per forecast. Per history:
 2. one filter over the samples merged with the 21 points of the network's grid, the RTS smoother, the
    grid states (propagated back by the motion model before the first sample) and the filtered state at
    the last sample (:meth:`~hybridtraj.estimators.KalmanFrontEnd.smooth_at`);
-3. the features, their normalisation and the GRU (:func:`~hybridtraj.learned.numpy_rnn._forward`), the
-   residual on constant velocity, the trapezoidal rule and the variance head, interpolated to the
-   forecast times (:class:`~hybridtraj.learned.forecaster.LearnedForecaster`);
-4. the constant-velocity forecast from the filtered last state with its four variance parts
+3. the features and their normalisation;
+4. the GRU (:mod:`~hybridtraj.learned.numpy_rnn`), the residual on constant velocity, the trapezoidal rule
+   and the variance head, interpolated to the forecast times
+   (:class:`~hybridtraj.learned.forecaster.LearnedForecaster`);
+5. the constant-velocity forecast from the filtered last state with its four variance parts
    (:class:`~hybridtraj.baselines.KinematicForecaster`), and the uncertainty-weighted blend
    (:class:`~hybridtraj.blend.BlendedForecaster`).
 
@@ -402,7 +406,8 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual
         else:
             _forward_tiled(xn, *net, y, lv)
         for b in range(nb):
-            _back(ctx[b], fut[b0 + b], y[b], lv[b], osc, vsc, residual, w_cv, heading, pos[b0 + b], vel[b0 + b], cov[b0 + b])
+            r = b0 + b
+            _back(ctx[b], fut[r], y[b], lv[b], osc, vsc, residual, w_cv, heading, pos[r], vel[r], cov[r])
 
 
 # ---------------------------------------------------------------------------------------------- class

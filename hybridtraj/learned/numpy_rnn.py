@@ -10,10 +10,16 @@ GRU cells) and computes, per layer and step, PyTorch's GRU equations
 
 so it serves as an independent check of the published checkpoints' forward pass
 (:func:`gru_encoder_decoder`, float64 NumPy), and as the inference path that needs no torch
-(:class:`NumpyGRUNet`, float32 like the network, used by the learned forecaster): a compiled kernel
-(:mod:`hybridtraj._jit`) that runs one window at a time (batches of ``PARALLEL_MIN_BATCH`` or more split
-over the cores). It prepares the weights once: the decoder's first layer (whose input is zero) needs no
-input projection, both biases of the r and z gates are summed, and the r and z columns are halved so that
+(:class:`NumpyGRUNet`, float32 like the network, used by the learned forecaster): compiled kernels
+(:mod:`hybridtraj._jit`) that run one window alone as matrix-vector products (``_forward``: the
+streaming case) and more windows in blocks of :data:`TILE` run in lockstep, whose products go to the BLAS
+as small matrix products (``_forward_tiled``: two to three times the throughput, as each step's weights
+are read once per block instead of once per window); batches of ``PARALLEL_MIN_BATCH`` or more are split
+over the cores. The two kernels agree to float32 rounding (their sums run in different orders), so a
+window's outputs in a batch equal its outputs alone to about 1e-6, not bit for bit.
+
+Both prepare the weights once: the decoder's first layer (whose input is zero) needs no input projection,
+both biases of the r and z gates are summed, and the r and z columns are halved so that
 sigmoid(a) = 0.5 + 0.5 tanh(a / 2) costs one tanh (halving is exact in binary floating point); tanh
 itself is a rational approximation within 3.5e-7 (see ``_tanh32``). The outputs agree with torch's to
 float32 rounding (about 1e-6; tested).
@@ -359,6 +365,19 @@ def _tile_layer(inp, w_in, b_in, h, w_h, b_hn, out, zero_input):
 
 
 @njit(fastmath={"contract"}, error_model="numpy")
+def _tile_head(seq, w, b, out):
+    """out[i, k] = seq[k, i] @ w + b for the decoder's outputs seq (K, nb, H) of a block."""
+    K, nb, _ = seq.shape
+    C = b.shape[0]
+    o = np.empty((nb, C), dtype=np.float32)
+    for k in range(K):
+        np.dot(seq[k], w, o)
+        for i in range(nb):
+            for c in range(C):
+                out[i, k, c] = o[i, c] + b[c]
+
+
+@njit(fastmath={"contract"}, error_model="numpy")
 def _forward_tiled(x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc_b, var_w, var_b, y, lv):
     """:func:`_forward` for windows in blocks of :data:`TILE` run in lockstep (the same outputs to float32
     rounding: the products are summed in the BLAS's order)."""
@@ -382,7 +401,6 @@ def _forward_tiled(x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc
         _tile_layer(seq_d, d_wi[0] if L > 1 else e_wh[0], d_bi[0], states[0], d_wh[0], d_bhn[0], seq_d, True)
         for layer in range(1, L):
             _tile_layer(seq_d, d_wi[layer - 1], d_bi[layer], states[layer], d_wh[layer], d_bhn[layer], seq_d, False)
-        for b in range(nb):
-            _head(seq_d[:, b, :], fc_w, fc_b, y[b0 + b])
-            if V > 0:
-                _head(seq_d[:, b, :], var_w, var_b, lv[b0 + b])
+        _tile_head(seq_d, fc_w, fc_b, y[b0 : b0 + nb])
+        if V > 0:
+            _tile_head(seq_d, var_w, var_b, lv[b0 : b0 + nb])
