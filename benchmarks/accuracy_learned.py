@@ -2,8 +2,9 @@
 
 For input noise 0, 0.05 and 0.2 m: the mean over the six families of the per-window RMSE of the 1 s
 forecast (the predictors are not told the noise) for a learned checkpoint (the shipped default unless
---model), its blend with cv, the classical forecasters, and the published VECTOR checkpoints (their
-authors' pipeline and behind our front end); the 95% coverage at 1 s; and, per family, the ratio of the
+--model), its blend with cv (alone and averaged with its mirror image, ``Predictor.load(mirror=True)``),
+the classical forecasters, and the published VECTOR checkpoints (their authors' pipeline and behind our
+front end); the 95% coverage at 1 s; and, per family, the ratio of the
 learned model to the best classical forecaster (the issue allows at most 1.05).
 
     python benchmarks/accuracy_learned.py [--model M.npz] [--vector DIR] [--flights DIR] [--stride 5]
@@ -43,6 +44,7 @@ def main() -> None:
     fcs = {
         "learned": learned,
         "default": Predictor.load(args.model).forecaster,  # what Predictor.load() forecasts with (fused)
+        "default+mirror": Predictor.load(args.model, mirror=True).forecaster,  # averaged with its mirror image
         "cv": cv,
         "ca": KinematicForecaster("ca"),
         "poly": PolynomialForecaster(2),
@@ -63,7 +65,7 @@ def main() -> None:
         ev = evaluate(fcs, flights, InputCorruption(noise_std=sigma), stride=args.stride)
         print(ev.table(("rmse",)))
         print(ev.table(("coverage",)).split("\n", 1)[1].replace("method", "coverage@1s", 1))
-        for m in ("learned", "default"):
+        for m in ("learned", "default", "default+mirror"):
             fam = ev.family_metric(m)
             best = {f: min(ev.family_metric(c)[f] for c in ("cv", "ca", "poly")) for f in fam}
             worst = max(fam[f] / best[f] for f in fam)

@@ -83,6 +83,18 @@ def main() -> None:
         f"{ours1 * 1e3:.2f} ms per update+forecast: {ref1 / ours1:.2f}x (target >= 6x)"
     )
 
+    mirrored = Predictor.load(args.model, mirror=True)
+
+    def stream_mirrored() -> None:
+        mirrored.reset()
+        for k in range(60):
+            mirrored.update(float(t[k]), P[0, k])
+            if k >= 20:
+                mirrored.forecast()
+
+    oursm = median_time(stream_mirrored, args.repeat * 4) / 40
+    print(f"  (with mirror=True, opt-in: {oursm * 1e3:.2f} ms per update+forecast: {ref1 / oursm:.2f}x)")
+
     torch.set_num_threads(2)
     refb = median_time(lambda: reference(ck, X), args.repeat)
     oursb = median_time(lambda: pred.predict_batch(T, X), args.repeat)

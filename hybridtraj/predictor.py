@@ -124,6 +124,7 @@ class Predictor:
         steps: int = 10,
         history: float = 2.0,
         max_gap: float = 1.0,
+        mirror: bool = False,
     ) -> Predictor:
         """A predictor around a learned model: the shipped default, or the checkpoint at ``path``.
 
@@ -133,6 +134,11 @@ class Predictor:
         when they disagree. ``fallback=None`` returns the network alone. A GRU model with a variance head
         (the shipped one) runs that blend as one compiled pass
         (:class:`~hybridtraj.learned.fused.FusedForecaster`, the same forecasts to float32 rounding).
+
+        ``mirror=True`` averages that forecast with the forecast of the histories mirrored in a vertical
+        plane, mirrored back (:class:`~hybridtraj.blend.MirrorAveragedForecaster`): on the recorded flights
+        about 2% lower error for the shipped model (README, "Learned forecaster"), at twice the network's
+        cost per forecast, so it is not the default.
 
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
         foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
@@ -163,6 +169,8 @@ class Predictor:
             name = "learned"
         if fallback not in ("cv", None):
             raise ValidationError(f"fallback must be 'cv' or None; got {describe(fallback)}")
+        if not isinstance(mirror, bool):
+            raise ValidationError(f"mirror must be True or False; got {describe(mirror)}")
         model = load_checkpoint(path)
         frontend = _FrontEnd(max_gap=max_gap)
         fc: Forecaster = LearnedForecaster(model, frontend, name=name if fallback is None else f"{name}-net")
@@ -174,6 +182,10 @@ class Predictor:
                 fc = FusedForecaster(model, frontend, name=name)
             else:
                 fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
+        if mirror:
+            from .blend import MirrorAveragedForecaster
+
+            fc = MirrorAveragedForecaster(fc, ("y",), name=f"{fc.name}+mirror")
         return cls(dt=dt, steps=steps, history=history, max_gap=max_gap, forecaster=fc)
 
     # ------------------------------------------------------------------ validation

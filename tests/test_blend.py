@@ -65,3 +65,79 @@ def test_errors():
         BlendedForecaster(object(), Fixed(0, 1, "b"))  # type: ignore[arg-type]
     with pytest.raises(ValidationError, match="must return a position covariance"):
         BlendedForecaster(Fixed(0, None, "a"), Fixed(0, 1.0, "b")).predict(t, p, fut)
+
+
+# ---------------------------------------------------------------- averaging over reflections
+class Skewed:
+    """A forecaster with a handedness: it drifts towards +y, whatever the history (no reflection symmetry)."""
+
+    min_samples = 2
+    name = "skewed"
+
+    def predict(self, times, positions, future_times):  # noqa: ANN001, ANN201
+        B, H = future_times.shape
+        pos = np.broadcast_to(positions[:, -1:], (B, H, 3)) + np.array([0.0, 1.0, 0.0]) * np.arange(1, H + 1)[:, None]
+        cov = np.broadcast_to(0.5 * np.eye(3), (B, H, 3, 3)).copy()
+        return Forecast(future_times, pos, np.zeros((B, H, 3)), cov, self.name)
+
+
+def test_mirror_average_of_a_handed_forecaster():
+    from hybridtraj.blend import MirrorAveragedForecaster
+
+    t, p, fut = _hist()
+    p = p + np.array([0.0, 5.0, 0.0])  # off the mirror plane y = 0
+    f = MirrorAveragedForecaster(Skewed()).predict(t, p, fut)
+    # the +y drift and its mirror image (-y) cancel; the covariance is the two-member mixture's
+    np.testing.assert_allclose(f.positions, np.broadcast_to(p[:, -1:], f.positions.shape), atol=1e-12)
+    k = np.arange(1, 11)
+    expect = np.broadcast_to(0.5 * np.eye(3), f.position_cov.shape).copy()
+    expect[..., 1, 1] += k**2  # mean of (p_i - p)^2 over the two members, each k away
+    np.testing.assert_allclose(f.position_cov, expect, atol=1e-12)
+    assert f.method == "mirrored"
+
+
+def test_mirror_average_commutes_with_the_reflection_and_leaves_linear_forecasters_alone():
+    from hybridtraj import Predictor
+    from hybridtraj.blend import MirrorAveragedForecaster
+
+    rng = np.random.default_rng(3)
+    t = np.cumsum(rng.uniform(0.08, 0.12, (6, 21)), axis=1)
+    p = np.cumsum(rng.normal(0, 0.3, (6, 21, 3)), axis=1)
+    fut = t[:, -1:] + 0.1 * np.arange(1, 11)
+    net = Predictor.load().forecaster
+    m = MirrorAveragedForecaster(net)
+    s = np.array([1.0, -1.0, 1.0])
+    a, b = m.predict(t, p, fut), m.predict(t, p * s, fut)
+    np.testing.assert_allclose(b.positions, a.positions * s, rtol=0, atol=1e-12)  # exactly equivariant
+    np.testing.assert_allclose(b.position_cov, a.position_cov * np.outer(s, s), rtol=0, atol=1e-12)
+    plain = net.predict(t, p, fut)
+    assert np.abs(plain.positions - a.positions).max() > 1e-4  # the network alone is not equivariant
+    for fc in (KinematicForecaster("cv"), KinematicForecaster("ca"), PolynomialForecaster(2)):
+        x, y = fc.predict(t, p, fut), MirrorAveragedForecaster(fc, ("y", "z", "yz")).predict(t, p, fut)
+        np.testing.assert_allclose(y.positions, x.positions, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(y.position_cov, x.position_cov, rtol=1e-9, atol=1e-12)
+
+
+def test_mirror_average_errors_and_the_predictor_option():
+    from hybridtraj import Predictor
+    from hybridtraj.blend import MirrorAveragedForecaster
+
+    with pytest.raises(ValidationError, match="mirrors must be distinct names"):
+        MirrorAveragedForecaster(KinematicForecaster("cv"), ("x",))
+    with pytest.raises(ValidationError, match="mirrors"):
+        MirrorAveragedForecaster(KinematicForecaster("cv"), ("y", "y"))
+    with pytest.raises(ValidationError, match="mirrors"):
+        MirrorAveragedForecaster(KinematicForecaster("cv"), ())
+    with pytest.raises(TypeError, match="forecaster must follow the Forecaster protocol"):
+        MirrorAveragedForecaster(object())
+    with pytest.raises(ValidationError, match="mirror must be True or False; got"):
+        Predictor.load(mirror="yes")
+    pred = Predictor.load(mirror=True)
+    assert isinstance(pred.forecaster, MirrorAveragedForecaster) and pred.forecaster.name == "default+mirror"
+    t = 0.1 * np.arange(30)
+    p = np.column_stack([np.sin(t), np.cos(t), 0.1 * t])
+    for ti, pi in zip(t, p, strict=True):
+        pred.update(float(ti), pi)
+    streamed, batch = pred.forecast(), pred.predict(t, p)
+    np.testing.assert_array_equal(streamed.positions, batch.positions)
+    assert streamed.method == "default+mirror" and np.isfinite(streamed.position_cov).all()
