@@ -178,11 +178,11 @@ class Predictor:
             from .blend import BlendedForecaster
             from .learned.fused import FusedForecaster, fusable
 
-            if fusable(model, frontend):  # the same blend, in one compiled pass
-                fc = FusedForecaster(model, frontend, name=name)
+            if fusable(model, frontend):  # the same blend, in one compiled pass (the mirror, too)
+                fc = FusedForecaster(model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror)
             else:
                 fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
-        if mirror:
+        if mirror and not getattr(fc, "mirror", False):
             from .blend import MirrorAveragedForecaster
 
             fc = MirrorAveragedForecaster(fc, ("y",), name=f"{fc.name}+mirror")

@@ -132,7 +132,7 @@ def test_mirror_average_errors_and_the_predictor_option():
         MirrorAveragedForecaster(object())
     with pytest.raises(ValidationError, match="mirror must be True or False; got"):
         Predictor.load(mirror="yes")
-    pred = Predictor.load(mirror=True)
+    pred = Predictor.load(mirror=True, fallback=None)  # the network alone: not fused, so wrapped
     assert isinstance(pred.forecaster, MirrorAveragedForecaster) and pred.forecaster.name == "default+mirror"
     t = 0.1 * np.arange(30)
     p = np.column_stack([np.sin(t), np.cos(t), 0.1 * t])
@@ -141,3 +141,4 @@ def test_mirror_average_errors_and_the_predictor_option():
     streamed, batch = pred.forecast(), pred.predict(t, p)
     np.testing.assert_array_equal(streamed.positions, batch.positions)
     assert streamed.method == "default+mirror" and np.isfinite(streamed.position_cov).all()
+    assert Predictor.load().forecaster.name == "default"  # off unless asked for

@@ -95,6 +95,49 @@ def test_fused_equals_modular_for_each_supported_configuration(kw):
             _assert_same(modular.predict(t, p), fused.predict(t, p), atol=1e-4)
 
 
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"features": "vel+acc+levels", "frame": "heading"},
+        {"features": "vel+acc", "num_layers": 1},
+        {"features": "pos", "frame": "heading", "normalisation": "max"},
+        {"features": "vel", "residual": False},
+    ],
+)
+def test_fused_mirror_equals_the_mirror_average_of_the_fused_blend(kw):
+    from hybridtraj.blend import MirrorAveragedForecaster
+
+    model = _model(4, **kw)
+    fe = KalmanFrontEnd()
+    wrapped = MirrorAveragedForecaster(FusedForecaster(model, fe, name="m"), ("y",), name="m")
+    fused = FusedForecaster(model, fe, name="m", mirror=True)
+    plain = FusedForecaster(model, fe, name="m")
+    hist = _histories(70, 5)  # one by one, and as a threaded batch of equal lengths
+    for t, p in hist[:12]:
+        fut = t[-1:] + np.array([0.1, 0.5, 1.0, 1.7])
+        a, b = wrapped.predict(t[None], p[None], fut[None]), fused.predict(t[None], p[None], fut[None])
+        _assert_same(a, b, atol=1e-4)
+        assert np.abs(b.positions - plain.predict(t[None], p[None], fut[None]).positions).max() > 1e-6
+    t = np.stack([np.cumsum(np.full(21, 0.1)) + 10.0 * b for b in range(70)])
+    p = np.stack(
+        [x[1][:5].mean(0) + np.cumsum(np.random.default_rng(b).normal(0, 0.3, (21, 3)), 0) for b, x in enumerate(hist)]
+    )
+    fut = t[:, -1:] + 0.1 * np.arange(1, 11)
+    _assert_same(wrapped.predict(t, p, fut), fused.predict(t, p, fut), atol=1e-4)
+
+
+def test_mirror_option_of_the_shipped_model():
+    pred = Predictor.load(mirror=True)
+    assert isinstance(pred.forecaster, FusedForecaster) and pred.forecaster.mirror and pred.method == "default+mirror"
+    assert "mirror=True" in repr(pred.forecaster)
+    model = load_checkpoint(default_model_path())
+    from hybridtraj.blend import MirrorAveragedForecaster
+
+    wrapped = Predictor(forecaster=MirrorAveragedForecaster(_pair(model, KalmanFrontEnd())[0].forecaster))
+    for t, p in _histories(10, 6):
+        _assert_same(wrapped.predict(t, p), pred.predict(t, p))
+
+
 def test_fused_batch_threads_and_stream_agree():
     model = load_checkpoint(default_model_path())
     modular, fused = _pair(model, KalmanFrontEnd())

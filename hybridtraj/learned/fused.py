@@ -103,13 +103,32 @@ _CTX = 33
 
 
 @njit(error_model="numpy")
-def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading, xn, ctx):
+def _normalise(x, norm_mean, norm_mat, norm_scale, white, xn):
+    """The network's normalised inputs xn (G, F) of the features x (G, F)."""
+    G, F = x.shape
+    for k in range(G):
+        if white:
+            for f in range(F):
+                s = np.float32(0.0)
+                for e in range(F):
+                    s += (np.float32(x[k, e]) - norm_mean[e]) * norm_mat[e, f]
+                xn[k, f] = s
+        else:
+            for f in range(F):
+                xn[k, f] = np.float32(x[k, f]) / norm_scale
+
+
+@njit(error_model="numpy")
+def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading, xn, ctx, mirror, xn_m):
     """The front end of one history, times (N,) and positions (N, 3): writes the network's normalised
     inputs xn (G, F) and the context ``_back`` needs, ctx (_CTX,): the last sample's time, the time of the
     last sample in its own frame, the offset of that frame (3), the filtered velocity (3) and position (3)
     at the last grid point, its position variance, the heading's cosine and sine, the process density and
     the filter's packed row at the last sample (18). ``fe`` = (noise floor, gate, gated, squared min
-    outlier, max gap, responsiveness); ``kind`` the index of the feature kind in FEATURE_KINDS."""
+    outlier, max gap, responsiveness); ``kind`` the index of the feature kind in FEATURE_KINDS. With
+    ``mirror``, also the inputs of the history mirrored in the plane y = 0, xn_m (G, F): the same features
+    with their y components negated, in either frame (the front end is odd in y, and the mirror's heading
+    is the heading mirrored), normalised."""
     floor, gate, gated, mo2, max_gap, resp = fe[0], fe[1], fe[2] > 0.0, fe[3], fe[4], fe[5]
     N = t_in.shape[0]
     G = HISTORY_STEPS
@@ -249,26 +268,22 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
             x[k, 10] = math.log10(q)
     # the heading frame (features.heading / rotate_features): yaw of the last filtered velocity
     hc, hs = 1.0, 0.0
+    triples = 1 if kind < 2 else 3
     if heading:
         speed = math.hypot(mean[G - 1, 0, 1], mean[G - 1, 1, 1])
         if speed >= _MIN_HEADING_SPEED:
             hc, hs = mean[G - 1, 0, 1] / speed, mean[G - 1, 1, 1] / speed
-        triples = 1 if kind < 2 else 3
         for k in range(G):
             for j in range(triples):
                 xa, ya = x[k, 3 * j], x[k, 3 * j + 1]
                 x[k, 3 * j] = hc * xa + hs * ya
                 x[k, 3 * j + 1] = hc * ya - hs * xa
-    for k in range(G):
-        if white:
-            for f in range(F):
-                s = np.float32(0.0)
-                for e in range(F):
-                    s += (np.float32(x[k, e]) - norm_mean[e]) * norm_mat[e, f]
-                xn[k, f] = s
-        else:
-            for f in range(F):
-                xn[k, f] = np.float32(x[k, f]) / norm_scale
+    _normalise(x, norm_mean, norm_mat, norm_scale, white, xn)
+    if mirror:
+        for k in range(G):
+            for j in range(triples):
+                x[k, 3 * j + 1] = -x[k, 3 * j + 1]
+        _normalise(x, norm_mean, norm_mat, norm_scale, white, xn_m)
     ctx[0] = t_last0
     ctx[1] = t[0, N - 1]
     for a in range(3):
@@ -382,32 +397,91 @@ def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, out_po
                 out_cov[h, a, b] = w * ca_[a, b] + (1 - w) * cb[a, b] + w * (1 - w) * da * db
 
 
+#: Entries of the context (:func:`_front`) that change sign in the mirror y -> -y: the y of the frame's
+#: offset, of the filtered velocity and position, the heading's sine and the y means of the filter's row.
+_CTX_ODD = (3, 6, 9, 13, 18, 19, 20)
+
+
 @njit(error_model="numpy")
-def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, heading, pos, vel, cov):
+def _mirror_back(pos, vel, cov):
+    """A forecast of the mirrored history (H, 3), (H, 3), (H, 3, 3) mirrored back, in place."""
+    for h in range(pos.shape[0]):
+        pos[h, 1] = -pos[h, 1]
+        vel[h, 1] = -vel[h, 1]
+        for a in range(3):
+            if a != 1:
+                cov[h, a, 1] = -cov[h, a, 1]
+                cov[h, 1, a] = -cov[h, 1, a]
+
+
+@njit(error_model="numpy")
+def _average(pos, vel, cov, pos_m, vel_m, cov_m):
+    """The equal-weight mixture of two forecasts, into the first
+    (:class:`~hybridtraj.blend.MirrorAveragedForecaster`): the mean, and the mean covariance plus the
+    spread of the two about the mean."""
+    for h in range(pos.shape[0]):
+        m = np.empty(3)
+        da = np.empty(3)
+        db = np.empty(3)
+        for a in range(3):
+            m[a] = (pos[h, a] + pos_m[h, a]) / 2.0
+            da[a] = pos[h, a] - m[a]
+            db[a] = pos_m[h, a] - m[a]
+        for a in range(3):
+            for b in range(3):
+                spread = (da[a] * da[b] + db[a] * db[b]) / 2.0
+                cov[h, a, b] = (cov[h, a, b] + cov_m[h, a, b]) / 2.0 + spread
+            pos[h, a] = m[a]
+            vel[h, a] = (vel[h, a] + vel_m[h, a]) / 2.0
+
+
+@njit(error_model="numpy")
+def _batch(
+    t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, heading, mirror, pos, vel, cov
+):  # fmt: skip
     """B histories, t (B, N), p (B, N, 3), at the times fut (B, H), into pos, vel (B, H, 3) and cov
     (B, H, 3, 3): each history's front end (:func:`_front`), the network (one history alone:
     :func:`~hybridtraj.learned.numpy_rnn._forward`; more: blocks of ``TILE`` in lockstep,
     :func:`~hybridtraj.learned.numpy_rnn._forward_tiled`) and its back end (:func:`_back`). ``net`` is the
-    packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon."""
+    packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon. With ``mirror``
+    each history's mirror image runs beside it through the network (two rows per history) and the back
+    end, and the two forecasts are averaged (:class:`~hybridtraj.blend.MirrorAveragedForecaster`)."""
     B = t.shape[0]
     G = HISTORY_STEPS
     F = net[0].shape[0]
     V = net[11].shape[1]
+    R = 2 if mirror else 1
+    Hf = fut.shape[1]
+    pos_m = np.empty((Hf, 3))
+    vel_m = np.empty((Hf, 3))
+    cov_m = np.empty((Hf, 3, 3))
+    ctx_m = np.empty(_CTX)
+    no_mirror = np.empty((G, F), dtype=np.float32)
     for b0 in range(0, B, TILE):
         nb = min(TILE, B - b0)
-        xn = np.zeros((nb, G, F), dtype=np.float32)
+        xn = np.zeros((R * nb, G, F), dtype=np.float32)
         ctx = np.empty((nb, _CTX))
         for b in range(nb):
-            _front(t[b0 + b], p[b0 + b], fe, kind, nm, nmat, ns, white, heading, xn[b], ctx[b])
-        y = np.empty((nb, KH, 3), dtype=np.float32)
-        lv = np.empty((nb, KH, V), dtype=np.float32)
-        if B == 1:
+            xm = xn[R * b + 1] if mirror else no_mirror
+            _front(t[b0 + b], p[b0 + b], fe, kind, nm, nmat, ns, white, heading, xn[R * b], ctx[b], mirror, xm)
+        y = np.empty((R * nb, KH, 3), dtype=np.float32)
+        lv = np.empty((R * nb, KH, V), dtype=np.float32)
+        if R * B == 1:
             _forward(xn, *net, y, lv)
         else:
             _forward_tiled(xn, *net, y, lv)
         for b in range(nb):
             r = b0 + b
-            _back(ctx[b], fut[r], y[b], lv[b], osc, vsc, residual, w_cv, heading, pos[r], vel[r], cov[r])
+            _back(ctx[b], fut[r], y[R * b], lv[R * b], osc, vsc, residual, w_cv, heading, pos[r], vel[r], cov[r])
+            if mirror:
+                ctx_m[:] = ctx[b]
+                for i in _CTX_ODD:
+                    ctx_m[i] = -ctx_m[i]
+                _back(
+                    ctx_m, fut[r], y[2 * b + 1], lv[2 * b + 1], osc, vsc, residual, w_cv, heading, pos_m, vel_m, cov_m
+                )
+                _mirror_back(pos_m, vel_m, cov_m)
+                _average(pos[r], vel[r], cov[r], pos_m, vel_m, cov_m)
 
 
 # ---------------------------------------------------------------------------------------------- class
@@ -425,6 +499,11 @@ class FusedForecaster:
         The constant-velocity forecast's variance weights; None takes the ``KinematicForecaster`` default.
     name : str
         Method name in tables.
+    mirror : bool
+        Average each forecast with the forecast of the history mirrored in the plane y = 0, mirrored back:
+        what ``MirrorAveragedForecaster(FusedForecaster(model, frontend), ("y",))`` returns (to float32
+        rounding), at less cost: the mirror image's front end is the history's mirrored (the front end is
+        odd in y), and the two run through the network as two rows of one call.
 
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
     KinematicForecaster("cv", frontend))`` returns for histories in their last sample's frame (see the
@@ -439,6 +518,7 @@ class FusedForecaster:
         frontend: KalmanFrontEnd | None = None,
         cv_weights: tuple[float, float, float, float] | None = None,
         name: str = "default",
+        mirror: bool = False,
     ) -> None:
         fe = frontend if frontend is not None else KalmanFrontEnd()
         if not isinstance(model, LearnedModel):
@@ -483,7 +563,9 @@ class FusedForecaster:
             bool(c.residual),
             np.asarray(self.fallback.weights, dtype=np.float64),
             c.frame == "heading",
+            bool(mirror),
         )
+        self.mirror = bool(mirror)
 
     @property
     def min_samples(self) -> int:
@@ -491,7 +573,8 @@ class FusedForecaster:
         return max(self.primary.min_samples, self.fallback.min_samples)
 
     def __repr__(self) -> str:
-        return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r})"
+        mirror = ", mirror=True" if self.mirror else ""
+        return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r}{mirror})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
