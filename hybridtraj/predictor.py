@@ -246,7 +246,7 @@ class Predictor:
             ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3).
         """
         t, p = self._check_history(times, positions, batch=False)
-        return self._predict(t[None], p[None], at)[0]
+        return self._predict(t[None], p[None], at, single=True)
 
     def predict_batch(self, times: Any, positions: Any, at: Any = None) -> Forecast:
         """Forecast from B histories at once (vectorised).
@@ -265,9 +265,11 @@ class Predictor:
         t, p = self._check_history(times, positions, batch=True)
         return self._predict(t, p, at)
 
-    def _predict(self, t: FloatArray, p: FloatArray, at: Any) -> Forecast:
+    def _predict(self, t: FloatArray, p: FloatArray, at: Any, single: bool = False, trimmed: bool = False) -> Forecast:
+        """Forecasts of the histories t (B, N), p (B, N, 3); ``single``: the one forecast of B = 1 (not a
+        batch of one); ``trimmed``: the histories hold no sample older than ``history`` needs (a stream)."""
         fut = self._future(t[:, -1], at)
-        n_keep = self._trim(t)
+        n_keep = np.full(1, t.shape[1]) if trimmed else self._trim(t)
         # Forecasters work relative to each history's last sample time and position, so positions far
         # from the origin (1e5-1e6 m) and Unix timestamps (~1.7e9 s) cost no precision: float64 then
         # resolves micrometres and nanoseconds within a history.
@@ -275,7 +277,15 @@ class Predictor:
         p_ref = p[:, -1:]
         tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
         n = int(n_keep[0])
+        raw = getattr(self.forecaster, "_predict_arrays", None)  # the fused forecaster: no Forecast between
+        out = None
         if n_keep.shape[0] == 1 or (n_keep == n).all():  # one length: one call (a stream, most batches)
+            if raw is not None:
+                out = raw(tr[:, -n:], pr[:, -n:], fr)
+        if out is not None:
+            pos, vel, cov = out
+            has_cov = True
+        elif n_keep.shape[0] == 1 or (n_keep == n).all():
             f = self.forecaster.predict(tr[:, -n:], pr[:, -n:], fr)
             pos, vel, cov, has_cov = f.positions, f.velocities, f.position_cov, f.position_cov is not None
         else:  # one vectorised call per history length within ``history``
@@ -295,9 +305,13 @@ class Predictor:
         # every row comes from a validated Forecast; the offset keeps them finite unless it overflows, and a
         # forecaster that answered other times than it was asked is refused by the constructor
         out_pos = pos + p_ref
+        c = cov if has_cov else None
         if pos.shape != fut.shape + (3,) or not np.isfinite(out_pos).all():
-            return Forecast(fut, out_pos, vel, cov if has_cov else None, self.method)  # names the problem
-        return Forecast._derived(fut, out_pos, vel, cov if has_cov else None, self.method)
+            f = Forecast(fut, out_pos, vel, c, self.method)  # names the problem
+            return f[0] if single else f
+        if single:
+            return Forecast._derived(fut[0], out_pos[0], vel[0], None if c is None else c[0], self.method)
+        return Forecast._derived(fut, out_pos, vel, c, self.method)
 
     # ------------------------------------------------------------------ streaming
     def update(self, t: Any, position: Any) -> None:
@@ -339,7 +353,7 @@ class Predictor:
         # the samples were validated one by one in update(): finite, 3-D, strictly increasing times
         t = np.fromiter(self._times, float)
         p = np.array(self._positions)
-        return self._predict(t[None], p[None], at)[0]
+        return self._predict(t[None], p[None], at, single=True, trimmed=True)
 
     def reset(self) -> None:
         """Forget the stream (and any warm start the forecaster keeps)."""

@@ -578,6 +578,27 @@ class FusedForecaster:
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
+        out = self._predict_arrays(times, positions, future_times)
+        if out is not None:
+            return Forecast._derived(future_times, *out, self.name)  # the constructor's checks, compiled
+        pos, vel, cov = self._run(times, positions, future_times)
+        return Forecast(future_times, pos, vel, cov, self.name)  # a problem: the constructor names it
+
+    def _predict_arrays(
+        self, times: FloatArray, positions: FloatArray, future_times: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """Positions, velocities and covariances of :meth:`predict`, as fresh arrays that pass every check
+        of the Forecast constructor, or None when they would not (then :meth:`predict` names the problem).
+        For :class:`~hybridtraj.predictor.Predictor`, which offsets them and builds one Forecast."""
+        fut = np.ascontiguousarray(future_times, dtype=np.float64)
+        pos, vel, cov = self._run(times, positions, fut)
+        if forecast_ok(fut, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True):
+            return pos, vel, cov
+        return None
+
+    def _run(
+        self, times: FloatArray, positions: FloatArray, future_times: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         t = np.ascontiguousarray(times, dtype=np.float64)
         p = np.ascontiguousarray(positions, dtype=np.float64)
         fut = np.ascontiguousarray(future_times, dtype=np.float64)
@@ -602,6 +623,4 @@ class FusedForecaster:
             _batch(t[lo:hi], p[lo:hi], fut[lo:hi], *args, pos[lo:hi], vel[lo:hi], cov[lo:hi])
 
         run_rows(work, B, PARALLEL_MIN_BATCH // 2)
-        if forecast_ok(fut, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True):
-            return Forecast._derived(fut, pos, vel, cov, self.name)  # the constructor's checks, compiled
-        return Forecast(future_times, pos, vel, cov, self.name)  # a problem: the constructor names it
+        return pos, vel, cov
