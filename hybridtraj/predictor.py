@@ -137,8 +137,9 @@ class Predictor:
 
         ``mirror=True`` averages that forecast with the forecast of the histories mirrored in a vertical
         plane, mirrored back (:class:`~hybridtraj.blend.MirrorAveragedForecaster`): on the recorded flights
-        about 2% lower error for the shipped model (README, "Learned forecaster"), at twice the network's
-        cost per forecast, so it is not the default.
+        about 2% lower error for the shipped model (README, "The learned forecaster on recorded flights"),
+        for twice the network's work per forecast (the shipped model runs the mirror image in its fused
+        pass: ~15% more per streaming forecast, ~40% less batch throughput), so it is not the default.
 
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
         foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
