@@ -27,16 +27,17 @@ from .types import Forecast
 
 __all__ = ["Predictor", "METHODS"]
 
-#: Built-in method names ("default": the shipped learned model, loaded on first use).
-METHODS = ("cv", "ca", "poly", "quadrotor", "default")
+#: Built-in method names ("default": the shipped learned model, loaded on first use; "default+mirror": the
+#: same averaged with its mirror image, ``Predictor.load(mirror=True)``).
+METHODS = ("cv", "ca", "poly", "quadrotor", "default", "default+mirror")
 _TIME_TOL = 1e-9
 
 
 def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
-    if method == "default":
+    if method in ("default", "default+mirror"):
         if noise_std is not None:
-            raise ValidationError("noise_std cannot be given to the learned 'default' method: it estimates the noise")
-        return Predictor.load(max_gap=max_gap).forecaster
+            raise ValidationError(f"noise_std cannot be given to the learned {method!r} method: it estimates the noise")
+        return Predictor.load(max_gap=max_gap, mirror=method == "default+mirror").forecaster
     if method in ("cv", "ca"):
         return KinematicForecaster(method, KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
     if method == "poly":
@@ -53,11 +54,12 @@ class Predictor:
 
     Parameters
     ----------
-    method : {"cv", "ca", "poly", "quadrotor", "default"}
+    method : {"cv", "ca", "poly", "quadrotor", "default", "default+mirror"}
         The forecaster: constant velocity or constant acceleration behind the Kalman front end, a
         quadratic least-squares fit, the quadrotor model fitted to the history and flown forward
         (:class:`~hybridtraj.physics.QuadrotorForecaster`; needs casadi), or the shipped learned model
-        (the same as :meth:`load`). Ignored when ``forecaster`` is given.
+        (the same as :meth:`load`; "default+mirror" as ``load(mirror=True)``). Ignored when
+        ``forecaster`` is given.
     dt : float
         Spacing of the forecast points (s).
     steps : int

@@ -20,7 +20,10 @@ def _history(seed: int = 0, N: int = 21, dt: float = 0.1, sigma: float = 0.05):
 
 # ---------------------------------------------------------------- construction
 def test_defaults_and_methods():
-    assert METHODS == ("cv", "ca", "poly", "quadrotor", "default")
+    assert METHODS == ("cv", "ca", "poly", "quadrotor", "default", "default+mirror")
+    assert Predictor("default+mirror").method == "default+mirror" and Predictor("default+mirror").forecaster.mirror
+    with pytest.raises(ValidationError, match="noise_std cannot be given to the learned 'default\\+mirror' method"):
+        Predictor("default+mirror", noise_std=0.1)
     p = Predictor()
     assert p.method == "cv" and p.dt == 0.1 and p.steps == 10 and p.history == 2.0
     assert isinstance(Predictor("ca").forecaster, KinematicForecaster)
@@ -57,7 +60,8 @@ def test_min_samples():
 
 @pytest.mark.parametrize("method", ["xx", "CV", None, 3, ""])
 def test_bad_method(method):
-    with pytest.raises(ValidationError, match="method must be one of 'cv', 'ca', 'poly', 'quadrotor', 'default'; got"):
+    expect = "method must be one of 'cv', 'ca', 'poly', 'quadrotor', 'default', 'default\\+mirror'; got"
+    with pytest.raises(ValidationError, match=expect):
         Predictor(method)
 
 
