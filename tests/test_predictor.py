@@ -208,6 +208,33 @@ def test_stream_memory_is_bounded():
     assert len(pred._times) == len(pred._positions) == 201
 
 
+@pytest.mark.parametrize("method", ["default", "default+mirror", "cv"])
+def test_forecasts_hold_no_memory_between_calls(method):
+    # with the garbage collector off, nothing a forecast allocates may outlive it (numba 0.68's dispatcher
+    # kept ~400 bytes per call of a kernel of exactly 20 arguments, for the collector to find later)
+    import gc
+    import tracemalloc
+
+    pred = Predictor(method)
+    t, p = _history(N=40, dt=0.05)
+    for ti, pi in zip(t, p, strict=True):
+        pred.update(float(ti), pi)
+    gc.collect()
+    gc.disable()
+    tracemalloc.start()
+    try:
+        for _ in range(300):  # NumPy's and numba's caches warm up (a few kB, once)
+            pred.forecast()
+        before = tracemalloc.get_traced_memory()[0]
+        for _ in range(600):
+            pred.forecast()
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+        gc.enable()
+    assert grown < 600 * 20, f"{grown / 600:.0f} bytes kept per forecast"
+
+
 def test_stream_keeps_min_samples_across_a_gap():
     pred = Predictor("cv")
     for k in range(30):

@@ -133,18 +133,19 @@ def filter_track(
 
 
 @njit
-def ca_filter(
-    dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, has_init, m0, c0, store, sf, sp, acc, ll
-):
+def ca_filter(dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, prior, has_init, m0, c0, store, sf, sp, acc, ll):
     """Filter B constant-acceleration tracks.
 
     ``dts`` (B, N) steps into each sample, ``Z`` (B, N, 3) measurements, ``OBS``/``RES`` (B, N) observed
     and restart flags, ``q``/``rv`` (B,) process densities and measurement variances, ``g`` the gate
-    (used when ``gated``), ``mo2`` the squared never-rejected innovation length, ``pv0``/``pa0`` the
-    velocity/acceleration prior variances at a (re)start, ``m0``/``c0`` (B, 3, 3) a prior at the first
-    sample when ``has_init``. Writes the log-likelihoods into ``ll`` (B,) and, when ``store``, the
+    (used when ``gated``), ``mo2`` the squared never-rejected innovation length, ``prior`` = (pv0, pa0)
+    the velocity/acceleration prior variances at a (re)start, ``m0``/``c0`` (B, 3, 3) a prior at the
+    first sample when ``has_init``. Writes the log-likelihoods into ``ll`` (B,) and, when ``store``, the
     filtered and predicted rows into ``sf``/``sp`` (B, N, 18) and the accepted flags into ``acc`` (B, N).
+    (The two prior variances travel as one tuple: numba 0.68's dispatcher keeps ~400 bytes per call of a
+    function of exactly 20 arguments until the garbage collector runs; this one has 19.)
     """
+    pv0, pa0 = prior
     for b in range(dts.shape[0]):
         ll[b] = filter_track(
             dts[b], Z[b], OBS[b], RES[b], q[b], rv[b], g, gated, max_rejections, mo2, pv0, pa0, has_init,

@@ -440,7 +440,7 @@ def _run_ca(
         np.ascontiguousarray(dts), np.ascontiguousarray(z, dtype=np.float64), np.ascontiguousarray(observed),
         np.ascontiguousarray(resets), np.ascontiguousarray(qv, dtype=np.float64), rv,
         math.inf if gate is None else float(gate), gate is not None, int(max_rejections), float(mo2),
-        float(prior[1]), float(prior[2]), initial is not None, m0, c0, store, sf, sp, acc, ll,
+        (float(prior[1]), float(prior[2])), initial is not None, m0, c0, store, sf, sp, acc, ll,
     )  # fmt: skip
     if not store:
         return None, ll

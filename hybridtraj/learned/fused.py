@@ -436,16 +436,18 @@ def _average(pos, vel, cov, pos_m, vel_m, cov_m):
 
 
 @njit(error_model="numpy")
-def _batch(
-    t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, residual, w_cv, heading, mirror, pos, vel, cov
-):  # fmt: skip
+def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, modes, pos, vel, cov):
     """B histories, t (B, N), p (B, N, 3), at the times fut (B, H), into pos, vel (B, H, 3) and cov
     (B, H, 3, 3): each history's front end (:func:`_front`), the network (one history alone:
     :func:`~hybridtraj.learned.numpy_rnn._forward`; more: blocks of ``TILE`` in lockstep,
     :func:`~hybridtraj.learned.numpy_rnn._forward_tiled`) and its back end (:func:`_back`). ``net`` is the
     packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon. With ``mirror``
     each history's mirror image runs beside it through the network (two rows per history) and the back
-    end, and the two forecasts are averaged (:class:`~hybridtraj.blend.MirrorAveragedForecaster`)."""
+    end, and the two forecasts are averaged (:class:`~hybridtraj.blend.MirrorAveragedForecaster`).
+    ``modes`` = (residual on cv, heading frame, mirror). (The flags travel as one tuple: numba 0.68's
+    dispatcher keeps ~400 bytes per call of a function of exactly 20 arguments until the garbage collector
+    runs; this one has 18.)"""
+    residual, heading, mirror = modes
     B = t.shape[0]
     G = HISTORY_STEPS
     F = net[0].shape[0]
@@ -560,10 +562,8 @@ class FusedForecaster:
             norm.mode != "max",  # as LearnedForecaster: white unless max
             float(model.output_scale),
             float(model.variance_scale),
-            bool(c.residual),
             np.asarray(self.fallback.weights, dtype=np.float64),
-            c.frame == "heading",
-            bool(mirror),
+            (bool(c.residual), c.frame == "heading", bool(mirror)),
         )
         self.mirror = bool(mirror)
 
