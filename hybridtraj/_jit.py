@@ -138,27 +138,46 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def run_rows(work: Callable[[int, int], None], n_rows: int, min_rows: int = 32) -> None:
-    """Call ``work(lo, hi)`` over consecutive slices covering ``range(n_rows)``: one slice per core (at most
-    one per ``min_rows`` rows), all but the first on short-lived threads (``work`` must release the GIL to
-    gain anything: the compiled kernels do). The first exception of any slice is raised."""
+def run_rows(work: Callable[[int, int], None], n_rows: int, min_rows: int = 32, chunk: int | None = None) -> None:
+    """Call ``work(lo, hi)`` over consecutive slices covering ``range(n_rows)`` on one thread per core (at
+    most one per ``min_rows`` rows), the first in the caller, the others short-lived (``work`` must release
+    the GIL to gain anything: the compiled kernels do). The first exception of any slice is raised.
+
+    ``chunk``: slices of that many rows (the last shorter), starting at multiples of it, handed out to the
+    threads as each finishes its last, so that a core slowed by other work takes fewer; by default one slice
+    per thread. Rows within a slice are in the same place relative to its start whatever the number of
+    threads, so a kernel that processes rows in blocks dividing ``chunk`` gives the same numbers on any
+    machine."""
     n = max(1, min(_cores(), n_rows // max(min_rows, 1)))
+    if chunk is not None and chunk < 1:
+        raise ValueError(f"chunk must be a positive number of rows; got {chunk}")
     if n == 1:
         work(0, n_rows)
         return
-    bounds = [round(i * n_rows / n) for i in range(n + 1)]
+    if chunk is None:
+        bounds = [round(i * n_rows / n) for i in range(n + 1)]
+    else:
+        bounds = list(range(0, n_rows, chunk)) + [n_rows]
     errors: list[BaseException] = []
+    lock = threading.Lock()
+    nxt = [0]
 
-    def run(i: int) -> None:
-        try:
-            work(bounds[i], bounds[i + 1])
-        except BaseException as exc:  # noqa: BLE001 - handed to the caller below
-            errors.append(exc)
+    def run() -> None:
+        while not errors:
+            with lock:
+                i = nxt[0]
+                nxt[0] += 1
+            if i >= len(bounds) - 1:
+                return
+            try:
+                work(bounds[i], bounds[i + 1])
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+                errors.append(exc)
 
-    threads = [threading.Thread(target=run, args=(i,), daemon=True) for i in range(1, n)]
+    threads = [threading.Thread(target=run, daemon=True) for _ in range(1, n)]
     for th in threads:
         th.start()
-    run(0)
+    run()
     for th in threads:
         th.join()
     if errors:

@@ -59,6 +59,49 @@ def test_run_rows_covers_every_row_once_and_raises_the_first_error():
             _jit.run_rows(bad, 1000, min_rows=10)
 
 
+def test_run_rows_in_chunks_hands_out_aligned_slices(monkeypatch):
+    import threading
+
+    import numpy as np
+    import pytest
+
+    monkeypatch.setattr(_jit, "_cores", lambda: 3)
+    seen = np.zeros(1000, dtype=int)
+    slices, names = [], set()
+
+    def work(lo: int, hi: int) -> None:
+        seen[lo:hi] += 1
+        slices.append((lo, hi))
+        names.add(threading.current_thread().name)
+
+    _jit.run_rows(work, 1000, min_rows=10, chunk=64)
+    assert (seen == 1).all()
+    assert sorted(slices) == [(lo, min(lo + 64, 1000)) for lo in range(0, 1000, 64)]
+    assert len(names) >= 1
+    with pytest.raises(ValueError, match="chunk must be a positive number of rows; got 0"):
+        _jit.run_rows(work, 1000, chunk=0)
+
+
+def test_batches_give_the_same_numbers_on_any_number_of_cores(monkeypatch):
+    import numpy as np
+
+    from hybridtraj import Predictor
+
+    rng = np.random.default_rng(11)
+    t = np.cumsum(rng.uniform(0.08, 0.12, (150, 21)), axis=1)
+    p = np.cumsum(rng.normal(0, 0.3, (150, 21, 3)), axis=1)
+    out = {}
+    for cores in (1, 2, 3):
+        monkeypatch.setattr(_jit, "_cores", lambda cores=cores: cores)
+        for mirror in (False, True):
+            out[cores, mirror] = Predictor.load(mirror=mirror).predict_batch(t, p)
+    for mirror in (False, True):
+        for cores in (2, 3):
+            a, b = out[1, mirror], out[cores, mirror]
+            np.testing.assert_array_equal(a.positions, b.positions)
+            np.testing.assert_array_equal(a.position_cov, b.position_cov)
+
+
 def test_stale_cache_directories_are_pruned(tmp_path, monkeypatch):
     import os
     import time

@@ -55,7 +55,7 @@ from ..types import Forecast
 from .features import FEATURE_KINDS, HISTORY_STEPS, MIN_HEADING_SPEED, STEP
 from .forecaster import LearnedForecaster
 from .model import LearnedModel
-from .numpy_rnn import TILE, _forward, _forward_tiled
+from .numpy_rnn import CHUNK, TILE, _forward, _forward_tiled
 
 __all__ = ["FusedForecaster", "fusable"]
 
@@ -622,5 +622,5 @@ class FusedForecaster:
         def work(lo: int, hi: int) -> None:
             _batch(t[lo:hi], p[lo:hi], fut[lo:hi], *args, pos[lo:hi], vel[lo:hi], cov[lo:hi])
 
-        run_rows(work, B, PARALLEL_MIN_BATCH // 2)
+        run_rows(work, B, PARALLEL_MIN_BATCH // 2, chunk=CHUNK)
         return pos, vel, cov

@@ -191,7 +191,7 @@ class NumpyGRUNet:
         def work(lo: int, hi: int) -> None:
             kernel(seq[lo:hi], *packed, y[lo:hi], lv[lo:hi])
 
-        run_rows(work, B, PARALLEL_MIN_BATCH // 2)
+        run_rows(work, B, PARALLEL_MIN_BATCH // 2, chunk=CHUNK)
         return y, (lv if self._V else None)
 
 
@@ -332,6 +332,9 @@ def _forward(x, e_w0, e_wi, e_wh, e_bi, e_bhn, d_wi, d_wh, d_bi, d_bhn, fc_w, fc
 #: products of a 64-unit network under OpenBLAS's threshold for threading (M N K < 262,144), so two
 #: threads of :func:`~hybridtraj._jit.run_rows` do not contend for BLAS threads.
 TILE = 16
+#: Rows per slice a thread takes at a time (:func:`~hybridtraj._jit.run_rows`): a multiple of TILE, so
+#: that the blocks, and so the numbers, are the same on any number of cores.
+CHUNK = 4 * TILE
 
 
 @njit(fastmath={"contract"}, error_model="numpy")
