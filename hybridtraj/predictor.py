@@ -141,7 +141,7 @@ class Predictor:
         plane, mirrored back (:class:`~hybridtraj.blend.MirrorAveragedForecaster`): on the recorded flights
         about 2% lower error for the shipped model (README, "The learned forecaster on recorded flights"),
         for twice the network's work per forecast (the shipped model runs the mirror image in its fused
-        pass: ~15% more per streaming forecast, ~40% less batch throughput), so it is not the default.
+        pass: ~15% more per streaming forecast, 20-45% less batch throughput), so it is not the default.
 
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
         foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
