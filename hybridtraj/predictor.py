@@ -280,15 +280,13 @@ class Predictor:
         p_ref = p[:, -1:]
         tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
         n = int(n_keep[0])
+        one_length = n_keep.shape[0] == 1 or bool((n_keep == n).all())  # one call (a stream, most batches)
         raw = getattr(self.forecaster, "_predict_arrays", None)  # the fused forecaster: no Forecast between
-        out = None
-        if n_keep.shape[0] == 1 or (n_keep == n).all():  # one length: one call (a stream, most batches)
-            if raw is not None:
-                out = raw(tr[:, -n:], pr[:, -n:], fr)
+        out = raw(tr[:, -n:], pr[:, -n:], fr) if one_length and raw is not None else None
         if out is not None:
             pos, vel, cov = out
             has_cov = True
-        elif n_keep.shape[0] == 1 or (n_keep == n).all():
+        elif one_length:
             f = self.forecaster.predict(tr[:, -n:], pr[:, -n:], fr)
             pos, vel, cov, has_cov = f.positions, f.velocities, f.position_cov, f.position_cov is not None
         else:  # one vectorised call per history length within ``history``
