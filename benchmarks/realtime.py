@@ -70,29 +70,24 @@ def main() -> None:
     torch.set_num_threads(1)
     ref1 = median_time(lambda: reference(ck, X[:1]), args.repeat * 20)
 
-    def stream() -> None:
-        pred.reset()
-        for k in range(60):
-            pred.update(float(t[k]), P[0, k])
-            if k >= 20:
-                pred.forecast()
+    def per_update(pr: Predictor) -> float:
+        """Median cost of update + forecast over 40 samples of a stream (after 20 to fill it)."""
 
-    ours1 = median_time(stream, args.repeat * 4) / 40
+        def stream() -> None:
+            pr.reset()
+            for k in range(60):
+                pr.update(float(t[k]), P[0, k])
+                if k >= 20:
+                    pr.forecast()
+
+        return median_time(stream, args.repeat * 4) / 40
+
+    ours1 = per_update(pred)
     print(
         f"streaming, one thread: reference {ref1 * 1e3:.2f} ms per forecast, shipped model "
         f"{ours1 * 1e3:.2f} ms per update+forecast: {ref1 / ours1:.2f}x (target >= 6x)"
     )
-
-    mirrored = Predictor.load(args.model, mirror=True)
-
-    def stream_mirrored() -> None:
-        mirrored.reset()
-        for k in range(60):
-            mirrored.update(float(t[k]), P[0, k])
-            if k >= 20:
-                mirrored.forecast()
-
-    oursm = median_time(stream_mirrored, args.repeat * 4) / 40
+    oursm = per_update(Predictor.load(args.model, mirror=True))
     print(f"  (with mirror=True, opt-in: {oursm * 1e3:.2f} ms per update+forecast: {ref1 / oursm:.2f}x)")
 
     torch.set_num_threads(2)
