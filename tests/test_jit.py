@@ -88,18 +88,23 @@ def test_batches_give_the_same_numbers_on_any_number_of_cores(monkeypatch):
     from hybridtraj import Predictor
 
     rng = np.random.default_rng(11)
-    t = np.cumsum(rng.uniform(0.08, 0.12, (150, 21)), axis=1)
+    t = np.cumsum(rng.uniform(0.08, 0.12, (150, 21)), axis=1)  # irregular: groups of history lengths
     p = np.cumsum(rng.normal(0, 0.3, (150, 21, 3)), axis=1)
+    t65 = np.tile(0.1 * np.arange(21), (65, 1)) + 10.0 * np.arange(65)[:, None]  # one length: a last slice of 1
+    cases = {"irregular": (t, p), "65 rows": (t65, p[:65])}
     out = {}
     for cores in (1, 2, 3):
         monkeypatch.setattr(_jit, "_cores", lambda cores=cores: cores)
         for mirror in (False, True):
-            out[cores, mirror] = Predictor.load(mirror=mirror).predict_batch(t, p)
+            pred = Predictor.load(mirror=mirror)
+            for name, (tt, pp) in cases.items():
+                out[cores, mirror, name] = pred.predict_batch(tt, pp)
     for mirror in (False, True):
-        for cores in (2, 3):
-            a, b = out[1, mirror], out[cores, mirror]
-            np.testing.assert_array_equal(a.positions, b.positions)
-            np.testing.assert_array_equal(a.position_cov, b.position_cov)
+        for name in cases:
+            for cores in (2, 3):
+                a, b = out[1, mirror, name], out[cores, mirror, name]
+                np.testing.assert_array_equal(a.positions, b.positions)
+                np.testing.assert_array_equal(a.position_cov, b.position_cov)
 
 
 def test_stale_cache_directories_are_pruned(tmp_path, monkeypatch):

@@ -436,7 +436,7 @@ def _average(pos, vel, cov, pos_m, vel_m, cov_m):
 
 
 @njit(error_model="numpy")
-def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, modes, pos, vel, cov):
+def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, modes, alone, pos, vel, cov):
     """B histories, t (B, N), p (B, N, 3), at the times fut (B, H), into pos, vel (B, H, 3) and cov
     (B, H, 3, 3): each history's front end (:func:`_front`), the network (one history alone:
     :func:`~hybridtraj.learned.numpy_rnn._forward`; more: blocks of ``TILE`` in lockstep,
@@ -444,9 +444,11 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
     packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon. With ``mirror``
     each history's mirror image runs beside it through the network (two rows per history) and the back
     end, and the two forecasts are averaged (:class:`~hybridtraj.blend.MirrorAveragedForecaster`).
-    ``modes`` = (residual on cv, heading frame, mirror). (The flags travel as one tuple: numba 0.68's
+    ``modes`` = (residual on cv, heading frame, mirror); ``alone``: the call forecasts one history (not a
+    slice of a batch), whose network runs the matrix-vector kernel; decided by the caller, so that a batch
+    slice of one row gives the numbers it gives on one core. (The flags travel as one tuple: numba 0.68's
     dispatcher keeps ~400 bytes per call of a function of exactly 20 arguments until the garbage collector
-    runs; this one has 18.)"""
+    runs; this one has 19.)"""
     residual, heading, mirror = modes
     B = t.shape[0]
     G = HISTORY_STEPS
@@ -468,7 +470,7 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
             _front(t[b0 + b], p[b0 + b], fe, kind, nm, nmat, ns, white, heading, xn[R * b], ctx[b], mirror, xm)
         y = np.empty((R * nb, KH, 3), dtype=np.float32)
         lv = np.empty((R * nb, KH, V), dtype=np.float32)
-        if R * B == 1:
+        if alone and not mirror:
             _forward(xn, *net, y, lv)
         else:
             _forward_tiled(xn, *net, y, lv)
@@ -620,7 +622,7 @@ class FusedForecaster:
         args = self._args
 
         def work(lo: int, hi: int) -> None:
-            _batch(t[lo:hi], p[lo:hi], fut[lo:hi], *args, pos[lo:hi], vel[lo:hi], cov[lo:hi])
+            _batch(t[lo:hi], p[lo:hi], fut[lo:hi], *args, B == 1, pos[lo:hi], vel[lo:hi], cov[lo:hi])
 
         run_rows(work, B, PARALLEL_MIN_BATCH // 2, chunk=CHUNK)
         return pos, vel, cov
