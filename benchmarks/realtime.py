@@ -109,7 +109,13 @@ def main() -> None:
     fe = KalmanFrontEnd()
     tf = median_time(lambda: fe.smooth(long), args.repeat)
     print(f"front end: {len(long)} samples filtered and smoothed in {tf:.3f} s (target <= 0.2 s)")
-    network_alone(args.repeat, args.model)
+    rates = network_alone(args.repeat, args.model)
+    net = rates["compiled (default)"]
+    print(
+        f"batch ceiling with this network: the network alone (no front end) runs {net:,.0f} windows/s on two "
+        f"threads = {net * refb / 1024:.2f}x the reference's batch throughput above; no front end, however fast, "
+        f"takes predict_batch past that"
+    )
 
 
 def network_flops(model) -> float:  # noqa: ANN001
@@ -122,7 +128,8 @@ def network_flops(model) -> float:  # noqa: ANN001
     return 2.0 * (enc + dec + heads)
 
 
-def network_alone(repeat: int, path: str | None = None) -> None:
+def network_alone(repeat: int, path: str | None = None) -> dict[str, float]:
+    """Print the network alone by engine, one window and 1,024; return the 1,024-window rates (windows/s)."""
     import tempfile
 
     import onnxruntime as ort
@@ -176,6 +183,7 @@ def network_alone(repeat: int, path: str | None = None) -> None:
         f"-> {bound:,.0f} forecasts/s; the compiled network reaches {rates['compiled (default)'] / bound:.0%} of it "
         f"(best engine {best / bound:.0%})"
     )
+    return rates
 
 
 if __name__ == "__main__":
