@@ -74,6 +74,33 @@ def test_shipped_model_is_fused_and_equals_the_modular_blend():
         _assert_same(a, b)
 
 
+def test_samples_on_the_grid_share_its_rows():
+    """On the protocol's 0.1 s grid every sample sits on a grid point, and the fused front end runs one
+    merged row for the two (fused._COINCIDE): the forecast is the modular blend's (which keeps a row for
+    each), and that of the same samples moved off the grid by a few nanoseconds (a row for each again)."""
+    model = load_checkpoint(default_model_path())
+    modular, fused = _pair(model, KalmanFrontEnd())
+    rng = np.random.default_rng(11)
+    B = 40
+    N = rng.integers(5, 31, B)  # some shorter than the 2 s the network sees: grid points before the first
+    for b in range(B):
+        t = 17.3 + 0.1 * np.arange(N[b])
+        v, a = rng.normal(0, 4, 3), rng.normal(0, 3, 3)
+        tt = t - t[0]
+        p = v * tt[:, None] + 0.5 * a * tt[:, None] ** 2 + rng.normal(0, [0.0, 0.05, 0.2][b % 3], (N[b], 3))
+        if b % 4 == 0:
+            p[int(rng.integers(0, N[b])), 0] += 6.0  # an outlier the gate rejects
+        grid = fused.predict(t, p)
+        assert np.abs(grid.positions - p[-1]).max() > 0.01  # a real forecast
+        _assert_same(modular.predict(t, p), grid)
+        off = t.copy()
+        off[:-1] += 3e-9  # past _COINCIDE: every sample but the last gets a row of its own
+        moved = fused.predict(off, p, grid.times)
+        np.testing.assert_allclose(moved.positions, grid.positions, rtol=0, atol=1e-5)  # float32 network
+        scale = np.abs(grid.position_cov).max()  # the float32 heads' rounding, on the largest entry
+        np.testing.assert_allclose(moved.position_cov, grid.position_cov, rtol=0, atol=1e-5 * scale)
+
+
 @pytest.mark.parametrize(
     "kw",
     [

@@ -13,8 +13,8 @@ per batch instead of some two thousand NumPy calls per forecast. Per history (st
    (:func:`~hybridtraj.estimators._start_kernels.robust_start`), the bank of five filters over process
    densities a decade apart and the parabola through the best three log-likelihoods
    (:meth:`~hybridtraj.estimators.KalmanFrontEnd.select_density`);
-2. one filter over the samples merged with the 21 points of the network's grid, the RTS smoother, the
-   grid states (propagated back by the motion model before the first sample) and the filtered state at
+2. one filter over the samples merged with the 21 points of the network's grid (a grid point at a
+   sample's time shares the sample's row), the RTS smoother, the grid states (propagated back by the motion model before the first sample) and the filtered state at
    the last sample (:meth:`~hybridtraj.estimators.KalmanFrontEnd.smooth_at`);
 3. the features and their normalisation;
 4. the GRU (:mod:`~hybridtraj.learned.numpy_rnn`), the residual on constant velocity, the trapezoidal rule
@@ -100,6 +100,10 @@ def _unpack(row, mean, cov):
 
 #: Length of the context a history's front end hands to its back end (:func:`_front`, :func:`_back`).
 _CTX = 33
+#: Seconds within which a grid point is the sample before it (:func:`_front`'s merge): far below any
+#: sampling step, far above the rounding of times relative to the last sample (~1e-16 s for times of
+#: seconds; times of 10^9 s, epoch stamps, round to ~1e-7 s and then keep a row per grid point).
+_COINCIDE = 1e-9
 
 
 @njit(error_model="numpy")
@@ -185,23 +189,36 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     grid = np.empty(G)
     for k in range(G):
         grid[k] = tl - STEP * float(G - 1 - k)
-    M = N + G
-    mt = np.empty(M)
-    mz = np.zeros((M, 3))
-    mobs = np.zeros(M, dtype=np.bool_)
+    # A stable merge (a sample before a grid point at the same time), where a grid point within
+    # _COINCIDE of the sample before it is that sample's row, not a row of its own: a zero step adds
+    # nothing to filter or smoother (the smoothed state is continuous in time), and on the protocol's
+    # grid, where every sample sits on a grid point, this halves the rows.
+    mt = np.empty(N + G)
+    mz = np.zeros((N + G, 3))
+    mobs = np.zeros(N + G, dtype=np.bool_)
+    gmap = np.empty(G, dtype=np.int64)  # the merged row of each grid point
     i = 0
-    j = 0
-    for r in range(M):  # a stable merge: a sample before a grid point at the same time
+    M = 0
+    for j in range(G + 1):
         gj = max(grid[j], t[0, 0]) if j < G else math.inf
-        if i < N and t[0, i] <= gj:
-            mt[r] = t[0, i]
-            mobs[r] = True
+        while i < N and t[0, i] <= gj + _COINCIDE:
+            mt[M] = t[0, i]
+            mobs[M] = True
             for a in range(3):
-                mz[r, a] = z[0, i, a]
+                mz[M, a] = z[0, i, a]
             i += 1
+            M += 1
+        if j == G:
+            break
+        if M > 0 and mobs[M - 1] and abs(mt[M - 1] - gj) <= _COINCIDE:
+            gmap[j] = M - 1
         else:
-            mt[r] = gj
-            j += 1
+            mt[M] = gj
+            gmap[j] = M
+            M += 1
+    mt = mt[:M]
+    mz = mz[:M]
+    mobs = mobs[:M]
     mdt = np.zeros(M)
     mres = np.zeros(M, dtype=np.bool_)
     mres[0] = True
@@ -230,15 +247,13 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     smooth_track(xf, Pf, xp, Pp, mdt, mres, xs, Ps)
     mean = np.empty((G, 3, 3))
     gcov = np.empty((G, 3, 3))
-    g = 0
+    for g in range(G):
+        mean[g] = xs[gmap[g]]
+        gcov[g] = Ps[gmap[g]]
     last = -1
     for r in range(M):
         if mobs[r]:
             last = r
-        else:
-            mean[g] = xs[r]
-            gcov[g] = Ps[r]
-            g += 1
     first = mean[0].copy()  # the state at the first sample (the grid is clipped to it)
     for k in range(G):  # grid points before the first sample: that state carried back by the model
         if grid[k] < t[0, 0]:
