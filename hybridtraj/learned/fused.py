@@ -14,8 +14,9 @@ per batch instead of some two thousand NumPy calls per forecast. Per history (st
    densities a decade apart and the parabola through the best three log-likelihoods
    (:meth:`~hybridtraj.estimators.KalmanFrontEnd.select_density`);
 2. one filter over the samples merged with the 21 points of the network's grid (a grid point at a
-   sample's time shares the sample's row), the RTS smoother, the grid states (propagated back by the motion model before the first sample) and the filtered state at
-   the last sample (:meth:`~hybridtraj.estimators.KalmanFrontEnd.smooth_at`);
+   sample's time shares the sample's row), the RTS smoother, the grid states (propagated back by the
+   motion model before the first sample) and the filtered state at the last sample
+   (:meth:`~hybridtraj.estimators.KalmanFrontEnd.smooth_at`);
 3. the features and their normalisation;
 4. the GRU (:mod:`~hybridtraj.learned.numpy_rnn`), the residual on constant velocity, the trapezoidal rule
    and the variance head, interpolated to the forecast times
