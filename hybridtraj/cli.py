@@ -294,6 +294,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_minutes=args.max_minutes,
         anneal_at=args.anneal_at,
+        **({} if args.threads is None else {"threads": args.threads}),
     )
     model = train_model(
         cfg,
@@ -401,7 +402,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--data", default=None, help="flights written by `hybridtraj simulate` (default: simulate)")
     t.add_argument("--flights", type=_positive_int, default=5000)
     t.add_argument("--stride", type=_positive_int, default=5, help="grid samples between training windows")
-    t.add_argument("--features", default="vel+acc+levels", choices=["vel", "pos", "vel+acc", "vel+acc+levels"])
+    t.add_argument("--features", default="vel+acc+levels", choices=["vel", "pos", "vel+acc", "vel+acc+levels", "bank"])
     t.add_argument("--hidden", type=_positive_int, default=64)
     t.add_argument("--layers", type=_positive_int, default=2)
     t.add_argument("--cell", default="gru", choices=["gru", "lstm"])
@@ -412,6 +413,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=_positive_int, default=200)
     t.add_argument("--batch-size", type=_positive_int, default=256)
     t.add_argument("--max-minutes", type=float, default=None)
+    t.add_argument("--threads", type=_positive_int, default=None, help="CPU threads torch trains with (default 2)")
     t.add_argument(
         "--anneal-at",
         type=_fraction,

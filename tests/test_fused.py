@@ -194,6 +194,8 @@ def test_what_is_not_fused():
     assert not fusable(model, KalmanFrontEnd(process_density=10.0))
     lstm = _model(0, cell="lstm")
     assert not fusable(lstm, KalmanFrontEnd())
+    bank = _model(0, features="bank", frame="heading")  # three smoothers: the kernel runs one
+    assert not fusable(bank, KalmanFrontEnd())
     with pytest.raises(ValueError, match="FusedForecaster computes a unidirectional GRU"):
         FusedForecaster(lstm)
     with pytest.raises(TypeError, match="model must be a LearnedModel"):

@@ -21,7 +21,7 @@ from hybridtraj.synth import simulate_flights
 @dataclass(frozen=True)
 class _OneThread(TrainConfig):
     """The CLI's training configuration on one thread: train() sets torch's process-wide thread count to
-    ``threads`` (2 by default, no CLI option), and tiny RNNs on two threads of a busy 2-core machine run
+    ``threads`` (2 unless ``--threads`` is given), and tiny RNNs on two threads of a busy 2-core machine run
     ~100x slower than on one."""
 
     threads: int = 1
@@ -156,10 +156,13 @@ def test_train_options_reach_the_config(flights_file, tmp_path):
 def test_train_dropout_anneal_and_frame_reach_the_model(flights_file, tmp_path, capsys):
     m = tmp_path / "m.npz"
     base = ["train", "--data", str(flights_file), "--hidden", "8", "--layers", "2", "--epochs", "1", "--quiet"]
-    extra = ["--dropout", "0.1", "--max-minutes", "30", "--anneal-at", "0.8", "--frame", "heading"]
+    extra = ["--dropout", "0.1", "--max-minutes", "30", "--anneal-at", "0.8", "--frame", "heading", "--threads", "1"]
+    threads = torch.get_num_threads()
     assert main([*base, *extra, "--out", str(m)]) == 0
+    assert torch.get_num_threads() == threads  # training's own thread count does not outlive it
     ck = load_checkpoint(m)
     assert ck.config.dropout == 0.1 and ck.info["train_config"]["anneal_at"] == 0.8
+    assert ck.info["train_config"]["threads"] == 1
     assert ck.config.frame == "heading"
     assert main([*base, "--anneal-at", "0.8", "--out", str(tmp_path / "n.npz")]) == 2
     assert "--anneal-at needs --max-minutes" in capsys.readouterr().err

@@ -28,8 +28,8 @@ def _line_rows(seed: int = 0, N: int = 31):
 
 
 def test_feature_sizes():
-    assert FEATURE_KINDS == ("vel", "pos", "vel+acc", "vel+acc+levels")
-    assert [feature_size(k) for k in FEATURE_KINDS] == [3, 3, 9, 11]
+    assert FEATURE_KINDS == ("vel", "pos", "vel+acc", "vel+acc+levels", "bank")
+    assert [feature_size(k) for k in FEATURE_KINDS] == [3, 3, 9, 11, 29]
     assert HISTORY_STEPS == 21 and STEP == 0.1
 
 
@@ -91,6 +91,39 @@ def test_levels_are_the_front_end_estimates():
     T0, P0_ = _line_rows(seed=2)
     lv0 = window_features(fe, T0, P0_, "vel+acc+levels").x[..., 9]
     np.testing.assert_allclose(lv0, np.log10(fe.noise_floor), rtol=0, atol=1e-12)
+
+
+def test_bank_holds_three_smoothers_and_the_levels():
+    """The "bank" features: the selected smoother's nine, a tenth and ten times its density, the levels."""
+    rng = np.random.default_rng(3)
+    T, P = _line_rows(seed=4)
+    P = P + np.sin(3.0 * T)[..., None] * np.array([1.0, -0.5, 0.2]) + rng.normal(scale=0.05, size=P.shape)
+    fe = KalmanFrontEnd()
+    f = window_features(fe, T, P, "bank")
+    ref = window_features(fe, T, P, "vel+acc+levels")
+    np.testing.assert_array_equal(f.x[..., :9], ref.x[..., :9])
+    np.testing.assert_array_equal(f.x[..., 27:], ref.x[..., 9:])
+    np.testing.assert_array_equal(f.origin, ref.origin)
+    std = fe.noise_variance(T, P)
+    q = fe.select_density(T, P, std)
+    grid = T[:, -1:] - STEP * np.arange(20, -1, -1)[None, :]
+    for j, factor in ((1, 0.1), (2, 10.0)):
+        mean, _ = fe.smooth_at(T, P, grid, std, q * factor)
+        block = f.x[..., 9 * j : 9 * j + 9]
+        np.testing.assert_allclose(block[..., 0:3], mean[..., 1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(block[..., 3:6], mean[..., 2], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(block[..., 6:9], mean[..., 0] - mean[:, -1:, :, 0], rtol=0, atol=1e-12)
+    # into the heading frame: all nine 3-vectors turn, the two levels do not
+    from hybridtraj.learned.features import heading, rotate_features, to_heading
+
+    c, s = heading(f.velocity)
+    turned = rotate_features(f.x, "bank", c, s)
+    for lo in range(0, 27, 3):
+        np.testing.assert_allclose(turned[..., lo : lo + 3], to_heading(f.x[..., lo : lo + 3], c, s), atol=1e-12)
+    np.testing.assert_array_equal(turned[..., 27:], f.x[..., 27:])
+    # the three views differ on a manoeuvring, noisy history: the slow one lags, the fast one follows noise
+    assert np.abs(f.x[..., 9:12] - f.x[..., 0:3]).max() > 1e-2
+    assert np.abs(f.x[..., 18:21] - f.x[..., 0:3]).max() > 1e-2
 
 
 def test_features_depend_on_the_history_not_the_absolute_frame():

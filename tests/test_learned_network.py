@@ -152,7 +152,10 @@ def test_integrate_is_the_trapezoidal_rule():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(features="acc"), r"features must be one of \('vel', 'pos', 'vel\+acc', 'vel\+acc\+levels'\); got 'acc'"),
+        (
+            dict(features="acc"),
+            r"features must be one of \('vel', 'pos', 'vel\+acc', 'vel\+acc\+levels', 'bank'\); got 'acc'",
+        ),
         (dict(normalisation="l2"), "normalisation must be 'white' or 'max'; got 'l2'"),
         (dict(cell="rnn"), "cell must be 'gru' or 'lstm'; got 'rnn'"),
     ],

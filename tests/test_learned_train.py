@@ -302,6 +302,8 @@ def test_anneal_lowers_the_learning_rate_once(windows, monkeypatch):
         (dict(anneal_at=0.5), "anneal_at needs max_minutes"),
         (dict(anneal_at=1.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 1.0"),
         (dict(anneal_at=0.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 0.0"),
+        (dict(threads=0), "threads must be a positive integer; got 0"),
+        (dict(threads=1.5), "threads must be a positive integer; got 1.5"),
     ],
 )
 def test_anneal_at_is_checked(kw, match):

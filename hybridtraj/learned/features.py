@@ -8,6 +8,9 @@ A history (any timing) goes through the Kalman front end, which reports its smoo
     kind "vel+acc":  velocity, acceleration, relative position             (9)
     kind "vel+acc+levels": the nine above, and log10 of the noise level and of the process density
                      the front end estimated for the history (the same at every step)   (11)
+    kind "bank":     velocity, acceleration and relative position of three smoothers: at the
+                     density the front end selected, at a tenth of it and at ten times it
+                     (a slower and a faster view of the same samples), then the two levels   (29)
 
 (all in m, m/s, m/s^2). The network is never told the noise: the levels are the front end's estimates.
 The baseline is constant velocity from the last filtered state, the origin of the forecast is the last
@@ -43,7 +46,9 @@ __all__ = [
     "HISTORY_STEPS",
 ]
 
-FEATURE_KINDS = ("vel", "pos", "vel+acc", "vel+acc+levels")
+FEATURE_KINDS = ("vel", "pos", "vel+acc", "vel+acc+levels", "bank")
+#: Density factors of the three smoothers of the "bank" features, relative to the selected one.
+BANK_FACTORS = (1.0, 0.1, 10.0)
 #: Grid spacing of the network (s) and number of history grid points (2 s).
 STEP = 0.1
 HISTORY_STEPS = 21
@@ -55,7 +60,7 @@ MIN_HEADING_SPEED = 1e-3
 
 def feature_size(kind: str) -> int:
     """Features per step of a feature kind."""
-    sizes = {"vel": 3, "pos": 3, "vel+acc": 9, "vel+acc+levels": 11}
+    sizes = {"vel": 3, "pos": 3, "vel+acc": 9, "vel+acc+levels": 11, "bank": 29}
     if kind not in sizes:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
     return sizes[kind]
@@ -98,6 +103,13 @@ def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: Floa
     elif kind == "vel+acc+levels":
         lv = np.stack([np.log10(std), np.log10(q)], axis=-1)[:, None].repeat(HISTORY_STEPS, axis=1)
         x = np.concatenate([vel, acc, rel, lv], axis=-1)
+    elif kind == "bank":
+        parts = [vel, acc, rel]
+        for factor in BANK_FACTORS[1:]:
+            m_k, _ = frontend.smooth_at(times, positions, grid, std, q * factor)
+            parts += [m_k[..., 1], m_k[..., 2], m_k[..., 0] - m_k[:, -1:, :, 0]]
+        lv = np.stack([np.log10(std), np.log10(q)], axis=-1)[:, None].repeat(HISTORY_STEPS, axis=1)
+        x = np.concatenate(parts + [lv], axis=-1)
     else:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
     return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1])

@@ -54,6 +54,8 @@ class TrainConfig:
     anneal_at: float | None = None
 
     def __post_init__(self) -> None:
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
+            raise ValueError(f"threads must be a positive integer; got {self.threads!r}")
         if self.anneal_at is not None:
             if not (0.0 < float(self.anneal_at) < 1.0):
                 raise ValueError(f"anneal_at must be a fraction in (0, 1); got {self.anneal_at!r}")
@@ -135,11 +137,31 @@ def train(
     record: str | Path | None = None,
     info: dict[str, object] | None = None,
 ) -> LearnedModel:
-    """Train a model of ``config``; returns the best model on the validation set, calibrated."""
+    """Train a model of ``config``; returns the best model on the validation set, calibrated. Torch runs
+    on ``tc.threads`` threads meanwhile (its setting before the call is restored after it)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(tc.threads)
+    try:
+        return _train(config, train_set, val_set, tc, progress=progress, record=record, info=info)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(
+    config: ModelConfig,
+    train_set: WindowSet,
+    val_set: WindowSet,
+    tc: TrainConfig,
+    *,
+    progress: bool,
+    record: str | Path | None,
+    info: dict[str, object] | None,
+) -> LearnedModel:
     import torch
 
     torch.manual_seed(tc.seed)
-    torch.set_num_threads(tc.threads)
     norm = Normalizer.fit(train_set.x, config.normalisation)
     if config.residual:
         # residual velocities are small: scale them by the spread of the true future velocity change
