@@ -21,6 +21,7 @@ from hybridtraj.synth import (
     races,
     random_params,
     simulate_flights,
+    sticks,
     sweeps,
     tours,
 )
@@ -285,8 +286,29 @@ def test_races_fly_laps_within_their_limits():
         assert (d[3000:, 0] < 0.5).any() or speed[f].mean() * 60 < 2 * np.pi * 6  # back at the start
 
 
+def test_sticks_chase_held_velocity_commands_within_their_limits():
+    F = 12
+    t = np.arange(0, 60, 0.01)
+    pos, vel, acc = sticks(t, np.random.default_rng(5), F)
+    assert pos.shape == vel.shape == acc.shape == (F, t.shape[0], 3)
+    # the reference integrates its own acceleration exactly (held over each step)
+    np.testing.assert_allclose(np.diff(vel, axis=1), acc[:, :-1] * 0.01, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.diff(pos, axis=1), vel[:, :-1] * 0.01 + 0.5 * acc[:, :-1] * 1e-4, atol=1e-12)
+    np.testing.assert_array_equal(vel[:, 0], 0.0)  # from rest
+    a = np.linalg.norm(acc, axis=-1)
+    assert a.max() <= 12.0 + 1e-9  # the largest acceleration limit drawn
+    assert np.linalg.norm(vel, axis=-1).max() <= 12.0 * np.sqrt(1 + 1 / 9) + 1e-9  # never past a command
+    # abrupt: the acceleration jumps when a command changes (many times a minute), unlike a spline's
+    jumps = (np.abs(np.diff(acc, axis=1)).max(axis=-1) > 0.2).sum(axis=1)
+    assert np.all(jumps >= 5), jumps
+    # and the flights stay near their start (the box turns commands back)
+    off = np.hypot(pos[..., 0] - pos[:, :1, 0], pos[..., 1] - pos[:, :1, 1])
+    assert off.max() < 30.0 + 3.0 * 12.0 * 1.1
+    np.testing.assert_array_equal(sticks(t, np.random.default_rng(5), F)[0], pos)  # seeded
+
+
 def test_sweep_kind_is_flown_but_not_in_the_default_mix():
-    assert "sweep" not in KINDS and ALL_KINDS[: len(KINDS)] == KINDS and {"sweep", "race"} <= set(ALL_KINDS)
+    assert "sweep" not in KINDS and ALL_KINDS[: len(KINDS)] == KINDS and {"sweep", "race", "stick"} <= set(ALL_KINDS)
     sim = simulate_flights(3, duration=20.0, kinds=("sweep", "line"), vehicle="pointmass", seed=4)
     assert list(sim.kinds) == ["sweep", "line", "sweep"] and np.all(np.isfinite(sim.positions))
 

@@ -14,7 +14,11 @@ as common as fast ones); ``hovers`` is a tour at walking pace within a few metre
 inspection); ``sweeps`` are excitation manoeuvres as flown for system identification, dead-reckoning
 datasets and survey zig-zags: a slow tour with an oscillation of 0.2-0.8 Hz along one axis (vertical, or
 a horizontal direction), between sinusoidal and triangular in shape, switched on and off in bouts;
-``races`` fly laps of a closed gate course (5-8 gates within 6-25 m of its centre) at 3-14 m/s.
+``races`` fly laps of a closed gate course (5-8 gates within 6-25 m of its centre) at 3-14 m/s;
+``sticks`` are flown by hand in velocity mode (as PX4's position mode or a DJI's sticks): the pilot
+holds random velocity commands for a few tenths of a second to a few seconds and the vehicle chases
+each one with a first-order response saturated at its acceleration limit, so manoeuvres start and end
+abruptly, unlike the smooth curves above.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from scipy.interpolate import CubicSpline
 
 from .._validation import FloatArray
 
-__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "races", "Reference"]
+__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "races", "sticks", "Reference"]
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
 
@@ -248,4 +252,62 @@ def races(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
             cs = CubicSpline(knots, loop, bc_type="periodic")
         u = (t - t[0] + rng.uniform(0, knots[-1])) % knots[-1]
         pos[f], vel[f], acc[f] = cs(u), cs(u, 1), cs(u, 2)
+    return pos, vel, acc
+
+
+def sticks(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Velocity-mode stick flying (see module docstring).
+
+    Per flight: a speed limit log-uniform in 0.5-12 m/s, an acceleration limit log-uniform in 1.5-12 m/s^2,
+    a response time of 0.3-1.5 s. The pilot's commands are held for a log-uniform 0.3-3 s each: a random
+    horizontal direction at a speed uniform up to the limit (a fifth of the holds are a stop), and a
+    vertical speed of up to a third of it; a command that would leave the 30 m (horizontal) by 4-25 m
+    (height) box around the flight's start turns back towards it. The reference's acceleration is the
+    saturated first-order law ``a = clip((v_cmd - v) / tau)`` (norm at most the limit), its velocity and
+    position the law's exact integrals over each sample step (held acceleration: the reference stays
+    consistent to rounding).
+    """
+    S = t.shape[0]
+    dt = np.diff(t, prepend=t[0])
+    v_max = np.exp(rng.uniform(np.log(0.5), np.log(12.0), F))
+    a_max = np.exp(rng.uniform(np.log(1.5), np.log(12.0), F))
+    tau = rng.uniform(0.3, 1.5, F)
+    start = _centres(rng, F)
+    start[:, 2] = rng.uniform(4.0, 25.0, F)
+    pos = np.empty((F, S, 3))
+    vel = np.empty_like(pos)
+    acc = np.empty_like(pos)
+    p = start.copy()
+    v = np.zeros((F, 3))
+    cmd = np.zeros((F, 3))
+    until = np.full(F, -np.inf)
+    for k in range(S):
+        due = t[k] >= until
+        if due.any():
+            n = int(due.sum())
+            ang = rng.uniform(0, 2 * np.pi, n)
+            speed = rng.uniform(0.0, 1.0, n) * v_max[due] * (rng.random(n) >= 0.2)
+            c = np.column_stack([np.cos(ang) * speed, np.sin(ang) * speed, rng.uniform(-1 / 3, 1 / 3, n) * speed])
+            off = p[due] - start[due]
+            out_h = np.hypot(off[:, 0], off[:, 1]) > 30.0
+            c[out_h, :2] = (
+                -np.abs(np.hypot(c[out_h, 0], c[out_h, 1]))[:, None]
+                * off[out_h, :2]
+                / np.hypot(off[out_h, 0], off[out_h, 1])[:, None]
+            )
+            z = p[due, 2]
+            c[:, 2] = np.where(z < 4.0, np.abs(c[:, 2]), np.where(z > 25.0, -np.abs(c[:, 2]), c[:, 2]))
+            cmd[due] = c
+            until[due] = t[k] + np.exp(rng.uniform(np.log(0.3), np.log(3.0), n))
+        a = (cmd - v) / tau[:, None]
+        norm = np.linalg.norm(a, axis=1)
+        a *= np.minimum(1.0, a_max / np.maximum(norm, 1e-12))[:, None]
+        if k > 0:  # the acceleration of the step before, held over it
+            h = dt[k]
+            p = p + v * h + 0.5 * acc[:, k - 1] * h * h
+            v = v + acc[:, k - 1] * h
+            a = (cmd - v) / tau[:, None]
+            norm = np.linalg.norm(a, axis=1)
+            a *= np.minimum(1.0, a_max / np.maximum(norm, 1e-12))[:, None]
+        pos[:, k], vel[:, k], acc[:, k] = p, v, a
     return pos, vel, acc
