@@ -258,14 +258,14 @@ def races(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
 def sticks(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
     """Velocity-mode stick flying (see module docstring).
 
-    Per flight: a speed limit log-uniform in 0.5-12 m/s, an acceleration limit log-uniform in 1.5-12 m/s^2,
-    a response time of 0.3-1.5 s. The pilot's commands are held for a log-uniform 0.3-3 s each: a random
-    horizontal direction at a speed uniform up to the limit (a fifth of the holds are a stop), and a
-    vertical speed of up to a third of it; a command that would leave the 30 m (horizontal) by 4-25 m
-    (height) box around the flight's start turns back towards it. The reference's acceleration is the
-    saturated first-order law ``a = clip((v_cmd - v) / tau)`` (norm at most the limit), its velocity and
-    position the law's exact integrals over each sample step (held acceleration: the reference stays
-    consistent to rounding).
+    Per flight: a speed limit log-uniform in 0.5-12 m/s, an acceleration limit log-uniform in
+    1.5-12 m/s^2, a response time of 0.3-1.5 s. The pilot's commands are held for a log-uniform 0.3-3 s
+    each: a random horizontal direction at a speed uniform up to the limit (a fifth of the holds are a
+    stop), and a vertical speed of up to a third of it; a command given more than 30 m (horizontally)
+    from the flight's start points back towards it, one given below 4 m or above 25 m of height climbs
+    or descends. The reference's acceleration is the saturated first-order law
+    ``a = clip((v_cmd - v) / tau)`` (norm at most the limit), its velocity and position the law's exact
+    integrals over each sample step (held acceleration: the reference stays consistent to rounding).
     """
     S = t.shape[0]
     dt = np.diff(t, prepend=t[0])
@@ -282,32 +282,25 @@ def sticks(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
     cmd = np.zeros((F, 3))
     until = np.full(F, -np.inf)
     for k in range(S):
-        due = t[k] >= until
+        due = t[k] >= until  # new commands (given where the flight was a sample ago)
         if due.any():
             n = int(due.sum())
             ang = rng.uniform(0, 2 * np.pi, n)
             speed = rng.uniform(0.0, 1.0, n) * v_max[due] * (rng.random(n) >= 0.2)
             c = np.column_stack([np.cos(ang) * speed, np.sin(ang) * speed, rng.uniform(-1 / 3, 1 / 3, n) * speed])
-            off = p[due] - start[due]
-            out_h = np.hypot(off[:, 0], off[:, 1]) > 30.0
-            c[out_h, :2] = (
-                -np.abs(np.hypot(c[out_h, 0], c[out_h, 1]))[:, None]
-                * off[out_h, :2]
-                / np.hypot(off[out_h, 0], off[out_h, 1])[:, None]
-            )
+            off = p[due, :2] - start[due, :2]
+            dist = np.hypot(off[:, 0], off[:, 1])
+            out = dist > 30.0
+            c[out, :2] = -np.hypot(c[out, 0], c[out, 1])[:, None] * off[out] / dist[out, None]
             z = p[due, 2]
             c[:, 2] = np.where(z < 4.0, np.abs(c[:, 2]), np.where(z > 25.0, -np.abs(c[:, 2]), c[:, 2]))
             cmd[due] = c
             until[due] = t[k] + np.exp(rng.uniform(np.log(0.3), np.log(3.0), n))
-        a = (cmd - v) / tau[:, None]
-        norm = np.linalg.norm(a, axis=1)
-        a *= np.minimum(1.0, a_max / np.maximum(norm, 1e-12))[:, None]
         if k > 0:  # the acceleration of the step before, held over it
             h = dt[k]
             p = p + v * h + 0.5 * acc[:, k - 1] * h * h
             v = v + acc[:, k - 1] * h
-            a = (cmd - v) / tau[:, None]
-            norm = np.linalg.norm(a, axis=1)
-            a *= np.minimum(1.0, a_max / np.maximum(norm, 1e-12))[:, None]
+        a = (cmd - v) / tau[:, None]
+        a *= np.minimum(1.0, a_max / np.maximum(np.linalg.norm(a, axis=1), 1e-12))[:, None]
         pos[:, k], vel[:, k], acc[:, k] = p, v, a
     return pos, vel, acc
