@@ -83,6 +83,11 @@ class WindowFeatures:
     velocity_var: FloatArray
 
 
+def _levels(std: FloatArray, q: FloatArray) -> FloatArray:
+    """log10 of the noise levels and process densities (B,), as features (B, 21, 2)."""
+    return np.stack([np.log10(std), np.log10(q)], axis=-1)[:, None].repeat(HISTORY_STEPS, axis=1)
+
+
 def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray, kind: str) -> WindowFeatures:
     """Features of B histories (times (B, N), positions (B, N, 3)), vectorised."""
     t_last = times[:, -1]
@@ -101,15 +106,13 @@ def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: Floa
     elif kind == "vel+acc":
         x = np.concatenate([vel, acc, rel], axis=-1)
     elif kind == "vel+acc+levels":
-        lv = np.stack([np.log10(std), np.log10(q)], axis=-1)[:, None].repeat(HISTORY_STEPS, axis=1)
-        x = np.concatenate([vel, acc, rel, lv], axis=-1)
+        x = np.concatenate([vel, acc, rel, _levels(std, q)], axis=-1)
     elif kind == "bank":
         parts = [vel, acc, rel]
         for factor in BANK_FACTORS[1:]:
             m_k, _ = frontend.smooth_at(times, positions, grid, std, q * factor)
             parts += [m_k[..., 1], m_k[..., 2], m_k[..., 0] - m_k[:, -1:, :, 0]]
-        lv = np.stack([np.log10(std), np.log10(q)], axis=-1)[:, None].repeat(HISTORY_STEPS, axis=1)
-        x = np.concatenate(parts + [lv], axis=-1)
+        x = np.concatenate(parts + [_levels(std, q)], axis=-1)
     else:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
     return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1])
