@@ -12,6 +12,7 @@ from hybridtraj.synth import (
     VehicleParams,
     add_noise,
     add_outliers,
+    agiles,
     circles,
     drop_samples,
     fly,
@@ -182,7 +183,7 @@ def test_simulate_bad_arguments(kwargs, exc, match):
 T_REF = np.arange(0, 30, 0.01)
 
 
-@pytest.mark.parametrize("gen", [circles, infinities])
+@pytest.mark.parametrize("gen", [circles, infinities, agiles])
 def test_periodic_references_derivatives(gen):
     pos, vel, acc = gen(T_REF, np.random.default_rng(2), 5)
     assert pos.shape == vel.shape == acc.shape == (5, T_REF.shape[0], 3)
@@ -206,6 +207,25 @@ def test_circle_radius_rate_and_centre():
     n = np.cross(vel, acc)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     np.testing.assert_allclose(n, np.broadcast_to(n[:, :1], n.shape), atol=1e-9)
+
+
+def test_agile_shapes_reach_their_peak_accelerations():
+    """Circles and figure-eights at rates for a peak acceleration of 3-15 m/s^2: the circles' |a| = r w^2 is
+    constant, the figure-eights' peak is 4 r w^2 (reached where sin(2 w t) = +-1, cos(w t) ~ 0)."""
+    t = np.arange(0, 60, 0.01)
+    pos, vel, acc = agiles(t, np.random.default_rng(6), 40)
+    amag = np.linalg.norm(acc, axis=-1)
+    circle = np.ptp(amag, axis=1) < 1e-9
+    assert 8 <= circle.sum() <= 32  # about half of each
+    peak = amag.max(axis=1)
+    assert np.all(peak >= 3.0 * 0.99) and np.all(peak <= 15.0 * 1.02)
+    # faster than the ordinary shapes (0.3-1 rad/s at 1-5 m: at most 5 m/s^2 on a circle)
+    assert np.median(peak) > 5.0
+    # the same shapes as circles and infinities: planar, bounded by their radius
+    n = np.cross(vel[circle], acc[circle])
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    np.testing.assert_allclose(n, np.broadcast_to(n[:, :1], n.shape), atol=1e-9)
+    assert np.all(np.linalg.norm(pos - pos.mean(axis=1, keepdims=True), axis=-1) <= 5.0 * np.sqrt(2) + 1e-9)
 
 
 def test_infinity_is_a_figure_eight_in_a_plane():
@@ -308,7 +328,11 @@ def test_sticks_chase_held_velocity_commands_within_their_limits():
 
 
 def test_sweep_kind_is_flown_but_not_in_the_default_mix():
-    assert "sweep" not in KINDS and ALL_KINDS[: len(KINDS)] == KINDS and {"sweep", "race", "stick"} <= set(ALL_KINDS)
+    assert (
+        "sweep" not in KINDS
+        and ALL_KINDS[: len(KINDS)] == KINDS
+        and {"sweep", "race", "stick", "agile"} <= set(ALL_KINDS)
+    )
     sim = simulate_flights(3, duration=20.0, kinds=("sweep", "line"), vehicle="pointmass", seed=4)
     assert list(sim.kinds) == ["sweep", "line", "sweep"] and np.all(np.isfinite(sim.positions))
 

@@ -18,7 +18,9 @@ a horizontal direction), between sinusoidal and triangular in shape, switched on
 ``sticks`` are flown by hand in velocity mode (as PX4's position mode or a DJI's sticks): the pilot
 holds random velocity commands for a few tenths of a second to a few seconds and the vehicle chases
 each one with a first-order response saturated at its acceleration limit, so manoeuvres start and end
-abruptly, unlike the smooth curves above.
+abruptly, unlike the smooth curves above; ``agiles`` are circles and figure-eights flown fast, at the
+rate that gives each a peak acceleration of 3-15 m/s^2 (the shapes above reach at most 5 and 20 m/s^2,
+most far less).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from scipy.interpolate import CubicSpline
 
 from .._validation import FloatArray
 
-__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "races", "sticks", "Reference"]
+__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "races", "sticks", "agiles", "Reference"]
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
 
@@ -48,11 +50,17 @@ def _planes(rng: np.random.Generator, F: int) -> tuple[FloatArray, FloatArray]:
     return v1, v2
 
 
-def _periodic(t: FloatArray, rng: np.random.Generator, F: int, k2: float) -> Reference:
+def _periodic(
+    t: FloatArray, rng: np.random.Generator, F: int, k2: FloatArray | float, peak: FloatArray | None = None
+) -> Reference:
+    """Circles (k2 = 1) or figure-eights (k2 = 2) at rates uniform in 0.3-1 rad/s, or, given ``peak``
+    (F,), at the rate that gives that peak acceleration (m/s^2): r w^2 k2^2."""
     c = _centres(rng, F)
     v1, v2 = _planes(rng, F)
     r = rng.uniform(1.0, 5.0, F)[:, None, None]
-    w = rng.uniform(0.3, 1.0, F)[:, None, None]
+    rate = rng.uniform(0.3, 1.0, F) if peak is None else np.sqrt(peak / (r[:, 0, 0] * np.asarray(k2) ** 2))
+    w = rate[:, None, None]
+    k2 = np.broadcast_to(np.asarray(k2, dtype=np.float64), (F,))[:, None, None]
     phase = rng.uniform(0, 2 * np.pi, F)[:, None, None]
     s = w * t[None, :, None] + phase  # (F, S, 1)
     a1, a2 = v1[:, None, :], v2[:, None, :]
@@ -70,6 +78,14 @@ def circles(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
 def infinities(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
     """Figure-eight shapes in random planes (sin(2wt) on the second axis)."""
     return _periodic(t, rng, F, 2.0)
+
+
+def agiles(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Agile circles and figure-eights (half each): the shapes above flown at rates that give a peak
+    acceleration log-uniform in 3-15 m/s^2 (r w^2 for a circle, 4 r w^2 for a figure-eight)."""
+    k2 = np.where(rng.random(F) < 0.5, 1.0, 2.0)
+    peak = np.exp(rng.uniform(np.log(3.0), np.log(15.0), F))
+    return _periodic(t, rng, F, k2, peak)
 
 
 def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10.0) -> Reference:
