@@ -7,7 +7,9 @@ the classical forecasters, and the published VECTOR checkpoints (their authors' 
 front end); the 95% coverage at 1 s; and, per family, the ratio of the
 learned model to the best classical forecaster (the issue allows at most 1.05).
 
-    python benchmarks/accuracy_learned.py [--model M.npz] [--vector DIR] [--flights DIR] [--stride 5]
+    python benchmarks/accuracy_learned.py [--model M.npz] [--vector DIR] [--flights DIR] [--stride 5] [--sim 120]
+
+and, for comparison, the default and cv on ``--sim`` simulated flights that trained nothing.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ def main() -> None:
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--vector", default=str(SHARED / "vector"), help="published checkpoints ('' to skip)")
     ap.add_argument("--stride", type=int, default=5)
+    ap.add_argument("--sim", type=int, default=120, help="held-out simulated flights to score as well (0: none)")
     args = ap.parse_args()
     flights = dev_flights(args.flights)
     learned = Predictor.load(args.model, fallback=None).forecaster
@@ -82,6 +85,25 @@ def main() -> None:
     for line in dirty_input_report(dirty, flights, base, stride=args.stride):
         print(line)
     print(f"({len(flights)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
+    if args.sim:
+        print()
+        print(sim_gap(fcs, args.sim, args.stride))
+
+
+def sim_gap(fcs: dict, n: int, stride: int) -> str:
+    """The same protocol on ``n`` simulated flights no model trained on (seed 777, 30 s each, the shipped
+    model's kinds and vehicle): how much better the network does on the motion it was taught."""
+    from hybridtraj.synth import simulate_flights
+
+    kinds = ("circle", "infinity", "line", "tour", "hover", "sweep")
+    sim = simulate_flights(n, duration=30.0, kinds=kinds, vehicle="pointmass", seed=777)
+    flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(n)]
+    lines = [f"held-out simulated flights ({n}, seed 777, the shipped model's kinds; mean over kinds):"]
+    for sigma in (0.0, 0.05, 0.2):
+        ev = evaluate({m: fcs[m] for m in ("default", "cv")}, flights, InputCorruption(noise_std=sigma), stride=stride)
+        d, c = ev.score("default"), ev.score("cv")
+        lines.append(f"  noise {sigma:.2f} m: default {d:.3f} m, cv {c:.3f} m, default / cv {d / c:.3f}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
