@@ -245,7 +245,10 @@ def _kinds_option(parser: argparse.ArgumentParser) -> None:
     from .synth.flights import KINDS
 
     parser.add_argument(
-        "--kinds", type=_kinds, default=None, help=f"reference shapes, comma-separated (default: {','.join(KINDS)})"
+        "--kinds",
+        type=_kinds,
+        default=None,
+        help=f"reference shapes, comma-separated; a kind listed twice gets two shares (default: {','.join(KINDS)})",
     )
 
 

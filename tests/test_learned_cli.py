@@ -187,6 +187,7 @@ def test_train_on_a_mixed_fleet(tmp_path):
     assert data["vehicle"] == "mixed" and data["flights"] == 6
     assert data["flights_per_vehicle"] == {"pointmass": 3, "quadrotor": 3}
     assert data["kinds"] == ["hover", "line"]
+    assert data["kind_counts"] == {"hover": 4, "line": 2}  # hover, line, hover for each vehicle
     # each vehicle's 3 flights split by flight, one per split: 1 + 1 training flights of 601 grid samples
     assert load_checkpoint(m).info["train_windows"] == 2 * len(range(0, 601 - 31 + 1, 20))
     with pytest.raises(ValidationError, match="a mixed fleet needs at least 6 flights"):

@@ -53,6 +53,21 @@ def test_shapes_and_kinds(sim):
         assert getattr(sim.params, f).shape == (8,)
 
 
+def test_repeated_kinds_weight_the_mix_and_draw_once():
+    # ("agile", "circle", "agile"): two shares of agile shapes, one of circles, round-robin
+    sim = simulate_flights(6, duration=4.0, rate=50.0, kinds=("agile", "circle", "agile"), flown=False, seed=5)
+    assert list(sim.kinds) == ["agile", "circle", "agile"] * 2
+    # the references of each kind are drawn once, kinds in order of first appearance, after the vehicle's
+    rng = np.random.default_rng(5)
+    random_params(rng, 6)
+    t = np.arange(201) / 50.0
+    ag, ci = agiles(t, rng, 4), circles(t, rng, 2)
+    a_idx, c_idx = [0, 2, 3, 5], [1, 4]
+    np.testing.assert_array_equal(sim.positions[a_idx], ag[0])
+    np.testing.assert_array_equal(sim.velocities[c_idx], ci[1])
+    np.testing.assert_array_equal(sim.accelerations[c_idx], ci[2])
+
+
 def test_reproducible_from_seed(sim):
     again = simulate_flights(8, duration=20.0, rate=100.0, seed=1, vehicle="pointmass")
     other = simulate_flights(8, duration=20.0, rate=100.0, seed=2, vehicle="pointmass")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
 
@@ -175,6 +176,7 @@ def train_model(
             "stride": stride,
             "split": "80/10/10 by flight",
             "kinds": sorted(set(str(k) for sim in sims for k in sim.kinds)),
+            "kind_counts": dict(sorted(Counter(str(k) for sim in sims for k in sim.kinds).items())),
             "preparation_minutes": data_minutes,
         }
     }

@@ -105,6 +105,9 @@ def simulate_flights(
 ) -> SimulatedFlights:
     """Simulate ``n`` flights, the kinds in equal shares (round-robin), reproducibly from ``seed``.
 
+    A kind listed k times gets k shares: ``("circle", "agile", "agile")`` flies twice as many agile
+    shapes as circles (each kind's references are still drawn once, for all of its flights).
+
     Parameters
     ----------
     n : int
@@ -114,7 +117,7 @@ def simulate_flights(
     rate : float
         Sample rate of the truth (Hz); also the integration rate.
     kinds : tuple of str
-        Reference shapes, from ``ALL_KINDS``.
+        Reference shapes, from ``ALL_KINDS``, repeats weighting the mix.
     max_speed : float
         Cruise-speed bound of lines and tours (m/s).
     flown : bool
@@ -142,7 +145,7 @@ def simulate_flights(
     A = np.empty_like(P)
     prm = random_params(rng, n)
     refs = {}
-    for kind in kinds:
+    for kind in dict.fromkeys(kinds):  # each kind once, in order of first appearance
         sel = np.flatnonzero(which == kind)
         if sel.size == 0:
             continue
