@@ -87,18 +87,26 @@ def main() -> None:
     print(f"({len(flights)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
     if args.sim:
         print()
-        print(sim_gap(fcs, args.sim, args.stride))
+        print(sim_gap(fcs, args.sim, args.stride, _trained_kinds(args.model)))
 
 
-def sim_gap(fcs: dict, n: int, stride: int) -> str:
-    """The same protocol on ``n`` simulated flights no model trained on (seed 777, 30 s each, the shipped
-    model's kinds and vehicle): how much better the network does on the motion it was taught."""
+def _trained_kinds(path: str | None) -> tuple[str, ...]:
+    """The kinds of simulated flight that trained the model at ``path`` (None: the shipped one), from its record."""
+    from hybridtraj._paths import default_model_path
+    from hybridtraj.learned import load_checkpoint
+
+    kinds = load_checkpoint(str(path or default_model_path())).info.get("data", {}).get("kinds")
+    return tuple(kinds) if kinds else ("circle", "infinity", "line", "tour", "hover")
+
+
+def sim_gap(fcs: dict, n: int, stride: int, kinds: tuple[str, ...]) -> str:
+    """The same protocol on ``n`` simulated flights no model trained on (seed 777, 30 s each, in equal shares of
+    the ``kinds`` that trained the model, point-mass flown): how much better it does on the motion it was taught."""
     from hybridtraj.synth import simulate_flights
 
-    kinds = ("circle", "infinity", "line", "tour", "hover", "sweep")
     sim = simulate_flights(n, duration=30.0, kinds=kinds, vehicle="pointmass", seed=777)
     flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(n)]
-    lines = [f"held-out simulated flights ({n}, seed 777, the shipped model's kinds; mean over kinds):"]
+    lines = [f"held-out simulated flights ({n}, seed 777, the model's kinds {','.join(kinds)}; mean over kinds):"]
     for sigma in (0.0, 0.05, 0.2):
         ev = evaluate({m: fcs[m] for m in ("default", "cv")}, flights, InputCorruption(noise_std=sigma), stride=stride)
         d, c = ev.score("default"), ev.score("cv")
