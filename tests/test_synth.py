@@ -14,6 +14,7 @@ from hybridtraj.synth import (
     add_outliers,
     agiles,
     circles,
+    dashes,
     drop_samples,
     fly,
     infinities,
@@ -241,6 +242,23 @@ def test_agile_shapes_reach_their_peak_accelerations():
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     np.testing.assert_allclose(n, np.broadcast_to(n[:, :1], n.shape), atol=1e-9)
     assert np.all(np.linalg.norm(pos - pos.mean(axis=1, keepdims=True), axis=-1) <= 5.0 * np.sqrt(2) + 1e-9)
+
+
+def test_dashes_are_fast_3d_curves_within_their_limits():
+    """Racing lines: splines time-scaled to a peak acceleration of 10-40 m/s^2, at most 15 m/s, in 3-D."""
+    t = np.arange(0, 60, 0.01)
+    pos, vel, acc = dashes(t, np.random.default_rng(8), 30)
+    assert all(np.all(np.isfinite(a)) for a in (pos, vel, acc))
+    amag, vmag = np.linalg.norm(acc, axis=-1), np.linalg.norm(vel, axis=-1)
+    # the peak is sought on a grid of the whole curve: the flown part stays at or under it (grid: ~5%)
+    assert np.all(amag.max(axis=1) <= 40.0 * 1.05) and np.all(vmag.max(axis=1) <= 15.0 * 1.05)
+    assert np.median(amag) > 3.0 and np.median(amag.max(axis=1)) > 10.0  # far faster than tours
+    # the three series are one curve and its derivatives
+    np.testing.assert_allclose(np.gradient(pos, t, axis=1)[:, 1:-1], vel[:, 1:-1], rtol=0, atol=2e-3 * vmag.max())
+    np.testing.assert_allclose(np.gradient(vel, t, axis=1)[:, 1:-1], acc[:, 1:-1], rtol=0, atol=5e-2 * amag.max())
+    assert np.all(np.ptp(pos[..., 2], axis=1) > 0.5)  # they climb and descend, not planar in the horizontal
+    again = dashes(t, np.random.default_rng(8), 30)
+    np.testing.assert_array_equal(again[0], pos)
 
 
 def test_infinity_is_a_figure_eight_in_a_plane():

@@ -20,7 +20,8 @@ holds random velocity commands for a few tenths of a second to a few seconds and
 each one with a first-order response saturated at its acceleration limit, so manoeuvres start and end
 abruptly, unlike the smooth curves above; ``agiles`` are circles and figure-eights flown fast, at the
 rate that gives each a peak acceleration of 3-15 m/s^2 (the shapes above reach at most 5 and 20 m/s^2,
-most far less).
+most far less); ``dashes`` are smooth 3-D curves through random waypoints 1-5 m apart (as tours), flown at
+the pace that gives each a peak acceleration of 10-40 m/s^2 (at most 15 m/s), as racing lines are.
 """
 
 from __future__ import annotations
@@ -30,7 +31,19 @@ from scipy.interpolate import CubicSpline
 
 from .._validation import FloatArray
 
-__all__ = ["circles", "infinities", "lines", "tours", "hovers", "sweeps", "races", "sticks", "agiles", "Reference"]
+__all__ = [
+    "circles",
+    "infinities",
+    "lines",
+    "tours",
+    "hovers",
+    "sweeps",
+    "races",
+    "sticks",
+    "agiles",
+    "dashes",
+    "Reference",
+]
 
 Reference = tuple[FloatArray, FloatArray, FloatArray]
 
@@ -167,6 +180,44 @@ def tours(
             times.append(times[-1] + max(1.6 * np.linalg.norm(step) / speed, 1.0))
         cs = CubicSpline(np.array(times), np.array(pts), bc_type="clamped")
         pos[f], vel[f], acc[f] = cs(t), cs(t, 1), cs(t, 2)
+    return pos, vel, acc
+
+
+def dashes(
+    t: FloatArray,
+    rng: np.random.Generator,
+    F: int,
+    peak_range: tuple[float, float] = (10.0, 40.0),
+    spread_range: tuple[float, float] = (1.0, 5.0),
+    max_speed: float = 15.0,
+) -> Reference:
+    """Racing lines: a cubic spline through random waypoints (steps of ``spread`` m, a third of it
+    vertically), time-scaled so that its peak acceleration is log-uniform in ``peak_range`` (m/s^2), or
+    slower where that would pass ``max_speed``. With p(t) = P(k t): v = k P', a = k^2 P''."""
+    S = t.shape[0]
+    pos = np.empty((F, S, 3))
+    vel = np.empty((F, S, 3))
+    acc = np.empty((F, S, 3))
+    T = t[-1] - t[0]
+    for f in range(F):
+        peak = float(np.exp(rng.uniform(*np.log(peak_range))))
+        spread = rng.uniform(*spread_range)
+        pts, knots = [_centres(rng, 1)[0]], [0.0]
+        while True:
+            for _ in range(8):  # knots spaced by 1.6x the step's length (unit nominal speed)
+                step = rng.normal(size=3) * np.array([spread, spread, 0.3 * spread])
+                pts.append(pts[-1] + step)
+                knots.append(knots[-1] + max(1.6 * float(np.linalg.norm(step)), 0.5))
+            cs = CubicSpline(np.array(knots), np.array(pts), bc_type="clamped")
+            u = np.linspace(0.0, knots[-1], 40 * len(knots))
+            k = min(
+                np.sqrt(peak / np.max(np.linalg.norm(cs(u, 2), axis=1))),
+                max_speed / np.max(np.linalg.norm(cs(u, 1), axis=1)),
+            )
+            if k * T + 1.0 <= knots[-1]:  # the curve outlasts the flight
+                break
+        s = k * (t - t[0])
+        pos[f], vel[f], acc[f] = cs(s), k * cs(s, 1), k * k * cs(s, 2)
     return pos, vel, acc
 
 
