@@ -94,9 +94,10 @@ def _trained_kinds(path: str | None) -> tuple[str, ...]:
     """The kinds of simulated flight that trained the model at ``path`` (None: the shipped one), from its record."""
     from hybridtraj._paths import default_model_path
     from hybridtraj.learned import load_checkpoint
+    from hybridtraj.synth import KINDS
 
     kinds = load_checkpoint(str(path or default_model_path())).info.get("data", {}).get("kinds")
-    return tuple(kinds) if kinds else ("circle", "infinity", "line", "tour", "hover")
+    return tuple(kinds) if kinds else KINDS  # a record without kinds: the simulator's default mix
 
 
 def sim_gap(fcs: dict, n: int, stride: int, kinds: tuple[str, ...]) -> str:
