@@ -3,11 +3,13 @@
 For input noise 0, 0.05 and 0.2 m: the mean over the six families of the per-window RMSE of the 1 s
 forecast (the predictors are not told the noise) for a learned checkpoint (the shipped default unless
 --model), its blend with cv (alone and averaged with its mirror image, ``Predictor.load(mirror=True)``),
+the shipped ensemble (``Predictor.load(ensemble=True)``, or the checkpoints of --ensemble),
 the classical forecasters, and the published VECTOR checkpoints (their authors' pipeline and behind our
 front end); the 95% coverage at 1 s; and, per family, the ratio of the
 learned model to the best classical forecaster (the issue allows at most 1.05).
 
     python benchmarks/accuracy_learned.py [--model M.npz] [--vector DIR] [--flights DIR] [--stride 5] [--sim 120]
+        [--ensemble A.npz,B.npz]
 
 and, for comparison, the default and cv on ``--sim`` simulated flights that trained nothing.
 """
@@ -40,6 +42,12 @@ def main() -> None:
     ap.add_argument("--vector", default=str(SHARED / "vector"), help="published checkpoints ('' to skip)")
     ap.add_argument("--stride", type=int, default=5)
     ap.add_argument("--sim", type=int, default=120, help="held-out simulated flights to score as well (0: none)")
+    ap.add_argument(
+        "--ensemble",
+        default=None,
+        help="comma-separated checkpoints to score as an ensemble (default: the shipped ensemble, without --model; "
+        "'' for none)",
+    )
     args = ap.parse_args()
     flights = dev_flights(args.flights)
     learned = Predictor.load(args.model, fallback=None).forecaster
@@ -48,6 +56,12 @@ def main() -> None:
         "learned": learned,
         "default": Predictor.load(args.model).forecaster,  # what Predictor.load() forecasts with (fused)
         "default+mirror": Predictor.load(args.model, mirror=True).forecaster,  # averaged with its mirror image
+    }
+    members = _ensemble_members(args.ensemble, args.model)
+    if members:
+        fcs["ensemble"] = Predictor.load(members).forecaster
+        fcs["ensemble+mirror"] = Predictor.load(members, mirror=True).forecaster
+    fcs |= {
         "cv": cv,
         "ca": KinematicForecaster("ca"),
         "poly": PolynomialForecaster(2),
@@ -68,7 +82,7 @@ def main() -> None:
         ev = evaluate(fcs, flights, InputCorruption(noise_std=sigma), stride=args.stride)
         print(ev.table(("rmse",)))
         print(ev.table(("coverage",)).split("\n", 1)[1].replace("method", "coverage@1s", 1))
-        for m in ("learned", "default", "default+mirror"):
+        for m in [n for n in fcs if n.startswith(("learned", "default", "ensemble"))]:
             fam = ev.family_metric(m)
             best = {f: min(ev.family_metric(c)[f] for c in ("cv", "ca", "poly")) for f in fam}
             worst = max(fam[f] / best[f] for f in fam)
@@ -81,13 +95,24 @@ def main() -> None:
         print()
         if sigma == 0.05:
             base = ev
-    dirty = {m: fcs[m] for m in ("learned", "default", "cv")}
+    dirty = {m: fcs[m] for m in ("learned", "default", "ensemble", "cv") if m in fcs}
     for line in dirty_input_report(dirty, flights, base, stride=args.stride):
         print(line)
     print(f"({len(flights)} flights, stride {args.stride}, {time.time() - t0:.0f} s)")
     if args.sim:
         print()
         print(sim_gap(fcs, args.sim, args.stride, _trained_kinds(args.model)))
+
+
+def _ensemble_members(text: str | None, model: str | None) -> list[str]:
+    """The checkpoints of the ensemble to score: those named, else the shipped ensemble when the shipped model
+    is scored (none when it has no members beside the default)."""
+    from hybridtraj._paths import ensemble_model_paths
+
+    if text is not None:
+        return [s for s in text.split(",") if s]
+    shipped = [str(p) for p in ensemble_model_paths()]
+    return shipped if model is None and len(shipped) > 1 else []
 
 
 def _trained_kinds(path: str | None) -> tuple[str, ...]:

@@ -2,7 +2,7 @@
 the published VECTOR 64x2 velocity model run its authors' way (finite differences, the GRU in torch, Euler steps).
 
 - streaming: the shipped model's ``update(t, p)`` + ``forecast()`` per new sample vs the reference's cost per
-  forecast, one thread (target: 6x faster);
+  forecast, one thread (target: 6x faster); the same for the opt-in mirror average and shipped ensemble;
 - batch: ``predict_batch`` of 1,024 windows, front end included, vs the reference's throughput, two threads
   (target: 2x);
 - front end: a 20,000-sample flight filtered and smoothed (target: at most 0.2 s);
@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _timing import median_time  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
+from hybridtraj._paths import ensemble_model_paths  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
 from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint, load_vector  # noqa: E402
 from hybridtraj.learned.export import export_onnx  # noqa: E402
@@ -89,6 +90,14 @@ def main() -> None:
     )
     oursm = per_update(Predictor.load(args.model, mirror=True))
     print(f"  (with mirror=True, opt-in: {oursm * 1e3:.2f} ms per update+forecast: {ref1 / oursm:.2f}x)")
+    if args.model is None and len(ensemble_model_paths()) > 1:
+        ens = Predictor.load(ensemble=True)
+        ourse = per_update(ens)
+        k = len(ens.forecaster.members)
+        print(
+            f"  (the shipped ensemble, opt-in, {k} members: {ourse * 1e3:.2f} ms per update+forecast: "
+            f"{ref1 / ourse:.2f}x)"
+        )
 
     torch.set_num_threads(2)
     refb = median_time(lambda: reference(ck, X), args.repeat)

@@ -10,21 +10,27 @@ and the covariance is that of the two-component Gaussian mixture with weights (w
     C = w C1 + (1 - w) C2 + w (1 - w) (p1 - p2)(p1 - p2)^T,
 
 which is honest about the disagreement: when the two forecasts part, the ellipsoid covers both.
+
+Averaging forecasts with equal weights is the same mixture with weights 1/K (:func:`mixture`): over mirror
+images of the input (:class:`MirrorAveragedForecaster`) or over networks trained apart
+(:class:`EnsembleForecaster`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from contextlib import nullcontext
 
 import numpy as np
 
+from ._checks import forecast_ok
 from ._validation import FloatArray
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
 from .forecaster import Forecaster
 from .types import Forecast
 
-__all__ = ["BlendedForecaster", "MirrorAveragedForecaster"]
+__all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
 
 
 class BlendedForecaster:
@@ -141,9 +147,91 @@ class MirrorAveragedForecaster:
             pos.append(f.positions * s)
             vel.append(f.velocities * s)
             cov.append(None if f.position_cov is None else f.position_cov * (s[:, None] * s[None, :]))
-        mean = np.mean(pos, axis=0)
-        out_cov = None
-        if all(c is not None for c in cov):
-            spread = np.mean([(q - mean)[..., :, None] * (q - mean)[..., None, :] for q in pos], axis=0)
-            out_cov = np.mean(cov, axis=0) + spread
-        return Forecast(first.times, mean, np.mean(vel, axis=0), out_cov, self.name)
+        mean, mean_vel, out_cov = mixture(pos, vel, cov)
+        return Forecast(first.times, mean, mean_vel, out_cov, self.name)
+
+
+def mixture(
+    positions: list[FloatArray], velocities: list[FloatArray], covs: list[FloatArray | None]
+) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """The equal-weight Gaussian mixture of K forecasts' positions, velocities (each (..., 3)) and position
+    covariances (each (..., 3, 3), or None): the mean position and velocity, and the mean covariance plus
+    the spread of the positions about their mean, ``mean(C_i) + mean((p_i - p)(p_i - p)^T)`` (None when any
+    forecast has none)."""
+    mean = np.mean(positions, axis=0)
+    out_cov = None
+    if all(c is not None for c in covs):
+        spread = np.mean([(q - mean)[..., :, None] * (q - mean)[..., None, :] for q in positions], axis=0)
+        out_cov = np.mean(covs, axis=0) + spread
+    return mean, np.mean(velocities, axis=0), out_cov
+
+
+class EnsembleForecaster:
+    """The equal-weight mixture of several forecasters: a deep ensemble when they are networks trained
+    apart (other seeds, other mixes of simulated flight).
+
+    Networks trained apart err apart on flight unlike what trained them; their mean errs less than each,
+    and their disagreement is uncertainty no single network reports. The forecast is the mean of the
+    members' forecasts and the covariance that of their equal-weight Gaussian mixture (:func:`mixture`),
+    so the 95% ellipsoid widens where the members part.
+
+    Parameters
+    ----------
+    forecasters : sequence of Forecaster
+        The members (at least two); each returns a position covariance. Each runs once per call, so a
+        forecast costs the sum of theirs.
+    name : str
+        Method name in tables.
+    """
+
+    def __init__(self, forecasters: Sequence[Forecaster], name: str = "ensemble") -> None:
+        members = tuple(forecasters) if isinstance(forecasters, (list, tuple)) else None
+        if members is None or len(members) < 2:
+            raise ValidationError(
+                "forecasters must be a list or tuple of at least two forecasters; got "
+                + (f"{len(members)}" if members is not None else type(forecasters).__name__)
+            )
+        for i, f in enumerate(members):
+            if not isinstance(f, Forecaster):
+                raise TypeError(f"forecasters[{i}] must follow the Forecaster protocol; got {type(f).__name__}")
+        self.members = members
+        self.name = name
+
+    @property
+    def min_samples(self) -> int:
+        """The largest of the members' minimum history lengths."""
+        return max(int(f.min_samples) for f in self.members)
+
+    def __repr__(self) -> str:
+        return f"EnsembleForecaster({list(self.members)!r})"
+
+    def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
+        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
+        out = self._predict_arrays(times, positions, future_times)
+        if out is not None:
+            return Forecast._derived(future_times, *out, self.name)
+        fs = [f.predict(times, positions, future_times) for f in self.members]
+        if any(f.position_cov is None for f in fs):
+            raise ValidationError("every member of an ensemble must return a position covariance")
+        pos, vel, cov = mixture([f.positions for f in fs], [f.velocities for f in fs], [f.position_cov for f in fs])
+        return Forecast(future_times, pos, vel, cov, self.name)
+
+    def _predict_arrays(
+        self, times: FloatArray, positions: FloatArray, future_times: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """The arrays of :meth:`predict` when every member computes its forecast as checked arrays (the fused
+        forecaster does), else None (then :meth:`predict` builds and checks each member's Forecast)."""
+        parts = []
+        for f in self.members:
+            raw = getattr(f, "_predict_arrays", None)
+            out = raw(times, positions, future_times) if raw is not None else None
+            if out is None:
+                return None
+            parts.append(out)
+        pos, vel, cov = mixture([p[0] for p in parts], [p[1] for p in parts], [p[2] for p in parts])
+        fut = np.asarray(future_times, dtype=np.float64)
+        if cov is None or not forecast_ok(
+            fut.reshape(-1, fut.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True
+        ):
+            return None
+        return pos, vel, cov

@@ -56,10 +56,15 @@ def _non_negative(text: str) -> float:
 
 def _available_methods() -> list[str]:
     """The built-in methods this installation can run ("default" needs the shipped model), without
-    "default+mirror" (the same model again, at twice the cost: only when asked for)."""
+    "default+mirror" and "ensemble" (the same model again, with its mirror image or beside other networks, at
+    two or more times the cost: only when asked for)."""
     from ._paths import default_model_path
 
-    return [m for m in METHODS if m != "default+mirror" and (m != "default" or default_model_path().is_file())]
+    return [
+        m
+        for m in METHODS
+        if m not in ("default+mirror", "ensemble") and (m != "default" or default_model_path().is_file())
+    ]
 
 
 def _methods_arg(text: str) -> list[str]:

@@ -28,16 +28,19 @@ from .types import Forecast
 __all__ = ["Predictor", "METHODS"]
 
 #: Built-in method names ("default": the shipped learned model, loaded on first use; "default+mirror": the
-#: same averaged with its mirror image, ``Predictor.load(mirror=True)``).
-METHODS = ("cv", "ca", "poly", "quadrotor", "default", "default+mirror")
+#: same averaged with its mirror image, ``Predictor.load(mirror=True)``; "ensemble": the shipped ensemble,
+#: ``Predictor.load(ensemble=True)``).
+METHODS = ("cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemble")
 _TIME_TOL = 1e-9
 
 
 def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
-    if method in ("default", "default+mirror"):
+    if method in ("default", "default+mirror", "ensemble"):
         if noise_std is not None:
             raise ValidationError(f"noise_std cannot be given to the learned {method!r} method: it estimates the noise")
-        return Predictor.load(max_gap=max_gap, mirror=method == "default+mirror").forecaster
+        return Predictor.load(
+            max_gap=max_gap, mirror=method == "default+mirror", ensemble=method == "ensemble"
+        ).forecaster
     if method in ("cv", "ca"):
         return KinematicForecaster(method, KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
     if method == "poly":
@@ -49,16 +52,38 @@ def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
     raise ValidationError(f"method must be one of {', '.join(repr(m) for m in METHODS)}; got {describe(method)}")
 
 
+def _load_one(path: Any, name: str, frontend: KalmanFrontEnd, fallback: str | None, mirror: bool) -> Forecaster:
+    """The forecaster of :meth:`Predictor.load` for one checkpoint."""
+    from .learned import LearnedForecaster, load_checkpoint
+
+    model = load_checkpoint(path)
+    fc: Forecaster = LearnedForecaster(model, frontend, name=name if fallback is None else f"{name}-net")
+    if fallback == "cv":
+        from .blend import BlendedForecaster
+        from .learned.fused import FusedForecaster, fusable
+
+        if fusable(model, frontend):  # the same blend, in one compiled pass (the mirror, too)
+            fc = FusedForecaster(model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror)
+        else:
+            fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
+    if mirror and not getattr(fc, "mirror", False):
+        from .blend import MirrorAveragedForecaster
+
+        fc = MirrorAveragedForecaster(fc, ("y",), name=f"{fc.name}+mirror")
+    return fc
+
+
 class Predictor:
     """Forecast where a drone will be, with a covariance for every forecast point.
 
     Parameters
     ----------
-    method : {"cv", "ca", "poly", "quadrotor", "default", "default+mirror"}
+    method : {"cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemble"}
         The forecaster: constant velocity or constant acceleration behind the Kalman front end, a
         quadratic least-squares fit, the quadrotor model fitted to the history and flown forward
         (:class:`~hybridtraj.physics.QuadrotorForecaster`; needs casadi), or the shipped learned model
-        (the same as :meth:`load`; "default+mirror" as ``load(mirror=True)``). Ignored when
+        (the same as :meth:`load`; "default+mirror" as ``load(mirror=True)``, "ensemble" as
+        ``load(ensemble=True)``). Ignored when
         ``forecaster`` is given.
     dt : float
         Spacing of the forecast points (s).
@@ -127,6 +152,7 @@ class Predictor:
         history: float = 2.0,
         max_gap: float = 1.0,
         mirror: bool = False,
+        ensemble: bool = False,
     ) -> Predictor:
         """A predictor around a learned model: the shipped default, or the checkpoint at ``path``.
 
@@ -143,6 +169,13 @@ class Predictor:
         for twice the network's work per forecast (the shipped model runs the mirror image in its fused
         pass: ~15% more per streaming forecast, 20-45% less batch throughput), so it is not the default.
 
+        ``ensemble=True`` (with no ``path``) loads the shipped ensemble: the default model and the networks
+        shipped beside it, trained apart (other seeds, other mixes of simulated flight), their forecasts
+        averaged as an equal-weight mixture (:class:`~hybridtraj.blend.EnsembleForecaster`; each member
+        blended with cv as above, and mirrored with ``mirror=True``). It costs one forecast per member, so
+        it is not the default (README, "The learned forecaster on recorded flights", for what it buys). A
+        list or tuple of paths loads the ensemble of those checkpoints.
+
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
         foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
         (the shipped model's) runs in NumPy; only an LSTM or bidirectional one imports torch to run.
@@ -154,10 +187,19 @@ class Predictor:
         hybridtraj.learned.CheckpointError
             The file is not a valid hybridtraj checkpoint.
         """
-        from ._paths import default_model_path
-        from .estimators import KalmanFrontEnd as _FrontEnd
-        from .learned import LearnedForecaster, load_checkpoint
+        from ._paths import default_model_path, ensemble_model_paths
 
+        if fallback not in ("cv", None):
+            raise ValidationError(f"fallback must be 'cv' or None; got {describe(fallback)}")
+        if not isinstance(mirror, bool):
+            raise ValidationError(f"mirror must be True or False; got {describe(mirror)}")
+        if not isinstance(ensemble, bool):
+            raise ValidationError(f"ensemble must be True or False; got {describe(ensemble)}")
+        if ensemble and path is not None:
+            raise ValidationError(
+                "ensemble=True loads the shipped ensemble and takes no path (pass a list of paths to load an "
+                f"ensemble of your own checkpoints); got path={describe(path)}"
+            )
         if path is None:
             ref = default_model_path()
             if not ref.is_file():
@@ -166,29 +208,28 @@ class Predictor:
                     "is missing); train one with `hybridtraj train --out model.npz` and call "
                     "Predictor.load('model.npz')"
                 )
-            path = str(ref)
-            name = "default"
+            paths, name = (
+                ([str(p) for p in ensemble_model_paths()], "ensemble") if ensemble else ([str(ref)], "default")
+            )
+            if ensemble and len(paths) < 2:
+                raise ModelNotAvailableError(
+                    "this installation of hybridtraj ships no ensemble members beside the default model "
+                    "(hybridtraj/learned/models/ensemble-*.npz); call Predictor.load() for the default alone"
+                )
+        elif isinstance(path, (list, tuple)):
+            if len(path) < 2:
+                raise ValidationError(f"an ensemble needs a list or tuple of at least two paths; got {len(path)}")
+            paths, name = list(path), "learned-ensemble"
         else:
-            name = "learned"
-        if fallback not in ("cv", None):
-            raise ValidationError(f"fallback must be 'cv' or None; got {describe(fallback)}")
-        if not isinstance(mirror, bool):
-            raise ValidationError(f"mirror must be True or False; got {describe(mirror)}")
-        model = load_checkpoint(path)
-        frontend = _FrontEnd(max_gap=max_gap)
-        fc: Forecaster = LearnedForecaster(model, frontend, name=name if fallback is None else f"{name}-net")
-        if fallback == "cv":
-            from .blend import BlendedForecaster
-            from .learned.fused import FusedForecaster, fusable
+            paths, name = [path], "learned"
+        frontend = KalmanFrontEnd(max_gap=max_gap)
+        if len(paths) == 1:
+            fc = _load_one(paths[0], name, frontend, fallback, mirror)
+        else:
+            from .blend import EnsembleForecaster
 
-            if fusable(model, frontend):  # the same blend, in one compiled pass (the mirror, too)
-                fc = FusedForecaster(model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror)
-            else:
-                fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
-        if mirror and not getattr(fc, "mirror", False):
-            from .blend import MirrorAveragedForecaster
-
-            fc = MirrorAveragedForecaster(fc, ("y",), name=f"{fc.name}+mirror")
+            members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror) for i, p in enumerate(paths)]
+            fc = EnsembleForecaster(members, name=f"{name}+mirror" if mirror else name)
         return cls(dt=dt, steps=steps, history=history, max_gap=max_gap, forecaster=fc)
 
     # ------------------------------------------------------------------ validation

@@ -142,3 +142,32 @@ def test_mirror_average_errors_and_the_predictor_option():
     np.testing.assert_array_equal(streamed.positions, batch.positions)
     assert streamed.method == "default+mirror" and np.isfinite(streamed.position_cov).all()
     assert Predictor.load().forecaster.name == "default"  # off unless asked for
+
+
+# ---------------------------------------------------------------- ensembles
+def test_ensemble_is_the_equal_weight_mixture():
+    from hybridtraj.blend import EnsembleForecaster
+
+    t, p, fut = _hist()
+    f = EnsembleForecaster([Fixed(1.0, 1.0, "a"), Fixed(-1.0, 3.0, "b"), Fixed(3.0, 2.0, "c")]).predict(t, p, fut)
+    np.testing.assert_allclose(f.positions, np.broadcast_to(p[:, -1:] + 1.0, f.positions.shape))  # (1 - 1 + 3) / 3
+    # mean covariance 2 I, plus the spread of the offsets (0, -2, 2) about the mean in every pair of axes
+    spread = (0.0 + 4.0 + 4.0) / 3
+    expect = 2.0 * np.eye(3) + spread * np.ones((3, 3))
+    np.testing.assert_allclose(f.position_cov, np.broadcast_to(expect, f.position_cov.shape))
+    assert f.method == "ensemble"
+
+
+def test_ensemble_errors():
+    from hybridtraj.blend import EnsembleForecaster
+
+    t, p, fut = _hist()
+    with pytest.raises(ValidationError, match="at least two forecasters; got 1"):
+        EnsembleForecaster([Fixed(0, 1, "a")])
+    with pytest.raises(ValidationError, match="a list or tuple of at least two forecasters; got generator"):
+        EnsembleForecaster(Fixed(0, 1, n) for n in "ab")  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match=r"forecasters\[1\] must follow the Forecaster protocol; got object"):
+        EnsembleForecaster([Fixed(0, 1, "a"), object()])  # type: ignore[list-item]
+    with pytest.raises(ValidationError, match="every member of an ensemble must return a position covariance"):
+        EnsembleForecaster([Fixed(0, 1, "a"), Fixed(0, None, "b")]).predict(t, p, fut)
+    assert EnsembleForecaster([Fixed(0, 1, "a"), KinematicForecaster("cv")]).min_samples == 5

@@ -317,3 +317,60 @@ def test_a_heading_frame_model_turns_with_the_flight(features):
                 scale = np.abs(a.position_cov).max()
                 np.testing.assert_allclose(b.position_cov, R @ a.position_cov @ R.T, rtol=0, atol=1e-3 * scale)
     assert worst_world > 1e-2  # the world-frame network sees the yaw
+
+
+def test_ensemble_of_checkpoints_averages_its_members(tmp_path):
+    from hybridtraj.blend import EnsembleForecaster
+    from hybridtraj.learned import save_checkpoint
+
+    paths = [str(save_checkpoint(_model(s), tmp_path / f"m{s}.npz")) for s in (0, 1, 2)]
+    ens = Predictor.load(paths)
+    assert isinstance(ens.forecaster, EnsembleForecaster) and ens.method == "learned-ensemble"
+    assert all(isinstance(m, FusedForecaster) for m in ens.forecaster.members)
+    singles = [Predictor.load(p) for p in paths]
+    spread_seen = 0.0
+    for t, p in _histories(12, 4):
+        f = ens.predict(t, p)
+        parts = [s.predict(t, p) for s in singles]
+        mean = np.mean([g.positions for g in parts], axis=0)
+        np.testing.assert_allclose(f.positions, mean, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(f.velocities, np.mean([g.velocities for g in parts], axis=0), rtol=0, atol=1e-9)
+        dev = [g.positions - mean for g in parts]
+        expect = np.mean([g.position_cov for g in parts], axis=0) + np.mean(
+            [d[:, :, None] * d[:, None, :] for d in dev], axis=0
+        )
+        np.testing.assert_allclose(f.position_cov, expect, rtol=1e-9, atol=1e-12)
+        spread_seen = max(spread_seen, float(np.abs(dev).max()))
+    assert spread_seen > 1e-3  # the members differ: the mixture is not trivially one of them
+    # the forecaster called directly (in the frame of the last sample, as the Predictor calls it); a stream
+    t, p = _histories(1, 9)[0]
+    fut = 0.1 * np.arange(1, 11)[None]
+    tr, pr = (t - t[-1])[None], (p - p[-1])[None]
+    a = ens.forecaster.predict(tr, pr, fut)
+    fs = [m.predict(tr, pr, fut) for m in ens.forecaster.members]
+    np.testing.assert_allclose(a.positions, np.mean([g.positions for g in fs], axis=0), rtol=0, atol=1e-12)
+    for k in range(t.shape[0]):
+        ens.update(float(t[k]), p[k])
+    np.testing.assert_allclose(ens.forecast().positions, ens.predict(t, p).positions, rtol=0, atol=1e-9)
+    mirrored = Predictor.load(paths[:2], mirror=True)
+    assert mirrored.method == "learned-ensemble+mirror" and all(m.mirror for m in mirrored.forecaster.members)
+    alone = Predictor.load(paths[:2], fallback=None)  # the networks alone: not fused, the checked path
+    assert not any(isinstance(m, FusedForecaster) for m in alone.forecaster.members)
+    assert np.all(np.isfinite(alone.predict(t, p).position_cov))
+
+
+def test_ensemble_load_errors(tmp_path):
+    from hybridtraj import ValidationError
+    from hybridtraj.learned import save_checkpoint
+
+    path = str(save_checkpoint(_model(0), tmp_path / "m.npz"))
+    with pytest.raises(ValidationError, match="at least two paths; got 1"):
+        Predictor.load([path])
+    with pytest.raises(ValidationError, match="ensemble=True loads the shipped ensemble and takes no path"):
+        Predictor.load(path, ensemble=True)
+    with pytest.raises(ValidationError, match="ensemble must be True or False; got"):
+        Predictor.load(ensemble=1)
+    from hybridtraj.exceptions import ModelNotAvailableError
+
+    with pytest.raises(ModelNotAvailableError, match="path must name an existing checkpoint file"):
+        Predictor.load([path, str(tmp_path / "missing.npz")])
