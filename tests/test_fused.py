@@ -374,3 +374,34 @@ def test_ensemble_load_errors(tmp_path):
 
     with pytest.raises(ModelNotAvailableError, match="path must name an existing checkpoint file"):
         Predictor.load([path, str(tmp_path / "missing.npz")])
+
+
+def test_the_shipped_ensemble():
+    from hybridtraj._paths import ensemble_model_paths
+    from hybridtraj.blend import EnsembleForecaster
+
+    paths = ensemble_model_paths()
+    assert len(paths) >= 2 and paths[0].name == "default.npz"
+    assert all(p.name.startswith("ensemble-") for p in paths[1:])
+    ens = Predictor.load(ensemble=True)
+    assert isinstance(ens.forecaster, EnsembleForecaster) and ens.method == "ensemble"
+    assert Predictor("ensemble").method == "ensemble"
+    assert len(ens.forecaster.members) == len(paths)
+    for p in paths[1:]:  # each member: trained by the project's pipeline, on simulated flights only
+        info = load_checkpoint(p).info
+        assert info["data"]["source"] == "hybridtraj.synth.simulate_flights" and info["data"]["flights"] >= 5000
+    mine = Predictor.load([str(p) for p in paths])
+    for t, p in _histories(6, 11):
+        a, b = ens.predict(t, p), mine.predict(t, p)
+        np.testing.assert_array_equal(a.positions, b.positions)
+        assert np.all(np.linalg.eigvalsh(a.position_cov) > 0)
+    assert Predictor.load(ensemble=True, mirror=True).method == "ensemble+mirror"
+
+
+def test_no_shipped_ensemble_is_a_clear_error(monkeypatch):
+    import hybridtraj._paths as paths
+    from hybridtraj.exceptions import ModelNotAvailableError
+
+    monkeypatch.setattr(paths, "ensemble_model_paths", lambda: [paths.default_model_path()])
+    with pytest.raises(ModelNotAvailableError, match="ships no ensemble members beside the default model"):
+        Predictor.load(ensemble=True)

@@ -208,7 +208,7 @@ def test_stream_memory_is_bounded():
     assert len(pred._times) == len(pred._positions) == 201
 
 
-@pytest.mark.parametrize("method", ["default", "default+mirror", "cv"])
+@pytest.mark.parametrize("method", ["default", "default+mirror", "ensemble", "cv"])
 def test_forecasts_hold_no_memory_between_calls(method):
     # with the garbage collector off, nothing a forecast allocates may outlive it (numba 0.68's dispatcher
     # kept ~400 bytes per call of a kernel of exactly 20 arguments, for the collector to find later)
