@@ -24,6 +24,7 @@ from contextlib import nullcontext
 import numpy as np
 
 from ._checks import forecast_ok
+from ._jit import njit
 from ._validation import FloatArray
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
@@ -166,6 +167,33 @@ def mixture(
     return mean, np.mean(velocities, axis=0), out_cov
 
 
+@njit(error_model="numpy")
+def _mix(pos, vel, cov, out_pos, out_vel, out_cov):  # noqa: ANN001, ANN202
+    """:func:`mixture` compiled, for K forecasts of R points: pos, vel (K, R, 3), cov (K, R, 3, 3) into
+    out_pos, out_vel (R, 3) and out_cov (R, 3, 3) (the same sums in the same order as NumPy's mean over K)."""
+    K, R = pos.shape[0], pos.shape[1]
+    d = np.empty((K, 3))
+    for r in range(R):
+        for a in range(3):
+            sp = 0.0
+            sv = 0.0
+            for k in range(K):
+                sp += pos[k, r, a]
+                sv += vel[k, r, a]
+            out_pos[r, a] = sp / K
+            out_vel[r, a] = sv / K
+            for k in range(K):
+                d[k, a] = pos[k, r, a] - out_pos[r, a]
+        for a in range(3):
+            for b in range(3):
+                sc = 0.0
+                ss = 0.0
+                for k in range(K):
+                    sc += cov[k, r, a, b]
+                    ss += d[k, a] * d[k, b]
+                out_cov[r, a, b] = sc / K + ss / K
+
+
 class EnsembleForecaster:
     """The equal-weight mixture of several forecasters: a deep ensemble when they are networks trained
     apart (other seeds, other mixes of simulated flight).
@@ -228,9 +256,20 @@ class EnsembleForecaster:
             if out is None:
                 return None
             parts.append(out)
-        pos, vel, cov = mixture([p[0] for p in parts], [p[1] for p in parts], [p[2] for p in parts])
+        shape = parts[0][0].shape
+        if any(q[0].shape != shape for q in parts):
+            return None
+        pos, vel, cov = np.empty(shape), np.empty(shape), np.empty(shape + (3,))
+        _mix(
+            np.stack([q[0].reshape(-1, 3) for q in parts]),
+            np.stack([q[1].reshape(-1, 3) for q in parts]),
+            np.stack([q[2].reshape(-1, 3, 3) for q in parts]),
+            pos.reshape(-1, 3),
+            vel.reshape(-1, 3),
+            cov.reshape(-1, 3, 3),
+        )
         fut = np.asarray(future_times, dtype=np.float64)
-        if cov is None or not forecast_ok(
+        if not forecast_ok(
             fut.reshape(-1, fut.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True
         ):
             return None
