@@ -4,7 +4,8 @@ Runs the evaluation protocol (every 5th window, Gaussian input noise) over one o
 format :func:`hybridtraj.load_track` reads (PX4 ULog, ROS 1/2 bags, CSV, TUM, EuRoC), with
 
 - the model-based forecasters cv, ca and poly;
-- the shipped learned model (``Predictor.load()``), when this installation has one;
+- the shipped learned model (``Predictor.load()``) and the shipped ensemble (``Predictor.load(ensemble=True)``),
+  when this installation has them;
 - the published VECTOR checkpoints (velocity input: the authors' way and behind our Kalman front end;
   position input: the authors' way), when ../shared/data/vector is present.
 
@@ -43,12 +44,13 @@ def read_log(path: str | Path, topic: str | None = None) -> Track:
 
 
 def forecasters(vector_dir: Path | None, vector_models: Sequence[str]) -> dict[str, Forecaster]:
-    """cv, ca, poly, the shipped learned model if any, and the published VECTOR models if present."""
+    """cv, ca, poly, the shipped learned model and ensemble if any, and the published VECTOR models if present."""
     out: dict[str, Forecaster] = {m: Predictor(m).forecaster for m in ("cv", "ca", "poly")}
-    try:
-        out["learned"] = Predictor.load().forecaster
-    except ModelNotAvailableError as exc:
-        print(f"learned model skipped: {exc}")
+    for name, kw in (("learned", {}), ("ensemble", {"ensemble": True})):
+        try:
+            out[name] = Predictor.load(**kw).forecaster
+        except ModelNotAvailableError as exc:
+            print(f"{name} skipped: {exc}")
     if vector_dir is None or not vector_dir.is_dir():
         print(f"published VECTOR models skipped: no folder {vector_dir}")
         return out
