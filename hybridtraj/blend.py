@@ -170,7 +170,7 @@ def mixture(
 @njit(error_model="numpy")
 def _mix(pos, vel, cov, out_pos, out_vel, out_cov):  # noqa: ANN001, ANN202
     """:func:`mixture` compiled, for K forecasts of R points: pos, vel (K, R, 3), cov (K, R, 3, 3) into
-    out_pos, out_vel (R, 3) and out_cov (R, 3, 3) (the same sums in the same order as NumPy's mean over K)."""
+    out_pos, out_vel (R, 3) and out_cov (R, 3, 3), equal to it to rounding."""
     K, R = pos.shape[0], pos.shape[1]
     d = np.empty((K, 3))
     for r in range(R):
@@ -249,11 +249,13 @@ class EnsembleForecaster:
     ) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """The arrays of :meth:`predict` when every member computes its forecast as checked arrays (the fused
         forecaster does), else None (then :meth:`predict` builds and checks each member's Forecast)."""
+        raws = [getattr(f, "_predict_arrays", None) for f in self.members]
+        if any(r is None for r in raws):  # a member without the fast path: decided before any member runs
+            return None
         parts = []
-        for f in self.members:
-            raw = getattr(f, "_predict_arrays", None)
-            out = raw(times, positions, future_times) if raw is not None else None
-            if out is None:
+        for raw in raws:
+            out = raw(times, positions, future_times)
+            if out is None:  # a member's forecast fails a check: predict() runs the checked path to name it
                 return None
             parts.append(out)
         shape = parts[0][0].shape
