@@ -107,6 +107,17 @@ def test_windows_carry_their_flight_and_only_its_truth(sim):
     assert np.median(np.linalg.norm(ws.origin - last_hist, axis=1)) < 0.3
 
 
+def test_windows_of_the_grid_flights_are_those_of_the_full_rate_ones(sim, splits):
+    """Training keeps the truth on the 0.1 s grid (``simulate_flights(every=10)``): the same windows, bit for bit."""
+    grid = simulate_flights(N_FLIGHTS, duration=12.0, rate=100.0, seed=3, every=EVERY)
+    fe = KalmanFrontEnd()
+    kw = dict(stride=3, seed=1, frame="heading")
+    a = build_windows(sim, splits[0], fe, "vel+acc+levels", **kw)
+    b = build_windows(grid, splits[0], fe, "vel+acc+levels", **kw)
+    for f in ("x", "origin", "velocity", "target", "noise", "flight"):
+        np.testing.assert_array_equal(getattr(b, f), getattr(a, f))
+
+
 def test_targets_are_noise_free(sim, splits):
     tr = splits[0][:4]
     fe = KalmanFrontEnd()

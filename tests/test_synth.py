@@ -180,6 +180,24 @@ def test_track_measurement(sim):
 
 
 @pytest.mark.parametrize(
+    "vehicle, flown", [("pointmass", True), ("quadrotor", True), ("pointmass", False), ("quadrotor", False)]
+)
+def test_every_keeps_every_kth_sample_of_the_same_flights(vehicle, flown):
+    # the lean path (the point mass flies each kind as it is drawn) must leave every draw as it was
+    kw = dict(
+        duration=6.0, rate=100.0, seed=4, vehicle=vehicle, flown=flown, kinds=("sweep", "circle", "dash", "sweep")
+    )
+    full = simulate_flights(9, **kw)
+    grid = simulate_flights(9, every=10, **kw)
+    np.testing.assert_array_equal(grid.times, full.times[::10])
+    assert grid.positions.shape == (9, 61, 3) and grid.positions.flags.c_contiguous
+    for f in ("positions", "velocities", "accelerations"):
+        np.testing.assert_array_equal(getattr(grid, f), getattr(full, f)[:, ::10])
+    assert list(grid.kinds) == list(full.kinds) and grid.vehicle == full.vehicle
+    np.testing.assert_array_equal(simulate_flights(9, every=7, **kw).positions, full.positions[:, ::7])
+
+
+@pytest.mark.parametrize(
     "kwargs, exc, match",
     [
         (dict(n=0), ValidationError, "n must be an integer >= 1; got 0"),
@@ -188,6 +206,7 @@ def test_track_measurement(sim):
         (dict(n=2, kinds=("circle", "spiral")), ValidationError, "kinds must be a non-empty tuple from"),
         (dict(n=2, kinds=()), ValidationError, "kinds must be a non-empty tuple from"),
         (dict(n=1.5), TypeError, "n must be an integer"),
+        (dict(n=2, every=0), ValidationError, "every must be an integer >= 1; got 0"),
     ],
 )
 def test_simulate_bad_arguments(kwargs, exc, match):

@@ -44,6 +44,9 @@ TRAIN_VEHICLES = ("quadrotor", "pointmass", "mixed")
 #: Added to the seed for the quadrotor half of a mixed fleet, so that its references differ from the
 #: point mass half's (one seed gives both vehicles the same references).
 MIXED_SEED_OFFSET = 1_000_003
+#: The simulated truth is kept on the windows' 0.1 s grid (every 10th sample of the 100 Hz integration):
+#: the same windows as slicing the full-rate flights, in a tenth of the memory.
+GRID_EVERY = 10
 
 #: The VECTOR paper's 24 configurations: input (positions, velocities) x normalisation (max, whitening)
 #: x size (64x2, 128x3, 256x5) x dataset. The paper's two datasets were simulation and simulation plus
@@ -155,11 +158,13 @@ def train_model(
             raise ValidationError(f"a mixed fleet needs at least 6 flights (3 per vehicle); got {flights}")
         half = flights // 2
         sims = [
-            simulate_flights(half, seed=seed, vehicle="pointmass", kinds=kinds),
-            simulate_flights(flights - half, seed=seed + MIXED_SEED_OFFSET, vehicle="quadrotor", kinds=kinds),
+            simulate_flights(half, seed=seed, vehicle="pointmass", kinds=kinds, every=GRID_EVERY),
+            simulate_flights(
+                flights - half, seed=seed + MIXED_SEED_OFFSET, vehicle="quadrotor", kinds=kinds, every=GRID_EVERY
+            ),
         ]
     else:
-        sims = [simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds)]
+        sims = [simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds, every=GRID_EVERY)]
     parts = [
         make_datasets(sim, config, seed=seed + k * MIXED_SEED_OFFSET, stride=stride, progress=progress)
         for k, sim in enumerate(sims)
@@ -212,7 +217,7 @@ def run_grid(
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, object]] = []
     for dataset in ("ideal", "flown"):
-        sim = simulate_flights(flights, seed=seed, flown=dataset == "flown")
+        sim = simulate_flights(flights, seed=seed, flown=dataset == "flown", every=GRID_EVERY)
         for features in ("pos", "vel"):
             base = ModelConfig(features=features, residual=False, uncertainty=False)
             ws, vs, ts = make_datasets(sim, base, seed=seed, stride=stride)

@@ -103,6 +103,7 @@ def simulate_flights(
     flown: bool = True,
     vehicle: str = "quadrotor",
     seed: int = 0,
+    every: int = 1,
 ) -> SimulatedFlights:
     """Simulate ``n`` flights, the kinds in equal shares (round-robin), reproducibly from ``seed``.
 
@@ -130,8 +131,14 @@ def simulate_flights(
         common draws, so one seed gives the same references to both.
     seed : int
         Seed of every random draw.
+    every : int
+        Keep every ``every``-th sample of the truth (``every=10`` at 100 Hz: a 0.1 s grid). The vehicle
+        still integrates at ``rate`` and the draws do not change: the result equals slicing the full one,
+        ``[:, ::every]``, in a tenth of the memory (the point mass flies each kind as soon as its references
+        are drawn, so only one kind's full-rate states are held at a time).
     """
     check_int("n", n, 1)
+    check_int("every", every, 1)
     check_positive("duration", duration)
     check_positive("rate", rate)
     bad = [k for k in kinds if k not in ALL_KINDS]
@@ -141,7 +148,9 @@ def simulate_flights(
     rng = np.random.default_rng(seed)
     t = np.arange(int(round(duration * rate)) + 1) / rate
     which = np.array([kinds[i % len(kinds)] for i in range(n)])
-    P = np.empty((n, t.shape[0], 3))
+    lean = flown and vehicle == "pointmass"  # the states are stored at the output rate as each kind flies
+    out_t = t[::every]
+    P = np.empty((n, (out_t if lean else t).shape[0], 3))
     V = np.empty_like(P)
     A = np.empty_like(P)
     prm = random_params(rng, n)
@@ -151,7 +160,13 @@ def simulate_flights(
         if sel.size == 0:
             continue
         gen = _GENERATORS[kind]
-        refs[kind] = (sel, gen(t, rng, sel.size, max_speed) if kind in ("line", "tour") else gen(t, rng, sel.size))
+        ref = gen(t, rng, sel.size, max_speed) if kind in ("line", "tour") else gen(t, rng, sel.size)
+        if lean:  # the point mass draws nothing: flying now leaves the later kinds' draws as they were
+            sub = VehicleParams(*(getattr(prm, f)[sel] for f in VehicleParams.__dataclass_fields__))
+            P[sel], V[sel], A[sel] = (x[:, ::every] for x in fly(t, ref, sub))
+        else:
+            refs[kind] = (sel, ref)
+        del ref
     if vehicle == "quadrotor":
         from ..physics.control import random_gains
         from ..physics.params import random_params as quad_params
@@ -159,20 +174,17 @@ def simulate_flights(
 
         qprm = quad_params(rng, n)
         gains = random_gains(rng, qprm)
-    for sel, ref in refs.values():
-        if not flown:
-            P[sel], V[sel], A[sel] = ref
-        elif vehicle == "pointmass":
-            sub = VehicleParams(*(getattr(prm, f)[sel] for f in VehicleParams.__dataclass_fields__))
-            P[sel], V[sel], A[sel] = fly(t, ref, sub)
-        else:  # gather the references; all kinds fly together below
-            P[sel], V[sel], A[sel] = ref
+    for sel, ref in refs.values():  # the ideal curves, or the references the quadrotor flies below
+        P[sel], V[sel], A[sel] = ref
+    del refs
     if flown and vehicle == "quadrotor":
         for lo in range(0, n, _CHUNK):  # chunks keep the working set in cache
             part = slice(lo, lo + _CHUNK)
             sub_g = type(gains)(*(getattr(gains, f)[part] for f in gains.__dataclass_fields__))
             res = fly_quadrotor(t, (P[part], V[part], A[part]), qprm.select(part), sub_g)
             P[part], V[part], A[part] = res.positions, res.velocities, res.accelerations
+    if every > 1 and not lean:
+        P, V, A = (np.ascontiguousarray(x[:, ::every]) for x in (P, V, A))
     if vehicle == "quadrotor":
-        return SimulatedFlights(t, P, V, A, which, qprm, "quadrotor")
-    return SimulatedFlights(t, P, V, A, which, prm, "pointmass")
+        return SimulatedFlights(out_t, P, V, A, which, qprm, "quadrotor")
+    return SimulatedFlights(out_t, P, V, A, which, prm, "pointmass")
