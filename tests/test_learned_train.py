@@ -118,6 +118,18 @@ def test_windows_of_the_grid_flights_are_those_of_the_full_rate_ones(sim, splits
         np.testing.assert_array_equal(getattr(b, f), getattr(a, f))
 
 
+@pytest.mark.parametrize("frame", ["world", "heading"])
+def test_windows_do_not_depend_on_the_chunk_size(sim, splits, frame):
+    """The features are computed chunk by chunk into the outputs: chunk boundaries must not show."""
+    fe = KalmanFrontEnd()
+    kw = dict(stride=3, seed=2, frame=frame)
+    whole = build_windows(sim, splits[0], fe, "vel+acc+levels", **kw)
+    parts = build_windows(sim, splits[0], fe, "vel+acc+levels", chunk=37, **kw)
+    assert len(whole) > 3 * 37 and whole.x.dtype == np.float32 and whole.x.flags.c_contiguous
+    for f in ("x", "origin", "velocity", "target", "noise", "flight"):
+        np.testing.assert_allclose(getattr(parts, f), getattr(whole, f), rtol=0, atol=1e-12)
+
+
 def test_targets_are_noise_free(sim, splits):
     tr = splits[0][:4]
     fe = KalmanFrontEnd()

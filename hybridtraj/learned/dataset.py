@@ -20,7 +20,16 @@ from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..forecaster import Forecaster
-from .features import FRAMES, HISTORY_STEPS, STEP, heading, rotate_features, to_heading, window_features
+from .features import (
+    FRAMES,
+    HISTORY_STEPS,
+    STEP,
+    feature_size,
+    heading,
+    rotate_features,
+    to_heading,
+    window_features,
+)
 
 if TYPE_CHECKING:  # the simulator (and scipy) stay off the inference path, which imports the baselines from here
     from ..synth import SimulatedFlights
@@ -210,28 +219,37 @@ def build_windows(
     L = HISTORY_STEPS + HORIZON_STEPS
     starts = np.arange(0, t.shape[0] - L + 1, stride)
     idx = starts[:, None] + np.arange(L)
-    win_t = np.broadcast_to(t[idx], (Fn,) + idx.shape).reshape(-1, L)
     win_p = P[:, idx].reshape(-1, L, 3)
+    del P
     fid = np.repeat(flights, starts.shape[0])
-    W = win_t.shape[0]
+    W = win_p.shape[0]
     # noise levels: a share noise-free, the rest log-uniform from 5 mm to max_noise
     sigma = sample_noise_levels(rng, W, max_noise, zero_noise_share)
-    hist_t = win_t[:, :HISTORY_STEPS] - win_t[:, HISTORY_STEPS - 1 : HISTORY_STEPS]  # times relative to the last
-    hist_p = win_p[:, :HISTORY_STEPS] + rng.normal(size=(W, HISTORY_STEPS, 3)) * sigma[:, None, None]
-    xs, org, vel = [], [], []
-    for a in range(0, W, chunk):
-        f = window_features(frontend, hist_t[a : a + chunk], hist_p[a : a + chunk], kind)
-        xs.append(f.x)
-        org.append(f.origin)
-        vel.append(f.velocity)
+    rel_t = t[idx[:, :HISTORY_STEPS]] - t[idx[:, HISTORY_STEPS - 1 : HISTORY_STEPS]]  # times relative to the last
+    hist_t = np.broadcast_to(rel_t, (Fn,) + rel_t.shape).reshape(-1, HISTORY_STEPS)
+    hist_p = rng.normal(size=(W, HISTORY_STEPS, 3))
+    hist_p *= sigma[:, None, None]
+    hist_p += win_p[:, :HISTORY_STEPS]
+    target = np.ascontiguousarray(win_p[:, HISTORY_STEPS:])
+    del win_p
     base = baseline_velocities(baseline, frontend, hist_t, hist_p, progress)
-    x, origin, velocity, target = np.concatenate(xs), np.concatenate(org), np.concatenate(vel), win_p[:, HISTORY_STEPS:]
-    if frame == "heading":
-        c, s = heading(velocity)
-        x = rotate_features(x, kind, c, s)
-        target = origin[:, None] + to_heading(target - origin[:, None], c, s)
-        velocity = to_heading(velocity, c, s)
-        base = None if base is None else to_heading(base, c, s)
-    return WindowSet(
-        x.astype(np.float32), origin, velocity, target, sigma, fid, None if base is None else base.astype(np.float32)
-    )
+    # features chunk by chunk into the outputs: the working set of the front end is one chunk's
+    x = np.empty((W, HISTORY_STEPS, feature_size(kind)), dtype=np.float32)
+    origin, velocity = np.empty((W, 3)), np.empty((W, 3))
+    base32 = None if base is None else np.empty(base.shape, dtype=np.float32)
+    for a in range(0, W, chunk):
+        b = min(a + chunk, W)
+        f = window_features(frontend, hist_t[a:b], hist_p[a:b], kind)
+        xc, vc, bc = f.x, f.velocity, None if base is None else base[a:b]
+        origin[a:b] = f.origin
+        if frame == "heading":
+            c, s = heading(vc)
+            xc = rotate_features(xc, kind, c, s)
+            target[a:b] = f.origin[:, None] + to_heading(target[a:b] - f.origin[:, None], c, s)
+            vc = to_heading(vc, c, s)
+            bc = None if bc is None else to_heading(bc, c, s)
+        x[a:b] = xc
+        velocity[a:b] = vc
+        if base32 is not None:
+            base32[a:b] = bc
+    return WindowSet(x, origin, velocity, target, sigma, fid, base32)
