@@ -11,6 +11,13 @@ and the covariance is that of the two-component Gaussian mixture with weights (w
 
 which is honest about the disagreement: when the two forecasts part, the ellipsoid covers both.
 
+With ``anchor=True`` the forecast keeps the first forecaster's mean and reports the second moment of the
+same mixture about it,
+
+    p = p1,      C = w C1 + (1 - w) (C2 + (p2 - p1)(p2 - p1)^T),
+
+so the physics forecast widens the ellipsoid where the two part but no longer moves the mean.
+
 Averaging forecasts with equal weights is the same mixture with weights 1/K (:func:`mixture`): over mirror
 images of the input (:class:`MirrorAveragedForecaster`) or over networks trained apart
 (:class:`EnsembleForecaster`).
@@ -46,10 +53,18 @@ class BlendedForecaster:
     shared_frontend : bool
         Run both forecasts inside one :func:`~hybridtraj.estimators.sharing.shared_passes` block, so that
         a front end both forecasters use filters each history once (the same forecasts, to rounding).
+    anchor : bool
+        Keep the primary's mean (positions and velocities) and report the mixture's second moment about
+        it (see module docstring).
     """
 
     def __init__(
-        self, primary: Forecaster, fallback: Forecaster, name: str = "blend", shared_frontend: bool = True
+        self,
+        primary: Forecaster,
+        fallback: Forecaster,
+        name: str = "blend",
+        shared_frontend: bool = True,
+        anchor: bool = False,
     ) -> None:
         for arg, f in (("primary", primary), ("fallback", fallback)):
             if not isinstance(f, Forecaster):
@@ -58,6 +73,9 @@ class BlendedForecaster:
         self.fallback = fallback
         self.name = name
         self.shared_frontend = bool(shared_frontend)
+        if not isinstance(anchor, bool):
+            raise ValidationError(f"anchor must be True or False; got {anchor!r}")
+        self.anchor = anchor
 
     @property
     def min_samples(self) -> int:
@@ -65,7 +83,8 @@ class BlendedForecaster:
         return max(int(self.primary.min_samples), int(self.fallback.min_samples))
 
     def __repr__(self) -> str:
-        return f"BlendedForecaster(primary={self.primary!r}, fallback={self.fallback!r})"
+        anchor = ", anchor=True" if self.anchor else ""
+        return f"BlendedForecaster(primary={self.primary!r}, fallback={self.fallback!r}{anchor})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
@@ -77,6 +96,11 @@ class BlendedForecaster:
         ta = np.trace(a.position_cov, axis1=-2, axis2=-1)
         tb = np.trace(b.position_cov, axis1=-2, axis2=-1)
         w = (tb / np.maximum(ta + tb, 1e-300))[..., None]
+        if self.anchor:
+            d = b.positions - a.positions
+            w2 = w[..., None]
+            cov = w2 * a.position_cov + (1 - w2) * (b.position_cov + d[..., :, None] * d[..., None, :])
+            return Forecast(future_times, a.positions, a.velocities, cov, self.name)
         pos = w * a.positions + (1 - w) * b.positions
         vel = w * a.velocities + (1 - w) * b.velocities
         d = a.positions - b.positions

@@ -52,7 +52,9 @@ def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
     raise ValidationError(f"method must be one of {', '.join(repr(m) for m in METHODS)}; got {describe(method)}")
 
 
-def _load_one(path: Any, name: str, frontend: KalmanFrontEnd, fallback: str | None, mirror: bool) -> Forecaster:
+def _load_one(
+    path: Any, name: str, frontend: KalmanFrontEnd, fallback: str | None, mirror: bool, anchor: bool = False
+) -> Forecaster:
     """The forecaster of :meth:`Predictor.load` for one checkpoint."""
     from .learned import LearnedForecaster, load_checkpoint
 
@@ -63,9 +65,11 @@ def _load_one(path: Any, name: str, frontend: KalmanFrontEnd, fallback: str | No
         from .learned.fused import FusedForecaster, fusable
 
         if fusable(model, frontend):  # the same blend, in one compiled pass (the mirror, too)
-            fc = FusedForecaster(model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror)
+            fc = FusedForecaster(
+                model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror, anchor=anchor
+            )
         else:
-            fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name)
+            fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name, anchor=anchor)
     if mirror and not getattr(fc, "mirror", False):
         from .blend import MirrorAveragedForecaster
 
@@ -153,13 +157,18 @@ class Predictor:
         max_gap: float = 1.0,
         mirror: bool = False,
         ensemble: bool = False,
+        anchor: bool | None = None,
     ) -> Predictor:
         """A predictor around a learned model: the shipped default, or the checkpoint at ``path``.
 
         With ``fallback="cv"`` (the default) the network's forecast is blended, point by point, with the
-        constant-velocity forecast by their own uncertainties (:class:`~hybridtraj.blend.BlendedForecaster`):
-        where the network is unsure the physics carries the forecast, and the covariance covers both
-        when they disagree. ``fallback=None`` returns the network alone. A GRU model with a variance head
+        constant-velocity forecast by their own uncertainties (:class:`~hybridtraj.blend.BlendedForecaster`),
+        anchored (``anchor=None`` or True, the default with a fallback): the forecast is the network's, and
+        its covariance the second moment of the two forecasts' mixture about it, so the ellipsoid covers
+        both when they disagree. ``anchor=False`` blends the means as well: where the network is unsure the
+        physics carries the forecast (on the recorded flights 1% / 4% less accurate at 0.05 / 0.2 m of
+        noise, the same coverage; README, "The learned forecaster on recorded flights"). ``fallback=None``
+        returns the network alone (no blend to anchor). A GRU model with a variance head
         (the shipped one) runs that blend as one compiled pass
         (:class:`~hybridtraj.learned.fused.FusedForecaster`, the same forecasts to float32 rounding).
 
@@ -195,6 +204,11 @@ class Predictor:
             raise ValidationError(f"mirror must be True or False; got {describe(mirror)}")
         if not isinstance(ensemble, bool):
             raise ValidationError(f"ensemble must be True or False; got {describe(ensemble)}")
+        if anchor is not None and not isinstance(anchor, bool):
+            raise ValidationError(f"anchor must be True, False or None; got {describe(anchor)}")
+        if anchor and fallback is None:
+            raise ValidationError("anchor=True anchors the blend with cv on the network's mean; it needs fallback='cv'")
+        anchor = anchor is not False and fallback is not None
         if ensemble and path is not None:
             raise ValidationError(
                 "ensemble=True loads the shipped ensemble and takes no path (pass a list of paths to load an "
@@ -224,11 +238,11 @@ class Predictor:
             paths, name = [path], "learned"
         frontend = KalmanFrontEnd(max_gap=max_gap)
         if len(paths) == 1:
-            fc = _load_one(paths[0], name, frontend, fallback, mirror)
+            fc = _load_one(paths[0], name, frontend, fallback, mirror, anchor)
         else:
             from .blend import EnsembleForecaster
 
-            members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror) for i, p in enumerate(paths)]
+            members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror, anchor) for i, p in enumerate(paths)]
             fc = EnsembleForecaster(members, name=f"{name}+mirror" if mirror else name)
         return cls(dt=dt, steps=steps, history=history, max_gap=max_gap, forecaster=fc)
 

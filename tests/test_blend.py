@@ -43,6 +43,26 @@ def test_inverse_variance_weights_and_mixture_covariance():
     assert f.method == "blend"
 
 
+def test_anchored_blend_keeps_the_primary_mean_and_the_mixture_moment_about_it():
+    t, p, fut = _hist()
+    a, b = Fixed(1.0, 1.0, "a"), Fixed(-1.0, 3.0, "b")
+    bl = BlendedForecaster(a, b, name="anch", anchor=True)
+    f = bl.predict(t, p, fut)
+    np.testing.assert_array_equal(f.positions, a.predict(t, p, fut).positions)
+    np.testing.assert_array_equal(f.velocities, a.predict(t, p, fut).velocities)
+    w = 3.0 / 4.0
+    d = np.full(3, -2.0)  # p2 - p1
+    expect = w * np.eye(3) + (1 - w) * (3 * np.eye(3) + np.outer(d, d))
+    np.testing.assert_allclose(f.position_cov, np.broadcast_to(expect, f.position_cov.shape))
+    # the second moment about p1 = the mixture's covariance + (p_mix - p1)(p_mix - p1)^T
+    mixed = BlendedForecaster(a, b).predict(t, p, fut)
+    e = (mixed.positions - f.positions)[..., :, None]
+    np.testing.assert_allclose(f.position_cov, mixed.position_cov + e * np.swapaxes(e, -1, -2), atol=1e-12)
+    assert f.method == "anch" and "anchor=True" in repr(bl)
+    with pytest.raises(ValidationError, match="anchor must be True or False; got 1"):
+        BlendedForecaster(a, b, anchor=1)  # type: ignore[arg-type]
+
+
 def test_equal_forecasts_keep_position_and_blend_covariance():
     t, p, fut = _hist()
     f = BlendedForecaster(Fixed(0.5, 2.0, "a"), Fixed(0.5, 2.0, "b")).predict(t, p, fut)

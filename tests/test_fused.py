@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from _helpers import tiny_learned_model
 
-from hybridtraj import Predictor
+from hybridtraj import Predictor, ValidationError
 from hybridtraj.baselines import KinematicForecaster
 from hybridtraj.blend import BlendedForecaster
 from hybridtraj.estimators import KalmanFrontEnd
@@ -44,9 +44,10 @@ def _model(seed: int = 0, **kw) -> LearnedModel:
     return tiny_learned_model(t, p, seed, **kw)
 
 
-def _pair(model: LearnedModel, fe: KalmanFrontEnd) -> tuple[Predictor, Predictor]:
-    modular = BlendedForecaster(LearnedForecaster(model, fe, name="m-net"), KinematicForecaster("cv", fe), name="m")
-    return Predictor(forecaster=modular), Predictor(forecaster=FusedForecaster(model, fe, name="m"))
+def _pair(model: LearnedModel, fe: KalmanFrontEnd, anchor: bool = False) -> tuple[Predictor, Predictor]:
+    net = LearnedForecaster(model, fe, name="m-net")
+    modular = BlendedForecaster(net, KinematicForecaster("cv", fe), name="m", anchor=anchor)
+    return Predictor(forecaster=modular), Predictor(forecaster=FusedForecaster(model, fe, name="m", anchor=anchor))
 
 
 def _assert_same(a, b, atol: float = 2e-5) -> None:
@@ -153,6 +154,50 @@ def test_fused_mirror_equals_the_mirror_average_of_the_fused_blend(kw):
     _assert_same(wrapped.predict(t, p, fut), fused.predict(t, p, fut), atol=1e-4)
 
 
+@pytest.mark.parametrize("mirror", [False, True])
+def test_fused_anchored_equals_the_modular_anchored_blend(mirror):
+    from hybridtraj.blend import MirrorAveragedForecaster
+
+    model = _model(6, features="vel+acc+levels", frame="heading")
+    fe = KalmanFrontEnd()
+    modular = BlendedForecaster(
+        LearnedForecaster(model, fe, name="m-net"), KinematicForecaster("cv", fe), name="m", anchor=True
+    )
+    if mirror:
+        modular = MirrorAveragedForecaster(modular, ("y",), name="m")
+    fused = FusedForecaster(model, fe, name="m", mirror=mirror, anchor=True)
+    net = LearnedForecaster(model, fe, name="n")
+    blended = FusedForecaster(model, fe, name="m", mirror=mirror)
+    assert "anchor=True" in repr(fused)
+    for t, p in _histories(12, 7):
+        a, b = Predictor(forecaster=modular).predict(t, p), Predictor(forecaster=fused).predict(t, p)
+        _assert_same(a, b, atol=1e-4)
+        if not mirror:  # the network's own mean, not the blend's
+            np.testing.assert_allclose(b.positions, Predictor(forecaster=net).predict(t, p).positions, atol=1e-4)
+            assert np.abs(b.positions - Predictor(forecaster=blended).predict(t, p).positions).max() > 1e-6
+
+
+def test_anchor_option_of_the_shipped_model():
+    pred = Predictor.load()  # anchored by default
+    assert isinstance(pred.forecaster, FusedForecaster) and pred.forecaster.anchor
+    assert Predictor.load(anchor=True).forecaster.anchor and not Predictor.load(anchor=False).forecaster.anchor
+    assert Predictor.load(mirror=True).forecaster.anchor
+    alone = Predictor.load(fallback=None)
+    modular = _pair(load_checkpoint(default_model_path()), KalmanFrontEnd(), anchor=True)[0]
+    for t, p in _histories(6, 8):
+        f, g = pred.predict(t, p), alone.predict(t, p)
+        _assert_same(modular.predict(t, p), f)
+        np.testing.assert_allclose(f.positions, g.positions, rtol=0, atol=2e-5)  # the network's mean
+        # the moment about the network's mean covers at least the network's own uncertainty share
+        assert np.all(np.trace(f.position_cov, axis1=-2, axis2=-1) > 0)
+    ens = Predictor.load(ensemble=True, anchor=True)
+    assert all(m.anchor for m in ens.forecaster.members)
+    with pytest.raises(ValidationError, match="anchor=True .* needs fallback='cv'"):
+        Predictor.load(anchor=True, fallback=None)
+    with pytest.raises(ValidationError, match="anchor must be True, False or None; got"):
+        Predictor.load(anchor="yes")
+
+
 def test_mirror_option_of_the_shipped_model():
     pred = Predictor.load(mirror=True)
     assert isinstance(pred.forecaster, FusedForecaster) and pred.forecaster.mirror and pred.method == "default+mirror"
@@ -160,7 +205,8 @@ def test_mirror_option_of_the_shipped_model():
     model = load_checkpoint(default_model_path())
     from hybridtraj.blend import MirrorAveragedForecaster
 
-    wrapped = Predictor(forecaster=MirrorAveragedForecaster(_pair(model, KalmanFrontEnd())[0].forecaster))
+    modular = _pair(model, KalmanFrontEnd(), anchor=True)[0].forecaster  # the shipped default is anchored
+    wrapped = Predictor(forecaster=MirrorAveragedForecaster(modular))
     for t, p in _histories(10, 6):
         _assert_same(wrapped.predict(t, p), pred.predict(t, p))
 

@@ -315,10 +315,11 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
 
 
 @njit(error_model="numpy")
-def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, out_pos, out_vel, out_cov):
+def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, anchor, out_pos, out_vel, out_cov):
     """The forecast of one history from its context (:func:`_front`) and the network's outputs y (K, 3)
     and log-variances lv (K, V), at the times fut (H,): positions, velocities (H, 3) and covariances
-    (H, 3, 3), the network's forecast blended with constant velocity (``w_cv`` its variance weights)."""
+    (H, 3, 3), the network's forecast blended with constant velocity (``w_cv`` its variance weights);
+    with ``anchor`` the network's mean and the mixture's second moment about it."""
     KH = y.shape[0]
     Hf = fut.shape[0]
     t_last0, tl, hc, hs, q = ctx[0], ctx[1], ctx[12], ctx[13], ctx[14]
@@ -403,6 +404,15 @@ def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, out_po
         ta = ca_[0, 0] + ca_[1, 1] + ca_[2, 2]
         tb = cb[0, 0] + cb[1, 1] + cb[2, 2]
         w = tb / max(ta + tb, 1e-300)
+        if anchor:  # BlendedForecaster(anchor=True): the network's mean, the mixture's moment about it
+            for a in range(3):
+                out_pos[h, a] = pa[a] + p_off[a]
+                out_vel[h, a] = both[3 + a]
+            for a in range(3):
+                da = pa[a] - pb[a]
+                for b in range(3):
+                    out_cov[h, a, b] = w * ca_[a, b] + (1 - w) * (cb[a, b] + da * (pa[b] - pb[b]))
+            continue
         for a in range(3):
             out_pos[h, a] = w * pa[a] + (1 - w) * pb[a] + p_off[a]
             out_vel[h, a] = w * both[3 + a] + (1 - w) * vb[a]
@@ -460,12 +470,12 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
     packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon. With ``mirror``
     each history's mirror image runs beside it through the network (two rows per history) and the back
     end, and the two forecasts are averaged (:class:`~hybridtraj.blend.MirrorAveragedForecaster`).
-    ``modes`` = (residual on cv, heading frame, mirror); ``alone``: the call forecasts one history (not a
+    ``modes`` = (residual on cv, heading frame, mirror, anchor); ``alone``: the call forecasts one history (not a
     slice of a batch), whose network runs the matrix-vector kernel; decided by the caller, so that a batch
     slice of one row gives the numbers it gives on one core. (The flags travel as one tuple: numba 0.68's
     dispatcher keeps ~400 bytes per call of a function of exactly 20 arguments until the garbage collector
     runs; this one has 19.)"""
-    residual, heading, mirror = modes
+    residual, heading, mirror, anchor = modes
     B = t.shape[0]
     G = HISTORY_STEPS
     F = net[0].shape[0]
@@ -492,13 +502,27 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
             _forward_tiled(xn, *net, y, lv)
         for b in range(nb):
             r = b0 + b
-            _back(ctx[b], fut[r], y[R * b], lv[R * b], osc, vsc, residual, w_cv, heading, pos[r], vel[r], cov[r])
+            _back(
+                ctx[b], fut[r], y[R * b], lv[R * b], osc, vsc, residual, w_cv, heading, anchor, pos[r], vel[r], cov[r]
+            )
             if mirror:
                 ctx_m[:] = ctx[b]
                 for i in _CTX_ODD:
                     ctx_m[i] = -ctx_m[i]
                 _back(
-                    ctx_m, fut[r], y[2 * b + 1], lv[2 * b + 1], osc, vsc, residual, w_cv, heading, pos_m, vel_m, cov_m
+                    ctx_m,
+                    fut[r],
+                    y[2 * b + 1],
+                    lv[2 * b + 1],
+                    osc,
+                    vsc,
+                    residual,
+                    w_cv,
+                    heading,
+                    anchor,
+                    pos_m,
+                    vel_m,
+                    cov_m,
                 )
                 _mirror_back(pos_m, vel_m, cov_m)
                 _average(pos[r], vel[r], cov[r], pos_m, vel_m, cov_m)
@@ -524,9 +548,12 @@ class FusedForecaster:
         what ``MirrorAveragedForecaster(FusedForecaster(model, frontend), ("y",))`` returns (to float32
         rounding), at less cost: the mirror image's front end is the history's mirrored (the front end is
         odd in y), and the two run through the network as two rows of one call.
+    anchor : bool
+        Keep the network's mean and report the blend's mixture as its second moment about it
+        (``BlendedForecaster(..., anchor=True)``).
 
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
-    KinematicForecaster("cv", frontend))`` returns for histories in their last sample's frame (see the
+    KinematicForecaster("cv", frontend), anchor=anchor)`` returns for histories in their last sample's frame (see the
     module docstring); the modular forecasters are kept as ``primary`` and ``fallback`` for inspection.
     The front end's settings are read when the forecaster is built (the kernel takes them as numbers):
     build a new one after changing them.
@@ -539,6 +566,7 @@ class FusedForecaster:
         cv_weights: tuple[float, float, float, float] | None = None,
         name: str = "default",
         mirror: bool = False,
+        anchor: bool = False,
     ) -> None:
         fe = frontend if frontend is not None else KalmanFrontEnd()
         if not isinstance(model, LearnedModel):
@@ -581,9 +609,10 @@ class FusedForecaster:
             float(model.output_scale),
             float(model.variance_scale),
             np.asarray(self.fallback.weights, dtype=np.float64),
-            (bool(c.residual), c.frame == "heading", bool(mirror)),
+            (bool(c.residual), c.frame == "heading", bool(mirror), bool(anchor)),
         )
         self.mirror = bool(mirror)
+        self.anchor = bool(anchor)
 
     @property
     def min_samples(self) -> int:
@@ -592,7 +621,8 @@ class FusedForecaster:
 
     def __repr__(self) -> str:
         mirror = ", mirror=True" if self.mirror else ""
-        return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r}{mirror})"
+        anchor = ", anchor=True" if self.anchor else ""
+        return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r}{mirror}{anchor})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
