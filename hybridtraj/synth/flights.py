@@ -134,8 +134,10 @@ def simulate_flights(
     every : int
         Keep every ``every``-th sample of the truth (``every=10`` at 100 Hz: a 0.1 s grid). The vehicle
         still integrates at ``rate`` and the draws do not change: the result equals slicing the full one,
-        ``[:, ::every]``, in a tenth of the memory (the point mass flies each kind as soon as its references
-        are drawn, so only one kind's full-rate states are held at a time).
+        ``[:, ::every]``. The flown point mass needs a fraction of the memory (it flies each kind as soon
+        as its references are drawn, so only one kind's full-rate states are held at a time); the quadrotor
+        and the ideal curves are simulated at the full rate and sliced at the end (a smaller result, the
+        same peak).
     """
     check_int("n", n, 1)
     check_int("every", every, 1)
@@ -166,7 +168,6 @@ def simulate_flights(
             P[sel], V[sel], A[sel] = (x[:, ::every] for x in fly(t, ref, sub))
         else:
             refs[kind] = (sel, ref)
-        del ref
     if vehicle == "quadrotor":
         from ..physics.control import random_gains
         from ..physics.params import random_params as quad_params
