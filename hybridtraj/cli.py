@@ -292,6 +292,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         normalisation=args.normalisation,
         dropout=args.dropout,
         frame=args.frame,
+        offset=args.offset,
     )
     if args.anneal_at is not None and args.max_minutes is None:
         print("hybridtraj train: --anneal-at needs --max-minutes (it is a share of the time budget)", file=sys.stderr)
@@ -410,7 +411,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--data", default=None, help="flights written by `hybridtraj simulate` (default: simulate)")
     t.add_argument("--flights", type=_positive_int, default=5000)
     t.add_argument("--stride", type=_positive_int, default=5, help="grid samples between training windows")
-    t.add_argument("--features", default="vel+acc+levels", choices=["vel", "pos", "vel+acc", "vel+acc+levels", "bank"])
+    t.add_argument(
+        "--features", default="vel+acc+levels", choices=["vel", "pos", "vel+acc", "vel+acc+levels", "bank", "raw"]
+    )
     t.add_argument("--hidden", type=_positive_int, default=64)
     t.add_argument("--layers", type=_positive_int, default=2)
     t.add_argument("--cell", default="gru", choices=["gru", "lstm"])
@@ -435,6 +438,11 @@ def _parser() -> argparse.ArgumentParser:
         help="axes of the features: the world's, or each history's heading (yaw of its last velocity)",
     )
     t.add_argument("--dropout", type=_unit_interval, default=0.5, help="between stacked layers (the paper: 0.5)")
+    t.add_argument(
+        "--offset",
+        action="store_true",
+        help="a head that corrects the filtered start position (runs on the torch engine, not the fused pass)",
+    )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")

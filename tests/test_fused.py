@@ -242,6 +242,8 @@ def test_what_is_not_fused():
     assert not fusable(lstm, KalmanFrontEnd())
     bank = _model(0, features="bank", frame="heading")  # three smoothers: the kernel runs one
     assert not fusable(bank, KalmanFrontEnd())
+    assert not fusable(_model(0, features="raw"), KalmanFrontEnd())  # the samples' residuals: modular
+    assert not fusable(_model(0, offset=True), KalmanFrontEnd())  # the start-offset head: torch
     with pytest.raises(ValueError, match="FusedForecaster computes a unidirectional GRU"):
         FusedForecaster(lstm)
     with pytest.raises(TypeError, match="model must be a LearnedModel"):

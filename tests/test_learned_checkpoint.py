@@ -116,6 +116,7 @@ def test_round_trip_predicts_the_same(saved):
         dict(uncertainty=False, residual=False),
         dict(features="vel+acc+levels", normalisation="max"),
         dict(features="vel+acc+levels", frame="heading"),
+        dict(features="raw", offset=True, frame="heading"),
     ],
 )
 def test_round_trip_of_other_architectures(tmp_path, kw):

@@ -12,12 +12,16 @@ from hybridtraj.learned.model import LearnedModel, ModelConfig, Normalizer, disp
 ort = pytest.importorskip("onnxruntime")
 
 
-def _model(uncertainty: bool, features: str = "vel+acc+levels") -> LearnedModel:
+def _model(uncertainty: bool, features: str = "vel+acc+levels", offset: bool = False) -> LearnedModel:
     torch.manual_seed(0)
-    cfg = ModelConfig(features=features, hidden_size=12, num_layers=2, uncertainty=uncertainty, residual=True)
+    cfg = ModelConfig(
+        features=features, hidden_size=12, num_layers=2, uncertainty=uncertainty, residual=True, offset=offset
+    )
     net = cfg.build()
     with torch.no_grad():  # non-trivial output layer, so the test can fail
         net.fc.weight.normal_(0, 0.3)
+        if offset:
+            net.offset_head.weight.normal_(0, 0.3)
     x = np.random.default_rng(1).normal(size=(200, 21, net.gru1.input_size))
     return LearnedModel(cfg, Normalizer.fit(x, "white"), 1.7, net, 1.3)
 
@@ -39,6 +43,20 @@ def test_onnxruntime_matches_torch(tmp_path, uncertainty):
         np.testing.assert_allclose(out[1], v.numpy(), rtol=0, atol=1e-5)
         if uncertainty:
             np.testing.assert_allclose(out[2], lv.numpy(), rtol=0, atol=1e-5)
+
+
+def test_onnx_graph_holds_the_start_offset(tmp_path):
+    model = _model(True, features="raw", offset=True)
+    sess = ort.InferenceSession(str(export_onnx(model, tmp_path / "m.onnx")), providers=["CPUExecutionProvider"])
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(5, 21, 14)).astype(np.float32)
+    v0 = rng.normal(0, 5, size=(5, 3)).astype(np.float32)
+    out = sess.run(None, {"features": x, "v0": v0})
+    with torch.no_grad():
+        d, _, _ = displacements(model, torch.as_tensor(x), torch.as_tensor(v0))
+        off = model.net.forward_all(model.normalizer.apply(torch.as_tensor(x)))[2]
+    assert torch.abs(off).max() > 1e-2  # the offset is not nothing
+    np.testing.assert_allclose(out[0], d.numpy(), rtol=0, atol=1e-5)
 
 
 def test_shipped_model_export_command_matches_torch_and_the_default_engine(tmp_path):

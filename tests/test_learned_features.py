@@ -28,8 +28,8 @@ def _line_rows(seed: int = 0, N: int = 31):
 
 
 def test_feature_sizes():
-    assert FEATURE_KINDS == ("vel", "pos", "vel+acc", "vel+acc+levels", "bank")
-    assert [feature_size(k) for k in FEATURE_KINDS] == [3, 3, 9, 11, 29]
+    assert FEATURE_KINDS == ("vel", "pos", "vel+acc", "vel+acc+levels", "bank", "raw")
+    assert [feature_size(k) for k in FEATURE_KINDS] == [3, 3, 9, 11, 29, 14]
     assert HISTORY_STEPS == 21 and STEP == 0.1
 
 
@@ -124,6 +124,48 @@ def test_bank_holds_three_smoothers_and_the_levels():
     # the three views differ on a manoeuvring, noisy history: the slow one lags, the fast one follows noise
     assert np.abs(f.x[..., 9:12] - f.x[..., 0:3]).max() > 1e-2
     assert np.abs(f.x[..., 18:21] - f.x[..., 0:3]).max() > 1e-2
+
+
+def test_raw_holds_the_clipped_residuals_of_the_samples_about_the_smoothed_track():
+    """The "raw" features: the nine smoothed ones, the samples' residual on the grid, the levels."""
+    rng = np.random.default_rng(5)
+    T, P = _line_rows(seed=6)
+    P = P + np.sin(3.0 * T)[..., None] * np.array([1.0, -0.5, 0.2]) + rng.normal(scale=0.05, size=P.shape)
+    P[0, -3] += np.array([5.0, 0.0, 0.0])  # an outlier of 5 m, two samples before the end of a 0.1 s row
+    fe = KalmanFrontEnd()
+    f = window_features(fe, T, P, "raw")
+    ref = window_features(fe, T, P, "vel+acc+levels")
+    np.testing.assert_array_equal(f.x[..., :9], ref.x[..., :9])
+    np.testing.assert_array_equal(f.x[..., 12:], ref.x[..., 9:])
+    std = fe.noise_variance(T, P)
+    grid = T[:, -1:] - STEP * np.arange(20, -1, -1)[None, :]
+    mean, _ = fe.smooth_at(T, P, grid, std, fe.select_density(T, P, std))
+    # an independent interpolation: np.interp row by row and axis by axis
+    samples = np.stack([np.stack([np.interp(grid[b], T[b], P[b, :, a]) for a in range(3)], -1) for b in range(4)])
+    lim = 4.0 * np.maximum(std, fe.noise_floor)[:, None, None]
+    want = np.clip(samples - mean[..., 0], -lim, lim)
+    want[grid < T[:, :1] - 1e-9] = 0.0  # before the first sample (the 1.2 s row): no residual
+    assert (grid < T[:, :1]).sum() > 0
+    np.testing.assert_allclose(f.x[..., 9:12], want, rtol=0, atol=1e-12)
+    # the outlier sits on a grid point of the regular row: its residual is held at the clip, the others are not
+    assert f.x[0, -3, 9] == pytest.approx(lim[0, 0, 0])
+    assert np.abs(f.x[1:, :, 9:12]).max() < lim[1:].min()
+    # residuals of a noisy history are of the noise's size, not of the motion's
+    assert 0.01 < np.std(f.x[1:, :, 9:12]) < 0.1
+    # into the heading frame: the four 3-vectors turn, the levels do not
+    from hybridtraj.learned.features import heading, rotate_features, to_heading
+
+    c, s = heading(f.velocity)
+    turned = rotate_features(f.x, "raw", c, s)
+    for lo in range(0, 12, 3):
+        np.testing.assert_allclose(turned[..., lo : lo + 3], to_heading(f.x[..., lo : lo + 3], c, s), atol=1e-12)
+    np.testing.assert_array_equal(turned[..., 12:], f.x[..., 12:])
+
+
+def test_raw_residuals_vanish_on_a_noise_free_line():
+    T, P = _line_rows()
+    f = window_features(KalmanFrontEnd(), T, P, "raw")
+    np.testing.assert_allclose(f.x[..., 9:12], 0.0, rtol=0, atol=1e-3)
 
 
 def test_features_depend_on_the_history_not_the_absolute_frame():

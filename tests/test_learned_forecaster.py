@@ -74,6 +74,21 @@ def test_contract(assert_sym_psd, uncertainty):
     assert np.all(np.linalg.norm(f.positions[:, 0] - p[:, -1], axis=-1) < 2.0)
 
 
+def test_an_offset_model_runs_on_torch_and_its_forecast_starts_off_the_filtered_position():
+    model = _model(seed=8, features="raw", offset=True)
+    with pytest.raises(ValueError, match="without a start-offset head; this one is a GRU with a start-offset head"):
+        LearnedForecaster(model, engine="numpy")
+    fc = LearnedForecaster(model)  # auto: torch
+    assert fc._numpy is None
+    t, p = _histories(3, seed=9)
+    fut = t[:, -1:] + 0.1 * np.arange(1, 11)
+    a = fc.predict(t, p, fut)
+    torch.nn.init.normal_(model.net.offset_head.bias, std=0.5)
+    b = fc.predict(t, p, fut)
+    shift = model.output_scale * 0.1 * model.net.offset_head.bias.detach().numpy()
+    np.testing.assert_allclose(b.positions - a.positions, np.broadcast_to(shift, (3, 10, 3)), rtol=0, atol=1e-5)
+
+
 def test_not_a_model():
     with pytest.raises(TypeError, match="model must be a LearnedModel; got dict"):
         LearnedForecaster({})

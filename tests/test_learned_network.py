@@ -116,6 +116,44 @@ def test_build_residual_starts_at_constant_velocity(features):
     torch.testing.assert_close(d, v0[:, None] * k[None, :, None] * 0.1, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("cell, bidirectional", [("gru", False), ("lstm", False), ("gru", True)])
+def test_offset_head_reads_the_encoders_final_top_layer_state(cell, bidirectional):
+    torch.manual_seed(3)
+    net = TrajectoryRNN(5, 8, 2, horizon=4, cell=cell, bidirectional=bidirectional, uncertainty=True, offset=True)
+    net.eval()
+    torch.nn.init.normal_(net.offset_head.weight, std=0.5)
+    x = _x(3, 5, seed=4)
+    with torch.no_grad():
+        y, lv, off = net.forward_all(x)
+        y1, lv1 = net(x)  # forward is forward_all without the offset
+        _, state = net.gru1(x)
+    h = state[0] if cell == "lstm" else state
+    top = h[-1] if not bidirectional else h.view(2, 2, 3, 8).sum(dim=1)[-1]
+    torch.testing.assert_close(off, net.offset_head(top))
+    assert off.shape == (3, 3) and torch.equal(y, y1) and torch.equal(lv, lv1)
+    assert TrajectoryRNN(5, 8, 1).forward_all(x)[2] is None
+
+
+def test_offset_model_starts_at_the_baseline_and_shifts_every_step():
+    torch.manual_seed(5)
+    cfg = ModelConfig(features="raw", hidden_size=8, num_layers=1, offset=True)
+    net = cfg.build().eval()
+    assert torch.count_nonzero(net.offset_head.weight) == 0 and torch.count_nonzero(net.offset_head.bias) == 0
+    assert cfg.parameter_shapes()["offset_head.weight"] == (3, 8)
+    assert list(cfg.parameter_shapes()) == list(net.state_dict())
+    norm = Normalizer.fit(np.random.default_rng(6).normal(size=(30, 21, 14)), "white")
+    model = LearnedModel(cfg, norm, 2.0, net)
+    x, v0 = _x(4, 14, seed=7), torch.ones(4, 3)
+    with torch.no_grad():
+        d0, v_0, _ = displacements(model, x, v0)
+        torch.nn.init.normal_(net.offset_head.bias, std=1.0)
+        d1, v_1, _ = displacements(model, x, v0)
+    torch.testing.assert_close(d0, integrate(v0, v_0, 0.1))  # zero head: no correction
+    assert torch.equal(v_0, v_1)  # the offset moves positions, not velocities
+    shift = 2.0 * 0.1 * net.offset_head.bias.detach()  # output scale x step x head
+    torch.testing.assert_close(d1 - d0, shift.expand(4, 10, 3), rtol=0, atol=1e-6)
+
+
 def test_build_absolute_does_not_zero_the_head():
     torch.manual_seed(0)
     net = ModelConfig(hidden_size=8, num_layers=1, residual=False).build()
@@ -154,7 +192,7 @@ def test_integrate_is_the_trapezoidal_rule():
     [
         (
             dict(features="acc"),
-            r"features must be one of \('vel', 'pos', 'vel\+acc', 'vel\+acc\+levels', 'bank'\); got 'acc'",
+            r"features must be one of \('vel', 'pos', 'vel\+acc', 'vel\+acc\+levels', 'bank', 'raw'\); got 'acc'",
         ),
         (dict(normalisation="l2"), "normalisation must be 'white' or 'max'; got 'l2'"),
         (dict(cell="rnn"), "cell must be 'gru' or 'lstm'; got 'rnn'"),

@@ -286,6 +286,21 @@ def test_training_without_uncertainty_and_record(windows, tmp_path):
     assert data["config"] == cfg.to_dict() and data["note"] == "x" and len(data["history"]) == 2
 
 
+def test_training_smoke_of_the_raw_features_and_the_offset_head(sim, splits):
+    """A model that reads the samples' residuals and corrects its start point trains: its loss falls and
+    the offset head leaves zero."""
+    tr, va, _ = splits
+    fe = KalmanFrontEnd()
+    ws = build_windows(sim, tr, fe, "raw", stride=3, seed=1, frame="heading")
+    vs = build_windows(sim, va, fe, "raw", stride=3, seed=2, frame="heading")
+    assert ws.x.shape[-1] == 14
+    cfg = ModelConfig(hidden_size=16, num_layers=1, features="raw", frame="heading", offset=True)
+    m = train(cfg, ws, vs, TrainConfig(epochs=3, batch_size=64, seed=0, threads=1), progress=False)
+    hist = m.info["history"]
+    assert hist[-1]["train_rmse"] < hist[0]["train_rmse"]
+    assert torch.count_nonzero(m.net.offset_head.weight) > 0
+
+
 class _Clock:
     """A stand-in for the training module's ``time``: each reading is ``step`` seconds after the last."""
 

@@ -11,6 +11,10 @@ A history (any timing) goes through the Kalman front end, which reports its smoo
     kind "bank":     velocity, acceleration and relative position of three smoothers: at the
                      density the front end selected, at a tenth of it and at ten times it
                      (a slower and a faster view of the same samples), then the two levels   (29)
+    kind "raw":      velocity, acceleration, relative position, the samples' residual about the smoothed
+                     track (the measured positions interpolated to the grid, minus the smoothed ones,
+                     each axis clipped to +-4 noise levels, so that an outlier the filter rejected
+                     stays bounded; zero before the first sample), then the two levels        (14)
 
 (all in m, m/s, m/s^2). The network is never told the noise: the levels are the front end's estimates.
 The baseline is constant velocity from the last filtered state, the origin of the forecast is the last
@@ -46,9 +50,11 @@ __all__ = [
     "HISTORY_STEPS",
 ]
 
-FEATURE_KINDS = ("vel", "pos", "vel+acc", "vel+acc+levels", "bank")
+FEATURE_KINDS = ("vel", "pos", "vel+acc", "vel+acc+levels", "bank", "raw")
 #: Density factors of the three smoothers of the "bank" features, relative to the selected one.
 BANK_FACTORS = (1.0, 0.1, 10.0)
+#: Clip of the "raw" features' residuals, in noise levels.
+RAW_CLIP = 4.0
 #: Grid spacing of the network (s) and number of history grid points (2 s).
 STEP = 0.1
 HISTORY_STEPS = 21
@@ -60,7 +66,7 @@ MIN_HEADING_SPEED = 1e-3
 
 def feature_size(kind: str) -> int:
     """Features per step of a feature kind."""
-    sizes = {"vel": 3, "pos": 3, "vel+acc": 9, "vel+acc+levels": 11, "bank": 29}
+    sizes = {"vel": 3, "pos": 3, "vel+acc": 9, "vel+acc+levels": 11, "bank": 29, "raw": 14}
     if kind not in sizes:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
     return sizes[kind]
@@ -88,6 +94,17 @@ def _levels(std: FloatArray, q: FloatArray) -> FloatArray:
     return np.stack([np.log10(std), np.log10(q)], axis=-1)[:, None].repeat(HISTORY_STEPS, axis=1)
 
 
+def _interp_samples(times: FloatArray, positions: FloatArray, grid: FloatArray) -> FloatArray:
+    """The measured positions (B, N, 3) at times (B, N), linearly interpolated per row to grid (B, M)
+    (held at the first sample before it, at the last after it); returns (B, M, 3)."""
+    N = times.shape[1]
+    j = np.clip((times[:, None, :] <= grid[:, :, None]).sum(-1) - 1, 0, N - 2)  # times[j] <= g < times[j+1]
+    rows = np.arange(times.shape[0])[:, None]
+    t0, t1 = times[rows, j], times[rows, j + 1]
+    w = np.clip((grid - t0) / (t1 - t0), 0.0, 1.0)[..., None]
+    return positions[rows, j] * (1.0 - w) + positions[rows, j + 1] * w
+
+
 def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray, kind: str) -> WindowFeatures:
     """Features of B histories (times (B, N), positions (B, N, 3)), vectorised."""
     t_last = times[:, -1]
@@ -113,6 +130,11 @@ def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: Floa
             m_k, _ = frontend.smooth_at(times, positions, grid, std, q * factor)
             parts += [m_k[..., 1], m_k[..., 2], m_k[..., 0] - m_k[:, -1:, :, 0]]
         x = np.concatenate(parts + [_levels(std, q)], axis=-1)
+    elif kind == "raw":
+        lim = RAW_CLIP * np.maximum(std, frontend.noise_floor)[:, None, None]
+        resid = np.clip(_interp_samples(times, positions, grid) - pos, -lim, lim)
+        resid[grid < times[:, :1] - 1e-9] = 0.0  # no sample there: the state is the model's propagation
+        x = np.concatenate([vel, acc, rel, resid, _levels(std, q)], axis=-1)
     else:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
     return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1])

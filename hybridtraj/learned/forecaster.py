@@ -48,9 +48,9 @@ class LearnedForecaster:
         Method name in tables.
     engine : {"auto", "numpy", "torch"}
         How the network runs: "numpy" (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`, float32, for
-        unidirectional GRU networks, built from ``model.weights`` as they are when the forecaster is built;
-        needs no torch), "torch" (the module ``model.net`` itself, one thread), or "auto": NumPy where it
-        applies, torch otherwise.
+        unidirectional GRU networks without a start-offset head, built from ``model.weights`` as they are
+        when the forecaster is built; needs no torch), "torch" (the module ``model.net`` itself, one
+        thread), or "auto": NumPy where it applies, torch otherwise.
 
     Forecasts at the network's own grid (t_last + 0.1 k, k = 1..10) come straight from it; other
     future times are interpolated along the forecast (linearly in position and variance), and times
@@ -67,11 +67,14 @@ class LearnedForecaster:
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}; got {engine!r}")
         c = model.config
-        plain_gru = c.cell == "gru" and not c.bidirectional
+        plain_gru = c.cell == "gru" and not c.bidirectional and not c.offset
         if engine == "numpy" and not plain_gru:
+            kind = (
+                "GRU with a start-offset head" if c.offset else f"{'bidirectional ' if c.bidirectional else ''}{c.cell}"
+            )
             raise ValueError(
-                f"engine 'numpy' runs unidirectional GRU networks; this one is a "
-                f"{'bidirectional ' if c.bidirectional else ''}{c.cell} (use engine='torch' or 'auto')"
+                f"engine 'numpy' runs unidirectional GRU networks without a start-offset head; this one is a "
+                f"{kind} (use engine='torch' or 'auto')"
             )
         self.model = model
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()

@@ -81,7 +81,8 @@ def fusable(model: LearnedModel, frontend: KalmanFrontEnd) -> bool:
         and not c.bidirectional
         and c.uncertainty
         and (not c.residual or c.baseline == "cv")
-        and c.features in FEATURE_KINDS[:4]  # "bank" runs modular (BlendedForecaster)
+        and c.features in FEATURE_KINDS[:4]  # "bank" and "raw" run modular (BlendedForecaster)
+        and not c.offset
         and c.step == STEP
         and frontend.model == "ca"
         and frontend.process_density == "auto"

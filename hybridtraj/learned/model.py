@@ -7,6 +7,7 @@ and the torch engine alike:
     out            = net(normalise(x))                           (B, H, 3), and log-variances (B, H, 2)
     v_k            = b_k + s out_k     (residual on a baseline)    or    s out_k   (absolute)
     d_k            = d_{k-1} + dt (v_{k-1} + v_k) / 2,   d_0 = 0, v_{-1} = v_0       (trapezoidal rule)
+    d_k           += s dt o    (with ``offset``: o (B, 3) from the encoder's state, a start correction)
 
 with v_0 the filtered velocity at the last sample, s the output scale and b_k the baseline's velocity
 at step k: v_0 for the constant-velocity baseline ("cv"), the rollout of the fitted quadrotor model
@@ -84,6 +85,7 @@ class ModelConfig:
     horizon: int = 10
     step: float = STEP
     frame: str = "world"
+    offset: bool = False
 
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
@@ -121,7 +123,7 @@ class ModelConfig:
         ``weight_hh_l{l}`` (G H, H), ``bias_ih_l{l}`` and ``bias_hh_l{l}`` (G H,). I_0 is the input width
         (the features for the encoder ``gru1``, H for the decoder ``gru2``, which is unidirectional); a
         deeper layer reads the previous layer's outputs, H wide per direction. The heads are ``fc``
-        (3, H) and (3,), and with uncertainty ``var_head`` (2, H) and (2,).
+        (3, H) and (3,), with uncertainty ``var_head`` (2, H) and (2,), with offset ``offset_head`` (3, H) and (3,).
         """
         H = self.hidden_size
         G = 3 if self.cell == "gru" else 4
@@ -141,6 +143,8 @@ class ModelConfig:
         shapes["fc.weight"], shapes["fc.bias"] = (3, H), (3,)
         if self.uncertainty:
             shapes["var_head.weight"], shapes["var_head.bias"] = (2, H), (2,)
+        if self.offset:
+            shapes["offset_head.weight"], shapes["offset_head.bias"] = (3, H), (3,)
         return shapes
 
     def build(self) -> TrajectoryRNN:
@@ -159,10 +163,14 @@ class ModelConfig:
             self.cell,
             self.bidirectional,
             self.uncertainty,
+            self.offset,
         )
         if self.residual:
             torch.nn.init.zeros_(net.fc.weight)
             torch.nn.init.zeros_(net.fc.bias)
+        if net.offset_head is not None:  # no correction to start with
+            torch.nn.init.zeros_(net.offset_head.weight)
+            torch.nn.init.zeros_(net.offset_head.bias)
         return net
 
 
@@ -348,8 +356,11 @@ def displacements(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
     """Displacements from the last filtered position (B, H, 3), velocities (B, H, 3) and
     log-variances (B, H, 2) or None. ``baseline`` (B, H, 3): the baseline's velocities (None: v0)."""
-    out, logvar = model.net(model.normalizer.apply(x))
+    out, logvar, offset = model.net.forward_all(model.normalizer.apply(x))
     vel = model.output_scale * out
     if model.config.residual:
         vel = (v0[:, None] if baseline is None else baseline) + vel
-    return integrate(v0, vel, model.config.step), vel, logvar
+    disp = integrate(v0, vel, model.config.step)
+    if offset is not None:
+        disp = disp + (model.output_scale * model.config.step) * offset[:, None]
+    return disp, vel, logvar

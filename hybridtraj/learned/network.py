@@ -11,7 +11,8 @@ against it), which must follow any change of the layers here.
 Options beyond the paper: the cell (GRU by default, LSTM), a bidirectional encoder (its two final
 states are summed per layer to seed the unidirectional decoder), any number of input features, and
 an uncertainty head ``var_head`` giving the log-variance of the horizontal and vertical position
-error at every step.
+error at every step, and an ``offset_head`` reading the encoder's final top-layer state: a correction (3)
+to the filtered position the forecast starts from, which velocities alone cannot make.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ class TrajectoryRNN(nn.Module):
         Bidirectional encoder.
     uncertainty : bool
         Add the log-variance head.
+    offset : bool
+        Add the start-offset head.
     """
 
     def __init__(
@@ -55,6 +58,7 @@ class TrajectoryRNN(nn.Module):
         cell: str = "gru",
         bidirectional: bool = False,
         uncertainty: bool = False,
+        offset: bool = False,
     ) -> None:
         super().__init__()
         if cell not in ("gru", "lstm"):
@@ -72,6 +76,7 @@ class TrajectoryRNN(nn.Module):
         self.gru2 = rnn(hidden_size, hidden_size, num_layers, batch_first=True, dropout=drop)
         self.fc = nn.Linear(hidden_size, 3)
         self.var_head = nn.Linear(hidden_size, 2) if uncertainty else None
+        self.offset_head = nn.Linear(hidden_size, 3) if offset else None
 
     def _merge(self, h: torch.Tensor) -> torch.Tensor:
         if not self.bidirectional:
@@ -81,14 +86,22 @@ class TrajectoryRNN(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Map histories (B, N, input_size) to outputs (B, horizon, 3) and log-variances (B, horizon, 2) or None."""
+        y, logvar, _ = self.forward_all(x)
+        return y, logvar
+
+    def forward_all(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """As :meth:`forward`, and the start offset (B, 3) or None (no offset head)."""
         _, state = self.gru1(x)
         if self.cell == "lstm":
             h, c = state
             state = (self._merge(h), self._merge(c))
+            top = state[0][-1]
         else:
             state = self._merge(state)
+            top = state[-1]
         zeros = x.new_zeros(x.shape[0], self.horizon, self.hidden_size)
         out, _ = self.gru2(zeros, state)
         y = self.fc(out)
         logvar = self.var_head(out) if self.var_head is not None else None
-        return y, logvar
+        offset = self.offset_head(top) if self.offset_head is not None else None
+        return y, logvar, offset
