@@ -465,8 +465,8 @@ def _average(pos, vel, cov, pos_m, vel_m, cov_m):
 @njit(error_model="numpy")
 def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, modes, alone, pos, vel, cov):
     """B histories, t (B, N), p (B, N, 3), at the times fut (B, H), into pos, vel (B, H, 3) and cov
-    (B, H, 3, 3): each history's front end (:func:`_front`), the network (one history alone:
-    :func:`~hybridtraj.learned.numpy_rnn._forward`; more: blocks of ``TILE`` in lockstep,
+    (B, H, 3, 3): each history's front end (:func:`_front`), the network (one history alone, with its
+    mirror image if asked: :func:`~hybridtraj.learned.numpy_rnn._forward`; more: blocks of ``TILE`` in lockstep,
     :func:`~hybridtraj.learned.numpy_rnn._forward_tiled`) and its back end (:func:`_back`). ``net`` is the
     packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon. With ``mirror``
     each history's mirror image runs beside it through the network (two rows per history) and the back
@@ -497,7 +497,7 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
             _front(t[b0 + b], p[b0 + b], fe, kind, nm, nmat, ns, white, heading, xn[R * b], ctx[b], mirror, xm)
         y = np.empty((R * nb, KH, 3), dtype=np.float32)
         lv = np.empty((R * nb, KH, V), dtype=np.float32)
-        if alone and not mirror:
+        if alone:  # one history, or one and its mirror image: the matrix-vector kernel, row by row
             _forward(xn, *net, y, lv)
         else:
             _forward_tiled(xn, *net, y, lv)
