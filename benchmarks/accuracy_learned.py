@@ -137,6 +137,9 @@ def sim_gap(fcs: dict, n: int, stride: int, kinds: tuple[str, ...]) -> str:
         ev = evaluate({m: fcs[m] for m in ("default", "cv")}, flights, InputCorruption(noise_std=sigma), stride=stride)
         d, c = ev.score("default"), ev.score("cv")
         lines.append(f"  noise {sigma:.2f} m: default {d:.3f} m, cv {c:.3f} m, default / cv {d / c:.3f}")
+        for m in ("default", "cv"):  # per kind: which simulated motion is as hard as which recorded family
+            fam = ev.family_metric(m)
+            lines.append(f"    {m:<8}" + ", ".join(f"{k} {v:.3f}" for k, v in fam.items()))
     return "\n".join(lines)
 
 

@@ -1,0 +1,120 @@
+"""What input noise costs the learned forecaster, on the motion it was taught and on the recorded flights.
+
+Three measurements behind the README's account of the noisy targets of the learned-forecaster issue:
+
+1. The shipped default, cv and any ``--model`` checkpoints (e.g. networks trained on one regime of motion)
+   on held-out simulated flights (seed 778, 12 per kind, 30 s each, point-mass flown) and on the recorded dev
+   flights, at input noise 0, 0.05 and 0.2 m (per-window RMSE of the 1 s forecast, mean per kind/family).
+2. Statistics of the 0.1 s truth (speed, |a| and jerk from finite differences, the autocorrelation of the
+   acceleration, the turn rate above 2 m/s) of the recorded racing families and of simulated racing lines.
+3. On the slow recorded families, least-squares lines and parabolas over the last 5-21 samples, extrapolated:
+   how far simple smoothing gets at 0.05 m of noise.
+
+    python benchmarks/noise_cost.py [--model A.npz,B.npz] [--flights DIR] [--skip-sim]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
+
+from hybridtraj import Predictor  # noqa: E402
+from hybridtraj.baselines import KinematicForecaster  # noqa: E402
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_windows, resample  # noqa: E402
+from hybridtraj.synth import simulate_flights  # noqa: E402
+
+SIM_KINDS = ("dash", "agile", "race", "stick", "tour", "sweep", "circle", "hover", "line")
+RACING = ("blackbird", "uzhfpv")
+SLOW = ("crazyflie", "euroc")
+
+
+def truth_stats(p: np.ndarray, dt: float = 0.1) -> dict[str, float]:
+    """Medians of speed, |a| and jerk of a 0.1 s track, the acceleration's autocorrelation at 0.2 / 0.5 / 1 s."""
+    v = (p[2:] - p[:-2]) / (2 * dt)
+    a = (p[2:] - 2 * p[1:-1] + p[:-2]) / dt**2
+    j = np.diff(a, axis=0) / dt
+    ac = a - a.mean(0)
+    den = float((ac * ac).sum(1).mean())
+    out = {
+        "speed": float(np.median(np.linalg.norm(v, axis=1))),
+        "|a|": float(np.median(np.linalg.norm(a, axis=1))),
+        "jerk": float(np.median(np.linalg.norm(j, axis=1))),
+    }
+    for k in (2, 5, 10):
+        out[f"acf{k * dt:.1f}s"] = float((ac[:-k] * ac[k:]).sum(1).mean() / den)
+    sp = np.linalg.norm(v, axis=1)
+    u = v / np.maximum(sp[:, None], 1e-9)
+    turn = np.degrees(np.arccos(np.clip((u[1:] * u[:-1]).sum(1), -1.0, 1.0))) / dt
+    fast = turn[sp[1:] > 2.0]
+    out["turn deg/s"] = float(np.median(fast)) if fast.size else 0.0
+    return out
+
+
+def ls_forecast(ht: np.ndarray, hp: np.ndarray, ft: np.ndarray, k: int, degree: int) -> np.ndarray:
+    """Least-squares polynomial of ``degree`` through the last ``k`` samples of each window, at the future times."""
+    out = np.empty((*ft.shape, 3))
+    for w in range(ht.shape[0]):
+        t = ht[w, -k:] - ht[w, -1]
+        c, *_ = np.linalg.lstsq(np.vander(t, degree + 1), hp[w, -k:], rcond=None)
+        out[w] = np.vander(ft[w] - ht[w, -1], degree + 1) @ c
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--model", default="", help="comma-separated checkpoints to score beside the default")
+    ap.add_argument("--flights", default=str(DEV_FLIGHTS))
+    ap.add_argument("--skip-sim", action="store_true", help="only the recorded flights")
+    args = ap.parse_args()
+    real = dev_flights(args.flights)
+    fcs = {"default": Predictor.load().forecaster, "cv": KinematicForecaster("cv")}
+    for m in [m for m in args.model.split(",") if m]:
+        fcs[Path(m).stem] = Predictor.load(m).forecaster
+    n = 12 * len(SIM_KINDS)
+    sim = simulate_flights(n, duration=30.0, kinds=SIM_KINDS, vehicle="pointmass", seed=778)
+    simf = [(str(sim.kinds[i]), sim.track(i)) for i in range(n)]
+
+    print("1. RMSE of the 1 s forecast (m), not told the noise")
+    sets = [("recorded", real)] if args.skip_sim else [("simulated, held out", simf), ("recorded", real)]
+    for sigma in (0.0, 0.05, 0.2):
+        for label, fl in sets:
+            ev = evaluate(fcs, fl, InputCorruption(noise_std=sigma), stride=5)
+            print(f"({label})")
+            print(ev.table(("rmse",)))
+        print()
+
+    print("2. statistics of the 0.1 s truth (medians; acf: autocorrelation of the acceleration)")
+    rows = [(f"{fam} {i}", resample(tr)[1]) for i, (fam, tr) in enumerate(real) if fam in RACING]
+    racing = simulate_flights(6, duration=30.0, kinds=("dash",), vehicle="pointmass", seed=5)
+    rows += [(f"sim dash {i}", resample(racing.track(i))[1]) for i in range(6)]
+    for name, p in rows:
+        st = truth_stats(p)
+        print(f"  {name:<14}" + "  ".join(f"{k} {v:6.2f}" for k, v in st.items()))
+    print()
+
+    print("3. least-squares fits over the last k samples at 0.05 m of noise (mean RMSE per family, m)")
+    corr = InputCorruption(noise_std=0.05)
+    fits = {}
+    for i, (fam, tr) in enumerate(real):
+        if fam not in SLOW:
+            continue
+        clean, win = flight_windows(tr, corr, seed=i)  # the inputs evaluate() gives flight i (seed 0 + i)
+        for degree in (1, 2):
+            for k in (5, 8, 11, 15, 21):
+                fc = ls_forecast(win.hist_t, win.hist_p, win.fut_t, k, degree)
+                e = np.sqrt((np.linalg.norm(fc - clean.fut_p, axis=-1) ** 2).mean(axis=1))
+                fits.setdefault((degree, k), {}).setdefault(fam, []).append(e)
+    for (degree, k), per in fits.items():
+        name = "line" if degree == 1 else "parabola"
+        print(f"  {name:<8} k={k:<3}" + "  ".join(f"{f} {np.concatenate(v).mean():.3f}" for f, v in per.items()))
+
+
+if __name__ == "__main__":
+    main()
