@@ -9,6 +9,8 @@ Three measurements behind the README's account of the noisy targets of the learn
    acceleration, the turn rate above 2 m/s) of the recorded racing families and of simulated racing lines.
 3. On the slow recorded families, least-squares lines and parabolas over the last 5-21 samples, extrapolated:
    how far simple smoothing gets at 0.05 m of noise.
+4. Time-stamp errors of the recorded tracks: each sample's offset along the track from a cubic through its six
+   neighbours (in seconds, where faster than 1 m/s), and the default (and ``--model``) per gazebo flight.
 
     python benchmarks/noise_cost.py [--model A.npz,B.npz] [--flights DIR] [--skip-sim]
 """
@@ -114,6 +116,31 @@ def main() -> None:
     for (degree, k), per in fits.items():
         name = "line" if degree == 1 else "parabola"
         print(f"  {name:<8} k={k:<3}" + "  ".join(f"{f} {np.concatenate(v).mean():.3f}" for f, v in per.items()))
+
+    print()
+    print("4. time-stamp errors: offsets along the track (ms; percentiles 1/10/50/90/99) and the share over 20 ms")
+    for i, (fam, tr) in enumerate(real):
+        d = stamp_offsets(resample(tr)[1])
+        if d.size:
+            pc = ", ".join(f"{1000 * v:.0f}" for v in np.percentile(d, [1, 10, 50, 90, 99]))
+            print(f"  {fam} {i:<3} {pc}  over 20 ms: {np.mean(np.abs(d) > 0.02):.2f}")
+    gz = [(f"{fam}{i}", tr) for i, (fam, tr) in enumerate(real) if fam == "gazebo"]
+    for sigma in (0.0, 0.05):
+        print(evaluate(fcs, gz, InputCorruption(noise_std=sigma), stride=5).table(("rmse",)))
+
+
+def stamp_offsets(p: np.ndarray, dt: float = 0.1) -> np.ndarray:
+    """Per sample, its offset in time along the track from a cubic through its six neighbours (s), where the
+    cubic's speed is over 1 m/s."""
+    tt = np.array([-3, -2, -1, 1, 2, 3]) * dt
+    out = []
+    for k in range(3, len(p) - 3):
+        c = np.polyfit(tt, p[[k - 3, k - 2, k - 1, k + 1, k + 2, k + 3]], 3)
+        v = c[-2]
+        s2 = float(v @ v)
+        if s2 > 1.0:
+            out.append(float((p[k] - c[-1]) @ v) / s2)
+    return np.asarray(out)
 
 
 if __name__ == "__main__":

@@ -318,6 +318,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         flown=not args.ideal,
         vehicle=args.vehicle,
         kinds=args.kinds,
+        stamp_error_share=args.stamp_errors,
     )
     print(
         f"trained {cfg.cell}{cfg.hidden_size}x{cfg.num_layers} in {model.info['minutes']:.1f} min: "
@@ -442,6 +443,14 @@ def _parser() -> argparse.ArgumentParser:
         "--offset",
         action="store_true",
         help="a head that corrects the filtered start position (runs on the torch engine, not the fused pass)",
+    )
+    t.add_argument(
+        "--stamp-errors",
+        type=_unit_interval,
+        default=0.0,
+        metavar="SHARE",
+        help="share of the flights whose input samples carry time-stamp errors (logged late or early: up to "
+        "30-80 ms on 10-40%% of their samples; default 0)",
     )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--quiet", action="store_true")

@@ -196,6 +196,16 @@ def test_train_on_a_mixed_fleet(tmp_path):
         main([*argv, "--ideal"])
 
 
+def test_train_with_stamp_errors_records_their_share(tmp_path):
+    m, rec = tmp_path / "m.npz", tmp_path / "m.json"
+    argv = ["train", "--vehicle", "pointmass", "--flights", "3", "--kinds", "dash", "--hidden", "8", "--layers", "1"]
+    argv += ["--epochs", "1", "--stride", "20", "--quiet", "--out", str(m), "--record", str(rec)]
+    assert main([*argv, "--stamp-errors", "0.5"]) == 0
+    assert json.loads(rec.read_text())["data"]["stamp_error_share"] == 0.5
+    assert main(argv) == 0  # none: the record reads as the shipped models' do
+    assert "stamp_error_share" not in json.loads(rec.read_text())["data"]
+
+
 def test_simulate_point_mass_and_ideal(tmp_path):
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
     assert main(["simulate", "--flights", "3", "--duration", "3", "--vehicle", "pointmass", "--out", str(a)]) == 0
@@ -234,6 +244,7 @@ def test_simulate_kinds(tmp_path, capsys):
         ["simulate", "--out", "f.npz", "--vehicle", "glider"],
         ["train", "--out", "m.npz", "--features", "acc"],
         ["train", "--out", "m.npz", "--hidden", "0"],
+        ["train", "--out", "m.npz", "--stamp-errors", "1.5"],
         ["simulate", "--flights", "-1", "--out", "f.npz"],
         ["simulate"],
     ],

@@ -8,7 +8,14 @@ import torch
 
 from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.learned import ModelConfig, TrainConfig, train
-from hybridtraj.learned.dataset import HORIZON_STEPS, WindowSet, build_windows, concat_windows, split_flights
+from hybridtraj.learned.dataset import (
+    HORIZON_STEPS,
+    WindowSet,
+    build_windows,
+    concat_windows,
+    split_flights,
+    stamp_errors,
+)
 from hybridtraj.learned.train import calibrate_variance, position_loss, predict_windows
 from hybridtraj.metrics import CHI2_3DOF_95
 from hybridtraj.synth import simulate_flights
@@ -165,6 +172,42 @@ def test_windows_are_reproducible(sim, splits):
     for name in ("x", "origin", "velocity", "target", "noise", "flight"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     assert not np.array_equal(a.x, c.x)
+
+
+def test_stamp_errors_move_samples_along_the_track():
+    """A sample logged d seconds off its stamp sits at p + v d + a d^2 / 2: along the velocity when a = 0."""
+    rng = np.random.default_rng(11)
+    F, S = 400, 200
+    v = rng.normal(size=(F, S, 3)) * 5.0
+    a = np.zeros((F, S, 3))
+    none = stamp_errors(v, a, 0.0, np.random.default_rng(1))
+    assert np.all(none == 0.0)
+    g = stamp_errors(v, a, 0.5, np.random.default_rng(1), max_error=(0.03, 0.08), rate=(0.1, 0.4))
+    d = np.einsum("fsk,fsk->fs", g, v) / np.einsum("fsk,fsk->fs", v, v)  # the time offset of each sample
+    np.testing.assert_allclose(g, v * d[..., None], rtol=0, atol=1e-12)  # along the track, nothing across
+    assert np.abs(d).max() <= 0.08 + 1e-12
+    hit = (d != 0).any(axis=1)
+    assert 0.4 < hit.mean() < 0.6  # about half the flights
+    share = (d[hit] != 0).mean(axis=1)
+    assert share.min() > 0.02 and share.max() < 0.6 and 0.15 < share.mean() < 0.35  # 10-40% of their samples
+    acc = rng.normal(size=(F, S, 3))
+    g2 = stamp_errors(v, acc, 0.5, np.random.default_rng(1))
+    np.testing.assert_allclose(g2 - g, 0.5 * acc * (d * d)[..., None], rtol=0, atol=1e-12)
+
+
+def test_stamp_errors_reach_the_inputs_only_and_leave_every_other_draw(sim, splits):
+    fe = KalmanFrontEnd()
+    kw = dict(stride=4, seed=12)
+    base = build_windows(sim, splits[0], fe, "vel+acc+levels", **kw)
+    zero = build_windows(sim, splits[0], fe, "vel+acc+levels", stamp_error_share=0.0, **kw)
+    late = build_windows(sim, splits[0], fe, "vel+acc+levels", stamp_error_share=0.9, **kw)
+    for name in ("x", "origin", "velocity", "target", "noise", "flight"):
+        np.testing.assert_array_equal(getattr(zero, name), getattr(base, name))  # 0: the shipped models' windows
+    np.testing.assert_array_equal(late.target, base.target)  # the truth stays on time (world frame) ...
+    np.testing.assert_array_equal(late.noise, base.noise)  # ... and the noise draws are the same
+    assert np.abs(late.x - base.x).max() > 0.05  # the histories moved
+    with pytest.raises(ValueError, match="stamp_error_share must be a share in"):
+        build_windows(sim, splits[0][:1], fe, "vel", stamp_error_share=1.5)
 
 
 def test_subset(windows):

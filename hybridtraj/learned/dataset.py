@@ -40,6 +40,7 @@ __all__ = [
     "build_windows",
     "split_flights",
     "sample_noise_levels",
+    "stamp_errors",
     "baseline_velocities",
     "baseline_forecaster",
 ]
@@ -160,6 +161,34 @@ def _smooth_jitter(shape: tuple[int, ...], std: FloatArray, rng: np.random.Gener
     return out * std[:, None, None]
 
 
+_STAMP_STREAM = 0x57A3  #: the time-stamp errors' own generator: np.random.default_rng([seed, _STAMP_STREAM])
+
+
+def stamp_errors(
+    velocities: FloatArray,
+    accelerations: FloatArray,
+    share: float,
+    rng: np.random.Generator,
+    max_error: tuple[float, float] = (0.03, 0.08),
+    rate: tuple[float, float] = (0.1, 0.4),
+) -> FloatArray:
+    """Displacements (F, S, 3) of samples logged at other times than their stamps: ``v d + a d^2 / 2``.
+
+    Logs that stamp a sample when it arrives, not when it was measured (as a simulator's or an estimator's
+    output relayed through a message bus), put it ahead of or behind the true position along the track. A
+    share ``share`` of the flights get such errors: on each, a share of the samples drawn uniformly from
+    ``rate`` is off by a time uniform in +-``max``, ``max`` drawn uniformly from ``max_error`` (s); the other
+    flights and samples are on time. ``velocities`` and ``accelerations`` (F, S, 3) are the true states at
+    the stamps.
+    """
+    F, S, _ = velocities.shape
+    hit_flight = rng.random(F) < share
+    p = np.where(hit_flight, rng.uniform(*rate, F), 0.0)
+    dmax = rng.uniform(*max_error, F)
+    d = np.where(rng.random((F, S)) < p[:, None], rng.uniform(-1.0, 1.0, (F, S)) * dmax[:, None], 0.0)
+    return velocities * d[..., None] + 0.5 * accelerations * (d * d)[..., None]
+
+
 def sample_noise_levels(rng: np.random.Generator, n: int, max_noise: float, zero_noise_share: float) -> FloatArray:
     """Input-noise levels (m) for ``n`` windows: none for a share ``zero_noise_share``, log-uniform from 5 mm
     to ``max_noise`` for the rest."""
@@ -181,6 +210,7 @@ def build_windows(
     zero_noise_share: float = 0.25,
     max_truth_jitter: float = 0.04,
     quantised_share: float = 0.1,
+    stamp_error_share: float = 0.0,
     yaw: bool = True,
     seed: int = 0,
     chunk: int = 20000,
@@ -191,9 +221,15 @@ def build_windows(
     """Windows of the given flights (see module docstring), reproducible from ``seed``.
 
     ``frame="heading"``: each window's features, velocity, baseline velocities and true future positions
-    (about its origin) rotated into its heading frame (:func:`~hybridtraj.learned.features.heading`)."""
+    (about its origin) rotated into its heading frame (:func:`~hybridtraj.learned.features.heading`).
+
+    ``stamp_error_share``: the share of flights whose logged samples carry time-stamp errors (see
+    :func:`stamp_errors`; the inputs only, the future truth stays on time). They are drawn from their own
+    generator, so every other draw is the same with or without them (0: none, as the shipped models)."""
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}; got {frame!r}")
+    if not 0.0 <= stamp_error_share <= 1.0:
+        raise ValueError(f"stamp_error_share must be a share in [0, 1]; got {stamp_error_share!r}")
     if len(flights) == 0:
         raise ValueError("flights must name at least one flight; got none")
     rng = np.random.default_rng(seed)
@@ -205,6 +241,17 @@ def build_windows(
     P = sim.positions[flights][:, ::every]  # (F, S, 3)
     Fn = P.shape[0]
     P = P + _smooth_jitter(P.shape, rng.uniform(0.0, max_truth_jitter, Fn), rng)
+    # where the samples were logged at other times than their stamps say: the displacement, added to the inputs
+    G = (
+        stamp_errors(
+            sim.velocities[flights][:, ::every],
+            sim.accelerations[flights][:, ::every],
+            stamp_error_share,
+            np.random.default_rng([seed, _STAMP_STREAM]),
+        )
+        if stamp_error_share > 0
+        else None
+    )
     # some sensors quantise height (barometers, RTK-GNSS logs at 0.1 m): so do a share of the flights
     quant = rng.random(Fn) < quantised_share
     if quant.any():
@@ -216,6 +263,10 @@ def build_windows(
         x, y = P[..., 0].copy(), P[..., 1].copy()
         P[..., 0] = c[:, None] * x - s[:, None] * y
         P[..., 1] = s[:, None] * x + c[:, None] * y
+        if G is not None:
+            gx, gy = G[..., 0].copy(), G[..., 1].copy()
+            G[..., 0] = c[:, None] * gx - s[:, None] * gy
+            G[..., 1] = s[:, None] * gx + c[:, None] * gy
     L = HISTORY_STEPS + HORIZON_STEPS
     starts = np.arange(0, t.shape[0] - L + 1, stride)
     idx = starts[:, None] + np.arange(L)
@@ -230,6 +281,9 @@ def build_windows(
     hist_p = rng.normal(size=(W, HISTORY_STEPS, 3))
     hist_p *= sigma[:, None, None]
     hist_p += win_p[:, :HISTORY_STEPS]
+    if G is not None:
+        hist_p += G[:, idx[:, :HISTORY_STEPS]].reshape(W, HISTORY_STEPS, 3)
+        del G
     target = np.ascontiguousarray(win_p[:, HISTORY_STEPS:])
     del win_p
     base = baseline_velocities(baseline, frontend, hist_t, hist_p, progress)

@@ -14,6 +14,7 @@ import time
 from collections import Counter
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -108,12 +109,14 @@ def make_datasets(
     stride: int = 5,
     frontend: KalmanFrontEnd | None = None,
     progress: bool = False,
+    stamp_error_share: float = 0.0,
 ) -> tuple[WindowSet, WindowSet, WindowSet]:
-    """Train / validation / test windows, split 80 / 10 / 10 by flight."""
+    """Train / validation / test windows, split 80 / 10 / 10 by flight (``stamp_error_share``: see
+    :func:`~hybridtraj.learned.dataset.build_windows`; on every split alike)."""
     fe = frontend if frontend is not None else KalmanFrontEnd()
     tr, va, te = split_flights(len(sim), seed=seed)
     base = config.baseline if config.residual else "cv"
-    kw = {"baseline": base, "frame": config.frame}
+    kw: dict[str, Any] = {"baseline": base, "frame": config.frame, "stamp_error_share": stamp_error_share}
     return (
         build_windows(sim, tr, fe, config.features, stride=stride, seed=seed + 1, progress=progress, **kw),
         build_windows(sim, va, fe, config.features, stride=2 * stride, seed=seed + 2, **kw),
@@ -135,8 +138,12 @@ def train_model(
     flown: bool = True,
     vehicle: str = "quadrotor",
     kinds: tuple[str, ...] | None = None,
+    stamp_error_share: float = 0.0,
 ) -> LearnedModel:
     """Simulate (or read) flights, build windows, train, calibrate, and optionally save.
+
+    ``stamp_error_share``: the share of flights whose inputs carry time-stamp errors
+    (:func:`~hybridtraj.learned.dataset.stamp_errors`; 0, none, for the shipped models).
 
     ``flown``, ``vehicle`` and ``kinds`` (None: the simulator's default mix) go to
     :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``). ``vehicle="mixed"``
@@ -166,7 +173,14 @@ def train_model(
     else:
         sims = [simulate_flights(flights, seed=seed, flown=flown, vehicle=vehicle, kinds=kinds, every=GRID_EVERY)]
     parts = [
-        make_datasets(sim, config, seed=seed + k * MIXED_SEED_OFFSET, stride=stride, progress=progress)
+        make_datasets(
+            sim,
+            config,
+            seed=seed + k * MIXED_SEED_OFFSET,
+            stride=stride,
+            progress=progress,
+            stamp_error_share=stamp_error_share,
+        )
         for k, sim in enumerate(sims)
     ]
     ws, vs, ts = parts[0] if len(parts) == 1 else tuple(concat_windows([p[i] for p in parts]) for i in range(3))
@@ -185,6 +199,8 @@ def train_model(
             "preparation_minutes": data_minutes,
         }
     }
+    if stamp_error_share > 0:  # recorded only when used, so the shipped models' records read as before
+        info["data"]["stamp_error_share"] = stamp_error_share
     if len(sims) > 1:
         info["data"]["flights_per_vehicle"] = {sim.vehicle: len(sim) for sim in sims}
     del sims, parts
