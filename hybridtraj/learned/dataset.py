@@ -4,7 +4,9 @@ Each flight is sampled on the protocol's 0.1 s grid, given a few centimetres of 
 (recorded reference tracks carry high-frequency motion of their own), for a share of flights a quantised
 height, rotated by a random yaw, cut into windows of 21 history and 10 future samples, and its histories
 get Gaussian noise of a level drawn per window (none for a quarter, log-uniform from 5 mm to
-``max_noise`` for the rest). The histories then go through the same front end as at inference
+``max_noise`` for the rest); optionally (``stamp_error_share``) a share of the flights' histories carry
+time-stamp errors, samples logged ahead of or behind their stamps. The histories then go through the same
+front end as at inference
 (:func:`~hybridtraj.learned.features.window_features`). Windows of one flight never straddle the
 train / validation / test split.
 """
