@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
-from hybridtraj.baselines import KinematicForecaster  # noqa: E402
+from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
 from hybridtraj.evaluation import InputCorruption, evaluate, flight_windows, resample  # noqa: E402
 from hybridtraj.synth import simulate_flights  # noqa: E402
 
@@ -56,16 +56,6 @@ def truth_stats(p: np.ndarray, dt: float = 0.1) -> dict[str, float]:
     turn = np.degrees(np.arccos(np.clip((u[1:] * u[:-1]).sum(1), -1.0, 1.0))) / dt
     fast = turn[sp[1:] > 2.0]
     out["turn deg/s"] = float(np.median(fast)) if fast.size else 0.0
-    return out
-
-
-def ls_forecast(ht: np.ndarray, hp: np.ndarray, ft: np.ndarray, k: int, degree: int) -> np.ndarray:
-    """Least-squares polynomial of ``degree`` through the last ``k`` samples of each window, at the future times."""
-    out = np.empty((*ft.shape, 3))
-    for w in range(ht.shape[0]):
-        t = ht[w, -k:] - ht[w, -1]
-        c, *_ = np.linalg.lstsq(np.vander(t, degree + 1), hp[w, -k:], rcond=None)
-        out[w] = np.vander(ft[w] - ht[w, -1], degree + 1) @ c
     return out
 
 
@@ -110,7 +100,8 @@ def main() -> None:
         clean, win = flight_windows(tr, corr, seed=i)  # the inputs evaluate() gives flight i (seed 0 + i)
         for degree in (1, 2):
             for k in (5, 8, 11, 15, 21):
-                fc = ls_forecast(win.hist_t, win.hist_p, win.fut_t, k, degree)
+                # the project's least-squares polynomial, fitted to the last k samples only
+                fc = PolynomialForecaster(degree).predict(win.hist_t[:, -k:], win.hist_p[:, -k:], win.fut_t).positions
                 e = np.sqrt((np.linalg.norm(fc - clean.fut_p, axis=-1) ** 2).mean(axis=1))
                 fits.setdefault((degree, k), {}).setdefault(fam, []).append(e)
     for (degree, k), per in fits.items():

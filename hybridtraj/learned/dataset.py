@@ -262,13 +262,10 @@ def build_windows(
     if yaw:
         ang = rng.uniform(0, 2 * np.pi, Fn)
         c, s = np.cos(ang), np.sin(ang)
-        x, y = P[..., 0].copy(), P[..., 1].copy()
-        P[..., 0] = c[:, None] * x - s[:, None] * y
-        P[..., 1] = s[:, None] * x + c[:, None] * y
-        if G is not None:
-            gx, gy = G[..., 0].copy(), G[..., 1].copy()
-            G[..., 0] = c[:, None] * gx - s[:, None] * gy
-            G[..., 1] = s[:, None] * gx + c[:, None] * gy
+        for arr in (P,) if G is None else (P, G):  # the stamp errors' displacements turn with their flight
+            x, y = arr[..., 0].copy(), arr[..., 1].copy()
+            arr[..., 0] = c[:, None] * x - s[:, None] * y
+            arr[..., 1] = s[:, None] * x + c[:, None] * y
     L = HISTORY_STEPS + HORIZON_STEPS
     starts = np.arange(0, t.shape[0] - L + 1, stride)
     idx = starts[:, None] + np.arange(L)
