@@ -86,7 +86,9 @@ class KalmanFrontEnd:
         Probability mass inside the chi-square innovation gate (0.99, 0.999, 0.9999 or 0.99999);
         None disables outlier rejection.
     min_outlier : float
-        Innovations shorter than this (m) are never rejected as outliers.
+        Innovations shorter than this (m) are never rejected as outliers. On a track with millimetres of
+        noise, a glitch of a few decimetres is therefore followed, and can throw the velocity estimate
+        (``benchmarks/front_end_glitches.py`` measures it; README, "Known limitations").
     max_gap : float
         A gap between samples longer than this (s) restarts the filter.
     """
