@@ -202,7 +202,7 @@ def test_train_with_stamp_errors_records_their_share(tmp_path):
     argv += ["--epochs", "1", "--stride", "20", "--quiet", "--out", str(m), "--record", str(rec)]
     assert main([*argv, "--stamp-errors", "0.5"]) == 0
     assert json.loads(rec.read_text())["data"]["stamp_error_share"] == 0.5
-    assert main(argv) == 0  # none: the record reads as the shipped models' do
+    assert main(argv) == 0  # none: the record reads as before the option
     assert "stamp_error_share" not in json.loads(rec.read_text())["data"]
 
 

@@ -202,7 +202,7 @@ def test_stamp_errors_reach_the_inputs_only_and_leave_every_other_draw(sim, spli
     zero = build_windows(sim, splits[0], fe, "vel+acc+levels", stamp_error_share=0.0, **kw)
     late = build_windows(sim, splits[0], fe, "vel+acc+levels", stamp_error_share=0.9, **kw)
     for name in ("x", "origin", "velocity", "target", "noise", "flight"):
-        np.testing.assert_array_equal(getattr(zero, name), getattr(base, name))  # 0: the shipped models' windows
+        np.testing.assert_array_equal(getattr(zero, name), getattr(base, name))  # 0: the windows as without the option
     np.testing.assert_array_equal(late.target, base.target)  # the truth stays on time (world frame) ...
     np.testing.assert_array_equal(late.noise, base.noise)  # ... and the noise draws are the same
     assert np.abs(late.x - base.x).max() > 0.05  # the histories moved

@@ -143,7 +143,7 @@ def train_model(
     """Simulate (or read) flights, build windows, train, calibrate, and optionally save.
 
     ``stamp_error_share``: the share of flights whose inputs carry time-stamp errors
-    (:func:`~hybridtraj.learned.dataset.stamp_errors`; 0, none, for the shipped models).
+    (:func:`~hybridtraj.learned.dataset.stamp_errors`; 0: none; the shipped default: 0.125).
 
     ``flown``, ``vehicle`` and ``kinds`` (None: the simulator's default mix) go to
     :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``). ``vehicle="mixed"``
@@ -199,7 +199,7 @@ def train_model(
             "preparation_minutes": data_minutes,
         }
     }
-    if stamp_error_share > 0:  # recorded only when used, so the shipped models' records read as before
+    if stamp_error_share > 0:  # recorded only when used, so records of models trained without them read as before
         info["data"]["stamp_error_share"] = stamp_error_share
     if len(sims) > 1:
         info["data"]["flights_per_vehicle"] = {sim.vehicle: len(sim) for sim in sims}
