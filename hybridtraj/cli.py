@@ -303,6 +303,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_minutes=args.max_minutes,
         anneal_at=args.anneal_at,
+        ema=args.ema,
         **({} if args.threads is None else {"threads": args.threads}),
     )
     model = train_model(
@@ -431,6 +432,13 @@ def _parser() -> argparse.ArgumentParser:
         type=_fraction,
         default=None,
         help="with --max-minutes: after this share of the budget, the learning rate drops by StepLR's gamma",
+    )
+    t.add_argument(
+        "--ema",
+        type=_fraction,
+        default=None,
+        help="keep an exponential moving average of the weights with this decay per step (e.g. 0.9998), "
+        "and validate, keep and return it",
     )
     t.add_argument(
         "--frame",

@@ -157,11 +157,13 @@ def test_train_dropout_anneal_and_frame_reach_the_model(flights_file, tmp_path, 
     m = tmp_path / "m.npz"
     base = ["train", "--data", str(flights_file), "--hidden", "8", "--layers", "2", "--epochs", "1", "--quiet"]
     extra = ["--dropout", "0.1", "--max-minutes", "30", "--anneal-at", "0.8", "--frame", "heading", "--threads", "1"]
+    extra += ["--ema", "0.999"]
     threads = torch.get_num_threads()
     assert main([*base, *extra, "--out", str(m)]) == 0
     assert torch.get_num_threads() == threads  # training's own thread count does not outlive it
     ck = load_checkpoint(m)
     assert ck.config.dropout == 0.1 and ck.info["train_config"]["anneal_at"] == 0.8
+    assert ck.info["train_config"]["ema"] == 0.999
     assert ck.info["train_config"]["threads"] == 1
     assert ck.config.frame == "heading"
     assert main([*base, "--anneal-at", "0.8", "--out", str(tmp_path / "n.npz")]) == 2

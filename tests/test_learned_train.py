@@ -377,12 +377,39 @@ def test_anneal_lowers_the_learning_rate_once(windows, monkeypatch):
     assert all(h["lr"] == pytest.approx(1e-3) for h in plain.info["history"])
 
 
+def _weights(net):
+    return np.concatenate([p.detach().numpy().ravel() for p in net.parameters()])
+
+
+def test_ema_returns_the_averaged_weights(windows):
+    ws, vs = windows
+    cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc")
+
+    def fit(ema):
+        tc = TrainConfig(epochs=2, batch_size=64, seed=0, threads=1, ema=ema)
+        return _weights(train(cfg, ws, vs, tc, progress=False).net)
+
+    torch.manual_seed(0)  # what training starts from: the same seed, the same first draws
+    start = _weights(cfg.build())
+    live = fit(None)
+    moved = np.max(np.abs(live - start))
+    assert moved > 2e-3  # training moved the weights
+    # an average that forgets nothing stays at the start; one that keeps nothing is the live weights
+    np.testing.assert_allclose(fit(1.0 - 1e-7), start, atol=moved / 100)
+    np.testing.assert_allclose(fit(1e-7), live, atol=moved / 100)
+    middle = fit(0.98)  # about 50 steps: neither
+    assert np.max(np.abs(middle - live)) > moved / 20 and np.max(np.abs(middle - start)) > moved / 20
+
+
 @pytest.mark.parametrize(
     "kw, match",
     [
         (dict(anneal_at=0.5), "anneal_at needs max_minutes"),
         (dict(anneal_at=1.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 1.0"),
         (dict(anneal_at=0.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 0.0"),
+        (dict(ema=1.0), r"ema must be a decay in \(0, 1\) or None; got 1.0"),
+        (dict(ema=0.0), r"ema must be a decay in \(0, 1\) or None; got 0.0"),
+        (dict(ema=True), r"ema must be a decay in \(0, 1\) or None; got True"),
         (dict(threads=0), "threads must be a positive integer; got 0"),
         (dict(threads=1.5), "threads must be a positive integer; got 1.5"),
     ],

@@ -39,6 +39,11 @@ class TrainConfig:
     ``anneal_at`` (a fraction in (0, 1), with ``max_minutes``): once that share of the time budget has
     passed, the learning rate is multiplied by ``gamma`` once more and the early-stopping patience starts
     over: a budget too short for StepLR's first step (50 epochs) still ends on a lower learning rate.
+
+    ``ema`` (a decay in (0, 1), None by default): an exponential moving average of the weights, updated
+    after every optimiser step, is what the validation scores, early stopping keeps and annealing restarts
+    from; the model returned carries the averaged weights. Its time constant is ``1 / (1 - ema)`` steps
+    (0.9998: 5,000 steps, about one epoch of 1.4 million windows at batch 256).
     """
 
     epochs: int = 60
@@ -52,6 +57,7 @@ class TrainConfig:
     threads: int = 2
     max_minutes: float | None = None
     anneal_at: float | None = None
+    ema: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
@@ -61,6 +67,8 @@ class TrainConfig:
                 raise ValueError(f"anneal_at must be a fraction in (0, 1); got {self.anneal_at!r}")
             if self.max_minutes is None:
                 raise ValueError("anneal_at needs max_minutes (it is a share of the time budget); got max_minutes=None")
+        if self.ema is not None and (isinstance(self.ema, bool) or not (0.0 < float(self.ema) < 1.0)):
+            raise ValueError(f"ema must be a decay in (0, 1) or None; got {self.ema!r}")
 
 
 def _tensors(
@@ -127,6 +135,14 @@ def calibrate_variance(model: LearnedModel, ws: WindowSet, target: float = 0.95)
     return float(np.quantile(m, target) / CHI2_3DOF_95)
 
 
+def _assign(dst: list[torch.Tensor], src: list[torch.Tensor]) -> None:
+    import torch
+
+    with torch.no_grad():
+        for a, b in zip(dst, src, strict=True):
+            a.copy_(b)
+
+
 def train(
     config: ModelConfig,
     train_set: WindowSet,
@@ -178,6 +194,8 @@ def _train(
     gen = torch.Generator().manual_seed(tc.seed)
     best, best_state, bad, hist = np.inf, None, 0, []
     annealed = False
+    params = [p for p in model.net.parameters()]
+    ema = None if tc.ema is None else [p.detach().clone() for p in params]
     t0 = time.time()
     try:
         from tqdm import tqdm
@@ -196,9 +214,17 @@ def _train(
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.net.parameters(), 5.0)
             opt.step()
+            if ema is not None:
+                with torch.no_grad():
+                    for e_, p_ in zip(ema, params, strict=True):
+                        e_.lerp_(p_, 1.0 - float(tc.ema))
             tot += float(rmse.detach()) * idx.shape[0]
             n += idx.shape[0]
         sched.step()
+        live = None
+        if ema is not None:  # score (and keep) the averaged weights; the optimiser goes on from the live ones
+            live = [p.detach().clone() for p in params]
+            _assign(params, ema)
         pd, _ = predict_windows(model, val_set)
         e = pd - (val_set.target - val_set.origin[:, None])
         val = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
@@ -213,6 +239,8 @@ def _train(
             best, best_state, bad = val, copy.deepcopy(model.net.state_dict()), 0
         else:
             bad += 1
+        if live is not None:
+            _assign(params, live)
         if tc.max_minutes is not None and time.time() - t0 > 60 * tc.max_minutes:
             break
         if tc.anneal_at is not None and not annealed and time.time() - t0 > 60 * tc.max_minutes * tc.anneal_at:
@@ -221,6 +249,8 @@ def _train(
                 group["lr"] *= tc.gamma
             if best_state is not None:  # go on from the best weights, at the lower rate
                 model.net.load_state_dict(best_state)
+                if ema is not None:
+                    _assign(ema, params)
             bad = 0
             continue
         if bad >= tc.patience:
