@@ -27,8 +27,11 @@ class Forecaster(Protocol):
 
     #: Short method name, used in tables and in :attr:`Forecast.method`.
     name: str
-    #: Fewest history samples the method needs.
-    min_samples: int
+
+    @property
+    def min_samples(self) -> int:
+        """Fewest history samples the method needs (read-only: a class attribute or a property)."""
+        ...
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories at the given future times."""

@@ -27,6 +27,8 @@ from .dataset import WindowSet
 from .model import LearnedModel, ModelConfig, Normalizer, displacements
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     import torch
 
 __all__ = ["TrainConfig", "train", "position_loss", "predict_windows", "calibrate_variance"]
@@ -135,7 +137,7 @@ def calibrate_variance(model: LearnedModel, ws: WindowSet, target: float = 0.95)
     return float(np.quantile(m, target) / CHI2_3DOF_95)
 
 
-def _assign(dst: list[torch.Tensor], src: list[torch.Tensor]) -> None:
+def _assign(dst: Sequence[torch.Tensor], src: Sequence[torch.Tensor]) -> None:
     import torch
 
     with torch.no_grad():
@@ -196,6 +198,7 @@ def _train(
     annealed = False
     params = [p for p in model.net.parameters()]
     ema = None if tc.ema is None else [p.detach().clone() for p in params]
+    keep = 1.0 - float(tc.ema or 0.0)  # the share of each step's live weights the average takes
     t0 = time.time()
     try:
         from tqdm import tqdm
@@ -217,7 +220,7 @@ def _train(
             if ema is not None:
                 with torch.no_grad():
                     for e_, p_ in zip(ema, params, strict=True):
-                        e_.lerp_(p_, 1.0 - float(tc.ema))
+                        e_.lerp_(p_, keep)
             tot += float(rmse.detach()) * idx.shape[0]
             n += idx.shape[0]
         sched.step()
@@ -243,7 +246,8 @@ def _train(
             _assign(params, live)
         if tc.max_minutes is not None and time.time() - t0 > 60 * tc.max_minutes:
             break
-        if tc.anneal_at is not None and not annealed and time.time() - t0 > 60 * tc.max_minutes * tc.anneal_at:
+        budget = None if tc.anneal_at is None or tc.max_minutes is None else 60 * tc.max_minutes * tc.anneal_at
+        if budget is not None and not annealed and time.time() - t0 > budget:
             annealed = True
             for group in opt.param_groups:
                 group["lr"] *= tc.gamma

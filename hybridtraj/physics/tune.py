@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -64,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--mismatches", type=float, nargs="+", default=[0.02, 0.04])
     args = ap.parse_args(argv)
     flights = _flights(args.flights, args.seed)
-    cv: Any = KinematicForecaster("cv")  # (its read-only min_samples trips mypy's protocol check)
+    cv = KinematicForecaster("cv")
     ref = [
         evaluate({"cv": cv}, flights, InputCorruption(noise_std=x), stride=args.stride).score("cv")
         for x in (0.0, 0.05, 0.2)
