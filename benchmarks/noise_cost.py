@@ -1,6 +1,6 @@
 """What input noise costs the learned forecaster, on the motion it was taught and on the recorded flights.
 
-Three measurements behind the README's account of the noisy targets of the learned-forecaster issue:
+Measurements behind the account of the noisy targets of the learned-forecaster issue (docs/learned_experiments.md):
 
 1. The shipped default, cv and any ``--model`` checkpoints (e.g. networks trained on one regime of motion)
    on held-out simulated flights (seed 778, 12 per kind, 30 s each, point-mass flown) and on the recorded dev

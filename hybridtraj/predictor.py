@@ -166,17 +166,18 @@ class Predictor:
         anchored (``anchor=None`` or True, the default with a fallback): the forecast is the network's, and
         its covariance the second moment of the two forecasts' mixture about it, so the ellipsoid covers
         both when they disagree. ``anchor=False`` blends the means as well: where the network is unsure the
-        physics carries the forecast (on the recorded flights 1% / 4% less accurate at 0.05 / 0.2 m of
-        noise, the same coverage; README, "The learned forecaster on recorded flights"). ``fallback=None``
+        physics carries the forecast (on the recorded flights 0.6% / 3.3% less accurate at 0.05 / 0.2 m
+        of noise, the same coverage; README, "The learned forecaster on recorded flights"). ``fallback=None``
         returns the network alone (no blend to anchor). A GRU model with a variance head
         (the shipped one) runs that blend as one compiled pass
         (:class:`~hybridtraj.learned.fused.FusedForecaster`, the same forecasts to float32 rounding).
 
         ``mirror=True`` averages that forecast with the forecast of the histories mirrored in a vertical
         plane, mirrored back (:class:`~hybridtraj.blend.MirrorAveragedForecaster`): on the recorded flights
-        about 2% lower error for the shipped model (README, "The learned forecaster on recorded flights"),
-        for twice the network's work per forecast (the shipped model runs the mirror image in its fused
-        pass: ~15% more per streaming forecast, 20-45% less batch throughput), so it is not the default.
+        about 1% lower error for the shipped model noise-free and at 0.05 m, 0.1% at 0.2 m (README, "The
+        learned forecaster on recorded flights"), for twice the network's work per forecast (the shipped
+        model runs the mirror image in its fused pass: 15-50% more per streaming forecast, depending on
+        the machine, 20-45% less batch throughput), so it is not the default.
 
         ``ensemble=True`` (with no ``path``) loads the shipped ensemble: the default model and the networks
         shipped beside it, trained apart (other seeds, other mixes of simulated flight), their forecasts
