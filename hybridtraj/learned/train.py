@@ -196,7 +196,7 @@ def _train(
     gen = torch.Generator().manual_seed(tc.seed)
     best, best_state, bad, hist = np.inf, None, 0, []
     annealed = False
-    params = [p for p in model.net.parameters()]
+    params = list(model.net.parameters())
     ema = None if tc.ema is None else [p.detach().clone() for p in params]
     keep = 1.0 - float(tc.ema or 0.0)  # the share of each step's live weights the average takes
     t0 = time.time()
