@@ -24,7 +24,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _timing import median_time  # noqa: E402
+from _timing import interleaved_times, median_ratio, median_time, ratio_spread  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj._paths import ensemble_model_paths  # noqa: E402
@@ -69,42 +69,76 @@ def main() -> None:
     pred = Predictor.load(args.model)
 
     torch.set_num_threads(1)
-    ref1 = median_time(lambda: reference(ck, X[:1]), args.repeat * 20)
+    n_stream = 40  # forecasts per stream (after 20 updates to fill it), and reference forecasts per round
 
-    def per_update(pr: Predictor) -> float:
-        """Median cost of update + forecast over 40 samples of a stream (after 20 to fill it)."""
-
+    def streamer(pr: Predictor):  # noqa: ANN202
         def stream() -> None:
             pr.reset()
-            for k in range(60):
+            for k in range(20 + n_stream):
                 pr.update(float(t[k]), P[0, k])
                 if k >= 20:
                     pr.forecast()
 
-        return median_time(stream, args.repeat * 4) / 40
+        return stream
 
-    ours1 = per_update(pred)
+    def ref_stream() -> None:
+        for _ in range(n_stream):
+            reference(ck, X[:1])
+
+    # the reference and the streams take turns, round by round, and each ratio is taken within a round:
+    # a burst of load on the shared machine then falls on both sides of it
+    fns = {
+        "reference": ref_stream,
+        "default": streamer(pred),
+        "mirror": streamer(Predictor.load(args.model, mirror=True)),
+    }
+    ens = Predictor.load(ensemble=True) if args.model is None and len(ensemble_model_paths()) > 1 else None
+    if ens is not None:
+        fns["ensemble"] = streamer(ens)
+    times = interleaved_times(fns, args.repeat * 8)
+    ref_t = times["reference"]
+
+    def ms(name: str) -> float:
+        return float(np.median(times[name])) / n_stream * 1e3
+
+    def ratio(name: str) -> str:
+        lo, hi = ratio_spread(ref_t, times[name])
+        return f"{median_ratio(ref_t, times[name]):.2f}x (quartiles over {len(ref_t)} rounds {lo:.2f}-{hi:.2f})"
+
     print(
-        f"streaming, one thread: reference {ref1 * 1e3:.2f} ms per forecast, shipped model "
-        f"{ours1 * 1e3:.2f} ms per update+forecast: {ref1 / ours1:.2f}x (target >= 6x)"
+        f"streaming, one thread: reference {ms('reference'):.2f} ms per forecast, shipped model "
+        f"{ms('default'):.2f} ms per update+forecast: {ratio('default')} (target >= 6x)"
     )
-    oursm = per_update(Predictor.load(args.model, mirror=True))
-    print(f"  (with mirror=True, opt-in: {oursm * 1e3:.2f} ms per update+forecast: {ref1 / oursm:.2f}x)")
-    if args.model is None and len(ensemble_model_paths()) > 1:
-        ens = Predictor.load(ensemble=True)
-        ourse = per_update(ens)
+    print(f"  (with mirror=True, opt-in: {ms('mirror'):.2f} ms per update+forecast: {ratio('mirror')})")
+    if ens is not None:
         k = len(ens.forecaster.members)
         print(
-            f"  (the shipped ensemble, opt-in, {k} members: {ourse * 1e3:.2f} ms per update+forecast: "
-            f"{ref1 / ourse:.2f}x)"
+            f"  (the shipped ensemble, opt-in, {k} members: {ms('ensemble'):.2f} ms per update+forecast: "
+            f"{ratio('ensemble')})"
         )
 
     torch.set_num_threads(2)
-    refb = median_time(lambda: reference(ck, X), args.repeat)
-    oursb = median_time(lambda: pred.predict_batch(T, X), args.repeat)
+    # the ceiling: the network alone on 1,024 windows of features (random: its cost does not depend on them),
+    # taking its turns with the two above
+    model = load_checkpoint(args.model or default_model_path())
+    net_only = LearnedForecaster(model)
+    frng = np.random.default_rng(4)
+    xf = frng.normal(size=(1024, 21, model.net.gru1.input_size)).astype(np.float32)
+    vf = frng.normal(size=(1024, 3)).astype(np.float32)
+    bt = interleaved_times(
+        {
+            "reference": lambda: reference(ck, X),
+            "ours": lambda: pred.predict_batch(T, X),
+            "network": lambda: net_only._network(xf, vf, None),
+        },
+        args.repeat * 2,
+    )
+    refb, oursb = float(np.median(bt["reference"])), float(np.median(bt["ours"]))
+    lo, hi = ratio_spread(bt["reference"], bt["ours"])
     print(
         f"batch of 1024, two threads: reference {1024 / refb:,.0f} windows/s, shipped model "
-        f"{1024 / oursb:,.0f} windows/s: {refb / oursb:.2f}x (target >= 2x)"
+        f"{1024 / oursb:,.0f} windows/s: {median_ratio(bt['reference'], bt['ours']):.2f}x "
+        f"(quartiles over {len(bt['ours'])} rounds {lo:.2f}-{hi:.2f}; target >= 2x)"
     )
     # on a shared two-core machine torch's two-thread run of the reference can be many times slower than
     # its one-thread run: print both, so that the ratio above can be read
@@ -118,12 +152,14 @@ def main() -> None:
     fe = KalmanFrontEnd()
     tf = median_time(lambda: fe.smooth(long), args.repeat)
     print(f"front end: {len(long)} samples filtered and smoothed in {tf:.3f} s (target <= 0.2 s)")
-    rates = network_alone(args.repeat, args.model)
-    net = rates["compiled (default)"]
+    network_alone(args.repeat, args.model)
+    net = 1024 / float(np.median(bt["network"]))
+    lo, hi = ratio_spread(bt["reference"], bt["network"])
     print(
-        f"batch ceiling with this network: the network alone (no front end) runs {net:,.0f} windows/s on two "
-        f"threads = {net * refb / 1024:.2f}x the reference's batch throughput above; no front end, however fast, "
-        f"takes predict_batch past that"
+        f"batch ceiling with this network: the network alone (no front end), taking turns with the batch above, "
+        f"runs {net:,.0f} windows/s on two threads = {median_ratio(bt['reference'], bt['network']):.2f}x the "
+        f"reference's batch throughput (quartiles {lo:.2f}-{hi:.2f}); no front end, however fast, takes "
+        f"predict_batch past that"
     )
 
 
