@@ -1,5 +1,8 @@
 """Real-time figures of the issue on performance, as ratios against the reference measured in the same process:
 the published VECTOR 64x2 velocity model run its authors' way (finite differences, the GRU in torch, Euler steps).
+The reference and what it is compared with take turns in rounds (the order rotating), and each ratio is the median
+of the rounds' ratios, printed with their quartiles: load that comes and goes on a shared machine then falls on
+both sides of a ratio.
 
 - streaming: the shipped model's ``update(t, p)`` + ``forecast()`` per new sample vs the reference's cost per
   forecast, one thread (target: 6x faster); the same for the opt-in mirror average and shipped ensemble;
