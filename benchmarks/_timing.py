@@ -40,16 +40,20 @@ def interleaved_times(fns: Mapping[str, Callable[[], object]], rounds: int) -> d
     return out
 
 
-def median_ratio(reference: Sequence[float], other: Sequence[float]) -> float:
-    """The median over rounds of ``reference[i] / other[i]``: how many times faster ``other`` ran."""
+def _ratios(reference: Sequence[float], other: Sequence[float]) -> list[float]:
     if len(reference) != len(other) or not reference:
         raise ValueError(f"expected two equal, non-empty series of times, got {len(reference)} and {len(other)}")
-    return statistics.median(a / b for a, b in zip(reference, other, strict=True))
+    return [a / b for a, b in zip(reference, other, strict=True)]
+
+
+def median_ratio(reference: Sequence[float], other: Sequence[float]) -> float:
+    """The median over rounds of ``reference[i] / other[i]``: how many times faster ``other`` ran."""
+    return statistics.median(_ratios(reference, other))
 
 
 def ratio_spread(reference: Sequence[float], other: Sequence[float]) -> tuple[float, float]:
     """The quartiles (25%, 75%) over rounds of ``reference[i] / other[i]``."""
-    r = sorted(a / b for a, b in zip(reference, other, strict=True))
+    r = sorted(_ratios(reference, other))
     if len(r) < 2:
         return r[0], r[0]
     q = statistics.quantiles(r, n=4, method="inclusive")

@@ -41,3 +41,5 @@ def test_median_ratio_rejects_series_of_different_lengths() -> None:
         median_ratio([1.0, 2.0], [1.0])
     with pytest.raises(ValueError, match="got 0 and 0"):
         median_ratio([], [])
+    with pytest.raises(ValueError, match="got 1 and 2"):
+        ratio_spread([1.0], [1.0, 2.0])
