@@ -123,11 +123,7 @@ def main() -> None:
     torch.set_num_threads(2)
     # the ceiling: the network alone on 1,024 windows of features (random: its cost does not depend on them),
     # taking its turns with the two above
-    model = load_checkpoint(args.model or default_model_path())
-    net_only = LearnedForecaster(model)
-    frng = np.random.default_rng(4)
-    xf = frng.normal(size=(1024, 21, model.net.gru1.input_size)).astype(np.float32)
-    vf = frng.normal(size=(1024, 3)).astype(np.float32)
+    _, net_only, xf, vf = network_inputs(args.model)
     bt = interleaved_times(
         {
             "reference": lambda: reference(ck, X),
@@ -176,18 +172,24 @@ def network_flops(model) -> float:  # noqa: ANN001
     return 2.0 * (enc + dec + heads)
 
 
+def network_inputs(path: str | None):  # noqa: ANN201
+    """The checkpoint at ``path`` (None: the shipped default), its forecaster, and 1,024 windows of random
+    features and start velocities (the network's cost does not depend on their values)."""
+    model = load_checkpoint(path or default_model_path())
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(1024, 21, model.net.gru1.input_size)).astype(np.float32)
+    v0 = rng.normal(size=(1024, 3)).astype(np.float32)
+    return model, LearnedForecaster(model), x, v0
+
+
 def network_alone(repeat: int, path: str | None = None) -> dict[str, float]:
     """Print the network alone by engine, one window and 1,024; return the 1,024-window rates (windows/s)."""
     import tempfile
 
     import onnxruntime as ort
 
-    model = load_checkpoint(path or default_model_path())
-    fc = LearnedForecaster(model)
+    model, fc, x, v0 = network_inputs(path)
     rng = np.random.default_rng(4)
-    F = model.net.gru1.input_size
-    x = rng.normal(size=(1024, 21, F)).astype(np.float32)
-    v0 = rng.normal(size=(1024, 3)).astype(np.float32)
     with tempfile.TemporaryDirectory() as tmp:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
