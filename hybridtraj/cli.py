@@ -297,6 +297,23 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.anneal_at is not None and args.max_minutes is None:
         print("hybridtraj train: --anneal-at needs --max-minutes (it is a share of the time budget)", file=sys.stderr)
         return 2
+    if bool(args.teachers) != (args.distill > 0):
+        print(
+            "hybridtraj train: --teachers and --distill go together (distillation needs both); got "
+            f"--teachers {','.join(args.teachers or []) or '(none)'} and --distill {args.distill:g}",
+            file=sys.stderr,
+        )
+        return 2
+    if args.teachers:
+        from .learned.checkpoint import load_checkpoint
+        from .learned.pipeline import resolve_teachers
+        from .learned.train import check_teachers
+
+        try:
+            check_teachers(cfg, [load_checkpoint(path) for path in resolve_teachers(args.teachers)])
+        except ValueError as exc:  # a missing file, no checkpoint (CheckpointError), another input
+            print(f"hybridtraj train: {exc}", file=sys.stderr)
+            return 2
     tc = TrainConfig(
         epochs=args.epochs,
         batch_size=args.batch_size,
@@ -304,6 +321,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         max_minutes=args.max_minutes,
         anneal_at=args.anneal_at,
         ema=args.ema,
+        distill=args.distill,
         **({} if args.threads is None else {"threads": args.threads}),
     )
     model = train_model(
@@ -320,6 +338,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         vehicle=args.vehicle,
         kinds=args.kinds,
         stamp_error_share=args.stamp_errors,
+        teachers=args.teachers,
     )
     print(
         f"trained {cfg.cell}{cfg.hidden_size}x{cfg.num_layers} in {model.info['minutes']:.1f} min: "
@@ -439,6 +458,22 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="keep an exponential moving average of the weights with this decay per step (e.g. 0.9998), "
         "and validate, keep and return it",
+    )
+    t.add_argument(
+        "--teachers",
+        type=lambda s: [p for p in s.split(",") if p],
+        default=None,
+        metavar="A.npz,B.npz|ensemble",
+        help="checkpoints whose mean forecast enters the training targets (distillation; 'ensemble': the "
+        "shipped ensemble's members); needs --distill",
+    )
+    t.add_argument(
+        "--distill",
+        type=_unit_interval,
+        default=0.0,
+        metavar="W",
+        help="with --teachers: the weight in [0, 1) of the teachers' mean forecast in every training target "
+        "(the truth has 1 - W; default 0)",
     )
     t.add_argument(
         "--frame",

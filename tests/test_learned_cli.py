@@ -293,3 +293,67 @@ def test_save_flights_returns_the_written_path(tmp_path):
     sim = simulate_flights(1, duration=2.0, rate=100.0, seed=0)
     out = save_flights(sim, tmp_path / "flights.dat", seed=0)
     assert out.is_file(), sorted(p.name for p in tmp_path.iterdir())
+
+
+def test_train_distilled_from_the_shipped_ensemble_records_its_teachers(tmp_path, capsys):
+    from hybridtraj._paths import ensemble_model_paths
+
+    members = ensemble_model_paths()
+    if not all(m.is_file() for m in members):
+        pytest.skip("the shipped ensemble is not installed")
+    m, rec = tmp_path / "m.npz", tmp_path / "m.json"
+    argv = ["train", "--vehicle", "pointmass", "--flights", "4", "--kinds", "dash", "--hidden", "8", "--layers", "1"]
+    argv += ["--epochs", "1", "--stride", "20", "--frame", "heading", "--quiet", "--out", str(m), "--record", str(rec)]
+    assert main([*argv, "--teachers", "ensemble", "--distill", "0.25"]) == 0
+    info = json.loads(rec.read_text())["distill"]
+    assert info["weight"] == 0.25 and len(info["teachers"]) == len(members) >= 1
+    assert [p.rsplit("/", 1)[-1] for p in info["teachers"]] == [x.name for x in members]
+    assert len(info["teacher_sha256"]) == len(members) and all(len(h) == 64 for h in info["teacher_sha256"])
+    assert load_checkpoint(m).info["distill"]["weight"] == 0.25
+    # the teachers read the heading frame: a student in world axes is refused before anything is simulated
+    world = [a for a in argv if a not in ("--frame", "heading")]
+    m.unlink()
+    assert main([*world, "--teachers", "ensemble", "--distill", "0.25"]) == 2
+    assert "teachers[0] reads features 'vel+acc+levels' in frame 'heading'" in capsys.readouterr().err
+    assert not m.exists()
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--distill", "0.5"], "--teachers and --distill go together (distillation needs both); got --teachers (none)"),
+        (
+            ["--teachers", "ensemble"],
+            "--teachers and --distill go together (distillation needs both); got --teachers ensemble and --distill 0",
+        ),
+        (["--teachers", "missing.npz", "--distill", "0.5"], "expected a checkpoint file; got 'missing.npz'"),
+        (["--teachers", "bad.npz", "--distill", "0.5"], "bad.npz"),
+    ],
+)
+def test_train_distillation_arguments_exit_2(extra, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bad.npz").write_bytes(b"not a checkpoint")
+    assert main(["train", "--out", "m.npz", "--flights", "3", *extra]) == 2
+    assert message in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.npz"]  # nothing written, nothing simulated
+
+
+def test_train_model_checks_teachers_before_simulating(monkeypatch):
+    from hybridtraj._paths import default_model_path
+    from hybridtraj.learned import pipeline
+
+    if not default_model_path().is_file():
+        pytest.skip("the shipped model is not installed")
+
+    def no_simulation(*a, **k):
+        raise AssertionError("simulated before checking the teachers")
+
+    monkeypatch.setattr(pipeline, "simulate_flights", no_simulation)
+    cfg = ModelConfig(frame="world")
+    tc = TrainConfig(epochs=1, threads=1, distill=0.5)
+    with pytest.raises(ValidationError, match=r"teachers: teachers\[0\] reads features 'vel\+acc\+levels' in frame"):
+        pipeline.train_model(cfg, flights=3, train_config=tc, teachers=[str(default_model_path())])
+    with pytest.raises(ValidationError, match="distill=0.5 needs teachers; got None"):
+        pipeline.train_model(cfg, flights=3, train_config=tc)
+    with pytest.raises(ValidationError, match=r"teachers need distill > 0 \(they would be ignored\)"):
+        pipeline.train_model(cfg, flights=3, train_config=TrainConfig(threads=1), teachers=["ensemble"])

@@ -16,7 +16,7 @@ from hybridtraj.learned.dataset import (
     split_flights,
     stamp_errors,
 )
-from hybridtraj.learned.train import calibrate_variance, position_loss, predict_windows
+from hybridtraj.learned.train import calibrate_variance, position_loss, predict_windows, teacher_displacements
 from hybridtraj.metrics import CHI2_3DOF_95
 from hybridtraj.synth import simulate_flights
 
@@ -446,3 +446,87 @@ def test_heading_frame_windows(sim, splits):
         build_windows(sim, tr[:1], fe, "vel", frame="body")
     with pytest.raises(ValueError, match="frame must be one of"):
         ModelConfig(frame="body")
+
+
+# ---------------------------------------------------------------- distillation
+def _pushed_teacher(windows, push):
+    """A tiny model whose forecast is cv plus a residual velocity of ``push`` m/s along x at every step:
+    its output layer's weights zero, its bias ``push`` in units of the output scale."""
+    ws, vs = windows
+    cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc")
+    model = train(cfg, ws, vs, TrainConfig(epochs=1, batch_size=64, seed=0, threads=1), progress=False)
+    with torch.no_grad():
+        model.net.fc.weight.zero_()
+        model.net.fc.bias.copy_(torch.tensor([push / model.output_scale, 0.0, 0.0]))
+    return model
+
+
+def test_teacher_displacements_average_the_teachers(windows):
+    ws, _ = windows
+    a, b = _pushed_teacher(windows, 1.0), _pushed_teacher(windows, 3.0)
+    da, db = predict_windows(a, ws)[0], predict_windows(b, ws)[0]
+    mean = teacher_displacements([a, b], ws)
+    np.testing.assert_allclose(mean, (da + db) / 2, atol=1e-5)
+    # the pushes differ by 2 m/s along x: 0.2 m after the first step of 0.1 s (trapezoidal: 0.1 m), 1.9 m at 1 s
+    np.testing.assert_allclose(db[:, -1, 0] - da[:, -1, 0], 1.9, atol=1e-4)
+    with pytest.raises(ValueError, match="teachers must hold at least one model; got none"):
+        teacher_displacements([], ws)
+    with pytest.raises(TypeError, match=r"teachers\[1\] must be a LearnedModel; got str"):
+        teacher_displacements([a, "b.npz"], ws)
+
+
+def test_distillation_pulls_the_student_towards_the_teachers(windows):
+    """Trained towards a teacher 4 m/s off along x, a student's forecast moves with the weight: a test
+    that fails if the soft targets are ignored (start, data and order are the same otherwise). Validation
+    scores the truth, which would keep the least-moved epoch; here it scores the blended targets instead,
+    so that the weights kept are the last (the targets' blend is what the test is about)."""
+    from dataclasses import replace
+
+    ws, vs = windows
+    teacher = _pushed_teacher(windows, 4.0)
+    cfg = ModelConfig(hidden_size=16, num_layers=1, features="vel+acc")
+
+    def shift(w):
+        goal = vs.origin[:, None] + (1 - w) * (vs.target - vs.origin[:, None]) + w * predict_windows(teacher, vs)[0]
+        tc = TrainConfig(epochs=6, batch_size=64, lr=0.05, seed=0, threads=1, distill=w)
+        m = train(cfg, ws, replace(vs, target=goal), tc, progress=False, teachers=[teacher] if w else None)
+        d = predict_windows(m, ws)[0] - (ws.target - ws.origin[:, None])
+        return float(np.mean(d[:, -1, 0]))
+
+    plain, half, most = shift(0.0), shift(0.5), shift(0.9)
+    assert abs(plain) < 0.3  # trained on the truth: no shift along x
+    # the teacher is 3.8 m ahead at 1 s: the targets half-way, 1.9 m, and 90% of it, 3.4 m
+    assert 1.0 < half < 2.8 and 2.2 < most < 4.4 and most > half + 0.7, (plain, half, most)
+
+
+def test_distillation_variance_learns_errors_against_the_truth():
+    target = torch.zeros(4, 10, 3)
+    truth = torch.ones(4, 10, 3)
+    disp = torch.full((4, 10, 3), 0.5)
+    lv = torch.zeros(4, 10, 2)
+    loss_truth, rmse = position_loss(disp, lv, target, 1.0, truth)
+    loss_target, rmse2 = position_loss(disp, lv, target, 1.0)
+    assert float(rmse) == pytest.approx(float(rmse2)) == pytest.approx(np.sqrt(0.75), rel=1e-6)
+    # errors against the truth are the same size here (0.5 per axis); move the truth to tell them apart
+    truth2 = torch.full((4, 10, 3), 2.5)
+    loss2, _ = position_loss(disp, lv, target, 1.0, truth2)
+    # nll at zero log-variance: 0.5 * (ex^2 + ey^2) + 0.5 * ez^2 = 0.5 * 3 e^2
+    assert float(loss2 - rmse) == pytest.approx(0.5 * 3 * 4.0, rel=1e-6)
+    assert float(loss_target - rmse) == pytest.approx(0.5 * 3 * 0.25, rel=1e-6)
+    assert float(loss_truth - rmse) == pytest.approx(0.5 * 3 * 0.25, rel=1e-6)
+
+
+def test_distillation_arguments_are_checked(windows):
+    ws, vs = windows
+    cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc")
+    teacher = _pushed_teacher(windows, 1.0)
+    with pytest.raises(ValueError, match=r"distill=0.5 needs teachers; got None"):
+        train(cfg, ws, vs, TrainConfig(epochs=1, threads=1, distill=0.5), progress=False)
+    with pytest.raises(ValueError, match="teachers were given but distill is 0"):
+        train(cfg, ws, vs, TrainConfig(epochs=1, threads=1), progress=False, teachers=[teacher])
+    other = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc", frame="heading")
+    with pytest.raises(ValueError, match=r"teachers\[0\] reads features 'vel\+acc' in frame 'world'"):
+        train(other, ws, vs, TrainConfig(epochs=1, threads=1, distill=0.5), progress=False, teachers=[teacher])
+    for bad in (1.0, -0.1, True):
+        with pytest.raises(ValueError, match=r"distill must be a weight in \[0, 1\); got"):
+            TrainConfig(distill=bad)

@@ -8,6 +8,7 @@ Only the project's simulated flights are used; nothing of the recorded flights t
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -18,15 +19,16 @@ from typing import Any
 
 import numpy as np
 
+from .._paths import ensemble_model_paths
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..physics.params import QuadrotorParams
 from ..synth import KINDS, SimulatedFlights, simulate_flights
 from ..synth.vehicle import VehicleParams
-from .checkpoint import save_checkpoint
+from .checkpoint import load_checkpoint, save_checkpoint
 from .dataset import WindowSet, build_windows, concat_windows, split_flights
 from .model import LearnedModel, ModelConfig
-from .train import TrainConfig, train
+from .train import TrainConfig, check_teachers, train
 
 __all__ = [
     "save_flights",
@@ -101,6 +103,21 @@ def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
         )
 
 
+def resolve_teachers(teachers: list[str | os.PathLike[str]] | None) -> list[Path]:
+    """Checkpoint paths for the names given to ``train_model(teachers=...)``: ``"ensemble"`` expands to
+    the shipped ensemble's members; anything else is a path, which must exist."""
+    out: list[Path] = []
+    for t in teachers or ():
+        if str(t) == "ensemble":
+            out.extend(Path(str(m)) for m in ensemble_model_paths())
+            continue
+        p = Path(t)
+        if not p.is_file():
+            raise ValidationError(f"teachers: expected a checkpoint file; got {str(t)!r}, which does not exist")
+        out.append(p)
+    return out
+
+
 def make_datasets(
     sim: SimulatedFlights,
     config: ModelConfig,
@@ -139,8 +156,13 @@ def train_model(
     vehicle: str = "quadrotor",
     kinds: tuple[str, ...] | None = None,
     stamp_error_share: float = 0.0,
+    teachers: list[str | os.PathLike[str]] | None = None,
 ) -> LearnedModel:
     """Simulate (or read) flights, build windows, train, calibrate, and optionally save.
+
+    ``teachers``: checkpoints whose mean forecast enters the training targets with the weight
+    ``train_config.distill`` (:class:`~hybridtraj.learned.train.TrainConfig`); the name ``"ensemble"``
+    stands for the shipped ensemble's members (:func:`hybridtraj._paths.ensemble_model_paths`).
 
     ``stamp_error_share``: the share of flights whose inputs carry time-stamp errors
     (:func:`~hybridtraj.learned.dataset.stamp_errors`; 0: none; the shipped default: 0.125).
@@ -157,6 +179,16 @@ def train_model(
             + (f"flights_path={flights_path!r}" if flights_path else "flown=False")
         )
     kinds = kinds or KINDS
+    teacher_paths = resolve_teachers(teachers)
+    if train_config.distill > 0 and not teacher_paths:
+        raise ValidationError(f"distill={train_config.distill!r} needs teachers; got {teachers!r}")
+    if teacher_paths and train_config.distill == 0:
+        raise ValidationError(f"teachers need distill > 0 (they would be ignored); got teachers={teachers!r}")
+    teacher_models = [load_checkpoint(p) for p in teacher_paths]
+    try:
+        check_teachers(config, teacher_models)  # before hours of simulation, not after
+    except ValueError as exc:
+        raise ValidationError(f"teachers: {exc}") from None
     t0 = time.time()
     if flights_path:
         sims = [load_flights(flights_path)]
@@ -201,10 +233,22 @@ def train_model(
     }
     if stamp_error_share > 0:  # recorded only when used, so records of models trained without them read as before
         info["data"]["stamp_error_share"] = stamp_error_share
+    if teacher_paths:
+        info["distill"] = {
+            "weight": train_config.distill,
+            "teachers": [str(p) for p in teacher_paths],
+            "teacher_sha256": [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in teacher_paths],
+            "note": "train_rmse in the history is against the blended target; val_rmse against the truth",
+        }
     if len(sims) > 1:
         info["data"]["flights_per_vehicle"] = {sim.vehicle: len(sim) for sim in sims}
     del sims, parts
-    model = train(config, ws, vs, train_config, progress=progress, info=info)
+    t1 = time.time()
+    model = train(config, ws, vs, train_config, progress=progress, info=info, teachers=teacher_models or None)
+    if teacher_paths:
+        model.info["distill"]["teacher_minutes"] = (  # type: ignore[index]
+            (time.time() - t1) / 60 - float(model.info["minutes"])  # type: ignore[arg-type]
+        )
     from .train import predict_windows
 
     d, _ = predict_windows(model, ts)

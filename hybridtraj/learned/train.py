@@ -24,6 +24,7 @@ import numpy as np
 
 from ..metrics import CHI2_3DOF_95
 from .dataset import WindowSet
+from .features import feature_size
 from .model import LearnedModel, ModelConfig, Normalizer, displacements
 
 if TYPE_CHECKING:
@@ -31,7 +32,15 @@ if TYPE_CHECKING:
 
     import torch
 
-__all__ = ["TrainConfig", "train", "position_loss", "predict_windows", "calibrate_variance"]
+__all__ = [
+    "TrainConfig",
+    "train",
+    "position_loss",
+    "predict_windows",
+    "calibrate_variance",
+    "teacher_displacements",
+    "check_teachers",
+]
 
 
 @dataclass(frozen=True)
@@ -46,6 +55,11 @@ class TrainConfig:
     after every optimiser step, is what the validation scores, early stopping keeps and annealing restarts
     from; the model returned carries the averaged weights. Its time constant is ``1 / (1 - ema)`` steps
     (0.9998: 5,000 steps, about one epoch of 1.4 million windows at batch 256).
+
+    ``distill`` (a weight in [0, 1), 0 by default; with teachers given to :func:`train`): the training
+    target of every window is ``(1 - distill)`` times the true future displacement plus ``distill`` times
+    the mean of the teachers' forecasts of the same window (knowledge distillation: one network learns
+    what an ensemble says). Validation, early stopping and the variance head's errors stay on the truth.
     """
 
     epochs: int = 60
@@ -60,6 +74,7 @@ class TrainConfig:
     max_minutes: float | None = None
     anneal_at: float | None = None
     ema: float | None = None
+    distill: float = 0.0
 
     def __post_init__(self) -> None:
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
@@ -71,6 +86,8 @@ class TrainConfig:
                 raise ValueError("anneal_at needs max_minutes (it is a share of the time budget); got max_minutes=None")
         if self.ema is not None and (isinstance(self.ema, bool) or not (0.0 < float(self.ema) < 1.0)):
             raise ValueError(f"ema must be a decay in (0, 1) or None; got {self.ema!r}")
+        if isinstance(self.distill, bool) or not (0.0 <= float(self.distill) < 1.0):
+            raise ValueError(f"distill must be a weight in [0, 1); got {self.distill!r}")
 
 
 def _tensors(
@@ -92,16 +109,23 @@ def _tensors(
 
 
 def position_loss(
-    disp: torch.Tensor, logvar: torch.Tensor | None, target: torch.Tensor, nll_weight: float
+    disp: torch.Tensor,
+    logvar: torch.Tensor | None,
+    target: torch.Tensor,
+    nll_weight: float,
+    truth: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(total loss, mean per-window RMSE) for predicted and true displacements (B, H, 3)."""
+    """(total loss, mean per-window RMSE) for predicted and target displacements (B, H, 3).
+
+    ``truth`` (B, H, 3), where the target is not the truth (distillation): the variance head learns the
+    errors against it, since the covariance must describe where the truth lies."""
     import torch
 
     err = disp - target
     rmse = torch.sqrt(torch.mean(torch.sum(err * err, dim=-1), dim=-1) + 1e-8).mean()
     if logvar is None or nll_weight == 0:
         return rmse, rmse
-    e = err.detach()
+    e = (err if truth is None else disp - truth).detach()
     eh2 = e[..., 0] ** 2 + e[..., 1] ** 2
     ev2 = e[..., 2] ** 2
     lh, lv = logvar[..., 0], logvar[..., 1]
@@ -137,6 +161,41 @@ def calibrate_variance(model: LearnedModel, ws: WindowSet, target: float = 0.95)
     return float(np.quantile(m, target) / CHI2_3DOF_95)
 
 
+def check_teachers(config: ModelConfig, teachers: Sequence[LearnedModel]) -> None:
+    """Raise ValueError unless every teacher reads the features of ``config`` in its frame (a teacher's
+    forecast of a window is only defined on the inputs it was trained on)."""
+    for k, t in enumerate(teachers):
+        if not isinstance(t, LearnedModel):
+            raise TypeError(f"teachers[{k}] must be a LearnedModel; got {type(t).__name__}")
+        if (t.config.features, t.config.frame) != (config.features, config.frame):
+            raise ValueError(
+                f"teachers[{k}] reads features {t.config.features!r} in frame {t.config.frame!r}; the model "
+                f"trained reads {config.features!r} in frame {config.frame!r}"
+            )
+
+
+def teacher_displacements(teachers: Sequence[LearnedModel], ws: WindowSet, batch: int = 1024) -> np.ndarray:
+    """The mean of the teachers' forecast displacements (W, H, 3) of the windows ``ws``.
+
+    Every teacher must read the features the windows hold (the same ``features`` and ``frame``), or
+    its forecasts would be of other inputs."""
+    if not teachers:
+        raise ValueError("teachers must hold at least one model; got none")
+    width = ws.x.shape[-1]
+    total = np.zeros(ws.target.shape, dtype=np.float64)
+    for k, t in enumerate(teachers):
+        if not isinstance(t, LearnedModel):
+            raise TypeError(f"teachers[{k}] must be a LearnedModel; got {type(t).__name__}")
+        if feature_size(t.config.features) != width:
+            raise ValueError(
+                f"teachers[{k}] reads features {t.config.features!r} ({feature_size(t.config.features)} wide) "
+                f"but the windows hold {width} features"
+            )
+        disp, _ = predict_windows(t, ws, batch)
+        total += disp
+    return (total / len(teachers)).astype(np.float32)
+
+
 def _assign(dst: Sequence[torch.Tensor], src: Sequence[torch.Tensor]) -> None:
     import torch
 
@@ -154,15 +213,25 @@ def train(
     progress: bool = True,
     record: str | Path | None = None,
     info: dict[str, object] | None = None,
+    teachers: Sequence[LearnedModel] | None = None,
 ) -> LearnedModel:
     """Train a model of ``config``; returns the best model on the validation set, calibrated. Torch runs
-    on ``tc.threads`` threads meanwhile (its setting before the call is restored after it)."""
+    on ``tc.threads`` threads meanwhile (its setting before the call is restored after it).
+
+    ``teachers`` (with ``tc.distill`` > 0): models whose mean forecast of each training window enters
+    its target (:class:`TrainConfig`); they must read the same features in the same frame as ``config``."""
     import torch
 
+    if tc.distill > 0 and not teachers:
+        raise ValueError(f"distill={tc.distill!r} needs teachers; got {teachers!r}")
+    if teachers and tc.distill == 0:
+        raise ValueError(f"teachers were given but distill is 0 (they would be ignored); got {len(teachers)}")
+    check_teachers(config, teachers or ())
     threads = torch.get_num_threads()
     torch.set_num_threads(tc.threads)
     try:
-        return _train(config, train_set, val_set, tc, progress=progress, record=record, info=info)
+        soft = None if not teachers else teacher_displacements(teachers, train_set)
+        return _train(config, train_set, val_set, tc, progress=progress, record=record, info=info, soft=soft)
     finally:
         torch.set_num_threads(threads)
 
@@ -176,6 +245,7 @@ def _train(
     progress: bool,
     record: str | Path | None,
     info: dict[str, object] | None,
+    soft: np.ndarray | None = None,
 ) -> LearnedModel:
     import torch
 
@@ -193,6 +263,10 @@ def _train(
     opt = torch.optim.Adam(model.net.parameters(), lr=tc.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=tc.step_size, gamma=tc.gamma)
     x, v0, d, base = _tensors(train_set, config)
+    goal = d  # what the loss pulls towards: the truth, or its blend with the teachers' forecasts
+    if soft is not None:
+        w = float(tc.distill)
+        goal = (1.0 - w) * d + w * torch.as_tensor(soft, dtype=torch.float32)
     gen = torch.Generator().manual_seed(tc.seed)
     best, best_state, bad, hist = np.inf, None, 0, []
     annealed = False
@@ -212,7 +286,8 @@ def _train(
         for a in range(0, x.shape[0], tc.batch_size):
             idx = perm[a : a + tc.batch_size]
             disp, _, lv = displacements(model, x[idx], v0[idx], None if base is None else base[idx])
-            loss, rmse = position_loss(disp, lv, d[idx], tc.nll_weight)
+            truth = None if soft is None else d[idx]
+            loss, rmse = position_loss(disp, lv, goal[idx], tc.nll_weight, truth)
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.net.parameters(), 5.0)
