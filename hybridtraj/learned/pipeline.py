@@ -217,7 +217,7 @@ def train_model(
     ]
     ws, vs, ts = parts[0] if len(parts) == 1 else tuple(concat_windows([p[i] for p in parts]) for i in range(3))
     data_minutes = (time.time() - t0) / 60
-    info = {
+    info: dict[str, Any] = {
         "data": {
             "source": flights_path or "hybridtraj.synth.simulate_flights",
             "flown": None if flights_path else flown,
