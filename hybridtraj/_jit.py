@@ -101,13 +101,14 @@ def _register_locator() -> None:
     if target is None:
         return
     CACHE_DIR = target
+    root: Path = target  # narrowed for the class below
 
     class _PackageLocator(base):  # type: ignore[misc, valid-type]
         def __init__(self, py_func: Any, py_file: str) -> None:
             self._py_file = py_file
             self._lineno = py_func.__code__.co_firstlineno
             rel = Path(py_file).resolve().parent.relative_to(_ROOT)
-            self._cache_path = str(target / rel)
+            self._cache_path = str(root / rel)
 
         @classmethod
         def from_function(cls, py_func: Any, py_file: str) -> Any:
@@ -115,7 +116,7 @@ def _register_locator() -> None:
                 Path(py_file).resolve().relative_to(_ROOT)
             except (ValueError, OSError):
                 return None  # not this package's: numba's other locators decide
-            return super(base, cls).from_function(py_func, py_file)
+            return super(base, cls).from_function(py_func, py_file)  # type: ignore[misc]  # numba's base
 
     locators.insert(0, _PackageLocator)
 

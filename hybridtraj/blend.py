@@ -187,7 +187,7 @@ def mixture(
     out_cov = None
     if all(c is not None for c in covs):
         spread = np.mean([(q - mean)[..., :, None] * (q - mean)[..., None, :] for q in positions], axis=0)
-        out_cov = np.mean(covs, axis=0) + spread
+        out_cov = np.mean([c for c in covs if c is not None], axis=0) + spread
     return mean, np.mean(velocities, axis=0), out_cov
 
 
@@ -274,10 +274,11 @@ class EnsembleForecaster:
         """The arrays of :meth:`predict` when every member computes its forecast as checked arrays (the fused
         forecaster does), else None (then :meth:`predict` builds and checks each member's Forecast)."""
         raws = [getattr(f, "_predict_arrays", None) for f in self.members]
-        if any(r is None for r in raws):  # a member without the fast path: decided before any member runs
+        fast = [r for r in raws if r is not None]
+        if len(fast) < len(raws):  # a member without the fast path: decided before any member runs
             return None
         parts = []
-        for raw in raws:
+        for raw in fast:
             out = raw(times, positions, future_times)
             if out is None:  # a member's forecast fails a check: predict() runs the checked path to name it
                 return None

@@ -65,7 +65,8 @@ def fde(pred: object, truth: object) -> FloatArray:
 
 def rmse_by_step(pred: object, truth: object) -> FloatArray:
     """RMSE over windows at each horizon step, sqrt(mean_windows e_k^2), shape (H,)."""
-    e = step_errors(pred, truth).reshape(-1, np.shape(pred)[-2])
+    e = step_errors(pred, truth)
+    e = e.reshape(-1, e.shape[-1])
     return np.sqrt(np.mean(e * e, axis=0))
 
 

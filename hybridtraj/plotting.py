@@ -133,7 +133,7 @@ def _default_flight(flights: Sequence[tuple[str, Track]]) -> int:
         return int(longest[0])
     spread = []
     for k in longest:
-        gt, gp = resample(flights[k][1])
+        gt, gp = resample(flights[int(k)][1])
         spread.append(float(np.std(np.linalg.norm(np.gradient(gp, gt, axis=0), axis=1))) if gt.shape[0] > 1 else 0.0)
     return int(longest[int(np.argmax(spread))])
 

@@ -282,13 +282,16 @@ def _run(
     if n == 3 and compiled:  # constant acceleration: the compiled kernel, written out entry by entry
         return _run_ca(times, z, dts, observed, resets, qv, r, gate, max_rejections, mo2, prior, initial, store)
 
-    def col(a: FloatArray) -> list[Any]:
+    def col(a: np.ndarray) -> list[Any]:
         return list(a.T) if batched else a[0].tolist()
 
     H = col(dts)
     Z = [col(z[:, :, a]) for a in range(3)]
     OBS = col(observed)
     RES = col(resets)
+    q: Any  # arrays (B,) when batched, floats for one track: the same code runs on both
+    rv: Any
+    zero: Any
     if batched:
         q, rv, zero = qv, np.asarray(r, dtype=np.float64), np.zeros(B)
         rejections: Any = np.zeros(B, dtype=np.int64)
@@ -325,7 +328,7 @@ def _run(
     RES0 = RES[0] if initial is None else (np.zeros(B, dtype=bool) if batched else False)
     for k in range(N):
         zk = [Z[0][k], Z[1][k], Z[2][k]]
-        fresh = RES[k] if k > 0 else RES0
+        fresh: Any = RES[k] if k > 0 else RES0
         if k > 0:
             h = H[k]
             x = [_predict_mean(xa, h, n) for xa in x]

@@ -183,10 +183,10 @@ def stamp_errors(
     flights and samples are on time. ``velocities`` and ``accelerations`` (F, S, 3) are the true states at
     the stamps.
     """
-    F, S, _ = velocities.shape
+    F, S, _ = (int(n) for n in velocities.shape)
     hit_flight = rng.random(F) < share
-    p = np.where(hit_flight, rng.uniform(*rate, F), 0.0)
-    dmax = rng.uniform(*max_error, F)
+    p = np.where(hit_flight, rng.uniform(rate[0], rate[1], size=F), 0.0)
+    dmax = rng.uniform(max_error[0], max_error[1], size=F)
     d = np.where(rng.random((F, S)) < p[:, None], rng.uniform(-1.0, 1.0, (F, S)) * dmax[:, None], 0.0)
     return velocities * d[..., None] + 0.5 * accelerations * (d * d)[..., None]
 
@@ -289,7 +289,7 @@ def build_windows(
     # features chunk by chunk into the outputs: the working set of the front end is one chunk's
     x = np.empty((W, HISTORY_STEPS, feature_size(kind)), dtype=np.float32)
     origin, velocity = np.empty((W, 3)), np.empty((W, 3))
-    base32 = None if base is None else np.empty(base.shape, dtype=np.float32)
+    base32: FloatArray | None = None if base is None else np.empty(base.shape, dtype=np.float32)
     for a in range(0, W, chunk):
         b = min(a + chunk, W)
         f = window_features(frontend, hist_t[a:b], hist_p[a:b], kind)

@@ -154,8 +154,9 @@ class NumpyGRUNet:
 
         def stack(layers: list[_Layer], name: str, skip: int = 0) -> F32:
             parts = [getattr(layer, name) for layer in layers[skip:]]
-            shape = (0, H, 3 * H) if not parts else None
-            return np.ascontiguousarray(np.stack(parts) if parts else np.zeros(shape, dtype=f32), dtype=f32)
+            if not parts:
+                return np.zeros((0, H, 3 * H), dtype=f32)
+            return np.ascontiguousarray(np.stack(parts), dtype=f32)
 
         # the prepared weights as the compiled kernel (_forward) takes them
         self._packed = (

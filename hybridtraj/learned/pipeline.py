@@ -71,8 +71,7 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int)
         p = p.with_name(p.name + ".npz")  # what numpy would write anyway
     prm = {f"param_{k}": np.broadcast_to(v, (len(sim),)) for k, v in asdict(sim.params).items()}
     meta = json.dumps({"format": "hybridtraj-flights-1", "seed": seed, "flights": len(sim), "vehicle": sim.vehicle})
-    np.savez_compressed(
-        p,
+    arrays: dict[str, Any] = dict(
         times=sim.times,
         positions=sim.positions.astype(np.float32),
         velocities=sim.velocities.astype(np.float32),
@@ -81,6 +80,7 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int)
         metadata=np.frombuffer(meta.encode(), dtype=np.uint8),
         **prm,
     )
+    np.savez_compressed(p, **arrays)
     return p
 
 
@@ -306,7 +306,7 @@ def run_grid(
                         "config": cfg.to_dict(),
                         "test_rmse_sim": rmse,
                         "minutes": model.info["minutes"],
-                        "epochs": len(model.info["history"]),
+                        "epochs": len(model.info["history"]),  # type: ignore[arg-type]  # a list
                     }
                 )
                 (out / "grid.json").write_text(json.dumps(rows, indent=2))

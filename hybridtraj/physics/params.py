@@ -96,7 +96,7 @@ class QuadrotorParams:
             **{f.name: np.broadcast_to(getattr(self, f.name), (F,)).astype(float) for f in fields(self)}
         )
 
-    def select(self, index: int | np.ndarray) -> QuadrotorParams:
+    def select(self, index: int | slice | np.ndarray) -> QuadrotorParams:
         """The vehicle(s) at ``index`` of a batch (a single vehicle for an int)."""
         b = self.broadcast(self.batch or 1)
         return QuadrotorParams(**{f.name: getattr(b, f.name)[index] for f in fields(self)})

@@ -9,7 +9,7 @@ model was trained on it and so that its training can be reproduced.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -161,7 +161,7 @@ def simulate_flights(
         sel = np.flatnonzero(which == kind)
         if sel.size == 0:
             continue
-        gen = _GENERATORS[kind]
+        gen: Any = _GENERATORS[kind]  # line and tour also take the speed limit
         ref = gen(t, rng, sel.size, max_speed) if kind in ("line", "tour") else gen(t, rng, sel.size)
         if lean:  # the point mass draws nothing: flying now leaves the later kinds' draws as they were
             sub = VehicleParams(*(getattr(prm, f)[sel] for f in VehicleParams.__dataclass_fields__))
