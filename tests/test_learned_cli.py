@@ -307,7 +307,7 @@ def test_train_distilled_from_the_shipped_ensemble_records_its_teachers(tmp_path
     assert main([*argv, "--teachers", "ensemble", "--distill", "0.25"]) == 0
     info = json.loads(rec.read_text())["distill"]
     assert info["weight"] == 0.25 and len(info["teachers"]) == len(members) >= 1
-    assert [p.rsplit("/", 1)[-1] for p in info["teachers"]] == [x.name for x in members]
+    assert info["teachers"] == [x.name for x in members] and info["teachers_argument"] == ["ensemble"]
     assert len(info["teacher_sha256"]) == len(members) and all(len(h) == 64 for h in info["teacher_sha256"])
     assert load_checkpoint(m).info["distill"]["weight"] == 0.25
     # the teachers read the heading frame: a student in world axes is refused before anything is simulated

@@ -236,7 +236,8 @@ def train_model(
     if teacher_paths:
         info["distill"] = {
             "weight": train_config.distill,
-            "teachers": [str(p) for p in teacher_paths],
+            "teachers": [p.name for p in teacher_paths],  # identified by their hashes; as given below
+            "teachers_argument": [str(t) for t in teachers or ()],
             "teacher_sha256": [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in teacher_paths],
             "note": "train_rmse in the history is against the blended target; val_rmse against the truth",
         }
