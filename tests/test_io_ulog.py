@@ -131,7 +131,7 @@ def test_vehicle_odometry_position_array_fields(tmp_path, pose_frame, velocity_f
     tr = load_track(path, "vehicle_odometry")
     assert tr.frame == frame
     np.testing.assert_array_equal(tr.positions, _enu(np.column_stack([d[f"position[{i}]"] for i in range(3)])))
-    np.testing.assert_array_equal(tr.times, d["timestamp"] / 1e6)
+    np.testing.assert_array_equal(tr.times, d["timestamp_sample"] / 1e6)  # when the estimate is of
     if has_vel:
         np.testing.assert_array_equal(tr.velocities, _enu(vel))
     else:
@@ -178,9 +178,14 @@ def test_non_finite_samples_are_dropped_with_a_warning(tmp_path):
     ned[2, 1] = np.nan
     vel[5, 0] = np.inf
     path = _write_lp(tmp_path / "nan.ulg", ts, ned, vel)
-    with pytest.warns(UserWarning, match="dropped 2 of 8 samples whose time, position or velocity is not finite"):
+    with pytest.warns(UserWarning) as record:
         tr = read_ulog(path)
-    np.testing.assert_array_equal(tr.times, ts[[0, 1, 3, 4, 6, 7]] / 1e6)
+    said = [str(w.message) for w in record]
+    assert any("dropped 1 of 8 samples whose time or position is not finite" in m for m in said), said
+    # a velocity that is not finite costs the velocities, not the sample's position
+    assert any("1 of 7 samples have a velocity that is not finite; the track keeps their positions" in m for m in said)
+    np.testing.assert_array_equal(tr.times, ts[[0, 1, 3, 4, 5, 6, 7]] / 1e6)
+    assert tr.velocities is None
 
 
 def test_no_valid_sample_is_an_error(tmp_path):

@@ -1,9 +1,11 @@
 """Reading the complete messages of an MCAP file whose end was cut off (no summary, no footer).
 
 MCAP is a sequence of records ``opcode (u8) | length (u64 LE) | content``. Schemas (0x03), channels (0x04)
-and messages (0x05) may stand at the top level or inside uncompressed chunks (0x06); the records are walked in
-order and reading stops at the first record that does not fit in the file. Compressed chunks cannot be
-read in part and end the walk.
+and messages (0x05) may stand at the top level or inside chunks (0x06); the records are walked in order and
+reading stops at the first record that does not fit in the file. Complete chunks compressed with zstd (the
+default of MCAP's writers, rosbag2's among them) or lz4 are decompressed (with ``compression.zstd``,
+``backports.zstd`` or ``zstandard``, and ``lz4``, which rosbags installs); a compressed chunk cut off cannot
+be read in part and ends the walk, as does a compression no module here can undo.
 """
 
 from __future__ import annotations
@@ -63,16 +65,46 @@ def _walk(buf: bytes, out: SalvagedMcap, schemas: dict[int, str]) -> bool:
     return True
 
 
+def _decompress(compression: str, data: bytes, size: int) -> bytes | None:
+    """The records of a compressed chunk, or None when no module here undoes ``compression`` (or the
+    bytes are damaged)."""
+    try:
+        if compression == "zstd":
+            try:
+                from compression import zstd  # type: ignore[import-not-found]  # Python 3.14
+            except ImportError:
+                try:
+                    from backports import zstd  # type: ignore[import-not-found, no-redef]
+                except ImportError:
+                    import zstandard  # type: ignore[import-not-found]
+
+                    return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
+            return bytes(zstd.decompress(data))
+        if compression == "lz4":
+            import lz4.frame  # type: ignore[import-untyped]
+
+            return bytes(lz4.frame.decompress(data))
+    except ImportError:
+        return None
+    except Exception:  # noqa: BLE001  # the decompressors raise their own errors on damaged bytes
+        return None
+    return None
+
+
 def _chunk(rec: bytes, out: SalvagedMcap, schemas: dict[int, str]) -> bool:
     if len(rec) < 32:
         return False
+    (size,) = struct.unpack_from("<Q", rec, 16)  # uncompressed size of the records
     compression, pos = _string(rec, 28)
-    if compression:
-        return False
     if pos + 8 > len(rec):
         return False
     (n,) = struct.unpack_from("<Q", rec, pos)
     body = rec[pos + 8 : pos + 8 + n]
+    if compression:
+        if len(body) != n:  # cut off: a compressed stream cannot be read in part
+            return False
+        records = _decompress(compression, body, size)
+        return records is not None and len(records) == size and _walk(records, out, schemas)
     return _walk(body, out, schemas) and len(body) == n
 
 

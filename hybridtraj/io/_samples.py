@@ -4,9 +4,15 @@ Logs break the guarantees of a track in ordinary ways: a tracker publishes a sam
 arrive out of order, an estimator writes NaN before it converges. Every reader hands its samples to
 :func:`make_track`, which repairs these in one documented way and says so with a warning:
 
-1. samples whose time, position or (recorded) velocity is not finite are dropped;
-2. the rest are sorted by time (a stable sort, so equal times keep their order in the file);
-3. of samples with exactly the same time, the first one in the file is kept.
+1. samples whose time or position is not finite are dropped; if a kept sample's (recorded) velocity
+   is not finite, the track keeps no velocities (positions are what a track is for);
+2. samples stamped exactly 0 s among stamps of an epoch clock (all others past 10^6 s: a clock not yet
+   set) are dropped;
+3. the rest are sorted by time (a stable sort, so equal times keep their order in the file);
+4. of samples with exactly the same time, the first one in the file is kept.
+
+Times whose median step exceeds :data:`MAX_MEDIAN_STEP` are refused: no position log samples that
+slowly, and nanoseconds or microseconds read as seconds look like that.
 """
 
 from __future__ import annotations
@@ -20,7 +26,13 @@ from .._validation import FloatArray, as_float_array, check_shape
 from ..exceptions import ValidationError
 from ..types import Track
 
-__all__ = ["make_track"]
+__all__ = ["make_track", "MAX_MEDIAN_STEP"]
+
+#: The longest median step between samples (s) a track may have: a log in nanoseconds (or microseconds)
+#: read as seconds has steps of 10^6-10^8 (10^3-10^5) "seconds".
+MAX_MEDIAN_STEP = 1000.0
+#: Stamps past this (s) are of an epoch clock (10^6 s is 11.6 days after its start).
+_EPOCH_CLOCK = 1e6
 
 
 def make_track(
@@ -57,7 +69,8 @@ def make_track(
     Raises
     ------
     ValidationError
-        No valid sample is left.
+        No valid sample is left, or the median time step exceeds :data:`MAX_MEDIAN_STEP` (times not
+        in seconds).
     """
     t = as_float_array("times", times)
     check_shape("times", t, (None,))
@@ -69,18 +82,33 @@ def make_track(
         check_shape("velocities", v, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
 
     finite = np.isfinite(t) & np.isfinite(p).all(axis=1)
-    if v is not None:
-        finite &= np.isfinite(v).all(axis=1)
     n_bad = int((~finite).sum())
     if n_bad:
         warnings.warn(
-            f"{source}: dropped {n_bad} of {t.shape[0]} samples whose time, position or velocity is not finite",
+            f"{source}: dropped {n_bad} of {t.shape[0]} samples whose time or position is not finite",
             stacklevel=3,
         )
         t, p = t[finite], p[finite]
         v = None if v is None else v[finite]
     if t.shape[0] < 1:
         raise ValidationError(f"{source}: a track needs at least 1 valid sample; got none (of {finite.shape[0]} read)")
+    if v is not None and not np.isfinite(v).all():
+        n_v = int((~np.isfinite(v).all(axis=1)).sum())
+        warnings.warn(
+            f"{source}: {n_v} of {t.shape[0]} samples have a velocity that is not finite; the track keeps "
+            "their positions and no velocities",
+            stacklevel=3,
+        )
+        v = None
+    unset = t == 0.0
+    if unset.any() and not unset.all() and np.all(t[~unset] > _EPOCH_CLOCK):
+        warnings.warn(
+            f"{source}: dropped {int(unset.sum())} of {t.shape[0]} samples stamped 0 s among stamps of an epoch "
+            "clock (a clock not yet set)",
+            stacklevel=3,
+        )
+        t, p = t[~unset], p[~unset]
+        v = None if v is None else v[~unset]
 
     order = np.argsort(t, kind="stable")
     n_moved = int((order != np.arange(order.shape[0])).sum())
@@ -97,4 +125,12 @@ def make_track(
         )
         t, p = t[keep], p[keep]
         v = None if v is None else v[keep]
+    if t.shape[0] > 1:
+        step = float(np.median(np.diff(t)))
+        if step > MAX_MEDIAN_STEP:
+            raise ValidationError(
+                f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
+                f"(more than {MAX_MEDIAN_STEP:g} s): nanoseconds or microseconds read as seconds? Readers of "
+                "text files take time_scale= (1e-9 for ns, 1e-6 for us)"
+            )
     return Track(t, p, v, frame=frame, name=name)

@@ -1,4 +1,6 @@
-"""CSV tracks: a header row naming at least ``t, x, y, z`` (optionally ``vx, vy, vz``), comma-separated.
+"""CSV tracks: a header row naming at least ``t, x, y, z`` (optionally ``vx, vy, vz``), comma-separated
+(a file whose header has no comma is read as separated by white space: tabs or spaces). Names match
+exactly, else regardless of case; a UTF-8 byte-order mark (Excel's "CSV UTF-8") is skipped.
 
 Rows that are not finite, out of order or repeat a time are repaired with a warning (see
 :func:`hybridtraj.io._samples.make_track`).
@@ -7,10 +9,12 @@ Rows that are not finite, out of order or repeat a time are repaired with a warn
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from .._validation import check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
@@ -25,6 +29,7 @@ def read_csv(
     position_columns: tuple[str, str, str] = ("x", "y", "z"),
     velocity_columns: tuple[str, str, str] | None = ("vx", "vy", "vz"),
     frame: str = "ENU",
+    time_scale: float = 1.0,
 ) -> Track:
     """Read a track from a CSV file with a header row.
 
@@ -38,6 +43,8 @@ def read_csv(
         Header names of velocity columns (m/s), used when all three are present.
     frame : str
         Frame name stored on the track.
+    time_scale : float
+        Seconds per unit of the time column (1e-9 for nanoseconds, 1e-6 for microseconds, 1e-3 for ms).
 
     Returns
     -------
@@ -49,28 +56,72 @@ def read_csv(
     FileNotFoundError
         ``path`` does not exist.
     ValidationError
-        The header lacks a needed column, a row does not match the header, or no valid sample is left.
+        The header lacks a needed column or names one twice, a row does not match the header, the file
+        has no data rows, ``time_scale`` is not a positive number, or no valid sample is left.
     """
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"path must name an existing CSV file; got {str(p)!r}")
-    with p.open("r", encoding="utf-8") as fh:
+    scale = check_positive("time_scale", time_scale)
+    with p.open("r", encoding="utf-8-sig") as fh:
         header = fh.readline().strip()
-    names = [h.strip() for h in header.split(",")]
+    delimiter = "," if "," in header else None  # None: runs of white space
+    fields = [h.strip() for h in (header.split(",") if delimiter else header.split())]
+    names = fields[:-1] if delimiter and len(fields) > 1 and fields[-1] == "" else fields  # "t,x,y,z,"
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValidationError(f"{p.name}: every header name must be distinct; {', '.join(map(repr, twice))} repeat")
+    col = _columns(names)
     needed = (time_column, *position_columns)
-    missing = [c for c in needed if c not in names]
+    missing = [c for c in needed if _find(col, c) is None]
     if missing:
+        sep = "" if delimiter else "; it has no comma, so it was split at white space"
         raise ValidationError(
             f"{p.name}: the header must name the columns {', '.join(needed)}; missing {', '.join(missing)} "
-            f"(header is {header!r}; pass time_column= / position_columns= to choose others)"
+            f"(header is {header!r}{sep}; pass time_column= / position_columns= to choose others)"
         )
-    data = np.loadtxt(p, delimiter=",", skiprows=1, ndmin=2)
+    with p.open("r", encoding="utf-8-sig") as fh:
+        lines = [line for line in fh.read().splitlines()[1:] if line.strip()]
+    if lines and len(_split(lines[-1], delimiter)) < len(fields):  # a log cut off while it was written
+        warnings.warn(
+            f"{p.name}: the last row holds {len(_split(lines[-1], delimiter))} of the header's {len(fields)} "
+            "fields (the file was cut off while written?); read the rows before it",
+            stacklevel=2,
+        )
+        lines = lines[:-1]
+    if not lines:
+        raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the file has no data rows")
+    try:
+        cols = range(len(names)) if len(names) < len(fields) else None  # the trailing separator's empty field
+        data = np.loadtxt(lines, delimiter=delimiter, ndmin=2, usecols=cols, comments=None)
+    except ValueError as exc:
+        raise ValidationError(
+            f"{p.name}: every data row must hold {len(names)} numbers, like the header {header!r} ({exc}; rows "
+            "counted from 0 after the header)"
+        ) from None
     if data.shape[1] != len(names):
         raise ValidationError(f"{p.name}: rows must have {len(names)} values like the header; got {data.shape[1]}")
-    col = {n: i for i, n in enumerate(names)}
-    t = data[:, col[time_column]]
-    pos = data[:, [col[c] for c in position_columns]]
+    wanted = (*needed, *(velocity_columns or ()))
+    at = {c: i for c in wanted if (i := _find(col, c)) is not None}
+    t = data[:, at[time_column]] * scale
+    pos = data[:, [at[c] for c in position_columns]]
     vel = None
-    if velocity_columns is not None and all(c in col for c in velocity_columns):
-        vel = data[:, [col[c] for c in velocity_columns]]
+    if velocity_columns is not None and all(c in at for c in velocity_columns):
+        vel = data[:, [at[c] for c in velocity_columns]]
     return make_track(t, pos, vel, frame=frame, name=p.stem, source=p.name)
+
+
+def _split(line: str, delimiter: str | None) -> list[str]:
+    return line.split(delimiter) if delimiter else line.split()
+
+
+def _columns(names: list[str]) -> dict[str, int]:
+    return {n: i for i, n in enumerate(names)}
+
+
+def _find(col: dict[str, int], name: str) -> int | None:
+    """The column named ``name``: the exact name, else the one name equal to it regardless of case."""
+    if name in col:
+        return col[name]
+    folded = [i for n, i in col.items() if n.casefold() == name.casefold()]
+    return folded[0] if len(folded) == 1 else None

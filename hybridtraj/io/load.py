@@ -95,7 +95,8 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     if kind is not None:
         return {"mcap": "ros2", "sqlite": "ros2"}.get(kind, kind)
     if suffix == ".csv":
-        return "euroc" if head.lstrip().startswith(EUROC_HEADER_START.encode()) else "csv"
+        text = head.removeprefix(b"\xef\xbb\xbf").lstrip()  # a UTF-8 byte-order mark, as Excel writes
+        return "euroc" if text.startswith(EUROC_HEADER_START.encode()) else "csv"
     if suffix in (".txt", ".tum"):
         return "tum"
     raise ValidationError(
@@ -116,7 +117,9 @@ def _ros2_target(p: Path) -> Path:
     return files[0]
 
 
-def load_track(path: str | os.PathLike[str], topic: str | None = None, *, index: int | None = None) -> Track:
+def load_track(
+    path: str | os.PathLike[str], topic: str | None = None, *, index: int | None = None, time_scale: float = 1.0
+) -> Track:
     """Read a track from any supported log (see the module docstring for the dispatch).
 
     Parameters
@@ -128,6 +131,9 @@ def load_track(path: str | os.PathLike[str], topic: str | None = None, *, index:
         pose topic (default: the bag's only pose topic). Not allowed for CSV and TUM files.
     index : int, optional
         For bags with a ``geometry_msgs/msg/PoseArray`` topic: which pose (target) to read.
+    time_scale : float
+        For CSV and TUM files: seconds per unit of their time column (1e-9 for nanoseconds). The binary
+        formats and EuRoC files state their unit, so it must stay 1 for them.
 
     Returns
     -------
@@ -141,8 +147,9 @@ def load_track(path: str | os.PathLike[str], topic: str | None = None, *, index:
     FileNotFoundError
         ``path`` does not exist.
     ValidationError
-        Unknown format, unknown topic (the message lists the topics present), ``topic`` or ``index`` for
-        a format without them, or no valid sample. ``ValidationError`` is a ``ValueError``.
+        Unknown format, unknown topic (the message lists the topics present), ``topic``, ``index`` or
+        ``time_scale`` for a format without them, no valid sample, or times whose median step exceeds
+        1,000 s (not seconds). ``ValidationError`` is a ``ValueError``.
 
     Warns
     -----
@@ -163,6 +170,11 @@ def load_track(path: str | os.PathLike[str], topic: str | None = None, *, index:
         raise ValidationError(f"topic applies to ULog files and bags; {p.name} is a {fmt} file, so pass topic=None")
     if fmt not in ("ros1", "ros2") and index is not None:
         raise ValidationError(f"index applies to bags with a PoseArray topic; {p.name} is a {fmt} file")
+    if fmt not in ("csv", "tum") and time_scale != 1.0:
+        raise ValidationError(
+            f"time_scale applies to CSV and TUM files; {p.name} is a {fmt} file, whose times are converted by "
+            f"its reader; got time_scale={time_scale!r}"
+        )
     if fmt == "ulog":
         return read_ulog(p) if topic is None else read_ulog(p, topic)
     if fmt == "ros1":
@@ -172,5 +184,5 @@ def load_track(path: str | os.PathLike[str], topic: str | None = None, *, index:
     if fmt == "euroc":
         return read_euroc(p)
     if fmt == "tum":
-        return read_tum(p)
-    return read_csv(p)
+        return read_tum(p, time_scale=time_scale)
+    return read_csv(p, time_scale=time_scale)

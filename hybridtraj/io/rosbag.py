@@ -188,6 +188,9 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
         raise ValidationError(f"{p.name}: a ROS 1 bag must have the suffix .bag to be read (rosbags requires it)")
 
     from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+    from rosbags.serde import SerdeError
     from rosbags.typesys import Stores, get_typestore
 
     try:
@@ -198,7 +201,9 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
             conns = [c for c in reader.connections if c.topic == chosen]
             msgs = ((reader.deserialize(raw, c.msgtype), t) for c, t, raw in reader.messages(connections=conns))
             return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
-    except AnyReaderError as exc:
+    except SerdeError as exc:  # a record whose bytes are not the message its connection declares
+        raise ValidationError(f"{p.name}: a message cannot be decoded; the bag is damaged ({exc})") from None
+    except (AnyReaderError, Ros1ReaderError, Ros2ReaderError) as exc:  # on opening, or a damaged chunk later
         if not is_ros1:
             mcap = [p] if p.suffix == ".mcap" else (sorted(p.glob("*.mcap")) if p.is_dir() else [])
             if len(mcap) == 1:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from .._validation import check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
@@ -43,7 +44,7 @@ def _load_text(p: Path, delimiter: str | None, what: str) -> NDArray[np.str_]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # numpy's "input contains no data"
-            rows = np.loadtxt(p, delimiter=delimiter, comments="#", dtype=str, ndmin=2)
+            rows = np.loadtxt(p, delimiter=delimiter, comments="#", dtype=str, ndmin=2, encoding="utf-8-sig")
     except ValueError as exc:
         raise ValidationError(
             f"{p.name}: not a {what} file: every data row must have the same columns ({exc})"
@@ -60,13 +61,16 @@ def _as_float(p: Path, cells: NDArray[np.str_], what: str) -> NDArray[np.float64
         raise ValidationError(f"{p.name}: the {what} columns must hold numbers ({exc})") from None
 
 
-def read_tum(path: str | os.PathLike[str]) -> Track:
+def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
     """Read a TUM RGB-D trajectory file (``t x y z qx qy qz qw`` per line).
 
     Parameters
     ----------
     path : path-like
         The text file.
+    time_scale : float
+        Seconds per unit of the time column: 1 in the TUM format; 1e-9 for files that write it in
+        nanoseconds (ORB-SLAM3's EuRoC trajectories, for one).
 
     Returns
     -------
@@ -79,20 +83,22 @@ def read_tum(path: str | os.PathLike[str]) -> Track:
     FileNotFoundError
         ``path`` does not exist.
     ValidationError
-        A row does not have 8 numbers, or no valid sample is left.
+        A row does not have 8 numbers, ``time_scale`` is not a positive number, no valid sample is left,
+        or the times are not in seconds (their median step exceeds 1,000 s: pass ``time_scale``).
     """
     p = _existing(path, "TUM trajectory")
+    scale = check_positive("time_scale", time_scale)
     rows = _load_text(p, None, "TUM trajectory")
     if rows.shape[1] != _TUM_COLUMNS:
         raise ValidationError(
             f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw); got {rows.shape[1]}"
         )
     data = _as_float(p, rows[:, :4], "t, x, y, z")
-    return make_track(data[:, 0], data[:, 1:4], frame="world", name=p.stem, source=p.name)
+    return make_track(data[:, 0] * scale, data[:, 1:4], frame="world", name=p.stem, source=p.name)
 
 
 def _euroc_names(p: Path) -> list[str]:
-    with p.open("r", encoding="utf-8") as fh:
+    with p.open("r", encoding="utf-8-sig") as fh:
         header = fh.readline().strip()
     if not header.startswith(EUROC_HEADER_START):
         raise ValidationError(

@@ -5,12 +5,15 @@ z-up, so the reader converts to ENU::
 
     x_enu = y_ned,   y_enu = x_ned,   z_enu = -z_ned        (velocities likewise)
 
-and turns the microsecond ``timestamp`` field into seconds (``timestamp / 1e6``). pyulog is imported
-when a file is read, not when :mod:`hybridtraj` is.
+and turns the microsecond ``timestamp_sample`` field (when the message has one, set on every sample: the
+time the estimate is of) or else ``timestamp`` (when it was published) into seconds (``/ 1e6``). pyulog
+is imported when a file is read, not when :mod:`hybridtraj` is.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import mmap
 import os
 import struct
@@ -125,14 +128,21 @@ def read_ulog(
     from pyulog import ULog
     from pyulog.core import ULogException
 
+    said = io.StringIO()  # pyulog prints what it finds wrong with a file: passed on in the warning below
     try:
-        ulog = ULog(str(p), message_name_filter_list=[topic])
-    except ULogException as exc:
-        raise ValidationError(f"{p.name}: pyulog cannot read this ULog file: {exc}") from None
+        with contextlib.redirect_stdout(said):
+            ulog = ULog(str(p), message_name_filter_list=[topic])
+    except (ULogException, OSError, struct.error, IndexError, KeyError, ValueError, UnicodeDecodeError) as exc:
+        # a damaged definitions section fails in pyulog's parser with whatever it meets
+        raise ValidationError(
+            f"{p.name}: pyulog cannot read this ULog file ({type(exc).__name__}: {exc}); the file is damaged"
+        ) from None
     missing = _bytes_missing(p)
     if missing or ulog.file_corruption:
         what = f"is truncated ({missing} bytes of its last message are missing)" if missing else "is corrupt"
-        warnings.warn(f"{p.name} {what}; reading the samples that are complete", stacklevel=2)
+        note = " ".join(said.getvalue().split())
+        extra = f" (pyulog: {note[:300]})" if note else ""
+        warnings.warn(f"{p.name} {what}; reading the samples that are complete{extra}", stacklevel=2)
     try:
         data = ulog.get_dataset(topic, instance).data
     except (IndexError, KeyError):
@@ -144,7 +154,10 @@ def read_ulog(
         ) from None
 
     source = f"{p.name}, topic {topic}"
-    t = np.asarray(data["timestamp"], dtype=np.float64) / 1e6
+    stamp = data.get("timestamp_sample")
+    if stamp is None or not np.all(np.asarray(stamp) > 0):  # older messages, or samples that do not set it
+        stamp = data["timestamp"]
+    t = np.asarray(stamp, dtype=np.float64) / 1e6
     pos = _fields(data, (("position[0]", "position[1]", "position[2]"), ("x", "y", "z")))
     vel = _fields(data, (("velocity[0]", "velocity[1]", "velocity[2]"), ("vx", "vy", "vz")))
     if pos is None:

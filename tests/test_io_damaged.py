@@ -1,0 +1,237 @@
+"""Readers on the files users actually have: Excel's CSV, tab-separated exports, times in nanoseconds,
+logs cut off or damaged while written, clocks not yet set. Each case either reads what is there (with a
+warning that says what was repaired) or fails with a ValidationError that names the file and the fault."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _logs import LOCAL_POSITION_FIELDS, Msgs, write_ros2_bag, write_ulog
+
+from hybridtraj import ValidationError, load_track
+from hybridtraj.io import read_csv, read_tum, read_ulog
+from hybridtraj.io._samples import MAX_MEDIAN_STEP, make_track
+
+
+def _read(path, **kw):
+    """The track and the warnings' messages."""
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        tr = load_track(path, **kw)
+    return tr, [str(w.message) for w in record]
+
+
+def _write(tmp_path: Path, name: str, content: str | bytes) -> Path:
+    p = tmp_path / name
+    p.write_bytes(content if isinstance(content, bytes) else content.encode())
+    return p
+
+
+# ------------------------------------------------------------------------------------------------- CSV
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"\xef\xbb\xbft,x,y,z\n0,1,2,3\n0.1,2,3,4\n",  # Excel's "CSV UTF-8": a byte-order mark
+        "t x y z\n0 1 2 3\n0.1 2 3 4\n",  # separated by spaces
+        "t\tx\ty\tz\n0\t1\t2\t3\n0.1\t2\t3\t4\n",  # by tabs
+        "T,X,Y,Z\n0,1,2,3\n0.1,2,3,4\n",  # names in capitals
+        "t,x,y,z,\n0,1,2,3,\n0.1,2,3,4,\n",  # a separator after every row
+        "t,x,y,z\r\n0,1,2,3\r\n0.1,2,3,4\r\n",  # Windows line ends
+    ],
+)
+def test_csv_dialects_read_alike(tmp_path, content):
+    tr, said = _read(_write(tmp_path, "a.csv", content))
+    assert said == []
+    np.testing.assert_array_equal(tr.times, [0.0, 0.1])
+    np.testing.assert_array_equal(tr.positions, [[1, 2, 3], [2, 3, 4]])
+
+
+def test_csv_case_is_ignored_only_when_the_name_is_not_there(tmp_path):
+    tr, _ = _read(_write(tmp_path, "a.csv", "t,x,y,z,Z\n0,1,2,3,9\n1,2,3,4,9\n"))
+    np.testing.assert_array_equal(tr.positions[:, 2], [3, 4])  # the exact name wins
+    with pytest.raises(ValidationError, match=r"missing z \(header is 't,x,y,Z1'"):
+        read_csv(_write(tmp_path, "b.csv", "t,x,y,Z1\n0,1,2,3\n"))
+
+
+def test_csv_cut_off_while_written_reads_the_complete_rows(tmp_path):
+    tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z\n0,1,2,3\n1,2,3,4\n2,3"))
+    assert len(tr) == 2
+    assert said == [
+        "a.csv: the last row holds 2 of the header's 4 fields (the file was cut off while written?); "
+        "read the rows before it"
+    ]
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        ("t,x,y,z,x\n0,1,2,3,9\n", r"a.csv: every header name must be distinct; 'x' repeat"),
+        ("t,x,y,z\n", r"a.csv: a track needs at least 1 valid sample; the file has no data rows"),
+        (
+            "t,x,y,z\n0,1,,3\n1,2,3,4\n",
+            r"a.csv: every data row must hold 4 numbers, like the header 't,x,y,z' "
+            r"\(could not convert string '' to float64 at row 0, column 3.; rows counted from 0 after the header\)",
+        ),
+        ("t,x,y,z\n0,1,2\n1,2,3,4\n", r"a.csv: every data row must hold 4 numbers"),  # not the last row: no repair
+        ("t,x,y,z\n0,1,2,3,4\n1,2,3,4,5\n", r"a.csv: rows must have 4 values like the header; got 5"),
+        ("t;x;y;z\n0;1;2;3\n", r"missing t, x, y, z \(header is 't;x;y;z'; it has no comma, so it was split at white"),
+    ],
+)
+def test_csv_faults_are_named(tmp_path, content, match):
+    with pytest.raises(ValidationError, match=match):
+        read_csv(_write(tmp_path, "a.csv", content))
+
+
+def test_csv_non_finite_velocities_keep_the_positions(tmp_path):
+    tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z,vx,vy,vz\n0,1,2,3,nan,nan,nan\n1,2,3,4,1,1,1\n"))
+    assert len(tr) == 2 and tr.velocities is None
+    assert said == [
+        "a.csv: 1 of 2 samples have a velocity that is not finite; the track keeps their positions and no velocities"
+    ]
+    tr, said = _read(_write(tmp_path, "b.csv", "t,x,y,z,vx,vy,vz\n0,1,2,3,0,0,0\n1,2,3,4,1,1,1\n"))
+    assert said == [] and tr.velocities is not None
+
+
+# ------------------------------------------------------------------------------------------- time units
+def test_times_in_nanoseconds_are_refused_and_time_scale_reads_them(tmp_path):
+    ns = 1_403_636_580_863_555_584 + 50_000_000 * np.arange(5)
+    rows = "".join(f"{t}.000000 {k} 0 1 0 0 0 1\n" for k, t in enumerate(ns))  # ORB-SLAM3's EuRoC output
+    p = _write(tmp_path, "orb.txt", rows)
+    with pytest.raises(ValidationError, match=r"orb.txt: times must be in seconds; their median step is 5e\+07 s"):
+        load_track(p)
+    tr = read_tum(p, time_scale=1e-9)
+    np.testing.assert_allclose(np.diff(tr.times), 0.05, atol=1e-6)
+    np.testing.assert_allclose(load_track(p, time_scale=1e-9).times, tr.times)
+    us = _write(
+        tmp_path, "us.csv", "timestamp,x,y,z\n" + "".join(f"{5_000_000 + 20_000 * k},{k},0,0\n" for k in range(5))
+    )
+    with pytest.raises(ValidationError, match=r"median step is 20000 s"):
+        read_csv(us, time_column="timestamp")
+    np.testing.assert_allclose(np.diff(read_csv(us, time_column="timestamp", time_scale=1e-6).times), 0.02)
+    with pytest.raises(ValidationError, match=r"time_scale must be"):
+        read_csv(us, time_column="timestamp", time_scale=0)
+    with pytest.raises(ValidationError, match=r"time_scale applies to CSV and TUM files; e.csv is a euroc file"):
+        load_track(
+            _write(tmp_path, "e.csv", "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m]\n1,0,0,0\n"),
+            time_scale=1e-9,
+        )
+
+
+def test_the_median_step_bound_leaves_slow_logs_alone():
+    t = np.array([0.0, 1.0, 2.0, 3.0]) * MAX_MEDIAN_STEP  # steps of exactly the bound: allowed
+    assert len(make_track(t, np.zeros((4, 3)), frame="ENU", name="slow", source="slow")) == 4
+    with pytest.raises(ValidationError, match="median step is 1001 s"):
+        make_track(t * 1.001, np.zeros((4, 3)), frame="ENU", name="slower", source="slower")
+    # one long gap among short steps is a gap, not a unit
+    t = np.array([0.0, 0.1, 0.2, 5000.0, 5000.1])
+    assert len(make_track(t, np.zeros((5, 3)), frame="ENU", name="gap", source="gap")) == 5
+
+
+def test_stamps_of_a_clock_not_yet_set_are_dropped():
+    t = np.array([0.0, 0.0, 1.7e9, 1.7e9 + 0.1, 1.7e9 + 0.2])
+    with pytest.warns(UserWarning, match=r"dropped 2 of 5 samples stamped 0 s among stamps of an epoch clock"):
+        tr = make_track(t, np.arange(15.0).reshape(5, 3), frame="ENU", name="x", source="x")
+    np.testing.assert_array_equal(tr.times, t[2:])
+    np.testing.assert_array_equal(tr.positions[0], [6, 7, 8])
+    with warnings.catch_warnings():  # a clock that starts at zero keeps its first sample
+        warnings.simplefilter("error")
+        assert len(make_track([0.0, 0.1, 0.2], np.zeros((3, 3)), frame="ENU", name="y", source="y")) == 3
+
+
+# ------------------------------------------------------------------------------------------------ ULog
+def test_ulog_with_a_damaged_definitions_section_is_a_validation_error(tmp_path):
+    ts = (5_000_000 + 20_000 * np.arange(20)).astype(np.uint64)
+    cols = {"timestamp": ts, **{k: np.zeros(20, np.float32) for k in ("x", "y", "z", "vx", "vy", "vz")}}
+    good = write_ulog(tmp_path / "good.ulg", [("vehicle_local_position", LOCAL_POSITION_FIELDS, cols)])
+    data = good.read_bytes()
+    bad = tmp_path / "bad.ulg"
+    bad.write_bytes(data[:16] + np.random.default_rng(0).bytes(5000))  # the header, then noise
+    with pytest.raises(
+        ValidationError, match=r"bad.ulg: pyulog cannot read this ULog file \(.*\); the file is damaged"
+    ):
+        read_ulog(bad)
+
+
+def test_ulog_prefers_the_sample_time_when_the_message_has_it(tmp_path):
+    fields = [("uint64_t", "timestamp", 0), ("uint64_t", "timestamp_sample", 0), *LOCAL_POSITION_FIELDS[1:]]
+    ts = (5_000_000 + 20_000 * np.arange(10)).astype(np.uint64)
+    cols = {"timestamp": ts, "timestamp_sample": ts - 3_000, **{k: np.zeros(10, np.float32) for k in "xyz"}}
+    cols.update({f"v{k}": np.zeros(10, np.float32) for k in "xyz"})
+    tr = read_ulog(write_ulog(tmp_path / "s.ulg", [("vehicle_local_position", fields, cols)]))
+    np.testing.assert_array_equal(tr.times, (ts - 3_000) / 1e6)
+    cols["timestamp_sample"] = np.where(np.arange(10) == 4, 0, ts - 3_000).astype(np.uint64)  # not set on one
+    tr = read_ulog(write_ulog(tmp_path / "z.ulg", [("vehicle_local_position", fields, cols)]))
+    np.testing.assert_array_equal(tr.times, ts / 1e6)
+
+
+# ------------------------------------------------------------------------------------------------ bags
+@pytest.fixture(scope="module")
+def msgs():
+    pytest.importorskip("rosbags")
+    return Msgs()
+
+
+def _poses(msgs, n):
+    return [(10**18 + i * 10**8, msgs.pose_stamped(10**18 + i * 10**8, (0.01 * i, 0.0, 1.0))) for i in range(n)]
+
+
+def _zstd_mcap(tmp_path, msgs, n):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    bag = tmp_path / "z"
+    writer = Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)  # zstd chunks in the MCAP file
+    with writer:
+        conn = writer.add_connection("/pose", "geometry_msgs/msg/PoseStamped", typestore=msgs.ts)
+        for recv, m in _poses(msgs, n):
+            writer.write(conn, recv, msgs.ts.serialize_cdr(m, "geometry_msgs/msg/PoseStamped"))
+    (f,) = bag.glob("*.mcap")
+    return bag, f
+
+
+def test_cut_mcap_with_compressed_chunks_reads_its_complete_chunks(tmp_path, msgs):
+    pytest.importorskip("lz4")
+    from hybridtraj.io._mcap_salvage import salvage_mcap
+
+    bag, f = _zstd_mcap(tmp_path, msgs, 20_000)  # several chunks (rosbags' chunk size: 1 MiB uncompressed)
+    whole = load_track(bag)
+    assert salvage_mcap(f).messages and not salvage_mcap(f).truncated  # the walk decompresses them
+    data = f.read_bytes()
+    f.write_bytes(data[: len(data) * 2 // 3])
+    tr, said = _read(bag)
+    assert any("is truncated" in m and "complete messages of /pose record by record" in m for m in said), said
+    assert len(whole) // 3 < len(tr) < len(whole)  # whole chunks before the cut, nothing after it
+    np.testing.assert_array_equal(tr.times, whole.times[: len(tr)])
+    np.testing.assert_array_equal(tr.positions, whole.positions[: len(tr)])
+
+
+def test_ros2_bag_with_some_stamps_not_set(tmp_path, msgs):
+    poses = _poses(msgs, 10)
+    poses[0] = (poses[0][0], msgs.pose_stamped(0, (5.0, 5.0, 5.0)))  # published before the clock was set
+    bag = write_ros2_bag(tmp_path / "b", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
+    tr, said = _read(bag)
+    assert len(tr) == 9 and tr.times[0] == pytest.approx(1e9 + 0.1)
+    assert any("dropped 1 of 10 samples stamped 0 s among stamps of an epoch clock" in m for m in said), said
+
+
+@pytest.mark.shared
+def test_ros1_bag_with_a_damaged_chunk_reads_record_by_record(shared_dir, tmp_path):
+    src = shared_dir / "data" / "logs" / "ROS_example.bag"
+    if not src.is_file():
+        pytest.skip("ROS_example.bag is not in ../shared")
+    whole = load_track(src, "groundtruth")
+    data = bytearray(src.read_bytes())
+    data[1_500_000:1_500_064] = b"\xff" * 64  # inside a chunk; the index at the end is intact
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(data))
+    tr, said = _read(bad, topic="groundtruth")
+    assert any("bad.bag cannot be read through its index (rosbags: " in m for m in said), said
+    # what the damage hides is lost; every sample read is one of the whole bag's
+    assert 0.8 * len(whole) < len(tr) < len(whole)
+    common, a, b = np.intersect1d(whole.times, tr.times, return_indices=True)
+    assert common.shape[0] >= len(tr) - 1
+    np.testing.assert_array_equal(whole.positions[a], tr.positions[b])
