@@ -35,18 +35,17 @@ def forecast_ok(times, positions, velocities, cov, has_cov):  # noqa: ANN001, AN
                 return False
     if not has_cov:
         return True
-    scale = 1.0
     for i in range(cov.shape[0]):
+        C = cov[i]
+        scale = 1.0  # each matrix's own size, as check_covariance
         for a in range(3):
             for b in range(3):
-                c = cov[i, a, b]
+                c = C[a, b]
                 if not math.isfinite(c):
                     return False
                 scale = max(scale, abs(c))
-    tol = 1e-6 * scale  # check_covariance: tol (1e-9) * scale * 1e3
-    eps = 1e-8 * scale
-    for i in range(cov.shape[0]):
-        C = cov[i]
+        tol = 1e-6 * scale  # check_covariance: tol (1e-9) * scale * 1e3
+        eps = 1e-8 * scale
         if abs(C[0, 1] - C[1, 0]) > tol or abs(C[0, 2] - C[2, 0]) > tol or abs(C[1, 2] - C[2, 1]) > tol:
             return False
         # Sylvester's criterion on C + eps I, as _validation._psd3

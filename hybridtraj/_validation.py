@@ -66,8 +66,9 @@ def check_times(name: str, times: FloatArray, min_len: int = 1) -> None:
             idx = tuple(int(i) for i in np.argwhere(d <= 0)[0])
             k = idx[-1]
             kind = "repeated" if d[idx] == 0 else "decreasing"
+            where = f"{k + 1}" if len(idx) == 1 else f"{(*idx[:-1], k + 1)}"  # (row, sample) in a batch
             raise ValidationError(
-                f"{name} must be strictly increasing; got {kind} times at index {k + 1} "
+                f"{name} must be strictly increasing; got {kind} times at index {where} "
                 f"({times[idx[:-1] + (k,)]} then {times[idx[:-1] + (k + 1,)]}); sort the samples and drop duplicates"
             )
 
@@ -94,17 +95,23 @@ def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9) -> None:
     check_finite(name, cov)
     if cov.ndim < 2 or cov.shape[-1] != cov.shape[-2]:
         raise ValidationError(f"{name} must be a stack of square matrices (..., n, n); got shape {cov.shape}")
-    scale = max(1.0, float(np.max(np.abs(cov)))) if cov.size else 1.0
+    if not cov.size:
+        return
+    # tolerances relative to each matrix's own size, so that a large matrix of the stack (a forecast far
+    # ahead) does not relax the test of the small ones
+    scale = np.maximum(1.0, np.max(np.abs(cov), axis=(-1, -2)))[..., None, None]
     asym = np.abs(cov - np.swapaxes(cov, -1, -2))
-    if cov.size and asym.max() > tol * scale * 1e3:
+    if (asym > tol * scale * 1e3).any():
         raise ValidationError(f"{name} must be symmetric; got an asymmetry of {asym.max():.3g}")
-    if cov.size and not (cov.shape[-1] == 3 and _psd3(cov, 1e-8 * scale)) and not _chol_psd(cov, 1e-8 * scale):
+    eps = 1e-8 * scale
+    if not (cov.shape[-1] == 3 and _psd3(cov, eps)) and not _chol_psd(cov, eps):
         eig = np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, -1, -2)))
-        if eig.min() < -1e-8 * scale:
-            raise ValidationError(f"{name} must be positive semi-definite; got an eigenvalue of {eig.min():.3g}")
+        low = eig < -eps[..., 0]
+        if low.any():
+            raise ValidationError(f"{name} must be positive semi-definite; got an eigenvalue of {eig[low].min():.3g}")
 
 
-def _chol_psd(cov: FloatArray, eps: float) -> bool:
+def _chol_psd(cov: FloatArray, eps: Any) -> bool:
     """True when every matrix of the stack plus 2 eps I has a Cholesky factor (so all its eigenvalues are
     above -2 eps): one batched factorisation, several times cheaper than the eigenvalues. A False sends
     the caller to the exact eigenvalue test (which decides, with the message)."""
@@ -116,7 +123,7 @@ def _chol_psd(cov: FloatArray, eps: float) -> bool:
     return True
 
 
-def _psd3(cov: FloatArray, eps: float) -> bool:
+def _psd3(cov: FloatArray, eps: Any) -> bool:
     """True when every 3x3 matrix of the stack has all eigenvalues >= -eps: the principal minors of
     C + eps I are non-negative (Sylvester's criterion for semi-definiteness), in closed form. A False
     sends the caller to the exact (slower) eigenvalue test."""
@@ -142,7 +149,12 @@ def check_positive(name: str, value: Any, allow_zero: bool = False) -> float:
     """A real scalar parameter that must be positive (or non-negative)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise TypeError(f"{name} must be a real number; got {describe(value)}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond float's range
+        raise ValidationError(
+            f"{name} must be a finite number; got an integer of {len(str(abs(value)))} digits"
+        ) from None
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         want = "a non-negative" if allow_zero else "a positive"
         raise ValidationError(f"{name} must be {want} finite number; got {value!r}")

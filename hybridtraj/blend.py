@@ -41,6 +41,14 @@ from .types import Forecast
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
 
 
+def _reset(*forecasters: Forecaster) -> None:
+    """Pass ``reset()`` on to the forecasters that keep state (a warm start) between calls."""
+    for f in forecasters:
+        reset = getattr(f, "reset", None)
+        if callable(reset):
+            reset()
+
+
 class BlendedForecaster:
     """Uncertainty-weighted blend of a ``primary`` and a ``fallback`` forecaster (see module docstring).
 
@@ -76,6 +84,10 @@ class BlendedForecaster:
         if not isinstance(anchor, bool):
             raise ValidationError(f"anchor must be True or False; got {anchor!r}")
         self.anchor = anchor
+
+    def reset(self) -> None:
+        """Forget any warm start of the two forecasters (a new stream)."""
+        _reset(self.primary, self.fallback)
 
     @property
     def min_samples(self) -> int:
@@ -143,7 +155,7 @@ class MirrorAveragedForecaster:
     def __init__(self, forecaster: Forecaster, mirrors: tuple[str, ...] = ("y",), name: str = "mirrored") -> None:
         if not isinstance(forecaster, Forecaster):
             raise TypeError(f"forecaster must follow the Forecaster protocol; got {type(forecaster).__name__}")
-        mirrors = tuple(mirrors)
+        mirrors = (mirrors,) if isinstance(mirrors, str) else tuple(mirrors)  # "yz" is one mirror, not two
         bad = [m for m in mirrors if m not in MIRRORS]
         if not mirrors or bad or len(set(mirrors)) != len(mirrors):
             raise ValidationError(
@@ -153,6 +165,10 @@ class MirrorAveragedForecaster:
         self.mirrors = mirrors
         self.name = name
         self._signs = [np.asarray(MIRRORS[m]) for m in mirrors]
+
+    def reset(self) -> None:
+        """Forget any warm start of the forecaster (a new stream)."""
+        _reset(self.forecaster)
 
     @property
     def min_samples(self) -> int:
@@ -248,6 +264,10 @@ class EnsembleForecaster:
                 raise TypeError(f"forecasters[{i}] must follow the Forecaster protocol; got {type(f).__name__}")
         self.members = members
         self.name = name
+
+    def reset(self) -> None:
+        """Forget any warm start of the members (a new stream)."""
+        _reset(*self.members)
 
     @property
     def min_samples(self) -> int:

@@ -44,7 +44,7 @@ def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
     if method in ("cv", "ca"):
         return KinematicForecaster(method, KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
     if method == "poly":
-        return PolynomialForecaster(degree=2, noise_std=noise_std)
+        return PolynomialForecaster(degree=2, noise_std=noise_std, max_gap=max_gap)
     if method == "quadrotor":
         from .physics.forecaster import QuadrotorForecaster  # imports casadi: only when asked for
 
@@ -258,6 +258,8 @@ class Predictor:
         p = as_float_array("positions", positions)
         if batch:
             check_shape("times", t, (None, None))
+            if t.shape[0] == 0:
+                raise ValidationError(f"times must hold at least one history (B >= 1); got shape {t.shape}")
             check_shape("positions", p, (t.shape[0], t.shape[1], 3), f"to match times (B={t.shape[0]}, N={t.shape[1]})")
         else:
             check_shape("times", t, (None,))
@@ -266,18 +268,26 @@ class Predictor:
         check_finite("positions", p)
         return t, p
 
-    def _future(self, t_last: FloatArray, at: Any) -> FloatArray:
+    def _future(self, t_last: FloatArray, at: Any, single: bool = False) -> FloatArray:
         """Forecast times (B, H) from the last sample times (B,)."""
         if at is None:
             return t_last[:, None] + self.dt * np.arange(1, self.steps + 1)
         a = as_float_array("at", at)
+        if a.ndim == 0:  # one forecast time
+            a = a.reshape(1)
         if a.ndim == 1:
             a = np.broadcast_to(a, (t_last.shape[0], a.shape[0]))
-        check_shape("at", a, (t_last.shape[0], None), "(forecast times, one row per history)")
+        if single:
+            check_shape("at", a, (1, None), "(forecast times: (H,) or (1, H))", "H")
+        else:
+            check_shape("at", a, (t_last.shape[0], None), "(forecast times: (H,) for every history, or (B, H))", "H")
         check_times("at", a)
-        if (a[:, 0] <= t_last).any():
+        early = np.flatnonzero(a[:, 0] <= t_last)
+        if early.size:
+            b = int(early[0])
+            row = "" if single else f" of history {b}"
             raise ValidationError(
-                f"at must lie after the last sample time {float(t_last.max())}; got {float(a[:, 0].min())}"
+                f"at must lie after the last sample time{row} ({float(t_last[b])} s); got {float(a[b, 0])} s"
             )
         return np.array(a, dtype=np.float64)
 
@@ -327,7 +337,7 @@ class Predictor:
     def _predict(self, t: FloatArray, p: FloatArray, at: Any, single: bool = False, trimmed: bool = False) -> Forecast:
         """Forecasts of the histories t (B, N), p (B, N, 3); ``single``: the one forecast of B = 1 (not a
         batch of one); ``trimmed``: the histories hold no sample older than ``history`` needs (a stream)."""
-        fut = self._future(t[:, -1], at)
+        fut = self._future(t[:, -1], at, single)
         n_keep = np.full(1, t.shape[1]) if trimmed else self._trim(t)
         # Forecasters work relative to each history's last sample time and position, so positions far
         # from the origin (1e5-1e6 m) and Unix timestamps (~1.7e9 s) cost no precision: float64 then
@@ -344,6 +354,7 @@ class Predictor:
             has_cov = True
         elif one_length:
             f = self.forecaster.predict(tr[:, -n:], pr[:, -n:], fr)
+            self._check_answer(f, fr)
             pos, vel, cov, has_cov = f.positions, f.velocities, f.position_cov, f.position_cov is not None
         else:  # one vectorised call per history length within ``history``
             H = fut.shape[1]
@@ -354,21 +365,44 @@ class Predictor:
             for n in np.unique(n_keep):
                 rows = np.flatnonzero(n_keep == n)
                 f = self.forecaster.predict(tr[rows, -n:], pr[rows, -n:], fr[rows])
+                self._check_answer(f, fr[rows])
                 pos[rows], vel[rows] = f.positions, f.velocities
                 if f.position_cov is None:
                     has_cov = False
                 else:
                     cov[rows] = f.position_cov
-        # every row comes from a validated Forecast; the offset keeps them finite unless it overflows, and a
-        # forecaster that answered other times than it was asked is refused by the constructor
-        out_pos = pos + p_ref
+        # every row comes from a validated Forecast, at the times asked (_check_answer); the offset keeps them
+        # finite unless it overflows
+        with np.errstate(over="ignore"):  # an overflow is found and named just below
+            out_pos = pos + p_ref
         c = cov if has_cov else None
         if pos.shape != fut.shape + (3,) or not np.isfinite(out_pos).all():
-            f = Forecast(fut, out_pos, vel, c, self.method)  # names the problem
+            try:
+                f = Forecast(fut, out_pos, vel, c, self.method)  # names the problem
+            except ValueError as exc:  # the inputs were checked: this is the forecaster's output
+                raise ValidationError(
+                    f"forecaster {self.forecaster.name!r} produced a forecast that is not valid from valid "
+                    f"input (positions far from the history's, or an overflow): {exc}"
+                ) from None
             return f[0] if single else f
         if single:
             return Forecast._derived(fut[0], out_pos[0], vel[0], None if c is None else c[0], self.method)
         return Forecast._derived(fut, out_pos, vel, c, self.method)
+
+    def _check_answer(self, f: Any, asked: FloatArray) -> None:
+        """Refuse a forecaster's answer at other times than it was asked (relative to the last sample)."""
+        got = getattr(f, "times", None)
+        if not isinstance(f, Forecast) or got is None:
+            raise TypeError(
+                f"forecaster {self.forecaster.name!r} must return a Forecast from predict(); got {describe(f)}"
+            )
+        tol = 1e-9 * np.maximum(1.0, np.abs(asked))
+        if got.shape != asked.shape or not bool(np.all(np.abs(got - asked) <= tol)):
+            shown = got.shape if got.shape != asked.shape else f"{got.ravel()[:3].tolist()}..."
+            raise ValidationError(
+                f"forecaster {self.forecaster.name!r} answered at other times than it was asked: asked for "
+                f"{asked.shape} times {asked.ravel()[:3].tolist()}... (s after the last sample), got {shown}"
+            )
 
     # ------------------------------------------------------------------ streaming
     def update(self, t: Any, position: Any) -> None:
@@ -378,9 +412,14 @@ class Predictor:
         ``ValueError`` / ``TypeError`` and leaves the stream exactly as it was. Samples older than
         ``history`` seconds before the newest are dropped, so memory stays bounded.
         """
+        if isinstance(t, np.ndarray) and t.ndim == 0 and t.dtype.kind in "iuf":  # a 0-d array, as indexing gives
+            t = t.item()
         if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
             raise TypeError(f"t must be a real number (seconds); got {describe(t)}")
-        tf = float(t)
+        try:
+            tf = float(t)
+        except OverflowError:  # an int beyond float's range
+            raise ValidationError(f"t must be finite; got an integer of {len(str(abs(int(t))))} digits") from None
         if not math.isfinite(tf):
             raise ValidationError(f"t must be finite; got {tf}")
         p = as_float_array("position", position)

@@ -158,10 +158,20 @@ def test_predict_batch_at():
     pred = Predictor("poly")
     f = pred.predict_batch(t, p, at=t[:, -1:] + np.array([0.1, 0.2]))
     assert f.times.shape == (3, 2)
-    with pytest.raises(ValidationError, match=r"at must have shape \(3, N\)"):
+    with pytest.raises(ValidationError, match=r"at must have shape \(3, H\)"):
         pred.predict_batch(t, p, at=np.zeros((2, 2)))
-    with pytest.raises(ValidationError, match="at must lie after the last sample time 22.0"):
-        pred.predict_batch(t, p, at=np.array([2.5, 2.6]))  # after row 0 only
+    # after row 0's last sample only: the message names the first row it is not after, and that row's time
+    with pytest.raises(
+        ValidationError, match=r"at must lie after the last sample time of history 1 \(12.0 s\); got 2.5"
+    ):
+        pred.predict_batch(t, p, at=np.array([2.5, 2.6]))
+    with pytest.raises(ValidationError, match=r"of history 2 \(22.0 s\); got 15.0 s"):
+        pred.predict_batch(t, p, at=np.array([[2.5], [12.5], [15.0]]))  # rows 0, 1 fine
+    with pytest.raises(ValidationError, match=r"at must have shape \(1, H\) \(forecast times: \(H,\) or \(1, H\)\)"):
+        pred.predict(t[0], p[0], at=np.zeros((2, 2)) + 5)
+    with pytest.raises(ValidationError, match=r"at must lie after the last sample time \(2.0 s\); got 1.5 s"):
+        pred.predict(t[0], p[0], at=[1.5, 2.5])
+    assert pred.predict(t[0], p[0], at=2.5).times.tolist() == [2.5]  # one forecast time as a scalar
 
 
 # ---------------------------------------------------------------- streaming
@@ -361,11 +371,11 @@ def test_predict_errors(times, positions, exc, match):
 @pytest.mark.parametrize(
     "at, match",
     [
-        ([_T[-1] - 0.5, _T[-1] + 0.5], r"at must lie after the last sample time 7.0"),
+        ([_T[-1] - 0.5, _T[-1] + 0.5], r"at must lie after the last sample time \(7.0 s\); got 6.5 s"),
         ([_T[-1], _T[-1] + 0.5], r"at must lie after the last sample time"),
         ([_T[-1] + 0.5, _T[-1] + 0.2], "at must be strictly increasing; got decreasing"),
         ([_T[-1] + 0.5, np.nan], "at must be finite"),
-        ([[_T[-1] + 0.5], [_T[-1] + 0.7]], r"at must have shape \(1, N\)"),
+        ([[_T[-1] + 0.5], [_T[-1] + 0.7]], r"at must have shape \(1, H\)"),
     ],
 )
 def test_predict_at_errors(at, match):
@@ -392,7 +402,7 @@ def test_predict_at_type_error():
             np.stack([_T, _T[::-1]]),
             np.stack([_P, _P]),
             ValidationError,
-            "times must be strictly increasing; got decreasing times at index 1",
+            r"times must be strictly increasing; got decreasing times at index \(1, 1\)",  # history 1, sample 1
         ),
         (
             np.tile(_T, (2, 1)),

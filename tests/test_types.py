@@ -272,7 +272,7 @@ class TestForecast:
                 "times",
                 np.array([[1.0, 2.0, 3.0, 4.0, 5.0], [1.0, 2.0, 2.0, 4.0, 5.0]]),
                 ValidationError,
-                "times must be strictly increasing; got repeated times at index 2",
+                r"times must be strictly increasing; got repeated times at index \(1, 2\)",
             ),
             (
                 "positions",

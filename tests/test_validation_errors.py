@@ -101,7 +101,7 @@ class TestCheckTimes:
             check_times("t", np.array([0.0, 1.0, 0.5]))
 
     def test_repeated_in_second_row(self):
-        with pytest.raises(ValidationError, match=r"repeated times at index 1 \(3.0 then 3.0\)"):
+        with pytest.raises(ValidationError, match=r"repeated times at index \(1, 1\) \(3.0 then 3.0\)"):
             check_times("t", np.array([[0.0, 1.0, 2.0], [3.0, 3.0, 4.0]]))
 
     def test_not_finite(self):

@@ -6,13 +6,22 @@ future times. The covariance comes from the fit: with residual variance s^2 pool
 (or the known noise variance when given), the coefficients have covariance s^2 (X^T X)^-1 and a forecast
 point phi(tau)^T s^2 (X^T X)^-1 phi(tau) per axis. That is the uncertainty of the fit only: it says
 nothing of manoeuvres to come, so it is narrow a second ahead (the comparison tables show it).
+
+A step between samples longer than ``max_gap`` starts the fit over, as it restarts the Kalman front
+end: only the samples after the last such gap are fitted. When fewer than ``degree + 2`` are left, the
+forecast restarts as the front end does, at the last sample with no velocity known: its position is
+held, with a variance of the noise plus (15 m/s x the time ahead)^2 per axis (the filter's prior on
+the velocity, :data:`~hybridtraj.estimators.kalman.DEFAULT_INIT_STD`).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._validation import FloatArray, check_int, check_positive
+from ..estimators.kalman import DEFAULT_INIT_STD
 from ..types import Forecast
 
 __all__ = ["PolynomialForecaster"]
@@ -27,32 +36,43 @@ class PolynomialForecaster:
         Polynomial degree (1: line, 2: parabola, ...).
     noise_std : float or None
         Known measurement noise (m); None uses the fit's residuals.
+    max_gap : float
+        A step between samples longer than this (s) starts the fit over (default: never).
     """
 
-    def __init__(self, degree: int = 2, noise_std: float | None = None) -> None:
+    def __init__(self, degree: int = 2, noise_std: float | None = None, max_gap: float = math.inf) -> None:
         self.degree = check_int("degree", degree, 1)
         self.noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
+        self.max_gap = math.inf if max_gap == math.inf else check_positive("max_gap", max_gap)
         self.name = "poly"
         self.min_samples = self.degree + 2
 
     def __repr__(self) -> str:
-        return f"PolynomialForecaster(degree={self.degree!r}, noise_std={self.noise_std!r})"
+        gap = "" if self.max_gap == math.inf else f", max_gap={self.max_gap!r}"
+        return f"PolynomialForecaster(degree={self.degree!r}, noise_std={self.noise_std!r}{gap})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
         B, N = times.shape
         d = self.degree
         t_last = times[:, -1:]
-        span = np.maximum(times[:, -1:] - times[:, :1], 1e-9)
-        u = (times - t_last) / span  # (B, N) in [-1, 0]
+        # the samples after the last gap longer than max_gap (all of them when there is none)
+        gaps = np.diff(times, axis=1) > self.max_gap
+        start = np.where(gaps.any(axis=1), N - 1 - np.argmax(gaps[:, ::-1], axis=1), 0)  # (B,)
+        w = (np.arange(N) >= start[:, None]).astype(np.float64)  # (B, N): 1 for the samples fitted
+        n_fit = N - start
+        t_first = np.take_along_axis(times, start[:, None], axis=1)
+        span = np.maximum(times[:, -1:] - t_first, 1e-9)
+        u = (times - t_last) / span  # (B, N) in [-1, 0] for the samples fitted
         powers = np.arange(d + 1)
         X = u[..., None] ** powers  # (B, N, d+1)
-        XtX = np.swapaxes(X, 1, 2) @ X
+        Xw = X * w[..., None]
+        XtX = np.swapaxes(Xw, 1, 2) @ X
         # Tikhonov-free solve; tiny ridge only guards exactly singular designs
         XtX = XtX + 1e-12 * np.eye(d + 1)
-        coef = np.linalg.solve(XtX, np.swapaxes(X, 1, 2) @ positions)  # (B, d+1, 3)
-        resid = positions - X @ coef
-        dof = max(N - d - 1, 1)
+        coef = np.linalg.solve(XtX, np.swapaxes(Xw, 1, 2) @ positions)  # (B, d+1, 3)
+        resid = (positions - X @ coef) * w[..., None]
+        dof = np.maximum(n_fit - d - 1, 1)
         if self.noise_std is None:
             s2 = np.sum(resid**2, axis=(1, 2)) / (3 * dof)
         else:
@@ -65,4 +85,11 @@ class PolynomialForecaster:
         inv = np.linalg.inv(XtX)
         var = np.einsum("bhi,bij,bhj->bh", Phi, inv, Phi) * s2[:, None]  # (B, H)
         cov = var[..., None, None] * np.eye(3)
+        fresh = n_fit < self.min_samples  # too few samples since a gap: restart from the last one
+        if fresh.any():
+            ahead = future_times[fresh] - t_last[fresh]  # (b, H)
+            noise2 = 0.0 if self.noise_std is None else self.noise_std**2
+            pos[fresh] = positions[fresh, -1][:, None, :]
+            vel[fresh] = 0.0
+            cov[fresh] = (noise2 + (DEFAULT_INIT_STD[0] * ahead) ** 2)[..., None, None] * np.eye(3)
         return Forecast(future_times, pos, vel, cov, self.name)

@@ -88,6 +88,13 @@ class LearnedForecaster:
             self._norm_mean = np.asarray(norm.mean, dtype=np.float32)
             self._norm_matrix_t = np.ascontiguousarray(np.asarray(norm.matrix, dtype=np.float32).T)
 
+    def reset(self) -> None:
+        """Forget the warm start of a non-cv baseline (its optimisation starts from its last solution
+        within a stream)."""
+        reset = getattr(self._baseline, "reset", None)
+        if callable(reset):
+            reset()
+
     def __repr__(self) -> str:
         c = self.model.config
         return (

@@ -1,0 +1,206 @@
+"""Edges of the public API found by review: empty batches, messages that name the right row, wrappers
+that pass reset() on, forecasters that answer other times than asked, poly across a gap, covariance
+checks per matrix, numbers beyond float's range."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridtraj import Predictor, ValidationError
+from hybridtraj._checks import forecast_ok
+from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
+from hybridtraj.blend import BlendedForecaster, EnsembleForecaster, MirrorAveragedForecaster
+from hybridtraj.types import Forecast
+
+T = 0.1 * np.arange(21)
+P = np.c_[3.0 * T, 0.5 * T, np.zeros_like(T)]
+
+
+class _Counting:
+    """cv, counting the reset() calls it gets."""
+
+    name = "counting"
+    min_samples = 5
+
+    def __init__(self) -> None:
+        self.resets = 0
+        self._cv = KinematicForecaster("cv")
+
+    def predict(self, times, positions, future_times):  # noqa: ANN001, ANN201
+        return self._cv.predict(times, positions, future_times)
+
+    def reset(self) -> None:
+        self.resets += 1
+
+
+def test_an_empty_batch_is_refused_by_name():
+    with pytest.raises(ValidationError, match=r"times must hold at least one history \(B >= 1\); got shape \(0, 21\)"):
+        Predictor("cv").predict_batch(np.zeros((0, 21)), np.zeros((0, 21, 3)))
+
+
+@pytest.mark.parametrize(
+    "wrap",
+    [
+        lambda a, b: MirrorAveragedForecaster(a),
+        lambda a, b: BlendedForecaster(a, b),
+        lambda a, b: EnsembleForecaster([a, b]),
+        lambda a, b: EnsembleForecaster([MirrorAveragedForecaster(a), BlendedForecaster(b, KinematicForecaster("ca"))]),
+    ],
+)
+def test_reset_reaches_the_forecasters_inside_wrappers(wrap):
+    a, b = _Counting(), _Counting()
+    pred = Predictor(forecaster=wrap(a, b))
+    for k, t in enumerate(T):
+        pred.update(t, P[k])
+    pred.forecast()
+    pred.reset()
+    assert pred.stream_length == 0
+    used = [f for f in (a, b) if f in _inner(pred.forecaster)]
+    assert used and all(f.resets == 1 for f in used)
+
+
+def _inner(f):
+    out = [f]
+    for attr in ("forecaster", "primary", "fallback"):
+        if hasattr(f, attr):
+            out += _inner(getattr(f, attr))
+    for m in getattr(f, "members", ()):
+        out += _inner(m)
+    return out
+
+
+def test_learned_forecaster_resets_its_baseline():
+    from hybridtraj.learned import LearnedForecaster
+
+    model = Predictor.load().forecaster.model  # the shipped model; here on the modular path
+    learned = LearnedForecaster(model)
+    pred = Predictor(forecaster=learned)
+    pred.reset()  # no baseline built yet: nothing to reset, and no error
+    learned._baseline = _Counting()  # what a model on the quadrotor baseline builds on first use
+    pred.reset()
+    assert learned._baseline.resets == 1
+
+
+def test_a_forecaster_answering_other_times_is_refused():
+    class Late(_Counting):
+        name = "late"
+
+        def predict(self, times, positions, future_times):  # noqa: ANN001, ANN201
+            return self._cv.predict(times, positions, future_times + 5.0)
+
+    with pytest.raises(ValidationError, match=r"forecaster 'late' answered at other times than it was asked"):
+        Predictor(forecaster=Late()).predict(T, P)
+    with pytest.raises(ValidationError, match=r"answered at other times"):
+        Predictor(forecaster=Late()).predict_batch(np.stack([T, T + 1]), np.stack([P, P]))
+
+    class NotAForecast(_Counting):
+        name = "dict"
+
+        def predict(self, times, positions, future_times):  # noqa: ANN001, ANN201
+            return {"positions": positions}
+
+    with pytest.raises(TypeError, match=r"forecaster 'dict' must return a Forecast from predict\(\); got dict"):
+        Predictor(forecaster=NotAForecast()).predict(T, P)
+
+
+def test_a_forecast_gone_bad_is_named_as_the_forecasters():
+    class Wild(_Counting):
+        name = "wild"
+
+        def predict(self, times, positions, future_times):  # noqa: ANN001, ANN201
+            f = self._cv.predict(times, positions, future_times)
+            return Forecast(f.times, f.positions + 1.7e308, f.velocities, f.position_cov, "wild")
+
+    with pytest.raises(
+        ValidationError, match=r"forecaster 'wild' produced a forecast that is not valid from valid input"
+    ):
+        Predictor(forecaster=Wild()).predict(T, P + 1.7e308)
+
+
+# ------------------------------------------------------------------------------------------ poly and gaps
+def test_poly_without_a_gap_is_unchanged_by_max_gap():
+    rng = np.random.default_rng(0)
+    t = np.tile(T, (4, 1)) - T[-1]
+    p = P + rng.normal(0, 0.02, (4, 21, 3))
+    fut = np.tile(0.1 * np.arange(1, 11), (4, 1))
+    a = PolynomialForecaster(2).predict(t, p, fut)
+    b = PolynomialForecaster(2, max_gap=1.0).predict(t, p, fut)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.position_cov, b.position_cov)
+
+
+def test_poly_starts_over_after_a_gap():
+    rng = np.random.default_rng(1)
+    before = np.c_[3.0 * T[:12], np.zeros(12), np.zeros(12)]
+    t_after = 500.0 + 0.1 * np.arange(9)
+    after = np.c_[np.full(9, 40.0), 0.8 * (t_after - 500.0), np.ones(9)]  # another place, flying along y
+    t = np.r_[T[:12], t_after]
+    p = np.r_[before, after] + rng.normal(0, 0.01, (21, 3))
+    fut = t[-1] + 0.1 * np.arange(1, 11)
+    f = PolynomialForecaster(2, max_gap=1.0).predict(t[None] - t[-1], p[None], fut[None] - t[-1])
+    # fitted on the 9 samples after the gap only: the motion along y at 0.8 m/s
+    np.testing.assert_allclose(f.velocities[0, 0], [0.0, 0.8, 0.0], atol=0.15)
+    across = PolynomialForecaster(2).predict(t[None] - t[-1], p[None], fut[None] - t[-1])
+    assert np.abs(across.velocities[0, 0] - [0.0, 0.8, 0.0]).max() > 0.5  # what fitting across the gap gave
+
+
+def test_poly_restarts_when_too_few_samples_follow_a_gap():
+    t = np.r_[T[:18], 500.0 + 0.1 * np.arange(3)]
+    p = np.r_[P[:18], np.tile([40.0, 0.0, 1.0], (3, 1))]
+    pred = Predictor("poly")  # max_gap 1 s, min_samples 4: one stale sample before the gap is kept
+    f = pred.predict(t, p)
+    np.testing.assert_array_equal(f.positions, np.tile([40.0, 0.0, 1.0], (10, 1)))
+    np.testing.assert_array_equal(f.velocities, 0.0)
+    np.testing.assert_allclose(np.sqrt(f.position_cov[:, 0, 0]), 15.0 * 0.1 * np.arange(1, 11), rtol=1e-6)
+    assert PolynomialForecaster(2, max_gap=1.0).max_gap == 1.0
+    assert "max_gap=1.0" in repr(PolynomialForecaster(2, max_gap=1.0))
+    with pytest.raises(ValidationError, match="max_gap must be a positive finite number; got 0"):
+        PolynomialForecaster(2, max_gap=0)
+
+
+# ------------------------------------------------------------------------------------------- covariances
+_BAD = np.array([[1e-2, 0.02, 0.0], [0.02, 1e-2, 0.0], [0.0, 0.0, 1e-2]])  # an eigenvalue of -0.01
+
+
+@pytest.mark.parametrize("big", [1.0, 1e4, 1e6, 1e12])
+def test_a_bad_covariance_is_refused_beside_a_large_one(big):
+    cov = np.stack([_BAD, np.eye(3) * big])
+    with pytest.raises(
+        ValidationError, match="position_cov must be positive semi-definite; got an eigenvalue of -0.01"
+    ):
+        Forecast([0.1, 0.2], np.zeros((2, 3)), np.zeros((2, 3)), cov, "x")
+    assert not forecast_ok(np.array([[0.1, 0.2]]), np.zeros((2, 3)), np.zeros((2, 3)), cov, True)
+    asym = np.eye(3) * 1e-2
+    asym[0, 1] = 5e-3
+    with pytest.raises(ValidationError, match="position_cov must be symmetric"):
+        Forecast([0.1, 0.2], np.zeros((2, 3)), np.zeros((2, 3)), np.stack([asym, np.eye(3) * big]), "x")
+    good = np.stack([np.eye(3) * 1e-2, np.eye(3) * big])
+    assert Forecast([0.1, 0.2], np.zeros((2, 3)), np.zeros((2, 3)), good, "x").position_cov.shape == (2, 3, 3)
+    assert forecast_ok(np.array([[0.1, 0.2]]), np.zeros((2, 3)), np.zeros((2, 3)), good, True)
+
+
+# -------------------------------------------------------------------------------------- numbers and types
+def test_integers_beyond_float_are_validation_errors():
+    pred = Predictor("cv")
+    with pytest.raises(ValidationError, match="t must be finite; got an integer of 401 digits"):
+        pred.update(10**400, [0.0, 0.0, 0.0])
+    assert pred.stream_length == 0
+    with pytest.raises(ValidationError, match="dt must be a finite number; got an integer of 401 digits"):
+        Predictor("cv", dt=10**400)
+
+
+def test_a_zero_dimensional_time_is_a_number():
+    pred = Predictor("cv")
+    for k in range(6):
+        pred.update(np.array(0.1 * k), P[k])
+    assert pred.stream_length == 6
+    with pytest.raises(TypeError, match="t must be a real number"):
+        pred.update(np.array([1.0]), P[0])  # one element, but an array: not a time
+    with pytest.raises(TypeError, match="t must be a real number"):
+        pred.update(np.array("1.0"), P[0])
+
+
+def test_a_mirror_named_as_a_string_is_one_mirror():
+    m = MirrorAveragedForecaster(KinematicForecaster("cv"), mirrors="yz")
+    assert m.mirrors == ("yz",)
