@@ -235,3 +235,14 @@ def test_ros1_bag_with_a_damaged_chunk_reads_record_by_record(shared_dir, tmp_pa
     common, a, b = np.intersect1d(whole.times, tr.times, return_indices=True)
     assert common.shape[0] >= len(tr) - 1
     np.testing.assert_array_equal(whole.positions[a], tr.positions[b])
+
+
+def test_load_track_passes_the_ulog_instance(tmp_path):
+    ts = (5_000_000 + 20_000 * np.arange(10)).astype(np.uint64)
+    cols = {"timestamp": ts, **{k: np.zeros(10, np.float32) for k in ("x", "y", "z", "vx", "vy", "vz")}}
+    path = write_ulog(tmp_path / "a.ulg", [("vehicle_local_position", LOCAL_POSITION_FIELDS, cols)])
+    assert len(load_track(path, instance=0)) == 10
+    with pytest.raises(ValidationError, match=r"got 'vehicle_local_position' \(instance 1\)"):
+        load_track(path, instance=1)
+    with pytest.raises(ValidationError, match="instance applies to ULog files; b.csv is a csv file"):
+        load_track(_write(tmp_path, "b.csv", "t,x,y,z\n0,0,0,0\n"), instance=0)

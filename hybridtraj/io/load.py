@@ -118,7 +118,12 @@ def _ros2_target(p: Path) -> Path:
 
 
 def load_track(
-    path: str | os.PathLike[str], topic: str | None = None, *, index: int | None = None, time_scale: float = 1.0
+    path: str | os.PathLike[str],
+    topic: str | None = None,
+    *,
+    index: int | None = None,
+    instance: int | None = None,
+    time_scale: float = 1.0,
 ) -> Track:
     """Read a track from any supported log (see the module docstring for the dispatch).
 
@@ -131,6 +136,8 @@ def load_track(
         pose topic (default: the bag's only pose topic). Not allowed for CSV and TUM files.
     index : int, optional
         For bags with a ``geometry_msgs/msg/PoseArray`` topic: which pose (target) to read.
+    instance : int, optional
+        For ULog files: the topic's multi-instance id (default 0, the first estimator).
     time_scale : float
         For CSV and TUM files: seconds per unit of their time column (1e-9 for nanoseconds). The binary
         formats and EuRoC files state their unit, so it must stay 1 for them.
@@ -147,8 +154,8 @@ def load_track(
     FileNotFoundError
         ``path`` does not exist.
     ValidationError
-        Unknown format, unknown topic (the message lists the topics present), ``topic``, ``index`` or
-        ``time_scale`` for a format without them, no valid sample, or times whose median step exceeds
+        Unknown format, unknown topic (the message lists the topics present), ``topic``, ``index``,
+        ``instance`` or ``time_scale`` for a format without them, no valid sample, or times whose median step exceeds
         1,000 s (not seconds). ``ValidationError`` is a ``ValueError``.
 
     Warns
@@ -170,13 +177,16 @@ def load_track(
         raise ValidationError(f"topic applies to ULog files and bags; {p.name} is a {fmt} file, so pass topic=None")
     if fmt not in ("ros1", "ros2") and index is not None:
         raise ValidationError(f"index applies to bags with a PoseArray topic; {p.name} is a {fmt} file")
+    if fmt != "ulog" and instance is not None:
+        raise ValidationError(f"instance applies to ULog files; {p.name} is a {fmt} file, so pass instance=None")
     if fmt not in ("csv", "tum") and time_scale != 1.0:
         raise ValidationError(
             f"time_scale applies to CSV and TUM files; {p.name} is a {fmt} file, whose times are converted by "
             f"its reader; got time_scale={time_scale!r}"
         )
     if fmt == "ulog":
-        return read_ulog(p) if topic is None else read_ulog(p, topic)
+        kw = {} if instance is None else {"instance": instance}
+        return read_ulog(p, **kw) if topic is None else read_ulog(p, topic, **kw)
     if fmt == "ros1":
         return read_rosbag(p, topic, index=index)
     if fmt == "ros2":
