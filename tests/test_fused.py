@@ -329,7 +329,11 @@ def test_batch_rows_are_integers_and_a_wrong_answer_is_refused():
             B = times.shape[0]
             return Forecast(future_times[:, :5], np.zeros((B, 5, 3)), np.zeros((B, 5, 3)), None, "short")
 
-    with pytest.raises(ValueError, match="positions must have shape"):
+    with pytest.raises(
+        ValueError,
+        match=r"forecaster 'short' answered at other times than it was asked: asked for "
+        r"\(1, 10\) times .* got \(1, 5\)",
+    ):
         Predictor(forecaster=Short()).predict(t[0], np.zeros((10, 3)))
 
 
