@@ -70,6 +70,7 @@ def test_csv_cut_off_while_written_reads_the_complete_rows(tmp_path):
     [
         ("t,x,y,z,x\n0,1,2,3,9\n", r"a.csv: every header name must be distinct; 'x' repeat"),
         ("t,x,y,z\n", r"a.csv: a track needs at least 1 valid sample; the file has no data rows"),
+        ("", r"a.csv: a CSV track needs a header row naming t, x, y, z; the file is empty"),
         (
             "t,x,y,z\n0,1,,3\n1,2,3,4\n",
             r"a.csv: every data row must hold 4 numbers, like the header 't,x,y,z' "

@@ -10,6 +10,7 @@ be read in part and ends the walk, as does a compression no module here can undo
 
 from __future__ import annotations
 
+import importlib
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,16 +71,7 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes | None:
     bytes are damaged)."""
     try:
         if compression == "zstd":
-            try:
-                from compression import zstd  # type: ignore[import-not-found]  # Python 3.14
-            except ImportError:
-                try:
-                    from backports import zstd  # type: ignore[import-not-found, no-redef]
-                except ImportError:
-                    import zstandard  # type: ignore[import-not-found]
-
-                    return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
-            return bytes(zstd.decompress(data))
+            return _zstd(data, size)
         if compression == "lz4":
             import lz4.frame  # type: ignore[import-untyped]
 
@@ -89,6 +81,18 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes | None:
     except Exception:  # noqa: BLE001  # the decompressors raise their own errors on damaged bytes
         return None
     return None
+
+
+def _zstd(data: bytes, size: int) -> bytes:
+    """zstd with the first module present: the standard library's (Python 3.14), its backport, zstandard."""
+    for name in ("compression.zstd", "backports.zstd"):
+        try:
+            return bytes(importlib.import_module(name).decompress(data))
+        except ImportError:
+            continue
+    import zstandard  # type: ignore[import-not-found]
+
+    return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
 
 
 def _chunk(rec: bytes, out: SalvagedMcap, schemas: dict[int, str]) -> bool:

@@ -64,14 +64,17 @@ def read_csv(
         raise FileNotFoundError(f"path must name an existing CSV file; got {str(p)!r}")
     scale = check_positive("time_scale", time_scale)
     with p.open("r", encoding="utf-8-sig") as fh:
-        header = fh.readline().strip()
+        text = fh.read().splitlines()
+    if not text:
+        raise ValidationError(f"{p.name}: a CSV track needs a header row naming t, x, y, z; the file is empty")
+    header = text[0].strip()
     delimiter = "," if "," in header else None  # None: runs of white space
     fields = [h.strip() for h in (header.split(",") if delimiter else header.split())]
     names = fields[:-1] if delimiter and len(fields) > 1 and fields[-1] == "" else fields  # "t,x,y,z,"
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise ValidationError(f"{p.name}: every header name must be distinct; {', '.join(map(repr, twice))} repeat")
-    col = _columns(names)
+    col = {n: i for i, n in enumerate(names)}
     needed = (time_column, *position_columns)
     missing = [c for c in needed if _find(col, c) is None]
     if missing:
@@ -80,8 +83,7 @@ def read_csv(
             f"{p.name}: the header must name the columns {', '.join(needed)}; missing {', '.join(missing)} "
             f"(header is {header!r}{sep}; pass time_column= / position_columns= to choose others)"
         )
-    with p.open("r", encoding="utf-8-sig") as fh:
-        lines = [line for line in fh.read().splitlines()[1:] if line.strip()]
+    lines = [line for line in text[1:] if line.strip()]
     if lines and len(_split(lines[-1], delimiter)) < len(fields):  # a log cut off while it was written
         warnings.warn(
             f"{p.name}: the last row holds {len(_split(lines[-1], delimiter))} of the header's {len(fields)} "
@@ -113,10 +115,6 @@ def read_csv(
 
 def _split(line: str, delimiter: str | None) -> list[str]:
     return line.split(delimiter) if delimiter else line.split()
-
-
-def _columns(names: list[str]) -> dict[str, int]:
-    return {n: i for i, n in enumerate(names)}
 
 
 def _find(col: dict[str, int], name: str) -> int | None:

@@ -155,8 +155,8 @@ def load_track(
         ``path`` does not exist.
     ValidationError
         Unknown format, unknown topic (the message lists the topics present), ``topic``, ``index``,
-        ``instance`` or ``time_scale`` for a format without them, no valid sample, or times whose median step exceeds
-        1,000 s (not seconds). ``ValidationError`` is a ``ValueError``.
+        ``instance`` or ``time_scale`` for a format without them, no valid sample, or times whose median
+        step exceeds 1,000 s (not seconds). ``ValidationError`` is a ``ValueError``.
 
     Warns
     -----
@@ -185,8 +185,8 @@ def load_track(
             f"its reader; got time_scale={time_scale!r}"
         )
     if fmt == "ulog":
-        kw = {} if instance is None else {"instance": instance}
-        return read_ulog(p, **kw) if topic is None else read_ulog(p, topic, **kw)
+        inst = 0 if instance is None else instance
+        return read_ulog(p, instance=inst) if topic is None else read_ulog(p, topic, instance=inst)
     if fmt == "ros1":
         return read_rosbag(p, topic, index=index)
     if fmt == "ros2":
