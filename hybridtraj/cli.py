@@ -132,13 +132,31 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     args.methods = args.methods or _available_methods()
-    flights = list(zip(map(flight_family, args.logs), _load_logs(args.logs, args.topic or []), strict=True))
+    flights = list(zip(_families(args.logs), _load_logs(args.logs, args.topic or []), strict=True))
     fcs = _forecasters(args.methods)
     ev = evaluate(
         fcs, flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed, progress=True
     )
     _report(ev, args, flights, fcs, "hybridtraj compare")
     return 0
+
+
+def _families(paths: Sequence[str]) -> list[str]:
+    """The family of each log for the per-family tables: the prefix of its name before the first underscore
+    (:func:`~hybridtraj.evaluation.flight_family`), where the name is the file's stem or, for files of one
+    name in several directories (EuRoC's ``<sequence>/mav0/<sensor>/data.csv``), the nearest directory
+    whose name tells it from the others."""
+    ps = [Path(p).resolve() for p in paths]
+    out = []
+    for p in ps:
+        others = [q for q in ps if q.name == p.name and q != p]
+        name = p.stem
+        for level, parent in enumerate(p.parents if others else ()):
+            if all(level >= len(q.parents) or q.parents[level].name != parent.name for q in others):
+                name = parent.name
+                break
+        out.append(flight_family(name))
+    return out
 
 
 def _load_logs(paths: Sequence[str], topics: Sequence[str]) -> list[Track]:

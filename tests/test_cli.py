@@ -134,3 +134,13 @@ def test_compare_on_recorded_flights(flights_dir, tmp_path, monkeypatch, capsys)
     for m in data["methods"].values():
         assert np.isfinite(m["rmse"]) and len(m["rmse_by_step"]) == 10
     assert not (tmp_path / "hybridtraj_demo.png").exists()  # compare draws only when asked
+
+
+def test_compare_families_tell_files_of_one_name_apart(tmp_path):
+    from hybridtraj.cli import _families
+
+    euroc = [tmp_path / s / "mav0" / "state_groundtruth_estimate0" / "data.csv" for s in ("MH_01_easy", "V1_02_medium")]
+    assert _families([str(p) for p in euroc]) == ["MH", "V1"]
+    # distinct names keep the rule of the evaluation protocol: the prefix before the first underscore
+    assert _families(["a/euroc_MH_01.csv", "b/gazebo_px4_C1.csv"]) == ["euroc", "gazebo"]
+    assert _families([str(euroc[0]), "other/flight.csv"]) == ["data", "flight"]
