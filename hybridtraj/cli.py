@@ -163,20 +163,27 @@ def _load_logs(paths: Sequence[str], topics: Sequence[str]) -> list[Track]:
     """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
 
     ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
-    must be used by some log.
+    must be used by some log. A ULog topic's name given where no log is a ULog file is a bag's topic.
     """
     from .io import detect_format, load_track
     from .io.ulog import ULOG_TOPICS
 
-    ulog_topics = [t for t in topics if t in ULOG_TOPICS]
-    bag_topics = [t for t in topics if t not in ULOG_TOPICS]
+    formats = {}
+    for path in paths:
+        try:
+            formats[path] = detect_format(path)
+        except (ValueError, TypeError, FileNotFoundError) as exc:
+            raise SystemExit(f"hybridtraj: cannot read {path}: {exc}") from None
+    any_ulog = "ulog" in formats.values()
+    ulog_topics = [t for t in topics if t in ULOG_TOPICS and any_ulog]
+    bag_topics = [t for t in topics if t not in ulog_topics]
     if len(ulog_topics) > 1 or len(bag_topics) > 1:
         raise SystemExit(f"hybridtraj: --topic takes one ULog topic and one bag topic at most; got {', '.join(topics)}")
     tracks: list[Track] = []
     used: set[str | None] = set()
     for path in paths:
         try:
-            fmt = detect_format(path)
+            fmt = formats[path]
             choices = {"ulog": ulog_topics, "ros1": bag_topics, "ros2": bag_topics}.get(fmt, [])
             topic = choices[0] if choices else None
             used.add(topic)

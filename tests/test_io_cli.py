@@ -199,3 +199,21 @@ def test_compare_takes_a_ulog_topic_and_a_bag_topic(tmp_path):
         main(["compare", str(csv), "--topic", "/drone/pose", "--methods", "cv"])
     with pytest.raises(SystemExit, match="--topic vehicle_odometry applies to none of the logs"):
         main(["predict", str(csv), "--topic", "vehicle_odometry", "--out", str(tmp_path / "f.csv")])
+
+
+def test_a_bag_topic_named_like_a_ulog_topic_reaches_the_bag(tmp_path):
+    t, p = _helix(4.0)
+    msgs = Msgs()
+    poses = [(int(round(ti * 1e9)), msgs.pose_stamped(int(round(ti * 1e9)), pi)) for ti, pi in zip(t, p, strict=True)]
+    bag = write_ros2_bag(
+        tmp_path / "named_bag",
+        "sqlite3",
+        [
+            ("vehicle_odometry", "geometry_msgs/msg/PoseStamped", poses),
+            ("/other", "geometry_msgs/msg/PoseStamped", poses[::2]),
+        ],
+    )
+    js = tmp_path / "c.json"
+    argv = ["compare", str(bag), "--topic", "vehicle_odometry", "--methods", "cv", "--stride", "5", "--noise", "0"]
+    assert main([*argv, "--json", str(js)]) == 0  # no ULog among the logs: the name is the bag's topic
+    assert json.loads(js.read_text())["windows_by_family"]["named"] >= 1  # before: "applies to none of the logs"
