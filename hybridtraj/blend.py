@@ -35,18 +35,10 @@ from ._jit import njit
 from ._validation import FloatArray
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
-from .forecaster import Forecaster
+from .forecaster import Forecaster, reset_forecasters
 from .types import Forecast
 
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
-
-
-def _reset(*forecasters: Forecaster) -> None:
-    """Pass ``reset()`` on to the forecasters that keep state (a warm start) between calls."""
-    for f in forecasters:
-        reset = getattr(f, "reset", None)
-        if callable(reset):
-            reset()
 
 
 class BlendedForecaster:
@@ -87,7 +79,7 @@ class BlendedForecaster:
 
     def reset(self) -> None:
         """Forget any warm start of the two forecasters (a new stream)."""
-        _reset(self.primary, self.fallback)
+        reset_forecasters(self.primary, self.fallback)
 
     @property
     def min_samples(self) -> int:
@@ -168,7 +160,7 @@ class MirrorAveragedForecaster:
 
     def reset(self) -> None:
         """Forget any warm start of the forecaster (a new stream)."""
-        _reset(self.forecaster)
+        reset_forecasters(self.forecaster)
 
     @property
     def min_samples(self) -> int:
@@ -267,7 +259,7 @@ class EnsembleForecaster:
 
     def reset(self) -> None:
         """Forget any warm start of the members (a new stream)."""
-        _reset(*self.members)
+        reset_forecasters(*self.members)
 
     @property
     def min_samples(self) -> int:

@@ -330,12 +330,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
         )
         return 2
     if args.teachers:
-        from .learned.checkpoint import load_checkpoint
-        from .learned.pipeline import resolve_teachers
-        from .learned.train import check_teachers
+        from .learned.pipeline import load_teachers, resolve_teachers
 
-        try:
-            check_teachers(cfg, [load_checkpoint(path) for path in resolve_teachers(args.teachers)])
+        try:  # what train_model checks first, said here without a traceback
+            load_teachers(cfg, resolve_teachers(args.teachers))
         except ValueError as exc:  # a missing file, no checkpoint (CheckpointError), another input
             print(f"hybridtraj train: {exc}", file=sys.stderr)
             return 2

@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 from ._validation import FloatArray
 from .types import Forecast
 
-__all__ = ["Forecaster"]
+__all__ = ["Forecaster", "reset_forecasters"]
 
 
 @runtime_checkable
@@ -36,3 +36,12 @@ class Forecaster(Protocol):
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories at the given future times."""
         ...
+
+
+def reset_forecasters(*forecasters: object) -> None:
+    """Call ``reset()`` on each forecaster that has one (those that keep a warm start between calls):
+    how the predictor, the blends and the learned forecaster pass a new stream on to what they hold."""
+    for f in forecasters:
+        reset = getattr(f, "reset", None)
+        if callable(reset):
+            reset()

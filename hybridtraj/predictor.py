@@ -22,7 +22,7 @@ from ._validation import (
 from .baselines import KinematicForecaster, PolynomialForecaster
 from .estimators import KalmanFrontEnd
 from .exceptions import ModelNotAvailableError, ValidationError
-from .forecaster import Forecaster
+from .forecaster import Forecaster, reset_forecasters
 from .types import Forecast
 
 __all__ = ["Predictor", "METHODS"]
@@ -455,9 +455,7 @@ class Predictor:
         """Forget the stream (and any warm start the forecaster keeps)."""
         self._times.clear()
         self._positions.clear()
-        reset = getattr(self.forecaster, "reset", None)
-        if callable(reset):
-            reset()
+        reset_forecasters(self.forecaster)
 
     @property
     def stream_length(self) -> int:

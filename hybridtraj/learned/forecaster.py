@@ -8,7 +8,7 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
-from ..forecaster import Forecaster
+from ..forecaster import Forecaster, reset_forecasters
 from ..types import Forecast
 from .dataset import baseline_forecaster, baseline_velocities
 from .features import from_heading, heading, rotate_features, to_heading, window_features
@@ -91,9 +91,7 @@ class LearnedForecaster:
     def reset(self) -> None:
         """Forget the warm start of a non-cv baseline (its optimisation starts from its last solution
         within a stream)."""
-        reset = getattr(self._baseline, "reset", None)
-        if callable(reset):
-            reset()
+        reset_forecasters(self._baseline)
 
     def __repr__(self) -> str:
         c = self.model.config

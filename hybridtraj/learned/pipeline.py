@@ -118,6 +118,17 @@ def resolve_teachers(teachers: list[str | os.PathLike[str]] | None) -> list[Path
     return out
 
 
+def load_teachers(config: ModelConfig, paths: list[Path]) -> list[LearnedModel]:
+    """The teacher checkpoints at ``paths``, checked to read the features of ``config`` in its frame
+    (ValidationError otherwise, or for a file that is no checkpoint)."""
+    models = [load_checkpoint(p) for p in paths]
+    try:
+        check_teachers(config, models)
+    except ValueError as exc:
+        raise ValidationError(f"teachers: {exc}") from None
+    return models
+
+
 def make_datasets(
     sim: SimulatedFlights,
     config: ModelConfig,
@@ -184,11 +195,7 @@ def train_model(
         raise ValidationError(f"distill={train_config.distill!r} needs teachers; got {teachers!r}")
     if teacher_paths and train_config.distill == 0:
         raise ValidationError(f"teachers need distill > 0 (they would be ignored); got teachers={teachers!r}")
-    teacher_models = [load_checkpoint(p) for p in teacher_paths]
-    try:
-        check_teachers(config, teacher_models)  # before hours of simulation, not after
-    except ValueError as exc:
-        raise ValidationError(f"teachers: {exc}") from None
+    teacher_models = load_teachers(config, teacher_paths)  # before hours of simulation, not after
     t0 = time.time()
     if flights_path:
         sims = [load_flights(flights_path)]
