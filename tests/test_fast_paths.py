@@ -69,22 +69,31 @@ def _long_track():
     return t, p
 
 
-@pytest.mark.parametrize("robust_start", [False, True])
-def test_compiled_filter_equals_generic_on_a_long_track(robust_start):
+@pytest.mark.parametrize("robust_start, robust_restarts", [(False, False), (True, False), (True, True)])
+def test_compiled_filter_equals_generic_on_a_long_track(robust_start, robust_restarts):
     """Constant-acceleration tracks run the compiled kernel; the generic code runs on Python floats for one
-    track and on arrays for a batch: the same numbers, bit for bit, through outliers, a manoeuvre, a gap."""
+    track and on arrays for a batch: the same numbers, bit for bit, through outliers, a manoeuvre, a gap
+    (and, with robust restarts, an outlier just after the gap)."""
     t, p = _long_track()
+    if robust_restarts:
+        k = int(np.argmax(np.diff(t) > 1.0)) + 1  # the first sample after the gap
+        p = p.copy()
+        p[k, 1] += 6.0
     model = KinematicModel(3, 5.0)
     r = np.array([4e-4])
     init = robust_initial_state(t[None], p[None], np.sqrt(r), 3) if robust_start else None
-    kw = dict(gate=21.108, max_gap=1.0, min_outlier=0.2, initial=init)
+    kw = dict(gate=21.108, max_gap=1.0, min_outlier=0.2, initial=init, robust_restarts=robust_restarts)
     fast = kalman_filter(t[None], p[None], model, r, **kw)
     args = (model, r, None, None, 21.108, 3, 1.0, 0.2, (15.0, 15.0))
-    scalar, _ = kalman_mod._run(t[None], p[None], *args, init, True, compiled=False)
+    scalar, _ = kalman_mod._run(t[None], p[None], *args, init, True, compiled=False, robust_restarts=robust_restarts)
     init2 = None if init is None else tuple(np.repeat(a, 2, axis=0) for a in init)
     args2 = (model, np.repeat(r, 2), None, None, 21.108, 3, 1.0, 0.2, (15.0, 15.0))
-    arrays, _ = kalman_mod._run(np.stack([t, t]), np.stack([p, p]), *args2, init2, True, compiled=False)
-    for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "reset", "loglik"):
+    arrays, _ = kalman_mod._run(
+        np.stack([t, t]), np.stack([p, p]), *args2, init2, True, compiled=False, robust_restarts=robust_restarts
+    )
+    if robust_restarts:
+        assert not fast.accepted[0, k] and fast.accepted[0, k + 1 : k + 5].all()
+    for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "reset", "loglik", "forced"):
         np.testing.assert_array_equal(getattr(fast, f)[0], getattr(scalar, f)[0], err_msg=f)
         np.testing.assert_array_equal(getattr(fast, f)[0], getattr(arrays, f)[1], err_msg=f)
     assert (~fast.accepted).sum() > 10 and fast.reset.sum() == 2

@@ -35,8 +35,8 @@ def _filterpy_axis(t, z, order, q, r):
         if k > 0:
             dt = t[k] - t[k - 1]
             kf.predict(F=KinematicModel(n, q).F(dt), Q=Q_continuous_white_noise(dim=n, dt=dt, spectral_density=q))
-        kf.update(np.array([z[k]]))
-        if k > 0:
+        if k > 0:  # the first sample is the prior (position z[0], variance r): it is not applied twice
+            kf.update(np.array([z[k]]))
             loglik += kf.log_likelihood
         xs.append(kf.x.copy())
         Ps.append(kf.P.copy())

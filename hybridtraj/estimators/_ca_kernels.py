@@ -17,10 +17,15 @@ import math
 import numpy as np
 
 from .._jit import njit
+from ._start_kernels import robust_start
+from .robust import START_SAMPLES, START_STD
 
 __all__ = ["ca_filter", "ca_smooth", "filter_track", "smooth_track"]
 
 _LOG2PI = math.log(2.0 * math.pi)
+#: The robust start's squared prior standard deviations (constant acceleration) and its absent mask.
+_START_VAR3 = np.array([s**2 for s in START_STD])
+_NO_MASK = np.zeros((0, 0), dtype=np.bool_)
 
 
 @njit
@@ -34,12 +39,43 @@ def _store(out, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, 
 
 
 @njit
+def segment_start(T, Z, OBS, RES, k, std, mean, cov):
+    """The robust start of a restart at ``k`` (``kalman._restart_priors``): the prior of
+    :func:`~hybridtraj.estimators._start_kernels.robust_start` fitted to the first START_SAMPLES observed
+    samples from ``k`` on, before the next restart (``kalman.restart_samples``), written into ``mean``
+    (1, 3, 3) and ``cov`` (1, 3, 3)."""
+    N = T.shape[0]
+    idx = np.empty(START_SAMPLES, dtype=np.int64)
+    n = 0
+    for j in range(k, N):
+        if j > k and RES[j]:
+            break
+        if OBS[j]:
+            idx[n] = j
+            n += 1
+            if n == START_SAMPLES:
+                break
+    ts = np.empty((1, n))
+    zs = np.empty((1, n, 3))
+    for i in range(n):
+        ts[0, i] = T[idx[i]]
+        for a in range(3):
+            zs[0, i, a] = Z[idx[i], a]
+    sd = np.empty(1)
+    sd[0] = std
+    robust_start(ts, zs, sd, _NO_MASK, False, n, _START_VAR3, mean, cov)
+
+
+@njit
 def filter_track(
-    dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, has_init, m0, c0, store, sf, sp, acc
+    T, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, robust, has_init, m0, c0, store, sf, sp, acc
 ):
-    """One track (see :func:`ca_filter`: the arguments without the batch axis); returns its log-likelihood."""
-    N = dts.shape[0]
+    """One track (see :func:`ca_filter`: the arguments without the batch axis, the prior variances and the
+    robust-restart flag apart); returns its log-likelihood."""
+    N = T.shape[0]
     r_init = max(rv, 1e-12)
+    rm = np.empty((1, 3, 3))
+    rc = np.empty((1, 3, 3))
     if not has_init:
         x0, x1, x2 = Z[0, 0], 0.0, 0.0
         y0, y1, y2 = Z[0, 1], 0.0, 0.0
@@ -60,7 +96,7 @@ def filter_track(
         a_z, b_z, c_z = Z[k, 0], Z[k, 1], Z[k, 2]
         if k > 0:
             fresh = RES[k]
-            h = dts[k]
+            h = T[k] - T[k - 1]
             # F(h) x per axis, then F P F^T + Q(h) (see kalman._predict_mean / _predict_cov)
             x0, x1 = x0 + h * x1 + 0.5 * h * h * x2, x1 + h * x2
             y0, y1 = y0 + h * y1 + 0.5 * h * h * y2, y1 + h * y2
@@ -79,7 +115,16 @@ def filter_track(
             p11 = m11 + h * m12 + q * h3 / 3.0
             p12 = m12 + q * h2 / 2.0
             p22 = p22 + q * h
-            if fresh:
+            if fresh and robust:  # the robust start of the samples after the gap, gated like any sample
+                segment_start(T, Z, OBS, RES, k, math.sqrt(rv), rm, rc)
+                x0, x1, x2 = rm[0, 0, 0], rm[0, 0, 1], rm[0, 0, 2]
+                y0, y1, y2 = rm[0, 1, 0], rm[0, 1, 1], rm[0, 1, 2]
+                w0, w1, w2 = rm[0, 2, 0], rm[0, 2, 1], rm[0, 2, 2]
+                p00, p01, p02 = rc[0, 0, 0], rc[0, 0, 1], rc[0, 0, 2]
+                p11, p12, p22 = rc[0, 1, 1], rc[0, 1, 2], rc[0, 2, 2]
+                rejections = 0
+                fresh = False
+            elif fresh:  # from this sample alone: it is the prior, and is not applied again
                 x0, x1, x2 = a_z, 0.0, 0.0
                 y0, y1, y2 = b_z, 0.0, 0.0
                 w0, w1, w2 = c_z, 0.0, 0.0
@@ -95,6 +140,7 @@ def filter_track(
         yy = ea * ea + eb * eb + ec * ec
         S = p00 + rv
         d2 = yy / S
+        forced_now = False
         if not gated:
             ok = obs
         else:
@@ -104,64 +150,78 @@ def filter_track(
             if obs and forced and not (inside or fresh):
                 # a manoeuvre, not an outlier: the prior position variance is inflated to put the sample
                 # on the gate, and decorrelated from the higher states (see kalman.kalman_filter)
-                f = d2 / g
-                p00 = p00 * f
+                p00 = yy / g - rv
                 p01 = p01 * 0.0
                 p02 = p02 * 0.0
                 S = p00 + rv
                 d2 = yy / S
+                forced_now = True
         if ok and not fresh:
             loglik = loglik + -0.5 * (d2 + 3.0 * math.log(S) + 3.0 * _LOG2PI)
         if ok:
             rejections = 0
+        elif obs:
+            rejections = rejections + 1
+        if ok and not fresh:
             k0, k1, k2 = p00 / S, p01 / S, p02 / S
             x0, x1, x2 = x0 + k0 * ea, x1 + k1 * ea, x2 + k2 * ea
             y0, y1, y2 = y0 + k0 * eb, y1 + k1 * eb, y2 + k2 * eb
             w0, w1, w2 = w0 + k0 * ec, w1 + k1 * ec, w2 + k2 * ec
-            # P - P H^T H P / S (kalman._update_cov)
-            a01 = p01 - k1 * p00
-            a02 = p02 - k2 * p00
+            # P - P H^T H P / S, its first row as P0j rv / S (kalman._update_cov)
+            w = rv / S
+            a01 = p01 * w
+            a02 = p02 * w
             a12 = p12 - k2 * p01
-            p00, p11, p22 = p00 - k0 * p00, p11 - k1 * p01, p22 - k2 * p02
+            p00, p11, p22 = p00 * w, p11 - k1 * p01, p22 - k2 * p02
             p01, p02, p12 = a01, a02, a12
-        elif obs:
-            rejections = rejections + 1
         if store:
-            acc[k] = ok
+            acc[k] = 2 if forced_now else (1 if ok else 0)
             _store(sf, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, p22)
     return loglik
 
 
 @njit
-def ca_filter(dts, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, prior, has_init, m0, c0, store, sf, sp, acc, ll):
+def ca_filter(T, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, prior, has_init, m0, c0, store, sf, sp, acc, ll):
     """Filter B constant-acceleration tracks.
 
-    ``dts`` (B, N) steps into each sample, ``Z`` (B, N, 3) measurements, ``OBS``/``RES`` (B, N) observed
-    and restart flags, ``q``/``rv`` (B,) process densities and measurement variances, ``g`` the gate
-    (used when ``gated``), ``mo2`` the squared never-rejected innovation length, ``prior`` = (pv0, pa0)
-    the velocity/acceleration prior variances at a (re)start, ``m0``/``c0`` (B, 3, 3) a prior at the
-    first sample when ``has_init``. Writes the log-likelihoods into ``ll`` (B,) and, when ``store``, the
-    filtered and predicted rows into ``sf``/``sp`` (B, N, 18) and the accepted flags into ``acc`` (B, N).
-    (The two prior variances travel as one tuple: numba 0.68's dispatcher keeps ~400 bytes per call of a
+    ``T`` (B, N) sample times, ``Z`` (B, N, 3) measurements, ``OBS``/``RES`` (B, N) observed and restart
+    flags, ``q``/``rv`` (B,) process densities and measurement variances, ``g`` the gate (used when
+    ``gated``), ``mo2`` the squared never-rejected innovation length, ``prior`` = (pv0, pa0, robust): the
+    velocity/acceleration prior variances at a (re)start from one sample, and 1.0 where a restart after a
+    gap starts from the robust start of the samples after it (:func:`segment_start`), ``m0``/``c0``
+    (B, 3, 3) a prior at the first sample when ``has_init``. Writes the log-likelihoods into ``ll`` (B,)
+    and, when ``store``, the filtered and predicted rows into ``sf``/``sp`` (B, N, 18) and into ``acc``
+    (B, N) int8: 0 rejected, 1 accepted, 2 accepted by force (after ``max_rejections`` rejections).
+    (The prior's entries travel as one tuple: numba 0.68's dispatcher keeps ~400 bytes per call of a
     function of exactly 20 arguments until the garbage collector runs; this one has 19.)
     """
-    pv0, pa0 = prior
-    for b in range(dts.shape[0]):
+    pv0, pa0, robust = prior
+    for b in range(T.shape[0]):
         ll[b] = filter_track(
-            dts[b], Z[b], OBS[b], RES[b], q[b], rv[b], g, gated, max_rejections, mo2, pv0, pa0, has_init,
-            m0[b], c0[b], store, sf[b], sp[b], acc[b],
+            T[b], Z[b], OBS[b], RES[b], q[b], rv[b], g, gated, max_rejections, mo2, pv0, pa0, robust > 0.0,
+            has_init, m0[b], c0[b], store, sf[b], sp[b], acc[b],
         )  # fmt: skip
 
 
 @njit
 def _solve_spd3(P, Y, X):
-    """X = P^-1 Y for a symmetric positive definite 3x3 P (Cholesky) and a 3x3 Y."""
-    l00 = math.sqrt(P[0, 0])
+    """X = P^-1 Y for a symmetric positive definite 3x3 P (Cholesky) and a 3x3 Y; False (X untouched)
+    when P is not numerically positive definite (a pivot <= 0 or not finite)."""
+    d0 = P[0, 0]
+    if not d0 > 0.0:
+        return False
+    l00 = math.sqrt(d0)
     l10 = P[1, 0] / l00
     l20 = P[2, 0] / l00
-    l11 = math.sqrt(P[1, 1] - l10 * l10)
+    d1 = P[1, 1] - l10 * l10
+    if not d1 > 0.0:
+        return False
+    l11 = math.sqrt(d1)
     l21 = (P[2, 1] - l20 * l10) / l11
-    l22 = math.sqrt(P[2, 2] - l20 * l20 - l21 * l21)
+    d2 = P[2, 2] - l20 * l20 - l21 * l21
+    if not d2 > 0.0:
+        return False
+    l22 = math.sqrt(d2)
     for j in range(3):
         u0 = Y[0, j] / l00
         u1 = (Y[1, j] - l10 * u0) / l11
@@ -171,6 +231,38 @@ def _solve_spd3(P, Y, X):
         X[0, j] = (u0 - l10 * v1 - l20 * v2) / l00
         X[1, j] = v1
         X[2, j] = v2
+    return True
+
+
+@njit
+def _solve3(P, Y, X):
+    """X = P^-1 Y by Gaussian elimination with partial pivoting (any non-singular 3x3 P); False when P is
+    singular to working precision."""
+    A = np.empty((3, 6))
+    for i in range(3):
+        for j in range(3):
+            A[i, j] = P[i, j]
+            A[i, 3 + j] = Y[i, j]
+    scale = max(abs(P[0, 0]), abs(P[1, 1]), abs(P[2, 2]))
+    for c in range(3):
+        piv = c
+        for i in range(c + 1, 3):
+            if abs(A[i, c]) > abs(A[piv, c]):
+                piv = i
+        if not abs(A[piv, c]) > 1e-15 * scale:
+            return False
+        if piv != c:
+            for j in range(6):
+                A[c, j], A[piv, j] = A[piv, j], A[c, j]
+        for i in range(3):
+            if i != c:
+                f = A[i, c] / A[c, c]
+                for j in range(c, 6):
+                    A[i, j] -= f * A[c, j]
+    for i in range(3):
+        for j in range(3):
+            X[i, j] = A[i, 3 + j] / A[i, i]
+    return True
 
 
 @njit
@@ -212,7 +304,12 @@ def smooth_track(xf, Pf, xp, Pp, dt, reset, xs, Ps):
             FP[0, j] = P[0, j] + h * P[1, j] + hh * P[2, j]
             FP[1, j] = P[1, j] + h * P[2, j]
             FP[2, j] = P[2, j]
-        _solve_spd3(Pp[k + 1], FP, Ct)
+        if not (_solve_spd3(Pp[k + 1], FP, Ct) or _solve3(Pp[k + 1], FP, Ct)):
+            for i in range(3):  # a singular prior: nothing to bridge with, as at a restart
+                for j in range(3):
+                    xs[k, i, j] = xf[k, i, j]
+                    Ps[k, i, j] = P[i, j]
+            continue
         for a in range(3):  # xs_k = x_k + (xs_{k+1} - x-_{k+1}) C_k^T, one row per axis
             for j in range(3):
                 s = xf[k, a, j]

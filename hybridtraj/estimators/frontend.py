@@ -22,6 +22,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from typing import Any
+
 import numpy as np
 
 from .._validation import (
@@ -33,6 +35,7 @@ from .._validation import (
     check_shape,
     check_times,
 )
+from .._validation import as_float_array
 from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
 from .kalman import FilterResult, kalman_filter, kalman_loglik
@@ -47,6 +50,46 @@ __all__ = ["KalmanFrontEnd", "LastState"]
 _CHI2_3DOF = {0.99: 11.345, 0.999: 16.266, 0.9999: 21.108, 0.99999: 25.902}
 #: log10 of the process densities of the "auto" bank, for each model order.
 _BANK_LOG10 = {3: np.arange(0.0, 5.0), 2: np.arange(-2.0, 3.0)}
+
+
+def _histories(
+    times: Any, positions: Any, noise_std: Any = None, density: Any = None
+) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
+    """The arguments of :meth:`KalmanFrontEnd.filter_last` and :meth:`~KalmanFrontEnd.smooth_at` as float
+    arrays, or a ValidationError that names the argument: ``times`` (B, N) finite and strictly increasing
+    along each row, ``positions`` (B, N, 3) finite, ``noise_std`` and ``density`` (B,) positive finite.
+    Arrays already of those kinds pass a fast check (a few microseconds)."""
+    fast = (
+        isinstance(times, np.ndarray)
+        and isinstance(positions, np.ndarray)
+        and times.dtype == np.float64
+        and positions.dtype == np.float64
+        and times.ndim == 2
+        and times.shape[1] >= 1
+        and positions.shape == times.shape + (3,)
+        and bool(np.isfinite(positions).all())
+        and bool(np.isfinite(times).all())
+        and bool((times[:, 1:] > times[:, :-1]).all())
+    )
+    if not fast:
+        times = as_float_array("times", times)
+        positions = as_float_array("positions", positions)
+        check_shape("times", times, (None, None))
+        check_times("times", times)
+        check_shape("positions", positions, (times.shape[0], times.shape[1], 3), "to match times", axes="BN")
+        check_finite("positions", positions)
+    B = times.shape[0]
+    out: list[FloatArray | None] = []
+    for name, v in (("noise_std", noise_std), ("density", density)):
+        if v is None:
+            out.append(None)
+            continue
+        a = as_float_array(name, v)
+        check_shape(name, a, (B,), f"(one per history; B={B})")
+        if not (np.isfinite(a).all() and (a > 0).all()):
+            raise ValidationError(f"{name} must hold positive finite numbers; got {a}")
+        out.append(a)
+    return times, positions, out[0], out[1]
 
 
 @dataclass(frozen=True)
@@ -187,6 +230,7 @@ class KalmanFrontEnd:
             min_outlier=self.min_outlier,
             max_gap=self.max_gap,
             initial=initial,
+            robust_restarts=self.gate is not None,
         )
 
     def select_density(self, times: FloatArray, positions: FloatArray, std: FloatArray) -> FloatArray:
@@ -219,6 +263,7 @@ class KalmanFrontEnd:
             min_outlier=self.min_outlier,
             max_gap=self.max_gap,
             initial=initial,
+            robust_restarts=self.gate is not None,
         ).reshape(B, K)
         best = np.clip(np.argmax(ll, axis=1), 1, K - 2)
         rows = np.arange(B)
@@ -249,6 +294,7 @@ class KalmanFrontEnd:
             The noise level and process density to use, as :meth:`noise_variance` and
             :meth:`select_density` return them (computed here when not given).
         """
+        times, positions, noise_std, density = _histories(times, positions, noise_std, density)
         std = self.noise_variance(times, positions) if noise_std is None else noise_std
         q = self.select_density(times, positions, std) if density is None else density
         last = lookup(self, "last", (times, positions, std, q))
@@ -286,7 +332,20 @@ class KalmanFrontEnd:
         mean : (B, M, 3, n)
         cov : (B, M, n, n)
         """
+        times, positions, noise_std, density = _histories(times, positions, noise_std, density)
         B, N = times.shape
+        grid = as_float_array("grid", grid)
+        check_shape("grid", grid, (B, None), "(one row of times per history)", axes="M")
+        check_finite("grid", grid)
+        late = grid > times[:, -1:]
+        if late.any():
+            b, m = (int(i) for i in np.argwhere(late)[0])
+            raise ValidationError(
+                f"grid must not pass its history's last sample; got {grid[b, m]} s at index {(b, m)}, after the "
+                f"last sample of history {b} at {times[b, -1]} s (the front end does not extrapolate)"
+            )
+        if (np.diff(grid, axis=1) < 0).any():
+            raise ValidationError("grid must be non-decreasing along each row; got a decreasing step")
         M = grid.shape[1]
         std = self.noise_variance(times, positions) if noise_std is None else noise_std
         q = self.select_density(times, positions, std) if density is None else density

@@ -8,7 +8,7 @@ compute the same thing one track at a time and the tests check that the two agre
 
     predict:  x- = F x,             P- = F P F^T + Q
     update:   y = z - H x-,         S = H P- H^T + r,      K = P- H^T / S
-              x = x- + K y,         P = (I - K H) P- (I - K H)^T + r K K^T      (Joseph form)
+              x = x- + K y,         P = P- - K S K^T   (= the Joseph form for this optimal gain)
     smooth:   C_k = P_k F_{k+1}^T (P-_{k+1})^-1
               xs_k = x_k + C_k (xs_{k+1} - x-_{k+1}),  Ps_k = P_k + C_k (Ps_{k+1} - P-_{k+1}) C_k^T
 
@@ -22,9 +22,9 @@ Robustness: an update whose innovation fails a chi-square test on the 3-D innova
 rejected rather than followed; after ``max_rejections`` rejections in a row the filter concludes that the
 target really moved and accepts the sample with its prior position variance inflated to put it on the
 gate (and decorrelated from the higher states), so a jump moves the position without throwing the
-velocity estimate. A
-step longer than ``max_gap`` seconds re-initialises the filter from that sample; the smoother does not
-bridge it.
+velocity estimate; the smoother does not bridge that step. A step longer than ``max_gap`` seconds
+re-initialises the filter, from that sample or (``robust_restarts``) from the robust start of the samples
+after the gap; the smoother does not bridge it either.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import FloatArray
+from ..exceptions import ValidationError
 from ._ca_kernels import ca_filter
 from .motion import KinematicModel
 
@@ -70,6 +71,12 @@ class FilterResult:
         Whether the filter (re)started at that sample (always true at k = 0).
     loglik : (B,)
         Gaussian log-likelihood of the accepted innovations after each (re)start.
+    forced : (B, N) bool
+        Whether the sample was accepted only after ``max_rejections`` rejections in a row, with its prior
+        inflated onto the gate (a jump or a manoeuvre the model did not expect). The smoother does not
+        bridge such a step, as it does not bridge a restart: the inflated prior is no process noise the
+        backward pass could explain the jump with, and bridging it would smear the jump over the
+        samples accepted before it.
     """
 
     x_filt: FloatArray
@@ -80,6 +87,12 @@ class FilterResult:
     accepted: NDArray[np.bool_]
     reset: NDArray[np.bool_]
     loglik: FloatArray
+    forced: NDArray[np.bool_] | None = None
+
+    @property
+    def breaks(self) -> NDArray[np.bool_]:
+        """Where the smoother starts over: the restarts and the forced acceptances (B, N)."""
+        return self.reset if self.forced is None else self.reset | self.forced
 
 
 class _Ops:
@@ -136,20 +149,23 @@ def _predict_cov(P: list[list[Any]], q: Any, h: Any, n: int) -> list[list[Any]]:
     return [[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]
 
 
-def _update_cov(P: list[list[Any]], S: Any, n: int) -> list[list[Any]]:
-    """P - P H^T H P / S for H = e0, written out and symmetric by construction (for a scalar
-    measurement with the optimal gain this equals the Joseph form (I - K H) P (I - K H)^T + K r K^T)."""
+def _update_cov(P: list[list[Any]], S: Any, rv: Any, n: int) -> list[list[Any]]:
+    """P - P H^T H P / S for H = e0 and S = P00 + rv, written out and symmetric by construction (for a
+    scalar measurement with the optimal gain this equals the Joseph form (I - K H) P (I - K H)^T + K r K^T).
+    The first row is computed as P0j rv / S, the same value without the cancellation of P0j - P0j P00 / S
+    when the measurement is far more precise than the prior (the position variance stays within (0, rv])."""
     if n == 2:
         (p00, p01), (_, p11) = P
-        c0, c1 = p00 / S, p01 / S
-        a01 = p01 - c0 * p01
-        return [[p00 - c0 * p00, a01], [a01, p11 - c1 * p01]]
+        w = rv / S
+        c1 = p01 / S
+        return [[p00 * w, p01 * w], [p01 * w, p11 - c1 * p01]]
     (p00, p01, p02), (_, p11, p12), (_, _, p22) = P
-    c0, c1, c2 = p00 / S, p01 / S, p02 / S
-    a01 = p01 - c1 * p00
-    a02 = p02 - c2 * p00
+    w = rv / S
+    c1, c2 = p01 / S, p02 / S
+    a01 = p01 * w
+    a02 = p02 * w
     a12 = p12 - c2 * p01
-    return [[p00 - c0 * p00, a01, a02], [a01, p11 - c1 * p01, a12], [a02, a12, p22 - c2 * p02]]
+    return [[p00 * w, a01, a02], [a01, p11 - c1 * p01, a12], [a02, a12, p22 - c2 * p02]]
 
 
 def kalman_filter(
@@ -166,6 +182,7 @@ def kalman_filter(
     min_outlier: float = 0.0,
     init_std: tuple[float, float] = DEFAULT_INIT_STD,
     initial: tuple[FloatArray, FloatArray] | None = None,
+    robust_restarts: bool = False,
 ) -> FilterResult:
     """Run the forward filter over B tracks at once.
 
@@ -199,10 +216,17 @@ def kalman_filter(
         A prior at the first sample time instead of the diffuse one centred on the first measurement;
         the first sample is then gated against it like any other (see
         :func:`~hybridtraj.estimators.robust.robust_initial_state`).
+    robust_restarts : bool
+        Whether a restart after a gap starts from the robust start of the samples that follow it (up to
+        five, before the next gap), gating its first sample like any other, rather than from that sample
+        alone: one outlier just after a gap is then rejected instead of becoming the state. A restart
+        from one sample takes it as the position (variance r) without counting it twice.
     """
+    _check_r(r, times)
     res, _ = _run(
-        times, z, model, r, observed, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, True
-    )
+        times, z, model, r, observed, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, True,
+        robust_restarts=robust_restarts,
+    )  # fmt: skip
     return cast(FilterResult, res)  # store=True: always a result
 
 
@@ -219,16 +243,29 @@ def kalman_loglik(
     min_outlier: float = 0.0,
     init_std: tuple[float, float] = DEFAULT_INIT_STD,
     initial: tuple[FloatArray, FloatArray] | None = None,
+    robust_restarts: bool = False,
 ) -> FloatArray:
     """The log-likelihoods (B,) that :func:`kalman_filter` would report, without keeping the states.
 
     The arguments are those of :func:`kalman_filter` (every sample observed). A bank of filters that is
     only asked which process density explains the data best needs nothing else.
     """
+    _check_r(r, times)
     _, ll = _run(
-        times, z, model, r, None, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, False
-    )
+        times, z, model, r, None, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, False,
+        robust_restarts=robust_restarts,
+    )  # fmt: skip
     return ll
+
+
+def _check_r(r: Any, times: Any) -> None:
+    """Raise ValidationError unless the measurement variances are positive finite numbers, one per track."""
+    rv = np.asarray(r, dtype=np.float64).reshape(-1)
+    B = np.shape(times)[0] if np.ndim(times) == 2 else None
+    if rv.size not in (1, B) or not (np.isfinite(rv).all() and (rv > 0).all()):
+        raise ValidationError(
+            f"r must hold one positive finite measurement variance (m^2) per track (B={B}); got {np.asarray(r)!r}"
+        )
 
 
 def _steps(
@@ -249,6 +286,45 @@ def _steps(
     return dts, observed, resets
 
 
+def restart_samples(times_row: Any, observed_row: Any, resets_row: Any, k: int, m: int) -> list[int]:
+    """The samples a restart at ``k`` fits its robust start to: the first ``m`` observed samples from ``k``
+    on, before the next restart (the compiled kernel, :func:`~._ca_kernels.segment_start`, picks the same)."""
+    idx: list[int] = []
+    for j in range(k, len(times_row)):
+        if j > k and resets_row[j]:
+            break
+        if observed_row[j]:
+            idx.append(j)
+            if len(idx) == m:
+                break
+    return idx
+
+
+def _restart_priors(
+    times: FloatArray, z: FloatArray, observed: NDArray[np.bool_], resets: NDArray[np.bool_], r: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray] | None:
+    """The robust start (:func:`~hybridtraj.estimators.robust.robust_initial_state`) of every restart after
+    a gap, (B, N, 3, n) and (B, N, n, n) (zero elsewhere), fitted to the samples that follow it; None when
+    no track restarts after its first sample."""
+    from .robust import START_SAMPLES, robust_initial_state
+
+    rows, ks = np.nonzero(resets[:, 1:])
+    if rows.size == 0:
+        return None
+    B, N = times.shape
+    means = np.zeros((B, N, 3, n))
+    covs = np.zeros((B, N, n, n))
+    std = np.sqrt(np.broadcast_to(np.asarray(r, dtype=np.float64).reshape(-1), (B,)))
+    for b, k in zip(rows.tolist(), (ks + 1).tolist(), strict=True):
+        idx = restart_samples(times[b], observed[b], resets[b], k, START_SAMPLES)
+        m0, c0 = robust_initial_state(
+            np.ascontiguousarray(times[b, idx][None]), np.ascontiguousarray(z[b, idx][None]), std[b : b + 1], n,
+            m=len(idx),
+        )  # fmt: skip
+        means[b, k], covs[b, k] = m0[0], c0[0]
+    return means, covs
+
+
 def _run(
     times: FloatArray,
     z: FloatArray,
@@ -264,6 +340,7 @@ def _run(
     initial: tuple[FloatArray, FloatArray] | None,
     store: bool,
     compiled: bool = True,
+    robust_restarts: bool = False,
 ) -> tuple[FilterResult | None, FloatArray]:
     """The forward filter behind :func:`kalman_filter` and :func:`kalman_loglik`: returns the result, or
     with ``store=False`` only the log-likelihoods (B,) (nothing per sample is kept). Constant-acceleration
@@ -280,7 +357,10 @@ def _run(
     mo2 = float(min_outlier) ** 2
     prior = [0.0] + [s * s for s in init_std[: n - 1]]
     if n == 3 and compiled:  # constant acceleration: the compiled kernel, written out entry by entry
-        return _run_ca(times, z, dts, observed, resets, qv, r, gate, max_rejections, mo2, prior, initial, store)
+        return _run_ca(
+            times, z, dts, observed, resets, qv, r, gate, max_rejections, mo2, prior, initial, store, robust_restarts
+        )  # fmt: skip
+    restart = _restart_priors(times, z, observed, resets, r, n) if robust_restarts else None
 
     def col(a: np.ndarray) -> list[Any]:
         return list(a.T) if batched else a[0].tolist()
@@ -334,10 +414,18 @@ def _run(
             x = [_predict_mean(xa, h, n) for xa in x]
             P = _predict_cov(P, q, h, n)
             if fresh.any() if batched else fresh:
-                x0, P0 = fresh_state(zk)
+                if restart is None:  # from this sample alone (its update is then skipped: it is the prior)
+                    x0, P0 = fresh_state(zk)
+                elif batched:  # from the robust start of the samples that follow (gated like any sample)
+                    x0 = [[restart[0][:, k, a, i] for i in range(n)] for a in range(3)]
+                    P0 = [[restart[1][:, k, i, j] for j in range(n)] for i in range(n)]
+                else:
+                    x0, P0 = restart[0][0, k].tolist(), restart[1][0, k].tolist()
                 x = [[where(fresh, x0[a][i], x[a][i]) for i in range(n)] for a in range(3)]
                 P = [[where(fresh, P0[i][j], P[i][j]) for j in range(n)] for i in range(n)]
                 rejections = where(fresh, 0, rejections)
+                if restart is not None:
+                    fresh = zero > 0.0 if batched else False
         if not store:
             pass
         elif batched:
@@ -346,6 +434,7 @@ def _run(
             store_p.append(flat(x, P))
 
         obs = OBS[k]
+        forced_now: Any = zero > 0.0 if batched else False
         y = [zk[a] - x[a][0] for a in range(3)]
         yy = y[0] * y[0] + y[1] * y[1] + y[2] * y[2]
         S = P[0][0] + rv
@@ -366,31 +455,37 @@ def _run(
                 # sensor, a vehicle that was not where it seemed) then moves the position estimate
                 # without throwing the velocity and acceleration; a real manoeuvre reaches them
                 # through the following samples, which are back inside the gate.
-                f = where(inflate, d2 / g, 1.0)
                 keep = where(inflate, 0.0, 1.0)
                 P = [
-                    [P[i][j] * (f if i == j == 0 else (keep if (i == 0) != (j == 0) else 1.0)) for j in range(n)]
+                    [
+                        where(inflate, yy / g - rv, P[0][0])
+                        if i == j == 0
+                        else P[i][j] * (keep if (i == 0) != (j == 0) else 1.0)
+                        for j in range(n)
+                    ]
                     for i in range(n)
                 ]
                 S = P[0][0] + rv
                 d2 = yy / S
+                forced_now = inflate
         ll_term = -0.5 * (d2 + 3.0 * log(S) + 3.0 * _LOG2PI)
         loglik = loglik + where(ok & NOT(fresh), ll_term, 0.0)
         rejections = where(ok, 0, where(obs, rejections + 1, rejections))
 
         K = [P[i][0] / S for i in range(n)]
         xn = [[x[a][i] + K[i] * y[a] for i in range(n)] for a in range(3)]
-        Pn = _update_cov(P, S, n)
-        if batched and not ok.all():
-            x = [[where(ok, xn[a][i], x[a][i]) for i in range(n)] for a in range(3)]
-            P = [[where(ok, Pn[i][j], P[i][j]) for j in range(n)] for i in range(n)]
+        Pn = _update_cov(P, S, rv, n)
+        upd = ok & NOT(fresh)  # a fresh start from this sample is already its posterior
+        if batched and not upd.all():
+            x = [[where(upd, xn[a][i], x[a][i]) for i in range(n)] for a in range(3)]
+            P = [[where(upd, Pn[i][j], P[i][j]) for j in range(n)] for i in range(n)]
         elif batched:
             x, P = xn, Pn
-        elif ok:
+        elif upd:
             x, P = xn, Pn
         if not store:
             continue
-        acc_rows.append(ok)
+        acc_rows.append(where(forced_now, 2, where(ok, 1, 0)))
         if batched:
             store_f[k] = flat(x, P)
         else:
@@ -405,9 +500,9 @@ def _run(
         return None, ll
     xf, Pf = unpack(store_f)
     xp, Pp = unpack(store_p)
-    accepted = np.asarray(acc_rows, dtype=bool)
-    accepted = accepted.T if batched else accepted[None]
-    return FilterResult(xf, Pf, xp, Pp, dts, accepted, resets, ll), ll
+    codes = np.asarray(acc_rows, dtype=np.int8)
+    codes = codes.T if batched else codes[None]
+    return FilterResult(xf, Pf, xp, Pp, dts, codes > 0, resets, ll, codes == 2), ll
 
 
 def _run_ca(
@@ -424,6 +519,7 @@ def _run_ca(
     prior: list[float],
     initial: tuple[FloatArray, FloatArray] | None,
     store: bool,
+    robust_restarts: bool,
 ) -> tuple[FilterResult | None, FloatArray]:
     """:func:`_run` for the constant-acceleration model, by the compiled kernel
     (:func:`~hybridtraj.estimators._ca_kernels.ca_filter`)."""
@@ -436,17 +532,18 @@ def _run_ca(
     width = N if store else 0
     sf = np.empty((B, width, 18))
     sp = np.empty((B, width, 18))
-    acc = np.zeros((B, width), dtype=np.bool_)
+    acc = np.zeros((B, width), dtype=np.int8)
     ll = np.empty(B)
     rv = np.broadcast_to(np.asarray(r, dtype=np.float64).reshape(-1), (B,)) + 0.0
     ca_filter(
-        np.ascontiguousarray(dts), np.ascontiguousarray(z, dtype=np.float64), np.ascontiguousarray(observed),
-        np.ascontiguousarray(resets), np.ascontiguousarray(qv, dtype=np.float64), rv,
-        math.inf if gate is None else float(gate), gate is not None, int(max_rejections), float(mo2),
-        (float(prior[1]), float(prior[2])), initial is not None, m0, c0, store, sf, sp, acc, ll,
+        np.ascontiguousarray(times, dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64),
+        np.ascontiguousarray(observed), np.ascontiguousarray(resets), np.ascontiguousarray(qv, dtype=np.float64),
+        rv, math.inf if gate is None else float(gate), gate is not None, int(max_rejections), float(mo2),
+        (float(prior[1]), float(prior[2]), 1.0 if robust_restarts else 0.0), initial is not None, m0, c0, store,
+        sf, sp, acc, ll,
     )  # fmt: skip
     if not store:
         return None, ll
     xf, Pf = sf[..., :9].reshape(B, N, 3, 3), sf[..., 9:].reshape(B, N, 3, 3)
     xp, Pp = sp[..., :9].reshape(B, N, 3, 3), sp[..., 9:].reshape(B, N, 3, 3)
-    return FilterResult(xf, Pf, xp, Pp, dts, acc, resets, ll), ll
+    return FilterResult(xf, Pf, xp, Pp, dts, acc > 0, resets, ll, acc == 2), ll

@@ -67,15 +67,24 @@ def rts_smooth(result: FilterResult, compiled: bool = True) -> tuple[FloatArray,
         xs, Ps = np.empty_like(xf), np.empty_like(Pf)
         ca_smooth(
             *(np.ascontiguousarray(a, dtype=np.float64) for a in (xf, Pf, xp, Pp, result.dt)),
-            np.ascontiguousarray(result.reset),
+            np.ascontiguousarray(result.breaks),
             xs,
             Ps,
         )
         return xs, Ps
     F = transition_matrix(result.dt[:, 1:], n)  # (B, N-1, n, n): step k -> k+1
     # C_k^T = (P-_{k+1})^-1 F_{k+1} P_k   (both covariances symmetric)
-    Ct = np.linalg.solve(Pp[:, 1:], F @ Pf[:, :-1])
-    Ct[result.reset[:, 1:]] = 0.0  # never smooth across a restart
+    FP = F @ Pf[:, :-1]
+    try:
+        Ct = np.linalg.solve(Pp[:, 1:], FP)
+    except np.linalg.LinAlgError:  # a prior singular to working precision: no bridging there
+        Ct = np.zeros_like(FP)
+        for b, k in np.ndindex(*Ct.shape[:2]):
+            try:
+                Ct[b, k] = np.linalg.solve(Pp[b, k + 1], FP[b, k])
+            except np.linalg.LinAlgError:
+                pass
+    Ct[result.breaks[:, 1:]] = 0.0  # never smooth across a restart or a forced acceptance
     C = np.swapaxes(Ct, -1, -2)
     bx = xf[:, :-1] - xp[:, 1:] @ Ct  # x_k - C_k x-_{k+1}, one row per axis
     bP = Pf[:, :-1] - C @ Pp[:, 1:] @ Ct

@@ -11,6 +11,7 @@ weights are checked against the names and shapes the configuration implies
 from __future__ import annotations
 
 import json
+import numbers
 import os
 import zipfile
 import zlib
@@ -35,7 +36,10 @@ class CheckpointError(ValidationError):
 
 
 def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
-    """Write ``model`` to ``path`` (``.npz``): its weights as float32 arrays and its metadata; returns the path."""
+    """Write ``model`` to ``path`` (``.npz``): its weights as float32 arrays and its metadata; returns the path.
+
+    A model that :func:`load_checkpoint` would refuse (non-finite weights or scales, a normaliser that
+    does not fit the configuration) raises :class:`CheckpointError` and nothing is written."""
     p = Path(path)
     arrays: dict[str, np.ndarray] = dict(model.weights)
     meta = {
@@ -47,6 +51,7 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
         "variance_scale": model.variance_scale,
         "info": model.info,
     }
+    _check_model(f"the model to save as {p.name}", model.config, model.normalizer, meta, arrays)
     arrays[_META] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
     p.parent.mkdir(parents=True, exist_ok=True)
     with p.open("wb") as fh:
@@ -54,26 +59,76 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     return p
 
 
+def _check_model(
+    name: str, config: ModelConfig, normalizer: Normalizer, meta: dict[str, Any], arrays: dict[str, np.ndarray]
+) -> None:
+    """Raise CheckpointError (naming ``name``) unless the normaliser, the scales and the weights are usable."""
+    F = feature_size(config.features)
+    if normalizer.mode not in ("max", "white"):
+        raise CheckpointError(f"{name}: normalisation mode must be 'max' or 'white'; got {normalizer.mode!r}")
+    if normalizer.mode != config.normalisation:
+        raise CheckpointError(
+            f"{name}: the normaliser's mode is {normalizer.mode!r} but the configuration's normalisation is "
+            f"{config.normalisation!r}; the two must agree"
+        )
+    if normalizer.mean.shape != (F,) or normalizer.matrix.shape != (F, F):
+        raise CheckpointError(
+            f"{name}: the normaliser must have a mean of shape ({F},) and a matrix of shape ({F}, {F}) for "
+            f"features {config.features!r}; got {normalizer.mean.shape} and {normalizer.matrix.shape}"
+        )
+    values = np.concatenate([normalizer.mean, normalizer.matrix.ravel(), [normalizer.scale]])
+    if not np.all(np.isfinite(values)) or not normalizer.scale > 0:
+        raise CheckpointError(f"{name}: the normaliser holds non-finite values or a non-positive scale")
+    for key in ("output_scale", "variance_scale"):
+        v = meta[key]
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (np.isfinite(v) and v > 0):
+            raise CheckpointError(f"{name}: {key} must be a positive finite number; got {v!r}")
+    for k, w in arrays.items():
+        if w.dtype.kind not in "fiu":
+            raise CheckpointError(f"{name}: weight {k!r} must hold real numbers; got dtype {w.dtype}")
+        if not np.all(np.isfinite(w)):
+            raise CheckpointError(f"{name}: weight {k!r} holds non-finite values (a diverged training?)")
+
+
 def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     if not p.is_file():
         raise ModelNotAvailableError(f"path must name an existing checkpoint file; got {str(p)!r}")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError) as exc:
-        raise CheckpointError(
-            f"{p.name} is not a readable hybridtraj checkpoint (truncated or not an .npz archive: {exc})"
-        ) from None
+    arrays = read_npz(p, "checkpoint")
     if _META not in arrays:
         raise CheckpointError(f"{p.name} has no hybridtraj metadata: a foreign file, not a hybridtraj checkpoint")
+    raw = arrays.pop(_META)
     try:
-        meta = json.loads(arrays.pop(_META).tobytes().decode("utf-8"))
+        meta = json.loads(raw.tobytes().decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{p.name}: its metadata is corrupt ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else meta
         raise CheckpointError(f"{p.name}: unknown checkpoint format {found!r}; expected {FORMAT!r}")
     return meta, arrays
+
+
+def read_npz(p: Path, what: str, error: type[ValidationError] | None = None) -> dict[str, np.ndarray]:
+    """Every array of the ``.npz`` archive at ``p`` (no pickle), or ``error`` (CheckpointError by default)
+    naming the file as not a readable ``what``. The file is opened here, so that a damaged one is closed
+    again at once (``numpy.load`` of a path leaves it open when the archive cannot be read)."""
+    err = CheckpointError if error is None else error
+    try:
+        with p.open("rb") as fh:
+            z = np.load(fh, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise err(
+                    f"{p.name} is not a hybridtraj {what}: it holds a single {type(z).__name__}, not an .npz archive"
+                )
+            with z:
+                arrays = {k: z[k] for k in z.files}
+    except ValidationError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
+        raise err(f"{p.name} is not a readable hybridtraj {what} (truncated or not an .npz archive: {exc})") from None
+    for k, v in arrays.items():
+        if not isinstance(v, np.ndarray):  # a zip member that is no .npy file comes back as bytes
+            raise err(f"{p.name} is not a hybridtraj {what}: its entry {k!r} is not a NumPy array")
+    return arrays
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
@@ -87,21 +142,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
     try:
         config = ModelConfig(**meta["config"])
         normalizer = Normalizer.from_dict(meta["normalizer"])
-        F = feature_size(config.features)
-        if normalizer.mode not in ("max", "white"):
-            raise CheckpointError(f"{p.name}: normalisation mode must be 'max' or 'white'; got {normalizer.mode!r}")
-        if normalizer.mean.shape != (F,) or normalizer.matrix.shape != (F, F):
-            raise CheckpointError(
-                f"{p.name}: the normaliser must have a mean of shape ({F},) and a matrix of shape ({F}, {F}) for "
-                f"features {config.features!r}; got {normalizer.mean.shape} and {normalizer.matrix.shape}"
-            )
-        values = np.concatenate([normalizer.mean, normalizer.matrix.ravel(), [normalizer.scale]])
-        if not np.all(np.isfinite(values)) or not normalizer.scale > 0:
-            raise CheckpointError(f"{p.name}: the normaliser holds non-finite values or a non-positive scale")
-        for key in ("output_scale", "variance_scale"):
-            v = float(meta[key])
-            if not (np.isfinite(v) and v > 0):
-                raise CheckpointError(f"{p.name}: {key} must be a positive finite number; got {meta[key]!r}")
+        _check_model(p.name, config, normalizer, meta, arrays)
         output_scale, variance_scale = float(meta["output_scale"]), float(meta["variance_scale"])
         info = dict(meta.get("info", {}))
         try:

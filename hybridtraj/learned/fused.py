@@ -159,21 +159,19 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
         start_var[d] = _START_STD[d] ** 2
     if gated:  # the robust start exists to gate outliers among the first samples (KalmanFrontEnd._filter)
         robust_start(t, z, std1, np.ones((1, N), dtype=np.bool_), False, _START_M, start_var, m0, c0)
-    dts = np.zeros(N)
     obs = np.ones(N, dtype=np.bool_)
     res = np.zeros(N, dtype=np.bool_)
     res[0] = True
     for k in range(1, N):
-        dts[k] = t[0, k] - t[0, k - 1]
         res[k] = t[0, k] - t[0, k - 1] > max_gap
     empty = np.empty((0, 18))
-    no_acc = np.empty(0, dtype=np.bool_)
+    no_acc = np.empty(0, dtype=np.int8)
     K = _BANK.shape[0]
     ll = np.empty(K)
     for i in range(K):
         qi = 1.0 * 10.0 ** _BANK[i]
         ll[i] = filter_track(
-            dts, z[0], obs, res, qi, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, m0[0], c0[0],
+            t[0], z[0], obs, res, qi, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, gated, m0[0], c0[0],
             False, empty, empty, no_acc,
         )  # fmt: skip
     best = 0
@@ -233,10 +231,11 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
             prev = max(prev, mt[r])
     sf = np.empty((M, 18))
     sp = np.empty((M, 18))
-    acc = np.zeros(M, dtype=np.bool_)
+    acc = np.zeros(M, dtype=np.int8)
     filter_track(
-        mdt, mz, mobs, mres, 1.0 * q, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, m0[0], c0[0], True, sf, sp, acc
-    )
+        mt, mz, mobs, mres, 1.0 * q, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, gated, m0[0], c0[0], True,
+        sf, sp, acc,
+    )  # fmt: skip
     xf = np.empty((M, 3, 3))
     Pf = np.empty((M, 3, 3))
     xp = np.empty((M, 3, 3))
@@ -246,7 +245,11 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
         _unpack(sp[r], xp[r], Pp[r])
     xs = np.empty((M, 3, 3))
     Ps = np.empty((M, 3, 3))
-    smooth_track(xf, Pf, xp, Pp, mdt, mres, xs, Ps)
+    brk = mres.copy()  # the smoother starts over at a restart and at a forced acceptance (FilterResult.breaks)
+    for r in range(M):
+        if acc[r] == 2:
+            brk[r] = True
+    smooth_track(xf, Pf, xp, Pp, mdt, brk, xs, Ps)
     mean = np.empty((G, 3, 3))
     gcov = np.empty((G, 3, 3))
     for g in range(G):

@@ -24,6 +24,7 @@ arrays, and the functions on tensors (:func:`displacements`, :func:`integrate`, 
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
@@ -102,14 +103,22 @@ class ModelConfig:
             raise ValueError(f"cell must be 'gru' or 'lstm'; got {self.cell!r}")
         for name in ("hidden_size", "num_layers"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral) or v < 1:
                 raise ValueError(f"{name} must be a positive integer; got {v!r}")
-        if self.horizon != 10:
-            raise ValueError(f"horizon must be 10 (the 1 s forecast at 0.1 s the datasets hold); got {self.horizon!r}")
-        if self.step != STEP:
+            object.__setattr__(self, name, int(v))
+        for name in ("bidirectional", "residual", "uncertainty", "offset"):
+            v = getattr(self, name)
+            if not isinstance(v, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False; got {type(v).__name__} {v!r}")
+            object.__setattr__(self, name, bool(v))
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon != 10:
+            raise ValueError(
+                f"horizon must be the integer 10 (the 1 s forecast at 0.1 s the datasets hold); got {self.horizon!r}"
+            )
+        if isinstance(self.step, bool) or not isinstance(self.step, numbers.Real) or self.step != STEP:
             raise ValueError(f"step must be {STEP} s (the grid of the features); got {self.step!r}")
-        if not (0.0 <= float(self.dropout) < 1.0):
-            raise ValueError(f"dropout must be in [0, 1); got {self.dropout!r}")
+        if isinstance(self.dropout, bool) or not isinstance(self.dropout, numbers.Real) or not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must be a number in [0, 1); got {self.dropout!r}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import copy
 import json
+import math
+import numbers
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -77,17 +79,49 @@ class TrainConfig:
     distill: float = 0.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
-            raise ValueError(f"threads must be a positive integer; got {self.threads!r}")
+        for name in ("epochs", "batch_size", "step_size", "threads"):
+            _integer(name, getattr(self, name), 1)
+        _integer("patience", self.patience, 0)
+        _integer("seed", self.seed, 0)
+        _real("lr", self.lr, low=0.0, open_low=True)
+        _real("gamma", self.gamma, low=0.0, high=1.0, open_low=True)
+        _real("nll_weight", self.nll_weight, low=0.0)
+        if self.max_minutes is not None:
+            _real("max_minutes", self.max_minutes, low=0.0, open_low=True)
         if self.anneal_at is not None:
-            if not (0.0 < float(self.anneal_at) < 1.0):
-                raise ValueError(f"anneal_at must be a fraction in (0, 1); got {self.anneal_at!r}")
+            _real("anneal_at", self.anneal_at, low=0.0, high=1.0, open_low=True, open_high=True)
             if self.max_minutes is None:
                 raise ValueError("anneal_at needs max_minutes (it is a share of the time budget); got max_minutes=None")
-        if self.ema is not None and (isinstance(self.ema, bool) or not (0.0 < float(self.ema) < 1.0)):
-            raise ValueError(f"ema must be a decay in (0, 1) or None; got {self.ema!r}")
-        if isinstance(self.distill, bool) or not (0.0 <= float(self.distill) < 1.0):
-            raise ValueError(f"distill must be a weight in [0, 1); got {self.distill!r}")
+        if self.ema is not None:
+            _real("ema", self.ema, low=0.0, high=1.0, open_low=True, open_high=True)
+        _real("distill", self.distill, low=0.0, high=1.0, open_high=True)
+
+
+def _integer(name: str, value: object, low: int) -> None:
+    """Raise ValueError naming ``name`` unless ``value`` is an integer (not a bool) of at least ``low``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < low:
+        kind = "a positive integer" if low == 1 else f"an integer >= {low}"
+        raise ValueError(f"{name} must be {kind}; got {type(value).__name__} {value!r}")
+
+
+def _real(
+    name: str,
+    value: object,
+    low: float,
+    high: float = math.inf,
+    open_low: bool = False,
+    open_high: bool = False,
+) -> None:
+    """Raise ValueError naming ``name`` unless ``value`` is a finite real number (not a bool or a string)
+    within the interval from ``low`` to ``high`` (open at either end as asked)."""
+    ok = not isinstance(value, (bool, np.bool_)) and isinstance(value, numbers.Real) and math.isfinite(value)
+    if ok:
+        v = float(value)  # type: ignore[arg-type]
+        ok = (v > low if open_low else v >= low) and (v < high if open_high else v <= high)
+    if not ok:
+        lo, hi = "(" if open_low else "[", ")" if open_high else "]"
+        where = f"{lo}{low:g}, {high:g}{hi}" if math.isfinite(high) else f"{lo}{low:g}, inf)"
+        raise ValueError(f"{name} must be a finite number in {where}; got {type(value).__name__} {value!r}")
 
 
 def _tensors(

@@ -1,0 +1,145 @@
+"""The front end after a gap, through a persistent jump, with a measurement far more precise than its prior,
+and its argument checks: each test fails on the code before the fix it guards."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridtraj import Predictor
+from hybridtraj.estimators import KalmanFrontEnd, KinematicModel, kalman_filter
+from hybridtraj.estimators.kalman import DEFAULT_GATE
+from hybridtraj.estimators.smoother import rts_smooth
+from hybridtraj.exceptions import ValidationError
+from hybridtraj.types import Track
+
+
+def _gap_track(seed: int = 0):
+    """A 2 m/s line sampled at 0.1 s with a 1.2 s gap, 2 cm of noise, and a 5 m outlier at the first sample
+    after the gap."""
+    rng = np.random.default_rng(seed)
+    t = np.concatenate([np.arange(0.0, 0.55, 0.1), np.arange(1.7, 2.51, 0.1)])
+    p = np.column_stack([2.0 * t, 0.0 * t, 10.0 + 0.0 * t]) + rng.normal(0.0, 0.02, (t.size, 3))
+    k = int(np.argmax(np.diff(t) > 1.0)) + 1
+    p[k, 1] += 5.0
+    return t, p, k
+
+
+@pytest.mark.parametrize("method", ["cv", "ca", "default"])
+def test_an_outlier_just_after_a_gap_is_rejected(method):
+    """The restart after a gap starts from the robust start of the samples after it, so an outlier there is
+    gated like one at the start (before: the state started on it; cv forecast y = -67 m, the truth 0)."""
+    t, p, _ = _gap_track()
+    f = Predictor(method).predict(t, p)
+    truth = np.array([2.0 * (t[-1] + 1.0), 0.0, 10.0])
+    assert np.linalg.norm(f.positions[-1] - truth) < 1.0  # ca extrapolates 9 noisy samples: ~0.6 m
+
+
+@pytest.mark.parametrize("model", ["cv", "ca"])
+def test_smoothing_a_track_with_an_outlier_after_a_gap(model):
+    rng = np.random.default_rng(1)
+    t = np.concatenate([np.arange(0.0, 4.0, 0.1), np.arange(5.5, 10.0, 0.1)])
+    p = np.column_stack([2.0 * t, 0.0 * t, 10.0 + 0.0 * t]) + rng.normal(0.0, 0.02, (t.size, 3))
+    p[40, 1] += 5.0  # the first sample after the gap
+    est = KalmanFrontEnd(model).smooth(Track(t, p))
+    assert np.abs(est.velocity[-1] - [2.0, 0.0, 0.0]).max() < 0.5  # before: -50 m/s (cv), 173 m/s (ca)
+    assert np.abs(est.position[41:, 1]).max() < 0.1
+
+
+@pytest.mark.parametrize("model", ["cv", "ca"])
+def test_a_persistent_jump_is_not_smeared_over_the_samples_before_it(model):
+    """A forced acceptance (a jump the gate rejected three times) is a break for the smoother: the samples
+    accepted before the jump keep their place (before: up to 1.9 m off, with a 5 cm reported std)."""
+    rng = np.random.default_rng(2)
+    t = np.arange(60) * 0.1
+    truth = np.column_stack([2.0 * t, 0.0 * t, 10.0 + 0.0 * t])
+    truth[30:, 1] += 3.0
+    est = KalmanFrontEnd(model).smooth(Track(t, truth + rng.normal(0.0, 0.05, truth.shape)))
+    assert np.abs(est.position[:30, 1] - truth[:30, 1]).max() < 0.15
+    assert np.abs(est.position[34:, 1] - truth[34:, 1]).max() < 0.15
+    assert np.abs(est.velocity[:30, 1]).max() < 0.5  # before: 5.5 m/s
+
+
+def test_forced_acceptance_is_flagged_and_puts_the_sample_on_the_gate():
+    t = np.arange(30) * 0.1
+    z = np.column_stack([2.0 * t, 0.0 * t, 0.0 * t])
+    z[20:, 1] += 3.0
+    r = 0.1**2
+    res = kalman_filter(t[None], z[None], KinematicModel(3, 1.0), np.array([r]))
+    (k,) = np.flatnonzero(res.forced[0])
+    assert k == 23 and not res.accepted[0, 20:23].any() and res.accepted[0, 23]
+    assert res.breaks[0, k] and not res.reset[0, k]
+    yy = float(np.sum((z[k] - res.x_pred[0, k, :, 0]) ** 2))
+    p00 = yy / DEFAULT_GATE - r  # the inflated prior that puts d^2 on the gate
+    np.testing.assert_allclose(res.P_filt[0, k, 0, 0], p00 * r / (p00 + r), rtol=1e-12)
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_a_fresh_start_counts_its_sample_once(order):
+    """Without a robust start, the filter (re)starts from one sample: its position variance is r, not r / 2."""
+    t = np.concatenate([np.arange(0.0, 1.0, 0.1), np.arange(6.0, 7.0, 0.1)])
+    z = np.column_stack([t, 0.0 * t, 0.0 * t])
+    r = 0.01
+    res = kalman_filter(t[None], z[None], KinematicModel(order, 1.0), np.array([r]), gate=None, max_gap=1.0)
+    restarts = np.flatnonzero(res.reset[0])
+    assert restarts.tolist() == [0, 10]
+    for k in restarts:
+        assert res.P_filt[0, k, 0, 0] == pytest.approx(r, rel=1e-12)
+        np.testing.assert_array_equal(res.x_filt[0, k, :, 0], z[k])
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_a_precise_measurement_keeps_the_covariance_positive(order):
+    """P00 = p00 r / S: no cancellation when r is 1e-12 against a prior of 1e5 (before: P00 = 0 or > r, and
+    the smoother's solve failed on the singular matrix)."""
+    t = np.array([0.0, 0.5, 1.0])
+    res = kalman_filter(t[None], np.zeros((1, 3, 3)), KinematicModel(order, 1e6), np.array([1e-12]))
+    P00 = res.P_filt[0, :, 0, 0]
+    assert (P00 > 0).all() and (P00 <= 1e-12 * (1 + 1e-12)).all()
+    assert (np.linalg.eigvalsh(res.P_filt[0]) > 0).all()
+    xs, Ps = rts_smooth(res)
+    assert np.isfinite(xs).all() and np.isfinite(Ps).all()
+
+
+@pytest.mark.parametrize("model", ["cv", "ca"])
+@pytest.mark.parametrize("dt, q", [(0.5, 1e6), (0.001, 1e-6)])
+def test_noise_free_tracks_smooth_without_failure(model, dt, q):
+    """noise_std=0 (floored to 1e-6 m) with extreme densities, at Unix times and UTM coordinates: finite
+    states from both smoothers (before: LinAlgError, ZeroDivisionError, or NaN from the compiled one)."""
+    rng = np.random.default_rng(3)
+    N = 100
+    t = np.arange(N) * dt + 1.7e9
+    p = np.column_stack([3.0 * np.sin(t - t[0]), np.cos(t - t[0]), t - t[0]]) + 5e6 + rng.normal(0, 1e-5, (N, 3))
+    fe = KalmanFrontEnd(model, noise_std=0.0, process_density=q)
+    est = fe.smooth(Track(t, p), times=np.linspace(t[0], t[-1], 33))
+    assert np.isfinite(est.position).all() and np.isfinite(est.velocity).all()
+    res = fe._filter(t[None], p[None], np.array([1e-6]), np.array([q]))
+    a, _ = rts_smooth(res)
+    b, _ = rts_smooth(res, compiled=False)
+    assert np.isfinite(a).all() and np.isfinite(b).all()
+    np.testing.assert_allclose(a[..., 0], b[..., 0], rtol=0, atol=1e-6)
+
+
+def test_filter_last_and_smooth_at_check_their_arguments():
+    fe = KalmanFrontEnd()
+    t = np.arange(21) * 0.1
+    p = np.column_stack([t, 2 * t, 0 * t])
+    assert fe.filter_last([t.tolist()], p[None].tolist()).mean.shape == (1, 3, 3)  # lists are arrays
+    with pytest.raises(ValidationError, match=r"times must have shape \(B, N\); got \(21,\)"):
+        fe.filter_last(t, p)
+    bad = p[None].copy()
+    bad[0, 3, 1] = np.nan
+    with pytest.raises(ValidationError, match=r"positions must be finite; got nan at index \(0, 3, 1\)"):
+        fe.filter_last(t[None], bad)
+    with pytest.raises(ValidationError, match=r"times must be strictly increasing; got repeated times"):
+        fe.filter_last(np.r_[t[:5], t[4:20]][None], p[None])
+    with pytest.raises(ValidationError, match=r"positions must have shape \(1, 21, 3\)"):
+        fe.filter_last(t[None], p[None, :, :2])
+    with pytest.raises(ValidationError, match="noise_std must hold positive finite numbers"):
+        fe.filter_last(t[None], p[None], noise_std=np.array([-1.0]))
+    with pytest.raises(ValidationError, match="grid must not pass its history's last sample; got 2.5 s"):
+        fe.smooth_at(t[None], p[None], np.array([[0.5, 2.5]]))
+    with pytest.raises(ValidationError, match="grid must be non-decreasing"):
+        fe.smooth_at(t[None], p[None], np.array([[1.5, 0.5]]))
+    with pytest.raises(ValidationError, match="r must hold one positive finite measurement variance"):
+        kalman_filter(t[None], p[None], KinematicModel(2, 1.0), np.array([0.0]))
