@@ -21,7 +21,6 @@ velocity estimate that reacts a little faster to manoeuvres.
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import Any
 
 import numpy as np
@@ -35,7 +34,6 @@ from .._validation import (
     check_shape,
     check_times,
 )
-from .._validation import as_float_array
 from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
 from .kalman import FilterResult, kalman_filter, kalman_loglik

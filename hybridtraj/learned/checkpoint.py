@@ -11,6 +11,7 @@ weights are checked against the names and shapes the configuration implies
 from __future__ import annotations
 
 import json
+import math
 import numbers
 import os
 import zipfile
@@ -60,7 +61,11 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
 
 
 def _check_model(
-    name: str, config: ModelConfig, normalizer: Normalizer, meta: dict[str, Any], arrays: dict[str, np.ndarray]
+    name: str,
+    config: ModelConfig,
+    normalizer: Normalizer,
+    meta: dict[str, Any],
+    arrays: dict[str, np.ndarray] | None = None,
 ) -> None:
     """Raise CheckpointError (naming ``name``) unless the normaliser, the scales and the weights are usable."""
     F = feature_size(config.features)
@@ -81,13 +86,11 @@ def _check_model(
         raise CheckpointError(f"{name}: the normaliser holds non-finite values or a non-positive scale")
     for key in ("output_scale", "variance_scale"):
         v = meta[key]
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (np.isfinite(v) and v > 0):
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and float(v) > 0):
             raise CheckpointError(f"{name}: {key} must be a positive finite number; got {v!r}")
-    for k, w in arrays.items():
-        if w.dtype.kind not in "fiu":
-            raise CheckpointError(f"{name}: weight {k!r} must hold real numbers; got dtype {w.dtype}")
+    for k, w in (arrays or {}).items():  # (a loaded model's weights are checked as the model is built)
         if not np.all(np.isfinite(w)):
-            raise CheckpointError(f"{name}: weight {k!r} holds non-finite values (a diverged training?)")
+            raise CheckpointError(f"{name}: weight {k} must be finite floats (a diverged training?)")
 
 
 def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -142,7 +145,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
     try:
         config = ModelConfig(**meta["config"])
         normalizer = Normalizer.from_dict(meta["normalizer"])
-        _check_model(p.name, config, normalizer, meta, arrays)
+        _check_model(p.name, config, normalizer, meta)
         output_scale, variance_scale = float(meta["output_scale"]), float(meta["variance_scale"])
         info = dict(meta.get("info", {}))
         try:

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, check_int
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..forecaster import Forecaster
@@ -228,6 +228,8 @@ def build_windows(
     ``stamp_error_share``: the share of flights whose logged samples carry time-stamp errors (see
     :func:`stamp_errors`; the inputs only, the future truth stays on time). They are drawn from their own
     generator, so every other draw is the same with or without them (0: none; the shipped default: 0.125)."""
+    check_int("stride", stride, 1)
+    check_int("seed", seed, 0)
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}; got {frame!r}")
     if not 0.0 <= stamp_error_share <= 1.0:

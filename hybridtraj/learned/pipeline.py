@@ -20,12 +20,13 @@ from typing import Any
 import numpy as np
 
 from .._paths import ensemble_model_paths
+from .._validation import check_int
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..physics.params import QuadrotorParams
 from ..synth import KINDS, SimulatedFlights, simulate_flights
 from ..synth.vehicle import VehicleParams
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import load_checkpoint, read_npz, save_checkpoint
 from .dataset import WindowSet, build_windows, concat_windows, split_flights
 from .model import LearnedModel, ModelConfig
 from .train import TrainConfig, check_teachers, train
@@ -85,22 +86,45 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int)
 
 
 def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
-    """Read flights written by :func:`save_flights` (no pickle)."""
-    with np.load(path, allow_pickle=False) as z:
-        meta = json.loads(bytes(z["metadata"]).decode()) if "metadata" in z.files else {}
-        vehicle = meta.get("vehicle", "pointmass")  # files written before the quadrotor existed
-        values = {k[6:]: z[k] for k in z.files if k.startswith("param_")}
-        prm: VehicleParams | QuadrotorParams
+    """Read flights written by :func:`save_flights` (no pickle); a ValidationError names a file that is
+    missing, damaged, or not such a file."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValidationError(f"flights file: expected a file written by `hybridtraj simulate`; got {str(p)!r}, "
+                              "which does not exist")  # fmt: skip
+    arrays = read_npz(p, "flights file (written by `hybridtraj simulate`)", ValidationError)
+    meta: dict[str, Any] = {}
+    if "metadata" in arrays:
+        try:
+            meta = json.loads(bytes(arrays["metadata"]).decode())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValidationError(f"{p.name}: its metadata is corrupt ({exc})") from None
+    fmt = meta.get("format", "hybridtraj-flights-1") if isinstance(meta, dict) else None
+    need = ("times", "positions", "velocities", "accelerations", "kinds")
+    missing = [k for k in need if k not in arrays]
+    if fmt != "hybridtraj-flights-1" or missing:
+        raise ValidationError(
+            f"{p.name} is not a flights file written by `hybridtraj simulate` (format {fmt!r}"
+            + (f", missing {', '.join(missing)})" if missing else ")")
+        )
+    vehicle = meta.get("vehicle", "pointmass")  # files written before the quadrotor existed
+    values = {k[6:]: arrays[k] for k in arrays if k.startswith("param_")}
+    prm: VehicleParams | QuadrotorParams
+    try:
         prm = QuadrotorParams(**values) if vehicle == "quadrotor" else VehicleParams(**values)
         return SimulatedFlights(
-            z["times"],
-            z["positions"].astype(float),
-            z["velocities"].astype(float),
-            z["accelerations"].astype(float),
-            z["kinds"],
+            arrays["times"],
+            arrays["positions"].astype(float),
+            arrays["velocities"].astype(float),
+            arrays["accelerations"].astype(float),
+            arrays["kinds"],
             prm,
             vehicle,
         )
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ValidationError):
+            raise ValidationError(f"{p.name}: {exc}") from None
+        raise ValidationError(f"{p.name}: the flights do not fit together ({type(exc).__name__}: {exc})") from None
 
 
 def resolve_teachers(teachers: list[str | os.PathLike[str]] | None) -> list[Path]:
@@ -184,6 +208,13 @@ def train_model(
     """
     if vehicle not in TRAIN_VEHICLES:
         raise ValidationError(f"vehicle must be one of {TRAIN_VEHICLES}; got {vehicle!r}")
+    check_int("stride", stride, 1)
+    check_int("seed", seed, 0)
+    check_int("flights", flights, 1)
+    if record is not None and Path(record).is_dir():
+        raise ValidationError(f"record must name a file to write; got {str(record)!r}, a directory")
+    if out is not None and Path(out).is_dir():
+        raise ValidationError(f"out must name a checkpoint file to write; got {str(out)!r}, a directory")
     if vehicle == "mixed" and (flights_path or not flown):
         raise ValidationError(
             "vehicle='mixed' simulates its own fleet of flown references; got "
@@ -265,6 +296,7 @@ def train_model(
     if out is not None:
         save_checkpoint(model, out)
     if record is not None:
+        Path(record).parent.mkdir(parents=True, exist_ok=True)
         Path(record).write_text(json.dumps({"config": config.to_dict(), **model.info}, indent=2))
     return model
 

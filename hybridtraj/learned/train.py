@@ -89,19 +89,19 @@ class TrainConfig:
         if self.max_minutes is not None:
             _real("max_minutes", self.max_minutes, low=0.0, open_low=True)
         if self.anneal_at is not None:
-            _real("anneal_at", self.anneal_at, low=0.0, high=1.0, open_low=True, open_high=True)
+            _real("anneal_at", self.anneal_at, 0.0, 1.0, True, True, "a fraction in (0, 1)")
             if self.max_minutes is None:
                 raise ValueError("anneal_at needs max_minutes (it is a share of the time budget); got max_minutes=None")
         if self.ema is not None:
-            _real("ema", self.ema, low=0.0, high=1.0, open_low=True, open_high=True)
-        _real("distill", self.distill, low=0.0, high=1.0, open_high=True)
+            _real("ema", self.ema, 0.0, 1.0, True, True, "a decay in (0, 1) or None")
+        _real("distill", self.distill, 0.0, 1.0, False, True, "a weight in [0, 1)")
 
 
 def _integer(name: str, value: object, low: int) -> None:
     """Raise ValueError naming ``name`` unless ``value`` is an integer (not a bool) of at least ``low``."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < low:
         kind = "a positive integer" if low == 1 else f"an integer >= {low}"
-        raise ValueError(f"{name} must be {kind}; got {type(value).__name__} {value!r}")
+        raise ValueError(f"{name} must be {kind}; got {value!r}")
 
 
 def _real(
@@ -111,9 +111,11 @@ def _real(
     high: float = math.inf,
     open_low: bool = False,
     open_high: bool = False,
+    what: str | None = None,
 ) -> None:
     """Raise ValueError naming ``name`` unless ``value`` is a finite real number (not a bool or a string)
-    within the interval from ``low`` to ``high`` (open at either end as asked)."""
+    within the interval from ``low`` to ``high`` (open at either end as asked); ``what`` words the
+    expectation in the message."""
     ok = not isinstance(value, (bool, np.bool_)) and isinstance(value, numbers.Real) and math.isfinite(value)
     if ok:
         v = float(value)  # type: ignore[arg-type]
@@ -121,7 +123,7 @@ def _real(
     if not ok:
         lo, hi = "(" if open_low else "[", ")" if open_high else "]"
         where = f"{lo}{low:g}, {high:g}{hi}" if math.isfinite(high) else f"{lo}{low:g}, inf)"
-        raise ValueError(f"{name} must be a finite number in {where}; got {type(value).__name__} {value!r}")
+        raise ValueError(f"{name} must be {what or 'a finite number in ' + where}; got {value!r}")
 
 
 def _tensors(
@@ -261,6 +263,12 @@ def train(
     if teachers and tc.distill == 0:
         raise ValueError(f"teachers were given but distill is 0 (they would be ignored); got {len(teachers)}")
     check_teachers(config, teachers or ())
+    for name, ws in (("train_set", train_set), ("val_set", val_set)):
+        if len(ws) == 0:
+            raise ValueError(
+                f"{name} must hold at least one window; got none (flights shorter than a window of 3.1 s, "
+                "or a stride longer than the flights)"
+            )
     threads = torch.get_num_threads()
     torch.set_num_threads(tc.threads)
     try:

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import os
 import re
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +28,7 @@ from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ModelNotAvailableError
 from ..types import Forecast
-from .checkpoint import CheckpointError
+from .checkpoint import CheckpointError, read_npz
 from .features import HISTORY_STEPS, STEP, window_features
 from .model import single_thread
 from .network import TrajectoryRNN
@@ -60,7 +58,7 @@ class VectorCheckpoint:
     @property
     def _max(self) -> float:
         key = "max_velocity" if self.kind == "vel" else "max_length"
-        return float(self.stats[key])
+        return float(np.asarray(self.stats[key]).reshape(-1)[0])
 
     def run(self, x: FloatArray) -> FloatArray:
         """Raw outputs (B, 10, 3) in physical units for inputs (B, 21, 3) in physical units."""
@@ -89,28 +87,38 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
         ) from None
     if not isinstance(sd, dict) or "gru1.weight_hh_l0" not in sd or "fc.weight" not in sd:
         raise CheckpointError(f"{p.name} does not hold VECTOR weights (gru1.*, gru2.*, fc.*)")
-    H = int(sd["gru1.weight_hh_l0"].shape[1])
-    L = len([k for k in sd if k.startswith("gru1.weight_hh_l")])
+    bad = [str(k) for k, v in sd.items() if not (isinstance(v, torch.Tensor) and v.is_floating_point())]
+    if bad:
+        raise CheckpointError(f"{p.name}: every entry must be a floating-point tensor; not so: {', '.join(bad[:5])}")
+    w_hh = sd["gru1.weight_hh_l0"]
+    if w_hh.ndim != 2 or w_hh.shape[1] < 1 or w_hh.shape[0] != 3 * w_hh.shape[1]:
+        raise CheckpointError(
+            f"{p.name}: gru1.weight_hh_l0 must have shape (3 H, H) for a GRU of width H; got {tuple(w_hh.shape)}"
+        )
+    H = int(w_hh.shape[1])
+    L = len([k for k in sd if str(k).startswith("gru1.weight_hh_l")])
     net = TrajectoryRNN(3, H, L, horizon=10, dropout=0.5)
     try:
         net.load_state_dict(sd)
-    except RuntimeError as exc:
+    except (RuntimeError, KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{p.name}: weights do not fit a {H}x{L} VECTOR network ({exc})") from None
+    if not all(bool(torch.isfinite(v).all()) for v in sd.values()):
+        raise CheckpointError(f"{p.name}: the weights hold non-finite values")
     net.eval()
-    try:
-        with np.load(sp, allow_pickle=False) as z:
-            st = {k: np.asarray(z[k], dtype=np.float64) for k in z.files}
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
-        raise CheckpointError(
-            f"{sp.name} is not a readable statistics file (truncated, corrupt or pickled: {exc})"
-        ) from None
+    st = {k: np.asarray(v, dtype=np.float64) for k, v in read_npz(sp, "VECTOR statistics file").items()}
     need = {"white": ("input_mean", "L_matrix"), "max": ("max_velocity" if kind == "vel" else "max_length",)}[norm]
     missing = [k for k in need if k not in st]
     if missing:
         raise CheckpointError(f"{sp.name} lacks {', '.join(missing)}, which a {norm!r} {kind} model needs")
+    if norm == "max":
+        v = st[need[0]]
+        if v.size != 1 or not (np.isfinite(v).all() and float(v.reshape(-1)[0]) > 0):
+            raise CheckpointError(f"{sp.name}: {need[0]} must be one positive finite number; got {v!r}")
     shapes_ok = norm == "max" or (st["input_mean"].shape == (3,) and st["L_matrix"].shape == (3, 3))
     if not shapes_ok or not all(np.all(np.isfinite(st[k])) for k in need):
         raise CheckpointError(f"{sp.name}: the statistics must be finite, input_mean (3,) and L_matrix (3, 3)")
+    if norm == "white" and not np.linalg.cond(st["L_matrix"]) < 1e12:
+        raise CheckpointError(f"{sp.name}: L_matrix must be invertible (the outputs are whitened by it)")
     return VectorCheckpoint(net, kind, norm, st, p.stem)
 
 
