@@ -52,14 +52,17 @@ def windows_from_logs(
     max_noise: float = 0.3,
     zero_noise_share: float = 0.25,
     seed: int = 0,
+    frame: str = "world",
 ):
     """A :class:`~hybridtraj.learned.dataset.WindowSet` from recorded tracks, as build_windows makes one.
 
     Positions are taken relative to each window's last input, as the learned forecaster does at
-    inference, so that a log far from the origin costs no precision.
+    inference, so that a log far from the origin costs no precision. ``frame="heading"`` (a model's
+    ``config.frame``, the shipped model's): features, velocity and future positions about the origin are
+    rotated into each window's heading frame, as build_windows does and as the model sees them at inference.
     """
     from hybridtraj.learned.dataset import WindowSet, sample_noise_levels
-    from hybridtraj.learned.features import window_features
+    from hybridtraj.learned.features import heading, rotate_features, to_heading, window_features
 
     rng = np.random.default_rng(seed)
     parts = []
@@ -73,7 +76,13 @@ def windows_from_logs(
         hist_p = win.hist_p + rng.normal(size=win.hist_p.shape) * sigma[:, None, None]
         p0 = hist_p[:, -1:]
         f = window_features(frontend, win.hist_t - win.hist_t[:, -1:], hist_p - p0, features)
-        parts.append((f.x.astype(np.float32), f.origin, f.velocity, win.fut_p - p0, sigma, np.full(W, k)))
+        x, velocity, target = f.x, f.velocity, win.fut_p - p0
+        if frame == "heading":
+            c, s = heading(velocity)
+            x = rotate_features(x, features, c, s)
+            target = f.origin[:, None] + to_heading(target - f.origin[:, None], c, s)
+            velocity = to_heading(velocity, c, s)
+        parts.append((x.astype(np.float32), f.origin, velocity, target, sigma, np.full(W, k)))
     if not parts:
         raise SystemExit("finetune_on_logs: no log is long enough for one window (3.1 s at 0.1 s)")
     return WindowSet(*(np.concatenate(a) for a in zip(*parts, strict=True)))
@@ -174,8 +183,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.time()
     frontend = KalmanFrontEnd()
     kind = original.config.features
-    train_set = windows_from_logs([read_log(p) for p in train], kind, frontend, stride=args.stride, seed=args.seed)
-    val_set = windows_from_logs([read_log(p) for p in val], kind, frontend, stride=args.stride, seed=args.seed + 1)
+    frame = original.config.frame
+    train_set = windows_from_logs(
+        [read_log(p) for p in train], kind, frontend, stride=args.stride, seed=args.seed, frame=frame
+    )
+    val_set = windows_from_logs(
+        [read_log(p) for p in val], kind, frontend, stride=args.stride, seed=args.seed + 1, frame=frame
+    )
     print(f"{len(train_set)} training and {len(val_set)} validation windows ({time.time() - t0:.0f} s)")
     tuned, history = finetune(original, train_set, val_set, epochs=args.epochs, lr=args.lr, seed=args.seed)
     tuned.info = {

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .evaluation import Evaluation, InputCorruption, evaluate, flight_family, load_flight
+from .exceptions import ModelNotAvailableError, ValidationError
 from .forecaster import Forecaster
 from .predictor import METHODS, Predictor
 from .types import Track
@@ -54,6 +57,61 @@ def _non_negative(text: str) -> float:
     return v
 
 
+def _positive_number(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number; got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number; got {text}")
+    return v
+
+
+def _finite_non_negative(text: str) -> float:
+    v = _non_negative(text)
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite non-negative number; got {text}")
+    return v
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer; got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer; got {v}")
+    return v
+
+
+def _output(path: str | None, option: str, *, folder: bool = False, plot: bool = False) -> None:
+    """Refuse, before any work, an output ``path`` that cannot be written: a directory where a file is
+    wanted, a parent that cannot be created, a plot format matplotlib does not write."""
+    if path is None:
+        return
+    p = Path(path)
+    if not folder and p.is_dir():
+        raise SystemExit(f"hybridtraj: {option} {path}: expected a file to write; got a directory")
+    if folder and p.exists() and not p.is_dir():
+        raise SystemExit(f"hybridtraj: {option} {path}: expected a folder; got a file")
+    if plot and p.suffix:
+        from matplotlib.backend_bases import FigureCanvasBase
+
+        kinds = FigureCanvasBase.get_supported_filetypes()
+        if p.suffix[1:].lower() not in kinds:
+            raise SystemExit(
+                f"hybridtraj: {option} {path}: expected a suffix matplotlib writes ({', '.join(sorted(kinds))}); "
+                f"got {p.suffix!r}"
+            )
+    parent = p if folder else p.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SystemExit(f"hybridtraj: {option} {path}: cannot create {str(parent)!r} ({exc.strerror})") from None
+    if not os.access(parent, os.W_OK):
+        raise SystemExit(f"hybridtraj: {option} {path}: {str(parent)!r} is not writable")
+
+
 def _available_methods() -> list[str]:
     """The built-in methods this installation can run ("default" needs the shipped model), without
     "default+mirror" and "ensemble" (the same model again, with its mirror image or beside other networks, at
@@ -70,6 +128,9 @@ def _available_methods() -> list[str]:
 def _methods_arg(text: str) -> list[str]:
     names = [s.strip() for s in text.split(",") if s.strip()]
     bad = [n for n in names if n not in METHODS]
+    if len(set(names)) != len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        raise argparse.ArgumentTypeError(f"--methods names each method once; got {', '.join(twice)} twice")
     if bad or not names:
         raise argparse.ArgumentTypeError(
             f"--methods takes a comma-separated list from {', '.join(METHODS)}; got {text!r}"
@@ -137,6 +198,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     ev = evaluate(
         fcs, flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed, progress=True
     )
+    if sum(ev.windows.values()) == 0:
+        print(
+            "hybridtraj compare: no log is long enough for one window (2 s of history and 1 s of forecast "
+            "at 0.1 s); nothing to compare",
+            file=sys.stderr,
+        )
+        return 2
     _report(ev, args, flights, fcs, "hybridtraj compare")
     return 0
 
@@ -159,7 +227,7 @@ def _families(paths: Sequence[str]) -> list[str]:
     return out
 
 
-def _load_logs(paths: Sequence[str], topics: Sequence[str]) -> list[Track]:
+def _load_logs(paths: Sequence[str], topics: Sequence[str], protocol_frames: bool = True) -> list[Track]:
     """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
 
     ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
@@ -187,8 +255,9 @@ def _load_logs(paths: Sequence[str], topics: Sequence[str]) -> list[Track]:
             choices = {"ulog": ulog_topics, "ros1": bag_topics, "ros2": bag_topics}.get(fmt, [])
             topic = choices[0] if choices else None
             used.add(topic)
-            # a flight CSV keeps the family rule of load_flight: NED families are turned into ENU
-            tracks.append(load_flight(path) if fmt == "csv" else load_track(path, topic))
+            # for the protocol (compare), a flight CSV keeps the family rule of load_flight: NED families are
+            # turned into ENU; a forecast of a log (predict) stays in the log's own frame
+            tracks.append(load_flight(path) if fmt == "csv" and protocol_frames else load_track(path, topic))
         except (ValueError, TypeError, FileNotFoundError) as exc:
             raise SystemExit(f"hybridtraj: cannot read {path}: {exc}") from None
     if unused := [t for t in topics if t not in used]:
@@ -206,7 +275,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    (track,) = _load_logs([args.log], [] if args.topic is None else [args.topic])
+    (track,) = _load_logs([args.log], [] if args.topic is None else [args.topic], protocol_frames=False)
     try:
         predictor = Predictor(args.method)
     except (ValueError, FileNotFoundError) as exc:  # no shipped model for "default"
@@ -286,6 +355,14 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .learned.pipeline import save_flights
     from .synth import KINDS, simulate_flights
 
+    if args.ideal and args.vehicle is not None:
+        print(
+            "hybridtraj simulate: --ideal writes the ideal curves, which no vehicle flies; got --vehicle "
+            f"{args.vehicle}",
+            file=sys.stderr,
+        )
+        return 2
+    args.vehicle = "quadrotor" if args.vehicle is None else args.vehicle
     sim = simulate_flights(
         args.flights,
         duration=args.duration,
@@ -319,6 +396,26 @@ def _cmd_train(args: argparse.Namespace) -> int:
         frame=args.frame,
         offset=args.offset,
     )
+    if args.data is not None:
+        given = [
+            opt
+            for opt, set_ in (
+                ("--flights", args.flights is not None),
+                ("--vehicle", args.vehicle is not None),
+                ("--kinds", args.kinds is not None),
+                ("--ideal", args.ideal),
+            )
+            if set_
+        ]
+        if given:
+            print(
+                f"hybridtraj train: --data trains on the flights in {args.data}; {', '.join(given)} would simulate "
+                "other flights and would be ignored (leave them out, or leave out --data)",
+                file=sys.stderr,
+            )
+            return 2
+    args.flights = 5000 if args.flights is None else args.flights
+    args.vehicle = "quadrotor" if args.vehicle is None else args.vehicle
     if args.anneal_at is not None and args.max_minutes is None:
         print("hybridtraj train: --anneal-at needs --max-minutes (it is a share of the time budget)", file=sys.stderr)
         return 2
@@ -401,8 +498,10 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument(
             "--methods", type=_methods_arg, default=None, help="comma-separated methods (default: all available)"
         )
-        sp.add_argument("--noise", type=_non_negative, default=0.05, help="Gaussian noise added to the inputs (m)")
-        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument(
+            "--noise", type=_finite_non_negative, default=0.05, help="Gaussian noise added to the inputs (m)"
+        )
+        sp.add_argument("--seed", type=_seed, default=0)
         sp.add_argument("--json", default=None, help="write the figures as JSON here")
         sp.add_argument(
             "--plot",
@@ -438,11 +537,14 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="write simulated flights to a .npz file")
     s.add_argument("--flights", type=_positive_int, default=5000)
-    s.add_argument("--duration", type=_non_negative, default=60.0, help="seconds per flight")
-    s.add_argument("--rate", type=_non_negative, default=100.0, help="Hz")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--duration", type=_positive_number, default=60.0, help="seconds per flight")
+    s.add_argument("--rate", type=_positive_number, default=100.0, help="Hz")
+    s.add_argument("--seed", type=_seed, default=0)
     s.add_argument(
-        "--vehicle", default="quadrotor", choices=["quadrotor", "pointmass"], help="what flies the references"
+        "--vehicle",
+        default=None,
+        choices=["quadrotor", "pointmass"],
+        help="what flies the references (default quadrotor)",
     )
     _kinds_option(s)
     s.add_argument("--ideal", action="store_true", help="write the ideal curves, not flown ones")
@@ -453,7 +555,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, help="checkpoint to write (.npz)")
     t.add_argument("--record", default=None, help="JSON record of configuration, data and metrics")
     t.add_argument("--data", default=None, help="flights written by `hybridtraj simulate` (default: simulate)")
-    t.add_argument("--flights", type=_positive_int, default=5000)
+    t.add_argument("--flights", type=_positive_int, default=None, help="flights to simulate (default 5000)")
     t.add_argument("--stride", type=_positive_int, default=5, help="grid samples between training windows")
     t.add_argument(
         "--features", default="vel+acc+levels", choices=["vel", "pos", "vel+acc", "vel+acc+levels", "bank", "raw"]
@@ -467,7 +569,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--normalisation", default="white", choices=["white", "max"])
     t.add_argument("--epochs", type=_positive_int, default=200)
     t.add_argument("--batch-size", type=_positive_int, default=256)
-    t.add_argument("--max-minutes", type=float, default=None)
+    t.add_argument("--max-minutes", type=_positive_number, default=None)
     t.add_argument("--threads", type=_positive_int, default=None, help="CPU threads torch trains with (default 2)")
     t.add_argument(
         "--anneal-at",
@@ -518,14 +620,14 @@ def _parser() -> argparse.ArgumentParser:
         help="share of the flights whose input samples carry time-stamp errors (logged late or early: up to "
         "30-80 ms on 10-40%% of their samples; default 0)",
     )
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=_seed, default=0)
     t.add_argument("--quiet", action="store_true")
     t.add_argument("--ideal", action="store_true", help="train on the ideal curves, not the flown ones")
     t.add_argument(
         "--vehicle",
-        default="quadrotor",
+        default=None,
         choices=["quadrotor", "pointmass", "mixed"],
-        help="what flies the references (mixed: half the flights each)",
+        help="what flies the references (default quadrotor; mixed: half the flights each)",
     )
     _kinds_option(t)
     t.set_defaults(func=_cmd_train)
@@ -534,8 +636,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--out", required=True, help="folder for checkpoints and grid.json")
     g.add_argument("--flights", type=_positive_int, default=5000)
     g.add_argument("--epochs", type=_positive_int, default=200)
-    g.add_argument("--max-minutes", type=float, default=None, help="per configuration")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--max-minutes", type=_positive_number, default=None, help="per configuration")
+    g.add_argument("--seed", type=_seed, default=0)
     g.add_argument("--quiet", action="store_true")
     g.set_defaults(func=_cmd_grid)
 
@@ -549,7 +651,17 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     args = _parser().parse_args(argv)
-    return int(args.func(args))
+    # outputs that cannot be written are refused before the work, not after it
+    _output(getattr(args, "json", None), "--json")
+    _output(getattr(args, "plot", None), "--plot", plot=True)
+    _output(getattr(args, "out", None), "--out", folder=args.command == "grid")
+    _output(getattr(args, "record", None), "--record")
+    _output(getattr(args, "onnx", None), "--onnx")
+    try:
+        return int(args.func(args))
+    except (ValidationError, ModelNotAvailableError) as exc:  # the library's own errors: a message, not a traceback
+        print(f"hybridtraj {args.command}: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

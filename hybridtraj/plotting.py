@@ -73,6 +73,8 @@ def _styles(names: Sequence[str]) -> dict[str, dict[str, str]]:
 
 def _save(fig: Any, out: str | Path) -> Path:
     out = Path(out)
+    if not out.suffix:  # what matplotlib would write, named so
+        out = out.with_name(out.name + ".png")
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     _pyplot().close(fig)

@@ -122,3 +122,29 @@ def test_finetune_on_logs(tmp_path, capsys):
 def test_finetune_without_a_model_says_so(tmp_path):
     with pytest.raises(SystemExit, match="no learned model to fine-tune"):
         _main("finetune_on_logs")(["--model", str(tmp_path / "missing.npz")])
+
+
+def test_finetune_windows_are_in_the_models_frame():
+    """The script's windows are what the model sees at inference: in the shipped model's heading frame, the
+    network's error on them equals the LearnedForecaster's on the same histories (before: 0.27 against 0.18 m)."""
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.evaluation import make_windows, resample
+    from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint
+    from hybridtraj.synth import simulate_flights
+
+    mod = runpy.run_path(str(EXAMPLES / "finetune_on_logs.py"), run_name="example_finetune_on_logs")
+    model = load_checkpoint(default_model_path())
+    assert model.config.frame == "heading"
+    sim = simulate_flights(2, duration=20.0, rate=10.0, seed=4, vehicle="pointmass", kinds=("circle", "tour"))
+    tracks = [sim.track(i) for i in range(len(sim))]
+    fe = KalmanFrontEnd()
+    ws = mod["windows_from_logs"](tracks, model.config.features, fe, max_noise=0.0, frame="heading", stride=10)
+    script = mod["_val_rmse"](model, ws)
+    fc = LearnedForecaster(model, fe)
+    errs = []
+    for tr in tracks:
+        gt, gp = resample(tr)
+        win = make_windows(gt, gp, stride=10)
+        f = fc.predict(win.hist_t, win.hist_p, win.fut_t)
+        errs.append(np.sqrt(np.mean(np.sum((f.positions - win.fut_p) ** 2, axis=-1), axis=-1)))
+    assert script == pytest.approx(float(np.mean(np.concatenate(errs))), rel=1e-3)

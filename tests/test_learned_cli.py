@@ -14,7 +14,7 @@ import torch
 from hybridtraj import ValidationError
 from hybridtraj.cli import main
 from hybridtraj.learned import LearnedForecaster, ModelConfig, TrainConfig, load_checkpoint
-from hybridtraj.learned.pipeline import load_flights, make_datasets, save_flights
+from hybridtraj.learned.pipeline import load_flights, make_datasets, save_flights, train_model
 from hybridtraj.synth import simulate_flights
 
 
@@ -79,8 +79,6 @@ def test_train_writes_checkpoint_and_record(flights_file, tmp_path, capsys):
         "train",
         "--data",
         str(flights_file),
-        "--flights",
-        "3",
         "--hidden",
         "8",
         "--layers",
@@ -180,7 +178,7 @@ def test_train_with_the_quadrotor_baseline(flights_file, tmp_path):
     assert cfg.residual and cfg.baseline == "quadrotor"
 
 
-def test_train_on_a_mixed_fleet(tmp_path):
+def test_train_on_a_mixed_fleet(tmp_path, capsys):
     m, rec = tmp_path / "m.npz", tmp_path / "m.json"
     argv = ["train", "--vehicle", "mixed", "--flights", "6", "--kinds", "hover,line", "--hidden", "8"]
     argv += ["--layers", "1", "--epochs", "1", "--stride", "20", "--quiet", "--out", str(m), "--record", str(rec)]
@@ -192,10 +190,11 @@ def test_train_on_a_mixed_fleet(tmp_path):
     assert data["kind_counts"] == {"hover": 4, "line": 2}  # hover, line, hover for each vehicle
     # each vehicle's 3 flights split by flight, one per split: 1 + 1 training flights of 601 grid samples
     assert load_checkpoint(m).info["train_windows"] == 2 * len(range(0, 601 - 31 + 1, 20))
-    with pytest.raises(ValidationError, match="a mixed fleet needs at least 6 flights"):
-        main([*argv[:4], "4", *argv[5:]])
-    with pytest.raises(ValidationError, match="simulates its own fleet of flown references; got flown=False"):
-        main([*argv, "--ideal"])
+    capsys.readouterr()
+    assert main([*argv[:4], "4", *argv[5:]]) == 2  # the library's error, said without a traceback
+    assert "hybridtraj train: a mixed fleet needs at least 6 flights" in capsys.readouterr().err
+    assert main([*argv, "--ideal"]) == 2
+    assert "simulates its own fleet of flown references; got flown=False" in capsys.readouterr().err
 
 
 def test_train_with_stamp_errors_records_their_share(tmp_path):
@@ -267,10 +266,12 @@ def test_make_datasets_splits_by_flight():
     assert sets[0] | sets[1] | sets[2] == set(range(10))
 
 
-def test_train_on_too_few_flights_says_so(tmp_path):
+def test_train_on_too_few_flights_says_so(tmp_path, capsys):
     f = tmp_path / "f.npz"
     assert main(["simulate", "--flights", "2", "--duration", "5", "--out", str(f)]) == 0
     with pytest.raises(ValidationError, match="training needs at least 3 flights"):
+        train_model(ModelConfig(hidden_size=8, num_layers=1), flights_path=str(f), progress=False)
+    assert (
         main(
             [
                 "train",
@@ -287,6 +288,9 @@ def test_train_on_too_few_flights_says_so(tmp_path):
                 "--quiet",
             ]
         )
+        == 2
+    )
+    assert "hybridtraj train: training needs at least 3 flights" in capsys.readouterr().err
 
 
 def test_save_flights_returns_the_written_path(tmp_path):

@@ -46,6 +46,8 @@ MODEL_MISMATCH = 0.04
 MIN_BINS = 8
 #: Samples farther than this many (noise + mismatch) deviations from the smoothed track are outliers.
 OUTLIER_GATE = 6.0
+#: The longest rollout step (s): one RK4 step per ``dt`` keeps the attitude loop stable up to about 0.12 s.
+MAX_DT = 0.1
 #: The nominal vehicle of the forecaster: the tracked drone is unknown, so its limits are generous
 #: (a racer's tilt and rates), its drag and rate loop those of a typical multirotor.
 NOMINAL = QuadrotorParams(thrust_to_weight=4.0, max_tilt=float(np.deg2rad(70.0)), max_rate=15.0)
@@ -82,7 +84,7 @@ class QuadrotorForecaster:
     manoeuvre_time : float, optional
         Time constant of the manoeuvre process (s); None takes :data:`DEFAULT_MANOEUVRE_TIME`.
     dt : float
-        Step of the rollout (s).
+        Step of the rollout (s), at most :data:`MAX_DT`.
     covariance_scale : float
         Factor on the covariance.
     model_mismatch : float
@@ -120,6 +122,11 @@ class QuadrotorForecaster:
             manoeuvre_time=self.manoeuvre_time,
         )
         self.dt = check_positive("dt", dt)
+        if self.dt > MAX_DT:
+            raise ValidationError(
+                f"dt must be at most {MAX_DT} s (one RK4 step of the rollout per dt: longer steps make the "
+                f"attitude loop unstable and the forecast diverge); got {dt!r}"
+            )
         self.covariance_scale = check_positive("covariance_scale", covariance_scale)
         self.model_mismatch = check_positive("model_mismatch", model_mismatch, allow_zero=True)
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
@@ -168,7 +175,8 @@ class QuadrotorForecaster:
             k = np.clip(knot_index(t, knots[b, 0], h), 0, self.mhe.intervals)
             pred = m[k, :, 0] + m[k, :, 1] * (t - knots[b, k])[:, None]
             keep = np.linalg.norm(positions[b] - pred, axis=1) <= OUTLIER_GATE * sigma_fit[b]
-            keep[-1] = True  # the frame's origin; a wild last sample is gated by the front end's state
+            # (the last sample too: it stays the frame's origin, but a wild one is no measurement of the fit;
+            # in a stream every outlier is the last sample when it arrives)
             y, d, w = bin_measurements(t[keep], rel[keep], float(t[-1]), self.mhe.window, self.mhe.intervals)
             acc = m[..., 2] if m.shape[-1] == 3 else np.zeros(m.shape[:2])
             z0 = self.mhe.initial_guess(m[..., 1], acc, m[..., 0] - p_last)

@@ -1,0 +1,119 @@
+"""The command line refuses what it cannot do before doing the work, says so without a traceback, and keeps a
+log's own frame; the quadrotor forecaster gates a wild last sample and refuses unstable rollout steps (each
+test fails on the code before its fix)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hybridtraj import Predictor
+from hybridtraj.cli import main
+from hybridtraj.exceptions import ValidationError
+from hybridtraj.physics import QuadrotorForecaster
+
+
+def _csv(path, duration=6.0, rate=20.0):
+    t = np.arange(0.0, duration, 1.0 / rate)
+    p = np.column_stack([3 * np.cos(0.4 * t), 3 * np.sin(0.4 * t), 1.5 + 0.1 * t])
+    np.savetxt(path, np.column_stack([t, p]), delimiter=",", header="t,x,y,z", comments="", fmt="%.6f")
+    return path
+
+
+def test_compare_without_a_single_window_fails(tmp_path, capsys):
+    log = _csv(tmp_path / "short.csv", duration=2.0)
+    assert main(["compare", str(log), "--methods", "cv", "--json", str(tmp_path / "s.json")]) == 2
+    assert "no log is long enough for one window" in capsys.readouterr().err
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_outputs_are_checked_before_the_work(tmp_path):
+    log = _csv(tmp_path / "log.csv")
+    with pytest.raises(SystemExit, match="--json .*: expected a file to write; got a directory"):
+        main(["compare", str(log), "--methods", "cv", "--json", str(tmp_path)])
+    with pytest.raises(SystemExit, match=r"--plot .*out.xyz: expected a suffix matplotlib writes .*got '.xyz'"):
+        main(["compare", str(log), "--methods", "cv", "--plot", str(tmp_path / "out.xyz")])
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(SystemExit, match="cannot create"):
+        main(["predict", str(log), "--out", str(tmp_path / "afile" / "p.csv")])
+
+
+def test_missing_output_folders_are_created(tmp_path, capsys):
+    log = _csv(tmp_path / "log.csv")
+    out = tmp_path / "new" / "deeper" / "s.json"
+    assert main(["compare", str(log), "--methods", "cv", "--json", str(out)]) == 0
+    assert out.is_file()
+    pred = tmp_path / "also" / "new" / "p.csv"
+    assert main(["predict", str(log), "--out", str(pred)]) == 0
+    assert pred.is_file()
+
+
+def test_a_plot_without_suffix_is_named_as_written(tmp_path, capsys):
+    log = _csv(tmp_path / "log.csv")
+    assert main(["compare", str(log), "--methods", "cv", "--plot", str(tmp_path / "noext")]) == 0
+    out = capsys.readouterr().out
+    assert f"wrote {tmp_path / 'noext.png'}" in out and f"wrote {tmp_path / 'noext_time.png'}" in out
+    assert (tmp_path / "noext.png").is_file() and (tmp_path / "noext_time.png").is_file()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--duration", "0", "--out", "x.npz"],
+        ["simulate", "--duration", "inf", "--out", "x.npz"],
+        ["simulate", "--rate", "0", "--out", "x.npz"],
+        ["demo", "--seed", "-1"],
+        ["demo", "--noise", "inf"],
+        ["demo", "--methods", "cv,cv"],
+        ["train", "--out", "m.npz", "--max-minutes", "0"],
+        ["train", "--out", "m.npz", "--max-minutes", "nan"],
+    ],
+)
+def test_bad_numbers_are_refused_by_the_parser(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert "error: argument" in capsys.readouterr().err
+
+
+def test_contradictory_options_are_refused(tmp_path, capsys):
+    data = tmp_path / "f.npz"
+    assert main(["train", "--data", str(data), "--flights", "9", "--out", str(tmp_path / "m.npz")]) == 2
+    assert "--flights would simulate other flights and would be ignored" in capsys.readouterr().err
+    args = ["simulate", "--ideal", "--vehicle", "pointmass", "--flights", "1", "--out", str(tmp_path / "s.npz")]
+    assert main(args) == 2
+    assert "--ideal writes the ideal curves, which no vehicle flies" in capsys.readouterr().err
+
+
+def test_export_of_a_missing_model_says_so(tmp_path, capsys):
+    args = ["export", "--model", str(tmp_path / "missing.npz"), "--onnx", str(tmp_path / "m.onnx")]
+    assert main(args) == 2
+    assert "hybridtraj export: path must name an existing checkpoint file" in capsys.readouterr().err
+
+
+def test_predict_keeps_the_logs_own_frame(tmp_path, capsys):
+    """The protocol's NED -> ENU rule for the ansfl family is the evaluation's, not a forecast's."""
+    a = _csv(tmp_path / "myflight.csv")
+    b = tmp_path / "ansfl_straight_3.csv"
+    b.write_text(a.read_text())
+    for log in (a, b):
+        assert main(["predict", str(log), "--out", str(log.with_suffix(".out"))]) == 0
+    ra = np.loadtxt(a.with_suffix(".out"), delimiter=",", skiprows=1)
+    rb = np.loadtxt(b.with_suffix(".out"), delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(ra, rb)
+
+
+@pytest.mark.parametrize("offset", [5.0, 50.0])
+def test_quadrotor_gates_a_wild_last_sample(offset):
+    """In a stream every outlier is the last sample when it arrives (before: 18.9 m for a 5 m outlier on a
+    1 m/s line whose truth is 3 m, with a 0.44 m standard deviation)."""
+    t = np.arange(21) * 0.1
+    p = np.column_stack([t, 0 * t, 5 + 0 * t])
+    p[-1, 0] += offset
+    f = Predictor("quadrotor").predict(t, p)
+    assert abs(f.positions[-1, 0] - 3.0) < 0.3
+
+
+def test_quadrotor_refuses_an_unstable_rollout_step():
+    with pytest.raises(ValidationError, match=r"dt must be at most 0.1 s .*; got 0.2"):
+        QuadrotorForecaster(dt=0.2)
