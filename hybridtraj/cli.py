@@ -16,7 +16,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -37,51 +37,40 @@ def _forecasters(names: Sequence[str]) -> dict[str, Forecaster]:
     return out
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer; got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer; got {v}")
-    return v
+def _integer_arg(minimum: int, what: str) -> Callable[[str], int]:
+    """An argparse type: an integer of at least ``minimum`` (``what`` words it in the message)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}; got {text!r}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"expected {what}; got {v}")
+        return v
+
+    return parse
 
 
-def _non_negative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number; got {text!r}") from None
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative number; got {text}")
-    return v
+def _number_arg(what: str, *, positive: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite number that is non-negative (or ``positive``)."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number; got {text!r}") from None
+        if not ((v > 0 if positive else v >= 0) and math.isfinite(v)):
+            raise argparse.ArgumentTypeError(f"expected {what}; got {text}")
+        return v
+
+    return parse
 
 
-def _positive_number(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number; got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive finite number; got {text}")
-    return v
-
-
-def _finite_non_negative(text: str) -> float:
-    v = _non_negative(text)
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite non-negative number; got {text}")
-    return v
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer; got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer; got {v}")
-    return v
+_positive_int = _integer_arg(1, "a positive integer")
+_seed = _integer_arg(0, "a non-negative integer")
+_finite_non_negative = _number_arg("a finite non-negative number")
+_positive_number = _number_arg("a positive finite number", positive=True)
 
 
 def _output(path: str | None, option: str, *, folder: bool = False, plot: bool = False) -> None:
