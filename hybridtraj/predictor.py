@@ -138,6 +138,12 @@ class Predictor:
             self.forecaster = forecaster
         else:
             self.forecaster = _build(method, self.noise_std, self.max_gap)
+        window = getattr(getattr(self.forecaster, "mhe", None), "window", None)  # the quadrotor's fit window
+        if isinstance(window, float) and window > self.history * (1 + _TIME_TOL):
+            raise ValidationError(
+                f"history must cover the quadrotor's fit window ({window:g} s), or every fit would fall back on "
+                f"the front end; got history={self.history:g} s"
+            )
         self.method = self.forecaster.name
         self._times: deque[float] = deque()
         self._positions: deque[tuple[float, float, float]] = deque()
@@ -345,6 +351,9 @@ class Predictor:
         t_ref = t[:, -1:]
         p_ref = p[:, -1:]
         tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
+        set_frame = getattr(self.forecaster, "set_frame", None)  # a forecaster that warm-starts across calls
+        if set_frame is not None:
+            set_frame(t_ref[:, 0], p_ref[:, 0])
         n = int(n_keep[0])
         one_length = n_keep.shape[0] == 1 or bool((n_keep == n).all())  # one call (a stream, most batches)
         raw = getattr(self.forecaster, "_predict_arrays", None)  # the fused forecaster: no Forecast between

@@ -117,3 +117,35 @@ def test_quadrotor_gates_a_wild_last_sample(offset):
 def test_quadrotor_refuses_an_unstable_rollout_step():
     with pytest.raises(ValidationError, match=r"dt must be at most 0.1 s .*; got 0.2"):
         QuadrotorForecaster(dt=0.2)
+
+
+def test_quadrotor_stream_warm_start_shifts_by_the_elapsed_intervals():
+    """Through the Predictor (histories relative to their last sample) the warm start is shifted by one
+    interval per 0.1 s sample (before: never shifted, the previous fit reused as if no time had passed)."""
+    pred = Predictor("quadrotor")
+    shifts = []
+    mhe = pred.forecaster.mhe
+    original = mhe.shift
+    mhe.shift = lambda sol, k: (shifts.append(k), original(sol, k))[1]
+    t = np.arange(40) * 0.1 + 1.7e9
+    p = np.column_stack([3 * np.cos(0.4 * t), 3 * np.sin(0.4 * t), 1.5 + 0.1 * (t - t[0])]) + 1e5
+    last = None
+    for ti, pi in zip(t, p, strict=True):
+        pred.update(ti, pi)
+        if pred.stream_length >= pred.min_samples:
+            last = pred.forecast()
+    assert shifts and set(shifts) == {1}
+    cold = Predictor("quadrotor").predict(t[-21:], p[-21:])
+    np.testing.assert_allclose(last.positions, cold.positions, atol=1e-3)
+
+
+def test_quadrotor_window_that_cannot_fit_is_said():
+    t = np.arange(21) * 0.1
+    p = np.column_stack([t, 0 * t, 5 + 0 * t])
+    with pytest.warns(UserWarning, match="only 6 of the 11 knots of the 0.5 s window hold samples"):
+        f = Predictor(forecaster=QuadrotorForecaster(window=0.5)).predict(t, p)
+    np.testing.assert_allclose(f.positions[-1], [3.0, 0.0, 5.0], atol=0.05)  # the front end's state stands in
+    with pytest.raises(ValidationError, match=r"history must cover the quadrotor's fit window \(3 s\)"):
+        Predictor(forecaster=QuadrotorForecaster(window=3.0))
+    with pytest.raises(ValidationError, match="intervals must be at least 7"):
+        QuadrotorForecaster(intervals=5)

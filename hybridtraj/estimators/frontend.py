@@ -335,7 +335,8 @@ class KalmanFrontEnd:
         grid = as_float_array("grid", grid)
         check_shape("grid", grid, (B, None), "(one row of times per history)", axes="M")
         check_finite("grid", grid)
-        late = grid > times[:, -1:]
+        last = times[:, -1:]
+        late = grid > last + 1e-6 + 1e-12 * np.abs(last)  # beyond rounding (a grid built as last - k h)
         if late.any():
             b, m = (int(i) for i in np.argwhere(late)[0])
             raise ValidationError(

@@ -15,6 +15,7 @@ from the previous solution, shifted by the elapsed intervals.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,6 +134,13 @@ class QuadrotorForecaster:
         g = design_gains(params)  # the rollout's attitude loop (designed once: an LQR per call is not free)
         self._gains = tuple(float(getattr(g, k)[0]) for k in g.__dataclass_fields__)
         self._last: tuple[float, FloatArray, MheSolution] | None = None  # (t_end, last position, solution)
+        self._frame: tuple[FloatArray, FloatArray] | None = None  # set_frame's offsets for the next call
+        self._warned = False  # whether the window's knots were found too sparse (warned once)
+        if intervals + 1 < MIN_BINS:
+            raise ValidationError(
+                f"intervals must be at least {MIN_BINS - 1} (a fit needs {MIN_BINS} knots with samples); "
+                f"got {intervals}"
+            )
 
     def __repr__(self) -> str:
         return (
@@ -143,15 +151,28 @@ class QuadrotorForecaster:
     def reset(self) -> None:
         """Forget the warm start."""
         self._last = None
+        self._frame = None
+
+    def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
+        """Say that the histories of the next call are given relative to times ``t_ref`` (B,) and positions
+        ``p_ref`` (B, 3), as :class:`~hybridtraj.predictor.Predictor` gives them (relative to each history's
+        last sample): the warm start of a stream then knows how much time has passed since the previous
+        fit, and shifts the previous solution by the intervals elapsed. Used by the next call only."""
+        self._frame = (np.asarray(t_ref, dtype=np.float64).reshape(-1), np.asarray(p_ref, dtype=np.float64))
 
     def fit(self, times: FloatArray, positions: FloatArray) -> QuadrotorFit:
         """Fit every history (see :class:`QuadrotorFit`; where a history covers fewer than :data:`MIN_BINS`
         knots, or IPOPT does not converge, the front end's smoothed state stands in for the fit)."""
         B = times.shape[0]
         # work relative to each history's last sample: Unix times and far-away positions cost no precision
-        t_abs, p_abs = times[:, -1].copy(), positions[:, -1].copy()
-        times = times - t_abs[:, None]
-        positions = positions - p_abs[:, None]
+        t_loc, p_loc = times[:, -1].copy(), positions[:, -1].copy()
+        times = times - t_loc[:, None]
+        positions = positions - p_loc[:, None]
+        # where those last samples are in absolute terms, for the warm start of a stream (see set_frame)
+        t_abs, p_abs = t_loc, p_loc
+        frame, self._frame = self._frame, None
+        if frame is not None and frame[0].shape == (B,):
+            t_abs, p_abs = t_loc + frame[0], p_loc + frame[1]
         sigma = self.frontend.noise_variance(times, positions)
         density = self.frontend.select_density(times, positions, sigma)
         h = self.mhe.window / self.mhe.intervals
@@ -188,6 +209,15 @@ class QuadrotorForecaster:
                     z0 = self.mhe.shift(sol_prev, steps)
                     z0[0:3] += p_prev - p_abs[b]  # into the new frame (relative to the new last sample)
             sol = None
+            if np.count_nonzero(w) < MIN_BINS and t[-1] - t[0] >= self.mhe.window and not self._warned:
+                self._warned = True  # once per forecaster: a stream would say it at every sample
+                warnings.warn(
+                    f"QuadrotorForecaster: only {np.count_nonzero(w)} of the {self.mhe.intervals + 1} knots of the "
+                    f"{self.mhe.window:g} s window hold samples (at least {MIN_BINS} are needed): the samples are "
+                    "too sparse for the window's intervals, and the front end's state stands in for the fit; "
+                    "give a longer window or fewer intervals",
+                    stacklevel=3,
+                )
             if np.count_nonzero(w) >= MIN_BINS:
                 ab = arrivals[b]
                 arr = None if ab is None else (ab[0] - np.r_[p_last, 0, 0, 0], ab[1])
