@@ -335,8 +335,8 @@ class KalmanFrontEnd:
         grid = as_float_array("grid", grid)
         check_shape("grid", grid, (B, None), "(one row of times per history)", axes="M")
         check_finite("grid", grid)
-        last = times[:, -1:]
-        late = grid > last + 1e-6 + 1e-12 * np.abs(last)  # beyond rounding (a grid built as last - k h)
+        t_end = times[:, -1:]
+        late = grid > t_end + 1e-6 + 1e-12 * np.abs(t_end)  # beyond rounding (a grid built as last - k h)
         if late.any():
             b, m = (int(i) for i in np.argwhere(late)[0])
             raise ValidationError(
