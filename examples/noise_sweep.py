@@ -64,7 +64,8 @@ def forecasters(vector: Path | None) -> dict[str, Forecaster]:
 
         ckpt = load_vector(vector)
         out[f"VECTOR {ckpt.name}, authors' way"] = VectorForecaster(ckpt)
-        out[f"VECTOR {ckpt.name}, our front end"] = VectorForecaster(ckpt, KalmanFrontEnd())
+        if ckpt.kind == "vel":  # a position model reads raw positions: no front end feeds it
+            out[f"VECTOR {ckpt.name}, our front end"] = VectorForecaster(ckpt, KalmanFrontEnd())
     else:
         print(f"published VECTOR model skipped: no checkpoint at {vector}")
     try:

@@ -82,6 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--plot", default="out_of_distribution.png", help="figure (and its _time companion) to write")
     ap.add_argument("--threads", type=int, default=1, help="torch threads for the networks (default 1)")
     args = ap.parse_args(argv)
+    if not args.duration >= 3.1:
+        ap.error(f"--duration must be at least 3.1 s (one window: 2 s of history and 1 s ahead); got {args.duration}")
     import torch
 
     torch.set_num_threads(args.threads)  # small batches: one thread is fastest, and far faster on a busy machine

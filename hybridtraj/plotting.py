@@ -43,13 +43,18 @@ _RC = {
 }
 
 
-def _pyplot() -> Any:
+def _mpl() -> Any:
+    """matplotlib, for figures made without pyplot: no backend is chosen or switched (a notebook's or an
+    application's stays as it is), no figure is registered anywhere, and savefig renders with Agg."""
     import matplotlib
+    import matplotlib.figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return matplotlib
 
-    return plt
+
+def _figure(**kw: Any) -> Any:
+    """A figure outside pyplot's registry (see :func:`_mpl`)."""
+    return _mpl().figure.Figure(**kw)
 
 
 #: The built-in methods keep their colour in every figure; other methods take the remaining ones in order.
@@ -77,7 +82,6 @@ def _save(fig: Any, out: str | Path) -> Path:
         out = out.with_name(out.name + ".png")
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
-    _pyplot().close(fig)
     return out
 
 
@@ -389,9 +393,8 @@ def plot_evaluation(
     inside = (gt >= a - 1e-9) & (gt <= b + 1e-9)
     name = track.name or f"flight {i}"
     key_rows = max(-(-(n + 4) // 4), -(-n // 2)) + 1  # legend rows under (a) and (b), about
-    plt = _pyplot()
-    with plt.rc_context(_RC):
-        fig = plt.figure(figsize=(11.0, 4.6 + 0.17 * key_rows), layout="constrained")
+    with _mpl().rc_context(_RC):
+        fig = _figure(figsize=(11.0, 4.6 + 0.17 * key_rows), layout="constrained")
         gs = fig.add_gridspec(2, 2, width_ratios=[1.15, 1.0], height_ratios=[1.0, 0.045 * key_rows + 0.03])
         ax3 = fig.add_subplot(gs[0, 0], projection="3d")
         handles = _draw_forecasts_3d(ax3, gp[inside], (a, b), clean.hist_p[rows, -1], forecasts)
@@ -408,7 +411,8 @@ def plot_evaluation(
             fig.suptitle(title)
         first = _save(fig, out)
 
-        fig, axes = plt.subplots(2, 1, figsize=(10.0, 5.6), sharex=True, height_ratios=[2.2, 1.0], layout="constrained")
+        fig = _figure(figsize=(10.0, 5.6), layout="constrained")
+        axes = fig.subplots(2, 1, sharex=True, height_ratios=[2.2, 1.0])
         _draw_time(axes, evaluation, family, i, (gt, speed), (a, b), smooth)
         fig.suptitle(
             (f"{title}\n" if title else "")
@@ -420,9 +424,9 @@ def plot_evaluation(
 
 def plot_horizon(evaluation: Evaluation, out: str | Path, *, title: str = "") -> Path:
     """Write the error against horizon (RMSE over windows per 0.1 s step, mean over families) to ``out``."""
-    plt = _pyplot()
-    with plt.rc_context(_RC):
-        fig, ax = plt.subplots(figsize=(6.0, 4.2), layout="constrained")
+    with _mpl().rc_context(_RC):
+        fig = _figure(figsize=(6.0, 4.2), layout="constrained")
+        ax = fig.subplots()
         _draw_horizon(ax, evaluation)
         ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False, title="mean RMSE")
         ax.set_title(title + ("\n" if title else "") + _noise_note(evaluation))
@@ -449,14 +453,13 @@ def plot_noise_sweep(
         The image file to write.
     """
     x = np.asarray(noise, dtype=float)
-    plt = _pyplot()
-    with plt.rc_context(_RC):
-        fig, ax = plt.subplots(figsize=(7.0, 4.6), layout="constrained")
+    with _mpl().rc_context(_RC):
+        fig = _figure(figsize=(7.0, 4.6), layout="constrained")
+        ax = fig.subplots()
         styles = _styles(list(rmse))
         for name, values in rmse.items():
             y = np.asarray(values, dtype=float)
             if y.shape != x.shape:
-                plt.close(fig)
                 raise ValidationError(f"rmse[{name!r}] must have {x.shape[0]} values to match noise; got {y.shape[0]}")
             ax.plot(x, y, marker="o", ms=4, lw=1.5, label=name, **styles[name])
         _log_axis(ax, np.concatenate([np.asarray(v, dtype=float) for v in rmse.values()]))

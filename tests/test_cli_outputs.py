@@ -4,6 +4,8 @@ test fails on the code before its fix)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -149,3 +151,20 @@ def test_quadrotor_window_that_cannot_fit_is_said():
         Predictor(forecaster=QuadrotorForecaster(window=3.0))
     with pytest.raises(ValidationError, match="intervals must be at least 7"):
         QuadrotorForecaster(intervals=5)
+
+
+def test_a_failed_fit_leaves_no_stale_warm_start(monkeypatch):
+    fc = QuadrotorForecaster()
+    t = np.arange(21) * 0.1
+    p = np.column_stack([t, 0 * t, 5 + 0 * t])
+    fc.fit(t[None], p[None])
+    assert fc._last is not None
+    real = fc.mhe.fit
+
+    def failing(*args, **kw):  # IPOPT not converging
+        sol, cov = real(*args, **kw)
+        return dataclasses.replace(sol, success=False), cov
+
+    monkeypatch.setattr(fc.mhe, "fit", failing)
+    fc.fit(t[None], p[None])
+    assert fc._last is None

@@ -169,3 +169,23 @@ def test_load_flights_names_a_bad_file(tmp_path, model):
         load_flights(tmp_path / "a.npy")
     with pytest.raises(ValidationError, match="which does not exist"):
         load_flights(tmp_path / "none.npz")
+
+
+def test_a_position_model_refuses_a_front_end(tmp_path):
+    """A position model reads raw positions; with a front end it was named '-filtered' and ran unfiltered."""
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.learned import VectorForecaster
+
+    torch.save(TrajectoryRNN(3, 8, 1, horizon=10, dropout=0.5).state_dict(), tmp_path / "pos_max_8x1.pth")
+    np.savez(tmp_path / "pos_stats.npz", max_length=np.array(4.0))
+    ckpt = load_vector(tmp_path / "pos_max_8x1.pth")
+    assert VectorForecaster(ckpt).name.endswith("-authors")
+    with pytest.raises(ValidationError, match="frontend: a position model .* reads raw positions"):
+        VectorForecaster(ckpt, KalmanFrontEnd())
+
+
+def test_export_creates_the_folder(tmp_path, model):
+    from hybridtraj.learned.export import export_onnx
+
+    out = export_onnx(model, tmp_path / "new" / "m.onnx")
+    assert out.is_file() and out.parent.name == "new"

@@ -45,6 +45,7 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
             "baseline, which is computed outside the network"
         )
     p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)  # as save_checkpoint does
     model.net.eval()
     graph = _Graph(model).eval()
     F = model.net.gru1.input_size

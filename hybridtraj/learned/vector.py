@@ -26,7 +26,7 @@ import torch
 
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
-from ..exceptions import ModelNotAvailableError
+from ..exceptions import ModelNotAvailableError, ValidationError
 from ..types import Forecast
 from .checkpoint import CheckpointError, read_npz
 from .features import HISTORY_STEPS, STEP, window_features
@@ -142,6 +142,11 @@ class VectorForecaster:
     min_samples = 5
 
     def __init__(self, checkpoint: VectorCheckpoint, frontend: KalmanFrontEnd | None = None) -> None:
+        if frontend is not None and checkpoint.kind == "pos":
+            raise ValidationError(
+                f"frontend: a position model ({checkpoint.name}) reads raw positions, which no front end feeds; "
+                "give frontend=None (the authors' way) or a velocity model"
+            )
         self.ckpt = checkpoint
         self.frontend = frontend
         mode = "filtered" if frontend is not None else "authors"

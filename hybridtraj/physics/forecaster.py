@@ -226,8 +226,10 @@ class QuadrotorForecaster:
                     sol = None
             if sol is None:
                 # too short a history for the fit to see a velocity, or IPOPT did not converge: the front
-                # end's smoothed state (and covariance) stands in
+                # end's smoothed state (and covariance) stands in, and the next fit starts cold
                 sols.append(None)
+                if B == 1:
+                    self._last = None
                 out[b, 0], out[b, 1], out[b, 2] = m[-1, :, 0], m[-1, :, 1], acc[-1]
                 n = smc.shape[-1]
                 P = np.zeros((3, 3))
