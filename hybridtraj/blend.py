@@ -35,7 +35,7 @@ from ._jit import njit
 from ._validation import FloatArray
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
-from .forecaster import Forecaster, reset_forecasters
+from .forecaster import Forecaster, pass_frame, reset_forecasters
 from .types import Forecast
 
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
@@ -80,6 +80,10 @@ class BlendedForecaster:
     def reset(self) -> None:
         """Forget any warm start of the two forecasters (a new stream)."""
         reset_forecasters(self.primary, self.fallback)
+
+    def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
+        """Pass the frame of the next call's histories on (see ``QuadrotorForecaster.set_frame``)."""
+        pass_frame(t_ref, p_ref, self.primary, self.fallback)
 
     @property
     def min_samples(self) -> int:
@@ -260,6 +264,10 @@ class EnsembleForecaster:
     def reset(self) -> None:
         """Forget any warm start of the members (a new stream)."""
         reset_forecasters(*self.members)
+
+    def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
+        """Pass the frame of the next call's histories on (see ``QuadrotorForecaster.set_frame``)."""
+        pass_frame(t_ref, p_ref, *self.members)
 
     @property
     def min_samples(self) -> int:

@@ -14,6 +14,7 @@ steps, on simulated flights only:
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -21,6 +22,7 @@ from scipy.optimize import minimize
 
 from .baselines.kinematic import KinematicForecaster, VarianceParts
 from .evaluation import InputCorruption, corrupt_windows, make_windows, resample
+from .exceptions import ValidationError
 from .metrics import CHI2_3DOF_95
 from .types import Track
 
@@ -54,7 +56,11 @@ def fit_weights(
     target: float = 0.95,
     seed: int = 0,
 ) -> tuple[float, float, float, float]:
-    """Fit the variance weights of a ``kind`` ("cv" or "ca") forecaster on (kind, Track) flights."""
+    """Fit the variance weights of a ``kind`` ("cv" or "ca") forecaster on (kind, Track) flights, scaled so
+    that the 95% ellipsoid 1 s ahead holds the truth in a share ``target`` (in (0, 1)) of windows at 0.05 m of
+    noise; a warning says when no scale within e^-3 to e^3 of the likelihood fit reaches it."""
+    if not (isinstance(target, (int, float)) and 0.0 < float(target) < 1.0):
+        raise ValidationError(f"target must be a coverage share in (0, 1); got {target!r}")
     fc = KinematicForecaster(kind, weights=(1.0, 1.0, 1.0, 1.0))
     data = [d for s in noise_levels for d in _collect(fc, flights, s, seed)]
     E = np.concatenate([d[1] for d in data])
@@ -84,6 +90,12 @@ def fit_weights(
             lo = mid
         else:
             hi = mid
+    if min(0.5 * (lo + hi) + 3.0, 3.0 - 0.5 * (lo + hi)) < 1e-6:
+        warnings.warn(
+            f"fit_weights: no scale within e^-3 to e^3 of the likelihood fit gives {target:.0%} coverage; "
+            f"the scale stops at e^{0.5 * (lo + hi):+.0f}",
+            stacklevel=2,
+        )
     w = w * np.exp(0.5 * (lo + hi))
     return tuple(float(x) for x in w)  # type: ignore[return-value]
 

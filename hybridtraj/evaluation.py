@@ -148,7 +148,12 @@ def corrupt_windows(
     """Apply ``corruption`` to the histories; ``raw`` (the un-resampled flight) is needed for jitter."""
     ht, hp = windows.hist_t.copy(), windows.hist_p.copy()
     W, N = ht.shape
-    if corruption.jitter > 0 and N > 1:
+    if corruption.drop_fraction > 0 and N - int(np.floor(corruption.drop_fraction * N + 0.5)) < 2:
+        raise ValidationError(
+            f"drop_fraction must leave at least 2 of the {N} history samples; got {corruption.drop_fraction}, which "
+            f"drops {int(np.floor(corruption.drop_fraction * N + 0.5))}"
+        )
+    if corruption.jitter > 0 and N > 1 and W > 0:
         spacing = float(np.min(np.diff(ht, axis=1)))
         if corruption.jitter >= 0.5 * spacing:
             raise ValidationError(

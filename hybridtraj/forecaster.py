@@ -38,6 +38,16 @@ class Forecaster(Protocol):
         ...
 
 
+def pass_frame(t_ref: FloatArray, p_ref: FloatArray, *forecasters: object) -> None:
+    """Call ``set_frame(t_ref, p_ref)`` on each forecaster that has one (those whose warm start needs to
+    know where the histories of the next call are, such as the quadrotor's): how the blends pass the
+    Predictor's frame on to what they hold."""
+    for f in forecasters:
+        set_frame = getattr(f, "set_frame", None)
+        if callable(set_frame):
+            set_frame(t_ref, p_ref)
+
+
 def reset_forecasters(*forecasters: object) -> None:
     """Call ``reset()`` on each forecaster that has one (those that keep a warm start between calls):
     how the predictor, the blends and the learned forecaster pass a new stream on to what they hold."""

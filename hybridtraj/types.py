@@ -34,8 +34,19 @@ def _frozen(arr: FloatArray) -> FloatArray:
     return arr
 
 
+class _ReadOnlyArrays:
+    """Keeps a value's arrays read-only through ``pickle`` and ``copy.deepcopy`` (which rebuild them
+    writable): the state is restored with every array frozen again."""
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        for k, v in state.items():
+            if isinstance(v, np.ndarray):
+                v.setflags(write=False)
+            object.__setattr__(self, k, v)
+
+
 @dataclass(frozen=True, eq=False)
-class Track:
+class Track(_ReadOnlyArrays):
     """Timestamped 3-D positions of one vehicle.
 
     Guarantees: ``times`` has shape (N,), N >= 1, finite and strictly increasing (s);
@@ -100,7 +111,7 @@ class Track:
 
 
 @dataclass(frozen=True, eq=False)
-class StateEstimate:
+class StateEstimate(_ReadOnlyArrays):
     """Kinematic state estimates with covariance, as the front end returns them.
 
     Guarantees: ``times`` (N,) strictly increasing; ``position``, ``velocity``, ``acceleration`` (N, 3);
@@ -150,7 +161,7 @@ class StateEstimate:
 
 
 @dataclass(frozen=True, eq=False)
-class Forecast:
+class Forecast(_ReadOnlyArrays):
     """Predicted future positions and velocities, with a position covariance per forecast point.
 
     One forecast has ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3);

@@ -75,7 +75,15 @@ class SimulatedFlights:
         jitter: float = 0.0,
         rng: np.random.Generator | None = None,
     ) -> Track:
-        """Flight ``index`` as a sensor would record it (seeded by ``rng``)."""
+        """Flight ``index`` as a sensor would record it (seeded by ``rng``; by default by ``index``)."""
+        index = check_int("index", index, 0)
+        if index >= len(self):
+            raise ValidationError(f"index must name one of the {len(self)} flights (0 to {len(self) - 1}); got {index}")
+        for name, v in (("noise_std", noise_std), ("outlier_distance", outlier_distance), ("jitter", jitter)):
+            check_positive(name, v, allow_zero=True)
+        for name, v in (("outlier_fraction", outlier_fraction), ("drop_fraction", drop_fraction)):
+            if not 0.0 <= check_positive(name, v, allow_zero=True) < 1.0:
+                raise ValidationError(f"{name} must be a share in [0, 1); got {v!r}")
         rng = np.random.default_rng(index) if rng is None else rng
         t = self.times
         idx = drop_samples(t.shape[0], drop_fraction, rng) if drop_fraction > 0 else np.arange(t.shape[0])
@@ -91,6 +99,10 @@ class SimulatedFlights:
         if outlier_fraction > 0:
             pos = add_outliers(pos, outlier_fraction, outlier_distance, rng)
         return Track(tt, pos, frame="ENU", name=f"sim-{self.kinds[index]}-{index}")
+
+
+#: The least ``max_speed`` (m/s): lines and tours draw their speeds from 0.3 m/s up to it.
+MIN_MAX_SPEED = 0.3
 
 
 def simulate_flights(
@@ -143,6 +155,10 @@ def simulate_flights(
     check_int("every", every, 1)
     check_positive("duration", duration)
     check_positive("rate", rate)
+    if not check_positive("max_speed", max_speed) >= MIN_MAX_SPEED:
+        raise ValidationError(
+            f"max_speed must be at least {MIN_MAX_SPEED} m/s (the slowest line speed drawn); got {max_speed!r}"
+        )
     bad = [k for k in kinds if k not in ALL_KINDS]
     if bad or not kinds:
         raise ValidationError(f"kinds must be a non-empty tuple from {ALL_KINDS}; got {kinds!r}")

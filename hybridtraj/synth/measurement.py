@@ -8,18 +8,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, check_positive
+from ..exceptions import ValidationError
 
 __all__ = ["add_noise", "add_outliers", "drop_samples", "jitter_times"]
 
 
 def add_noise(positions: FloatArray, noise_std: float, rng: np.random.Generator) -> FloatArray:
     """Independent Gaussian noise of ``noise_std`` metres on every coordinate."""
+    check_positive("noise_std", noise_std, allow_zero=True)
     return positions + rng.normal(0.0, noise_std, size=np.shape(positions))
 
 
 def add_outliers(positions: FloatArray, fraction: float, distance: float, rng: np.random.Generator) -> FloatArray:
     """Replace a share ``fraction`` of samples (along axis -2) by points ``distance`` m away in a random direction."""
+    _share("fraction", fraction)
+    check_positive("distance", distance, allow_zero=True)
     p = np.array(positions, dtype=np.float64, copy=True)
     hit = rng.random(p.shape[:-1]) < fraction
     d = rng.normal(size=p.shape)
@@ -30,6 +34,7 @@ def add_outliers(positions: FloatArray, fraction: float, distance: float, rng: n
 
 def drop_samples(n: int, fraction: float, rng: np.random.Generator, keep_ends: bool = True) -> np.ndarray:
     """Indices of the samples kept when each of ``n`` is dropped with probability ``fraction``."""
+    _share("fraction", fraction)
     keep = rng.random(n) >= fraction
     if keep_ends and n:
         keep[0] = keep[-1] = True
@@ -41,12 +46,20 @@ def jitter_times(times: FloatArray, jitter: float, rng: np.random.Generator) -> 
 
     ``jitter`` must be less than half the smallest spacing, so that the times stay strictly increasing.
     """
+    check_positive("jitter", jitter, allow_zero=True)
     t = np.asarray(times, dtype=np.float64)
     if t.size > 1:
         half = 0.5 * float(np.min(np.diff(t)))
         if jitter >= half:
-            raise ValueError(
+            raise ValidationError(
                 f"jitter must be less than half the smallest sample spacing ({half:.3g} s); got {jitter} s"
             )
     j = t + rng.uniform(-jitter, jitter, size=t.shape)
     return np.clip(j, t[0], t[-1])
+
+
+def _share(name: str, value: float) -> None:
+    """Raise ValidationError naming ``name`` unless ``value`` is a probability in [0, 1]."""
+    v = check_positive(name, value, allow_zero=True)
+    if v > 1.0:
+        raise ValidationError(f"{name} must be a probability in [0, 1]; got {value!r}")

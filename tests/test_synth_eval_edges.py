@@ -1,0 +1,103 @@
+"""Measurement models, simulated flights, corrupted windows, calibration and the value types at their edges:
+a clear error naming the argument, or the documented behaviour (each test fails on the code before its fix)."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+from hybridtraj import Predictor
+from hybridtraj.baselines import PolynomialForecaster
+from hybridtraj.blend import BlendedForecaster
+from hybridtraj.calibration import fit_weights
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_windows
+from hybridtraj.exceptions import ValidationError
+from hybridtraj.physics import QuadrotorForecaster
+from hybridtraj.synth import simulate_flights
+from hybridtraj.synth.measurement import add_noise, add_outliers, drop_samples, jitter_times
+from hybridtraj.types import Track
+
+
+def _line(duration: float, rate: float = 100.0) -> Track:
+    t = np.arange(0.0, duration, 1.0 / rate)
+    return Track(t, np.column_stack([t, np.sin(t), 0 * t]))
+
+
+def test_a_short_flight_is_skipped_with_jitter_too():
+    assert len(flight_windows(_line(2.0), InputCorruption(jitter=0.01))[1]) == 0
+    ev = evaluate(
+        {"poly": PolynomialForecaster()}, [("a", _line(8.0)), ("b", _line(2.0))], InputCorruption(jitter=0.01)
+    )
+    assert ev.windows["a"] > 0 and ev.windows.get("b", 0) == 0
+
+
+def test_a_drop_fraction_that_leaves_no_history_is_refused():
+    with pytest.raises(ValidationError, match="drop_fraction must leave at least 2 of the 21 history samples"):
+        flight_windows(_line(8.0), InputCorruption(drop_fraction=0.98))
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda p, t, g: add_noise(p, -1.0, g), "noise_std must be a non-negative finite number"),
+        (lambda p, t, g: add_noise(p, float("nan"), g), "noise_std must be a non-negative finite number"),
+        (lambda p, t, g: add_outliers(p, 1.5, 5.0, g), r"fraction must be a probability in \[0, 1\]"),
+        (lambda p, t, g: add_outliers(p, 0.5, -5.0, g), "distance must be a non-negative finite number"),
+        (lambda p, t, g: drop_samples(10, float("nan"), g), "fraction must be a non-negative finite number"),
+        (lambda p, t, g: jitter_times(t, -0.02, g), "jitter must be a non-negative finite number"),
+    ],
+)
+def test_measurement_models_check_their_arguments(call, message):
+    t = np.arange(10) * 0.1
+    with pytest.raises(ValidationError, match=message):
+        call(np.zeros((10, 3)), t, np.random.default_rng(0))
+
+
+def test_simulated_tracks_check_their_arguments():
+    sim = simulate_flights(2, duration=4.0, rate=50.0, seed=0)
+    for kw, message in (
+        ({"noise_std": -0.1}, "noise_std must be a non-negative finite number"),
+        ({"jitter": float("nan")}, "jitter must be a non-negative finite number"),
+        ({"drop_fraction": 1.5}, r"drop_fraction must be a share in \[0, 1\)"),
+    ):
+        with pytest.raises(ValidationError, match=message):
+            sim.track(0, **kw)
+    with pytest.raises(ValidationError, match="index must be an integer >= 0; got -1"):
+        sim.track(-1)
+    with pytest.raises(ValidationError, match=r"index must name one of the 2 flights \(0 to 1\); got 2"):
+        sim.track(2)
+    with pytest.raises(ValidationError, match="max_speed must be at least 0.3 m/s"):
+        simulate_flights(1, duration=4.0, kinds=("line",), max_speed=0.29)
+
+
+def test_calibration_target_is_a_share():
+    with pytest.raises(ValidationError, match=r"target must be a coverage share in \(0, 1\); got 1.5"):
+        fit_weights("ca", [("a", _line(8.0))], noise_levels=(0.05,), target=1.5)
+
+
+@pytest.mark.parametrize("clone", [lambda v: pickle.loads(pickle.dumps(v)), copy.deepcopy])
+def test_value_types_stay_read_only_when_copied(clone):
+    tr = clone(Track(np.arange(3.0), np.zeros((3, 3))))
+    t = np.arange(21) * 0.1
+    f = clone(Predictor("cv").predict(t, np.column_stack([t, t, t])))
+    for a in (tr.times, tr.positions, f.times, f.positions, f.velocities, f.position_cov):
+        assert not a.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        tr.times[1] = -5.0
+
+
+def test_a_blend_passes_the_frame_on_to_a_quadrotor():
+    quad = QuadrotorForecaster()
+    pred = Predictor(forecaster=BlendedForecaster(quad, Predictor("cv").forecaster))
+    seen = []
+    original = quad.set_frame
+    quad.set_frame = lambda t, p: (seen.append(float(t[0])), original(t, p))[1]
+    t = np.arange(25) * 0.1 + 100.0
+    for ti in t:
+        pred.update(ti, [ti, 0.0, 5.0])
+        if pred.stream_length >= pred.min_samples:
+            pred.forecast()
+    assert seen and seen[-1] == pytest.approx(t[-1])
