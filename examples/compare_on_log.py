@@ -37,10 +37,14 @@ VECTOR = SHARED / "vector" / "sim"
 
 def read_log(path: str | Path, topic: str | None = None) -> Track:
     """A log as a z-up track: flight CSVs through load_flight (it turns the NED ansfl family into ENU)."""
+    from hybridtraj.io.ulog import ULOG_TOPICS
+
     fmt = detect_format(path)
     if fmt == "csv":
         return load_flight(path)
-    return load_track(path, topic if fmt in ("ulog", "ros1", "ros2") else None)
+    if fmt == "ulog":  # a bag's pose topic (given for the bags among the logs) is no ULog topic
+        return load_track(path, topic if topic in ULOG_TOPICS else None)
+    return load_track(path, topic if fmt in ("ros1", "ros2") else None)
 
 
 def forecasters(vector_dir: Path | None, vector_models: Sequence[str]) -> dict[str, Forecaster]:

@@ -640,13 +640,13 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
     args = _parser().parse_args(argv)
-    # outputs that cannot be written are refused before the work, not after it
-    _output(getattr(args, "json", None), "--json")
-    _output(getattr(args, "plot", None), "--plot", plot=True)
-    _output(getattr(args, "out", None), "--out", folder=args.command == "grid")
-    _output(getattr(args, "record", None), "--record")
-    _output(getattr(args, "onnx", None), "--onnx")
     try:
+        # outputs that cannot be written are refused before the work, not after it
+        _output(getattr(args, "json", None), "--json")
+        _output(getattr(args, "plot", None), "--plot", plot=True)
+        _output(getattr(args, "out", None), "--out", folder=args.command == "grid")
+        _output(getattr(args, "record", None), "--record")
+        _output(getattr(args, "onnx", None), "--onnx")
         return int(args.func(args))
     except (ValidationError, ModelNotAvailableError) as exc:  # the library's own errors: a message, not a traceback
         print(f"hybridtraj {args.command}: {exc}", file=sys.stderr)

@@ -148,3 +148,13 @@ def test_finetune_windows_are_in_the_models_frame():
         f = fc.predict(win.hist_t, win.hist_p, win.fut_t)
         errs.append(np.sqrt(np.mean(np.sum((f.positions - win.fut_p) ** 2, axis=-1), axis=-1)))
     assert script == pytest.approx(float(np.mean(np.concatenate(errs))), rel=1e-3)
+
+
+def test_compare_on_log_gives_a_bag_topic_to_bags_only(shared_dir):
+    """`compare_on_log.py flight.ulg run.bag --topic /mocap/pose` (its docstring): the ULog reads its own
+    default topic (before: the bag's topic reached the ULog reader, a traceback)."""
+    ulog = shared_dir / "data" / "logs" / "sample_px4_events.ulg"
+    if not ulog.is_file():
+        pytest.skip(f"{ulog} is absent")
+    read_log = runpy.run_path(str(EXAMPLES / "compare_on_log.py"), run_name="example_compare_on_log")["read_log"]
+    assert len(read_log(ulog, "/mocap/pose")) == len(read_log(ulog)) > 100

@@ -19,8 +19,11 @@ The covariance of a forecast point is a weighted sum of four parts:
 
 With all weights 1 this is the model's own figure. The default weights were fitted on the project's
 simulated flights (Gaussian likelihood of the forecast errors, then one common factor so that the 95%
-ellipsoid 1 s ahead holds 95% of simulated truths at 0.05 m noise); ``python -m hybridtraj.calibration``
-refits and prints them. None of the recorded dev flights took part.
+ellipsoid 1 s ahead holds 95% of simulated truths at 0.05 m noise), behind the front end of the project's
+first release. ``python -m hybridtraj.calibration`` refits them behind today's front end and simulator and
+prints other values (cv 1.208, 0.208, 1.350, 0.137; ca 0.553, 0, 0, 0); the shipped ones are kept, as the
+learned default's cv-anchored covariance was calibrated with them and their coverage on the dev flights
+holds (cv 97.7%, ca 95.9% at 0.05 m). None of the recorded dev flights took part.
 """
 
 from __future__ import annotations
