@@ -74,8 +74,6 @@ def filter_track(
     robust-restart flag apart); returns its log-likelihood."""
     N = T.shape[0]
     r_init = max(rv, 1e-12)
-    rm = np.empty((1, 3, 3))
-    rc = np.empty((1, 3, 3))
     if not has_init:
         x0, x1, x2 = Z[0, 0], 0.0, 0.0
         y0, y1, y2 = Z[0, 1], 0.0, 0.0
@@ -116,6 +114,8 @@ def filter_track(
             p12 = m12 + q * h2 / 2.0
             p22 = p22 + q * h
             if fresh and robust:  # the robust start of the samples after the gap, gated like any sample
+                rm = np.empty((1, 3, 3))  # (allocated here: restarts are rare, filter calls are not)
+                rc = np.empty((1, 3, 3))
                 segment_start(T, Z, OBS, RES, k, math.sqrt(rv), rm, rc)
                 x0, x1, x2 = rm[0, 0, 0], rm[0, 0, 1], rm[0, 0, 2]
                 y0, y1, y2 = rm[0, 1, 0], rm[0, 1, 1], rm[0, 1, 2]
