@@ -138,11 +138,11 @@ class Predictor:
             self.forecaster = forecaster
         else:
             self.forecaster = _build(method, self.noise_std, self.max_gap)
-        window = getattr(getattr(self.forecaster, "mhe", None), "window", None)  # the quadrotor's fit window
-        if isinstance(window, float) and window > self.history * (1 + _TIME_TOL):
+        need = getattr(self.forecaster, "min_history", None)  # seconds of history a forecaster's fit needs
+        if isinstance(need, float) and need > self.history * (1 + _TIME_TOL):
             raise ValidationError(
-                f"history must cover the quadrotor's fit window ({window:g} s), or every fit would fall back on "
-                f"the front end; got history={self.history:g} s"
+                f"history must cover the {need:g} s that {getattr(self.forecaster, 'name', 'the forecaster')} "
+                f"fits to, or every fit would fall back on the front end; got history={self.history:g} s"
             )
         self.method = self.forecaster.name
         self._times: deque[float] = deque()

@@ -147,7 +147,7 @@ def test_quadrotor_window_that_cannot_fit_is_said():
     with pytest.warns(UserWarning, match="only 6 of the 11 knots of the 0.5 s window hold samples"):
         f = Predictor(forecaster=QuadrotorForecaster(window=0.5)).predict(t, p)
     np.testing.assert_allclose(f.positions[-1], [3.0, 0.0, 5.0], atol=0.05)  # the front end's state stands in
-    with pytest.raises(ValidationError, match=r"history must cover the quadrotor's fit window \(3 s\)"):
+    with pytest.raises(ValidationError, match=r"history must cover the 3 s that quadrotor fits to"):
         Predictor(forecaster=QuadrotorForecaster(window=3.0))
     with pytest.raises(ValidationError, match="intervals must be at least 7"):
         QuadrotorForecaster(intervals=5)

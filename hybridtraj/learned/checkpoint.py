@@ -24,7 +24,7 @@ import numpy as np
 from .._version import __version__
 from ..exceptions import ModelNotAvailableError, ValidationError
 from .features import feature_size
-from .model import LearnedModel, ModelConfig, Normalizer
+from .model import LearnedModel, ModelConfig, Normalizer, _checked_weights
 
 __all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "FORMAT"]
 
@@ -88,9 +88,11 @@ def _check_model(
         v = meta[key]
         if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and float(v) > 0):
             raise CheckpointError(f"{name}: {key} must be a positive finite number; got {v!r}")
-    for k, w in (arrays or {}).items():  # (a loaded model's weights are checked as the model is built)
-        if not np.all(np.isfinite(w)):
-            raise CheckpointError(f"{name}: weight {k} must be finite floats (a diverged training?)")
+    if arrays is not None:  # (a loaded model's weights are checked as the model is built from them)
+        try:
+            _checked_weights(config, arrays)
+        except ValueError as exc:
+            raise CheckpointError(f"{name}: {exc} (a diverged training?)") from None
 
 
 def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -148,6 +148,11 @@ class QuadrotorForecaster:
             f"manoeuvre_std={self.fixed_std}, manoeuvre_time={self.manoeuvre_time:g})"
         )
 
+    @property
+    def min_history(self) -> float:
+        """Seconds of history the fit needs (its window; the Predictor refuses a shorter ``history``)."""
+        return float(self.mhe.window)
+
     def reset(self) -> None:
         """Forget the warm start."""
         self._last = None
