@@ -182,7 +182,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     args.methods = args.methods or _available_methods()
-    flights = list(zip(_families(args.logs), _load_logs(args.logs, args.topic or []), strict=True))
+    tracks = _load_logs(args.logs, args.topic or [], time_scale=args.time_scale)
+    flights = list(zip(_families(args.logs), tracks, strict=True))
     fcs = _forecasters(args.methods)
     ev = evaluate(
         fcs, flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed, progress=True
@@ -216,11 +217,14 @@ def _families(paths: Sequence[str]) -> list[str]:
     return out
 
 
-def _load_logs(paths: Sequence[str], topics: Sequence[str], protocol_frames: bool = True) -> list[Track]:
+def _load_logs(
+    paths: Sequence[str], topics: Sequence[str], protocol_frames: bool = True, time_scale: float = 1.0
+) -> list[Track]:
     """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
 
     ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
     must be used by some log. A ULog topic's name given where no log is a ULog file is a bag's topic.
+    ``time_scale`` (seconds per unit of the time column) applies to the CSV and TUM logs, and there must be one.
     """
     from .io import detect_format, load_track
     from .io.ulog import ULOG_TOPICS
@@ -236,17 +240,26 @@ def _load_logs(paths: Sequence[str], topics: Sequence[str], protocol_frames: boo
     bag_topics = [t for t in topics if t not in ulog_topics]
     if len(ulog_topics) > 1 or len(bag_topics) > 1:
         raise SystemExit(f"hybridtraj: --topic takes one ULog topic and one bag topic at most; got {', '.join(topics)}")
+    if time_scale != 1.0 and not any(f in ("csv", "tum") for f in formats.values()):
+        raise SystemExit(
+            f"hybridtraj: --time-scale {time_scale:g} applies to none of the logs (CSV and TUM logs have it; the "
+            "others state their time unit)"
+        )
     tracks: list[Track] = []
     used: set[str | None] = set()
     for path in paths:
         try:
             fmt = formats[path]
+            scale = time_scale if fmt in ("csv", "tum") else 1.0
             choices = {"ulog": ulog_topics, "ros1": bag_topics, "ros2": bag_topics}.get(fmt, [])
             topic = choices[0] if choices else None
             used.add(topic)
             # for the protocol (compare), a flight CSV keeps the family rule of load_flight: NED families are
             # turned into ENU; a forecast of a log (predict) stays in the log's own frame
-            tracks.append(load_flight(path) if fmt == "csv" and protocol_frames else load_track(path, topic))
+            if fmt == "csv" and protocol_frames:
+                tracks.append(load_flight(path, time_scale=scale))
+            else:
+                tracks.append(load_track(path, topic, time_scale=scale))
         except (ValueError, TypeError, FileNotFoundError) as exc:
             raise SystemExit(f"hybridtraj: cannot read {path}: {exc}") from None
     if unused := [t for t in topics if t not in used]:
@@ -264,7 +277,8 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    (track,) = _load_logs([args.log], [] if args.topic is None else [args.topic], protocol_frames=False)
+    topics = [] if args.topic is None else [args.topic]
+    (track,) = _load_logs([args.log], topics, protocol_frames=False, time_scale=args.time_scale)
     try:
         predictor = Predictor(args.method)
     except (ValueError, FileNotFoundError) as exc:  # no shipped model for "default"
@@ -327,6 +341,15 @@ def _kinds(text: str) -> tuple[str, ...]:
             + (f" ({', '.join(bad)} unknown)" if bad else "")
         )
     return kinds
+
+
+def _time_scale_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--time-scale",
+        type=_positive_number,
+        default=1.0,
+        help="seconds per unit of the time column of CSV and TUM logs (1e-9: nanoseconds; default 1)",
+    )
 
 
 def _kinds_option(parser: argparse.ArgumentParser) -> None:
@@ -514,6 +537,7 @@ def _parser() -> argparse.ArgumentParser:
         help="topic of the bags, and/or (given again) vehicle_local_position or vehicle_odometry for ULog files",
     )
     c.add_argument("--stride", type=_positive_int, default=1, help="grid samples between windows (1: every window)")
+    _time_scale_option(c)
     common(c, None)
     c.set_defaults(func=_cmd_compare)
 
@@ -522,6 +546,7 @@ def _parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", required=True, help="CSV to write: " + ",".join(PREDICT_COLUMNS))
     pr.add_argument("--method", default="cv", choices=METHODS, help="forecaster (default: cv)")
     pr.add_argument("--topic", default=None, help="ULog topic or bag topic to read (ULog files and bags only)")
+    _time_scale_option(pr)
     pr.set_defaults(func=_cmd_predict)
 
     s = sub.add_parser("simulate", help="write simulated flights to a .npz file")

@@ -51,9 +51,10 @@ def flight_family(path: str | Path) -> str:
     return Path(path).stem.split("_", 1)[0]
 
 
-def load_flight(path: str | Path) -> Track:
-    """Read a flight CSV of ../shared/data/flights as an ENU track (NED families are converted)."""
-    tr = read_csv(path)
+def load_flight(path: str | Path, time_scale: float = 1.0) -> Track:
+    """Read a flight CSV of ../shared/data/flights as an ENU track (NED families are converted);
+    ``time_scale``: seconds per unit of its time column (see :func:`~hybridtraj.io.read_csv`)."""
+    tr = read_csv(path, time_scale=time_scale)
     if flight_family(path) in NED_FAMILIES:
         p = tr.positions
         enu = np.column_stack([p[:, 1], p[:, 0], -p[:, 2]])

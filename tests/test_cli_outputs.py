@@ -168,3 +168,24 @@ def test_a_failed_fit_leaves_no_stale_warm_start(monkeypatch):
     monkeypatch.setattr(fc.mhe, "fit", failing)
     fc.fit(t[None], p[None])
     assert fc._last is None
+
+
+def test_time_scale_reads_logs_stamped_in_nanoseconds(tmp_path, capsys):
+    t = np.arange(0.0, 8.0, 0.05)
+    p = np.column_stack([3 * np.cos(0.4 * t), 3 * np.sin(0.4 * t), 1.5 + 0.1 * t])
+    log = tmp_path / "ns.csv"
+    np.savetxt(log, np.column_stack([t * 1e9 + 1.7e18, p]), delimiter=",", header="t,x,y,z", comments="", fmt="%.6f")
+    with pytest.raises(SystemExit, match="nanoseconds or microseconds read as seconds.*--time-scale"):
+        main(["compare", str(log), "--methods", "cv"])
+    assert main(["compare", str(log), "--methods", "cv", "--time-scale", "1e-9"]) == 0
+    out = tmp_path / "p.csv"
+    assert main(["predict", str(log), "--out", str(out), "--time-scale", "1e-9"]) == 0
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(np.diff(np.unique(rows[:, 0]))[:5], 0.05, atol=1e-3)
+    euroc = tmp_path / "data.csv"  # an EuRoC ground-truth file states its unit (ns) in its header
+    euroc.write_text(
+        "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m]\n"
+        + "".join(f"{int(1.4e18 + k * 5e7)},{x:.4f},{y:.4f},{z:.4f}\n" for k, (x, y, z) in enumerate(p))
+    )
+    with pytest.raises(SystemExit, match="--time-scale 2 applies to none of the logs"):
+        main(["compare", str(euroc), "--time-scale", "2", "--methods", "cv"])

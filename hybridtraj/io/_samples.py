@@ -131,6 +131,6 @@ def make_track(
             raise ValidationError(
                 f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
                 f"(more than {MAX_MEDIAN_STEP:g} s): nanoseconds or microseconds read as seconds? Readers of "
-                "text files take time_scale= (1e-9 for ns, 1e-6 for us)"
+                "text files take time_scale= (1e-9 for ns, 1e-6 for us; on the command line, --time-scale)"
             )
     return Track(t, p, v, frame=frame, name=name)
