@@ -161,6 +161,14 @@ def check_positive(name: str, value: Any, allow_zero: bool = False) -> float:
     return v
 
 
+def check_share(name: str, value: Any, *, include_one: bool = False, word: str = "a share") -> float:
+    """A fraction in [0, 1), or [0, 1] with ``include_one`` (``word`` names it in the message)."""
+    v = check_positive(name, value, allow_zero=True)
+    if v > 1.0 or (v == 1.0 and not include_one):
+        raise ValidationError(f"{name} must be {word} in [0, 1{']' if include_one else ')'}; got {value!r}")
+    return v
+
+
 def check_int(name: str, value: Any, minimum: int) -> int:
     """An integer parameter with a lower bound."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

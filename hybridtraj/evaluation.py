@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from ._validation import FloatArray, check_int, check_positive
+from ._validation import FloatArray, check_int, check_positive, check_share
 from .exceptions import ValidationError
 from .forecaster import Forecaster
 from .io.csv import read_csv
@@ -138,9 +138,7 @@ class InputCorruption:
         for name in ("noise_std", "jitter", "outlier_distance"):
             check_positive(name, getattr(self, name), allow_zero=True)
         for name in ("drop_fraction", "outlier_fraction"):
-            v = check_positive(name, getattr(self, name), allow_zero=True)
-            if v >= 1.0:
-                raise ValidationError(f"{name} must be a share in [0, 1); got {v}")
+            check_share(name, getattr(self, name))
 
 
 def corrupt_windows(
@@ -149,10 +147,11 @@ def corrupt_windows(
     """Apply ``corruption`` to the histories; ``raw`` (the un-resampled flight) is needed for jitter."""
     ht, hp = windows.hist_t.copy(), windows.hist_p.copy()
     W, N = ht.shape
-    if corruption.drop_fraction > 0 and N - int(np.floor(corruption.drop_fraction * N + 0.5)) < 2:
+    n_drop = int(np.floor(corruption.drop_fraction * N + 0.5))
+    if corruption.drop_fraction > 0 and N - n_drop < 2:
         raise ValidationError(
             f"drop_fraction must leave at least 2 of the {N} history samples; got {corruption.drop_fraction}, which "
-            f"drops {int(np.floor(corruption.drop_fraction * N + 0.5))}"
+            f"drops {n_drop}"
         )
     if corruption.jitter > 0 and N > 1 and W > 0:
         spacing = float(np.min(np.diff(ht, axis=1)))
@@ -177,7 +176,6 @@ def corrupt_windows(
         d /= np.linalg.norm(d, axis=-1, keepdims=True)
         hp = np.where(hit[..., None], hp + corruption.outlier_distance * d, hp)
     if corruption.drop_fraction > 0:
-        n_drop = int(np.floor(corruption.drop_fraction * N + 0.5))
         keep = np.argsort(rng.random((W, N)), axis=1)[:, : N - n_drop]
         keep.sort(axis=1)
         ht = np.take_along_axis(ht, keep, axis=1)

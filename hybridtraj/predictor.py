@@ -22,7 +22,7 @@ from ._validation import (
 from .baselines import KinematicForecaster, PolynomialForecaster
 from .estimators import KalmanFrontEnd
 from .exceptions import ModelNotAvailableError, ValidationError
-from .forecaster import Forecaster, reset_forecasters
+from .forecaster import Forecaster, pass_frame, reset_forecasters
 from .types import Forecast
 
 __all__ = ["Predictor", "METHODS"]
@@ -351,9 +351,7 @@ class Predictor:
         t_ref = t[:, -1:]
         p_ref = p[:, -1:]
         tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
-        set_frame = getattr(self.forecaster, "set_frame", None)  # a forecaster that warm-starts across calls
-        if set_frame is not None:
-            set_frame(t_ref[:, 0], p_ref[:, 0])
+        pass_frame(t_ref[:, 0], p_ref[:, 0], self.forecaster)  # for a forecaster that warm-starts across calls
         n = int(n_keep[0])
         one_length = n_keep.shape[0] == 1 or bool((n_keep == n).all())  # one call (a stream, most batches)
         raw = getattr(self.forecaster, "_predict_arrays", None)  # the fused forecaster: no Forecast between

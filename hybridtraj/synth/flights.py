@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._validation import FloatArray, check_choice, check_int, check_positive
+from .._validation import FloatArray, check_choice, check_int, check_positive, check_share
 from ..exceptions import ValidationError
 from ..types import Track
 from . import references
@@ -81,9 +81,8 @@ class SimulatedFlights:
             raise ValidationError(f"index must name one of the {len(self)} flights (0 to {len(self) - 1}); got {index}")
         for name, v in (("noise_std", noise_std), ("outlier_distance", outlier_distance), ("jitter", jitter)):
             check_positive(name, v, allow_zero=True)
-        for name, v in (("outlier_fraction", outlier_fraction), ("drop_fraction", drop_fraction)):
-            if not 0.0 <= check_positive(name, v, allow_zero=True) < 1.0:
-                raise ValidationError(f"{name} must be a share in [0, 1); got {v!r}")
+        check_share("outlier_fraction", outlier_fraction)
+        check_share("drop_fraction", drop_fraction)
         rng = np.random.default_rng(index) if rng is None else rng
         t = self.times
         idx = drop_samples(t.shape[0], drop_fraction, rng) if drop_fraction > 0 else np.arange(t.shape[0])

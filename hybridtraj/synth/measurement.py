@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import FloatArray, check_positive
+from .._validation import FloatArray, check_positive, check_share
 from ..exceptions import ValidationError
 
 __all__ = ["add_noise", "add_outliers", "drop_samples", "jitter_times"]
@@ -22,7 +22,7 @@ def add_noise(positions: FloatArray, noise_std: float, rng: np.random.Generator)
 
 def add_outliers(positions: FloatArray, fraction: float, distance: float, rng: np.random.Generator) -> FloatArray:
     """Replace a share ``fraction`` of samples (along axis -2) by points ``distance`` m away in a random direction."""
-    _share("fraction", fraction)
+    check_share("fraction", fraction, include_one=True, word="a probability")
     check_positive("distance", distance, allow_zero=True)
     p = np.array(positions, dtype=np.float64, copy=True)
     hit = rng.random(p.shape[:-1]) < fraction
@@ -34,7 +34,7 @@ def add_outliers(positions: FloatArray, fraction: float, distance: float, rng: n
 
 def drop_samples(n: int, fraction: float, rng: np.random.Generator, keep_ends: bool = True) -> np.ndarray:
     """Indices of the samples kept when each of ``n`` is dropped with probability ``fraction``."""
-    _share("fraction", fraction)
+    check_share("fraction", fraction, include_one=True, word="a probability")
     keep = rng.random(n) >= fraction
     if keep_ends and n:
         keep[0] = keep[-1] = True
@@ -56,10 +56,3 @@ def jitter_times(times: FloatArray, jitter: float, rng: np.random.Generator) -> 
             )
     j = t + rng.uniform(-jitter, jitter, size=t.shape)
     return np.clip(j, t[0], t[-1])
-
-
-def _share(name: str, value: float) -> None:
-    """Raise ValidationError naming ``name`` unless ``value`` is a probability in [0, 1]."""
-    v = check_positive(name, value, allow_zero=True)
-    if v > 1.0:
-        raise ValidationError(f"{name} must be a probability in [0, 1]; got {value!r}")
