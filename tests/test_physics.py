@@ -401,3 +401,36 @@ def test_a_fit_that_does_not_converge_falls_back_on_the_front_end():
     np.testing.assert_allclose(fitted.state[0, 1], st[0, -1, :, 1], atol=1e-9)  # the smoothed velocity
     f = fc.predict(t, p, t[:, -1:] + 0.1 * np.arange(1, 11))
     assert np.all(np.isfinite(f.positions)) and np.all(np.isfinite(f.position_cov))
+
+
+def test_a_longer_fit_prior_follows_a_sustained_turn():
+    """The fit's own prior time (fit_time) lets the acceleration at the window's end follow a circle that
+    the default 0.3 s prior shrinks to a third of the truth's; the rollout's relaxation is unchanged."""
+    from hybridtraj.physics.forecaster import QuadrotorForecaster
+
+    sim = simulate_flights(5, duration=14.0, rate=100.0, seed=0)
+    i = list(sim.kinds).index("circle")
+    tr = sim.track(i)
+    v = np.gradient(tr.positions, tr.times, axis=0)
+    a = np.gradient(v, tr.times, axis=0)
+    j = 1100
+    hist = np.arange(j - 200, j + 1, 10)
+    t, p = tr.times[hist][None], tr.positions[hist][None]
+    true = np.linalg.norm(a[j])
+    assert true > 2.0  # a fast turn
+    default, longer = QuadrotorForecaster(), QuadrotorForecaster(fit_time=3.0)
+    assert longer.fit_time == 3.0 and longer.manoeuvre_time == default.manoeuvre_time == default.fit_time
+    assert longer.mhe.manoeuvre_time == 3.0 and default.mhe.manoeuvre_time == default.manoeuvre_time
+    a_default = np.linalg.norm(default.fit(t, p).state[0, 2])
+    a_longer = np.linalg.norm(longer.fit(t, p).state[0, 2])
+    assert a_default < 0.5 * true  # the limitation the README states
+    assert abs(a_longer - true) < 0.15 * true
+    fut = t[:, -1:] + 0.1 * np.arange(1, 11)
+    truth = np.stack([np.interp(fut[0], tr.times, tr.positions[:, k]) for k in range(3)], axis=1)
+    err = {
+        name: float(np.sqrt(np.mean(np.sum((fc.predict(t, p, fut).positions[0] - truth) ** 2, axis=1))))
+        for name, fc in (("default", default), ("longer", longer))
+    }
+    assert err["longer"] < err["default"]
+    with pytest.raises(ValidationError, match="fit_time"):
+        QuadrotorForecaster(fit_time=0.0)

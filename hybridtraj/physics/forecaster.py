@@ -84,6 +84,15 @@ class QuadrotorForecaster:
         (:meth:`manoeuvre_stds`).
     manoeuvre_time : float, optional
         Time constant of the manoeuvre process (s); None takes :data:`DEFAULT_MANOEUVRE_TIME`.
+    fit_time : float, optional
+        Time constant of the manoeuvre prior in the fit only (s); None (default): ``manoeuvre_time``. The
+        rollout still relaxes the acceleration with ``manoeuvre_time``. The prior pulls the acceleration at
+        the window's end, which few samples pin down, towards steady flight: with 0.3 s a sustained turn's
+        fitted acceleration is about a third of the truth's, and lags. A longer one (1-3 s) follows
+        sustained turns (simulated circles, noise-free: 0.507 m with 3 s against 0.793 m, cv 0.624 m) but
+        lets noise into the acceleration of straight flight, and on the recorded dev flights it is worse
+        at 0.05 m noise (0.994 m with 1 s, 1.031 m with 3 s, against 0.946 m). The covariance scale was
+        fitted with the default.
     dt : float
         Step of the rollout (s), at most :data:`MAX_DT`.
     covariance_scale : float
@@ -105,6 +114,7 @@ class QuadrotorForecaster:
         intervals: int = 10,
         manoeuvre_std: float | None = None,
         manoeuvre_time: float | None = None,
+        fit_time: float | None = None,
         dt: float = 0.05,
         covariance_scale: float = DEFAULT_COVARIANCE_SCALE,
         model_mismatch: float = MODEL_MISMATCH,
@@ -115,12 +125,13 @@ class QuadrotorForecaster:
         self.manoeuvre_time = check_positive(
             "manoeuvre_time", DEFAULT_MANOEUVRE_TIME if manoeuvre_time is None else manoeuvre_time
         )
+        self.fit_time = check_positive("fit_time", self.manoeuvre_time if fit_time is None else fit_time)
         self.mhe = MovingHorizonEstimator(
             params,
             window=window,
             intervals=intervals,
             manoeuvre_std=2.0 if manoeuvre_std is None else manoeuvre_std,  # overridden per fit when adaptive
-            manoeuvre_time=self.manoeuvre_time,
+            manoeuvre_time=self.fit_time,
         )
         self.dt = check_positive("dt", dt)
         if self.dt > MAX_DT:
@@ -145,7 +156,7 @@ class QuadrotorForecaster:
     def __repr__(self) -> str:
         return (
             f"QuadrotorForecaster(window={self.mhe.window:g}, intervals={self.mhe.intervals}, "
-            f"manoeuvre_std={self.fixed_std}, manoeuvre_time={self.manoeuvre_time:g})"
+            f"manoeuvre_std={self.fixed_std}, manoeuvre_time={self.manoeuvre_time:g}, fit_time={self.fit_time:g})"
         )
 
     @property
@@ -186,6 +197,7 @@ class QuadrotorForecaster:
             times, positions, np.maximum(knots, times[:, :1]), noise_std=sigma, density=density
         )
         stds = self.manoeuvre_stds(density)
+        fit_stds = self.manoeuvre_stds(density, self.fit_time)
         before = np.sum(knot_index(times, knots[:, :1], h) < 0, axis=1)  # samples before the window's first bin
         arrivals = self._arrivals(times, positions, before, knots[:, 0], sigma, density)
         # the model cannot follow a real drone to the millimetre: its mismatch adds to the noise
@@ -226,7 +238,7 @@ class QuadrotorForecaster:
             if np.count_nonzero(w) >= MIN_BINS:
                 ab = arrivals[b]
                 arr = None if ab is None else (ab[0] - np.r_[p_last, 0, 0, 0], ab[1])
-                sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(stds[b]))
+                sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(fit_stds[b]))
                 if not sol.success:
                     sol = None
             if sol is None:
@@ -250,13 +262,15 @@ class QuadrotorForecaster:
             self._last = None  # a batch is no stream: nothing to warm-start from
         return QuadrotorFit(out, covs, stds, sols)
 
-    def manoeuvre_stds(self, density: FloatArray) -> FloatArray:
+    def manoeuvre_stds(self, density: FloatArray, time: float | None = None) -> FloatArray:
         """Per history, the manoeuvre process's standard deviation (m/s^2): fixed if ``manoeuvre_std`` was
         given, else from the jerk density q the front end chose for that history: an Ornstein-Uhlenbeck
-        acceleration of time constant T whose increments match that density has s^2 = q T / 2."""
+        acceleration of time constant T (``time``; default ``manoeuvre_time``) whose increments match that
+        density has s^2 = q T / 2."""
         if self.fixed_std is not None:
             return np.full(density.shape, self.fixed_std)
-        return np.clip(np.sqrt(density * self.manoeuvre_time / 2.0), 0.2, 50.0)
+        T = self.manoeuvre_time if time is None else time
+        return np.clip(np.sqrt(density * T / 2.0), 0.2, 50.0)
 
     def _arrivals(
         self,
