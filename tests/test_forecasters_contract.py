@@ -303,7 +303,8 @@ def test_invalid_constructor_arguments(make, exc, match):
 
 
 @pytest.mark.parametrize(
-    "weights", [(1.0, 1.0, 1.0), (1.0, -1.0, 0.0, 0.0), (1.0, np.nan, 0.0, 0.0), (1.0, np.inf, 0, 0)]
+    "weights",
+    [(1.0, 1.0, 1.0), (1.0, -1.0, 0.0, 0.0), (1.0, np.nan, 0.0, 0.0), (1.0, np.inf, 0, 0), "abcd", 3, (1, "x", 2, 3)],
 )
 def test_invalid_weights(weights):
     with pytest.raises(ValidationError, match="weights must be four finite non-negative numbers; got"):

@@ -29,10 +29,11 @@ holds (cv 97.7%, ca 95.9% at 0.05 m). None of the recorded dev flights took part
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, check_choice
+from .._validation import FloatArray, check_choice, describe
 from ..estimators.frontend import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..types import Forecast
@@ -78,6 +79,21 @@ class VarianceParts:
         return m, logdet
 
 
+def _weights(weights: Any) -> tuple[float, ...]:
+    """``weights`` as four finite non-negative floats, or a ValidationError that says what arrived."""
+    got = repr(weights)[:120] if isinstance(weights, (list, tuple)) else describe(weights)
+    bad = ValidationError(f"weights must be four finite non-negative numbers; got {got}")
+    if isinstance(weights, (str, bytes)) or not hasattr(weights, "__iter__"):
+        raise bad
+    try:
+        w = tuple(float(x) for x in weights)
+    except (TypeError, ValueError):
+        raise bad from None
+    if len(w) != 4 or not all(np.isfinite(x) and x >= 0 for x in w):
+        raise bad
+    return w
+
+
 class KinematicForecaster:
     """Extrapolate the Kalman front end's last state at constant velocity or acceleration.
 
@@ -106,9 +122,7 @@ class KinematicForecaster:
                 "kind 'ca' needs a constant-acceleration front end (KalmanFrontEnd(model='ca')); "
                 f"got model={self.frontend.model!r}"
             )
-        w = DEFAULT_WEIGHTS[kind] if weights is None else tuple(float(x) for x in weights)
-        if len(w) != 4 or not all(np.isfinite(x) and x >= 0 for x in w):
-            raise ValidationError(f"weights must be four finite non-negative numbers; got {weights!r}")
+        w = DEFAULT_WEIGHTS[kind] if weights is None else _weights(weights)
         self.weights: tuple[float, float, float, float] = w  # type: ignore[assignment]
         self.name = kind
 
