@@ -204,16 +204,35 @@ def flight_windows(
 
 
 def dirty_input_report(
-    forecasters: Mapping[str, Forecaster], flights: Sequence[tuple[str, Track]], clean: Evaluation, *, stride: int = 5
+    forecasters: Mapping[str, Forecaster],
+    flights: Sequence[tuple[str, Track]],
+    clean: Evaluation,
+    *,
+    stride: int | None = None,
 ) -> list[str]:
     """The issues' dirty-input scenarios at 0.05 m noise (20% dropped + jitter +-30 ms; 3% outliers of 5 m):
-    one line per scenario with each method's score and its ratio to ``clean`` (the same flights at 0.05 m)."""
+    one line per scenario with each method's score and its ratio to ``clean`` (the same flights at 0.05 m
+    noise alone). The scenarios use ``clean``'s stride (``stride``, if given, must equal it) and seed, so
+    that a ratio compares the same windows."""
+    c = clean.corruption
+    if c.noise_std != 0.05 or c.drop_fraction or c.jitter or c.outlier_fraction:
+        raise ValidationError(
+            "clean must be an evaluation at 0.05 m of noise alone (the dirty scenarios add to that); got "
+            f"{clean.corruption}"
+        )
+    if stride is not None and stride != clean.stride:
+        raise ValidationError(
+            f"stride must be clean's ({clean.stride}: the ratios compare the same windows); got {stride!r}"
+        )
+    missing = [m for m in forecasters if m not in clean.methods]
+    if missing:
+        raise ValidationError(f"clean has no score for {missing} (it has {clean.methods})")
     lines = []
     for label, cor in (
         ("20% dropped + jitter +-30 ms", InputCorruption(noise_std=0.05, drop_fraction=0.2, jitter=0.03)),
         ("3% outliers of 5 m", InputCorruption(noise_std=0.05, outlier_fraction=0.03)),
     ):
-        ev = evaluate(forecasters, flights, cor, stride=stride)
+        ev = evaluate(forecasters, flights, cor, stride=clean.stride, seed=clean.seed)
         ratios = ", ".join(f"{m} {ev.score(m):.3f} m ({ev.score(m) / clean.score(m):.3f}x)" for m in forecasters)
         lines.append(f"{label} at 0.05 m noise: {ratios}")
     return lines

@@ -101,3 +101,25 @@ def test_a_blend_passes_the_frame_on_to_a_quadrotor():
         if pred.stream_length >= pred.min_samples:
             pred.forecast()
     assert seen and seen[-1] == pytest.approx(t[-1])
+
+
+def test_the_dirty_input_report_compares_the_windows_of_its_clean_evaluation():
+    from hybridtraj.baselines import KinematicForecaster
+    from hybridtraj.evaluation import dirty_input_report
+
+    flights = [("a", _line(12.0)), ("b", _line(10.0))]
+    fcs = {"cv": KinematicForecaster("cv")}
+    clean = evaluate(fcs, flights, InputCorruption(noise_std=0.05), stride=7, seed=3)
+    lines = dirty_input_report(fcs, flights, clean)
+    # the scenarios run on clean's windows and noise draws: its stride and seed, not defaults
+    dirty = evaluate(fcs, flights, InputCorruption(noise_std=0.05, outlier_fraction=0.03), stride=7, seed=3)
+    assert lines[1] == (
+        f"3% outliers of 5 m at 0.05 m noise: cv {dirty.score('cv'):.3f} m "
+        f"({dirty.score('cv') / clean.score('cv'):.3f}x)"
+    )
+    with pytest.raises(ValidationError, match=r"stride must be clean's \(7"):
+        dirty_input_report(fcs, flights, clean, stride=5)
+    with pytest.raises(ValidationError, match="clean must be an evaluation at 0.05 m of noise alone"):
+        dirty_input_report(fcs, flights, evaluate(fcs, flights, InputCorruption(noise_std=0.2), stride=7))
+    with pytest.raises(ValidationError, match=r"clean has no score for \['ca'\]"):
+        dirty_input_report({"ca": KinematicForecaster("ca")}, flights, clean)
