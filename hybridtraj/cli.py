@@ -16,6 +16,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -662,9 +663,44 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the console script."""
+_PACKAGE = Path(__file__).resolve().parent
+
+
+def _warning_printer(command: str) -> Callable[..., None]:
+    """``warnings.showwarning`` for a command: the library's own warnings (a log's invalid samples, a
+    repaired time stamp) as one line that names the command, not Python's file, line and source line;
+    any other warning as Python shows it."""
+    default = warnings.showwarning
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int, *rest: object) -> None:
+        try:
+            ours = Path(filename).resolve().is_relative_to(_PACKAGE)
+        except (OSError, ValueError):
+            ours = False
+        if ours:
+            print(f"hybridtraj {command}: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, *rest)  # type: ignore[arg-type]
+
+    return show
+
+
+def main(argv: Sequence[str] | None = None, *, plain_warnings: bool | None = None) -> int:
+    """Entry point of the console script: the command in ``argv`` (None: the command line's own).
+
+    ``plain_warnings``: print the library's warnings as one line that names the command (None: when
+    ``argv`` is None, i.e. run as the console script; a caller that passes ``argv`` keeps Python's
+    warnings machinery, e.g. to catch them)."""
     args = _parser().parse_args(argv)
+    if not (argv is None if plain_warnings is None else plain_warnings):
+        return _run(args)
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_printer(args.command)
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the parsed command: its outputs checked first, the library's errors as a message."""
     try:
         # outputs that cannot be written are refused before the work, not after it
         _output(getattr(args, "json", None), "--json")

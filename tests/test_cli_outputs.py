@@ -189,3 +189,20 @@ def test_time_scale_reads_logs_stamped_in_nanoseconds(tmp_path, capsys):
     )
     with pytest.raises(SystemExit, match="--time-scale 2 applies to none of the logs"):
         main(["compare", str(euroc), "--time-scale", "2", "--methods", "cv"])
+
+
+def test_the_librarys_warnings_are_one_line_that_names_the_command(tmp_path, capsys):
+    log = _csv(tmp_path / "log.csv")
+    rows = log.read_text().splitlines()
+    log.write_text("\n".join([*rows[:40], rows[40], *rows[40:]]) + "\n")  # one sample logged twice
+    assert main(["compare", str(log), "--methods", "cv"], plain_warnings=True) == 0
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if "warning" in x]
+    assert lines and all(x.startswith("hybridtraj compare: warning: ") for x in lines), err
+    assert "UserWarning" not in err and ".py:" not in err  # no Python file, line or source line
+    assert "dropped 1 of 121 sample that repeat" in err and "out of time order" not in err  # only what happened
+    import warnings
+
+    assert "cli" not in getattr(warnings.showwarning, "__module__", "")  # restored after the command
+    with pytest.warns(UserWarning, match="repeat an earlier sample.s time"):  # a caller's own machinery
+        assert main(["compare", str(log), "--methods", "cv"]) == 0

@@ -118,11 +118,12 @@ def make_track(
     keep[1:] = np.diff(t) != 0
     n_dup = int((~keep).sum())
     if n_moved or n_dup:
-        warnings.warn(
-            f"{source}: {n_moved} of {t.shape[0]} samples were out of time order and were sorted; "
-            f"dropped {n_dup} samples that repeat an earlier sample's time (the first one is kept)",
-            stacklevel=3,
-        )
+        done = [f"{n_moved} of {t.shape[0]} samples were out of time order and were sorted"] if n_moved else []
+        if n_dup:
+            s = "" if n_dup == 1 else "s"
+            n = t.shape[0]
+            done.append(f"dropped {n_dup} of {n} sample{s} that repeat an earlier sample's time (the first is kept)")
+        warnings.warn(f"{source}: " + "; ".join(done), stacklevel=3)
         t, p = t[keep], p[keep]
         v = None if v is None else v[keep]
     if t.shape[0] > 1:
