@@ -103,3 +103,25 @@ def test_training_refuses_windows_without_the_baseline():
     cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc", baseline="quadrotor")
     with pytest.raises(ValueError, match="carry no baseline velocities"):
         train(cfg, ws, vs, TrainConfig(epochs=1, threads=1), progress=False)
+
+
+def test_a_stream_passes_its_frame_to_the_quadrotor_baseline(windows):
+    """Through the Predictor (histories relative to their last sample) the baseline's warm start knows the
+    absolute time and place of each fit, so a stream shifts it by the intervals elapsed."""
+    from hybridtraj import Predictor
+    from hybridtraj.learned.model import LearnedModel, Normalizer
+
+    ws, _ = windows
+    cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc", baseline="quadrotor")
+    model = LearnedModel(cfg, Normalizer.fit(ws.x, "white"), 1.0, cfg.build())
+    fc = LearnedForecaster(model)
+    pred = Predictor(forecaster=fc)
+    t = 100.0 + 0.1 * np.arange(30)
+    p = np.column_stack([2 * t, np.cos(t), 5 + 0 * t])
+    for k in range(20):
+        pred.update(t[k], p[k])
+    for k in range(20, 23):
+        pred.update(t[k], p[k])
+        pred.forecast()
+        t_last, p_last, _ = fc._baseline._last
+        assert t_last == pytest.approx(t[k]) and np.allclose(p_last, p[k])

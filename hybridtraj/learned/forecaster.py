@@ -8,7 +8,7 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..estimators import KalmanFrontEnd
-from ..forecaster import Forecaster, reset_forecasters
+from ..forecaster import Forecaster, pass_frame, reset_forecasters
 from ..types import Forecast
 from .dataset import baseline_forecaster, baseline_velocities
 from .features import from_heading, heading, rotate_features, to_heading, window_features
@@ -93,6 +93,19 @@ class LearnedForecaster:
         within a stream)."""
         reset_forecasters(self._baseline)
 
+    def _baseline_forecaster(self) -> Forecaster | None:
+        """The non-cv baseline's forecaster (None on the cv baseline): its optimisation problem is built on
+        first use, once, and warm-starts in a stream."""
+        c = self.model.config
+        if c.residual and c.baseline != "cv" and self._baseline is None:
+            self._baseline = baseline_forecaster(c.baseline, self.frontend)
+        return self._baseline
+
+    def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
+        """Pass the frame of the next call's histories on to a non-cv baseline that warm-starts (see
+        :meth:`~hybridtraj.physics.QuadrotorForecaster.set_frame`), as the Predictor gives it."""
+        pass_frame(t_ref, p_ref, self._baseline_forecaster())
+
     def __repr__(self) -> str:
         c = self.model.config
         return (
@@ -106,12 +119,9 @@ class LearnedForecaster:
         p0 = positions[:, -1:]
         f = window_features(self.frontend, times - t0, positions - p0, self.model.config.features)
         base = None
-        if self.model.config.residual and self.model.config.baseline != "cv":
-            if self._baseline is None:  # its optimisation problem is built once, and warm-starts in a stream
-                self._baseline = baseline_forecaster(self.model.config.baseline, self.frontend)
-            base = baseline_velocities(
-                self.model.config.baseline, self.frontend, times, positions, forecaster=self._baseline
-            )
+        baseline = self._baseline_forecaster()
+        if baseline is not None:
+            base = baseline_velocities(self.model.config.baseline, self.frontend, times, positions, forecaster=baseline)
         if self.model.config.frame == "heading":  # in each history's heading frame, and back
             c, s = heading(f.velocity)
             if base is not None:
