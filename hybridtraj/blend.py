@@ -103,7 +103,9 @@ class BlendedForecaster:
             raise ValidationError("both forecasters of a blend must return a position covariance")
         ta = np.trace(a.position_cov, axis1=-2, axis2=-1)
         tb = np.trace(b.position_cov, axis1=-2, axis2=-1)
-        w = (tb / np.maximum(ta + tb, 1e-300))[..., None]
+        total = ta + tb
+        # two certain forecasts (zero traces, custom forecasters only) count equally, not all on the fallback
+        w = np.where(total > 0, tb / np.where(total > 0, total, 1.0), 0.5)[..., None]
         if self.anchor:
             d = b.positions - a.positions
             w2 = w[..., None]

@@ -70,6 +70,15 @@ def test_equal_forecasts_keep_position_and_blend_covariance():
     np.testing.assert_allclose(f.position_cov, np.broadcast_to(2.0 * np.eye(3), f.position_cov.shape))
 
 
+def test_two_certain_forecasts_count_equally():
+    """Zero-trace covariances on both sides (custom forecasters) give weight 1/2, not all to the fallback;
+    the mixture then covers both."""
+    t, p, fut = _hist()
+    f = BlendedForecaster(Fixed(1.0, 0.0, "a"), Fixed(-1.0, 0.0, "b")).predict(t, p, fut)
+    np.testing.assert_allclose(f.positions, np.broadcast_to(p[:, -1:], f.positions.shape), atol=1e-12)
+    np.testing.assert_allclose(f.position_cov, np.broadcast_to(np.ones((3, 3)), f.position_cov.shape))
+
+
 def test_blend_of_real_forecasters_is_a_valid_forecast():
     t, p, fut = _hist()
     bl = BlendedForecaster(KinematicForecaster("cv"), PolynomialForecaster(2), name="cv+poly")

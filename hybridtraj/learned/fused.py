@@ -407,7 +407,7 @@ def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, anchor
                 cb[a, b] = (iso if a == b else 0.0) + w2 * u[a] * u[b]
         ta = ca_[0, 0] + ca_[1, 1] + ca_[2, 2]
         tb = cb[0, 0] + cb[1, 1] + cb[2, 2]
-        w = tb / max(ta + tb, 1e-300)
+        w = tb / (ta + tb) if ta + tb > 0.0 else 0.5  # as BlendedForecaster
         if anchor:  # BlendedForecaster(anchor=True): the network's mean, the mixture's moment about it
             for a in range(3):
                 out_pos[h, a] = pa[a] + p_off[a]
