@@ -12,6 +12,7 @@ from hybridtraj.blend import BlendedForecaster
 from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.learned import LearnedForecaster, LearnedModel, default_model_path
 from hybridtraj.learned.checkpoint import load_checkpoint
+from hybridtraj.learned.forecaster import MIN_SPAN, settled_span
 from hybridtraj.learned.fused import FusedForecaster, fusable
 
 pytestmark = pytest.mark.usefixtures("torch_one_thread")
@@ -145,7 +146,11 @@ def test_fused_mirror_equals_the_mirror_average_of_the_fused_blend(kw):
         fut = t[-1:] + np.array([0.1, 0.5, 1.0, 1.7])
         a, b = wrapped.predict(t[None], p[None], fut[None]), fused.predict(t[None], p[None], fut[None])
         _assert_same(a, b, atol=1e-4)
-        assert np.abs(b.positions - plain.predict(t[None], p[None], fut[None]).positions).max() > 1e-6
+        change = np.abs(b.positions - plain.predict(t[None], p[None], fut[None]).positions).max()
+        if settled_span(t[None], fe.max_gap)[0] >= MIN_SPAN:
+            assert change > 1e-6
+        else:  # too short since the last restart for the network: constant velocity, which the mirror keeps
+            assert change < 1e-9
     t = np.stack([np.cumsum(np.full(21, 0.1)) + 10.0 * b for b in range(70)])
     p = np.stack(
         [x[1][:5].mean(0) + np.cumsum(np.random.default_rng(b).normal(0, 0.3, (21, 3)), 0) for b, x in enumerate(hist)]
@@ -174,7 +179,9 @@ def test_fused_anchored_equals_the_modular_anchored_blend(mirror):
         _assert_same(a, b, atol=1e-4)
         if not mirror:  # the network's own mean, not the blend's
             np.testing.assert_allclose(b.positions, Predictor(forecaster=net).predict(t, p).positions, atol=1e-4)
-            assert np.abs(b.positions - Predictor(forecaster=blended).predict(t, p).positions).max() > 1e-6
+            change = np.abs(b.positions - Predictor(forecaster=blended).predict(t, p).positions).max()
+            # (too short since the last restart for the network: constant velocity, anchored or not)
+            assert change > 1e-6 if settled_span(t[None], fe.max_gap)[0] >= MIN_SPAN else change < 1e-9
 
 
 def test_anchor_option_of_the_shipped_model():

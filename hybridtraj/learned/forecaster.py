@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import FloatArray
+from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..forecaster import Forecaster, pass_frame, reset_forecasters
 from ..types import Forecast
@@ -15,7 +16,25 @@ from .features import from_heading, heading, rotate_features, to_heading, window
 from .model import LearnedModel, displacements, single_thread
 from .numpy_rnn import NumpyGRUNet
 
-__all__ = ["LearnedForecaster", "ENGINES"]
+__all__ = ["LearnedForecaster", "ENGINES", "MIN_SPAN", "settled_span"]
+
+#: Seconds of samples since the front end's last (re)start (the history's first sample, or the first after a
+#: step longer than its ``max_gap``) that a network forecast needs; over a shorter span the forecast is
+#: constant velocity's. Just after a restart the network reads a grid of states from before the gap and a
+#: velocity the filter does not know yet, and its variance head knows nothing of it: on a 10 Hz circle
+#: with 1.5 s dropouts its 95% ellipsoid at 1 s missed the truth at 94% of the first samples after a gap
+#: (cv 0%), and its error stayed above cv's for 0.5 s (at 10, 20 and 50 Hz alike), below it from 0.6 s.
+MIN_SPAN = 0.6
+
+
+def settled_span(times: FloatArray, max_gap: float) -> FloatArray:
+    """Per history (B, N), the seconds from its front end's last (re)start to its last sample: from the
+    first sample, or from the first after the last step longer than ``max_gap``."""
+    B, N = times.shape
+    gaps = np.diff(times, axis=1) > max_gap  # (B, N - 1): step into sample k + 1
+    last = np.where(gaps.any(axis=1), N - 1 - np.argmax(gaps[:, ::-1], axis=1), 0)
+    return times[:, -1] - times[np.arange(B), last]
+
 
 #: How the network runs at inference: "auto" (NumPy for unidirectional GRU networks, else torch),
 #: "numpy" or "torch".
@@ -52,6 +71,11 @@ class LearnedForecaster:
         when the forecaster is built; needs no torch), "torch" (the module ``model.net`` itself, one
         thread), or "auto": NumPy where it applies, torch otherwise.
 
+    restart_fallback : KinematicForecaster or None
+        What forecasts a history whose samples since the front end's last (re)start span less than
+        :data:`MIN_SPAN` (the first 0.6 s of a stream, or after a gap longer than the front end's
+        ``max_gap``); None: ``KinematicForecaster("cv", frontend)``.
+
     Forecasts at the network's own grid (t_last + 0.1 k, k = 1..10) come straight from it; other
     future times are interpolated along the forecast (linearly in position and variance), and times
     past its end continue at the last forecast velocity with the variance growing as tau^3.
@@ -60,7 +84,12 @@ class LearnedForecaster:
     min_samples = 5
 
     def __init__(
-        self, model: LearnedModel, frontend: KalmanFrontEnd | None = None, name: str = "gru", engine: str = "auto"
+        self,
+        model: LearnedModel,
+        frontend: KalmanFrontEnd | None = None,
+        name: str = "gru",
+        engine: str = "auto",
+        restart_fallback: KinematicForecaster | None = None,
     ) -> None:
         if not isinstance(model, LearnedModel):
             raise TypeError(f"model must be a LearnedModel; got {type(model).__name__}")
@@ -79,6 +108,14 @@ class LearnedForecaster:
         self.model = model
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
         self.name = name
+        if restart_fallback is not None and not isinstance(restart_fallback, KinematicForecaster):
+            raise TypeError(
+                f"restart_fallback must be a KinematicForecaster or None; got {type(restart_fallback).__name__}"
+            )
+        #: what forecasts a history whose samples since the last restart span less than MIN_SPAN
+        self.restart_fallback = (
+            restart_fallback if restart_fallback is not None else KinematicForecaster("cv", self.frontend)
+        )
         self._baseline: Forecaster | None = None  # the non-cv baseline's forecaster, built on first use
         self.engine = engine
         self._numpy: NumpyGRUNet | None = None
@@ -155,6 +192,13 @@ class LearnedForecaster:
         cov[..., 0, 0] = cov[..., 1, 1] = var_f[..., 0]
         cov[..., 2, 2] = var_f[..., 1]
         pos_abs = pos_f + (f.origin + p0[:, 0])[:, None]
+        short = settled_span(times, self.frontend.max_gap) < MIN_SPAN - 1e-9
+        if short.any():  # too little since the last restart for the network: constant velocity (see MIN_SPAN)
+            rows = np.flatnonzero(short)
+            cv = self.restart_fallback.predict(times[rows] - t0[rows], positions[rows] - p0[rows], tau[rows])
+            pos_abs[rows] = cv.positions + p0[rows]
+            vel_f[rows] = cv.velocities
+            cov[rows] = cv.position_cov
         return Forecast(future_times, pos_abs, vel_f, cov, self.name)
 
     def _network(

@@ -54,7 +54,7 @@ from ..estimators.robust import START_SAMPLES, START_STD
 from ..exceptions import ValidationError
 from ..types import Forecast
 from .features import FEATURE_KINDS, HISTORY_STEPS, MIN_HEADING_SPEED, STEP
-from .forecaster import LearnedForecaster
+from .forecaster import MIN_SPAN, LearnedForecaster
 from .model import LearnedModel
 from .numpy_rnn import CHUNK, TILE, _forward, _forward_tiled
 
@@ -71,6 +71,7 @@ _MAX_REJ = int(DEFAULT_MAX_REJECTIONS)
 _PV0 = float(DEFAULT_INIT_STD[0]) ** 2
 _PA0 = float(DEFAULT_INIT_STD[1]) ** 2
 _MIN_HEADING_SPEED = float(MIN_HEADING_SPEED)
+_MIN_SPAN = float(MIN_SPAN)
 
 
 def fusable(model: LearnedModel, frontend: KalmanFrontEnd) -> bool:
@@ -101,7 +102,7 @@ def _unpack(row, mean, cov):
 
 
 #: Length of the context a history's front end hands to its back end (:func:`_front`, :func:`_back`).
-_CTX = 33
+_CTX = 34
 #: Seconds within which a grid point is the sample before it (:func:`_front`'s merge): far below any
 #: sampling step, far above the rounding of times relative to the last sample (~1e-16 s for times of
 #: seconds; times of 10^9 s, epoch stamps, round to ~1e-7 s and then keep a row per grid point).
@@ -129,12 +130,12 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     """The front end of one history, times (N,) and positions (N, 3): writes the network's normalised
     inputs xn (G, F) and the context ``_back`` needs, ctx (_CTX,): the last sample's time, the time of the
     last sample in its own frame, the offset of that frame (3), the filtered velocity (3) and position (3)
-    at the last grid point, its position variance, the heading's cosine and sine, the process density and
-    the filter's packed row at the last sample (18). ``fe`` = (noise floor, gate, gated, squared min
-    outlier, max gap, responsiveness); ``kind`` the index of the feature kind in FEATURE_KINDS. With
-    ``mirror``, also the inputs of the history mirrored in the plane y = 0, xn_m (G, F): the same features
-    with their y components negated, in either frame (the front end is odd in y, and the mirror's heading
-    is the heading mirrored), normalised."""
+    at the last grid point, its position variance, the heading's cosine and sine, the process density, the
+    filter's packed row at the last sample (18) and the seconds since the last (re)start. ``fe`` = (noise
+    floor, gate, gated, squared min outlier, max gap, responsiveness); ``kind`` the index of the feature
+    kind in FEATURE_KINDS. With ``mirror``, also the inputs of the history mirrored in the plane y = 0, xn_m
+    (G, F): the same features with their y components negated, in either frame (the front end is odd in y,
+    and the mirror's heading is the heading mirrored), normalised."""
     floor, gate, gated, mo2, max_gap, resp = fe[0], fe[1], fe[2] > 0.0, fe[3], fe[4], fe[5]
     N = t_in.shape[0]
     G = HISTORY_STEPS
@@ -162,8 +163,11 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     obs = np.ones(N, dtype=np.bool_)
     res = np.zeros(N, dtype=np.bool_)
     res[0] = True
+    start = 0  # the last (re)start: the network needs MIN_SPAN of samples since (LearnedForecaster)
     for k in range(1, N):
         res[k] = t[0, k] - t[0, k - 1] > max_gap
+        if res[k]:
+            start = k
     empty = np.empty((0, 18))
     no_acc = np.empty(0, dtype=np.int8)
     K = _BANK.shape[0]
@@ -316,6 +320,7 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     ctx[14] = q
     for c in range(18):
         ctx[15 + c] = sf[last, c]
+    ctx[33] = t[0, N - 1] - t[0, start]
 
 
 @njit(error_model="numpy")
@@ -327,6 +332,7 @@ def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, anchor
     KH = y.shape[0]
     Hf = fut.shape[0]
     t_last0, tl, hc, hs, q = ctx[0], ctx[1], ctx[12], ctx[13], ctx[14]
+    settling = ctx[33] < _MIN_SPAN - 1e-9  # too little since the last restart for the network
     p_off = ctx[2:5]
     v0 = ctx[5:8]
     origin = ctx[8:11]
@@ -405,6 +411,12 @@ def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, anchor
         for a in range(3):
             for b in range(3):
                 cb[a, b] = (iso if a == b else 0.0) + w2 * u[a] * u[b]
+        if settling:  # LearnedForecaster's restart fallback: the network's forecast is cv's
+            for a in range(3):
+                pa[a] = pb[a]
+                both[3 + a] = vb[a]
+                for b in range(3):
+                    ca_[a, b] = cb[a, b]
         ta = ca_[0, 0] + ca_[1, 1] + ca_[2, 2]
         tb = cb[0, 0] + cb[1, 1] + cb[2, 2]
         w = tb / (ta + tb) if ta + tb > 0.0 else 0.5  # as BlendedForecaster
@@ -584,8 +596,8 @@ class FusedForecaster:
         self.model = model
         self.frontend = fe
         self.name = name
-        self.primary = LearnedForecaster(model, fe, name=f"{name}-net", engine="numpy")
         self.fallback = KinematicForecaster("cv", fe, weights=cv_weights)
+        self.primary = LearnedForecaster(model, fe, name=f"{name}-net", engine="numpy", restart_fallback=self.fallback)
         c = model.config
         net = self.primary._numpy
         assert net is not None  # engine="numpy" on a unidirectional GRU

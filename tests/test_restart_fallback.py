@@ -1,0 +1,115 @@
+"""Just after the front end (re)starts, the learned forecasters forecast constant velocity: the network reads
+a grid of states from before the gap and a velocity the filter does not know yet, and its variance head knows
+nothing of it (each test fails on the code before the fallback)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _helpers import tiny_learned_model
+
+from hybridtraj import Predictor
+from hybridtraj.baselines import KinematicForecaster
+from hybridtraj.estimators import KalmanFrontEnd
+from hybridtraj.learned import LearnedForecaster
+from hybridtraj.learned.forecaster import MIN_SPAN, settled_span
+
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
+
+
+def _truth(t: np.ndarray) -> np.ndarray:
+    return np.column_stack([18 * np.cos(0.3 * t), 18 * np.sin(0.3 * t), 10 + 0.2 * np.sin(t)])
+
+
+def _gappy_stream(duration: float, rate: float = 10.0, seed: int = 9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A circle sampled at ``rate`` with a 1.5 s dropout every 6 s (longer than the front end's max_gap),
+    3 cm of noise; returns times, positions and the seconds since the last gap (inf before the first)."""
+    ts, t = [], 0.0
+    while t < duration:
+        ts.append(t)
+        t += 1.0 / rate
+        if len(ts) % int(6 * rate) == 0:
+            t += 1.5
+    times = np.array(ts)
+    since = np.full(times.shape, np.inf)
+    for g in np.flatnonzero(np.diff(times) > 1.0) + 1:
+        after = times >= times[g]
+        since[after] = times[after] - times[g]
+    pos = _truth(times) + np.random.default_rng(seed).normal(0, 0.03, (len(times), 3))
+    return times, pos, since
+
+
+def test_settled_span_counts_from_the_last_restart():
+    t = np.array([[0.0, 0.1, 0.2, 1.5, 1.6, 1.7], [0.0, 0.1, 0.2, 0.3, 0.4, 0.5], [0.0, 2.0, 4.0, 4.1, 4.2, 6.0]])
+    np.testing.assert_allclose(settled_span(t, 1.0), [0.2, 0.5, 0.0])
+    np.testing.assert_allclose(settled_span(t, 3.0), [1.7, 0.5, 6.0])
+
+
+def test_the_shipped_model_forecasts_constant_velocity_just_after_a_gap():
+    times, pos, since = _gappy_stream(30.0)
+    default, cv, mirror = Predictor("default"), Predictor("cv"), Predictor("default+mirror")
+    checked = {"fallback": 0, "network": 0}
+    for i in range(len(times)):
+        for pr in (default, cv, mirror):
+            pr.update(times[i], pos[i])
+        if i < 30 or since[i] > 1.0:
+            continue
+        f, g, m = default.forecast(), cv.forecast(), mirror.forecast()
+        if since[i] < MIN_SPAN - 1e-9:  # the network abstains: cv's forecast, mean and covariance
+            checked["fallback"] += 1
+            for h in (f, m):
+                np.testing.assert_allclose(h.positions, g.positions, rtol=0, atol=1e-9)
+                np.testing.assert_allclose(h.position_cov, g.position_cov, rtol=1e-9, atol=1e-12)
+        else:
+            checked["network"] += 1
+            assert np.abs(f.positions - g.positions).max() > 1e-3
+    assert checked["fallback"] >= 10 and checked["network"] >= 5
+
+
+def test_the_ellipsoid_holds_the_truth_after_gaps():
+    """Before the fallback, the default's 95% ellipsoid at 1 s missed the truth at 94-97% of the first
+    samples after a gap (cv 0%)."""
+    times, pos, since = _gappy_stream(80.0)
+    pr = Predictor("default")
+    outside = []
+    for i in range(len(times)):
+        pr.update(times[i], pos[i])
+        if i >= 30 and since[i] < 0.35:  # the first four samples after each gap
+            f = pr.forecast()
+            e = f.positions[-1] - _truth(f.times[-1:])[0]
+            outside.append(e @ np.linalg.solve(f.position_cov[-1], e) > 7.815)
+    assert len(outside) >= 30
+    assert np.mean(outside) <= 0.05
+
+
+@pytest.mark.parametrize("engine", ["numpy", "torch"])
+def test_the_modular_forecaster_takes_its_restart_fallback(engine):
+    rng = np.random.default_rng(2)
+    t = np.cumsum(rng.uniform(0.05, 0.12, (4, 30)), axis=1)
+    t[0, 25:] += 2.0  # restarts 5 samples before the end
+    t[1, 28:] += 2.0  # 2 samples before
+    p = rng.normal(0, 1, (4, 1, 3)) + 3.0 * t[..., None] + rng.normal(0, 0.02, (4, 30, 3))
+    t3, p3 = t[2:3, -5:], p[2:3, -5:]  # and a short history (0.2-0.5 s)
+    model = tiny_learned_model(t, p, 3)
+    fe = KalmanFrontEnd()
+    custom = KinematicForecaster("cv", fe, weights=(2.0, 0.5, 1.0, 0.5))
+    net = LearnedForecaster(model, fe, engine=engine)
+    own = LearnedForecaster(model, fe, engine=engine, restart_fallback=custom)
+    fut = t[:, -1:] + 0.1 * np.arange(1, 11)
+    f = net.predict(t, p, fut)
+    cv = KinematicForecaster("cv", fe).predict(t - t[:, -1:], p - p[:, -1:], fut - t[:, -1:])
+    short = settled_span(t, fe.max_gap) < MIN_SPAN
+    assert short.tolist() == [t[0, -1] - t[0, 25] < MIN_SPAN, True, False, False]
+    rows = np.flatnonzero(short)
+    np.testing.assert_allclose(f.positions[rows], cv.positions[rows] + p[rows, -1:], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(f.position_cov[rows], cv.position_cov[rows], rtol=1e-12)
+    assert np.abs(f.positions[~short] - (cv.positions[~short] + p[~short, -1:])).max() > 1e-3
+    g = own.predict(t, p, fut)
+    np.testing.assert_allclose(g.positions, f.positions, rtol=0, atol=1e-9)  # the same means (weights: variances)
+    assert not np.allclose(g.position_cov[rows], f.position_cov[rows])
+    np.testing.assert_allclose(g.position_cov[~short], f.position_cov[~short])
+    fs = net.predict(t3, p3, t3[:, -1:] + 0.1 * np.arange(1, 11))
+    cs = KinematicForecaster("cv", fe).predict(t3, p3, t3[:, -1:] + 0.1 * np.arange(1, 11))
+    np.testing.assert_allclose(fs.positions, cs.positions, rtol=0, atol=1e-9)
+    with pytest.raises(TypeError, match="restart_fallback must be a KinematicForecaster or None; got str"):
+        LearnedForecaster(model, fe, restart_fallback="cv")  # type: ignore[arg-type]
