@@ -20,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
@@ -62,7 +63,7 @@ class ToldCV:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
-    ap.add_argument("--stride", type=int, default=5)
+    ap.add_argument("--stride", type=positive_int, default=5)
     args = ap.parse_args()
     flights = dev_flights(args.flights)
     ours = {"cv": KinematicForecaster("cv"), "ca": KinematicForecaster("ca"), "poly": PolynomialForecaster(2)}

@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import existing_file, natural_int, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, SHARED, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -37,11 +38,13 @@ from hybridtraj.evaluation import (  # noqa: E402
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    ap.add_argument("--model", type=existing_file, default=None, help="checkpoint (default: the shipped model)")
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--vector", default=str(SHARED / "vector"), help="published checkpoints ('' to skip)")
-    ap.add_argument("--stride", type=int, default=5)
-    ap.add_argument("--sim", type=int, default=120, help="held-out simulated flights to score as well (0: none)")
+    ap.add_argument("--stride", type=positive_int, default=5)
+    ap.add_argument(
+        "--sim", type=natural_int, default=120, help="held-out simulated flights to score as well (0: none)"
+    )
     ap.add_argument(
         "--ensemble",
         default=None,

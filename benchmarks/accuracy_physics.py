@@ -17,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj.baselines import KinematicForecaster  # noqa: E402
@@ -27,7 +28,7 @@ from hybridtraj.physics import QuadrotorForecaster  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
-    ap.add_argument("--stride", type=int, default=5)
+    ap.add_argument("--stride", type=positive_int, default=5)
     args = ap.parse_args()
     flights = dev_flights(args.flights)
     rows = []

@@ -24,6 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import existing_file, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -35,9 +36,11 @@ CLASSICAL = ("cv", "ca", "poly")
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default=None, help="checkpoint (default: the shipped model and ensemble)")
+    ap.add_argument(
+        "--model", type=existing_file, default=None, help="checkpoint (default: the shipped model and ensemble)"
+    )
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
-    ap.add_argument("--stride", type=int, default=5)
+    ap.add_argument("--stride", type=positive_int, default=5)
     args = ap.parse_args()
     flights = dev_flights(args.flights)
     fcs = {

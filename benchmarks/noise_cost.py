@@ -65,16 +65,21 @@ def main() -> None:
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--skip-sim", action="store_true", help="only the recorded flights")
     args = ap.parse_args()
+    models = [m for m in args.model.split(",") if m]
+    missing = [m for m in models if not Path(m).is_file()]
+    if missing:
+        ap.error(f"argument --model: expected existing files; got {missing}")
     real = dev_flights(args.flights)
     fcs = {"default": Predictor.load().forecaster, "cv": KinematicForecaster("cv")}
-    for m in [m for m in args.model.split(",") if m]:
+    for m in models:
         fcs[Path(m).stem] = Predictor.load(m).forecaster
-    n = 12 * len(SIM_KINDS)
-    sim = simulate_flights(n, duration=30.0, kinds=SIM_KINDS, vehicle="pointmass", seed=778)
-    simf = [(str(sim.kinds[i]), sim.track(i)) for i in range(n)]
+    sets = [("recorded", real)]
+    if not args.skip_sim:
+        n = 12 * len(SIM_KINDS)
+        sim = simulate_flights(n, duration=30.0, kinds=SIM_KINDS, vehicle="pointmass", seed=778)
+        sets.insert(0, ("simulated, held out", [(str(sim.kinds[i]), sim.track(i)) for i in range(n)]))
 
     print("1. RMSE of the 1 s forecast (m), not told the noise")
-    sets = [("recorded", real)] if args.skip_sim else [("simulated, held out", simf), ("recorded", real)]
     for sigma in (0.0, 0.05, 0.2):
         for label, fl in sets:
             ev = evaluate(fcs, fl, InputCorruption(noise_std=sigma), stride=5)
@@ -115,9 +120,19 @@ def main() -> None:
         if d.size:
             pc = ", ".join(f"{1000 * v:.0f}" for v in np.percentile(d, [1, 10, 50, 90, 99]))
             print(f"  {fam} {i:<3} {pc}  over 20 ms: {np.mean(np.abs(d) > 0.02):.2f}")
-    gz = [(f"{fam}{i}", tr) for i, (fam, tr) in enumerate(real) if fam == "gazebo"]
+    # the gazebo flights one by one, each with the noise draws section 1 gave it (seed 0 + its index among the
+    # recorded flights); "all" is the mean over their windows, section 1's gazebo figure
+    gz = [(i, tr) for i, (fam, tr) in enumerate(real) if fam == "gazebo"]
     for sigma in (0.0, 0.05):
-        print(evaluate(fcs, gz, InputCorruption(noise_std=sigma), stride=5).table(("rmse",)))
+        print(f"  gazebo, RMSE at {sigma:g} m: " + "  ".join(f"{m:>10}" for m in fcs))
+        per: dict[str, list[np.ndarray]] = {m: [] for m in fcs}
+        for i, tr in gz:
+            ev = evaluate(fcs, [(f"flight {i}", tr)], InputCorruption(noise_std=sigma), stride=5, seed=i)
+            scores = ev.families[f"flight {i}"]
+            print(f"  {f'flight {i}':<22}" + "  ".join(f"{scores[m].summary['rmse']:10.3f}" for m in fcs))
+            for m in fcs:
+                per[m].append(scores[m].rmse)
+        print(f"  {'all':<22}" + "  ".join(f"{np.concatenate(per[m]).mean():10.3f}" for m in fcs))
 
 
 def stamp_offsets(p: np.ndarray, dt: float = 0.1) -> np.ndarray:

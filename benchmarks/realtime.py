@@ -10,7 +10,7 @@ both sides of a ratio.
   (target: 2x);
 - front end: a 20,000-sample flight filtered and smoothed (target: at most 0.2 s);
 - the network alone, by engine (the compiled default, onnxruntime on the exported graph, torch), for one
-  window and for 1,024, and how close the batch comes to the compute bound: the network's multiply-adds
+  window and for 1,024, and how close the batch comes to NumPy's float32 product rate: the network's multiply-adds
   per forecast counted from its shapes against NumPy's float32 matrix product measured here.
 
     python benchmarks/realtime.py [--vector ../shared/data/vector/sim/vel_white_64x2.pth] [--repeat 5] [--model M.npz]
@@ -19,6 +19,7 @@ both sides of a ratio.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -27,6 +28,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import existing_file, positive_int  # noqa: E402
 from _timing import interleaved_times, median_ratio, median_time, ratio_spread  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -40,8 +42,22 @@ from hybridtraj.synth import simulate_flights  # noqa: E402
 DEFAULT_VECTOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "vector" / "sim" / "vel_white_64x2.pth"
 
 
+def two_cpus() -> str:
+    """Hold the process to two of the CPUs it may use, as the issue's "two threads" means (the compiled
+    paths split a batch over every CPU the process may run on); returns what was done, for the output."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux: nothing to hold, say so
+        return f"{os.cpu_count()} CPUs (not held to two: no sched_setaffinity here)"
+    if len(cpus) > 2:
+        os.sched_setaffinity(0, set(cpus[:2]))
+        return f"held to CPUs {cpus[0]} and {cpus[1]} of {len(cpus)}"
+    return f"{len(cpus)} CPU{'s' if len(cpus) > 1 else ''}"
+
+
 def reference(ck, hist: np.ndarray) -> np.ndarray:  # noqa: ANN001
-    """The authors' pipeline on histories (B, 21, 3) already on the 0.1 s grid."""
+    """The authors' pipeline on histories (B, 21, 3) already on the 0.1 s grid (a white-normalised velocity
+    model: main refuses any other)."""
     v = np.diff(hist, axis=1) / 0.1
     v = np.concatenate([v, v[:, -1:]], axis=1)
     x = (v - ck.stats["input_mean"]) @ ck.stats["L_matrix"].T
@@ -54,12 +70,20 @@ def reference(ck, hist: np.ndarray) -> np.ndarray:  # noqa: ANN001
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--vector", default=str(DEFAULT_VECTOR))
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--model", default=None, help="checkpoint to time in place of the shipped model")
+    ap.add_argument("--repeat", type=positive_int, default=5)
+    ap.add_argument(
+        "--model", type=existing_file, default=None, help="checkpoint to time in place of the shipped model"
+    )
     args = ap.parse_args()
     if not Path(args.vector).is_file():
         sys.exit(f"the reference checkpoint {args.vector} is missing")
     ck = load_vector(args.vector)
+    if ck.kind != "vel" or ck.norm != "white":
+        sys.exit(
+            f"the reference must be a white-normalised velocity model (vel_white_*.pth), as the issue's is; got "
+            f"{Path(args.vector).name} ({ck.kind}, {ck.norm})"
+        )
+    print(f"machine: {two_cpus()}")
     # flown at 100 Hz (the quadrotor's integration rate) and sampled at 10 Hz: integrating the vehicle at
     # 10 Hz itself diverges for some flights
     sim = simulate_flights(8, duration=60.0, rate=100.0, seed=2)
@@ -142,8 +166,14 @@ def main() -> None:
     # on a shared two-core machine torch's two-thread run of the reference can be many times slower than
     # its one-thread run: print both, so that the ratio above can be read
     torch.set_num_threads(1)
-    refb1 = median_time(lambda: reference(ck, X), args.repeat)
-    print(f"  (the reference on one thread: {1024 / refb1:,.0f} windows/s; shipped model {refb1 / oursb:.2f}x that)")
+    b1 = interleaved_times(
+        {"reference": lambda: reference(ck, X), "ours": lambda: pred.predict_batch(T, X)}, args.repeat
+    )
+    refb1 = float(np.median(b1["reference"]))
+    print(
+        f"  (the reference on one thread: {1024 / refb1:,.0f} windows/s; shipped model "
+        f"{median_ratio(b1['reference'], b1['ours']):.2f}x that, the two taking turns)"
+    )
 
     long = simulate_flights(1, duration=100.0, rate=200.0, kinds=("tour",), seed=3).track(
         0, noise_std=0.05, rng=np.random.default_rng(1)
@@ -225,13 +255,20 @@ def network_alone(repeat: int, path: str | None = None) -> dict[str, float]:
         print(f"  1,024 windows, two threads, {name:>18}: {rates[name]:10,.0f} windows/s")
     torch.set_num_threads(1)
     a = rng.normal(size=(1024, 1024)).astype(np.float32)
-    gemm = 2 * 1024**3 / median_time(lambda: a @ a, repeat)
-    bound = gemm / flops
-    best = max(rates.values())
+    # NumPy's float32 product, taking turns with the compiled network (load falls on both alike)
+    gt = interleaved_times({"gemm": lambda: a @ a, "network": batch["compiled (default)"]}, repeat)
+    gemm = 2 * 1024**3 / float(np.median(gt["gemm"]))
+    at_gemm = gemm / flops
+    share = median_ratio(gt["gemm"], gt["network"]) * (1024 * flops) / (2 * 1024**3)  # its FLOP rate / NumPy's
     print(
-        f"  compute bound: {flops / 1e6:.2f} MFLOP per forecast; NumPy float32 matmul here {gemm / 1e9:.0f} GFLOP/s "
-        f"-> {bound:,.0f} forecasts/s; the compiled network reaches {rates['compiled (default)'] / bound:.0%} of it "
-        f"(best engine {best / bound:.0%})"
+        f"  compute reference: {flops / 1e6:.2f} MFLOP per forecast; NumPy's float32 1024x1024 product here "
+        f"{gemm / 1e9:.0f} GFLOP/s -> {at_gemm:,.0f} forecasts/s at that rate; the compiled network, taking turns "
+        f"with it, reaches {share:.0%} of it"
+        + (
+            " (over 100%: one large product timed alone is no bound for kernels that keep the small weights in cache)"
+            if share > 1
+            else ""
+        )
     )
     return rates
 

@@ -3,7 +3,9 @@
 The quadrotor issue asks whether the GRU correcting the quadrotor model's rollout (the hybrid) beats
 the GRU correcting constant velocity by at least 10% on the agile families (blackbird, uzhfpv, gazebo)
 at 0.05 m noise. The three variants are trained here on the same simulated quadrotor flights (one
-seed), with the same configuration otherwise (the shipped model's) and the same number of epochs, and
+seed), with the same configuration otherwise (the first release's: a 64x2 GRU on velocity, acceleration
+and the noise and density levels, dropout 0.5, world frame, the five basic kinds; not the shipped model's
+heading frame, dropout 0.1 and eight kinds) and the same number of epochs, and
 scored on the recorded dev flights with the foundation protocol (the network alone, not blended).
 The quadrotor baseline costs a moving-horizon fit per window, which is what bounds the data size on a
 CPU.
@@ -23,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import natural_int, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj.evaluation import InputCorruption, evaluate  # noqa: E402
@@ -42,11 +45,11 @@ VARIANTS = {
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--flights", type=int, default=300)
-    ap.add_argument("--epochs", type=int, default=8)
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--stride", type=int, default=5, help="dev-flight windows every this many grid samples")
+    ap.add_argument("--flights", type=positive_int, default=300)
+    ap.add_argument("--epochs", type=positive_int, default=8)
+    ap.add_argument("--threads", type=positive_int, default=1)
+    ap.add_argument("--seed", type=natural_int, default=0)
+    ap.add_argument("--stride", type=positive_int, default=5, help="dev-flight windows every this many grid samples")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--dev", default=str(DEV_FLIGHTS))
     ap.add_argument("--out", default=None, help="folder for checkpoints and results.json")

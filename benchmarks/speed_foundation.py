@@ -18,6 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import natural_int, positive_int  # noqa: E402
 from _timing import median_time  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -27,8 +28,8 @@ from hybridtraj.synth import simulate_flights  # noqa: E402
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeat", type=int, default=7)
-    ap.add_argument("--synth-flights", type=int, default=5000)
+    ap.add_argument("--repeat", type=positive_int, default=7)
+    ap.add_argument("--synth-flights", type=natural_int, default=5000, help="0: skip")
     args = ap.parse_args()
     sim = simulate_flights(1, duration=100.0, rate=200.0, kinds=("tour",), seed=3)
     tr = sim.track(0, noise_std=0.05, rng=np.random.default_rng(0))
@@ -37,7 +38,10 @@ def main() -> None:
     n = len(tr)
     t_auto = median_time(lambda: fe_auto.smooth(tr), args.repeat)
     t_fixed = median_time(lambda: fe_fixed.smooth(tr), args.repeat)
-    print(f"smooth {n} samples, noise and process density estimated: {t_auto * 1e3:8.1f} ms  (target < 1000 ms)")
+    print(
+        f"smooth {n} samples, noise and process density estimated: {t_auto * 1e3:8.1f} ms  "
+        "(foundation target < 1000 ms; the performance issue asks <= 200 ms: benchmarks/realtime.py)"
+    )
     print(f"smooth {n} samples, both given:                        {t_fixed * 1e3:8.1f} ms")
 
     rng = np.random.default_rng(1)

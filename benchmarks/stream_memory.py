@@ -3,7 +3,7 @@
 Prints the stream's length (bounded by the 2 s history), the Python heap growth (tracemalloc) and
 whether every forecast covariance stayed symmetric positive definite.
 
-    python benchmarks/stream_memory.py [--updates 1000000] [--method cv]
+    python benchmarks/stream_memory.py [--updates 1000000] [--method cv] [--every 1000]
 """
 
 from __future__ import annotations
@@ -18,14 +18,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import positive_int  # noqa: E402
+
 from hybridtraj import Predictor  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--updates", type=int, default=1_000_000)
+    ap.add_argument("--updates", type=positive_int, default=1_000_000)
     ap.add_argument("--method", default="cv")
-    ap.add_argument("--every", type=int, default=1000)
+    ap.add_argument("--every", type=positive_int, default=1000)
     args = ap.parse_args()
     pred = Predictor(args.method)
     rng = np.random.default_rng(0)
@@ -33,6 +35,7 @@ def main() -> None:
     tracemalloc.start()
     base = None
     spd = True
+    forecasts = 0
     longest = 0
     start = time.perf_counter()
     for k in range(args.updates):
@@ -49,15 +52,19 @@ def main() -> None:
         if k % args.every == 0 and pred.stream_length >= pred.min_samples:
             c = pred.forecast().position_cov
             spd &= bool(np.allclose(c, np.swapaxes(c, -1, -2)) and np.linalg.eigvalsh(c).min() > 0)
+            forecasts += 1
         if k == 10_000:
             base = tracemalloc.get_traced_memory()[0]
     cur, peak = tracemalloc.get_traced_memory()
     dt = time.perf_counter() - start
-    print(
-        f"{args.updates} updates ({args.method}): stream length at most {longest} samples; "
-        f"heap {cur / 1e6:.2f} MB now vs {(base or cur) / 1e6:.2f} MB after 10^4 updates (peak {peak / 1e6:.2f} MB); "
-        f"covariances SPD throughout: {spd}; {dt:.0f} s"
+    heap = (
+        f"heap {cur / 1e6:.2f} MB now vs {base / 1e6:.2f} MB after 10^4 updates (peak {peak / 1e6:.2f} MB)"
+        if base is not None
+        else f"heap {cur / 1e6:.2f} MB (peak {peak / 1e6:.2f} MB; growth n/a: fewer than 10^4 updates)"
     )
+    checked = f"covariances SPD throughout: {spd} ({forecasts} forecasts)" if forecasts else "no forecast made"
+    length = f"stream length at most {longest} samples"
+    print(f"{args.updates} updates ({args.method}): {length}; {heap}; {checked}; {dt:.0f} s")
 
 
 if __name__ == "__main__":

@@ -3,8 +3,9 @@ curves, on the point-mass flights and on the quadrotor flights, then scored on t
 
 The quadrotor issue asks: does a model trained on quadrotor-flown simulated flights score better on the
 real dev flights than one trained on the ideal curves? Every variant sees the same references (one
-seed), the same number of flights, the same configuration (the shipped model's) and the same number
-of epochs; only what flew the references differs. Scores: the foundation protocol (mean over the six
+seed), the same number of flights, the same configuration (the default ``ModelConfig()``: a 64x2 GRU on
+velocity and acceleration, dropout 0.5, world frame; the five basic kinds: the first release's, not the
+shipped model's) and the same number of epochs; only what flew the references differs. Scores: the foundation protocol (mean over the six
 families of the per-window RMSE of the 1 s forecast, not told the noise), the network alone.
 
     python benchmarks/training_flights.py [--flights 1500] [--epochs 6] [--threads 1] [--variants ...]
@@ -20,6 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import natural_int, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj.evaluation import InputCorruption, evaluate  # noqa: E402
@@ -33,10 +35,10 @@ VARIANTS = {"ideal": (False, "quadrotor"), "pointmass": (True, "pointmass"), "qu
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--flights", type=int, default=1500)
-    ap.add_argument("--epochs", type=int, default=6, help="the same number of epochs for every variant")
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--flights", type=positive_int, default=1500)
+    ap.add_argument("--epochs", type=positive_int, default=6, help="the same number of epochs for every variant")
+    ap.add_argument("--threads", type=positive_int, default=1)
+    ap.add_argument("--seed", type=natural_int, default=0)
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--dev", default=str(DEV_FLIGHTS))
     ap.add_argument("--out", default=None, help="folder for the checkpoints and results.json")
