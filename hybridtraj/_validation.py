@@ -34,6 +34,13 @@ def as_float_array(name: str, value: Any) -> FloatArray:
         raise TypeError(f"{name} must be an array of real numbers; got None")
     if isinstance(value, (str, bytes)):
         raise TypeError(f"{name} must be an array of real numbers; got {describe(value)}")
+    if isinstance(value, np.ma.MaskedArray) and np.ma.getmaskarray(value).any():
+        # np.asarray would keep the hidden values as if they were data
+        n = int(np.ma.getmaskarray(value).sum())
+        raise ValidationError(
+            f"{name} must be an array of real numbers; got a masked array with {n} of {value.size} entries masked "
+            "(fill or drop the missing values first)"
+        )
     try:
         arr = np.asarray(value)
     except (ValueError, TypeError) as exc:  # ragged nested lists

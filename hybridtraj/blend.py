@@ -35,7 +35,7 @@ from ._jit import njit
 from ._validation import FloatArray
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
-from .forecaster import Forecaster, pass_frame, reset_forecasters
+from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters
 from .types import Forecast
 
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
@@ -89,6 +89,11 @@ class BlendedForecaster:
     def min_samples(self) -> int:
         """The larger of the two forecasters' minimum history lengths."""
         return max(int(self.primary.min_samples), int(self.fallback.min_samples))
+
+    @property
+    def min_history(self) -> float | None:
+        """Seconds of history the two forecasters' fits need (None: neither fits a window)."""
+        return needed_history(self.primary, self.fallback)
 
     def __repr__(self) -> str:
         anchor = ", anchor=True" if self.anchor else ""
@@ -172,6 +177,11 @@ class MirrorAveragedForecaster:
     def min_samples(self) -> int:
         """The forecaster's minimum history length."""
         return int(self.forecaster.min_samples)
+
+    @property
+    def min_history(self) -> float | None:
+        """Seconds of history the forecaster's fit needs (None: it fits no window)."""
+        return needed_history(self.forecaster)
 
     def __repr__(self) -> str:
         return f"MirrorAveragedForecaster({self.forecaster!r}, mirrors={self.mirrors!r})"
@@ -275,6 +285,11 @@ class EnsembleForecaster:
     def min_samples(self) -> int:
         """The largest of the members' minimum history lengths."""
         return max(int(f.min_samples) for f in self.members)
+
+    @property
+    def min_history(self) -> float | None:
+        """Seconds of history the members' fits need (None: none fits a window)."""
+        return needed_history(*self.members)
 
     def __repr__(self) -> str:
         return f"EnsembleForecaster({list(self.members)!r})"

@@ -48,6 +48,14 @@ def pass_frame(t_ref: FloatArray, p_ref: FloatArray, *forecasters: object) -> No
             set_frame(t_ref, p_ref)
 
 
+def needed_history(*forecasters: object) -> float | None:
+    """The longest ``min_history`` (seconds of history a fit needs, as the quadrotor's) among the
+    forecasters that have one, or None: how the blends report what they hold to the Predictor."""
+    needs = [getattr(f, "min_history", None) for f in forecasters]
+    floats = [float(n) for n in needs if isinstance(n, float)]
+    return max(floats) if floats else None
+
+
 def reset_forecasters(*forecasters: object) -> None:
     """Call ``reset()`` on each forecaster that has one (those that keep a warm start between calls):
     how the predictor, the blends and the learned forecaster pass a new stream on to what they hold."""

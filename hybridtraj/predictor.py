@@ -126,7 +126,7 @@ class Predictor:
     ) -> None:
         self.dt = check_positive("dt", dt)
         self.steps = check_int("steps", steps, 1)
-        self.history = check_positive("history", history)
+        self._history = check_positive("history", history)
         self.noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
         self.max_gap = check_positive("max_gap", max_gap)
         if forecaster is not None:
@@ -138,15 +138,39 @@ class Predictor:
             self.forecaster = forecaster
         else:
             self.forecaster = _build(method, self.noise_std, self.max_gap)
-        need = getattr(self.forecaster, "min_history", None)  # seconds of history a forecaster's fit needs
-        if isinstance(need, float) and need > self.history * (1 + _TIME_TOL):
-            raise ValidationError(
-                f"history must cover the {need:g} s that {getattr(self.forecaster, 'name', 'the forecaster')} "
-                f"fits to, or every fit would fall back on the front end; got history={self.history:g} s"
-            )
+        self._check_history_need(self._history)
         self.method = self.forecaster.name
         self._times: deque[float] = deque()
         self._positions: deque[tuple[float, float, float]] = deque()
+
+    def _check_history_need(self, history: float) -> None:
+        need = getattr(self.forecaster, "min_history", None)  # seconds of history a forecaster's fit needs
+        if isinstance(need, float) and need > history * (1 + _TIME_TOL):
+            raise ValidationError(
+                f"history must cover the {need:g} s that {getattr(self.forecaster, 'name', 'the forecaster')} "
+                f"fits to, or every fit would fall back on the front end; got history={history:g} s"
+            )
+
+    @property
+    def history(self) -> float:
+        """Seconds of samples a forecast uses (older ones are dropped). Setting it checks the value and trims
+        the stream at once, so that :meth:`forecast` still equals :meth:`predict` on the samples kept."""
+        return self._history
+
+    @history.setter
+    def history(self, value: float) -> None:
+        h = check_positive("history", value)
+        self._check_history_need(h)
+        self._history = h
+        if self._times:
+            self._trim_stream()
+
+    def _trim_stream(self) -> None:
+        """Drop the stream's samples older than ``history`` before the newest (keeping ``min_samples``)."""
+        horizon = self._times[-1] - self.history * (1 + _TIME_TOL) - _TIME_TOL
+        while len(self._times) > self.min_samples and self._times[0] < horizon:
+            self._times.popleft()
+            self._positions.popleft()
 
     def __repr__(self) -> str:
         return f"Predictor(method={self.method!r}, dt={self.dt!r}, steps={self.steps!r}, history={self.history!r})"
@@ -441,10 +465,7 @@ class Predictor:
             )
         self._times.append(tf)
         self._positions.append((x, y, z))
-        horizon = tf - self.history * (1 + _TIME_TOL) - _TIME_TOL
-        while len(self._times) > self.min_samples and self._times[0] < horizon:
-            self._times.popleft()
-            self._positions.popleft()
+        self._trim_stream()
 
     def forecast(self, at: Any = None) -> Forecast:
         """Forecast from the samples given to :meth:`update`: equal to :meth:`predict` on them."""

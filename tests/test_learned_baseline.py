@@ -115,6 +115,9 @@ def test_a_stream_passes_its_frame_to_the_quadrotor_baseline(windows):
     cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc", baseline="quadrotor")
     model = LearnedModel(cfg, Normalizer.fit(ws.x, "white"), 1.0, cfg.build())
     fc = LearnedForecaster(model)
+    assert fc.min_history == 1.0  # the baseline's fit window: a Predictor checks its history against it
+    with pytest.raises(ValidationError, match="history must cover the 1 s"):
+        Predictor(forecaster=fc, history=0.8)
     pred = Predictor(forecaster=fc)
     t = 100.0 + 0.1 * np.arange(30)
     p = np.column_stack([2 * t, np.cos(t), 5 + 0 * t])

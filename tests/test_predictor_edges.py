@@ -204,3 +204,55 @@ def test_a_zero_dimensional_time_is_a_number():
 def test_a_mirror_named_as_a_string_is_one_mirror():
     m = MirrorAveragedForecaster(KinematicForecaster("cv"), mirrors="yz")
     assert m.mirrors == ("yz",)
+
+
+def test_composites_report_the_history_their_fits_need():
+    from hybridtraj.physics import QuadrotorForecaster
+
+    q = QuadrotorForecaster(window=1.5)
+    cv = KinematicForecaster("cv")
+    for wrapped in (
+        BlendedForecaster(q, cv),
+        BlendedForecaster(cv, q),
+        MirrorAveragedForecaster(q),
+        EnsembleForecaster([cv, q]),
+        MirrorAveragedForecaster(BlendedForecaster(q, cv)),
+    ):
+        assert wrapped.min_history == 1.5
+        with pytest.raises(ValidationError, match=r"history must cover the 1.5 s that .* fits to"):
+            Predictor(forecaster=wrapped, history=1.0)
+        assert Predictor(forecaster=wrapped, history=1.5).history == 1.5
+    assert BlendedForecaster(cv, KinematicForecaster("ca")).min_history is None
+
+
+def test_setting_history_trims_the_stream_at_once():
+    pr = Predictor("cv")
+    t = 0.1 * np.arange(40)
+    p = np.c_[2.0 * t, np.sin(t), np.zeros_like(t)]
+    for ti, pi in zip(t, p, strict=True):
+        pr.update(ti, pi)
+    assert pr.stream_length == 21
+    pr.history = 1.0
+    assert pr.stream_length == 11  # before, 21 until the next update
+    np.testing.assert_array_equal(pr.forecast().positions, pr.predict(t[-21:], p[-21:]).positions)
+    with pytest.raises(ValidationError, match="history"):
+        pr.history = -1.0
+    assert pr.history == 1.0 and pr.stream_length == 11
+    from hybridtraj.physics import QuadrotorForecaster
+
+    q = Predictor(forecaster=QuadrotorForecaster())
+    with pytest.raises(ValidationError, match=r"history must cover the 1 s"):
+        q.history = 0.5
+    assert q.history == 2.0
+
+
+def test_a_masked_sample_is_refused_not_read_through_its_mask():
+    pr = Predictor("cv")
+    with pytest.raises(ValidationError, match=r"position must be .*masked array with 1 of 3 entries masked"):
+        pr.update(0.0, np.ma.masked_array([1.0, 2.0, 3.0], [0, 1, 0]))
+    assert pr.stream_length == 0
+    pr.update(0.0, np.ma.masked_array([1.0, 2.0, 3.0], [0, 0, 0]))  # nothing masked: an ordinary array
+    assert pr.stream_length == 1
+    t = np.ma.masked_array(T, np.arange(21) == 4)
+    with pytest.raises(ValidationError, match=r"times must be .*masked array with 1 of 21 entries masked"):
+        pr.predict(t, P)

@@ -9,7 +9,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
-from ..forecaster import Forecaster, pass_frame, reset_forecasters
+from ..forecaster import Forecaster, needed_history, pass_frame, reset_forecasters
 from ..types import Forecast
 from .dataset import baseline_forecaster, baseline_velocities
 from .features import from_heading, heading, rotate_features, to_heading, window_features
@@ -137,6 +137,11 @@ class LearnedForecaster:
         if c.residual and c.baseline != "cv" and self._baseline is None:
             self._baseline = baseline_forecaster(c.baseline, self.frontend)
         return self._baseline
+
+    @property
+    def min_history(self) -> float | None:
+        """Seconds of history a non-cv baseline's fit needs (None on the cv baseline)."""
+        return needed_history(self._baseline_forecaster())
 
     def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
         """Pass the frame of the next call's histories on to a non-cv baseline that warm-starts (see
