@@ -25,6 +25,7 @@ images of the input (:class:`MirrorAveragedForecaster`) or over networks trained
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from contextlib import nullcontext
 
@@ -168,10 +169,21 @@ class MirrorAveragedForecaster:
         self.mirrors = mirrors
         self.name = name
         self._signs = [np.asarray(MIRRORS[m]) for m in mirrors]
+        # a forecaster that warm-starts across calls (it takes set_frame) gets one copy per mirror image, so
+        # that each copy's warm start follows one image of the stream, not the other images' solutions
+        warm = callable(getattr(forecaster, "set_frame", None))
+        self._images = [copy.deepcopy(forecaster) for _ in mirrors] if warm else [forecaster] * len(mirrors)
+        self._frame: tuple[FloatArray, FloatArray] | None = None
 
     def reset(self) -> None:
-        """Forget any warm start of the forecaster (a new stream)."""
-        reset_forecasters(self.forecaster)
+        """Forget any warm start of the forecaster and its mirror images' copies (a new stream)."""
+        reset_forecasters(self.forecaster, *self._images)
+        self._frame = None
+
+    def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
+        """Pass the frame of the next call's histories on (see ``QuadrotorForecaster.set_frame``): as it is to
+        the forecaster, mirrored to each mirror image's copy."""
+        self._frame = (np.asarray(t_ref, dtype=np.float64), np.asarray(p_ref, dtype=np.float64))
 
     @property
     def min_samples(self) -> int:
@@ -189,10 +201,15 @@ class MirrorAveragedForecaster:
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
         p = np.asarray(positions, dtype=np.float64)
+        frame, self._frame = self._frame, None
+        if frame is not None:
+            pass_frame(frame[0], frame[1], self.forecaster)
         first = self.forecaster.predict(times, p, future_times)
         pos, vel, cov = [first.positions], [first.velocities], [first.position_cov]
-        for s in self._signs:
-            f = self.forecaster.predict(times, p * s, future_times)
+        for s, image in zip(self._signs, self._images, strict=True):
+            if frame is not None and image is not self.forecaster:
+                pass_frame(frame[0], frame[1] * s, image)
+            f = image.predict(times, p * s, future_times)
             pos.append(f.positions * s)
             vel.append(f.velocities * s)
             cov.append(None if f.position_cov is None else f.position_cov * (s[:, None] * s[None, :]))

@@ -256,3 +256,27 @@ def test_a_masked_sample_is_refused_not_read_through_its_mask():
     t = np.ma.masked_array(T, np.arange(21) == 4)
     with pytest.raises(ValidationError, match=r"times must be .*masked array with 1 of 21 entries masked"):
         pr.predict(t, P)
+
+
+def test_a_mirrored_quadrotor_warm_starts_each_image_from_its_own_stream():
+    from hybridtraj.physics import QuadrotorForecaster
+
+    rng = np.random.default_rng(0)
+    t = 100.0 + 0.1 * np.arange(26)
+    p = np.c_[8 * np.cos(0.4 * t), 8 * np.sin(0.4 * t), 5 + 0 * t] + rng.normal(0, 0.03, (26, 3))
+    mirror = MirrorAveragedForecaster(QuadrotorForecaster())
+    image = mirror._images[0]
+    assert image is not mirror.forecaster  # a copy per image: the warm starts must not cross
+    pr = Predictor(forecaster=mirror)
+    for k in range(26):
+        pr.update(t[k], p[k])
+        if k >= 20:
+            pr.forecast()
+            # each fit knows where its (mirrored) history is in absolute terms: its warm start is shifted
+            assert mirror.forecaster._last[0] == pytest.approx(t[k]) and image._last[0] == pytest.approx(t[k])
+            np.testing.assert_allclose(mirror.forecaster._last[1], p[k])
+            np.testing.assert_allclose(image._last[1], p[k] * [1.0, -1.0, 1.0])
+    pr.reset()
+    assert mirror.forecaster._last is None and image._last is None
+    cv = MirrorAveragedForecaster(KinematicForecaster("cv"))
+    assert cv._images[0] is cv.forecaster  # no warm start: no copy
