@@ -177,7 +177,7 @@ class MirrorAveragedForecaster:
 
     def reset(self) -> None:
         """Forget any warm start of the forecaster and its mirror images' copies (a new stream)."""
-        reset_forecasters(self.forecaster, *self._images)
+        reset_forecasters(self.forecaster, *(f for f in self._images if f is not self.forecaster))
         self._frame = None
 
     def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
