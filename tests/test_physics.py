@@ -180,8 +180,35 @@ def test_design_gains_give_the_asked_bandwidth_without_drag():
     np.testing.assert_allclose(g.velocity[0], 2 * 0.9 * 2.0, rtol=1e-6)  # 2 zeta wn
     with pytest.raises(ValidationError, match="damping must lie in"):
         design_gains(prm, damping=0.5)
+    with pytest.raises(ValidationError, match="damping must lie in"):
+        design_gains(prm, damping=float("nan"))
     with pytest.raises(ValidationError, match="bandwidth must be positive"):
         design_gains(prm, bandwidth=-1.0)
+    with pytest.raises(ValidationError, match=r"bandwidth must be a number or an array of shape \(1,\)"):
+        design_gains(prm, bandwidth=np.ones(3))
+
+
+@pytest.mark.parametrize("drag", [0.2, 0.4])
+def test_design_gains_give_the_asked_damping_with_drag(drag):
+    """The controller feeds the drag forward, so the loop it closes is a double integrator: the gains must
+    not count on the drag's damping (designed on the drag-damped plant, 0.75 came out 0.686 at 0.2 / s)."""
+    prm = QuadrotorParams(drag_xy=drag)
+    g = design_gains(prm, bandwidth=1.5, damping=0.75)
+    kp, kv = g.position[0] * g.velocity[0], g.velocity[0]
+    np.testing.assert_allclose([kp, kv], [1.5**2, 2 * 0.75 * 1.5], rtol=1e-6)
+    # flown: a 0.2 m step of the position reference, answered as by the same vehicle without drag (the drag
+    # is fed forward), with the overshoot of a loop damped at 0.75 (2.8%) plus the attitude loop's lag
+    t = np.arange(801) * 0.005
+    step = np.zeros((1, len(t), 3))
+    step[0, 1:, 0] = 0.2
+    z = np.zeros_like(step)
+    x = {}
+    for d in (0.0, drag):
+        q = QuadrotorParams(drag_xy=d, drag_z=0.0).broadcast(1)
+        x[d] = fly(t, (step, z, z), q, design_gains(q, bandwidth=1.5, damping=0.75)).positions[0, :, 0]
+    assert np.max(np.abs(x[drag] - x[0.0])) < 0.004  # 2% of the step
+    overshoot = x[drag].max() / 0.2 - 1
+    assert 0.01 < overshoot < 0.05
 
 
 def test_saturation_limits_tilt_and_collective():
@@ -434,3 +461,57 @@ def test_a_longer_fit_prior_follows_a_sustained_turn():
     assert err["longer"] < err["default"]
     with pytest.raises(ValidationError, match="fit_time"):
         QuadrotorForecaster(fit_time=0.0)
+
+
+def test_rollout_of_a_fast_rate_loop_substeps_and_gives_each_vehicle_its_gains():
+    """One RK4 step per dt diverged for rate loops faster than dt / 2.5 (NaN at tau = 0.015 s, dt = 0.05 s);
+    and a batch gave every vehicle the gains of the first."""
+    fast = QuadrotorParams(rate_time_constant=0.015)
+    p0, v0, a0 = np.zeros((1, 3)), np.array([[3.0, 0.0, 0.0]]), np.array([[0.0, 2.0, 0.0]])
+    _, P, _ = rollout(p0, v0, a0, fast, duration=1.0, dt=0.05, manoeuvre_time=0.3)
+    _, Pf, _ = rollout(p0, v0, a0, fast, duration=1.0, dt=0.005, manoeuvre_time=0.3)
+    assert np.all(np.isfinite(P))
+    np.testing.assert_allclose(P[0], Pf[0, ::10], atol=0.01)
+    both = QuadrotorParams(rate_time_constant=np.array([0.08, 0.02]))
+    _, Pb, _ = rollout(np.zeros((2, 3)), np.repeat(v0, 2, 0), np.repeat(a0, 2, 0), both, duration=1.0, dt=0.02,
+                       manoeuvre_time=0.3)  # fmt: skip
+    _, Pa, _ = rollout(p0, v0, a0, QuadrotorParams(rate_time_constant=0.02), duration=1.0, dt=0.02, manoeuvre_time=0.3)
+    np.testing.assert_allclose(Pb[1], Pa[0], atol=1e-9)  # as flown alone
+    with pytest.raises(ValidationError, match=r"must each have shape \(F, 3\)"):
+        rollout(np.zeros(3), np.zeros(3), np.zeros(3), fast, duration=1.0, dt=0.05, manoeuvre_time=0.3)
+    with pytest.raises(ValidationError, match="dt"):
+        rollout(p0, v0, a0, fast, duration=1.0, dt=0.0, manoeuvre_time=0.3)
+    with pytest.raises(ValidationError, match="manoeuvre_time"):
+        rollout(p0, v0, a0, fast, duration=1.0, dt=0.05, manoeuvre_time=0.0)
+    with pytest.raises(ValidationError, match="time_constant"):
+        manoeuvre_variance(np.ones(2), 1.0, 0.0)
+
+
+def test_a_sample_on_the_first_bins_edge_is_binned_as_knot_index_says():
+    """A sample within knot_index's margin before the window's first bin belongs to knot 0 (it was dropped
+    from the bins, and counted as before the window, so it was in neither the fit nor the arrival cost)."""
+    from hybridtraj.physics.mhe import bin_measurements, knot_index
+
+    t = np.arange(-2.0, 0.001, 0.05)
+    t[19] = -1.05 - 1e-6
+    p = np.c_[t, 0 * t, 0 * t]
+    assert knot_index(t[19:20], -1.0, 0.1)[0] == 0
+    _, _, n = bin_measurements(t, p, 0.0, 1.0, 10)
+    assert n.sum() == np.sum(knot_index(t, -1.0, 0.1) >= 0) == 22
+    with pytest.raises(ValidationError, match="intervals"):
+        bin_measurements(t, p, 0.0, 1.0, 0)
+
+
+def test_the_mhe_fit_names_bad_arguments():
+    from hybridtraj.physics.mhe import MovingHorizonEstimator
+
+    mhe = MovingHorizonEstimator(intervals=7, window=0.7)
+    y, d, w, z0 = np.zeros((8, 3)), np.zeros(8), np.ones(8), np.zeros(mhe.nz)
+    with pytest.raises(ValidationError, match=r"z0 \(29,\)"):
+        mhe.fit(y, d, w, 0.05, np.zeros(5))
+    with pytest.raises(ValidationError, match="arrival's covariance must be symmetric positive definite"):
+        mhe.fit(y, d, w, 0.05, z0, (np.zeros(6), -np.eye(6)))
+    with pytest.raises(ValidationError, match="arrival must be a mean"):
+        mhe.fit(y, d, w, 0.05, z0, (np.zeros(3), np.eye(6)))
+    with pytest.raises(ValidationError, match="sigma"):
+        mhe.fit(y, d, w, 0.0, z0)

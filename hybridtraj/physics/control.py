@@ -11,9 +11,9 @@ autopilot:
     w_cmd  = k_att * angle(b_z, f) * axis (body frame), yaw held   reduced attitude (P)
     w_cmd  <- rate limits
 
-The translational gains (k_p k_v, k_v) come from an LQR on each axis of the drag-damped double
-integrator (python-control ``lqr``), chosen for a closed-loop natural frequency ``bandwidth`` and
-``damping``; the attitude gain places the poles of the angle loop, closed around the first-order rate
+The translational gains (k_p k_v, k_v) come from an LQR on each axis of the double integrator the
+drag feed-forward leaves (python-control ``lqr``), chosen for a closed-loop natural frequency
+``bandwidth`` and ``damping``; the attitude gain places the poles of the angle loop, closed around the first-order rate
 loop of time constant tau, at the damping ``attitude_damping``: tau s^2 + s + k_att = 0 gives
 k_att = 1 / (4 zeta^2 tau). Every function works on a batch of F vehicles.
 """
@@ -60,21 +60,29 @@ def design_gains(
     """
     F = params.batch or 1
     prm = params.broadcast(F)
-    wn = np.broadcast_to(as_float_array("bandwidth", bandwidth), (F,))
-    zeta = np.broadcast_to(as_float_array("damping", damping), (F,))
+    wn_in, zeta_in = as_float_array("bandwidth", bandwidth), as_float_array("damping", damping)
+    for name, arr in (("bandwidth", wn_in), ("damping", zeta_in)):
+        if arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (F,)):
+            raise ValidationError(
+                f"{name} must be a number or an array of shape ({F},) (one per vehicle); got {arr.shape}"
+            )
+    wn = np.broadcast_to(wn_in, (F,))
+    zeta = np.broadcast_to(zeta_in, (F,))
     if np.any(wn <= 0) or not np.all(np.isfinite(wn)):
         raise ValidationError(f"bandwidth must be positive and finite; got {bandwidth!r}")
-    if np.any(zeta < 1 / np.sqrt(2)) or np.any(zeta > 5):
+    if not np.all(np.isfinite(zeta)) or np.any(zeta < 1 / np.sqrt(2)) or np.any(zeta > 5):
         raise ValidationError(f"damping must lie in [0.7071, 5]; got {damping!r}")
     if not 0.3 <= attitude_damping <= 3:
         raise ValidationError(f"attitude_damping must lie in [0.3, 3]; got {attitude_damping!r}")
     kp = np.empty(F)
     kv = np.empty(F)
     B = np.array([[0.0], [1.0]])
-    drag = np.asarray(prm.drag_xy, dtype=float)
+    # per-axis translational model (p, v): a double integrator, because the controller feeds the drag
+    # forward (control_inputs), so the closed loop it sees has none; Q gives s^2 + 2 zeta wn s + wn^2.
+    # (Designed on the drag-damped plant, the loop's damping came out below the one asked: 0.686 for 0.75
+    # with a drag of 0.2 / s.)
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
     for i in range(F):
-        # per-axis translational model (p, v) with linear drag; Q gives s^2 + 2 zeta wn s + wn^2 without drag
-        A = np.array([[0.0, 1.0], [0.0, -drag[i]]])
         Q = np.diag([wn[i] ** 4, 2 * wn[i] ** 2 * (2 * zeta[i] ** 2 - 1)])
         K, _, _ = control.lqr(A, B, Q, np.eye(1))
         kp[i], kv[i] = K[0, 0], K[0, 1]

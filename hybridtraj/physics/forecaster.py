@@ -193,9 +193,8 @@ class QuadrotorForecaster:
         density = self.frontend.select_density(times, positions, sigma)
         h = self.mhe.window / self.mhe.intervals
         knots = times[:, -1:] - self.mhe.window + h * np.arange(self.mhe.intervals + 1)
-        sm, smc = self.frontend.smooth_at(
-            times, positions, np.maximum(knots, times[:, :1]), noise_std=sigma, density=density
-        )
+        at = np.maximum(knots, times[:, :1])  # where the smoothed states are (a short history starts later)
+        sm, smc = self.frontend.smooth_at(times, positions, at, noise_std=sigma, density=density)
         stds = self.manoeuvre_stds(density)
         fit_stds = self.manoeuvre_stds(density, self.fit_time)
         before = np.sum(knot_index(times, knots[:, :1], h) < 0, axis=1)  # samples before the window's first bin
@@ -211,7 +210,7 @@ class QuadrotorForecaster:
             m = sm[b]  # (M + 1, 3, n)
             # outliers: samples far from the smoothed track (nearest knot, first order) are left out
             k = np.clip(knot_index(t, knots[b, 0], h), 0, self.mhe.intervals)
-            pred = m[k, :, 0] + m[k, :, 1] * (t - knots[b, k])[:, None]
+            pred = m[k, :, 0] + m[k, :, 1] * (t - at[b, k])[:, None]
             keep = np.linalg.norm(positions[b] - pred, axis=1) <= OUTLIER_GATE * sigma_fit[b]
             # (the last sample too: it stays the frame's origin, but a wild one is no measurement of the fit;
             # in a stream every outlier is the last sample when it arrives)

@@ -77,10 +77,11 @@ def bin_measurements(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Median position (M + 1, 3), mean time offset (M + 1,) and count (M + 1,) of the samples within half
     an interval of each knot t_end - window + k h (samples outside the window are ignored)."""
+    check_int("intervals", intervals, 1)
     h = window / intervals
     knots = t_end - window + h * np.arange(intervals + 1)
     k = knot_index(times, knots[0], h)
-    ok = (k >= 0) & (k <= intervals) & (times > knots[0] - 0.5 * h - 1e-9)
+    ok = (k >= 0) & (k <= intervals)  # (knot_index's margin decides a sample half an interval out, as it does)
     y = np.zeros((intervals + 1, 3))
     d = np.zeros(intervals + 1)
     n = np.zeros(intervals + 1)
@@ -298,13 +299,27 @@ class MovingHorizonEstimator:
         Returns the solution and the Gauss-Newton covariance (9, 9) of the last knot's position,
         velocity and acceleration.
         """
+        M1 = self.intervals + 1
         if arrival is None:
             X0, L0 = np.zeros(6), np.zeros((6, 6))
         else:
-            X0 = np.asarray(arrival[0], dtype=float)
-            L0 = np.linalg.cholesky(np.linalg.inv(np.asarray(arrival[1], dtype=float))).T  # L0^T L0 = P^-1
-        if y.shape != (self.intervals + 1, 3):
-            raise ValidationError(f"y must have shape ({self.intervals + 1}, 3); got {y.shape}")
+            X0, P0 = np.asarray(arrival[0], dtype=float), np.asarray(arrival[1], dtype=float)
+            if X0.shape != (6,) or P0.shape != (6, 6):
+                raise ValidationError(
+                    f"arrival must be a mean (6,) and a covariance (6, 6); got {X0.shape} and {P0.shape}"
+                )
+            try:
+                L0 = np.linalg.cholesky(np.linalg.inv(P0)).T  # L0^T L0 = P^-1
+            except np.linalg.LinAlgError:
+                raise ValidationError("arrival's covariance must be symmetric positive definite") from None
+        if y.shape != (M1, 3):
+            raise ValidationError(f"y must have shape ({M1}, 3); got {y.shape}")
+        d, w, z0 = (np.asarray(a, dtype=float) for a in (d, w, z0))
+        if d.shape != (M1,) or w.shape != (M1,) or z0.shape != (self.nz,):
+            raise ValidationError(
+                f"d and w must have shape ({M1},) and z0 ({self.nz},); got {d.shape}, {w.shape} and {z0.shape}"
+            )
+        sigma = check_positive("sigma", sigma)
         s = self.manoeuvre_std if manoeuvre_std is None else check_positive("manoeuvre_std", manoeuvre_std)
         z = np.asarray(self._solve(y.T, d, w, sigma, X0, L0, s, z0)).ravel()
         stats = self._solve.stats()

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, check_positive
+from ..exceptions import ValidationError
 from .control import ControllerGains, design_gains, saturate_thrust, thrust_inputs
 from .dynamics import drag_acceleration, rk4_step, rotation
 from .params import G, QuadrotorParams
@@ -49,11 +50,28 @@ def rollout(
     manoeuvre process (its noise is accounted for in closed form, :func:`manoeuvre_variance`). Returns
     times (K,) from 0, positions and velocities (F, K, 3).
     """
+    position, velocity, acceleration = (np.asarray(a, dtype=float) for a in (position, velocity, acceleration))
+    if (
+        position.ndim != 2
+        or position.shape[1] != 3
+        or velocity.shape != position.shape
+        or acceleration.shape != (position.shape)
+    ):
+        raise ValidationError(
+            "position, velocity and acceleration must each have shape (F, 3); got "
+            f"{position.shape}, {velocity.shape} and {acceleration.shape}"
+        )
+    duration = check_positive("duration", duration, allow_zero=True)
+    dt = check_positive("dt", dt)
+    manoeuvre_time = check_positive("manoeuvre_time", manoeuvre_time)
     F = position.shape[0]
     prm = params.broadcast(F)
-    if gains is None:
-        g1 = design_gains(params.select(0) if params.batch else params)
-        gains = ControllerGains(*(np.broadcast_to(getattr(g1, k), (F,)) for k in g1.__dataclass_fields__))
+    if gains is None:  # each vehicle's own (the attitude gain follows its rate loop)
+        gains = design_gains(prm)
+    # RK4 on the rate loop (pole -1/tau) and the attitude loop is stable while a step is within about 2.5
+    # time constants: a vehicle with a faster rate loop than the step allows is flown in substeps
+    tau = float(np.min(np.asarray(prm.rate_time_constant, dtype=float)))
+    n_sub = max(1, int(np.ceil(dt / (2.0 * tau) - 1e-9)))
     K = int(np.ceil(duration / dt - 1e-9)) + 1
     drag = np.asarray(prm.drag_xy, dtype=float)[:, None]
     ez = np.array([0.0, 0.0, G])
@@ -69,9 +87,18 @@ def rollout(
     V = np.empty((F, K, 3))
     P[:, 0], V[:, 0] = position, velocity
     for k in range(1, K):
-        f = saturate_thrust(a_sp + ez + drag_acceleration(rotation(x[:, 6:10]), x[:, 3:6], prm), prm)
-        u = thrust_inputs(x[:, 6:10], f, gains, prm, yaw_ref=None)
-        x = rk4_step(x, u, dt, prm)
+        if n_sub == 1:
+            f = saturate_thrust(a_sp + ez + drag_acceleration(rotation(x[:, 6:10]), x[:, 3:6], prm), prm)
+            u = thrust_inputs(x[:, 6:10], f, gains, prm, yaw_ref=None)
+            x = rk4_step(x, u, dt, prm)
+        else:
+            h, phi_h = dt / n_sub, float(np.exp(-dt / n_sub / manoeuvre_time))
+            a_sub = a_sp
+            for _ in range(n_sub):
+                f = saturate_thrust(a_sub + ez + drag_acceleration(rotation(x[:, 6:10]), x[:, 3:6], prm), prm)
+                u = thrust_inputs(x[:, 6:10], f, gains, prm, yaw_ref=None)
+                x = rk4_step(x, u, h, prm)
+                a_sub = phi_h * a_sub
         P[:, k], V[:, k] = x[:, 0:3], x[:, 3:6]
         a_sp = phi * a_sp
     return dt * np.arange(K, dtype=float), P, V
@@ -85,7 +112,7 @@ def manoeuvre_variance(tau: FloatArray, std: float, time_constant: float) -> Flo
         q / (2 alpha^5) [1 - e^(-2 alpha tau) + 2 alpha tau + 2 alpha^3 tau^3 / 3 - 2 alpha^2 tau^2
                          - 4 alpha tau e^(-alpha tau)]
     """
-    al = 1.0 / time_constant
+    al = 1.0 / check_positive("time_constant", time_constant)
     q = 2 * al * std**2
     x = al * np.asarray(tau, dtype=float)
     return q / (2 * al**5) * (1 - np.exp(-2 * x) + 2 * x + 2 * x**3 / 3 - 2 * x**2 - 4 * x * np.exp(-x))
