@@ -19,6 +19,7 @@ import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -189,13 +190,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     ev = evaluate(
         fcs, flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed, progress=True
     )
-    if sum(ev.windows.values()) == 0:
+    if sum(ev.windows.values()) == 0:  # the logs cannot be used: status 1
         print(
             "hybridtraj compare: no log is long enough for one window (2 s of history and 1 s of forecast "
             "at 0.1 s); nothing to compare",
             file=sys.stderr,
         )
-        return 2
+        return 1
     _report(ev, args, flights, fcs, "hybridtraj compare")
     return 0
 
@@ -240,11 +241,11 @@ def _load_logs(
     ulog_topics = [t for t in topics if t in ULOG_TOPICS and any_ulog]
     bag_topics = [t for t in topics if t not in ulog_topics]
     if len(ulog_topics) > 1 or len(bag_topics) > 1:
-        raise SystemExit(f"hybridtraj: --topic takes one ULog topic and one bag topic at most; got {', '.join(topics)}")
+        _bad_options(f"--topic takes one ULog topic and one bag topic at most; got {', '.join(topics)}")
     if time_scale != 1.0 and not any(f in ("csv", "tum") for f in formats.values()):
-        raise SystemExit(
-            f"hybridtraj: --time-scale {time_scale:g} applies to none of the logs (CSV and TUM logs have it; the "
-            "others state their time unit)"
+        _bad_options(
+            f"--time-scale {time_scale:g} applies to none of the logs (CSV and TUM logs have it; the others state "
+            "their time unit)"
         )
     tracks: list[Track] = []
     used: set[str | None] = set()
@@ -264,10 +265,15 @@ def _load_logs(
         except (ValueError, TypeError, FileNotFoundError) as exc:
             raise SystemExit(f"hybridtraj: cannot read {path}: {exc}") from None
     if unused := [t for t in topics if t not in used]:
-        raise SystemExit(
-            f"hybridtraj: --topic {unused[0]} applies to none of the logs (ULog files and bags have topics)"
-        )
+        _bad_options(f"--topic {unused[0]} applies to none of the logs (ULog files and bags have topics)")
     return tracks
+
+
+def _bad_options(message: str) -> NoReturn:
+    """End the command with status 2, as for any option that does not fit (status 1 is for a log or an
+    output that cannot be used)."""
+    print(f"hybridtraj: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 PREDICT_COLUMNS = ("t", "k", "t_forecast", "x", "y", "z", "sxx", "syy", "szz")
@@ -280,10 +286,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
     topics = [] if args.topic is None else [args.topic]
     (track,) = _load_logs([args.log], topics, protocol_frames=False, time_scale=args.time_scale)
-    try:
-        predictor = Predictor(args.method)
-    except (ValueError, FileNotFoundError) as exc:  # no shipped model for "default"
-        raise SystemExit(f"hybridtraj predict: {exc}") from None
+    predictor = Predictor(args.method)  # no shipped model for "default": a library error, status 2 (main)
     rows: list[np.ndarray] = []
     rejected = 0
     steps = np.arange(1, predictor.steps + 1, dtype=np.float64)

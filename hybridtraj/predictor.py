@@ -218,7 +218,7 @@ class Predictor:
 
         Loading executes no pickle (see :mod:`hybridtraj.learned.checkpoint`); a missing, truncated,
         foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
-        (the shipped model's) runs in NumPy; only an LSTM or bidirectional one imports torch to run.
+        (the shipped model's) runs in NumPy; only an LSTM, bidirectional or start-offset one imports torch to run.
 
         Raises
         ------

@@ -24,7 +24,7 @@ def _csv(path, duration=6.0, rate=20.0):
 
 def test_compare_without_a_single_window_fails(tmp_path, capsys):
     log = _csv(tmp_path / "short.csv", duration=2.0)
-    assert main(["compare", str(log), "--methods", "cv", "--json", str(tmp_path / "s.json")]) == 2
+    assert main(["compare", str(log), "--methods", "cv", "--json", str(tmp_path / "s.json")]) == 1  # the log
     assert "no log is long enough for one window" in capsys.readouterr().err
     assert not (tmp_path / "s.json").exists()
 
@@ -187,8 +187,10 @@ def test_time_scale_reads_logs_stamped_in_nanoseconds(tmp_path, capsys):
         "#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m]\n"
         + "".join(f"{int(1.4e18 + k * 5e7)},{x:.4f},{y:.4f},{z:.4f}\n" for k, (x, y, z) in enumerate(p))
     )
-    with pytest.raises(SystemExit, match="--time-scale 2 applies to none of the logs"):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
         main(["compare", str(euroc), "--time-scale", "2", "--methods", "cv"])
+    assert exc.value.code == 2 and "--time-scale 2 applies to none of the logs" in capsys.readouterr().err
 
 
 def test_the_librarys_warnings_are_one_line_that_names_the_command(tmp_path, capsys):
@@ -206,3 +208,16 @@ def test_the_librarys_warnings_are_one_line_that_names_the_command(tmp_path, cap
     assert "cli" not in getattr(warnings.showwarning, "__module__", "")  # restored after the command
     with pytest.warns(UserWarning, match="repeat an earlier sample.s time"):  # a caller's own machinery
         assert main(["compare", str(log), "--methods", "cv"]) == 0
+
+
+def test_a_missing_shipped_model_is_a_library_error_in_every_command(tmp_path, capsys, monkeypatch):
+    import hybridtraj._paths
+
+    log = _csv(tmp_path / "log.csv")
+    monkeypatch.setattr(hybridtraj._paths, "default_model_path", lambda: tmp_path / "absent.npz")
+    for argv in (
+        ["predict", str(log), "--method", "default", "--out", str(tmp_path / "f.csv")],
+        ["compare", str(log), "--methods", "default"],
+    ):
+        assert main(argv) == 2  # predict exited 1 before, compare 2
+        assert "ships no default model" in capsys.readouterr().err

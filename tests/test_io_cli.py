@@ -182,7 +182,7 @@ def _write_odometry_ulog(path: Path, t, p) -> Path:
     return write_ulog(path, [("vehicle_odometry", ODOMETRY_FIELDS, cols)])
 
 
-def test_compare_takes_a_ulog_topic_and_a_bag_topic(tmp_path):
+def test_compare_takes_a_ulog_topic_and_a_bag_topic(tmp_path, capsys):
     t, p = _helix(6.0)
     ulog = _write_odometry_ulog(tmp_path / "px4_1.ulg", t, p)
     bag = _write_bag(tmp_path / "tracker_bag", t, p)
@@ -192,13 +192,22 @@ def test_compare_takes_a_ulog_topic_and_a_bag_topic(tmp_path):
     fams = json.loads(js.read_text())["methods"]["poly"]["families"]
     assert set(fams) == {"px4", "tracker"}
     assert fams["px4"]["rmse"] == pytest.approx(fams["tracker"]["rmse"], rel=1e-3)  # float32 in the ULog
-    with pytest.raises(SystemExit, match="--topic takes one ULog topic and one bag topic at most; got /a, /b"):
-        main([*argv, "--topic", "/a", "--topic", "/b"])
+    capsys.readouterr()
     csv = _write_csv(tmp_path / "flight_1.csv", t, p)
-    with pytest.raises(SystemExit, match="--topic /drone/pose applies to none of the logs"):
-        main(["compare", str(csv), "--topic", "/drone/pose", "--methods", "cv"])
-    with pytest.raises(SystemExit, match="--topic vehicle_odometry applies to none of the logs"):
-        main(["predict", str(csv), "--topic", "vehicle_odometry", "--out", str(tmp_path / "f.csv")])
+    for bad, said in (
+        (
+            [*argv, "--topic", "/a", "--topic", "/b"],
+            "--topic takes one ULog topic and one bag topic at most; got /a, /b",
+        ),
+        (["compare", str(csv), "--topic", "/drone/pose", "--methods", "cv"], "--topic /drone/pose applies to none"),
+        (
+            ["predict", str(csv), "--topic", "vehicle_odometry", "--out", str(tmp_path / "f.csv")],
+            "--topic vehicle_odometry applies to none of the logs",
+        ),
+    ):
+        with pytest.raises(SystemExit) as exc:  # options that do not fit the logs: status 2, as bad options
+            main(bad)
+        assert exc.value.code == 2 and said in capsys.readouterr().err
 
 
 def test_a_bag_topic_named_like_a_ulog_topic_reaches_the_bag(tmp_path):
