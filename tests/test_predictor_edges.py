@@ -280,3 +280,13 @@ def test_a_mirrored_quadrotor_warm_starts_each_image_from_its_own_stream():
     assert mirror.forecaster._last is None and image._last is None
     cv = MirrorAveragedForecaster(KinematicForecaster("cv"))
     assert cv._images[0] is cv.forecaster  # no warm start: no copy
+
+
+def test_a_bad_forecast_time_is_named_at_the_callers_own_index():
+    pr = Predictor("cv")
+    with pytest.raises(ValidationError, match=r"at must be finite; got nan at index \(1,\)"):
+        pr.predict(T, P, at=[T[-1] + 0.1, np.nan])  # before: (0, 1), an index into an array the caller never made
+    with pytest.raises(ValidationError, match="at must be strictly increasing; got decreasing times at index 1 "):
+        pr.predict_batch(np.stack([T, T]), np.stack([P, P]), at=[T[-1] + 0.2, T[-1] + 0.1])
+    with pytest.raises(ValidationError, match=r"at index \(1, 1\)"):
+        pr.predict_batch(np.stack([T, T]), np.stack([P, P]), at=[[2.1, 2.2], [2.1, np.nan]])
