@@ -89,7 +89,7 @@ class QuadrotorForecaster:
         rollout still relaxes the acceleration with ``manoeuvre_time``. The prior pulls the acceleration at
         the window's end, which few samples pin down, towards steady flight: with 0.3 s a sustained turn's
         fitted acceleration is about a third of the truth's, and lags. A longer one (1-3 s) follows
-        sustained turns (simulated circles, noise-free: 0.507 m with 3 s against 0.793 m, cv 0.624 m) but
+        sustained turns (simulated circles, noise-free: 0.507 m with 3 s against 0.793 m, cv 0.625 m) but
         lets noise into the acceleration of straight flight, and on the recorded dev flights it is worse
         at 0.05 m noise (0.994 m with 1 s, 1.031 m with 3 s, against 0.946 m). The covariance scale was
         fitted with the default.
