@@ -7,7 +7,7 @@ both sides of a ratio.
 - streaming: the shipped model's ``update(t, p)`` + ``forecast()`` per new sample vs the reference's cost per
   forecast, one thread (target: 6x faster); the same for the opt-in mirror average and shipped ensemble;
 - batch: ``predict_batch`` of 1,024 windows, front end included, vs the reference's throughput, two threads
-  (target: 2x);
+  (target: 2x); the same for the mirror average;
 - front end: a 20,000-sample flight filtered and smoothed (target: at most 0.2 s);
 - the network alone, by engine (the compiled default, onnxruntime on the exported graph, torch), for one
   window and for 1,024, and how close the batch comes to NumPy's float32 product rate: the network's multiply-adds
@@ -148,10 +148,12 @@ def main() -> None:
     # the ceiling: the network alone on 1,024 windows of features (random: its cost does not depend on them),
     # taking its turns with the two above
     _, net_only, xf, vf = network_inputs(args.model)
+    mirrored = Predictor.load(args.model, mirror=True)
     bt = interleaved_times(
         {
             "reference": lambda: reference(ck, X),
             "ours": lambda: pred.predict_batch(T, X),
+            "mirror": lambda: mirrored.predict_batch(T, X),
             "network": lambda: net_only._network(xf, vf, None),
         },
         args.repeat * 2,
@@ -162,6 +164,10 @@ def main() -> None:
         f"batch of 1024, two threads: reference {1024 / refb:,.0f} windows/s, shipped model "
         f"{1024 / oursb:,.0f} windows/s: {median_ratio(bt['reference'], bt['ours']):.2f}x "
         f"(quartiles over {len(bt['ours'])} rounds {lo:.2f}-{hi:.2f}; target >= 2x)"
+    )
+    print(
+        f"  (with mirror=True, opt-in: {1024 / float(np.median(bt['mirror'])):,.0f} windows/s: "
+        f"{median_ratio(bt['reference'], bt['mirror']):.2f}x)"
     )
     # on a shared two-core machine torch's two-thread run of the reference can be many times slower than
     # its one-thread run: print both, so that the ratio above can be read

@@ -5,8 +5,9 @@ The quadrotor issue asks: does a model trained on quadrotor-flown simulated flig
 real dev flights than one trained on the ideal curves? Every variant sees the same references (one
 seed), the same number of flights, the same configuration (the default ``ModelConfig()``: a 64x2 GRU on
 velocity and acceleration, dropout 0.5, world frame; the five basic kinds: the first release's, not the
-shipped model's) and the same number of epochs; only what flew the references differs. Scores: the foundation protocol (mean over the six
-families of the per-window RMSE of the 1 s forecast, not told the noise), the network alone.
+shipped model's) and the same number of epochs; only what flew the references differs. Scores: the
+foundation protocol (mean over the six families of the per-window RMSE of the 1 s forecast, not told the
+noise), the network alone.
 
     python benchmarks/training_flights.py [--flights 1500] [--epochs 6] [--threads 1] [--variants ...]
 """
