@@ -36,7 +36,7 @@ from ._jit import njit
 from ._validation import FloatArray
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
-from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters
+from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from .types import Forecast
 
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
@@ -95,6 +95,11 @@ class BlendedForecaster:
     def min_history(self) -> float | None:
         """Seconds of history the two forecasters' fits need (None: neither fits a window)."""
         return needed_history(self.primary, self.fallback)
+
+    @property
+    def warm_starts(self) -> bool:
+        """Whether either forecaster starts from its previous solution (see ``forecaster.warm_starts``)."""
+        return warm_starts(self.primary, self.fallback)
 
     def __repr__(self) -> str:
         anchor = ", anchor=True" if self.anchor else ""
@@ -169,9 +174,9 @@ class MirrorAveragedForecaster:
         self.mirrors = mirrors
         self.name = name
         self._signs = [np.asarray(MIRRORS[m]) for m in mirrors]
-        # a forecaster that warm-starts across calls (it takes set_frame) gets one copy per mirror image, so
-        # that each copy's warm start follows one image of the stream, not the other images' solutions
-        warm = callable(getattr(forecaster, "set_frame", None))
+        # a forecaster that warm-starts across calls gets one copy per mirror image, so that each copy's warm
+        # start follows one image of the stream, not the other images' solutions
+        warm = warm_starts(forecaster)
         self._images = [copy.deepcopy(forecaster) for _ in mirrors] if warm else [forecaster] * len(mirrors)
         self._frame: tuple[FloatArray, FloatArray] | None = None
 
@@ -194,6 +199,11 @@ class MirrorAveragedForecaster:
     def min_history(self) -> float | None:
         """Seconds of history the forecaster's fit needs (None: it fits no window)."""
         return needed_history(self.forecaster)
+
+    @property
+    def warm_starts(self) -> bool:
+        """Whether the forecaster starts from its previous solution (see ``forecaster.warm_starts``)."""
+        return warm_starts(self.forecaster)
 
     def __repr__(self) -> str:
         return f"MirrorAveragedForecaster({self.forecaster!r}, mirrors={self.mirrors!r})"
@@ -307,6 +317,11 @@ class EnsembleForecaster:
     def min_history(self) -> float | None:
         """Seconds of history the members' fits need (None: none fits a window)."""
         return needed_history(*self.members)
+
+    @property
+    def warm_starts(self) -> bool:
+        """Whether any member starts from its previous solution (see ``forecaster.warm_starts``)."""
+        return warm_starts(*self.members)
 
     def __repr__(self) -> str:
         return f"EnsembleForecaster({list(self.members)!r})"

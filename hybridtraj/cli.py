@@ -305,7 +305,14 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         rows.append(np.column_stack([np.full(f.horizon, t), steps[: f.horizon], f.times, f.positions, var]))
     if rejected:
         warnings.warn(f"{args.log}: the stream rejected {rejected} of {len(track)} samples", stacklevel=1)
-    table = np.concatenate(rows) if rows else np.zeros((0, len(PREDICT_COLUMNS)))
+    if not rows:  # the log cannot be used: status 1, as compare's without a window
+        print(
+            f"hybridtraj predict: {args.log}: no forecast: {len(track)} samples ({rejected} rejected), and a "
+            f"forecast needs {predictor.min_samples}; nothing written",
+            file=sys.stderr,
+        )
+        return 1
+    table = np.concatenate(rows)
     fmt = ["%.17g", "%d"] + ["%.17g"] * (len(PREDICT_COLUMNS) - 2)
     np.savetxt(args.out, table, fmt=fmt, delimiter=",", header=",".join(PREDICT_COLUMNS), comments="")
     print(
@@ -676,9 +683,9 @@ def _warning_printer(command: str) -> Callable[..., None]:
     default = warnings.showwarning
 
     def show(message: Warning | str, category: type[Warning], filename: str, lineno: int, *rest: object) -> None:
-        try:
-            ours = Path(filename).resolve().is_relative_to(_PACKAGE)
-        except (OSError, ValueError):
+        try:  # the library's own: a UserWarning it raised (not numpy's RuntimeWarning, nor a deprecation)
+            ours = issubclass(category, UserWarning) and Path(filename).resolve().is_relative_to(_PACKAGE)
+        except (OSError, ValueError, TypeError):
             ours = False
         if ours:
             print(f"hybridtraj {command}: warning: {message}", file=sys.stderr)

@@ -56,6 +56,13 @@ def needed_history(*forecasters: object) -> float | None:
     return max(floats) if floats else None
 
 
+def warm_starts(*forecasters: object) -> bool:
+    """Whether any of the forecasters starts a forecast from the previous call's solution (its
+    ``warm_starts`` is true: the quadrotor's fit, and what holds one), so that a copy of it follows one
+    stream only (:class:`~hybridtraj.blend.MirrorAveragedForecaster` keeps one per mirror image)."""
+    return any(bool(getattr(f, "warm_starts", False)) for f in forecasters if f is not None)
+
+
 def reset_forecasters(*forecasters: object) -> None:
     """Call ``reset()`` on each forecaster that has one (those that keep a warm start between calls):
     how the predictor, the blends and the learned forecaster pass a new stream on to what they hold."""

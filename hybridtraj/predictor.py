@@ -148,7 +148,8 @@ class Predictor:
         if isinstance(need, float) and need > history * (1 + _TIME_TOL):
             raise ValidationError(
                 f"history must cover the {need:g} s that {getattr(self.forecaster, 'name', 'the forecaster')} "
-                f"fits to, or every fit would fall back on the front end; got history={history:g} s"
+                "needs (a quadrotor fit's window, a network's MIN_SPAN), or every forecast would fall back (on "
+                f"the front end's state, or on cv); got history={history:g} s"
             )
 
     @property

@@ -5,10 +5,12 @@ test fails on the code before its fix)."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import hybridtraj
 from hybridtraj import Predictor
 from hybridtraj.cli import main
 from hybridtraj.exceptions import ValidationError
@@ -147,7 +149,7 @@ def test_quadrotor_window_that_cannot_fit_is_said():
     with pytest.warns(UserWarning, match="only 6 of the 11 knots of the 0.5 s window hold samples"):
         f = Predictor(forecaster=QuadrotorForecaster(window=0.5)).predict(t, p)
     np.testing.assert_allclose(f.positions[-1], [3.0, 0.0, 5.0], atol=0.05)  # the front end's state stands in
-    with pytest.raises(ValidationError, match=r"history must cover the 3 s that quadrotor fits to"):
+    with pytest.raises(ValidationError, match=r"history must cover the 3 s that quadrotor needs"):
         Predictor(forecaster=QuadrotorForecaster(window=3.0))
     with pytest.raises(ValidationError, match="intervals must be at least 7"):
         QuadrotorForecaster(intervals=5)
@@ -206,6 +208,20 @@ def test_the_librarys_warnings_are_one_line_that_names_the_command(tmp_path, cap
     import warnings
 
     assert "cli" not in getattr(warnings.showwarning, "__module__", "")  # restored after the command
+    from hybridtraj.cli import _warning_printer
+
+    shown = []
+    monkeypatch_show = warnings.showwarning
+    try:
+        warnings.showwarning = lambda *a, **k: shown.append(a[1])  # what the printer hands on
+        show = _warning_printer("compare")
+        package_file = str(Path(hybridtraj.__file__))
+        show(RuntimeWarning("invalid value encountered in divide"), RuntimeWarning, package_file, 1)
+        show(DeprecationWarning("x is deprecated"), DeprecationWarning, package_file, 1)
+    finally:
+        warnings.showwarning = monkeypatch_show
+    assert shown == [RuntimeWarning, DeprecationWarning]  # numpy's and deprecations keep Python's format
+    assert "invalid value" not in capsys.readouterr().err
     with pytest.warns(UserWarning, match="repeat an earlier sample.s time"):  # a caller's own machinery
         assert main(["compare", str(log), "--methods", "cv"]) == 0
 
@@ -221,3 +237,10 @@ def test_a_missing_shipped_model_is_a_library_error_in_every_command(tmp_path, c
     ):
         assert main(argv) == 2  # predict exited 1 before, compare 2
         assert "ships no default model" in capsys.readouterr().err
+
+
+def test_predict_on_a_log_too_short_for_one_forecast_fails(tmp_path, capsys):
+    log = _csv(tmp_path / "short.csv", duration=0.2, rate=20.0)  # 4 samples: a forecast needs 5
+    out = tmp_path / "f.csv"
+    assert main(["predict", str(log), "--out", str(out)]) == 1  # before: 0, and an empty table
+    assert "no forecast" in capsys.readouterr().err and not out.exists()

@@ -219,7 +219,7 @@ def test_composites_report_the_history_their_fits_need():
         MirrorAveragedForecaster(BlendedForecaster(q, cv)),
     ):
         assert wrapped.min_history == 1.5
-        with pytest.raises(ValidationError, match=r"history must cover the 1.5 s that .* fits to"):
+        with pytest.raises(ValidationError, match=r"history must cover the 1.5 s that .* needs"):
             Predictor(forecaster=wrapped, history=1.0)
         assert Predictor(forecaster=wrapped, history=1.5).history == 1.5
     assert BlendedForecaster(cv, KinematicForecaster("ca")).min_history is None
@@ -290,3 +290,17 @@ def test_a_bad_forecast_time_is_named_at_the_callers_own_index():
         pr.predict_batch(np.stack([T, T]), np.stack([P, P]), at=[T[-1] + 0.2, T[-1] + 0.1])
     with pytest.raises(ValidationError, match=r"at index \(1, 1\)"):
         pr.predict_batch(np.stack([T, T]), np.stack([P, P]), at=[[2.1, 2.2], [2.1, np.nan]])
+
+
+def test_only_a_forecaster_that_warm_starts_is_copied_per_mirror_image():
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.physics import QuadrotorForecaster
+
+    fe = KalmanFrontEnd()
+    plain = MirrorAveragedForecaster(BlendedForecaster(KinematicForecaster("cv", fe), KinematicForecaster("ca")))
+    assert plain._images[0] is plain.forecaster and not plain.warm_starts  # before: a deep copy of the blend
+    fe.max_gap = 0.5  # a setting changed later reaches the one forecaster there is
+    assert plain._images[0].primary.frontend.max_gap == 0.5
+    q = BlendedForecaster(QuadrotorForecaster(), KinematicForecaster("cv"))
+    held = MirrorAveragedForecaster(EnsembleForecaster([KinematicForecaster("cv"), q]))
+    assert held.warm_starts and held._images[0] is not held.forecaster

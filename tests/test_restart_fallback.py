@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _helpers import tiny_learned_model
 
-from hybridtraj import Predictor
+from hybridtraj import Predictor, ValidationError
 from hybridtraj.baselines import KinematicForecaster
 from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.learned import LearnedForecaster
@@ -113,3 +113,35 @@ def test_the_modular_forecaster_takes_its_restart_fallback(engine):
     np.testing.assert_allclose(fs.positions, cs.positions, rtol=0, atol=1e-9)
     with pytest.raises(TypeError, match="restart_fallback must be a KinematicForecaster or None; got str"):
         LearnedForecaster(model, fe, restart_fallback="cv")  # type: ignore[arg-type]
+
+
+def test_the_span_is_measured_in_the_front_ends_frame():
+    """A step of exactly max_gap at absolute times can round the other way than in the last sample's frame,
+    where the front end filters; the fallback must follow the front end (the fused pass does)."""
+    from hybridtraj.learned import LearnedForecaster, default_model_path
+    from hybridtraj.learned.checkpoint import load_checkpoint
+    from hybridtraj.learned.fused import FusedForecaster
+
+    t = 0.1 * np.arange(40)[[0, 1, 2, 3, 4, 14, 15]]
+    assert np.diff(t)[4] <= 1.0 < np.diff(t - t[-1])[4]  # no restart at absolute times, one relative
+    p = np.c_[2.0 * t, np.sin(t), 0 * t][None]
+    fut = t[-1] + 0.1 * np.arange(1, 11)[None]
+    fe = KalmanFrontEnd()
+    model = load_checkpoint(default_model_path())
+    net = LearnedForecaster(model, fe)
+    f = net.predict(t[None], p, fut)
+    g = net.predict(t[None] - t[-1], p, fut - t[-1])
+    np.testing.assert_allclose(f.positions, g.positions, atol=1e-9)  # before: 0.86 m apart
+    cv = KinematicForecaster("cv", fe).predict(t[None] - t[-1], p - p[:, -1:], fut - t[-1])
+    np.testing.assert_allclose(f.positions, cv.positions + p[:, -1:], atol=1e-9)  # cv's: 0.1 s since it
+    fused = FusedForecaster(model, fe, anchor=True).predict(t[None], p, fut)
+    np.testing.assert_allclose(fused.positions, f.positions, atol=1e-6)
+
+
+def test_a_history_too_short_for_the_network_is_refused():
+    """Under MIN_SPAN every learned forecast would be cv's: a Predictor says so instead of doing it silently."""
+    with pytest.raises(ValidationError, match=r"history must cover the 0.6 s that default needs"):
+        Predictor("default", history=0.5)
+    with pytest.raises(ValidationError, match=r"history must cover the 0.6 s"):
+        Predictor(forecaster=Predictor("default+mirror").forecaster, history=0.4)
+    assert Predictor("default", history=0.6).history == 0.6

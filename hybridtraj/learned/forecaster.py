@@ -9,7 +9,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
-from ..forecaster import Forecaster, needed_history, pass_frame, reset_forecasters
+from ..forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from ..types import Forecast
 from .dataset import baseline_forecaster, baseline_velocities
 from .features import from_heading, heading, rotate_features, to_heading, window_features
@@ -139,9 +139,15 @@ class LearnedForecaster:
         return self._baseline
 
     @property
-    def min_history(self) -> float | None:
-        """Seconds of history a non-cv baseline's fit needs (None on the cv baseline)."""
-        return needed_history(self._baseline_forecaster())
+    def min_history(self) -> float:
+        """Seconds of history a network forecast needs: :data:`MIN_SPAN` (over a shorter history the
+        forecast is always cv's), or the window of a non-cv baseline's fit if longer."""
+        return max(MIN_SPAN, needed_history(self._baseline_forecaster()) or 0.0)
+
+    @property
+    def warm_starts(self) -> bool:
+        """Whether a forecast starts from the previous call's solution (a quadrotor baseline's fit)."""
+        return warm_starts(self._baseline_forecaster())
 
     def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
         """Pass the frame of the next call's histories on to a non-cv baseline that warm-starts (see
@@ -197,7 +203,7 @@ class LearnedForecaster:
         cov[..., 0, 0] = cov[..., 1, 1] = var_f[..., 0]
         cov[..., 2, 2] = var_f[..., 1]
         pos_abs = pos_f + (f.origin + p0[:, 0])[:, None]
-        short = settled_span(times, self.frontend.max_gap) < MIN_SPAN - 1e-9
+        short = settled_span(times - t0, self.frontend.max_gap) < MIN_SPAN - 1e-9  # the front end's frame
         if short.any():  # too little since the last restart for the network: constant velocity (see MIN_SPAN)
             rows = np.flatnonzero(short)
             cv = self.restart_fallback.predict(times[rows] - t0[rows], positions[rows] - p0[rows], tau[rows])

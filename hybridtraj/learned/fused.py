@@ -557,6 +557,10 @@ class FusedForecaster:
         responsiveness are honoured); by default ``KalmanFrontEnd()``.
     cv_weights : tuple of 4 floats or None
         The constant-velocity forecast's variance weights; None takes the ``KinematicForecaster`` default.
+        The same cv forecasts the histories too short since a restart for the network
+        (:data:`~hybridtraj.learned.forecaster.MIN_SPAN`): the modular equivalent of custom weights is
+        ``LearnedForecaster(model, frontend, restart_fallback=KinematicForecaster("cv", frontend,
+        weights=cv_weights))`` blended with that cv.
     name : str
         Method name in tables.
     mirror : bool
@@ -634,6 +638,11 @@ class FusedForecaster:
     def min_samples(self) -> int:
         """The 5 samples the noise estimate needs."""
         return max(self.primary.min_samples, self.fallback.min_samples)
+
+    @property
+    def min_history(self) -> float:
+        """Seconds of history a network forecast needs (:data:`~hybridtraj.learned.forecaster.MIN_SPAN`)."""
+        return self.primary.min_history
 
     def __repr__(self) -> str:
         mirror = ", mirror=True" if self.mirror else ""

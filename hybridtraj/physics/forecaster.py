@@ -47,7 +47,8 @@ MODEL_MISMATCH = 0.04
 MIN_BINS = 8
 #: Samples farther than this many (noise + mismatch) deviations from the smoothed track are outliers.
 OUTLIER_GATE = 6.0
-#: The longest rollout step (s): one RK4 step per ``dt`` keeps the attitude loop stable up to about 0.12 s.
+#: The longest rollout step (s): the forecast is interpolated linearly between the steps (the rollout
+#: substeps a rate loop faster than the step allows, :func:`~hybridtraj.physics.rollout.rollout`).
 MAX_DT = 0.1
 #: The nominal vehicle of the forecaster: the tracked drone is unknown, so its limits are generous
 #: (a racer's tilt and rates), its drag and rate loop those of a typical multirotor.
@@ -105,6 +106,8 @@ class QuadrotorForecaster:
 
     name = "quadrotor"
     min_samples = 5
+    #: a stream's fit starts from the previous solution, shifted (see :meth:`set_frame`)
+    warm_starts = True
 
     def __init__(
         self,
@@ -136,8 +139,8 @@ class QuadrotorForecaster:
         self.dt = check_positive("dt", dt)
         if self.dt > MAX_DT:
             raise ValidationError(
-                f"dt must be at most {MAX_DT} s (one RK4 step of the rollout per dt: longer steps make the "
-                f"attitude loop unstable and the forecast diverge); got {dt!r}"
+                f"dt must be at most {MAX_DT} s (the forecast is interpolated linearly between the rollout's "
+                f"steps); got {dt!r}"
             )
         self.covariance_scale = check_positive("covariance_scale", covariance_scale)
         self.model_mismatch = check_positive("model_mismatch", model_mismatch, allow_zero=True)
