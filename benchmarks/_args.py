@@ -1,28 +1,20 @@
-"""Argument types shared by the benchmarks: a bad value is refused by argparse, with a message, before any work."""
+"""Argument types shared by the benchmarks: a bad value is refused by argparse, with a message, before any work
+(the integer types are the command line's own)."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-def _integer(minimum: int, what: str):  # noqa: ANN202
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what}; got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected {what}; got {value}")
-        return value
-
-    return parse
-
+from hybridtraj.cli import _integer_arg  # noqa: E402
 
 #: at least 1 (strides, repeats, counts of windows, samples, flights, epochs, threads)
-positive_int = _integer(1, "a positive integer")
+positive_int = _integer_arg(1, "a positive integer")
 #: at least 0 (seeds, counts that may be zero)
-natural_int = _integer(0, "a non-negative integer")
+natural_int = _integer_arg(0, "a non-negative integer")
 
 
 def existing_file(text: str) -> str:
@@ -30,8 +22,3 @@ def existing_file(text: str) -> str:
     if not Path(text).is_file():
         raise argparse.ArgumentTypeError(f"expected an existing file; got {text!r}")
     return text
-
-
-def optional_file(text: str) -> str | None:
-    """A path to a file that exists, or '' for none."""
-    return existing_file(text) if text else None
