@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from .._validation import FloatArray, check_int, check_positive
-from ..estimators.kalman import DEFAULT_INIT_STD
+from ..estimators.kalman import DEFAULT_INIT_STD, last_restart
 from ..types import Forecast
 
 __all__ = ["PolynomialForecaster"]
@@ -57,8 +57,7 @@ class PolynomialForecaster:
         d = self.degree
         t_last = times[:, -1:]
         # the samples after the last gap longer than max_gap (all of them when there is none)
-        gaps = np.diff(times, axis=1) > self.max_gap
-        start = np.where(gaps.any(axis=1), N - 1 - np.argmax(gaps[:, ::-1], axis=1), 0)  # (B,)
+        start = last_restart(times, self.max_gap)  # (B,)
         w = (np.arange(N) >= start[:, None]).astype(np.float64)  # (B, N): 1 for the samples fitted
         n_fit = N - start
         t_first = np.take_along_axis(times, start[:, None], axis=1)

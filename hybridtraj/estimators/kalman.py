@@ -286,6 +286,14 @@ def _steps(
     return dts, observed, resets
 
 
+def last_restart(times: FloatArray, max_gap: float) -> NDArray[np.intp]:
+    """Per history (B, N) of samples, the index of the filter's last (re)start: 0, or the first sample after
+    the last step longer than ``max_gap`` (every sample observed)."""
+    B, N = times.shape
+    gaps = np.diff(times, axis=1) > max_gap  # (B, N - 1): the step into sample k + 1
+    return np.where(gaps.any(axis=1), N - 1 - np.argmax(gaps[:, ::-1], axis=1), 0)
+
+
 def restart_samples(times_row: Any, observed_row: Any, resets_row: Any, k: int, m: int) -> list[int]:
     """The samples a restart at ``k`` fits its robust start to: the first ``m`` observed samples from ``k``
     on, before the next restart (the compiled kernel, :func:`~._ca_kernels.segment_start`, picks the same)."""

@@ -9,6 +9,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
+from ..estimators.kalman import last_restart
 from ..forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from ..types import Forecast
 from .dataset import baseline_forecaster, baseline_velocities
@@ -30,10 +31,7 @@ MIN_SPAN = 0.6
 def settled_span(times: FloatArray, max_gap: float) -> FloatArray:
     """Per history (B, N), the seconds from its front end's last (re)start to its last sample: from the
     first sample, or from the first after the last step longer than ``max_gap``."""
-    B, N = times.shape
-    gaps = np.diff(times, axis=1) > max_gap  # (B, N - 1): step into sample k + 1
-    last = np.where(gaps.any(axis=1), N - 1 - np.argmax(gaps[:, ::-1], axis=1), 0)
-    return times[:, -1] - times[np.arange(B), last]
+    return times[:, -1] - times[np.arange(times.shape[0]), last_restart(times, max_gap)]
 
 
 #: How the network runs at inference: "auto" (NumPy for unidirectional GRU networks, else torch),
