@@ -702,7 +702,8 @@ def main(argv: Sequence[str] | None = None, *, plain_warnings: bool | None = Non
     ``argv`` is None, i.e. run as the console script; a caller that passes ``argv`` keeps Python's
     warnings machinery, e.g. to catch them)."""
     args = _parser().parse_args(argv)
-    if not (argv is None if plain_warnings is None else plain_warnings):
+    plain = argv is None if plain_warnings is None else plain_warnings
+    if not plain:
         return _run(args)
     with warnings.catch_warnings():
         warnings.showwarning = _warning_printer(args.command)
