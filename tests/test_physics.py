@@ -515,3 +515,18 @@ def test_the_mhe_fit_names_bad_arguments():
         mhe.fit(y, d, w, 0.05, z0, (np.zeros(3), np.eye(6)))
     with pytest.raises(ValidationError, match="sigma"):
         mhe.fit(y, d, w, 0.0, z0)
+
+
+def test_the_fits_shooting_keeps_unit_quaternions_at_high_rates():
+    """RK4 does not keep a quaternion's norm: at 15 rad/s it lost 1% over the window, and the rotation's
+    formula (and the tilt bound) assume a unit quaternion, so the thrust came out 2% short."""
+    from hybridtraj.physics.forecaster import NOMINAL
+    from hybridtraj.physics.mhe import MovingHorizonEstimator
+
+    mhe = MovingHorizonEstimator(NOMINAL, window=1.0, intervals=10)
+    z = np.zeros(mhe.nz)
+    for k in range(mhe.intervals):
+        z[8 + 3 * k : 11 + 3 * k] = [G, 14.0 * (-1) ** k, 9.0]  # hard rolling and pitching
+    states, _ = mhe._knots(z)
+    norms = np.linalg.norm(np.asarray(states)[:, 6:10], axis=1)
+    np.testing.assert_allclose(norms, 1.0, atol=1e-12)

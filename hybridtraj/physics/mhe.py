@@ -156,6 +156,9 @@ class MovingHorizonEstimator:
             inputs.append(uk)
             accels.append(self.model.rate_dynamics(x, u)[3:6])
             x = QuadrotorModel.rk4(self.model.rate_dynamics, x, u, h)
+            # RK4 does not keep the quaternion's norm (1% lost over the window at 15 rad/s, the thrust 2%
+            # short, since the rotation's formula assumes a unit quaternion, as the tilt bound does)
+            x = ca.vertcat(x[0:6], x[6:10] / ca.norm_2(x[6:10]))
             states.append(x)
         u_last = ca.vertcat(inputs[-1][0], inputs[-1][1], inputs[-1][2], 0)
         accels.append(self.model.rate_dynamics(x, u_last)[3:6])
