@@ -82,23 +82,18 @@ def rollout(
         drag_b = drag_acceleration(rotation(x[:, 6:10]), velocity, prm)
         x[:, 6:10] = attitude_for(saturate_thrust(acceleration + ez + drag_b, prm))
     phi = float(np.exp(-dt / manoeuvre_time))
+    h, phi_h = dt / n_sub, float(np.exp(-dt / n_sub / manoeuvre_time))
     a_sp = np.asarray(acceleration, dtype=float).copy()
     P = np.empty((F, K, 3))
     V = np.empty((F, K, 3))
     P[:, 0], V[:, 0] = position, velocity
     for k in range(1, K):
-        if n_sub == 1:
-            f = saturate_thrust(a_sp + ez + drag_acceleration(rotation(x[:, 6:10]), x[:, 3:6], prm), prm)
+        a_sub = a_sp
+        for _ in range(n_sub):  # one step of dt, unless the rate loop asks for substeps
+            f = saturate_thrust(a_sub + ez + drag_acceleration(rotation(x[:, 6:10]), x[:, 3:6], prm), prm)
             u = thrust_inputs(x[:, 6:10], f, gains, prm, yaw_ref=None)
-            x = rk4_step(x, u, dt, prm)
-        else:
-            h, phi_h = dt / n_sub, float(np.exp(-dt / n_sub / manoeuvre_time))
-            a_sub = a_sp
-            for _ in range(n_sub):
-                f = saturate_thrust(a_sub + ez + drag_acceleration(rotation(x[:, 6:10]), x[:, 3:6], prm), prm)
-                u = thrust_inputs(x[:, 6:10], f, gains, prm, yaw_ref=None)
-                x = rk4_step(x, u, h, prm)
-                a_sub = phi_h * a_sub
+            x = rk4_step(x, u, h, prm)
+            a_sub = phi_h * a_sub
         P[:, k], V[:, k] = x[:, 0:3], x[:, 3:6]
         a_sp = phi * a_sp
     return dt * np.arange(K, dtype=float), P, V
