@@ -231,7 +231,7 @@ def test_repr_and_properties():
         (
             dict(gate_probability=0.95),
             ValidationError,
-            r"gate_probability must be None or one of \[0.99, 0.999, 0.9999, 0.99999\]; got 0.95",
+            r"gate_probability must be None or one of \[0.99, 0.999, 0.9999, 0.99999\]; got float 0.95",
         ),
         (dict(min_outlier=-1.0), ValidationError, "min_outlier must be a non-negative finite number"),
         (dict(max_gap=0.0), ValidationError, "max_gap must be a positive finite number"),
@@ -282,3 +282,50 @@ def test_smooth_at_grid_inside_a_gap():
     fe = KalmanFrontEnd(noise_std=0.01, process_density=10.0, max_gap=1.0)
     mean, _ = fe.smooth_at(t[None], _line(t)[None], np.array([[6.0, 9.0]]))
     assert np.linalg.norm(mean[0, 0, :, 0] - _line(np.array([6.0]))[0]) < 5.0
+
+
+def test_gate_probability_is_checked_by_value_and_when_changed():
+    assert KalmanFrontEnd(gate_probability=np.float32(0.9999)).gate == KalmanFrontEnd().gate  # float32 rounding
+    for bad in ([0.99], 0.95, True, "0.99"):
+        with pytest.raises(ValidationError, match="gate_probability must be None or one of"):
+            KalmanFrontEnd(gate_probability=bad)
+    fe = KalmanFrontEnd()
+    fe.gate_probability = 0.95  # set after construction: named at use (was a bare KeyError)
+    with pytest.raises(ValidationError, match="gate_probability"):
+        fe.filter_last(np.arange(21)[None] * 0.1, np.zeros((1, 21, 3)))
+
+
+def test_smooth_takes_a_grid_that_ends_at_the_last_sample_to_rounding():
+    """Stamps accumulated by a logger end at 4.899999999999999 s; np.linspace(0, 4.9, 50) names the same
+    instants. smooth_at took it, smooth refused it."""
+    t = np.cumsum(np.full(50, 0.1)) - 0.1
+    assert t[-1] < 4.9
+    p = np.column_stack([t, 0 * t, 0 * t]) + np.random.default_rng(0).normal(scale=0.05, size=(50, 3))
+    fe = KalmanFrontEnd()
+    grid = np.linspace(0.0, 4.9, 50)
+    est = fe.smooth(Track(t, p), times=grid)
+    np.testing.assert_array_equal(est.times, grid)
+    np.testing.assert_allclose(est.position, fe.smooth(Track(t, p)).position, atol=1e-9)
+    with pytest.raises(ValidationError, match="times must lie within the track"):
+        fe.smooth(Track(t, p), times=grid + 1e-3)
+
+
+def test_a_pause_in_a_track_leaves_its_density_windows_at_2_s():
+    """Two 20 s flights at 100 Hz, 30 minutes apart: the windows came from the mean rate, 5 samples (40 ms),
+    and the density fell from 8e3 to 7.7 (velocity NEES 8.3)."""
+    rng = np.random.default_rng(0)
+    flight = np.arange(0, 20, 0.01)
+    t = np.r_[flight, flight + 1820.0]
+    tf = np.r_[flight, flight + 20]
+    p = np.column_stack([3 * np.cos(4 * tf), 3 * np.sin(4 * tf), 0 * tf]) + rng.normal(scale=0.02, size=(t.size, 3))
+    fe = KalmanFrontEnd()
+    std = fe.noise_variance(t[None], p[None])
+    q_pause = fe._track_density(t, p, std)[0]
+    q_none = fe._track_density(np.r_[flight, flight + 20], p, std)[0]
+    assert 0.5 < q_pause / q_none < 2.0
+
+
+def test_positions_that_overflow_the_noise_estimate_are_named():
+    t = np.arange(21) * 0.1
+    with pytest.raises(ValidationError, match="positions must stay within about 1e150 m"):
+        KalmanFrontEnd().noise_variance(t[None], (np.arange(21)[:, None] * np.ones(3) * 1e300)[None])

@@ -143,3 +143,59 @@ def test_filter_last_and_smooth_at_check_their_arguments():
         fe.smooth_at(t[None], p[None], np.array([[1.5, 0.5]]))
     with pytest.raises(ValidationError, match="r must hold one positive finite measurement variance"):
         kalman_filter(t[None], p[None], KinematicModel(2, 1.0), np.array([0.0]))
+
+
+def _velocity_nees(fe: KalmanFrontEnd, t: np.ndarray, z: np.ndarray, v: np.ndarray) -> np.ndarray:
+    st = fe.filter_last(t, z)  # noise and density estimated, as the forecasters do
+    e = st.mean[:, :, 1] - v
+    return np.sum(e**2, axis=1) / st.cov[:, 1, 1]
+
+
+def test_the_start_is_not_surer_of_the_velocity_than_its_samples():
+    """At 200 Hz with 0.2 m of noise, 0.05 s of samples tell the velocity to ~10 m/s: the start said 3 m/s
+    whatever the rate (velocity NEES 49, 91% outside the 95% ellipsoid); it now adds the line's own error."""
+    rng = np.random.default_rng(12)
+    B, rate, sigma = 400, 200, 0.2
+    t = np.cumsum(rng.uniform(0.5, 1.5, (B, 11)), axis=1) / rate
+    v = rng.normal(size=(B, 3)) * 3
+    z = t[..., None] * v[:, None] + rng.normal(scale=sigma, size=(B, 11, 3))
+    nees = _velocity_nees(KalmanFrontEnd(), t, z, v)
+    assert nees.mean() < 5.0
+    assert np.mean(nees > 7.815) < 0.15
+
+
+def test_one_sample_after_a_gap_claims_no_velocity():
+    """A restart from a single sample has no slope: its velocity starts at zero with START_NO_SLOPE_STD (it
+    said 3 m/s, and a cv forecast at +0.1 s missed its 95% ellipsoid 98% of the time at 10 m/s)."""
+    rng = np.random.default_rng(18)
+    miss = []
+    pred = Predictor("cv")
+    for _ in range(100):
+        t = np.r_[np.arange(0, 1.5, 0.05), 3.0]
+        d = rng.normal(size=3)
+        v = 10.0 * d / np.linalg.norm(d)
+        z = np.outer(t, v) + rng.normal(scale=0.05, size=(t.size, 3))
+        f = pred.predict(t, z)
+        e = f.positions[0] - v * f.times[0]
+        miss.append(e @ np.linalg.solve(f.position_cov[0], e) > 7.815)
+    assert np.mean(miss) < 0.05
+    # a track slower than 1 / max_gap restarts at every sample: each says it does not know the velocity
+    t = np.arange(10) * 2.0
+    z = np.outer(t, [10.0, 0.0, 0.0]) + np.random.default_rng(1).normal(scale=0.05, size=(10, 3))
+    est = KalmanFrontEnd().smooth(Track(t, z))
+    assert np.all(np.sqrt(est.covariance[1:, 3, 3]) >= 15.0)
+
+
+def test_the_first_samples_before_a_gap_keep_their_own_start():
+    """One sample, a 5 s gap, then a stream after a turn: the first start is fitted to the first segment
+    alone, so the first sample is accepted and smoothed where it was (it was rejected, and smoothed 17 m
+    away with a deviation of 0.5 m)."""
+    rng = np.random.default_rng(4)
+    t = np.r_[0.0, 5.0 + 0.1 * np.arange(30)]
+    p = np.zeros((t.size, 3))
+    p[1:] = [8.0, -15.0, 0.5] + np.outer(t[1:] - 5.0, [0.0, 3.0, 0.0])
+    z = p + rng.normal(scale=0.01, size=p.shape)
+    est = KalmanFrontEnd().smooth(Track(t, z))
+    e = est.position[0] - p[0]
+    assert e @ np.linalg.solve(est.covariance[0, :3, :3], e) < 16.0
+    assert np.linalg.norm(e) < 0.1

@@ -10,7 +10,12 @@ from hybridtraj.estimators import noise as noise_mod
 from hybridtraj.estimators import robust as robust_mod
 from hybridtraj.estimators._start_kernels import _pairwise_sum
 from hybridtraj.estimators.noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
-from hybridtraj.estimators.robust import START_STD, robust_initial_state
+from hybridtraj.estimators.robust import (
+    START_NO_SLOPE_STD,
+    START_SLOPE_INFLATION,
+    START_STD,
+    robust_initial_state,
+)
 
 RTOL = 1e-12
 
@@ -103,15 +108,56 @@ def test_robust_start_other_sizes(m):
 
 
 def test_robust_start_covariance_and_layout():
-    t, p, std, _ = _histories(3, 21, seed=1)
-    mean, cov = robust_initial_state(t, p, std, 3)
-    assert mean.shape == (3, 3, 3) and cov.shape == (3, 3, 3)
-    assert np.all(mean[..., 2] == 0.0)
-    np.testing.assert_array_equal(cov[:, 0, 0], std**2 + START_STD[0] ** 2)
-    np.testing.assert_array_equal(
-        np.diagonal(cov, axis1=1, axis2=2)[:, 1:], [[START_STD[1] ** 2, START_STD[2] ** 2]] * 3
-    )
-    assert np.count_nonzero(cov - np.eye(3) * np.diagonal(cov, axis1=1, axis2=2)[:, None]) == 0
+    """START_STD plus the least-squares line's covariance (inflated) where the slope is used; zero velocity
+    with START_NO_SLOPE_STD where the samples are too close in time for their noise."""
+    t, p, std, _ = _histories(4, 21, seed=1)
+    std[3] = 0.3
+    t[3] = t[3, 0] + 1e-3 * np.arange(21)  # 1 kHz: five samples span 4 ms, the slope's error ~ 30 m/s
+    for compiled in (True, False):
+        mean, cov = robust_initial_state(t, p, std, 3, compiled=compiled)
+        assert mean.shape == (4, 3, 3) and cov.shape == (4, 3, 3)
+        assert np.all(mean[..., 2] == 0.0)
+        for r in range(3):
+            X = np.column_stack([np.ones(5), t[r, :5] - t[r, 0]])
+            line = START_SLOPE_INFLATION * std[r] ** 2 * np.linalg.inv(X.T @ X)
+            want = np.diag([std[r] ** 2 + START_STD[0] ** 2, START_STD[1] ** 2, START_STD[2] ** 2])
+            want[:2, :2] += line
+            np.testing.assert_allclose(cov[r], want, rtol=1e-9, atol=0)
+            assert np.any(mean[r, :, 1] != 0.0)
+        h = t[3, :5] - t[3, 0]
+        np.testing.assert_array_equal(mean[3, :, 1], 0.0)
+        np.testing.assert_allclose(
+            np.diag(cov[3]),
+            [0.09 + START_STD[0] ** 2 + START_NO_SLOPE_STD**2 * np.mean(h**2), 3.0**2 + 15.0**2, 15.0**2],
+            rtol=1e-12,
+        )
+        assert cov[3, 0, 1] == cov[3, 1, 0] == 0.0
+        one = robust_initial_state(t[:1, :1], p[:1, :1], std[:1], 3, compiled=compiled)  # a single sample
+        np.testing.assert_array_equal(one[0][0, :, 1], 0.0)
+        assert one[1][0, 1, 1] == START_STD[1] ** 2 + START_NO_SLOPE_STD**2
+
+
+def test_robust_start_ends_at_the_first_restart():
+    """The line is fitted to the samples before the first step longer than max_gap, as the filter's first
+    segment: a sample 5 s before a turn is not carried along the velocity after it."""
+    t = np.r_[0.0, 5.0 + 0.1 * np.arange(10)][None]
+    p = np.zeros((1, 11, 3))
+    p[0, 1:, 1] = 10.0 + 3.0 * (t[0, 1:] - 5.0)  # after the gap: 10 m off, flying along y at 3 m/s
+    std = np.array([0.01])
+    for compiled in (True, False):
+        mean, cov = robust_initial_state(t, p, std, 3, max_gap=1.0, compiled=compiled)
+        np.testing.assert_array_equal(mean[0, :, 0], 0.0)  # the first sample alone: no slope
+        np.testing.assert_array_equal(mean[0, :, 1], 0.0)
+        assert cov[0, 1, 1] == START_STD[1] ** 2 + START_NO_SLOPE_STD**2
+        mean_all, _ = robust_initial_state(t, p, std, 3, compiled=compiled)  # no max_gap: all five samples
+        assert abs(mean_all[0, 1, 1] - 3.0) < 1e-9
+    for masked in (False, True):  # with an unobserved sample in the first segment, kernel and reference agree
+        obs = np.ones((1, 11), dtype=bool) if masked else None
+        if masked:
+            obs[0, 3] = False
+        pair = [robust_initial_state(t, p, std, 3, obs, max_gap=1.0, compiled=c) for c in (True, False)]
+        for f, r in zip(*pair, strict=True):
+            np.testing.assert_array_equal(f, r)
 
 
 def test_robust_start_on_views_and_degenerate_input():

@@ -18,7 +18,7 @@ import numpy as np
 
 from .._jit import njit
 from ._start_kernels import robust_start
-from .robust import START_SAMPLES, START_STD
+from .robust import _NO_SLOPE_VAR, START_SAMPLES, START_SLOPE_INFLATION, START_STD
 
 __all__ = ["ca_filter", "ca_smooth", "filter_track", "smooth_track"]
 
@@ -63,7 +63,7 @@ def segment_start(T, Z, OBS, RES, k, std, mean, cov):
             zs[0, i, a] = Z[idx[i], a]
     sd = np.empty(1)
     sd[0] = std
-    robust_start(ts, zs, sd, _NO_MASK, False, n, _START_VAR3, mean, cov)
+    robust_start(ts, zs, sd, _NO_MASK, False, n, _START_VAR3, START_SLOPE_INFLATION, _NO_SLOPE_VAR, math.inf, mean, cov)
 
 
 @njit

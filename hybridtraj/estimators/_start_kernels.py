@@ -129,62 +129,85 @@ def _medoid(x, K, dist, out):
 
 
 @njit(error_model="numpy")
-def robust_start(times, z, std, observed, use_observed, m, start_var, mean, cov):  # noqa: ANN001, ANN201
+def robust_start(times, z, std, observed, use_observed, m, start_var, inflation, no_slope_var, max_gap, mean, cov):  # noqa: ANN001, ANN201, E501
     """Robust prior of B histories, written into ``mean`` (B, 3, order) and ``cov`` (B, order, order).
 
     ``times`` (B, N) and ``z`` (B, N, 3) with N >= 1; ``std`` (B,) the noise standard deviations;
     ``observed`` (B, N) booleans, read when ``use_observed``; ``m >= 1`` the samples of the line fit;
-    ``start_var`` (order,) the squared START_STD (order 2 or 3). ``mean`` and ``cov`` need not be zeroed.
+    ``start_var`` (order,) the squared START_STD (order 2 or 3); ``inflation`` and ``no_slope_var`` the
+    line fit's error factor and the velocity variance of no slope (see
+    :func:`~hybridtraj.estimators.robust.robust_initial_state`); ``max_gap`` ends the fitted samples at the
+    first restart. ``mean`` and ``cov`` need not be zeroed.
     """
     B, N = times.shape
     order = start_var.shape[0]
-    k = min(m, N)
-    npairs = k * (k - 1) // 2
-    idx = np.empty(k, dtype=np.int64)
-    t = np.empty(k)
-    p = np.empty((k, 3))
-    slopes = np.empty((max(npairs, 1), 3))
-    dist = np.empty(max(npairs, k) ** 2)
+    kmax = min(m, N)
+    idx = np.empty(kmax, dtype=np.int64)
+    t = np.empty(kmax)
+    p = np.empty((kmax, 3))
+    slopes = np.empty((max(kmax * (kmax - 1) // 2, 1), 3))
+    dist = np.empty(max(kmax * (kmax - 1) // 2, kmax) ** 2)
     v = np.zeros(3)
     p0 = np.empty(3)
     for r in range(B):
-        # the first k observed samples, then (if fewer are observed) the first unobserved ones: the order of
-        # np.argsort(~observed, kind="stable")
-        if use_observed:
-            n = 0
+        # the first kmax observed samples before a step longer than max_gap (the filter's first restart);
+        # without such a step and with fewer observed, the first unobserved ones complete the set: the order
+        # of np.argsort(~observed, kind="stable")
+        n = 0
+        cut = False
+        for s in range(N):
+            if n == kmax:
+                break
+            if use_observed and not observed[r, s]:
+                continue
+            if n > 0 and times[r, s] - times[r, idx[n - 1]] > max_gap:
+                cut = True
+                break
+            idx[n] = s
+            n += 1
+        if use_observed and not cut:
             for s in range(N):
-                if n == k:
-                    break
-                if observed[r, s]:
-                    idx[n] = s
-                    n += 1
-            for s in range(N):
-                if n == k:
+                if n == kmax:
                     break
                 if not observed[r, s]:
                     idx[n] = s
                     n += 1
-        else:
-            for s in range(k):
-                idx[s] = s
+        k = n
         for s in range(k):
             t[s] = times[r, idx[s]]
             for a in range(3):
                 p[s, a] = z[r, idx[s], a]
+        # the least-squares line's covariance over those times, per unit noise variance: its inverse
+        # normal matrix [[S2, -S1], [-S1, S0]] / det, the offsets from the history's first time
+        t0 = times[r, 0]
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for s in range(k):
+            h = t[s] - t0
+            s0 += 1.0
+            s1 += h
+            s2 += h * h
+        det = s0 * s2 - s1 * s1
+        w = inflation * std[r] * std[r]
+        vv = w * s0 / det if det > 0.0 else math.inf
+        use_slope = k > 1 and vv <= no_slope_var
+        for a in range(3):
+            v[a] = 0.0
         # pairwise slopes, pairs (i, j > i) in the order of np.triu_indices
-        if k > 1:
-            n = 0
+        if use_slope:
+            npairs = k * (k - 1) // 2
+            c = 0
             for i in range(k):
                 for j in range(i + 1, k):
                     dt = t[j] - t[i]
                     if dt < 1e-12:  # np.maximum(dt, 1e-12): a NaN stays NaN
                         dt = 1e-12
                     for a in range(3):
-                        slopes[n, a] = (p[j, a] - p[i, a]) / dt
-                    n += 1
+                        slopes[c, a] = (p[j, a] - p[i, a]) / dt
+                    c += 1
             _medoid(slopes, npairs, dist, v)
         # the positions carried back to the history's first time along the medoid velocity
-        t0 = times[r, 0]
         for s in range(k):
             h = t[s] - t0
             for a in range(3):
@@ -198,8 +221,15 @@ def robust_start(times, z, std, observed, use_observed, m, start_var, mean, cov)
         for d in range(order):
             for e in range(order):
                 cov[r, d, e] = 0.0
-        cov[r, 0, 0] = std[r] * std[r] + start_var[0]
-        for d in range(1, order):
+        if use_slope:
+            cov[r, 0, 0] = std[r] * std[r] + start_var[0] + w * s2 / det
+            cov[r, 0, 1] = -(w * s1 / det)
+            cov[r, 1, 0] = cov[r, 0, 1]
+            cov[r, 1, 1] = start_var[1] + vv
+        else:
+            cov[r, 0, 0] = std[r] * std[r] + start_var[0] + no_slope_var * (s2 / s0)
+            cov[r, 1, 1] = start_var[1] + no_slope_var
+        for d in range(2, order):
             cov[r, d, d] = start_var[d]
 
 

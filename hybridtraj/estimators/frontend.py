@@ -20,6 +20,7 @@ velocity estimate that reacts a little faster to manoeuvres.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +34,7 @@ from .._validation import (
     check_positive,
     check_shape,
     check_times,
+    describe,
 )
 from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
@@ -46,6 +48,19 @@ from .smoother import rts_smooth
 __all__ = ["KalmanFrontEnd", "LastState"]
 
 _CHI2_3DOF = {0.99: 11.345, 0.999: 16.266, 0.9999: 21.108, 0.99999: 25.902}
+
+
+def _gate_key(value: object) -> float | None:
+    """``gate_probability`` as the key of :data:`_CHI2_3DOF` it stands for (a float32 0.9999 is 0.9999)."""
+    if value is None:
+        return None
+    if isinstance(value, (numbers.Real, np.floating)) and not isinstance(value, (bool, np.bool_)):
+        for key in _CHI2_3DOF:
+            if abs(float(value) - key) <= 1e-6 * key:
+                return key
+    raise ValidationError(f"gate_probability must be None or one of {sorted(_CHI2_3DOF)}; got {describe(value)}")
+
+
 #: log10 of the process densities of the "auto" bank, for each model order.
 _BANK_LOG10 = {3: np.arange(0.0, 5.0), 2: np.arange(-2.0, 3.0)}
 
@@ -167,10 +182,7 @@ class KalmanFrontEnd:
         check_positive("noise_floor", self.noise_floor)
         check_positive("min_outlier", self.min_outlier, allow_zero=True)
         check_positive("max_gap", self.max_gap)
-        if self.gate_probability is not None and self.gate_probability not in _CHI2_3DOF:
-            raise ValidationError(
-                f"gate_probability must be None or one of {sorted(_CHI2_3DOF)}; got {self.gate_probability!r}"
-            )
+        self.gate_probability = _gate_key(self.gate_probability)
 
     def __repr__(self) -> str:
         return (
@@ -188,7 +200,8 @@ class KalmanFrontEnd:
     @property
     def gate(self) -> float | None:
         """Chi-square threshold of the innovation gate, or None."""
-        return None if self.gate_probability is None else _CHI2_3DOF[self.gate_probability]
+        key = _gate_key(self.gate_probability)
+        return None if key is None else _CHI2_3DOF[key]
 
     def noise_variance(self, times: FloatArray, positions: FloatArray) -> FloatArray:
         """Measurement noise standard deviation per history, (B,) metres."""
@@ -203,6 +216,12 @@ class KalmanFrontEnd:
         std = lookup(self, "noise", (times, positions))
         if std is None:
             std = estimate_noise_std(times, positions, floor=self.noise_floor)
+            if np.isinf(std).any():  # finite positions whose squared residuals overflow
+                b = int(np.argmax(np.isinf(std)))
+                raise ValidationError(
+                    f"positions must stay within about 1e150 m of each other for the noise estimate; got a spread "
+                    f"of {np.ptp(positions[b]):.3g} m in history {b} (are they in metres?)"
+                )
             remember(self, "noise", (times, positions), std)
         return std
 
@@ -216,7 +235,7 @@ class KalmanFrontEnd:
         initial: tuple[FloatArray, FloatArray] | None = None,
     ) -> FilterResult:
         if initial is None and self.gate is not None:
-            initial = robust_initial_state(times, z, std, self.order, observed)
+            initial = robust_initial_state(times, z, std, self.order, observed, max_gap=self.max_gap)
         return kalman_filter(
             times,
             z,
@@ -248,7 +267,7 @@ class KalmanFrontEnd:
         K = grid.shape[0]
         initial = None
         if self.gate is not None:  # the robust start does not depend on q: compute it once per history
-            m0, c0 = robust_initial_state(times, positions, std, self.order)
+            m0, c0 = robust_initial_state(times, positions, std, self.order, max_gap=self.max_gap)
             initial = (np.repeat(m0, K, axis=0), np.repeat(c0, K, axis=0))
         std_k = np.repeat(std, K)
         ll = kalman_loglik(  # the bank needs the likelihoods only
@@ -410,11 +429,13 @@ class KalmanFrontEnd:
         check_shape("times", grid, (None,))
         check_finite("times", grid)
         check_times("times", grid)
-        if grid[0] < t[0] or grid[-1] > t[-1]:
+        slack = 1e-6 + 1e-12 * max(abs(t[0]), abs(t[-1]))  # rounding, as smooth_at (a grid built as t0 + k h)
+        if grid[0] < t[0] - slack or grid[-1] > t[-1] + slack:
             raise ValidationError(
                 f"times must lie within the track, [{t[0]}, {t[-1]}] s; got [{grid[0]}, {grid[-1]}] "
                 "(use a forecaster to go beyond the last sample)"
             )
+        request, grid = grid, np.clip(grid, t[0], t[-1])
         all_t = np.concatenate([t, grid])
         order = np.argsort(all_t, kind="stable")
         merged = all_t[order]
@@ -425,13 +446,14 @@ class KalmanFrontEnd:
         res = self._filter(merged[None], z[None], std, q, observed[None])
         xs, Ps = rts_smooth(res)
         # Grid entries appear in ``merged`` in grid order, since both inputs are sorted.
-        return self._to_estimate(grid, xs[0][~observed], Ps[0][~observed])
+        return self._to_estimate(request, xs[0][~observed], Ps[0][~observed])
 
     def _track_density(self, t: FloatArray, p: FloatArray, std: FloatArray) -> FloatArray:
         if not isinstance(self.process_density, str):
             return np.array([float(self.process_density)])
-        # 2 s windows: at least 5 samples each, at most 64 windows spread along the track
-        rate = (t.shape[0] - 1) / max(t[-1] - t[0], 1e-9)
+        # 2 s windows: at least 5 samples each, at most 64 windows spread along the track, at the rate of
+        # the median step (a pause in the log would lower the mean rate, and with it the windows' span)
+        rate = 1.0 / max(float(np.median(np.diff(t))), 1e-9) if t.shape[0] > 1 else 1.0
         n_win = int(min(max(MIN_SAMPLES_FOR_NOISE, round(2.0 * rate) + 1), t.shape[0]))
         starts = np.unique(np.linspace(0, t.shape[0] - n_win, min(64, t.shape[0] - n_win + 1)).astype(int))
         idx = starts[:, None] + np.arange(n_win)

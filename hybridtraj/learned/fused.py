@@ -50,7 +50,7 @@ from ..estimators._start_kernels import noise_level, robust_start
 from ..estimators.frontend import _BANK_LOG10
 from ..estimators.kalman import DEFAULT_INIT_STD, DEFAULT_MAX_REJECTIONS
 from ..estimators.noise import _MEDIAN_CHI2_3
-from ..estimators.robust import START_SAMPLES, START_STD
+from ..estimators.robust import _NO_SLOPE_VAR, START_SAMPLES, START_SLOPE_INFLATION, START_STD
 from ..exceptions import ValidationError
 from ..types import Forecast
 from .features import FEATURE_KINDS, HISTORY_STEPS, MIN_HEADING_SPEED, STEP
@@ -159,7 +159,10 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     for d in range(3):
         start_var[d] = _START_STD[d] ** 2
     if gated:  # the robust start exists to gate outliers among the first samples (KalmanFrontEnd._filter)
-        robust_start(t, z, std1, np.ones((1, N), dtype=np.bool_), False, _START_M, start_var, m0, c0)
+        robust_start(
+            t, z, std1, np.ones((1, N), dtype=np.bool_), False, _START_M, start_var, START_SLOPE_INFLATION,
+            _NO_SLOPE_VAR, max_gap, m0, c0,
+        )  # fmt: skip
     obs = np.ones(N, dtype=np.bool_)
     res = np.zeros(N, dtype=np.bool_)
     res[0] = True
