@@ -107,8 +107,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for kind in ("position", "velocity"):
             rows = [m for m in fcs if m.startswith(f"{folder}/") and inputs[m] == kind]
             if rows:
-                best = ", ".join(f"{min(evs[s].score(m) for m in rows):.3f} m at {s:g} m" for s in levels)
-                print(f"best published {folder}/ {kind}-input model: {best}")
+                # the best at each noise level, named: it need not be the same model at every level
+                best = ", ".join(
+                    "{1:.3f} m at {0:g} m ({2})".format(s, *min((evs[s].score(m), m) for m in rows)) for s in levels
+                )
+                print(f"best published {folder}/ {kind}-input model per noise level: {best}")
 
     # the figures: ours against the smallest published position and velocity models, at the last noise level
     shown = [m for m in ("cv", "learned", "sim/pos_white_64x2", "sim/vel_white_64x2") if m in fcs]

@@ -152,8 +152,8 @@ def _psd3(cov: FloatArray, eps: Any) -> bool:
     )
 
 
-def check_positive(name: str, value: Any, allow_zero: bool = False) -> float:
-    """A real scalar parameter that must be positive (or non-negative)."""
+def check_positive(name: str, value: Any, allow_zero: bool = False, allow_inf: bool = False) -> float:
+    """A real scalar parameter that must be positive (or non-negative), finite unless ``allow_inf``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise TypeError(f"{name} must be a real number; got {describe(value)}")
     try:
@@ -162,9 +162,9 @@ def check_positive(name: str, value: Any, allow_zero: bool = False) -> float:
         raise ValidationError(
             f"{name} must be a finite number; got an integer of {len(str(abs(value)))} digits"
         ) from None
-    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+    if not (np.isfinite(v) or (allow_inf and v == np.inf)) or v < 0 or (v == 0 and not allow_zero):
         want = "a non-negative" if allow_zero else "a positive"
-        raise ValidationError(f"{name} must be {want} finite number; got {value!r}")
+        raise ValidationError(f"{name} must be {want} {'number' if allow_inf else 'finite number'}; got {value!r}")
     return v
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from ._validation import FloatArray, check_int, check_positive, check_share
+from ._validation import FloatArray, as_float_array, check_finite, check_int, check_positive, check_shape, check_share
 from .exceptions import ValidationError
 from .forecaster import Forecaster
 from .io.csv import read_csv
@@ -98,6 +98,11 @@ def make_windows(
     check_int("history", history, 2)
     check_int("horizon", horizon, 1)
     check_int("stride", stride, 1)
+    times = as_float_array("times", times)
+    positions = as_float_array("positions", positions)
+    check_shape("times", times, (None,))
+    check_shape("positions", positions, (times.shape[0], 3), f"to match times (N={times.shape[0]})")
+    check_finite("times", times)
     L = history + horizon
     M = times.shape[0]
     if M < L:

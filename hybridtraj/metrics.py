@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import FloatArray, as_float_array, check_finite
+from ._validation import FloatArray, as_float_array, check_covariance, check_finite, check_positive
 from .exceptions import ValidationError
 
 __all__ = [
@@ -93,7 +93,7 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
     c = as_float_array("cov", cov)
     if c.shape != p.shape + (3,):
         raise ValidationError(f"cov must have shape {p.shape + (3,)} to match pred; got {c.shape}")
-    check_finite("cov", c)
+    check_covariance("cov", c)  # finite, symmetric, positive semi-definite: a -C would count every miss inside
     e = p - t
     try:
         sol = np.linalg.solve(c, e[..., None])[..., 0]
@@ -108,4 +108,5 @@ def coverage(pred: object, truth: object, cov: object, threshold: float = CHI2_3
     With the default threshold the ellipsoid is the 95% one of a 3-D Gaussian. Pass one horizon step
     (..., 1, 3) to get the coverage at that step.
     """
+    threshold = check_positive("threshold", threshold)
     return float(np.mean(nees(pred, truth, cov) <= threshold))

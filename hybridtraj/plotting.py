@@ -374,6 +374,12 @@ def plot_evaluation(
     i = _default_flight(flights) if flight is None else int(flight)
     if not 0 <= i < len(flights):
         raise ValidationError(f"flight must index flights (0..{len(flights) - 1}); got {flight}")
+    missing = [m for m in evaluation.methods if m not in forecasters]
+    if missing:
+        raise ValidationError(
+            f"forecasters must hold every method of the evaluation ({', '.join(evaluation.methods)}); got none for "
+            f"{', '.join(repr(m) for m in missing)}"
+        )
     family, track = flights[i]
     clean, noisy = flight_windows(track, evaluation.corruption, seed=evaluation.seed + i, stride=evaluation.stride)
     if len(clean) == 0 or family not in evaluation.families:

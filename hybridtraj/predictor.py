@@ -4,6 +4,7 @@ histories, or a stream of samples."""
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from typing import Any
 
@@ -96,11 +97,14 @@ class Predictor:
     history : float
         How much of the most recent history the method uses (s).
     noise_std : float or None
-        Position noise of the sensor (m), if known; None lets the method estimate it.
-    max_gap : float
-        A gap between samples longer than this (s) restarts the filter.
+        Position noise of the sensor (m), if known; None lets the method estimate it. Not with
+        ``forecaster`` (configure its front end instead).
+    max_gap : float or None
+        A gap between samples longer than this (s) restarts the filter; None: 1 s (inf: never). Not with
+        ``forecaster`` (configure its front end instead).
     forecaster : Forecaster, optional
-        A configured forecaster object instead of a built-in ``method``.
+        A configured forecaster object instead of a built-in ``method``. ``noise_std`` and ``max_gap``
+        then report its front end's settings (None where it has none).
 
     Examples
     --------
@@ -121,23 +125,33 @@ class Predictor:
         steps: int = 10,
         history: float = 2.0,
         noise_std: float | None = None,
-        max_gap: float = 1.0,
+        max_gap: float | None = None,
         forecaster: Forecaster | None = None,
     ) -> None:
         self.dt = check_positive("dt", dt)
         self.steps = check_int("steps", steps, 1)
         self._history = check_positive("history", history)
         self.noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
-        self.max_gap = check_positive("max_gap", max_gap)
+        gap = 1.0 if max_gap is None else check_positive("max_gap", max_gap, allow_inf=True)
+        self.max_gap: float | None = gap
         if forecaster is not None:
             if not isinstance(forecaster, Forecaster):
                 raise TypeError(
                     "forecaster must follow the Forecaster protocol (name, min_samples, predict); "
                     f"got {type(forecaster).__name__}"
                 )
+            given = [f"{k}={v!r}" for k, v in (("noise_std", noise_std), ("max_gap", max_gap)) if v is not None]
+            if given:
+                raise ValidationError(
+                    f"{' and '.join(given)} configure the front end of a built-in method; the forecaster given "
+                    f"({type(forecaster).__name__}) has its own: configure it there"
+                )
             self.forecaster = forecaster
+            frontend = getattr(forecaster, "frontend", None)
+            self.noise_std = getattr(frontend, "noise_std", None)
+            self.max_gap = getattr(frontend, "max_gap", None)
         else:
-            self.forecaster = _build(method, self.noise_std, self.max_gap)
+            self.forecaster = _build(method, self.noise_std, gap)
         self._check_history_need(self._history)
         self.method = self.forecaster.name
         self._times: deque[float] = deque()
@@ -246,6 +260,12 @@ class Predictor:
                 "ensemble=True loads the shipped ensemble and takes no path (pass a list of paths to load an "
                 f"ensemble of your own checkpoints); got path={describe(path)}"
             )
+        for one in path if isinstance(path, (list, tuple)) else [] if path is None else [path]:
+            if not isinstance(one, (str, os.PathLike)) or not str(one):
+                raise ValidationError(
+                    "path must be a checkpoint's file name (str or os.PathLike), a list or tuple of them, or None "
+                    f"for the shipped model; got {describe(one)}"
+                )
         if path is None:
             ref = default_model_path()
             if not ref.is_file():
@@ -276,7 +296,9 @@ class Predictor:
 
             members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror, anchor) for i, p in enumerate(paths)]
             fc = EnsembleForecaster(members, name=f"{name}+mirror" if mirror else name)
-        return cls(dt=dt, steps=steps, history=history, max_gap=max_gap, forecaster=fc)
+        pred = cls(dt=dt, steps=steps, history=history, forecaster=fc)
+        pred.max_gap = frontend.max_gap
+        return pred
 
     # ------------------------------------------------------------------ validation
     @property
@@ -302,7 +324,16 @@ class Predictor:
     def _future(self, t_last: FloatArray, at: Any, single: bool = False) -> FloatArray:
         """Forecast times (B, H) from the last sample times (B,)."""
         if at is None:
-            return t_last[:, None] + self.dt * np.arange(1, self.steps + 1)
+            fut = t_last[:, None] + self.dt * np.arange(1, self.steps + 1)
+            flat = ~(np.diff(fut, axis=1) > 0).all(axis=1) if self.steps > 1 else np.zeros(fut.shape[0], bool)
+            if flat.any():
+                b = int(np.argmax(flat))
+                raise ValidationError(
+                    "dt must be large enough for the forecast times to differ at the history's times; got "
+                    f"dt={self.dt!r} after a last sample at {float(t_last[b])!r} s, where t + dt rounds to t (use "
+                    "times relative to the start)"
+                )
+            return fut
         a = as_float_array("at", at)
         if a.ndim == 0:  # one forecast time
             a = a.reshape(1)

@@ -313,3 +313,13 @@ def test_step_table_lists_the_rmse_at_every_step(sim_flights):
         direct = np.mean([np.sqrt(np.mean(ev.families[f][m].step_sq, axis=0)) for f in ev.families], axis=0)
         np.testing.assert_allclose(ev.rmse_by_step(m), direct, rtol=1e-12)
     assert "1.0 s" in text.splitlines()[1]
+
+
+def test_make_windows_checks_its_arrays():
+    t = np.arange(40) * 0.1
+    with pytest.raises(ValidationError, match=r"positions must have shape \(40, 3\).*got \(40,\)"):
+        make_windows(t, t)  # 1-D positions gave windows of shape (W, 21)
+    with pytest.raises(ValidationError, match=r"positions must have shape \(40, 3\)"):
+        make_windows(t, np.zeros((30, 3)))  # an IndexError
+    w = make_windows(list(t), np.zeros((40, 3)).tolist())  # lists: an AttributeError
+    assert w.hist_p.shape == (2, 21, 3)

@@ -158,3 +158,16 @@ def test_compare_on_log_gives_a_bag_topic_to_bags_only(shared_dir):
         pytest.skip(f"{ulog} is absent")
     read_log = runpy.run_path(str(EXAMPLES / "compare_on_log.py"), run_name="example_compare_on_log")["read_log"]
     assert len(read_log(ulog, "/mocap/pose")) == len(read_log(ulog)) > 100
+
+
+def test_the_readme_code_runs_as_written():
+    """Every ```python block of the README runs as written, in order, in one namespace (its "Use" block
+    named T, P and samples without defining them)."""
+    text = (EXAMPLES.parent / "README.md").read_text(encoding="utf-8")
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    assert blocks, "the README holds no python block"
+    namespace: dict = {}
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the project's own README
+    f = namespace["f"]
+    assert f.positions.shape == (10, 3) and f.position_cov.shape == (10, 3, 3)

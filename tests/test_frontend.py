@@ -234,8 +234,8 @@ def test_repr_and_properties():
             r"gate_probability must be None or one of \[0.99, 0.999, 0.9999, 0.99999\]; got float 0.95",
         ),
         (dict(min_outlier=-1.0), ValidationError, "min_outlier must be a non-negative finite number"),
-        (dict(max_gap=0.0), ValidationError, "max_gap must be a positive finite number"),
-        (dict(max_gap=np.inf), ValidationError, "max_gap must be a positive finite number; got inf"),
+        (dict(max_gap=0.0), ValidationError, "max_gap must be a positive number; got 0.0"),
+        (dict(max_gap=np.nan), ValidationError, "max_gap must be a positive number; got nan"),
     ],
 )
 def test_invalid_parameters(kwargs, exc, match):

@@ -133,3 +133,21 @@ def test_nees_cov_shape():
         M.nees(np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)))
     with pytest.raises(TypeError, match="cov must be an array of real numbers; got None"):
         M.coverage(np.zeros((2, 3)), np.zeros((2, 3)), None)
+
+
+def test_coverage_refuses_covariances_that_are_not_one():
+    """A negated or asymmetric covariance was scored (-C counted every miss inside: coverage 1.0)."""
+    rng = np.random.default_rng(0)
+    truth = rng.normal(size=(50, 1, 3))
+    pred = truth + rng.normal(scale=5.0, size=truth.shape)
+    C = np.broadcast_to(0.01 * np.eye(3), (50, 1, 3, 3)).copy()
+    assert M.coverage(pred, truth, C) == 0.0
+    with pytest.raises(ValidationError, match="cov must be positive semi-definite"):
+        M.coverage(pred, truth, -C)
+    A = C.copy()
+    A[..., 0, 1] = 0.005
+    with pytest.raises(ValidationError, match="cov must be symmetric"):
+        M.coverage(pred, truth, A)
+    for bad in ("x", -1.0):
+        with pytest.raises((ValidationError, TypeError), match="threshold must be"):
+            M.coverage(pred, truth, C, threshold=bad)

@@ -95,3 +95,9 @@ def test_plot_noise_sweep_length_mismatch(tmp_path):
     with pytest.raises(ValidationError, match=r"rmse\['cv'\] must have 2 values to match noise; got 3"):
         plot_noise_sweep([0.0, 0.1], {"cv": [1.0, 2.0, 3.0]}, tmp_path / "n.png")
     assert not (tmp_path / "n.png").exists()
+
+
+def test_plot_evaluation_names_a_method_without_its_forecaster(run, tmp_path):
+    ev, flights, fcs = run
+    with pytest.raises(ValidationError, match="forecasters must hold every method.*'poly'"):
+        plot_evaluation(ev, flights, {"cv": fcs["cv"]}, tmp_path / "f.png")  # was a bare KeyError

@@ -7,6 +7,7 @@ import pytest
 
 from hybridtraj import METHODS, Forecast, ModelNotAvailableError, Predictor, ValidationError
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
+from hybridtraj.estimators import KalmanFrontEnd
 
 CLASSICAL = ("cv", "ca", "poly")
 
@@ -76,7 +77,7 @@ def test_bad_method(method):
         (dict(history=np.inf), ValidationError, "history must be a positive finite number; got inf"),
         (dict(history=True), TypeError, "history must be a real number; got bool"),
         (dict(noise_std=-1.0), ValidationError, "noise_std must be a non-negative finite number"),
-        (dict(max_gap=0.0), ValidationError, "max_gap must be a positive finite number"),
+        (dict(max_gap=0.0), ValidationError, "max_gap must be a positive number; got 0.0"),
         (
             dict(forecaster=object()),
             TypeError,
@@ -435,9 +436,19 @@ def test_predict_batch_shape_message_names_the_batch_axis():
 
 
 def test_noise_std_with_custom_forecaster():
-    pred = Predictor(noise_std=0.1, forecaster=KinematicForecaster("cv"))
+    """noise_std and max_gap configure a built-in method's front end: with a forecaster of one's own they
+    were kept and reported while its front end used its own settings; they are refused, and the predictor
+    reports the forecaster's."""
+    for kw in ({"noise_std": 0.1}, {"max_gap": 0.05}):
+        with pytest.raises(ValidationError, match=f"{next(iter(kw))}=.* configure the front end of a built-in"):
+            Predictor(forecaster=KinematicForecaster("cv"), **kw)
+    pred = Predictor(forecaster=KinematicForecaster("cv", KalmanFrontEnd(noise_std=0.02, max_gap=3.0)))
+    assert (pred.noise_std, pred.max_gap) == (0.02, 3.0)
+    pred = Predictor(forecaster=KinematicForecaster("cv"))
+    assert (pred.noise_std, pred.max_gap) == (None, 1.0)
     with pytest.raises(ValidationError, match="times must hold at least 5 samples; got 3"):
         pred.predict(_T[:3], _P[:3])
+    assert Predictor("cv", max_gap=np.inf).forecaster.frontend.max_gap == np.inf  # never restart
 
 
 def test_quadrotor_through_the_predictor():

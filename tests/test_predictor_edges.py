@@ -155,7 +155,7 @@ def test_poly_restarts_when_too_few_samples_follow_a_gap():
     np.testing.assert_allclose(np.sqrt(f.position_cov[:, 0, 0]), 15.0 * 0.1 * np.arange(1, 11), rtol=1e-6)
     assert PolynomialForecaster(2, max_gap=1.0).max_gap == 1.0
     assert "max_gap=1.0" in repr(PolynomialForecaster(2, max_gap=1.0))
-    with pytest.raises(ValidationError, match="max_gap must be a positive finite number; got 0"):
+    with pytest.raises(ValidationError, match="max_gap must be a positive number; got 0"):
         PolynomialForecaster(2, max_gap=0)
 
 
@@ -304,3 +304,23 @@ def test_only_a_forecaster_that_warm_starts_is_copied_per_mirror_image():
     q = BlendedForecaster(QuadrotorForecaster(), KinematicForecaster("cv"))
     held = MirrorAveragedForecaster(EnsembleForecaster([KinematicForecaster("cv"), q]))
     assert held.warm_starts and held._images[0] is not held.forecaster
+
+
+def test_poly_on_an_exact_polynomial_keeps_an_ellipsoid():
+    """A parked vehicle, noise-free: the fit leaves no residual, and the covariance was exactly zero (no
+    ellipsoid: nees raised, evaluate counted perfect forecasts as misses)."""
+    t = np.arange(21) * 0.1
+    f = Predictor("poly").predict(t, np.tile([1.0, 2.0, 3.0], (21, 1)))
+    assert np.all(np.linalg.eigvalsh(f.position_cov) > 0)
+    from hybridtraj import metrics
+
+    assert metrics.coverage(f.positions[None], np.tile([1.0, 2.0, 3.0], (1, 10, 1)), f.position_cov[None]) == 1.0
+
+
+def test_load_names_a_bad_path_and_dt_names_forecast_times_that_round_together():
+    for bad in (123, "", ["a.npz", 5]):
+        with pytest.raises(ValidationError, match="path must be a checkpoint's file name"):
+            Predictor.load(bad)
+    t = np.arange(21) * 0.1 + 1.7e9
+    with pytest.raises(ValidationError, match=r"dt must be large enough .* 1700000002\.0 s"):
+        Predictor("cv", dt=1e-8).predict(t, np.zeros((21, 3)))

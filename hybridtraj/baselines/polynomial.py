@@ -43,7 +43,7 @@ class PolynomialForecaster:
     def __init__(self, degree: int = 2, noise_std: float | None = None, max_gap: float = math.inf) -> None:
         self.degree = check_int("degree", degree, 1)
         self.noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
-        self.max_gap = math.inf if max_gap == math.inf else check_positive("max_gap", max_gap)
+        self.max_gap = check_positive("max_gap", max_gap, allow_inf=True)
         self.name = "poly"
         self.min_samples = self.degree + 2
 
@@ -83,7 +83,9 @@ class PolynomialForecaster:
         vel = dPhi @ coef
         inv = np.linalg.inv(XtX)
         var = np.einsum("bhi,bij,bhj->bh", Phi, inv, Phi) * s2[:, None]  # (B, H)
-        cov = var[..., None, None] * np.eye(3)
+        # a floor, as the kinematic forecasters': an exact polynomial (a parked vehicle, noise-free) leaves no
+        # residual, and a zero covariance has no ellipsoid
+        cov = np.maximum(var, 1e-12)[..., None, None] * np.eye(3)
         fresh = n_fit < self.min_samples  # too few samples since a gap: restart from the last one
         if fresh.any():
             ahead = future_times[fresh] - t_last[fresh]  # (b, H)

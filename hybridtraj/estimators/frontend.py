@@ -146,7 +146,7 @@ class KalmanFrontEnd:
         noise, a glitch of a few decimetres is therefore followed, and can throw the velocity estimate
         (``benchmarks/front_end_glitches.py`` measures it; README, "Known limitations").
     max_gap : float
-        A gap between samples longer than this (s) restarts the filter.
+        A gap between samples longer than this (s) restarts the filter (inf: never).
     """
 
     def __init__(
@@ -181,7 +181,7 @@ class KalmanFrontEnd:
             check_positive("noise_std", self.noise_std, allow_zero=True)
         check_positive("noise_floor", self.noise_floor)
         check_positive("min_outlier", self.min_outlier, allow_zero=True)
-        check_positive("max_gap", self.max_gap)
+        check_positive("max_gap", self.max_gap, allow_inf=True)  # inf: never restart
         self.gate_probability = _gate_key(self.gate_probability)
 
     def __repr__(self) -> str:
