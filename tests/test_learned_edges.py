@@ -79,7 +79,7 @@ def test_normaliser_mode_must_agree_with_the_configuration(tmp_path, model):
 def test_save_refuses_what_load_would_refuse(tmp_path, model):
     bad = LearnedModel(model.config, model.normalizer, model.output_scale, model.net, 1.0)
     bad.variance_scale = float("nan")
-    with pytest.raises(CheckpointError, match="variance_scale must be a positive finite number; got nan"):
+    with pytest.raises(CheckpointError, match=r"variance_scale must be a finite number in \[1e-06, 1e\+06\]; got nan"):
         save_checkpoint(bad, tmp_path / "nan.npz")
     assert not (tmp_path / "nan.npz").exists()
 

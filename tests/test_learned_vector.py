@@ -243,7 +243,7 @@ def test_hostile_stats_are_never_unpickled(tmp_path):
     path = _tiny(tmp_path, "vel_max_8x1.pth")
     marker = tmp_path / "pwned"
     np.savez(tmp_path / "vel_stats.npz", **{**_stats(), "input_mean": np.array([Touch(marker)], dtype=object)})
-    with pytest.raises(ValueError, match="Object arrays cannot be loaded"):
+    with pytest.raises(ValueError, match="holds Python objects, which is refused unread"):
         load_vector(path)
     assert not marker.exists()
 

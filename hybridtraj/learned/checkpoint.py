@@ -14,8 +14,8 @@ import json
 import math
 import numbers
 import os
-import zipfile
-import zlib
+import re
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -23,24 +23,45 @@ import numpy as np
 
 from .._version import __version__
 from ..exceptions import ModelNotAvailableError, ValidationError
+from ._npz import NpzArchive
+from ._npz import read_npz as _read_npz
 from .features import feature_size
-from .model import LearnedModel, ModelConfig, Normalizer, _checked_weights
+from .model import LearnedModel, ModelConfig, Normalizer, _checked_weights, names_message
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "FORMAT"]
+__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "FORMAT", "VARIANCE_SCALE_RANGE"]
 
 FORMAT = "hybridtraj-checkpoint-1"
+_FORMAT_NAME = re.compile(r"hybridtraj-checkpoint-(\d+)")
+_VERSION = re.compile(r"(\d+)\.(\d+)(\.\d+)?\S*")
 _META = "__metadata__"
+#: The most bytes of metadata a checkpoint may hold (the shipped models' hold 5-7 kB).
+MAX_METADATA_BYTES = 4 * 2**20
+#: The range a variance scale must lie in (the shipped models': 1.08-1.21); outside it the head's variances
+#: would be scaled to nothing (a denormal 1e-320 gave a 9e-323 m^2 covariance) or to no information.
+VARIANCE_SCALE_RANGE = (1e-6, 1e6)
+_F32_MAX = float(np.finfo(np.float32).max)
+_F32_TINY = float(np.finfo(np.float32).tiny)
 
 
 class CheckpointError(ValidationError):
     """A checkpoint file is truncated, corrupt, foreign, or does not match its metadata."""
 
 
+def _json_value(value: object) -> object:
+    """``json.dumps``' fallback: NumPy scalars as the Python numbers they hold (np.float32, np.int64, ...)."""
+    if isinstance(value, np.generic) and value.dtype.kind in "biuf":
+        return value.item()
+    raise TypeError(f"a {type(value).__name__} ({value!r:.60}), which JSON cannot hold")
+
+
 def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     """Write ``model`` to ``path`` (``.npz``): its weights as float32 arrays and its metadata; returns the path.
 
     A model that :func:`load_checkpoint` would refuse (non-finite weights or scales, a normaliser that
-    does not fit the configuration) raises :class:`CheckpointError` and nothing is written."""
+    does not fit the configuration, metadata that JSON cannot hold) raises :class:`CheckpointError` and
+    nothing is written. The file is written beside ``path`` under a temporary name and then moved onto
+    it, so that ``path`` holds the old checkpoint or the new one, never part of one. NumPy scalars among
+    the scales and the ``info`` are stored as the numbers they hold."""
     p = Path(path)
     arrays: dict[str, np.ndarray] = dict(model.weights)
     meta = {
@@ -53,11 +74,26 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
         "info": model.info,
     }
     _check_model(f"the model to save as {p.name}", model.config, model.normalizer, meta, arrays)
-    arrays[_META] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
+    try:
+        text = json.dumps(meta, default=_json_value)
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"the model to save as {p.name}: its metadata cannot be written as JSON: {exc}") from None
+    arrays[_META] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
     p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("wb") as fh:
-        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return p
+
+
+def _check_scale(name: str, key: str, v: object, low: float, high: float) -> None:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and low <= float(v) <= high):
+        raise CheckpointError(f"{name}: {key} must be a finite number in [{low:g}, {high:g}]; got {v!r}")
 
 
 def _check_model(
@@ -67,7 +103,8 @@ def _check_model(
     meta: dict[str, Any],
     arrays: dict[str, np.ndarray] | None = None,
 ) -> None:
-    """Raise CheckpointError (naming ``name``) unless the normaliser, the scales and the weights are usable."""
+    """Raise CheckpointError (naming ``name``) unless the normaliser, the scales and the weights are usable:
+    finite in float32, in which the network runs (a value beyond its range would be infinite there)."""
     F = feature_size(config.features)
     if normalizer.mode not in ("max", "white"):
         raise CheckpointError(f"{name}: normalisation mode must be 'max' or 'white'; got {normalizer.mode!r}")
@@ -81,13 +118,17 @@ def _check_model(
             f"{name}: the normaliser must have a mean of shape ({F},) and a matrix of shape ({F}, {F}) for "
             f"features {config.features!r}; got {normalizer.mean.shape} and {normalizer.matrix.shape}"
         )
-    values = np.concatenate([normalizer.mean, normalizer.matrix.ravel(), [normalizer.scale]])
-    if not np.all(np.isfinite(values)) or not normalizer.scale > 0:
-        raise CheckpointError(f"{name}: the normaliser holds non-finite values or a non-positive scale")
-    for key in ("output_scale", "variance_scale"):
-        v = meta[key]
-        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not (math.isfinite(v) and float(v) > 0):
-            raise CheckpointError(f"{name}: {key} must be a positive finite number; got {v!r}")
+    for key, values in (("mean", normalizer.mean), ("matrix", normalizer.matrix)):
+        if not np.all(np.isfinite(values)):
+            raise CheckpointError(f"{name}: the normaliser's {key} holds non-finite values")
+        if values.size and float(np.max(np.abs(values))) > _F32_MAX:
+            raise CheckpointError(
+                f"{name}: the normaliser's {key} must be finite in float32 (|value| <= {_F32_MAX:.3g}), in which "
+                f"the network runs; got values up to {float(np.max(np.abs(values))):.3g}"
+            )
+    _check_scale(name, "the normaliser's scale", normalizer.scale, _F32_TINY, _F32_MAX)
+    _check_scale(name, "output_scale", meta["output_scale"], _F32_TINY, _F32_MAX)
+    _check_scale(name, "variance_scale", meta["variance_scale"], *VARIANCE_SCALE_RANGE)
     if arrays is not None:  # (a loaded model's weights are checked as the model is built from them)
         try:
             _checked_weights(config, arrays)
@@ -95,68 +136,99 @@ def _check_model(
             raise CheckpointError(f"{name}: {exc} (a diverged training?)") from None
 
 
-def _read(p: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    if not p.is_file():
-        raise ModelNotAvailableError(f"path must name an existing checkpoint file; got {str(p)!r}")
-    arrays = read_npz(p, "checkpoint")
-    if _META not in arrays:
+def _metadata(z: NpzArchive) -> dict[str, Any]:
+    """The metadata entry of an open checkpoint, parsed and checked for its format and version."""
+    p = z.path
+    if _META not in z.names:
         raise CheckpointError(f"{p.name} has no hybridtraj metadata: a foreign file, not a hybridtraj checkpoint")
-    raw = arrays.pop(_META)
+    dtype, shape = z.header(_META)
+    if dtype != np.uint8 or len(shape) != 1 or shape[0] > MAX_METADATA_BYTES:
+        raise CheckpointError(
+            f"{p.name}: its metadata is corrupt (expected at most {MAX_METADATA_BYTES} bytes of JSON as uint8; "
+            f"got {dtype} of shape {shape})"
+        )
+    raw = z.read(_META)
     try:
         meta = json.loads(raw.tobytes().decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{p.name}: its metadata is corrupt ({exc})") from None
+    except RecursionError:
+        raise CheckpointError(f"{p.name}: its metadata is corrupt (JSON nested too deeply to read)") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else meta
-        raise CheckpointError(f"{p.name}: unknown checkpoint format {found!r}; expected {FORMAT!r}")
-    return meta, arrays
+        newer = ""
+        m = _FORMAT_NAME.fullmatch(found) if isinstance(found, str) else None
+        if m is not None and int(m[1]) > int(_FORMAT_NAME.fullmatch(FORMAT)[1]):  # type: ignore[index]
+            newer = f" (written by a newer hybridtraj; this one, {__version__}, reads {FORMAT!r}: upgrade to load it)"
+        raise CheckpointError(f"{p.name}: unknown checkpoint format {_short(found)}; expected {FORMAT!r}{newer}")
+    version = meta.get("hybridtraj_version")
+    m = _VERSION.fullmatch(version) if isinstance(version, str) else None
+    if m is None:
+        raise CheckpointError(
+            f"{p.name}: the metadata's hybridtraj_version must be the version that wrote it, like {__version__!r}; "
+            f"got {_short(version, 40)}" + (" (missing)" if "hybridtraj_version" not in meta else "")
+        )
+    if int(m[1]) > int(__version__.split(".")[0]):
+        raise CheckpointError(
+            f"{p.name} was written by hybridtraj {version}, a newer major version than this one ({__version__}): "
+            "upgrade hybridtraj to load it"
+        )
+    return meta
+
+
+def _short(value: object, most: int = 80) -> str:
+    """``repr(value)``, cut to ``most`` characters (a hostile file's value may be megabytes long)."""
+    text = repr(value)
+    return text if len(text) <= most else text[: most - 3] + "..."
 
 
 def read_npz(p: Path, what: str, error: type[ValidationError] | None = None) -> dict[str, np.ndarray]:
-    """Every array of the ``.npz`` archive at ``p`` (no pickle), or ``error`` (CheckpointError by default)
-    naming the file as not a readable ``what``. The file is opened here, so that a damaged one is closed
-    again at once (``numpy.load`` of a path leaves it open when the archive cannot be read)."""
-    err = CheckpointError if error is None else error
-    try:
-        with p.open("rb") as fh:
-            z = np.load(fh, allow_pickle=False)
-            if not isinstance(z, np.lib.npyio.NpzFile):
-                raise err(
-                    f"{p.name} is not a hybridtraj {what}: it holds a single {type(z).__name__}, not an .npz archive"
-                )
-            with z:
-                arrays = {k: z[k] for k in z.files}
-    except ValidationError:
-        raise
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError) as exc:
-        raise err(f"{p.name} is not a readable hybridtraj {what} (truncated or not an .npz archive: {exc})") from None
-    for k, v in arrays.items():
-        if not isinstance(v, np.ndarray):  # a zip member that is no .npy file comes back as bytes
-            raise err(f"{p.name} is not a hybridtraj {what}: its entry {k!r} is not a NumPy array")
-    return arrays
+    """Every array of the ``.npz`` archive at ``p`` (no pickle, nothing allocated that the file does not
+    back), or ``error`` (CheckpointError by default) naming the file as not a readable ``what``."""
+    return _read_npz(p, what, CheckpointError if error is None else error)
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
     """Read a checkpoint written by :func:`save_checkpoint` (no pickle is executed, torch is not imported).
 
-    The model holds the weights as float32 arrays; its torch network is built only when ``model.net`` is
-    first used (training, ``engine="torch"``, ONNX export).
+    The metadata is read first: its format and version, then the configuration (whose sizes are bounded,
+    see :class:`~hybridtraj.learned.model.ModelConfig`), which says what weights the file must hold; the
+    archive's entries and the dtypes and shapes their headers declare are checked against them before any
+    weight is decompressed. The model holds the weights as float32 arrays (which must be finite: a float64
+    value beyond float32's range is refused, not turned into an infinity); its torch network is built only
+    when ``model.net`` is first used (training, ``engine="torch"``, ONNX export).
     """
     p = Path(path)
-    meta, arrays = _read(p)
-    try:
-        config = ModelConfig(**meta["config"])
-        normalizer = Normalizer.from_dict(meta["normalizer"])
-        _check_model(p.name, config, normalizer, meta)
-        output_scale, variance_scale = float(meta["output_scale"]), float(meta["variance_scale"])
-        info = dict(meta.get("info", {}))
+    if not p.is_file():
+        raise ModelNotAvailableError(f"path must name an existing checkpoint file; got {str(p)!r}")
+    with NpzArchive(p, "checkpoint", CheckpointError) as z:
+        meta = _metadata(z)
         try:
-            return LearnedModel(config, normalizer, output_scale, None, variance_scale, info, weights=arrays)
-        except ValueError as exc:  # the weights do not fit the configuration
-            raise CheckpointError(f"{p.name}: {exc}") from None
-    except CheckpointError:
-        raise
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(
-            f"{p.name}: the metadata does not describe a valid model ({type(exc).__name__}: {exc})"
-        ) from None
+            config = ModelConfig(**meta["config"])
+            normalizer = Normalizer.from_dict(meta["normalizer"])
+            _check_model(p.name, config, normalizer, meta)
+            output_scale, variance_scale = float(meta["output_scale"]), float(meta["variance_scale"])
+            info = dict(meta.get("info", {}))
+        except CheckpointError:
+            raise
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(
+                f"{p.name}: the metadata does not describe a valid model ({type(exc).__name__}: {str(exc)[:300]})"
+            ) from None
+        expected = config.parameter_shapes()
+        names = set(z.names) - {_META}
+        if names != set(expected):
+            raise CheckpointError(
+                f"{p.name}: weights do not match the configuration ({names_message(expected, names)})"
+            )
+        for name, shape in expected.items():  # every header before any data
+            dtype, got = z.header(name)
+            if got != shape or dtype.kind != "f":
+                raise CheckpointError(
+                    f"{p.name}: weight {name} must be finite floats of shape {shape}; got {dtype} {got}"
+                )
+        arrays = {name: z.read(name) for name in expected}
+    try:
+        return LearnedModel(config, normalizer, output_scale, None, variance_scale, info, weights=arrays)
+    except ValueError as exc:  # the weights do not fit the configuration
+        raise CheckpointError(f"{p.name}: {exc}") from None

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._validation import FloatArray
+from ..exceptions import ValidationError
 from .features import FEATURE_KINDS, FRAMES, STEP, feature_size
 
 if TYPE_CHECKING:
@@ -53,6 +54,10 @@ __all__ = [
 
 #: Physical baselines a residual model can correct.
 BASELINES = ("cv", "quadrotor")
+#: The widest and deepest networks a configuration may describe (the VECTOR paper's largest is 256 x 5): a
+#: checkpoint's metadata is read before its weights, and must not make the loader build millions of names.
+MAX_HIDDEN_SIZE = 1024
+MAX_LAYERS = 8
 
 
 @contextmanager
@@ -71,7 +76,11 @@ def single_thread() -> Iterator[None]:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Everything that defines a learned forecaster's architecture and its inputs and outputs."""
+    """Everything that defines a learned forecaster's architecture and its inputs and outputs.
+
+    A value that does not fit raises :class:`~hybridtraj.exceptions.ValidationError` (a ValueError) naming
+    the field; ``hidden_size`` is at most :data:`MAX_HIDDEN_SIZE` and ``num_layers`` at most
+    :data:`MAX_LAYERS`."""
 
     features: str = "vel+acc"
     hidden_size: int = 64
@@ -90,35 +99,37 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
-            raise ValueError(f"frame must be one of {FRAMES}; got {self.frame!r}")
+            raise ValidationError(f"frame must be one of {FRAMES}; got {self.frame!r}")
         if self.features not in FEATURE_KINDS:
-            raise ValueError(f"features must be one of {FEATURE_KINDS}; got {self.features!r}")
+            raise ValidationError(f"features must be one of {FEATURE_KINDS}; got {self.features!r}")
         if self.normalisation not in ("white", "max"):
-            raise ValueError(f"normalisation must be 'white' or 'max'; got {self.normalisation!r}")
+            raise ValidationError(f"normalisation must be 'white' or 'max'; got {self.normalisation!r}")
         if self.baseline not in BASELINES:
-            raise ValueError(f"baseline must be one of {BASELINES}; got {self.baseline!r}")
+            raise ValidationError(f"baseline must be one of {BASELINES}; got {self.baseline!r}")
         if self.baseline != "cv" and not self.residual:
-            raise ValueError(f"baseline {self.baseline!r} needs residual=True (an absolute model has no baseline)")
+            raise ValidationError(f"baseline {self.baseline!r} needs residual=True (an absolute model has no baseline)")
         if self.cell not in ("gru", "lstm"):
-            raise ValueError(f"cell must be 'gru' or 'lstm'; got {self.cell!r}")
-        for name in ("hidden_size", "num_layers"):
+            raise ValidationError(f"cell must be 'gru' or 'lstm'; got {self.cell!r}")
+        for name, most in (("hidden_size", MAX_HIDDEN_SIZE), ("num_layers", MAX_LAYERS)):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral) or v < 1:
-                raise ValueError(f"{name} must be a positive integer; got {v!r}")
+                raise ValidationError(f"{name} must be a positive integer; got {v!r:.40}")
+            if int(v) > most:
+                raise ValidationError(f"{name} must be at most {most}; got {v!r:.40}")
             object.__setattr__(self, name, int(v))
         for name in ("bidirectional", "residual", "uncertainty", "offset"):
             v = getattr(self, name)
             if not isinstance(v, (bool, np.bool_)):
-                raise ValueError(f"{name} must be True or False; got {type(v).__name__} {v!r}")
+                raise ValidationError(f"{name} must be True or False; got {type(v).__name__} {v!r}")
             object.__setattr__(self, name, bool(v))
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon != 10:
-            raise ValueError(
+            raise ValidationError(
                 f"horizon must be the integer 10 (the 1 s forecast at 0.1 s the datasets hold); got {self.horizon!r}"
             )
         if isinstance(self.step, bool) or not isinstance(self.step, numbers.Real) or self.step != STEP:
-            raise ValueError(f"step must be {STEP} s (the grid of the features); got {self.step!r}")
+            raise ValidationError(f"step must be {STEP} s (the grid of the features); got {self.step!r}")
         if isinstance(self.dropout, bool) or not isinstance(self.dropout, numbers.Real) or not 0 <= self.dropout < 1:
-            raise ValueError(f"dropout must be a number in [0, 1); got {self.dropout!r}")
+            raise ValidationError(f"dropout must be a number in [0, 1); got {self.dropout!r}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -229,24 +240,47 @@ class Normalizer:
         )
 
 
+def names_message(expected: Mapping[str, object], given: Any, most: int = 5) -> str:
+    """``missing [...], unexpected [...]`` for the names of ``given`` against those of ``expected``, each
+    list cut to its first ``most`` names (a hostile file may hold millions)."""
+
+    def cut(names: list[str]) -> str:
+        more = f", and {len(names) - most} more" if len(names) > most else ""
+        return f"{names[:most]}"[:-1] + more + "]"
+
+    missing = sorted(set(expected) - set(given))
+    extra = sorted(str(k) for k in set(given) - set(expected))
+    return f"missing {cut(missing)}, unexpected {cut(extra)}"
+
+
 def _checked_weights(config: ModelConfig, weights: Mapping[str, Any]) -> dict[str, NDArray[np.float32]]:
     """``weights`` as read-only float32 copies in ``state_dict`` order, after checking their names and
-    shapes against :meth:`ModelConfig.parameter_shapes` and that they are finite floats."""
+    shapes against :meth:`ModelConfig.parameter_shapes` and that they are floats finite in float32 (the
+    check is made after the cast: a float64 value beyond float32's range would be infinite in the network)."""
     if not isinstance(weights, Mapping):
         raise TypeError(f"weights must be a mapping of parameter names to arrays; got {type(weights).__name__}")
     expected = config.parameter_shapes()
     if set(weights) != set(expected):
-        missing = sorted(set(expected) - set(weights))
-        extra = sorted(set(weights) - set(expected), key=str)
-        raise ValueError(f"weights do not match the configuration (missing {missing}, unexpected {extra})")
+        raise ValueError(f"weights do not match the configuration ({names_message(expected, weights)})")
     out = {}
     for name, shape in expected.items():
         a = np.asarray(weights[name])
-        if a.shape != shape or a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+        if a.shape != shape or a.dtype.kind != "f":
             raise ValueError(f"weight {name} must be finite floats of shape {shape}; got {a.dtype} {a.shape}")
-        a = a.astype(np.float32)  # a copy: the model's arrays are its own
-        a.flags.writeable = False
-        out[name] = a
+        with np.errstate(over="ignore"):
+            a32 = a.astype(np.float32)  # a copy: the model's arrays are its own
+        if not np.all(np.isfinite(a32)):
+            why = (
+                "non-finite values"
+                if not np.all(np.isfinite(a))
+                else f"values beyond float32's range (up to {float(np.max(np.abs(a))):.3g}; float32 holds "
+                f"{float(np.finfo(np.float32).max):.3g}), infinite in the network"
+            )
+            raise ValueError(
+                f"weight {name} must be finite floats of shape {shape}; got {a.dtype} {a.shape} with {why}"
+            )
+        a32.flags.writeable = False
+        out[name] = a32
     return out
 
 
