@@ -312,3 +312,55 @@ def test_published_vel_model_authors_mode_by_hand(shared_dir, name):
     fut = t[:, -1:] + 0.1 * np.arange(1, 11)
     f = VectorForecaster(ckpt).predict(t, p, fut)
     np.testing.assert_allclose(f.positions, _authors_by_hand(ckpt, t, p), rtol=0, atol=1e-4)
+
+
+# ---------------------------------------------------------------- values beyond float32, bad stats, past 1 s
+def test_float64_weights_beyond_float32_are_refused(tmp_path):
+    """A float64 1e300 is finite in the file and infinite in the float32 network: it used to load, and every
+    forecast then failed with "positions must be finite" about the user's data."""
+    path = _tiny(tmp_path, "vel_max_8x1.pth")
+    sd = {k: v.double() for k, v in torch.load(path, weights_only=True).items()}
+    sd["fc.weight"][0, 0] = 1e300
+    torch.save(sd, path)
+    with pytest.raises(CheckpointError, match=r"vel_max_8x1.pth: the weights must be finite in float32.*: fc.weight"):
+        load_vector(path)
+
+
+@pytest.mark.parametrize(
+    "entry, found",
+    [
+        ({"note": np.array(["made by me"])}, r"note \(<U10\)"),
+        ({"L_matrix": np.eye(3) * (1 + 1j)}, r"L_matrix \(complex128\)"),
+    ],
+    ids=["string", "complex"],
+)
+def test_stats_entries_must_be_real_numbers(tmp_path, entry, found):
+    """A string entry raised a bare ValueError ("could not convert string to float")."""
+    path = _tiny(tmp_path, "vel_white_8x1.pth")
+    np.savez(tmp_path / "vel_stats.npz", **{**_stats(), **entry})
+    with pytest.raises(CheckpointError, match=f"vel_stats.npz: every entry .* must hold real numbers; got {found}"):
+        load_vector(path)
+
+
+def test_stats_beyond_float32_are_refused(tmp_path):
+    path = _tiny(tmp_path, "vel_white_8x1.pth")
+    np.savez(tmp_path / "vel_stats.npz", **{**_stats(), "L_matrix": 1e300 * np.eye(3)})
+    with pytest.raises(CheckpointError, match="vel_stats.npz: L_matrix must be finite in float32"):
+        load_vector(path)
+
+
+@pytest.mark.parametrize("frontend", [None, KalmanFrontEnd()], ids=["authors", "filtered"])
+def test_forecast_past_one_second_goes_on_at_the_last_velocity(tmp_path, frontend):
+    """Beyond the network's 1 s the position was frozen (the same x at 1, 1.5, 2 and 3 s)."""
+    ck = load_vector(_tiny(tmp_path, "vel_max_8x1.pth", seed=3))
+    t, p = _grid_history(2, seed=4)
+    fc = VectorForecaster(ck, frontend)
+    t_last = t[:, -1:]
+    grid = fc.predict(t, p, t_last + 0.1 * np.arange(1, 11))
+    far = fc.predict(t, p, t_last + np.array([1.0, 1.5, 2.0, 3.0]))
+    v_end = grid.velocities[:, -1]
+    np.testing.assert_allclose(far.positions[:, 0], grid.positions[:, -1], atol=1e-12)
+    for k, tau in enumerate([1.0, 1.5, 2.0, 3.0]):
+        np.testing.assert_allclose(far.positions[:, k], grid.positions[:, -1] + (tau - 1.0) * v_end, atol=1e-9)
+        np.testing.assert_allclose(far.velocities[:, k], v_end, atol=1e-12)
+    assert np.all(np.linalg.norm(far.positions[:, 3] - far.positions[:, 0], axis=-1) > 1e-3)  # it moves

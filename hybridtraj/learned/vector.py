@@ -102,10 +102,21 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
         net.load_state_dict(sd)
     except (RuntimeError, KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{p.name}: weights do not fit a {H}x{L} VECTOR network ({exc})") from None
-    if not all(bool(torch.isfinite(v).all()) for v in sd.values()):
-        raise CheckpointError(f"{p.name}: the weights hold non-finite values")
+    # checked as the network holds them (float32): a float64 1e300 is finite in the file, infinite here
+    bad = [k for k, v in net.state_dict().items() if not bool(torch.isfinite(v).all())]
+    if bad:
+        raise CheckpointError(
+            f"{p.name}: the weights must be finite in float32, in which the network runs; not so (non-finite or "
+            f"beyond float32's range): {', '.join(bad[:5])}"
+        )
     net.eval()
-    st = {k: np.asarray(v, dtype=np.float64) for k, v in read_npz(sp, "VECTOR statistics file").items()}
+    raw = read_npz(sp, "VECTOR statistics file")
+    odd = [f"{k} ({v.dtype})" for k, v in raw.items() if v.dtype.kind not in "biuf"]
+    if odd:
+        raise CheckpointError(
+            f"{sp.name}: every entry of a VECTOR statistics file must hold real numbers; got {', '.join(odd[:5])}"
+        )
+    st = {k: np.asarray(v, dtype=np.float64) for k, v in raw.items()}
     need = {"white": ("input_mean", "L_matrix"), "max": ("max_velocity" if kind == "vel" else "max_length",)}[norm]
     missing = [k for k in need if k not in st]
     if missing:
@@ -117,6 +128,13 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
     shapes_ok = norm == "max" or (st["input_mean"].shape == (3,) and st["L_matrix"].shape == (3, 3))
     if not shapes_ok or not all(np.all(np.isfinite(st[k])) for k in need):
         raise CheckpointError(f"{sp.name}: the statistics must be finite, input_mean (3,) and L_matrix (3, 3)")
+    f32 = float(np.finfo(np.float32).max)
+    big = [k for k in need if float(np.max(np.abs(st[k]))) > f32]
+    if big:
+        raise CheckpointError(
+            f"{sp.name}: {', '.join(big)} must be finite in float32 (|value| <= {f32:.3g}), in which the network "
+            f"reads its inputs; got values up to {max(float(np.max(np.abs(st[k]))) for k in big):.3g}"
+        )
     if norm == "white" and not np.linalg.cond(st["L_matrix"]) < 1e12:
         raise CheckpointError(f"{sp.name}: L_matrix must be invertible (the outputs are whitened by it)")
     return VectorCheckpoint(net, kind, norm, st, p.stem)
@@ -153,7 +171,8 @@ class VectorForecaster:
         self.name = f"vector-{checkpoint.name}-{mode}"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
-        """Forecast B histories at the network's grid (t_last + 0.1 k); other times are interpolated."""
+        """Forecast B histories at the network's grid (t_last + 0.1 k); other times are interpolated, and
+        times past its end (1 s) continue at the last forecast velocity."""
         t0 = times[:, -1:]
         if self.ckpt.kind == "pos":
             hist = _grid_history(times, positions)
@@ -176,13 +195,16 @@ class VectorForecaster:
         tg = STEP * np.arange(0, H + 1)
         path = np.concatenate([origin[:, None], fut], axis=1)
         vpath = np.concatenate([vel[:, :1], vel], axis=1)
-        tau = np.clip(future_times - t0, 0, tg[-1])
+        end = tg[-1]
+        tau = np.clip(future_times - t0, 0, end)
         pos = np.empty(tau.shape + (3,))
         vv = np.empty_like(pos)
         for b in range(B):
             for a in range(3):
                 pos[b, :, a] = np.interp(tau[b], tg, path[b, :, a])
                 vv[b, :, a] = np.interp(tau[b], tg, vpath[b, :, a])
+        # past the network's horizon: on at its last velocity, as LearnedForecaster does
+        pos += np.maximum(future_times - t0 - end, 0.0)[..., None] * vel[:, -1:, :]
         spread = np.var(np.diff(positions, axis=1) / np.diff(times, axis=1)[..., None], axis=(1, 2)) + 1e-6
         var = spread[:, None] * (future_times - t0) ** 2 + 1e-4
         cov = var[..., None, None] * np.eye(3)
