@@ -385,6 +385,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    from .learned.dataset import check_sampling
+
+    check_sampling(args.rate, args.duration)  # flights that cannot be trained on are refused (status 2)
     args.vehicle = "quadrotor" if args.vehicle is None else args.vehicle
     sim = simulate_flights(
         args.flights,
@@ -395,7 +398,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         vehicle=args.vehicle,
         kinds=args.kinds or KINDS,
     )
-    out = save_flights(sim, args.out, args.seed)
+    out = save_flights(sim, args.out, args.seed, flown=not args.ideal)
     how = "ideal curves" if args.ideal else f"flown by the {args.vehicle} model"
     print(f"wrote {len(sim)} flights of {args.duration:g} s at {args.rate:g} Hz ({how}) to {out}")
     return 0
@@ -437,6 +440,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return 2
+    if args.ideal and args.vehicle is not None:  # as simulate refuses it
+        print(
+            "hybridtraj train: --ideal trains on the ideal curves, which no vehicle flies; got --vehicle "
+            f"{args.vehicle}",
+            file=sys.stderr,
+        )
+        return 2
     args.flights = 5000 if args.flights is None else args.flights
     args.vehicle = "quadrotor" if args.vehicle is None else args.vehicle
     if args.anneal_at is not None and args.max_minutes is None:

@@ -59,7 +59,7 @@ def test_simulate_writes_flights(tmp_path, capsys):
         np.testing.assert_array_equal(getattr(sim.params, f), getattr(ref.params, f))
     with np.load(out, allow_pickle=False) as z:
         meta = json.loads(z["metadata"].tobytes())
-    assert meta == {"format": "hybridtraj-flights-1", "seed": 0, "flights": 3, "vehicle": "quadrotor"}
+    assert meta == {"format": "hybridtraj-flights-1", "seed": 0, "flights": 3, "vehicle": "quadrotor", "flown": True}
     assert sim.vehicle == "quadrotor"
 
 
@@ -95,7 +95,8 @@ def test_train_writes_checkpoint_and_record(flights_file, tmp_path, capsys):
     text = capsys.readouterr().out
     assert text.startswith("trained gru8x1 in ") and f"wrote {m}" in text
     model = load_checkpoint(m)
-    assert model.config == ModelConfig(features="vel+acc+levels", hidden_size=8, num_layers=1)
+    # (dropout acts between stacked layers: a 1-layer network has none, and says so)
+    assert model.config == ModelConfig(features="vel+acc+levels", hidden_size=8, num_layers=1, dropout=0.0)
     rec = json.loads(r.read_text())
     assert {"config", "history", "data"} <= set(rec)
     assert rec["config"] == model.config.to_dict()
@@ -193,8 +194,10 @@ def test_train_on_a_mixed_fleet(tmp_path, capsys):
     capsys.readouterr()
     assert main([*argv[:4], "4", *argv[5:]]) == 2  # the library's error, said without a traceback
     assert "hybridtraj train: a mixed fleet needs at least 6 flights" in capsys.readouterr().err
-    assert main([*argv, "--ideal"]) == 2
-    assert "simulates its own fleet of flown references; got flown=False" in capsys.readouterr().err
+    assert main([*argv, "--ideal"]) == 2  # (--ideal takes no --vehicle at all, as in simulate)
+    assert "--ideal trains on the ideal curves, which no vehicle flies; got --vehicle mixed" in capsys.readouterr().err
+    with pytest.raises(ValidationError, match="simulates its own fleet of flown references; got flown=False"):
+        train_model(ModelConfig(hidden_size=8, num_layers=1), vehicle="mixed", flown=False)
 
 
 def test_train_with_stamp_errors_records_their_share(tmp_path):

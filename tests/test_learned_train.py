@@ -238,7 +238,7 @@ def test_concat_windows_keeps_the_flights_of_each_set_apart(windows):
 
 def test_simulation_step_must_divide_the_grid():
     sim = simulate_flights(1, duration=4.0, rate=15.0, seed=0)
-    with pytest.raises(ValueError, match="must divide the grid step"):
+    with pytest.raises(ValueError, match="must divide the 0.1 s grid the training windows are cut on"):
         build_windows(sim, np.array([0]), KalmanFrontEnd(), "vel")
 
 

@@ -13,6 +13,7 @@ train / validation / test split.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -45,9 +46,65 @@ __all__ = [
     "stamp_errors",
     "baseline_velocities",
     "baseline_forecaster",
+    "grid_every",
+    "check_sampling",
+    "WINDOW_SAMPLES",
+    "WINDOW_SECONDS",
 ]
 
 HORIZON_STEPS = 10
+#: Samples of one training window on the 0.1 s grid (21 of history and 10 of forecast) and the seconds it spans.
+WINDOW_SAMPLES = HISTORY_STEPS + HORIZON_STEPS
+WINDOW_SECONDS = round((WINDOW_SAMPLES - 1) * STEP, 9)
+
+
+def check_sampling(rate: float, duration: float) -> None:
+    """Raise ValidationError unless flights sampled at ``rate`` (Hz) for ``duration`` (s), as
+    :func:`~hybridtraj.synth.simulate_flights` samples them, can be cut into training windows: the sample
+    step must divide the 0.1 s grid (a rate that is a multiple of 10 Hz) and a flight must hold one window
+    (:data:`WINDOW_SECONDS`). Arithmetic only: nothing is simulated."""
+    every = rate * STEP
+    if not (math.isfinite(every) and round(every) >= 1 and abs(every - round(every)) <= 1e-9 * every):
+        raise ValidationError(
+            f"rate must be a multiple of {1 / STEP:g} Hz (its sample step must divide the {STEP:g} s grid the "
+            f"training windows are cut on); got {rate:g} Hz"
+        )
+    grid = int(round(duration * rate)) // int(round(every)) + 1
+    if grid < WINDOW_SAMPLES:
+        raise ValidationError(
+            f"duration must be at least {WINDOW_SECONDS:g} s (one training window: {(HISTORY_STEPS - 1) * STEP:g} s "
+            f"of history and {HORIZON_STEPS * STEP:g} s of forecast); got {duration:g} s"
+        )
+
+
+def grid_every(times: FloatArray, what: str = "times") -> int:
+    """Samples per 0.1 s grid step of the flights' ``times`` (S,); ValidationError naming ``what`` unless they
+    are evenly spaced, their step divides the grid and they span one training window (:data:`WINDOW_SECONDS`)."""
+    times = np.asarray(times)
+    if times.ndim != 1 or times.shape[0] < 2:
+        raise ValidationError(
+            f"{what} must hold at least 2 samples (a training window spans {WINDOW_SECONDS:g} s); got shape "
+            f"{times.shape}"
+        )
+    steps = np.diff(times)
+    dt = float(steps[0])
+    if not (dt > 0 and np.all(np.abs(steps - dt) <= 1e-6 * dt)):
+        raise ValidationError(
+            f"{what} must be evenly spaced and increasing; got steps from {float(steps.min()):g} to "
+            f"{float(steps.max()):g} s"
+        )
+    every = int(round(STEP / dt))
+    if every < 1 or abs(every * dt - STEP) > 1e-9:
+        raise ValidationError(
+            f"{what}: the sample step ({dt:g} s, {1 / dt:g} Hz) must divide the {STEP:g} s grid the training "
+            f"windows are cut on (a rate that is a multiple of {1 / STEP:g} Hz)"
+        )
+    if (times.shape[0] - 1) // every + 1 < WINDOW_SAMPLES:
+        raise ValidationError(
+            f"{what} span {float(times[-1] - times[0]):g} s; a training window needs {WINDOW_SECONDS:g} s "
+            f"({(HISTORY_STEPS - 1) * STEP:g} s of history and {HORIZON_STEPS * STEP:g} s of forecast)"
+        )
+    return every
 
 
 @dataclass(frozen=True)
@@ -236,11 +293,8 @@ def build_windows(
         raise ValueError(f"stamp_error_share must be a share in [0, 1]; got {stamp_error_share!r}")
     if len(flights) == 0:
         raise ValueError("flights must name at least one flight; got none")
+    every = grid_every(sim.times, "the flights' times")
     rng = np.random.default_rng(seed)
-    dt_sim = float(sim.times[1] - sim.times[0])
-    every = int(round(STEP / dt_sim))
-    if abs(every * dt_sim - STEP) > 1e-9:
-        raise ValueError(f"the simulation step ({dt_sim} s) must divide the grid step {STEP} s")
     t = sim.times[::every]
     P = sim.positions[flights][:, ::every]  # (F, S, 3)
     Fn = P.shape[0]

@@ -13,7 +13,6 @@ import json
 import os
 import time
 from collections import Counter
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -23,11 +22,10 @@ from .._paths import ensemble_model_paths
 from .._validation import check_int
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
-from ..physics.params import QuadrotorParams
 from ..synth import KINDS, SimulatedFlights, simulate_flights
-from ..synth.vehicle import VehicleParams
-from .checkpoint import load_checkpoint, read_npz, save_checkpoint
-from .dataset import WindowSet, build_windows, concat_windows, split_flights
+from .checkpoint import load_checkpoint, save_checkpoint
+from .dataset import WindowSet, build_windows, concat_windows, grid_every, split_flights
+from .flights_file import _read_flights, load_flights, save_flights
 from .model import LearnedModel, ModelConfig
 from .train import TrainConfig, check_teachers, train
 
@@ -63,68 +61,6 @@ PAPER_GRID = [
     for norm in ("max", "white")
     for size in ((64, 2), (128, 3), (256, 5))
 ]
-
-
-def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int) -> Path:
-    """Write simulated flights (float32 truth, 0.1 s grid... as simulated) and their parameters to ``.npz``."""
-    p = Path(path)
-    if p.suffix != ".npz":
-        p = p.with_name(p.name + ".npz")  # what numpy would write anyway
-    prm = {f"param_{k}": np.broadcast_to(v, (len(sim),)) for k, v in asdict(sim.params).items()}
-    meta = json.dumps({"format": "hybridtraj-flights-1", "seed": seed, "flights": len(sim), "vehicle": sim.vehicle})
-    arrays: dict[str, Any] = dict(
-        times=sim.times,
-        positions=sim.positions.astype(np.float32),
-        velocities=sim.velocities.astype(np.float32),
-        accelerations=sim.accelerations.astype(np.float32),
-        kinds=sim.kinds.astype("U16"),
-        metadata=np.frombuffer(meta.encode(), dtype=np.uint8),
-        **prm,
-    )
-    np.savez_compressed(p, **arrays)
-    return p
-
-
-def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
-    """Read flights written by :func:`save_flights` (no pickle); a ValidationError names a file that is
-    missing, damaged, or not such a file."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValidationError(f"flights file: expected a file written by `hybridtraj simulate`; got {str(p)!r}, "
-                              "which does not exist")  # fmt: skip
-    arrays = read_npz(p, "flights file (written by `hybridtraj simulate`)", ValidationError)
-    meta: dict[str, Any] = {}
-    if "metadata" in arrays:
-        try:
-            meta = json.loads(bytes(arrays["metadata"]).decode())
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ValidationError(f"{p.name}: its metadata is corrupt ({exc})") from None
-    fmt = meta.get("format", "hybridtraj-flights-1") if isinstance(meta, dict) else None
-    need = ("times", "positions", "velocities", "accelerations", "kinds")
-    missing = [k for k in need if k not in arrays]
-    if fmt != "hybridtraj-flights-1" or missing:
-        raise ValidationError(
-            f"{p.name} is not a flights file written by `hybridtraj simulate` (format {fmt!r}"
-            + (f", missing {', '.join(missing)})" if missing else ")")
-        )
-    vehicle = meta.get("vehicle", "pointmass")  # files written before the quadrotor existed
-    values = {k[6:]: arrays[k] for k in arrays if k.startswith("param_")}
-    prm: VehicleParams | QuadrotorParams
-    try:
-        prm = QuadrotorParams(**values) if vehicle == "quadrotor" else VehicleParams(**values)
-        return SimulatedFlights(
-            arrays["times"],
-            arrays["positions"].astype(float),
-            arrays["velocities"].astype(float),
-            arrays["accelerations"].astype(float),
-            arrays["kinds"],
-            prm,
-            vehicle,
-        )
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, ValidationError):
-            raise ValidationError(f"{p.name}: {exc}") from None
-        raise ValidationError(f"{p.name}: the flights do not fit together ({type(exc).__name__}: {exc})") from None
 
 
 def resolve_teachers(teachers: list[str | os.PathLike[str]] | None) -> list[Path]:
@@ -205,6 +141,13 @@ def train_model(
     ``flown``, ``vehicle`` and ``kinds`` (None: the simulator's default mix) go to
     :func:`~hybridtraj.synth.simulate_flights` (ignored with ``flights_path``). ``vehicle="mixed"``
     trains on a fleet of both vehicles (:data:`TRAIN_VEHICLES`), each split 80 / 10 / 10 by flight.
+
+    With ``flights_path``, the record's ``data`` says what the file says of its flights: ``seed``, the
+    simulation's (None where the file does not store it), ``flown`` and ``vehicle`` (None for the ideal
+    curves, which no vehicle flew; ``flown`` None for files written before it was stored), and
+    ``split_seed``, the ``seed`` given here (the split's, the truth jitter's and the input noise's). The
+    file's times must cut into training windows (:func:`~hybridtraj.learned.dataset.grid_every`).
+    ``out`` and ``record`` must be different files; both are checked before any work.
     """
     if vehicle not in TRAIN_VEHICLES:
         raise ValidationError(f"vehicle must be one of {TRAIN_VEHICLES}; got {vehicle!r}")
@@ -215,6 +158,10 @@ def train_model(
         raise ValidationError(f"record must name a file to write; got {str(record)!r}, a directory")
     if out is not None and Path(out).is_dir():
         raise ValidationError(f"out must name a checkpoint file to write; got {str(out)!r}, a directory")
+    if out is not None and record is not None and Path(out).resolve() == Path(record).resolve():
+        raise ValidationError(
+            f"record must name another file than out (the record would overwrite the checkpoint); got both {str(out)!r}"
+        )
     if vehicle == "mixed" and (flights_path or not flown):
         raise ValidationError(
             "vehicle='mixed' simulates its own fleet of flown references; got "
@@ -228,8 +175,11 @@ def train_model(
         raise ValidationError(f"teachers need distill > 0 (they would be ignored); got teachers={teachers!r}")
     teacher_models = load_teachers(config, teacher_paths)  # before hours of simulation, not after
     t0 = time.time()
+    file_meta: dict[str, Any] = {}
     if flights_path:
-        sims = [load_flights(flights_path)]
+        sim, file_meta = _read_flights(flights_path)
+        grid_every(sim.times, f"{Path(flights_path).name}: its times")  # windows can be cut from them
+        sims = [sim]
     elif vehicle == "mixed":
         if flights < 6:
             raise ValidationError(f"a mixed fleet needs at least 6 flights (3 per vehicle); got {flights}")
@@ -255,13 +205,27 @@ def train_model(
     ]
     ws, vs, ts = parts[0] if len(parts) == 1 else tuple(concat_windows([p[i] for p in parts]) for i in range(3))
     data_minutes = (time.time() - t0) / 60
-    info: dict[str, Any] = {
-        "data": {
-            "source": flights_path or "hybridtraj.synth.simulate_flights",
-            "flown": None if flights_path else flown,
-            "vehicle": "mixed" if len(sims) > 1 else (sims[0].vehicle if flown or flights_path else None),
+    if flights_path:  # what the file says of its flights: its own seed, and whether (and what) flew them
+        file_flown = file_meta.get("flown")  # None: a file written before this was stored
+        data_source = {
+            "source": flights_path,
+            "flown": file_flown,
+            "vehicle": None if file_flown is False else sims[0].vehicle,
+            "flights": len(sims[0]),
+            "seed": file_meta.get("seed"),  # the simulation's
+            "split_seed": seed,  # the split's, the jitter's and the input noise's
+        }
+    else:
+        data_source = {
+            "source": "hybridtraj.synth.simulate_flights",
+            "flown": flown,
+            "vehicle": "mixed" if len(sims) > 1 else (sims[0].vehicle if flown else None),
             "flights": sum(len(sim) for sim in sims),
             "seed": seed,
+        }
+    info: dict[str, Any] = {
+        "data": {
+            **data_source,
             "stride": stride,
             "split": "80/10/10 by flight",
             "kinds": sorted(set(str(k) for sim in sims for k in sim.kinds)),
@@ -297,7 +261,7 @@ def train_model(
         save_checkpoint(model, out)
     if record is not None:
         Path(record).parent.mkdir(parents=True, exist_ok=True)
-        Path(record).write_text(json.dumps({"config": config.to_dict(), **model.info}, indent=2))
+        Path(record).write_text(json.dumps({"config": model.config.to_dict(), **model.info}, indent=2))
     return model
 
 

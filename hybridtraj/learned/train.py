@@ -18,12 +18,14 @@ import json
 import math
 import numbers
 import time
-from dataclasses import asdict, dataclass
+import warnings
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..exceptions import ValidationError
 from ..metrics import CHI2_3DOF_95
 from .dataset import WindowSet
 from .features import feature_size
@@ -255,7 +257,11 @@ def train(
     on ``tc.threads`` threads meanwhile (its setting before the call is restored after it).
 
     ``teachers`` (with ``tc.distill`` > 0): models whose mean forecast of each training window enters
-    its target (:class:`TrainConfig`); they must read the same features in the same frame as ``config``."""
+    its target (:class:`TrainConfig`); they must read the same features in the same frame as ``config``.
+
+    Dropout acts between stacked layers: a 1-layer ``config`` with dropout > 0 is trained with none, and
+    the model's configuration (and its record) says dropout 0, with a UserWarning. The history's ``lr`` is
+    the rate each epoch trained at."""
     import torch
 
     if tc.distill > 0 and not teachers:
@@ -263,9 +269,17 @@ def train(
     if teachers and tc.distill == 0:
         raise ValueError(f"teachers were given but distill is 0 (they would be ignored); got {len(teachers)}")
     check_teachers(config, teachers or ())
+    if config.num_layers == 1 and config.dropout > 0:
+        warnings.warn(
+            f"dropout {config.dropout:g} acts between stacked layers and a 1-layer network has none: trained, "
+            "and recorded, with dropout 0",
+            UserWarning,
+            stacklevel=2,
+        )
+        config = replace(config, dropout=0.0)
     for name, ws in (("train_set", train_set), ("val_set", val_set)):
         if len(ws) == 0:
-            raise ValueError(
+            raise ValidationError(
                 f"{name} must hold at least one window; got none (flights shorter than a window of 3.1 s, "
                 "or a stride longer than the flights)"
             )
@@ -340,6 +354,7 @@ def _train(
                         e_.lerp_(p_, keep)
             tot += float(rmse.detach()) * idx.shape[0]
             n += idx.shape[0]
+        lr_now = float(opt.param_groups[0]["lr"])  # the rate this epoch trained at (before the scheduler's step)
         sched.step()
         live = None
         if ema is not None:  # score (and keep) the averaged weights; the optimiser goes on from the live ones
@@ -348,7 +363,6 @@ def _train(
         pd, _ = predict_windows(model, val_set)
         e = pd - (val_set.target - val_set.origin[:, None])
         val = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
-        lr_now = float(opt.param_groups[0]["lr"])
         hist.append(
             {"epoch": epoch + 1, "train_rmse": tot / n, "val_rmse": val, "seconds": time.time() - t0, "lr": lr_now}
         )

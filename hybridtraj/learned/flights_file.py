@@ -1,0 +1,151 @@
+"""Simulated flights on disk: :func:`save_flights` writes what ``hybridtraj simulate`` simulated, with its
+seed and whether a vehicle flew it; :func:`load_flights` reads it back (no pickle) and checks every array."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import ValidationError
+from ..physics.params import QuadrotorParams
+from ..synth import SimulatedFlights
+from ..synth.flights import ALL_KINDS, VEHICLES
+from ..synth.vehicle import VehicleParams
+from .checkpoint import read_npz
+
+__all__ = ["save_flights", "load_flights"]
+
+
+def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int, *, flown: bool = True) -> Path:
+    """Write simulated flights (float32 truth, 0.1 s grid... as simulated) and their parameters to ``.npz``.
+
+    ``seed`` and ``flown`` are what :func:`~hybridtraj.synth.simulate_flights` was given (``flown=False``:
+    the ideal curves, which no vehicle flew); they are stored in the metadata with ``sim.vehicle``, the
+    vehicle whose parameters were drawn, so that a model trained on the file can record them."""
+    p = Path(path)
+    if p.suffix != ".npz":
+        p = p.with_name(p.name + ".npz")  # what numpy would write anyway
+    prm = {f"param_{k}": np.broadcast_to(v, (len(sim),)) for k, v in asdict(sim.params).items()}
+    meta = json.dumps(
+        {
+            "format": "hybridtraj-flights-1",
+            "seed": seed,
+            "flights": len(sim),
+            "vehicle": sim.vehicle,
+            "flown": bool(flown),
+        }
+    )
+    arrays: dict[str, Any] = dict(
+        times=sim.times,
+        positions=sim.positions.astype(np.float32),
+        velocities=sim.velocities.astype(np.float32),
+        accelerations=sim.accelerations.astype(np.float32),
+        kinds=sim.kinds.astype("U16"),
+        metadata=np.frombuffer(meta.encode(), dtype=np.uint8),
+        **prm,
+    )
+    np.savez_compressed(p, **arrays)
+    return p
+
+
+def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
+    """Read flights written by :func:`save_flights` (no pickle); a ValidationError names a file that is
+    missing, damaged, or not such a file, and the array that does not fit: ``times`` (S,) finite and
+    increasing, ``positions``, ``velocities``, ``accelerations`` (F, S, 3) finite, ``kinds`` (F,) reference
+    shapes, every ``param_*`` (F,) real numbers."""
+    return _read_flights(path)[0]
+
+
+def _read_flights(path: str | os.PathLike[str]) -> tuple[SimulatedFlights, dict[str, Any]]:
+    """:func:`load_flights`, and the file's metadata (its ``seed``, ``vehicle``, ``flown`` where stored)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValidationError(f"flights file: expected a file written by `hybridtraj simulate`; got {str(p)!r}, "
+                              "which does not exist")  # fmt: skip
+    arrays = read_npz(p, "flights file (written by `hybridtraj simulate`)", ValidationError)
+    meta: dict[str, Any] = {}
+    if "metadata" in arrays:
+        try:
+            meta = json.loads(bytes(arrays["metadata"]).decode())
+        except (UnicodeDecodeError, json.JSONDecodeError, TypeError, ValueError) as exc:
+            raise ValidationError(f"{p.name}: its metadata is corrupt ({exc})") from None
+        except RecursionError:
+            raise ValidationError(f"{p.name}: its metadata is corrupt (JSON nested too deeply to read)") from None
+    fmt = meta.get("format", "hybridtraj-flights-1") if isinstance(meta, dict) else None
+    need = ("times", "positions", "velocities", "accelerations", "kinds")
+    missing = [k for k in need if k not in arrays]
+    if fmt != "hybridtraj-flights-1" or missing:
+        raise ValidationError(
+            f"{p.name} is not a flights file written by `hybridtraj simulate` (format {fmt!r}"
+            + (f", missing {', '.join(missing)})" if missing else ")")
+        )
+    vehicle = meta.get("vehicle", "pointmass")  # files written before the quadrotor existed
+    if vehicle not in VEHICLES:
+        raise ValidationError(f"{p.name}: the metadata's vehicle must be one of {VEHICLES}; got {vehicle!r:.60}")
+    for key, ok, what in (
+        ("seed", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0, "a non-negative integer"),
+        ("flown", lambda v: isinstance(v, bool), "true or false"),
+    ):
+        if key in meta and not ok(meta[key]):
+            raise ValidationError(f"{p.name}: the metadata's {key} must be {what}; got {meta[key]!r:.60}")
+    _check_flight_arrays(p.name, arrays)
+    values = {k[6:]: arrays[k] for k in arrays if k.startswith("param_")}
+    prm: VehicleParams | QuadrotorParams
+    try:
+        prm = QuadrotorParams(**values) if vehicle == "quadrotor" else VehicleParams(**values)
+        sim = SimulatedFlights(
+            arrays["times"].astype(float),
+            arrays["positions"].astype(float),
+            arrays["velocities"].astype(float),
+            arrays["accelerations"].astype(float),
+            arrays["kinds"].astype(str),
+            prm,
+            vehicle,
+        )
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ValidationError):
+            raise ValidationError(f"{p.name}: {exc}") from None
+        raise ValidationError(f"{p.name}: the flights do not fit together ({type(exc).__name__}: {exc})") from None
+    return sim, meta
+
+
+def _check_flight_arrays(name: str, arrays: dict[str, np.ndarray]) -> None:
+    """Raise ValidationError naming the file ``name`` and the array of a flights file that does not fit."""
+    t = arrays["times"]
+    if t.dtype.kind not in "iuf" or t.ndim != 1 or t.shape[0] < 1:
+        raise ValidationError(f"{name}: times must be real numbers of shape (S,), S >= 1; got {t.dtype} {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        bad = (
+            "non-finite"
+            if not np.all(np.isfinite(t))
+            else f"not increasing at sample {int(np.argmax(np.diff(t) <= 0)) + 1}"
+        )
+        raise ValidationError(f"{name}: times must be finite and strictly increasing; got {bad}")
+    P = arrays["positions"]
+    F, S = (P.shape[0] if P.ndim == 3 else -1), t.shape[0]
+    for key in ("positions", "velocities", "accelerations"):
+        a = arrays[key]
+        if a.dtype.kind not in "iuf" or a.ndim != 3 or a.shape[1:] != (S, 3) or a.shape[0] != F or F < 1:
+            want = f"({F}, {S}, 3)" if F >= 1 else f"(F, {S}, 3), F >= 1"
+            raise ValidationError(
+                f"{name}: {key} must be real numbers of shape {want} (flights, the samples of times, xyz); got "
+                f"{a.dtype} {a.shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            f, k, _ = np.argwhere(~np.isfinite(a))[0]
+            raise ValidationError(f"{name}: {key} must be finite; got a non-finite value in flight {f} at sample {k}")
+    kinds = arrays["kinds"]
+    if kinds.dtype.kind not in "US" or kinds.shape != (F,):
+        raise ValidationError(f"{name}: kinds must be {F} strings (one per flight); got {kinds.dtype} {kinds.shape}")
+    unknown = sorted(set(kinds.astype(str).tolist()) - set(ALL_KINDS))
+    if unknown:
+        raise ValidationError(f"{name}: kinds must be reference shapes from {ALL_KINDS}; got {unknown[:5]}")
+    for key in sorted(k for k in arrays if k.startswith("param_")):
+        a = arrays[key]
+        if a.dtype.kind not in "iuf" or a.shape != (F,):
+            raise ValidationError(f"{name}: {key} must be {F} real numbers (one per flight); got {a.dtype} {a.shape}")
