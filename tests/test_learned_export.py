@@ -91,3 +91,15 @@ def test_shipped_model_export_command_matches_torch_and_the_default_engine(tmp_p
     np.testing.assert_allclose(d_ort, d_t.numpy(), rtol=0, atol=1e-5)
     np.testing.assert_allclose(lv_ort, lv_t.numpy(), rtol=0, atol=1e-5)
     np.testing.assert_allclose(d_ort, d_np, rtol=0, atol=1e-5)
+
+
+def test_the_graph_records_the_variance_scale_its_logvar_lacks(tmp_path):
+    """The graph returns the raw log-variance; the calibration factor was nowhere in the file."""
+    onnx = pytest.importorskip("onnx")
+    model = _model(True)
+    path = export_onnx(model, tmp_path / "m.onnx")
+    props = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert float(props["variance_scale"]) == model.variance_scale == 1.3
+    assert props["frame"] == "world" and props["features"] == "vel+acc+levels"
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert sess.get_modelmeta().custom_metadata_map["variance_scale"] == props["variance_scale"]

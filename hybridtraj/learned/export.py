@@ -7,6 +7,10 @@ head, the log-variances (B, 10, 2), exactly as :func:`~hybridtraj.learned.model.
 like that map, works in each history's heading frame: turn the features and v0 in with
 :func:`~hybridtraj.learned.features.rotate_features` and :func:`~hybridtraj.learned.features.to_heading`,
 and the outputs back with :func:`~hybridtraj.learned.features.from_heading`.
+
+The ``logvar`` output is the head's raw log-variance, before calibration: the forecaster's horizontal and
+vertical position variances are ``exp(logvar) * variance_scale``. The graph's metadata (``metadata_props``)
+stores that factor as ``variance_scale``, and ``frame``, ``features`` and ``hybridtraj_version`` beside it.
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
 
     Models on the cv baseline (or absolute) only: a quadrotor baseline is computed outside the network
     (an optimisation per history), so the graph alone could not reproduce the forecast.
+
+    The graph's ``logvar`` is not calibrated: multiply ``exp(logvar)`` by ``model.variance_scale``, which
+    the file's ``metadata_props`` hold as ``variance_scale`` (see the module docstring).
     """
     if model.config.residual and model.config.baseline != "cv":
         raise ValidationError(
@@ -64,4 +71,19 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
             opset_version=opset,
             dynamo=False,
         )
+    import onnx  # torch's exporter needs it: installed wherever export works
+
+    from .._version import __version__
+
+    graph_file = onnx.load(str(p))
+    props = {
+        "variance_scale": repr(float(model.variance_scale)),
+        "frame": model.config.frame,
+        "features": model.config.features,
+        "hybridtraj_version": __version__,
+    }
+    for key, value in props.items():
+        entry = graph_file.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.save(graph_file, str(p))
     return p
