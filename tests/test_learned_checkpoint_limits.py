@@ -155,6 +155,14 @@ def test_save_replaces_the_file_whole(saved, tmp_path, model, monkeypatch):
     load_checkpoint(saved)
 
 
+def test_a_saved_checkpoint_has_the_permissions_of_a_new_file(tmp_path, model):
+    """(written through a temporary file, which is created private: the checkpoint must not be)"""
+    plain = tmp_path / "plain"
+    plain.write_bytes(b"")
+    saved = save_checkpoint(model, tmp_path / "m.npz")
+    assert saved.stat().st_mode & 0o777 == plain.stat().st_mode & 0o777
+
+
 # ---------------------------------------------------------------- hostile archives
 def test_deeply_nested_metadata_is_refused(saved, tmp_path):
     a = _arrays(saved)

@@ -84,11 +84,19 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+        os.chmod(tmp, _new_file_mode())  # mkstemp's file is private (0600); a checkpoint is not
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return p
+
+
+def _new_file_mode() -> int:
+    """The permissions ``open(path, "w")`` gives a new file: 0o666 less the process's umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def _check_scale(name: str, key: str, v: object, low: float, high: float) -> None:
