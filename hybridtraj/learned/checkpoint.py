@@ -1,11 +1,14 @@
 """Checkpoints: one ``.npz`` file of named float arrays plus a JSON metadata entry.
 
-Loading uses ``numpy.load(..., allow_pickle=False)``: no pickle is ever executed, whatever the file
-holds. The metadata records the format version, the model configuration, the normalisation, the output
-and variance scales, and what data and recipe trained the model. A missing, truncated, foreign or
-tampered file raises :class:`CheckpointError` saying which. Neither saving nor loading needs torch: the
-weights are checked against the names and shapes the configuration implies
-(:meth:`~hybridtraj.learned.model.ModelConfig.parameter_shapes`) and kept as NumPy arrays.
+Loading reads the archive with :class:`~hybridtraj.learned._npz.NpzArchive`: no pickle is ever executed,
+whatever the file holds, and nothing is decompressed or allocated before the metadata has said what the
+file must hold. The metadata records the format, the version of hybridtraj that wrote it, the model
+configuration, the normalisation, the output and variance scales, and what data and recipe trained the
+model. A missing, truncated, foreign, tampered or newer file raises :class:`CheckpointError` saying which.
+Neither saving nor loading needs torch: the weights are checked against the names and shapes the
+configuration implies (:meth:`~hybridtraj.learned.model.ModelConfig.parameter_shapes`), from the archive's
+entries and their headers before any is read, and kept as float32 NumPy arrays, which must be finite
+(values, scales and normaliser alike are checked in float32, the precision the network runs in).
 """
 
 from __future__ import annotations
