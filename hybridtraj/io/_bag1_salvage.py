@@ -121,7 +121,9 @@ def _take_record(out: SalvagedBag, fields: dict[str, bytes], data: bytes, topic:
             out.messages.append((cid, sec * 10**9 + nsec, data))
 
 
-def salvage_ros1(path: Path, topic: str | None) -> SalvagedBag:
+def salvage_ros1(
+    path: Path, topic: str | None, connections: dict[int, tuple[str, str, str]] | None = None
+) -> SalvagedBag:
     """Walk the records of a ROS 1 bag and keep the complete ones (see the module docstring).
 
     Parameters
@@ -130,8 +132,11 @@ def salvage_ros1(path: Path, topic: str | None) -> SalvagedBag:
         The bag.
     topic : str or None
         Keep the messages of this topic (None: only list connections and count messages).
+    connections : dict, optional
+        Connections already known (from a first pass): a bag whose connection record in a chunk is damaged
+        still has its copy at the end of the file, after the messages.
     """
-    out = SalvagedBag()
+    out = SalvagedBag(connections=dict(connections or {}))
     with path.open("rb") as fh:
         if fh.readline() != ROS1_MAGIC:
             return out

@@ -7,15 +7,23 @@ imported when a bag is read, not when :mod:`hybridtraj` is.
 
 A ROS 1 bag without its index (a recording that was cut off) is read record by record
 (:mod:`hybridtraj.io._bag1_salvage`) with a warning; so is a cut-off MCAP file
-(:mod:`hybridtraj.io._mcap_salvage`), and a cut-off sqlite3 database as far as its remaining pages reach
-(:mod:`hybridtraj.io._sqlite_salvage`).
+(:mod:`hybridtraj.io._mcap_salvage`), and a cut-off sqlite3 database from the leaf pages that remain
+(:mod:`hybridtraj.io._sqlite_salvage`). A bag whose damaged bytes make rosbags fail while reading it (an
+index entry that no longer matches its record, a connection id or a page SQLite refuses) is read the same
+way; messages whose bytes cannot be decoded are skipped and counted in the warning. A ROS 1 bag need not be
+named ``*.bag``: ``name.bag.active`` (what ``rosbag record`` leaves when it is stopped abruptly) and
+``NAME.BAG`` are read too.
 """
 
 from __future__ import annotations
 
 import os
+import sqlite3
+import struct
+import tempfile
+import traceback
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +33,7 @@ from .._validation import check_int
 from ..exceptions import ValidationError
 from ..types import Track
 from ._bag1_salvage import ROS1_MAGIC, salvage_ros1
-from ._mcap_salvage import salvage_mcap
+from ._mcap_salvage import ZSTD_MAGIC, salvage_mcap, zstd_decompress
 from ._samples import make_track
 from ._sqlite_salvage import salvage_sqlite
 
@@ -172,8 +180,9 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
     Warns
     -----
     UserWarning
-        A ROS 1 bag lacks its index, or a ROS 2 bag's MCAP or sqlite3 file was cut off (what is complete is
-        read); samples were dropped, sorted or de-duplicated.
+        A ROS 1 bag lacks its index, a ROS 2 bag's MCAP or sqlite3 file was cut off, or rosbags failed on
+        damaged bytes (what is complete is read; messages that cannot be decoded are skipped and counted);
+        samples were dropped, sorted or de-duplicated.
     """
     p = Path(path)
     if not p.exists():
@@ -184,9 +193,38 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
     if p.is_file():
         with p.open("rb") as fh:
             is_ros1 = fh.read(len(ROS1_MAGIC)) == ROS1_MAGIC
-    if is_ros1 and p.suffix != ".bag":
-        raise ValidationError(f"{p.name}: a ROS 1 bag must have the suffix .bag to be read (rosbags requires it)")
+    if is_ros1 and p.suffix != ".bag":  # "x.bag.active" (a recording cut off), "X.BAG": rosbags needs ".bag"
+        with tempfile.TemporaryDirectory() as tmp:
+            link = Path(tmp) / f"{p.name.split('.')[0] or 'bag'}.bag"
+            try:
+                link.symlink_to(p.resolve())
+            except OSError:  # no symbolic links here: the record walk reads any bag, indexed or not
+                return _read_salvaged(p, topic, index, "it opens only files named *.bag", "cannot be opened by rosbags")
+            return _read_rosbag(link, p, topic, index, is_ros1)
+    return _read_rosbag(p, p, topic, index, is_ros1)
 
+
+def _stem(p: Path) -> str:
+    """The track's name: the file's stem, without the ".bag" of a "name.bag.active" recording."""
+    return p.name[: -len(".bag.active")] if p.name.lower().endswith(".bag.active") else p.stem
+
+
+def _rosbags_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags (and the apsw it reads sqlite3 with) raise on a damaged bag, beyond its own errors:
+    they are caught only when raised inside rosbags (:func:`_inside_rosbags`)."""
+    import apsw
+
+    return (AssertionError, KeyError, IndexError, TypeError, ValueError, struct.error, apsw.Error, sqlite3.Error)
+
+
+def _inside_rosbags(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised in rosbags' code (or below it), not in this module's."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    return any("rosbags" in Path(f.filename).parts for f in frames)
+
+
+def _read_rosbag(p: Path, shown: Path, topic: str | None, index: int | None, is_ros1: bool) -> Track:
+    """Read the bag at ``p`` with rosbags, falling back to the salvage readers; ``shown`` names it."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.rosbag1 import ReaderError as Ros1ReaderError
     from rosbags.rosbag2 import ReaderError as Ros2ReaderError
@@ -196,43 +234,93 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
     try:
         with AnyReader([p], default_typestore=get_typestore(Stores.LATEST)) as reader:
             topics = {name: (info.msgtype, info.msgcount) for name, info in reader.topics.items()}
-            chosen = _choose_topic(topics, topic, p.name)
+            chosen = _choose_topic(topics, topic, shown.name)
             msgtype = str(topics[chosen][0])
             conns = [c for c in reader.connections if c.topic == chosen]
-            msgs = ((reader.deserialize(raw, c.msgtype), t) for c, t, raw in reader.messages(connections=conns))
-            return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
-    except SerdeError as exc:  # a record whose bytes are not the message its connection declares
-        raise ValidationError(f"{p.name}: a message cannot be decoded; the bag is damaged ({exc})") from None
-    except (AnyReaderError, Ros1ReaderError, Ros2ReaderError) as exc:  # on opening, or a damaged chunk later
-        if not is_ros1:
-            mcap = [p] if p.suffix == ".mcap" else (sorted(p.glob("*.mcap")) if p.is_dir() else [])
-            if len(mcap) == 1:
-                return _read_mcap_salvaged(mcap[0], p, topic, index, str(exc))
-            db3 = [p] if p.suffix == ".db3" else (sorted(p.glob("*.db3")) if p.is_dir() else [])
-            if len(db3) == 1:
-                return _read_sqlite_salvaged(db3[0], p, topic, index, str(exc))
-            raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({exc})") from None
-        error = str(exc)
-    return _read_salvaged(p, topic, index, error)
+            msgs = [(reader.deserialize(raw, c.msgtype), t) for c, t, raw in reader.messages(connections=conns)]
+    except (SerdeError, AnyReaderError, Ros1ReaderError, Ros2ReaderError) as exc:  # on opening, or later
+        error = str(exc) or type(exc).__name__
+    except _rosbags_errors() as exc:
+        if not _inside_rosbags(exc):
+            raise
+        error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__  # damaged bytes met on the way
+    else:
+        return _collect(msgs, msgtype, index, _stem(shown), f"{shown.name}, topic {chosen}")
+    if is_ros1:
+        return _read_salvaged(shown, topic, index, error)
+    mcap = [p] if p.suffix == ".mcap" else (sorted(p.glob("*.mcap")) if p.is_dir() else [])
+    if len(mcap) == 1:
+        return _read_mcap_salvaged(mcap[0], p, topic, index, error)
+    db3 = [p] if p.suffix == ".db3" else (sorted(p.glob("*.db3")) if p.is_dir() else [])
+    if len(db3) == 1:
+        return _read_sqlite_salvaged(db3[0], p, topic, index, error)
+    raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({error})")
+
+
+def _keep(topic: str | None) -> Callable[[str, str], bool]:
+    """Which topics' payloads a salvage reader keeps: those ``topic`` may name, or every pose topic."""
+    if topic is None or not isinstance(topic, str):
+        return lambda name, typ: typ in POSE_TYPES
+    names = {topic, "/" + topic.lstrip("/"), topic.lstrip("/")}
+    return lambda name, typ: name in names
+
+
+_DECODE_ERRORS = (ValueError, KeyError, IndexError, TypeError, AssertionError, struct.error)  # on damaged bytes
+
+
+def _decoded(decode: Callable[[Any], Any], messages: Iterable[tuple[int, Any]]) -> tuple[list[tuple[Any, int]], int]:
+    """The messages that decode, as (message, time ns), and how many did not (their bytes are damaged)."""
+    from rosbags.serde import SerdeError
+
+    out, bad = [], 0
+    for t, raw in messages:
+        try:
+            out.append((decode(raw), t))
+        except (SerdeError, *_DECODE_ERRORS):
+            bad += 1
+    return out, bad
+
+
+def _uncompressed(raw: bytes) -> bytes:
+    """A message's CDR bytes; a bag recorded with compression mode MESSAGE holds each one as a zstd frame."""
+    if not raw.startswith(ZSTD_MAGIC):
+        return raw
+    try:
+        return zstd_decompress(raw)
+    except Exception as exc:  # noqa: BLE001  # the zstd modules raise their own errors on damaged bytes
+        raise ValueError(f"a damaged zstd frame ({exc})") from None
+
+
+def _none_decoded(p: Path, chosen: str, msgs: list[tuple[Any, int]], bad: int) -> None:
+    if bad and not msgs:
+        raise ValidationError(
+            f"{p.name}: none of the {bad} complete messages of {chosen} can be decoded (their bytes are damaged)"
+        )
+
+
+def _skipped(n: int) -> str:
+    return f"; skipped {n} that cannot be decoded (damaged bytes)" if n else ""
 
 
 def _read_sqlite_salvaged(db3: Path, p: Path, topic: str | None, index: int | None, error: str) -> Track:
-    """Read the messages of a cut-off sqlite3 bag that SQLite can still reach (a prefix of the recording)."""
-    bag = salvage_sqlite(db3)
+    """Read the complete messages of a cut-off or damaged sqlite3 bag from the leaf pages of its database."""
+    bag = salvage_sqlite(db3, _keep(topic))
     what = "is truncated" if bag.truncated else "cannot be read by rosbags"
     how = "from the pages of its sqlite3 database that remain"
-    return _read_cdr_records(p, bag.topics, bag.messages, topic, index, error, what, how)
+    return _read_cdr_records(p, bag.topics, bag.counts, bag.messages, topic, index, error, what, how)
 
 
 def _read_mcap_salvaged(mcap: Path, p: Path, topic: str | None, index: int | None, error: str) -> Track:
     """Read the complete messages of a cut-off MCAP file, record by record."""
-    bag = salvage_mcap(mcap)
-    return _read_cdr_records(p, bag.channels, bag.messages, topic, index, error, "is truncated", "record by record")
+    bag = salvage_mcap(mcap, _keep(topic))
+    what = "is truncated" if bag.truncated else "cannot be read by rosbags"
+    return _read_cdr_records(p, bag.channels, bag.counts, bag.messages, topic, index, error, what, "record by record")
 
 
 def _read_cdr_records(
     p: Path,
     channels: dict[int, tuple[str, str]],
+    counts: dict[int, int],
     messages: list[tuple[int, int, bytes]],
     topic: str | None,
     index: int | None,
@@ -240,30 +328,33 @@ def _read_cdr_records(
     what: str,
     how: str,
 ) -> Track:
-    """One topic of salvaged ROS 2 messages (channel id -> (topic, type); (channel id, time ns, CDR))."""
+    """One topic of salvaged ROS 2 messages (channel id -> (topic, type); complete messages per channel;
+    (channel id, time ns, CDR) of the kept channels)."""
     from rosbags.typesys import Stores, get_typestore
 
-    if not messages:
+    if not sum(counts.values()):
         raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({error}) and no message is recoverable")
     topics: dict[str, tuple[str | None, int]] = {}
     for cid, (name, typ) in channels.items():
-        n = sum(1 for c, _, _ in messages if c == cid)
-        topics[name] = (typ, topics.get(name, (typ, 0))[1] + n)
+        topics[name] = (typ, topics.get(name, (typ, 0))[1] + counts.get(cid, 0))
     chosen = _choose_topic(topics, topic, p.name)
     ids = {cid for cid, (name, _) in channels.items() if name == chosen}
     msgtype = str(topics[chosen][0])
     store = get_typestore(Stores.LATEST)
-    kept = [(t, raw) for c, t, raw in messages if c in ids]
-    warnings.warn(
-        f"{p.name} {what} (rosbags: {error}); read the {len(kept)} complete messages of {chosen} {how}",
-        stacklevel=4,
+    msgs, bad = _decoded(
+        lambda raw: store.deserialize_cdr(_uncompressed(raw), msgtype), ((t, raw) for c, t, raw in messages if c in ids)
     )
-    msgs = ((store.deserialize_cdr(raw, msgtype), t) for t, raw in kept)
-    return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
+    _none_decoded(p, chosen, msgs, bad)
+    warnings.warn(
+        f"{p.name} {what} (rosbags: {error}); read the {len(msgs) + bad} complete messages of {chosen} {how}"
+        f"{_skipped(bad)}",
+        stacklevel=5,
+    )
+    return _collect(msgs, msgtype, index, _stem(p), f"{p.name}, topic {chosen}")
 
 
-def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str) -> Track:
-    """Read a ROS 1 bag without its index, record by record."""
+def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str, what: str | None = None) -> Track:
+    """Read a ROS 1 bag without its index (or one rosbags cannot read), record by record."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     listed = salvage_ros1(p, None)
@@ -273,16 +364,21 @@ def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str) ->
     for cid, (name, typ, _) in listed.connections.items():
         topics[name] = (typ, topics.get(name, (typ, 0))[1] + listed.counts.get(cid, 0))
     chosen = _choose_topic(topics, topic, p.name)
-    bag = salvage_ros1(p, chosen)
-    what = "is truncated" if bag.truncated else "cannot be read through its index"
-    warnings.warn(
-        f"{p.name} {what} (rosbags: {error}); read the {len(bag.messages)} complete messages of {chosen} "
-        "record by record",
-        stacklevel=3,
-    )
+    bag = salvage_ros1(p, chosen, listed.connections)
+    if what is None:
+        what = "is truncated" if bag.truncated else "cannot be read through its index"
     store = get_typestore(Stores.EMPTY)
     for _, typ, msgdef in {bag.connections[c] for c, _, _ in bag.messages}:
         store.register(get_types_from_msg(msgdef, typ))
     msgtype = str(topics[chosen][0])
-    msgs = ((store.deserialize_ros1(raw, bag.connections[c][1]), t) for c, t, raw in bag.messages)
-    return _collect(msgs, msgtype, index, p.stem, f"{p.name}, topic {chosen}")
+    conn = bag.connections
+    msgs, bad = _decoded(
+        lambda rec: store.deserialize_ros1(rec[1], conn[rec[0]][1]), ((t, (cid, raw)) for cid, t, raw in bag.messages)
+    )
+    _none_decoded(p, chosen, msgs, bad)
+    warnings.warn(
+        f"{p.name} {what} (rosbags: {error}); read the {len(bag.messages)} complete messages of {chosen} "
+        f"record by record{_skipped(bad)}",
+        stacklevel=4,
+    )
+    return _collect(msgs, msgtype, index, _stem(p), f"{p.name}, topic {chosen}")
