@@ -40,6 +40,8 @@ def _write(tmp_path: Path, name: str, content: str | bytes) -> Path:
         "T,X,Y,Z\n0,1,2,3\n0.1,2,3,4\n",  # names in capitals
         "t,x,y,z,\n0,1,2,3,\n0.1,2,3,4,\n",  # a separator after every row
         "t,x,y,z\r\n0,1,2,3\r\n0.1,2,3,4\r\n",  # Windows line ends
+        "t,x,y,z,\n0,1,2,3\n0.1,2,3,4\n",  # a separator after the header's names only
+        "t,x,y,z\n0,1,2,3\n0.1,2,3,4",  # no line end after the last row, which is whole
     ],
 )
 def test_csv_dialects_read_alike(tmp_path, content):
@@ -63,6 +65,61 @@ def test_csv_cut_off_while_written_reads_the_complete_rows(tmp_path):
         "a.csv: the last row holds 2 of the header's 4 fields (the file was cut off while written?); "
         "read the rows before it"
     ]
+
+
+@pytest.mark.parametrize(
+    "end, why",
+    [
+        ("0.2,1.25,2.5,", "has no line end and an empty field"),
+        ("0.2,1.25,2.5,-", "has no line end and a field that is not a number"),
+        ("0.2,1.25", "holds 2 of the header's 4 fields"),
+    ],
+)
+def test_csv_cut_inside_its_last_row_reads_the_rows_before(tmp_path, end, why):
+    tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z\n0,1,2,3\n0.1,1.25,2.5,-3.75\n" + end))
+    np.testing.assert_array_equal(tr.positions, [[1, 2, 3], [1.25, 2.5, -3.75]])
+    assert said == [f"a.csv: the last row {why} (the file was cut off while written?); read the rows before it"]
+
+
+def test_csv_cut_inside_its_last_number_is_kept_with_a_warning(tmp_path):
+    # "-3" of "-3.75" reads as a number: no telling it from a whole row, but the field is shorter than before
+    tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z\n0,1,2,-3.25\n0.1,1.25,2.5,-3.75\n0.2,1.25,2.5,-3"))
+    assert len(tr) == 3 and tr.positions[-1, 2] == -3.0
+    assert said == [
+        "a.csv: the last row has no line end and its last field '-3' is shorter than the row before's '-3.75': if "
+        "the file was cut off while written, that value is incomplete; it is kept as read"
+    ]
+
+
+def test_euroc_and_tum_cut_inside_their_last_row_read_the_rows_before(tmp_path):
+    head = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w []\n"
+    rows = "1403636579763555584,1,2,3,1\n1403636579768555520,1.5,2,3,1\n1403636579773555456,1.7,2"
+    tr, said = _read(_write(tmp_path, "data.csv", head + rows))
+    np.testing.assert_array_equal(tr.positions, [[1, 2, 3], [1.5, 2, 3]])
+    assert said == [
+        "data.csv: the last row holds 3 of the header's 5 fields (the file was cut off while written?); read the "
+        "rows before it"
+    ]
+    tr, said = _read(_write(tmp_path, "t.txt", "0 1 2 3 0 0 0 1\n0.1 2 3 4 0 0 0 1\n0.2 3 4 5 0 0"))
+    assert len(tr) == 2 and said == [
+        "t.txt: the last row holds 6 of a row's 8 fields (the file was cut off while written?); read the rows before it"
+    ]
+
+
+def test_csv_column_arguments_and_encoding_are_checked(tmp_path):
+    p = _write(tmp_path, "a.csv", "t,x,y,z\n0,1,2,3\n")
+    with pytest.raises(TypeError, match=r"time_column must be a column name \(str\); got int 5"):
+        read_csv(p, time_column=5)  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match=r"position_columns must name 3 columns .*; got 2 names: \('x', 'y'\)"):
+        read_csv(p, position_columns=("x", "y"))  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match=r"velocity_columns must name 3 columns .*; got str: 'v'"):
+        read_csv(p, velocity_columns="v")  # type: ignore[arg-type]
+    u16 = _write(tmp_path, "u.csv", "t,x,y,z\n0,1,2,3\n".encode("utf-16"))
+    with pytest.raises(
+        ValidationError,
+        match=r"u.csv: a CSV file must be UTF-8 \(or ASCII\) text; it starts with the byte-order mark of UTF-16",
+    ):
+        read_csv(u16)
 
 
 @pytest.mark.parametrize(

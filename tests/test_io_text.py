@@ -80,7 +80,7 @@ def test_tum_errors(tmp_path):
         ValidationError, match="bad.txt: a track needs at least 1 valid sample; the TUM trajectory file"
     ):
         read_tum(bad)
-    bad.write_text("0 1 2 3 0 0 0 1\n1 2 3\n")
+    bad.write_text("0 1 2 3 0 0 0 1\n1 2 3\n2 3 4 5 0 0 0 1\n")  # (a short last row is a cut: test_io_damaged)
     with pytest.raises(ValidationError, match="bad.txt: not a TUM trajectory file: every data row must have the same"):
         read_tum(bad)
     bad.write_text("0 a 2 3 0 0 0 1\n")

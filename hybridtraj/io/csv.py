@@ -9,7 +9,6 @@ Rows that are not finite, out of order or repeat a time are repaired with a warn
 from __future__ import annotations
 
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ from .._validation import check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
+from ._text import drop_cut_row, read_text
 
 __all__ = ["read_csv"]
 
@@ -55,16 +55,25 @@ def read_csv(
     ------
     FileNotFoundError
         ``path`` does not exist.
+    TypeError
+        ``time_column`` is not a string, or a column tuple holds something else.
     ValidationError
-        The header lacks a needed column or names one twice, a row does not match the header, the file
+        The file is not UTF-8 text, ``position_columns`` or ``velocity_columns`` do not name three columns,
+        the header lacks a needed column or names one twice, a row does not match the header, the file
         has no data rows, ``time_scale`` is not a positive number, or no valid sample is left.
+
+    Warns
+    -----
+    UserWarning
+        The last row was cut off while the file was written (it is dropped; see
+        :mod:`hybridtraj.io._text`); samples were dropped, sorted or de-duplicated.
     """
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"path must name an existing CSV file; got {str(p)!r}")
     scale = check_positive("time_scale", time_scale)
-    with p.open("r", encoding="utf-8-sig") as fh:
-        text = fh.read().splitlines()
+    _check_names(time_column, position_columns, velocity_columns)
+    text, line_end = read_text(p, "CSV file")
     if not text:
         raise ValidationError(f"{p.name}: a CSV track needs a header row naming t, x, y, z; the file is empty")
     header = text[0].strip()
@@ -84,12 +93,8 @@ def read_csv(
             f"(header is {header!r}{sep}; pass time_column= / position_columns= to choose others)"
         )
     lines = [line for line in text[1:] if line.strip()]
-    if lines and len(_split(lines[-1], delimiter)) < len(fields):  # a log cut off while it was written
-        warnings.warn(
-            f"{p.name}: the last row holds {len(_split(lines[-1], delimiter))} of the header's {len(fields)} "
-            "fields (the file was cut off while written?); read the rows before it",
-            stacklevel=2,
-        )
+    tail = [_split(line, delimiter) for line in lines[-2:]]  # a log cut off while it was written: its last row
+    if len(drop_cut_row(p, tail, len(names), line_end)) < len(tail):
         lines = lines[:-1]
     if not lines:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the file has no data rows")
@@ -111,6 +116,22 @@ def read_csv(
     if velocity_columns is not None and all(c in at for c in velocity_columns):
         vel = data[:, [at[c] for c in velocity_columns]]
     return make_track(t, pos, vel, frame=frame, name=p.stem, source=p.name)
+
+
+def _check_names(time_column: object, position_columns: object, velocity_columns: object) -> None:
+    """The column arguments: a name, three names, and three names or None."""
+    if not isinstance(time_column, str):
+        raise TypeError(f"time_column must be a column name (str); got {type(time_column).__name__} {time_column!r}")
+    for arg, value in (("position_columns", position_columns), ("velocity_columns", velocity_columns)):
+        if value is None and arg == "velocity_columns":
+            continue
+        if isinstance(value, str) or not isinstance(value, (tuple, list)) or len(value) != 3:
+            got = f"{len(value)} names" if isinstance(value, (tuple, list)) else type(value).__name__
+            raise ValidationError(
+                f"{arg} must name 3 columns (x, y, z order), like ('x', 'y', 'z'); got {got}: {value!r}"
+            )
+        if not all(isinstance(v, str) for v in value):
+            raise TypeError(f"{arg} must hold column names (str); got {value!r}")
 
 
 def _split(line: str, delimiter: str | None) -> list[str]:

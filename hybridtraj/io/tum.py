@@ -14,7 +14,6 @@ Both are in the benchmark's world frame, which the track calls "world".
 from __future__ import annotations
 
 import os
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ from .._validation import check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
+from ._text import drop_cut_row, read_text
 
 __all__ = ["read_tum", "read_euroc", "EUROC_HEADER_START"]
 
@@ -39,19 +39,27 @@ def _existing(path: str | os.PathLike[str], what: str) -> Path:
     return p
 
 
-def _load_text(p: Path, delimiter: str | None, what: str) -> NDArray[np.str_]:
-    """The file's data rows as a (rows, columns) array of strings, comments dropped."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # numpy's "input contains no data"
-            rows = np.loadtxt(p, delimiter=delimiter, comments="#", dtype=str, ndmin=2, encoding="utf-8-sig")
-    except ValueError as exc:
-        raise ValidationError(
-            f"{p.name}: not a {what} file: every data row must have the same columns ({exc})"
-        ) from None
-    if rows.shape[0] == 0:
+def _load_text(p: Path, delimiter: str | None, what: str, n: int) -> NDArray[np.str_]:
+    """The file's data rows as a (rows, columns) array of strings, comments dropped; a last row cut off while
+    the file was written is dropped with a warning (:func:`~hybridtraj.io._text.drop_cut_row`)."""
+    lines, line_end = read_text(p, what)
+    rows = [_split(text, delimiter) for line in lines if (text := line.split("#")[0]).strip()]
+    of = "the header's" if delimiter else "a row's"
+    rows = rows[:-2] + drop_cut_row(p, rows[-2:], n, line_end, stacklevel=4, of=of)  # n: the fields a row needs
+    if not rows:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the {what} file has no data rows")
-    return np.char.strip(rows)
+    widths = sorted({len(r) for r in rows})
+    if len(widths) > 1:
+        at = next(i for i, r in enumerate(rows) if len(r) != len(rows[0]))
+        raise ValidationError(
+            f"{p.name}: not a {what} file: every data row must have the same columns (data row {at} has "
+            f"{len(rows[at])}, the first {len(rows[0])}; rows counted from 0, comments left out)"
+        )
+    return np.array(rows, dtype=str)
+
+
+def _split(line: str, delimiter: str | None) -> list[str]:
+    return [f.strip() for f in (line.split(delimiter) if delimiter else line.split())]
 
 
 def _as_float(p: Path, cells: NDArray[np.str_], what: str) -> NDArray[np.float64]:
@@ -88,7 +96,7 @@ def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
     """
     p = _existing(path, "TUM trajectory")
     scale = check_positive("time_scale", time_scale)
-    rows = _load_text(p, None, "TUM trajectory")
+    rows = _load_text(p, None, "TUM trajectory", _TUM_COLUMNS)
     if rows.shape[1] != _TUM_COLUMNS:
         raise ValidationError(
             f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw); got {rows.shape[1]}"
@@ -98,8 +106,8 @@ def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
 
 
 def _euroc_names(p: Path) -> list[str]:
-    with p.open("r", encoding="utf-8-sig") as fh:
-        header = fh.readline().strip()
+    lines, _ = read_text(p, "EuRoC CSV")
+    header = lines[0].strip() if lines else ""
     if not header.startswith(EUROC_HEADER_START):
         raise ValidationError(
             f"{p.name}: a EuRoC CSV must start with a header line {EUROC_HEADER_START!r}; got {header[:60]!r}"
@@ -138,7 +146,7 @@ def read_euroc(path: str | os.PathLike[str]) -> Track:
         raise ValidationError(
             f"{p.name}: the EuRoC header must name {', '.join(pos_names)}; missing {', '.join(missing)}"
         )
-    rows = _load_text(p, ",", "EuRoC CSV")
+    rows = _load_text(p, ",", "EuRoC CSV", len(names))
     if rows.shape[1] != len(names):
         raise ValidationError(f"{p.name}: rows must have {len(names)} values like the header; got {rows.shape[1]}")
     try:
