@@ -184,7 +184,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     args.methods = args.methods or _available_methods()
-    tracks = _load_logs(args.logs, args.topic or [], time_scale=args.time_scale)
+    tracks = _load_logs(args.logs, args.topic or [], time_scale=args.time_scale, index=args.index)
     flights = list(zip(_families(args.logs), tracks, strict=True))
     fcs = _forecasters(args.methods)
     ev = evaluate(
@@ -220,13 +220,18 @@ def _families(paths: Sequence[str]) -> list[str]:
 
 
 def _load_logs(
-    paths: Sequence[str], topics: Sequence[str], protocol_frames: bool = True, time_scale: float = 1.0
+    paths: Sequence[str],
+    topics: Sequence[str],
+    protocol_frames: bool = True,
+    time_scale: float = 1.0,
+    index: int | None = None,
 ) -> list[Track]:
     """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
 
     ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
     must be used by some log. A ULog topic's name given where no log is a ULog file is a bag's topic.
-    ``time_scale`` (seconds per unit of the time column) applies to the CSV and TUM logs, and there must be one.
+    ``time_scale`` (seconds per unit of the time column) applies to the CSV and TUM logs, and there must be one;
+    ``index`` (the pose of a PoseArray topic) to the bags, and there must be one.
     """
     from .io import detect_format, load_track
     from .io.ulog import ULOG_TOPICS
@@ -242,6 +247,14 @@ def _load_logs(
     bag_topics = [t for t in topics if t not in ulog_topics]
     if len(ulog_topics) > 1 or len(bag_topics) > 1:
         _bad_options(f"--topic takes one ULog topic and one bag topic at most; got {', '.join(topics)}")
+    any_bag = any(f in ("ros1", "ros2") for f in formats.values())
+    if bag_topics and any_ulog and not any_bag:  # a ULog topic hybridtraj does not read, not a bag's
+        _bad_options(
+            f"--topic {bag_topics[0]} is not a ULog topic hybridtraj reads (and no log is a bag); ULog files give "
+            f"a track from {' or '.join(ULOG_TOPICS)}"
+        )
+    if index is not None and not any_bag:
+        _bad_options(f"--index {index} applies to none of the logs (bags with a geometry_msgs/msg/PoseArray topic)")
     if time_scale != 1.0 and not any(f in ("csv", "tum") for f in formats.values()):
         _bad_options(
             f"--time-scale {time_scale:g} applies to none of the logs (CSV and TUM logs have it; the others state "
@@ -261,7 +274,8 @@ def _load_logs(
             if fmt == "csv" and protocol_frames:
                 tracks.append(load_flight(path, time_scale=scale))
             else:
-                tracks.append(load_track(path, topic, time_scale=scale))
+                bag_index = index if fmt in ("ros1", "ros2") else None
+                tracks.append(load_track(path, topic, time_scale=scale, index=bag_index))
         except (ValueError, TypeError, FileNotFoundError) as exc:
             raise SystemExit(f"hybridtraj: cannot read {path}: {exc}") from None
     if unused := [t for t in topics if t not in used]:
@@ -285,7 +299,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     topics = [] if args.topic is None else [args.topic]
-    (track,) = _load_logs([args.log], topics, protocol_frames=False, time_scale=args.time_scale)
+    (track,) = _load_logs([args.log], topics, protocol_frames=False, time_scale=args.time_scale, index=args.index)
     predictor = Predictor(args.method)  # no shipped model for "default": a library error, status 2 (main)
     rows: list[np.ndarray] = []
     rejected = 0
@@ -360,6 +374,15 @@ def _time_scale_option(parser: argparse.ArgumentParser) -> None:
         type=_positive_number,
         default=1.0,
         help="seconds per unit of the time column of CSV and TUM logs (1e-9: nanoseconds; default 1)",
+    )
+
+
+def _index_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--index",
+        type=_integer_arg(0, "a non-negative integer"),
+        default=None,
+        help="which pose of a bag's geometry_msgs/msg/PoseArray topic to read (one target of several; from 0)",
     )
 
 
@@ -549,6 +572,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--stride", type=_positive_int, default=1, help="grid samples between windows (1: every window)")
     _time_scale_option(c)
+    _index_option(c)
     common(c, None)
     c.set_defaults(func=_cmd_compare)
 
@@ -558,6 +582,7 @@ def _parser() -> argparse.ArgumentParser:
     pr.add_argument("--method", default="cv", choices=METHODS, help="forecaster (default: cv)")
     pr.add_argument("--topic", default=None, help="ULog topic or bag topic to read (ULog files and bags only)")
     _time_scale_option(pr)
+    _index_option(pr)
     pr.set_defaults(func=_cmd_predict)
 
     s = sub.add_parser("simulate", help="write simulated flights to a .npz file")

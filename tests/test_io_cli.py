@@ -226,3 +226,46 @@ def test_a_bag_topic_named_like_a_ulog_topic_reaches_the_bag(tmp_path):
     argv = ["compare", str(bag), "--topic", "vehicle_odometry", "--methods", "cv", "--stride", "5", "--noise", "0"]
     assert main([*argv, "--json", str(js)]) == 0  # no ULog among the logs: the name is the bag's topic
     assert json.loads(js.read_text())["windows_by_family"]["named"] >= 1  # before: "applies to none of the logs"
+
+
+def test_predict_and_compare_take_the_index_of_a_pose_array(tmp_path, capsys):
+    t, p = _helix(6.0)
+    msgs = Msgs()
+    arrays = [
+        (int(round(ti * 1e9)), msgs.pose_array(int(round(ti * 1e9)), [pi, pi + 10.0]))
+        for ti, pi in zip(t, p, strict=True)
+    ]
+    bag = write_ros2_bag(tmp_path / "targets_bag", "sqlite3", [("/targets", "geometry_msgs/msg/PoseArray", arrays)])
+    out = tmp_path / "f.csv"
+    with pytest.raises(SystemExit, match=r"index must choose a target of targets_bag, topic /targets"):
+        main(["predict", str(bag), "--out", str(out)])  # two targets: --index is needed
+    rows = {}
+    for index in (0, 1):
+        assert main(["predict", str(bag), "--out", str(out), "--index", str(index)]) == 0
+        rows[index] = _read_forecasts(out)
+    np.testing.assert_allclose(rows[1][:, 3:6] - rows[0][:, 3:6], 10.0, atol=1e-6)  # the second target, 10 m off
+    js = tmp_path / "c.json"
+    argv = ["compare", str(bag), "--index", "1", "--methods", "cv", "--stride", "5", "--noise", "0", "--json", str(js)]
+    assert main(argv) == 0 and json.loads(js.read_text())["windows_by_family"]["targets"] >= 1
+    capsys.readouterr()
+    csv = _write_csv(tmp_path / "flight_1.csv", t, p)
+    for bad, said in (
+        (["predict", str(csv), "--index", "0", "--out", str(out)], "--index 0 applies to none of the logs (bags"),
+        (["predict", str(bag), "--index", "-1", "--out", str(out)], "expected a non-negative integer; got -1"),
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main(bad)
+        assert exc.value.code == 2 and said in capsys.readouterr().err
+
+
+def test_an_unsupported_ulog_topic_is_named_as_such(tmp_path, capsys):
+    t, p = _helix(3.0)
+    ulog = _write_odometry_ulog(tmp_path / "px4_1.ulg", t, p)
+    with pytest.raises(SystemExit) as exc:
+        main(["predict", str(ulog), "--topic", "vehicle_global_position", "--out", str(tmp_path / "f.csv")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert (
+        "--topic vehicle_global_position is not a ULog topic hybridtraj reads (and no log is a bag); ULog files give "
+        "a track from vehicle_local_position or vehicle_odometry" in err
+    ), err
