@@ -178,6 +178,30 @@ def test_times_in_nanoseconds_are_refused_and_time_scale_reads_them(tmp_path):
         )
 
 
+@pytest.mark.parametrize(
+    "order, n_moved",
+    [
+        ([*range(500), *range(501, 1001), 500], 1),  # one sample logged late
+        ([0, 1000, *range(1, 1000)], 1),  # one stamped far ahead
+        ([*range(498), 500, 499, 498, *range(501, 1001)], 2),  # three reversed
+        ([*range(1000, -1, -1)], 1000),  # all reversed
+    ],
+)
+def test_the_out_of_order_warning_counts_the_samples_that_had_to_move(order, n_moved):
+    t = np.asarray(order, dtype=float) * 0.01
+    p = np.column_stack([t, -t, 2 * t])
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        tr = make_track(t, p, frame="ENU", name="a", source="a.csv")
+    was = "was" if n_moved == 1 else "were"
+    assert [str(w.message) for w in record] == [
+        f"a.csv: {n_moved} of 1001 samples {was} out of time order and {was} moved into place (the fewest moves "
+        "that sort the stamps)"
+    ]
+    np.testing.assert_array_equal(tr.times, np.arange(1001) * 0.01)
+    np.testing.assert_array_equal(tr.positions, np.column_stack([tr.times, -tr.times, 2 * tr.times]))
+
+
 def test_the_median_step_bound_leaves_slow_logs_alone():
     t = np.array([0.0, 1.0, 2.0, 3.0]) * MAX_MEDIAN_STEP  # steps of exactly the bound: allowed
     assert len(make_track(t, np.zeros((4, 3)), frame="ENU", name="slow", source="slow")) == 4

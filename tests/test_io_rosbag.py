@@ -99,7 +99,7 @@ def test_ros2_round_trip_equals_rosbags(tmp_path, msgs, storage, msgtype):
     pos, vel = _samples()
     bag = write_ros2_bag(tmp_path / "bag", storage, [("/target", msgtype, _messages(msgs, msgtype, pos, vel))])
     index = 1 if msgtype == "geometry_msgs/msg/PoseArray" else None
-    with pytest.warns(UserWarning, match=r"2 of 32 samples were out of time order.*dropped 2 of 32 samples that"):
+    with pytest.warns(UserWarning, match=r"1 of 32 samples was out of time order.*dropped 2 of 32 samples that"):
         tr = load_track(bag, index=index)
     t_raw, p_raw = _from_anyreader(bag, "/target", EXTRACT[msgtype])
     t_exp, p_exp = _sorted_first(t_raw, p_raw)

@@ -64,7 +64,7 @@ def test_tum_out_of_order_and_duplicates(tmp_path):
     p, q = _walk(6)
     t = np.array([0.0, 0.1, 0.3, 0.2, 0.3, 0.4])
     path = _write_tum(tmp_path / "t.txt", t, p, q)
-    with pytest.warns(UserWarning, match=r"t.txt: 2 of 6 samples were out of time order.*dropped 1 of 6 sample that"):
+    with pytest.warns(UserWarning, match=r"t.txt: 1 of 6 samples was out of time order.*dropped 1 of 6 sample that"):
         tr = read_tum(path)
     np.testing.assert_array_equal(tr.times, [0.0, 0.1, 0.2, 0.3, 0.4])
     np.testing.assert_array_equal(tr.positions, np.round(p[[0, 1, 3, 2, 5]], 9))
@@ -151,7 +151,7 @@ def test_csv_through_load_track_and_repairs(tmp_path):
     with pytest.warns(UserWarning) as record:
         tr = load_track(path)
     messages = " ".join(str(w.message) for w in record)
-    assert "dropped 1 of 5 samples whose time" in messages and "2 of 4 samples were out of time order" in messages
+    assert "dropped 1 of 5 samples whose time" in messages and "1 of 4 samples was out of time order" in messages
     np.testing.assert_array_equal(tr.times, [0.0, 0.1, 0.2])
     np.testing.assert_array_equal(tr.positions[:, 0], [0.0, 1.0, 2.0])
     assert tr.frame == "ENU"

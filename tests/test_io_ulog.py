@@ -167,7 +167,7 @@ def test_out_of_order_and_duplicated_timestamps_warn(tmp_path):
     cols["x"] = cols["x"].copy()
     cols["x"][6] = 99.0  # the repeat of sample 5 differs: the first one must be kept
     path = write_ulog(tmp_path / "dup.ulg", [("vehicle_local_position", LOCAL_POSITION_FIELDS, cols)])
-    with pytest.warns(UserWarning, match=r"2 of 12 samples were out of time order.*dropped 2 of 12 samples that"):
+    with pytest.warns(UserWarning, match=r"1 of 12 samples was out of time order.*dropped 2 of 12 samples that"):
         tr = read_ulog(path)
     np.testing.assert_array_equal(tr.times, ts / 1e6)
     np.testing.assert_array_equal(tr.positions[:, 1], ned[:, 0].astype(float))

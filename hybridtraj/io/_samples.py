@@ -8,7 +8,8 @@ arrive out of order, an estimator writes NaN before it converges. Every reader h
    is not finite, the track keeps no velocities (positions are what a track is for);
 2. samples stamped exactly 0 s among stamps of an epoch clock (all others past 10^6 s: a clock not yet
    set) are dropped;
-3. the rest are sorted by time (a stable sort, so equal times keep their order in the file);
+3. the rest are sorted by time (a stable sort, so equal times keep their order in the file); the warning
+   counts the fewest samples that had to move;
 4. of samples with exactly the same time, the first one in the file is kept.
 
 Times whose median step exceeds :data:`MAX_MEDIAN_STEP` are refused: no position log samples that
@@ -17,6 +18,7 @@ slowly, and nanoseconds or microseconds read as seconds look like that.
 
 from __future__ import annotations
 
+import bisect
 import warnings
 from typing import Any
 
@@ -33,6 +35,22 @@ __all__ = ["make_track", "MAX_MEDIAN_STEP"]
 MAX_MEDIAN_STEP = 1000.0
 #: Stamps past this (s) are of an epoch clock (10^6 s is 11.6 days after its start).
 _EPOCH_CLOCK = 1e6
+
+
+def _fewest_moved(t: FloatArray) -> int:
+    """How many samples must move for the times to be in order: those outside the longest run of samples
+    whose times do not decrease (in file order, not necessarily adjacent). One sample late in a log of
+    1,001 counts 1, where counting the samples whose place changes would count 1,000."""
+    if t.shape[0] < 2 or bool(np.all(np.diff(t) >= 0)):
+        return 0
+    tails: list[float] = []  # tails[k]: the least last time of a non-decreasing run of k + 1 samples
+    for x in t.tolist():
+        k = bisect.bisect_right(tails, x)
+        if k == len(tails):
+            tails.append(x)
+        else:
+            tails[k] = x
+    return t.shape[0] - len(tails)
 
 
 def make_track(
@@ -111,14 +129,22 @@ def make_track(
         v = None if v is None else v[~unset]
 
     order = np.argsort(t, kind="stable")
-    n_moved = int((order != np.arange(order.shape[0])).sum())
+    n_moved = _fewest_moved(t)
     t, p = t[order], p[order]
     v = None if v is None else v[order]
     keep = np.ones(t.shape[0], dtype=bool)
     keep[1:] = np.diff(t) != 0
     n_dup = int((~keep).sum())
     if n_moved or n_dup:
-        done = [f"{n_moved} of {t.shape[0]} samples were out of time order and were sorted"] if n_moved else []
+        was = "was" if n_moved == 1 else "were"
+        done = (
+            [
+                f"{n_moved} of {t.shape[0]} samples {was} out of time order and {was} moved into place (the fewest "
+                "moves that sort the stamps)"
+            ]
+            if n_moved
+            else []
+        )
         if n_dup:
             s = "" if n_dup == 1 else "s"
             n = t.shape[0]
