@@ -245,3 +245,30 @@ def test_not_a_ulog_file(tmp_path):
         load_track(bad)
     with pytest.raises(FileNotFoundError, match="path must name an existing ULog file; got .*missing.ulg"):
         read_ulog(tmp_path / "missing.ulg")
+
+
+@pytest.mark.parametrize("into", [0, 5])  # cut just before the first data message, or inside it
+def test_ulog_cut_before_any_data_blames_the_file_and_prints_nothing(tmp_path, capsys, into):
+    import struct
+
+    path = _write_lp(tmp_path / "a.ulg", *_local_position(n=5))
+    data = path.read_bytes()
+    pos = 16
+    while data[pos + 2] != ord("D"):  # messages: uint16 size, uint8 type, payload
+        pos += 3 + struct.unpack_from("<H", data, pos)[0]
+    path.write_bytes(data[: pos + into])
+    capsys.readouterr()
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        with pytest.raises(ValidationError) as exc:
+            read_ulog(path)
+    said = str(exc.value)
+    if into:
+        assert said.startswith("a.ulg: a track needs logged samples; the file is truncated (") and "ends before" in said
+    else:
+        assert said == (
+            "a.ulg: a track needs logged samples; the file holds none (a recording stopped, or cut off, before "
+            "its first sample?)"
+        )
+    assert "topic must" not in said and record == []  # neither the argument blamed nor "reading the samples"
+    assert capsys.readouterr().out == ""  # pyulog's "File corruption detected" stays out of stdout

@@ -71,7 +71,8 @@ def _topics(path: Path) -> list[str]:
     """Names of the topics with data in a ULog file (instances as ``name[i]``)."""
     from pyulog import ULog
 
-    u = ULog(str(path))
+    with contextlib.redirect_stdout(io.StringIO()):  # what pyulog prints is in read_ulog's warning already
+        u = ULog(str(path))
     return sorted(d.name if d.multi_id == 0 else f"{d.name}[{d.multi_id}]" for d in u.data_list)
 
 
@@ -138,20 +139,27 @@ def read_ulog(
             f"{p.name}: pyulog cannot read this ULog file ({type(exc).__name__}: {exc}); the file is damaged"
         ) from None
     missing = _bytes_missing(p)
-    if missing or ulog.file_corruption:
-        what = f"is truncated ({missing} bytes of its last message are missing)" if missing else "is corrupt"
-        note = " ".join(said.getvalue().split())
-        extra = f" (pyulog: {note[:300]})" if note else ""
-        warnings.warn(f"{p.name} {what}; reading the samples that are complete{extra}", stacklevel=2)
+    damaged = f"is truncated ({missing} bytes of its last message are missing)" if missing else "is corrupt"
     try:
         data = ulog.get_dataset(topic, instance).data
     except (IndexError, KeyError):
         present = _topics(p)
-        listed = ", ".join(present) if present else "none (the file holds no logged data)"
+        if not present:  # the file, not the argument, is at fault
+            why = (
+                f"{damaged} and ends before its first one"
+                if missing or ulog.file_corruption
+                else "holds none (a recording stopped, or cut off, before its first sample?)"
+            )
+            raise ValidationError(f"{p.name}: a track needs logged samples; the file {why}") from None
+        listed = ", ".join(present)
         raise ValidationError(
             f"topic must be a topic with data in {p.name}; got {topic!r} (instance {instance}); "
             f"topics present: {listed}"
         ) from None
+    if missing or ulog.file_corruption:
+        note = " ".join(said.getvalue().split())
+        extra = f" (pyulog: {note[:300]})" if note else ""
+        warnings.warn(f"{p.name} {damaged}; reading the samples that are complete{extra}", stacklevel=2)
 
     source = f"{p.name}, topic {topic}"
     stamp = data.get("timestamp_sample")
