@@ -203,13 +203,38 @@ def test_the_out_of_order_warning_counts_the_samples_that_had_to_move(order, n_m
 
 
 def test_the_median_step_bound_leaves_slow_logs_alone():
-    t = np.array([0.0, 1.0, 2.0, 3.0]) * MAX_MEDIAN_STEP  # steps of exactly the bound: allowed
+    t = np.array([0.0, 1.0, 2.0, 3.0]) * MAX_MEDIAN_STEP * 0.999  # steps just under the bound: allowed
     assert len(make_track(t, np.zeros((4, 3)), frame="ENU", name="slow", source="slow")) == 4
-    with pytest.raises(ValidationError, match="median step is 1001 s"):
-        make_track(t * 1.001, np.zeros((4, 3)), frame="ENU", name="slower", source="slower")
+    with pytest.raises(ValidationError, match=r"median step is 1000 s, no position log's \(1000 s or more\)"):
+        make_track(t / 0.999, np.zeros((4, 3)), frame="ENU", name="slower", source="slower")  # us at 1 kHz
     # one long gap among short steps is a gap, not a unit
     t = np.array([0.0, 0.1, 0.2, 5000.0, 5000.1])
     assert len(make_track(t, np.zeros((5, 3)), frame="ENU", name="gap", source="gap")) == 5
+
+
+def test_times_not_in_seconds_are_refused_before_any_repair_with_the_remedy_of_their_format(tmp_path, msgs):
+    # nanoseconds from t = 0: refused, without first being told that the 0 s stamp was dropped
+    rows = "".join(f"{k * 10_000_000},{k},0,0\n" for k in range(20))
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        with pytest.raises(ValidationError, match=r"a.csv: times must be in seconds; their median step is 1e\+07 s"):
+            read_csv(_write(tmp_path, "a.csv", "t,x,y,z\n" + rows))
+    assert [str(w.message) for w in record] == []
+    us = "t,x,y,z\n" + "".join(f"{1_000 * k},{k},0,0\n" for k in range(20))  # microseconds at 1 kHz
+    with pytest.raises(ValidationError, match=r"Pass time_scale= \(1e-9 for ns, 1e-6 for us; on the command line"):
+        read_csv(_write(tmp_path, "us.csv", us))
+    assert len(read_csv(tmp_path / "us.csv", time_scale=1e-6)) == 20
+    # the readers of formats that state their unit say what it is, not "pass time_scale", which they refuse
+    head = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m]\n"
+    euroc = _write(tmp_path, "data.csv", head + "".join(f"{2 * 10**12 * k},{k},0,0\n" for k in range(5)))
+    with pytest.raises(ValidationError, match="EuRoC timestamps are integer nanoseconds") as exc:
+        load_track(euroc)
+    assert "time_scale" not in str(exc.value)
+    slow = [(10**9 + k * 10**7, msgs.pose_stamped(k * 20_000 * 10**9, (k, 0.0, 1.0))) for k in range(10)]
+    bag = write_ros2_bag(tmp_path / "b", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", slow)])
+    with pytest.raises(ValidationError, match="Header stamps are sec \\+ nanosec, which the reader converts") as exc:
+        load_track(bag)
+    assert "time_scale" not in str(exc.value)
 
 
 def test_stamps_of_a_clock_not_yet_set_are_dropped():

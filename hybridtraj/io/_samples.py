@@ -12,8 +12,9 @@ arrive out of order, an estimator writes NaN before it converges. Every reader h
    counts the fewest samples that had to move;
 4. of samples with exactly the same time, the first one in the file is kept.
 
-Times whose median step exceeds :data:`MAX_MEDIAN_STEP` are refused: no position log samples that
-slowly, and nanoseconds or microseconds read as seconds look like that.
+Times whose median step is :data:`MAX_MEDIAN_STEP` or more are refused, before any repair: no position
+log samples that slowly, and nanoseconds or microseconds read as seconds look like that (microseconds at
+1 kHz are steps of exactly 1,000).
 """
 
 from __future__ import annotations
@@ -30,9 +31,11 @@ from ..types import Track
 
 __all__ = ["make_track", "MAX_MEDIAN_STEP"]
 
-#: The longest median step between samples (s) a track may have: a log in nanoseconds (or microseconds)
+#: The median step between samples (s) from which a track is refused: a log in nanoseconds (or microseconds)
 #: read as seconds has steps of 10^6-10^8 (10^3-10^5) "seconds".
 MAX_MEDIAN_STEP = 1000.0
+#: The remedy named when times are not in seconds, for the readers that take ``time_scale``.
+TEXT_UNIT_HINT = "Pass time_scale= (1e-9 for ns, 1e-6 for us; on the command line, --time-scale)"
 #: Stamps past this (s) are of an epoch clock (10^6 s is 11.6 days after its start).
 _EPOCH_CLOCK = 1e6
 
@@ -61,6 +64,7 @@ def make_track(
     frame: str,
     name: str,
     source: str,
+    unit_hint: str = TEXT_UNIT_HINT,
 ) -> Track:
     """Build a track from raw samples, dropping, sorting and de-duplicating them with a warning.
 
@@ -78,6 +82,9 @@ def make_track(
         Track name (usually the file's stem).
     source : str
         What was read, for messages, for example ``"flight.ulg, topic vehicle_local_position"``.
+    unit_hint : str
+        What to do about times that are not in seconds, for the message: the text readers take
+        ``time_scale`` (the default says so); the readers of formats that state their unit say what it is.
 
     Returns
     -------
@@ -87,8 +94,8 @@ def make_track(
     Raises
     ------
     ValidationError
-        No valid sample is left, or the median time step exceeds :data:`MAX_MEDIAN_STEP` (times not
-        in seconds).
+        No valid sample is left, or the median time step is :data:`MAX_MEDIAN_STEP` or more (times not
+        in seconds; checked before any repair).
     """
     t = as_float_array("times", times)
     check_shape("times", t, (None,))
@@ -110,6 +117,17 @@ def make_track(
         v = None if v is None else v[finite]
     if t.shape[0] < 1:
         raise ValidationError(f"{source}: a track needs at least 1 valid sample; got none (of {finite.shape[0]} read)")
+    unset = t == 0.0
+    clock_not_set = bool(unset.any() and not unset.all() and np.all(t[~unset] > _EPOCH_CLOCK))
+    # the unit check comes before the repairs, so that a log refused is not first said to be repaired
+    distinct = np.unique(t[~unset] if clock_not_set else t)  # sorted, each time once
+    if distinct.shape[0] > 1:
+        step = float(np.median(np.diff(distinct)))
+        if step >= MAX_MEDIAN_STEP:
+            raise ValidationError(
+                f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
+                f"({MAX_MEDIAN_STEP:g} s or more): nanoseconds or microseconds read as seconds? {unit_hint}"
+            )
     if v is not None and not np.isfinite(v).all():
         n_v = int((~np.isfinite(v).all(axis=1)).sum())
         warnings.warn(
@@ -118,8 +136,7 @@ def make_track(
             stacklevel=3,
         )
         v = None
-    unset = t == 0.0
-    if unset.any() and not unset.all() and np.all(t[~unset] > _EPOCH_CLOCK):
+    if clock_not_set:
         warnings.warn(
             f"{source}: dropped {int(unset.sum())} of {t.shape[0]} samples stamped 0 s among stamps of an epoch "
             "clock (a clock not yet set)",
@@ -152,12 +169,4 @@ def make_track(
         warnings.warn(f"{source}: " + "; ".join(done), stacklevel=3)
         t, p = t[keep], p[keep]
         v = None if v is None else v[keep]
-    if t.shape[0] > 1:
-        step = float(np.median(np.diff(t)))
-        if step > MAX_MEDIAN_STEP:
-            raise ValidationError(
-                f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
-                f"(more than {MAX_MEDIAN_STEP:g} s): nanoseconds or microseconds read as seconds? Readers of "
-                "text files take time_scale= (1e-9 for ns, 1e-6 for us; on the command line, --time-scale)"
-            )
     return Track(t, p, v, frame=frame, name=name)

@@ -156,7 +156,7 @@ def load_track(
     ValidationError
         Unknown format, unknown topic (the message lists the topics present), ``topic``, ``index``,
         ``instance`` or ``time_scale`` for a format without them, no valid sample, or times whose median
-        step exceeds 1,000 s (not seconds). ``ValidationError`` is a ``ValueError``.
+        step is 1,000 s or more (not seconds). ``ValidationError`` is a ``ValueError``.
 
     Warns
     -----

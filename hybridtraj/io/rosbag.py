@@ -142,9 +142,9 @@ def _collect(messages: Iterable[tuple[Any, int]], msgtype: str, index: int | Non
         s, ns = r // 10**9, r % 10**9
     times = s.astype(np.float64) + ns.astype(np.float64) * 1e-9
     velocities = np.array(vel)[keep] if vel and twist_frames_match else None
-    return make_track(
-        times, np.array(pos, dtype=np.float64).reshape(-1, 3), velocities, frame=frame, name=name, source=source
-    )
+    hint = "Header stamps are sec + nanosec, which the reader converts: the publisher stamped them in another unit"
+    positions = np.array(pos, dtype=np.float64).reshape(-1, 3)
+    return make_track(times, positions, velocities, frame=frame, name=name, source=source, unit_hint=hint)
 
 
 def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index: int | None = None) -> Track:

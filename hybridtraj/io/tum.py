@@ -92,7 +92,7 @@ def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
         ``path`` does not exist.
     ValidationError
         A row does not have 8 numbers, ``time_scale`` is not a positive number, no valid sample is left,
-        or the times are not in seconds (their median step exceeds 1,000 s: pass ``time_scale``).
+        or the times are not in seconds (their median step is 1,000 s or more: pass ``time_scale``).
     """
     p = _existing(path, "TUM trajectory")
     scale = check_positive("time_scale", time_scale)
@@ -158,4 +158,5 @@ def read_euroc(path: str | os.PathLike[str]) -> Track:
     pos = _as_float(p, rows[:, [col[n] for n in pos_names]], "position")
     vel_names = ("v_RS_R_x", "v_RS_R_y", "v_RS_R_z")
     vel = _as_float(p, rows[:, [col[n] for n in vel_names]], "velocity") if all(n in col for n in vel_names) else None
-    return make_track(times, pos, vel, frame="world", name=p.stem, source=p.name)
+    hint = "EuRoC timestamps are integer nanoseconds, which the reader converts: this file's are in another unit"
+    return make_track(times, pos, vel, frame="world", name=p.stem, source=p.name, unit_hint=hint)

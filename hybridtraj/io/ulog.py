@@ -184,7 +184,8 @@ def read_ulog(
                 stacklevel=2,
             )
     enu_vel = None if vel is None else _ned_to_enu(vel)
-    return make_track(t, _ned_to_enu(pos), enu_vel, frame=frame, name=p.stem, source=source)
+    hint = "PX4 stamps are microseconds, which the reader converts: this log's are in another unit"
+    return make_track(t, _ned_to_enu(pos), enu_vel, frame=frame, name=p.stem, source=source, unit_hint=hint)
 
 
 def _odometry_frames(data: dict[str, Any], vel: FloatArray | None, source: str) -> tuple[str, FloatArray | None]:
