@@ -211,7 +211,8 @@ def _stem(p: Path) -> str:
 
 def _rosbags_errors() -> tuple[type[BaseException], ...]:
     """What rosbags (and the apsw it reads sqlite3 with) raise on a damaged bag, beyond its own errors:
-    they are caught only when raised inside rosbags (:func:`_inside_rosbags`)."""
+    they are caught only when raised inside rosbags (:func:`_inside_rosbags`), so that this module's own
+    errors (a topic that is not in the bag, frames that differ) pass."""
     import apsw
 
     return (AssertionError, KeyError, IndexError, TypeError, ValueError, struct.error, apsw.Error, sqlite3.Error)
@@ -237,15 +238,14 @@ def _read_rosbag(p: Path, shown: Path, topic: str | None, index: int | None, is_
             chosen = _choose_topic(topics, topic, shown.name)
             msgtype = str(topics[chosen][0])
             conns = [c for c in reader.connections if c.topic == chosen]
-            msgs = [(reader.deserialize(raw, c.msgtype), t) for c, t, raw in reader.messages(connections=conns)]
+            msgs = ((reader.deserialize(raw, c.msgtype), t) for c, t, raw in reader.messages(connections=conns))
+            return _collect(msgs, msgtype, index, _stem(shown), f"{shown.name}, topic {chosen}")
     except (SerdeError, AnyReaderError, Ros1ReaderError, Ros2ReaderError) as exc:  # on opening, or later
         error = str(exc) or type(exc).__name__
     except _rosbags_errors() as exc:
         if not _inside_rosbags(exc):
             raise
         error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__  # damaged bytes met on the way
-    else:
-        return _collect(msgs, msgtype, index, _stem(shown), f"{shown.name}, topic {chosen}")
     if is_ros1:
         return _read_salvaged(shown, topic, index, error)
     mcap = [p] if p.suffix == ".mcap" else (sorted(p.glob("*.mcap")) if p.is_dir() else [])
