@@ -170,6 +170,7 @@ def test_ros1_bag_under_another_suffix_is_read(tmp_path, msgs, name):
         ({9879: 13}, "AssertionError", 12765, 0),  # an index entry's time no longer its record's
         ({4836: 222, 6123: 58, 7319: 229}, "KeyError", 12764, 0),  # a record's connection id
         ({6056: 204, 9608: 96}, "Invalid string length", 6710, 1),  # a message's frame_id length
+        ({9879: 13, 4337: ord("&")}, "AssertionError", 12765, 0),  # and the chunk's message definition
     ],
 )
 def test_ros1_bag_whose_records_break_rosbags_is_read_record_by_record(

@@ -230,7 +230,7 @@ def _read_rosbag(p: Path, shown: Path, topic: str | None, index: int | None, is_
     from rosbags.rosbag1 import ReaderError as Ros1ReaderError
     from rosbags.rosbag2 import ReaderError as Ros2ReaderError
     from rosbags.serde import SerdeError
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import Stores, TypesysError, get_typestore
 
     try:
         with AnyReader([p], default_typestore=get_typestore(Stores.LATEST)) as reader:
@@ -240,7 +240,7 @@ def _read_rosbag(p: Path, shown: Path, topic: str | None, index: int | None, is_
             conns = [c for c in reader.connections if c.topic == chosen]
             msgs = ((reader.deserialize(raw, c.msgtype), t) for c, t, raw in reader.messages(connections=conns))
             return _collect(msgs, msgtype, index, _stem(shown), f"{shown.name}, topic {chosen}")
-    except (SerdeError, AnyReaderError, Ros1ReaderError, Ros2ReaderError) as exc:  # on opening, or later
+    except (SerdeError, TypesysError, AnyReaderError, Ros1ReaderError, Ros2ReaderError) as exc:  # opening, or later
         error = str(exc) or type(exc).__name__
     except _rosbags_errors() as exc:
         if not _inside_rosbags(exc):
@@ -355,7 +355,7 @@ def _read_cdr_records(
 
 def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str, what: str | None = None) -> Track:
     """Read a ROS 1 bag without its index (or one rosbags cannot read), record by record."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 
     listed = salvage_ros1(p, None)
     if not listed.connections:
@@ -369,12 +369,19 @@ def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str, wh
         what = "is truncated" if bag.truncated else "cannot be read through its index"
     store = get_typestore(Stores.EMPTY)
     for _, typ, msgdef in {bag.connections[c] for c, _, _ in bag.messages}:
-        store.register(get_types_from_msg(msgdef, typ))
+        try:
+            store.register(get_types_from_msg(msgdef, typ))
+        except TypesysError:  # a damaged message definition: the standard type of that name, if there is one
+            pass
+    noetic = get_typestore(Stores.ROS1_NOETIC)
     msgtype = str(topics[chosen][0])
     conn = bag.connections
-    msgs, bad = _decoded(
-        lambda rec: store.deserialize_ros1(rec[1], conn[rec[0]][1]), ((t, (cid, raw)) for cid, t, raw in bag.messages)
-    )
+
+    def decode(rec: tuple[int, bytes]) -> Any:
+        typ = conn[rec[0]][1]
+        return (store if typ in store.types else noetic).deserialize_ros1(rec[1], typ)
+
+    msgs, bad = _decoded(decode, ((t, (cid, raw)) for cid, t, raw in bag.messages))
     _none_decoded(p, chosen, msgs, bad)
     warnings.warn(
         f"{p.name} {what} (rosbags: {error}); read the {len(bag.messages)} complete messages of {chosen} "
