@@ -129,6 +129,36 @@ def test_mcap_of_only_its_magic_bytes_is_a_clear_error(tmp_path):
         load_track(f)
 
 
+def test_mcap_whose_damaged_length_breaks_rosbags_is_a_clear_error(tmp_path, msgs):
+    bag = write_ros2_bag(tmp_path / "b", "mcap", [("/pose", "geometry_msgs/msg/PoseStamped", _poses(msgs, 50))])
+    f = _storage(bag, ".mcap")
+    data = bytearray(f.read_bytes())
+    chunk = data.index(b"\x06", 8)  # records: opcode (u8), length (u64), content; the header comes first
+    assert chunk == 8 + 9 + struct.unpack_from("<Q", data, 9)[0]
+    (n,) = struct.unpack_from("<I", data, chunk + 9 + 28)  # start, end, size, crc, then the compression's name
+    pos = chunk + 9 + 28 + 4 + n + 8  # the chunk's records
+    while data[pos] != 0x05:  # to the first message
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    data[pos + 1 : pos + 9] = b"\xff" * 8  # its length: more than any index
+    f.write_bytes(bytes(data))
+    with pytest.raises(
+        ValidationError, match=r"b: rosbags cannot read this ROS 2 bag \(OverflowError: .*\) and no mes"
+    ):
+        load_track(bag)
+
+
+def test_messages_without_the_fields_of_their_declared_type_are_a_clear_error():
+    from types import SimpleNamespace
+
+    from hybridtraj.io.rosbag import _collect
+
+    header = SimpleNamespace(stamq=SimpleNamespace(sec=1, nanosec=0), frame_id="map")  # a damaged definition's
+    with pytest.raises(ValidationError, match=r"b.mcap, topic /pose: the messages do not have the fields of geometry"):
+        _collect(
+            [(SimpleNamespace(header=header), 0)], "geometry_msgs/msg/PoseStamped", None, "b", "b.mcap, topic /pose"
+        )
+
+
 # ------------------------------------------------------------------------------------------------- ROS 1
 def _ros1_bag(path: Path, msgs, n: int) -> Path:
     from rosbags.rosbag1 import Writer

@@ -90,22 +90,30 @@ def _collect(messages: Iterable[tuple[Any, int]], msgtype: str, index: int | Non
     sec, nsec, recv, frames, pos, vel = [], [], [], [], [], []
     poses: list[list[tuple[float, float, float]]] = []
     twist_frames_match = True
-    for msg, recv_ns in messages:
-        stamp = msg.header.stamp
-        sec.append(int(stamp.sec))
-        nsec.append(int(stamp.nanosec))
-        recv.append(int(recv_ns))
-        frames.append(str(msg.header.frame_id))
-        if msgtype == "geometry_msgs/msg/PoseStamped":
-            pos.append(_point(msg.pose.position))
-        elif msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":
-            pos.append(_point(msg.pose.pose.position))
-        elif msgtype == "nav_msgs/msg/Odometry":
-            pos.append(_point(msg.pose.pose.position))
-            vel.append(_point(msg.twist.twist.linear))
-            twist_frames_match &= msg.child_frame_id in ("", msg.header.frame_id)
-        else:
-            poses.append([_point(q.position) for q in msg.poses])
+    try:
+        for msg, recv_ns in messages:
+            stamp = msg.header.stamp
+            sec.append(int(stamp.sec))
+            nsec.append(int(stamp.nanosec))
+            recv.append(int(recv_ns))
+            frames.append(str(msg.header.frame_id))
+            if msgtype == "geometry_msgs/msg/PoseStamped":
+                pos.append(_point(msg.pose.position))
+            elif msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":
+                pos.append(_point(msg.pose.pose.position))
+            elif msgtype == "nav_msgs/msg/Odometry":
+                pos.append(_point(msg.pose.pose.position))
+                vel.append(_point(msg.twist.twist.linear))
+                twist_frames_match &= msg.child_frame_id in ("", msg.header.frame_id)
+            else:
+                poses.append([_point(q.position) for q in msg.poses])
+    except AttributeError as exc:  # a message type whose fields are not the pose type's
+        if _inside_rosbags(exc):
+            raise
+        raise ValidationError(
+            f"{source}: the messages do not have the fields of {msgtype}, the type the bag declares (its message "
+            f"definition is damaged?): {exc}"
+        ) from None
     if not sec:
         raise ValidationError(f"{source}: a track needs at least 1 valid sample; the topic has no messages")
 
@@ -215,7 +223,20 @@ def _rosbags_errors() -> tuple[type[BaseException], ...]:
     errors (a topic that is not in the bag, frames that differ) pass."""
     import apsw
 
-    return (AssertionError, KeyError, IndexError, TypeError, ValueError, struct.error, apsw.Error, sqlite3.Error)
+    return (
+        AssertionError,
+        AttributeError,
+        KeyError,
+        IndexError,
+        TypeError,
+        ValueError,
+        OverflowError,
+        MemoryError,  # a damaged length that rosbags tries to read
+        OSError,  # a damaged offset that rosbags seeks to
+        struct.error,
+        apsw.Error,
+        sqlite3.Error,
+    )
 
 
 def _inside_rosbags(exc: BaseException) -> bool:
@@ -265,7 +286,7 @@ def _keep(topic: str | None) -> Callable[[str, str], bool]:
     return lambda name, typ: name in names
 
 
-_DECODE_ERRORS = (ValueError, KeyError, IndexError, TypeError, AssertionError, struct.error)  # on damaged bytes
+_DECODE_ERRORS = (ValueError, KeyError, IndexError, TypeError, AssertionError, OverflowError, struct.error)
 
 
 def _decoded(decode: Callable[[Any], Any], messages: Iterable[tuple[int, Any]]) -> tuple[list[tuple[Any, int]], int]:
