@@ -40,6 +40,8 @@ def _write(tmp_path: Path, name: str, content: str | bytes) -> Path:
         "T,X,Y,Z\n0,1,2,3\n0.1,2,3,4\n",  # names in capitals
         "t,x,y,z,\n0,1,2,3,\n0.1,2,3,4,\n",  # a separator after every row
         "t,x,y,z\r\n0,1,2,3\r\n0.1,2,3,4\r\n",  # Windows line ends
+        "t,x,y,z,\n0,1,2,3\n0.1,2,3,4\n",  # a separator after the header's names only
+        "t,x,y,z\n0,1,2,3\n0.1,2,3,4",  # no line end after the last row, which is whole
     ],
 )
 def test_csv_dialects_read_alike(tmp_path, content):
@@ -63,6 +65,61 @@ def test_csv_cut_off_while_written_reads_the_complete_rows(tmp_path):
         "a.csv: the last row holds 2 of the header's 4 fields (the file was cut off while written?); "
         "read the rows before it"
     ]
+
+
+@pytest.mark.parametrize(
+    "end, why",
+    [
+        ("0.2,1.25,2.5,", "has no line end and an empty field"),
+        ("0.2,1.25,2.5,-", "has no line end and a field that is not a number"),
+        ("0.2,1.25", "holds 2 of the header's 4 fields"),
+    ],
+)
+def test_csv_cut_inside_its_last_row_reads_the_rows_before(tmp_path, end, why):
+    tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z\n0,1,2,3\n0.1,1.25,2.5,-3.75\n" + end))
+    np.testing.assert_array_equal(tr.positions, [[1, 2, 3], [1.25, 2.5, -3.75]])
+    assert said == [f"a.csv: the last row {why} (the file was cut off while written?); read the rows before it"]
+
+
+def test_csv_cut_inside_its_last_number_is_kept_with_a_warning(tmp_path):
+    # "-3" of "-3.75" reads as a number: no telling it from a whole row, but the field is shorter than before
+    tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z\n0,1,2,-3.25\n0.1,1.25,2.5,-3.75\n0.2,1.25,2.5,-3"))
+    assert len(tr) == 3 and tr.positions[-1, 2] == -3.0
+    assert said == [
+        "a.csv: the last row has no line end and its last field '-3' is shorter than the row before's '-3.75': if "
+        "the file was cut off while written, that value is incomplete; it is kept as read"
+    ]
+
+
+def test_euroc_and_tum_cut_inside_their_last_row_read_the_rows_before(tmp_path):
+    head = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w []\n"
+    rows = "1403636579763555584,1,2,3,1\n1403636579768555520,1.5,2,3,1\n1403636579773555456,1.7,2"
+    tr, said = _read(_write(tmp_path, "data.csv", head + rows))
+    np.testing.assert_array_equal(tr.positions, [[1, 2, 3], [1.5, 2, 3]])
+    assert said == [
+        "data.csv: the last row holds 3 of the header's 5 fields (the file was cut off while written?); read the "
+        "rows before it"
+    ]
+    tr, said = _read(_write(tmp_path, "t.txt", "0 1 2 3 0 0 0 1\n0.1 2 3 4 0 0 0 1\n0.2 3 4 5 0 0"))
+    assert len(tr) == 2 and said == [
+        "t.txt: the last row holds 6 of a row's 8 fields (the file was cut off while written?); read the rows before it"
+    ]
+
+
+def test_csv_column_arguments_and_encoding_are_checked(tmp_path):
+    p = _write(tmp_path, "a.csv", "t,x,y,z\n0,1,2,3\n")
+    with pytest.raises(TypeError, match=r"time_column must be a column name \(str\); got int 5"):
+        read_csv(p, time_column=5)  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match=r"position_columns must name 3 columns .*; got 2 names: \('x', 'y'\)"):
+        read_csv(p, position_columns=("x", "y"))  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match=r"velocity_columns must name 3 columns .*; got str: 'v'"):
+        read_csv(p, velocity_columns="v")  # type: ignore[arg-type]
+    u16 = _write(tmp_path, "u.csv", "t,x,y,z\n0,1,2,3\n".encode("utf-16"))
+    with pytest.raises(
+        ValidationError,
+        match=r"u.csv: a CSV file must be UTF-8 \(or ASCII\) text; it starts with the byte-order mark of UTF-16",
+    ):
+        read_csv(u16)
 
 
 @pytest.mark.parametrize(
@@ -121,14 +178,63 @@ def test_times_in_nanoseconds_are_refused_and_time_scale_reads_them(tmp_path):
         )
 
 
+@pytest.mark.parametrize(
+    "order, n_moved",
+    [
+        ([*range(500), *range(501, 1001), 500], 1),  # one sample logged late
+        ([0, 1000, *range(1, 1000)], 1),  # one stamped far ahead
+        ([*range(498), 500, 499, 498, *range(501, 1001)], 2),  # three reversed
+        ([*range(1000, -1, -1)], 1000),  # all reversed
+    ],
+)
+def test_the_out_of_order_warning_counts_the_samples_that_had_to_move(order, n_moved):
+    t = np.asarray(order, dtype=float) * 0.01
+    p = np.column_stack([t, -t, 2 * t])
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        tr = make_track(t, p, frame="ENU", name="a", source="a.csv")
+    was = "was" if n_moved == 1 else "were"
+    assert [str(w.message) for w in record] == [
+        f"a.csv: {n_moved} of 1001 samples {was} out of time order and {was} moved into place (the fewest moves "
+        "that sort the stamps)"
+    ]
+    np.testing.assert_array_equal(tr.times, np.arange(1001) * 0.01)
+    np.testing.assert_array_equal(tr.positions, np.column_stack([tr.times, -tr.times, 2 * tr.times]))
+
+
 def test_the_median_step_bound_leaves_slow_logs_alone():
-    t = np.array([0.0, 1.0, 2.0, 3.0]) * MAX_MEDIAN_STEP  # steps of exactly the bound: allowed
+    t = np.array([0.0, 1.0, 2.0, 3.0]) * MAX_MEDIAN_STEP * 0.999  # steps just under the bound: allowed
     assert len(make_track(t, np.zeros((4, 3)), frame="ENU", name="slow", source="slow")) == 4
-    with pytest.raises(ValidationError, match="median step is 1001 s"):
-        make_track(t * 1.001, np.zeros((4, 3)), frame="ENU", name="slower", source="slower")
+    with pytest.raises(ValidationError, match=r"median step is 1000 s, no position log's \(1000 s or more\)"):
+        make_track(t / 0.999, np.zeros((4, 3)), frame="ENU", name="slower", source="slower")  # us at 1 kHz
     # one long gap among short steps is a gap, not a unit
     t = np.array([0.0, 0.1, 0.2, 5000.0, 5000.1])
     assert len(make_track(t, np.zeros((5, 3)), frame="ENU", name="gap", source="gap")) == 5
+
+
+def test_times_not_in_seconds_are_refused_before_any_repair_with_the_remedy_of_their_format(tmp_path, msgs):
+    # nanoseconds from t = 0: refused, without first being told that the 0 s stamp was dropped
+    rows = "".join(f"{k * 10_000_000},{k},0,0\n" for k in range(20))
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        with pytest.raises(ValidationError, match=r"a.csv: times must be in seconds; their median step is 1e\+07 s"):
+            read_csv(_write(tmp_path, "a.csv", "t,x,y,z\n" + rows))
+    assert [str(w.message) for w in record] == []
+    us = "t,x,y,z\n" + "".join(f"{1_000 * k},{k},0,0\n" for k in range(20))  # microseconds at 1 kHz
+    with pytest.raises(ValidationError, match=r"Pass time_scale= \(1e-9 for ns, 1e-6 for us; on the command line"):
+        read_csv(_write(tmp_path, "us.csv", us))
+    assert len(read_csv(tmp_path / "us.csv", time_scale=1e-6)) == 20
+    # the readers of formats that state their unit say what it is, not "pass time_scale", which they refuse
+    head = "#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m]\n"
+    euroc = _write(tmp_path, "data.csv", head + "".join(f"{2 * 10**12 * k},{k},0,0\n" for k in range(5)))
+    with pytest.raises(ValidationError, match="EuRoC timestamps are integer nanoseconds") as exc:
+        load_track(euroc)
+    assert "time_scale" not in str(exc.value)
+    slow = [(10**9 + k * 10**7, msgs.pose_stamped(k * 20_000 * 10**9, (k, 0.0, 1.0))) for k in range(10)]
+    bag = write_ros2_bag(tmp_path / "b", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", slow)])
+    with pytest.raises(ValidationError, match="Header stamps are sec \\+ nanosec, which the reader converts") as exc:
+        load_track(bag)
+    assert "time_scale" not in str(exc.value)
 
 
 def test_stamps_of_a_clock_not_yet_set_are_dropped():

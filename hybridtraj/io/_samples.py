@@ -8,15 +8,18 @@ arrive out of order, an estimator writes NaN before it converges. Every reader h
    is not finite, the track keeps no velocities (positions are what a track is for);
 2. samples stamped exactly 0 s among stamps of an epoch clock (all others past 10^6 s: a clock not yet
    set) are dropped;
-3. the rest are sorted by time (a stable sort, so equal times keep their order in the file);
+3. the rest are sorted by time (a stable sort, so equal times keep their order in the file); the warning
+   counts the fewest samples that had to move;
 4. of samples with exactly the same time, the first one in the file is kept.
 
-Times whose median step exceeds :data:`MAX_MEDIAN_STEP` are refused: no position log samples that
-slowly, and nanoseconds or microseconds read as seconds look like that.
+Times whose median step is :data:`MAX_MEDIAN_STEP` or more are refused, before any repair: no position
+log samples that slowly, and nanoseconds or microseconds read as seconds look like that (microseconds at
+1 kHz are steps of exactly 1,000).
 """
 
 from __future__ import annotations
 
+import bisect
 import warnings
 from typing import Any
 
@@ -28,11 +31,29 @@ from ..types import Track
 
 __all__ = ["make_track", "MAX_MEDIAN_STEP"]
 
-#: The longest median step between samples (s) a track may have: a log in nanoseconds (or microseconds)
+#: The median step between samples (s) from which a track is refused: a log in nanoseconds (or microseconds)
 #: read as seconds has steps of 10^6-10^8 (10^3-10^5) "seconds".
 MAX_MEDIAN_STEP = 1000.0
+#: The remedy named when times are not in seconds, for the readers that take ``time_scale``.
+TEXT_UNIT_HINT = "Pass time_scale= (1e-9 for ns, 1e-6 for us; on the command line, --time-scale)"
 #: Stamps past this (s) are of an epoch clock (10^6 s is 11.6 days after its start).
 _EPOCH_CLOCK = 1e6
+
+
+def _fewest_moved(t: FloatArray) -> int:
+    """How many samples must move for the times to be in order: those outside the longest run of samples
+    whose times do not decrease (in file order, not necessarily adjacent). One sample late in a log of
+    1,001 counts 1, where counting the samples whose place changes would count 1,000."""
+    if t.shape[0] < 2 or bool(np.all(np.diff(t) >= 0)):
+        return 0
+    tails: list[float] = []  # tails[k]: the least last time of a non-decreasing run of k + 1 samples
+    for x in t.tolist():
+        k = bisect.bisect_right(tails, x)
+        if k == len(tails):
+            tails.append(x)
+        else:
+            tails[k] = x
+    return t.shape[0] - len(tails)
 
 
 def make_track(
@@ -43,6 +64,7 @@ def make_track(
     frame: str,
     name: str,
     source: str,
+    unit_hint: str = TEXT_UNIT_HINT,
 ) -> Track:
     """Build a track from raw samples, dropping, sorting and de-duplicating them with a warning.
 
@@ -60,6 +82,9 @@ def make_track(
         Track name (usually the file's stem).
     source : str
         What was read, for messages, for example ``"flight.ulg, topic vehicle_local_position"``.
+    unit_hint : str
+        What to do about times that are not in seconds, for the message: the text readers take
+        ``time_scale`` (the default says so); the readers of formats that state their unit say what it is.
 
     Returns
     -------
@@ -69,8 +94,8 @@ def make_track(
     Raises
     ------
     ValidationError
-        No valid sample is left, or the median time step exceeds :data:`MAX_MEDIAN_STEP` (times not
-        in seconds).
+        No valid sample is left, or the median time step is :data:`MAX_MEDIAN_STEP` or more (times not
+        in seconds; checked before any repair).
     """
     t = as_float_array("times", times)
     check_shape("times", t, (None,))
@@ -92,6 +117,17 @@ def make_track(
         v = None if v is None else v[finite]
     if t.shape[0] < 1:
         raise ValidationError(f"{source}: a track needs at least 1 valid sample; got none (of {finite.shape[0]} read)")
+    unset = t == 0.0
+    clock_not_set = bool(unset.any() and not unset.all() and np.all(t[~unset] > _EPOCH_CLOCK))
+    # the unit check comes before the repairs, so that a log refused is not first said to be repaired
+    distinct = np.unique(t[~unset] if clock_not_set else t)  # sorted, each time once
+    if distinct.shape[0] > 1:
+        step = float(np.median(np.diff(distinct)))
+        if step >= MAX_MEDIAN_STEP:
+            raise ValidationError(
+                f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
+                f"({MAX_MEDIAN_STEP:g} s or more): nanoseconds or microseconds read as seconds? {unit_hint}"
+            )
     if v is not None and not np.isfinite(v).all():
         n_v = int((~np.isfinite(v).all(axis=1)).sum())
         warnings.warn(
@@ -100,8 +136,7 @@ def make_track(
             stacklevel=3,
         )
         v = None
-    unset = t == 0.0
-    if unset.any() and not unset.all() and np.all(t[~unset] > _EPOCH_CLOCK):
+    if clock_not_set:
         warnings.warn(
             f"{source}: dropped {int(unset.sum())} of {t.shape[0]} samples stamped 0 s among stamps of an epoch "
             "clock (a clock not yet set)",
@@ -111,14 +146,22 @@ def make_track(
         v = None if v is None else v[~unset]
 
     order = np.argsort(t, kind="stable")
-    n_moved = int((order != np.arange(order.shape[0])).sum())
+    n_moved = _fewest_moved(t)
     t, p = t[order], p[order]
     v = None if v is None else v[order]
     keep = np.ones(t.shape[0], dtype=bool)
     keep[1:] = np.diff(t) != 0
     n_dup = int((~keep).sum())
     if n_moved or n_dup:
-        done = [f"{n_moved} of {t.shape[0]} samples were out of time order and were sorted"] if n_moved else []
+        was = "was" if n_moved == 1 else "were"
+        done = (
+            [
+                f"{n_moved} of {t.shape[0]} samples {was} out of time order and {was} moved into place (the fewest "
+                "moves that sort the stamps)"
+            ]
+            if n_moved
+            else []
+        )
         if n_dup:
             s = "" if n_dup == 1 else "s"
             n = t.shape[0]
@@ -126,12 +169,4 @@ def make_track(
         warnings.warn(f"{source}: " + "; ".join(done), stacklevel=3)
         t, p = t[keep], p[keep]
         v = None if v is None else v[keep]
-    if t.shape[0] > 1:
-        step = float(np.median(np.diff(t)))
-        if step > MAX_MEDIAN_STEP:
-            raise ValidationError(
-                f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
-                f"(more than {MAX_MEDIAN_STEP:g} s): nanoseconds or microseconds read as seconds? Readers of "
-                "text files take time_scale= (1e-9 for ns, 1e-6 for us; on the command line, --time-scale)"
-            )
     return Track(t, p, v, frame=frame, name=name)
