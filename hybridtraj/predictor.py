@@ -325,9 +325,9 @@ class Predictor:
         """Forecast times (B, H) from the last sample times (B,)."""
         if at is None:
             fut = t_last[:, None] + self.dt * np.arange(1, self.steps + 1)
-            flat = ~(np.diff(fut, axis=1) > 0).all(axis=1) if self.steps > 1 else np.zeros(fut.shape[0], bool)
-            if flat.any():
-                b = int(np.argmax(flat))
+            b = int(np.argmax(np.abs(t_last)))
+            far = abs(float(t_last[b])) + self.steps * self.dt
+            if not self.dt > 2.0 * float(np.spacing(far)):  # steps of dt then round together (or onto t_last)
                 raise ValidationError(
                     "dt must be large enough for the forecast times to differ at the history's times; got "
                     f"dt={self.dt!r} after a last sample at {float(t_last[b])!r} s, where t + dt rounds to t (use "
