@@ -260,8 +260,11 @@ def _load_logs(
             f"--time-scale {time_scale:g} applies to none of the logs (CSV and TUM logs have it; the others state "
             "their time unit)"
         )
+    from .io.rosbag import IndexNotApplicable
+
     tracks: list[Track] = []
     used: set[str | None] = set()
+    indexed = False
     for path in paths:
         try:
             fmt = formats[path]
@@ -275,11 +278,17 @@ def _load_logs(
                 tracks.append(load_flight(path, time_scale=scale))
             else:
                 bag_index = index if fmt in ("ros1", "ros2") else None
-                tracks.append(load_track(path, topic, time_scale=scale, index=bag_index))
+                try:
+                    tracks.append(load_track(path, topic, time_scale=scale, index=bag_index))
+                    indexed |= bag_index is not None
+                except IndexNotApplicable:  # a bag without a PoseArray topic: the index is another bag's
+                    tracks.append(load_track(path, topic, time_scale=scale))
         except (ValueError, TypeError, FileNotFoundError) as exc:
             raise SystemExit(f"hybridtraj: cannot read {path}: {exc}") from None
     if unused := [t for t in topics if t not in used]:
         _bad_options(f"--topic {unused[0]} applies to none of the logs (ULog files and bags have topics)")
+    if index is not None and not indexed:
+        _bad_options(f"--index {index} applies to none of the logs (bags with a geometry_msgs/msg/PoseArray topic)")
     return tracks
 
 

@@ -258,6 +258,26 @@ def test_predict_and_compare_take_the_index_of_a_pose_array(tmp_path, capsys):
         assert exc.value.code == 2 and said in capsys.readouterr().err
 
 
+def test_index_applies_to_the_bags_that_have_a_pose_array(tmp_path, capsys):
+    """--index on a bag of PoseStamped is an option that does not fit the log: status 2 (it was 1, "cannot
+    read"); beside a PoseArray bag it is that bag's, and compare reads both (it failed outright)."""
+    t, p = _helix(6.0)
+    msgs = Msgs()
+    stamps = [int(round(ti * 1e9)) for ti in t]
+    arrays = [(s, msgs.pose_array(s, [pi, pi + 10.0])) for s, pi in zip(stamps, p, strict=True)]
+    poses = [(s, msgs.pose_stamped(s, pi)) for s, pi in zip(stamps, p, strict=True)]
+    targets = write_ros2_bag(tmp_path / "targets_bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseArray", arrays)])
+    single = write_ros2_bag(tmp_path / "single_bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", poses)])
+    out = tmp_path / "f.csv"
+    with pytest.raises(SystemExit) as exc:
+        main(["predict", str(single), "--index", "0", "--out", str(out)])
+    assert exc.value.code == 2 and "--index 0 applies to none of the logs" in capsys.readouterr().err
+    js = tmp_path / "c.json"
+    argv = ["compare", str(targets), str(single), "--index", "1", "--methods", "cv", "--stride", "5", "--noise", "0"]
+    assert main([*argv, "--json", str(js)]) == 0
+    assert set(json.loads(js.read_text())["windows_by_family"]) == {"targets", "single"}
+
+
 def test_an_unsupported_ulog_topic_is_named_as_such(tmp_path, capsys):
     t, p = _helix(3.0)
     ulog = _write_odometry_ulog(tmp_path / "px4_1.ulg", t, p)

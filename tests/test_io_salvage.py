@@ -223,3 +223,88 @@ def test_ros1_bag_whose_records_break_rosbags_is_read_record_by_record(
     common, a, b = np.intersect1d(whole.times, tr.times, return_indices=True)
     assert common.shape[0] == len(tr)  # every sample read is one of the whole bag's
     np.testing.assert_array_equal(whole.positions[a], tr.positions[b])
+
+
+def _damage_root(f: Path) -> int:
+    """Make the messages table's root page unreadable (so that rosbags fails and the salvage reads the bag);
+    returns the page size."""
+    with sqlite3.connect(f) as con:
+        (root,) = con.execute("SELECT rootpage FROM sqlite_master WHERE name = 'messages'").fetchone()
+    data = bytearray(f.read_bytes())
+    (page,) = struct.unpack_from(">H", data, 16)
+    data[(root - 1) * page] = 0x42
+    f.write_bytes(bytes(data))
+    return page
+
+
+def test_a_damaged_cell_costs_its_row_alone_and_is_counted(tmp_path, msgs):
+    """One cell of a messages leaf page with a reserved serial type: its page's 40-odd rows were all dropped,
+    and the warning did not say so."""
+    bag = write_ros2_bag(tmp_path / "bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", _poses(msgs, 3000))])
+    f = _storage(bag, ".db3")
+    with sqlite3.connect(f) as con:
+        try:
+            (leaf, cells) = con.execute(
+                "SELECT pageno, ncell FROM dbstat WHERE name = 'messages' AND pagetype = 'leaf' LIMIT 1 OFFSET 20"
+            ).fetchone()
+        except sqlite3.OperationalError:
+            pytest.skip("this sqlite3 has no dbstat table")
+    page = _damage_root(f)
+    data = bytearray(f.read_bytes())
+    cell = (leaf - 1) * page + struct.unpack_from(">H", data, (leaf - 1) * page + 8)[0]  # the page's first cell
+    data[cell + 4] = 10  # size (1 byte), rowid (2), header size (1), then the id column's serial type: reserved
+    f.write_bytes(bytes(data))
+    assert cells > 10
+    tr, said = _read(bag)
+    assert len(tr) == 2999
+    assert any("(1 damaged rows of its messages table, of topics unknown, were left out)" in m for m in said), said
+
+
+def test_rows_deleted_from_a_bag_stay_deleted(tmp_path, msgs):
+    """Rows deleted without secure_delete stay on the pages SQLite freed: the salvage read them back (19,878
+    of 20,000 where 10,000 remained); it now skips the freelist's pages."""
+    bag = write_ros2_bag(tmp_path / "bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", _poses(msgs, 8000))])
+    f = _storage(bag, ".db3")
+    con = sqlite3.connect(f, isolation_level=None)
+    con.execute("PRAGMA secure_delete=OFF")
+    con.execute("DELETE FROM messages WHERE id > 2000 AND id <= 6000")
+    con.close()
+    whole = load_track(bag)
+    assert len(whole) == 4000
+    _damage_root(f)
+    tr, said = _read(bag)
+    assert any("cannot be read by rosbags" in m for m in said)
+    np.testing.assert_array_equal(tr.times, whole.times)
+
+
+def test_a_write_ahead_log_that_holds_data_is_named(tmp_path, msgs):
+    bag = write_ros2_bag(tmp_path / "bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", _poses(msgs, 50))])
+    f = _storage(bag, ".db3")
+    _, said = _read(bag)
+    assert not any("write-ahead log" in m for m in said)
+    f.with_name(f.name + "-wal").write_bytes(b"\0" * 4096)  # what an abrupt stop of a WAL-mode recording leaves
+    _, said = _read(bag)
+    assert any("its write-ahead log" in m and "are not read" in m for m in said), said
+
+
+def test_an_mcap_record_shorter_than_its_fields_ends_the_salvage_cleanly(tmp_path, msgs):
+    """A message record whose length is 12 bytes (its fixed fields take 22): a BufferError traceback (a
+    struct.error under it) from the memory map the salvage reads."""
+    from hybridtraj.io._mcap_salvage import salvage_mcap
+
+    bag = write_ros2_bag(tmp_path / "bag", "mcap", [("/pose", "geometry_msgs/msg/PoseStamped", _poses(msgs, 50))])
+    f = _storage(bag, ".mcap")
+    data = bytearray(f.read_bytes())
+    chunk = data.index(b"\x06", 8)
+    (n,) = struct.unpack_from("<I", data, chunk + 9 + 28)
+    pos = chunk + 9 + 28 + 4 + n + 8
+    while data[pos] != 0x05:
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    old = struct.unpack_from("<Q", data, pos + 1)[0]
+    data[pos + 1 : pos + 9] = struct.pack("<Q", 12)
+    data[pos + 21] = 0x00
+    data[pos + 22 : pos + 30] = struct.pack("<Q", old - 21)
+    f.write_bytes(bytes(data))
+    assert salvage_mcap(f).truncated
+    with pytest.raises(ValidationError, match="no message is recoverable"):
+        load_track(bag)

@@ -281,3 +281,33 @@ def test_every_shipped_model_still_loads():
     for p in paths:
         m = load_checkpoint(p)
         assert m.config.hidden_size == 64 and 1 < m.variance_scale < 2, p.name
+
+
+def _npy_bytes(shape, data: bytes) -> bytes:
+    """An .npy member declaring float64 of ``shape`` (sizes need not be valid), followed by ``data``."""
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": shape})
+    return buf.getvalue() + data
+
+
+def test_a_member_of_negative_sizes_or_encrypted_is_refused(tmp_path, saved):
+    """A header of shape (-1, -2) with 16 bytes of data reached reshape (a bare ValueError; a traceback from
+    `train --data`), and a member flagged as encrypted a RuntimeError from zipfile."""
+    from hybridtraj.learned._npz import read_npz
+
+    neg = tmp_path / "neg.npz"
+    with zipfile.ZipFile(neg, "w") as z:
+        z.writestr("positions.npy", _npy_bytes((-1, -2), b"\0" * 16))
+    with pytest.raises(CheckpointError, match=r"declares the shape \(-1, -2\)"):
+        read_npz(neg, "flights file", CheckpointError)
+    raw = bytearray(saved.read_bytes())  # the encryption bit set in every central directory entry
+    at = raw.find(b"PK\x01\x02")
+    while at >= 0:
+        raw[at + 8] |= 0x1
+        at = raw.find(b"PK\x01\x02", at + 4)
+    locked = tmp_path / "locked.npz"
+    locked.write_bytes(bytes(raw))
+    with zipfile.ZipFile(locked) as z:
+        assert all(i.flag_bits & 0x1 for i in z.infolist())
+    with pytest.raises(CheckpointError, match="is encrypted"):
+        load_checkpoint(locked)

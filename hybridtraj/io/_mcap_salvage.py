@@ -39,6 +39,8 @@ class SalvagedMcap:
 
 def _string(buf: Any, pos: int) -> tuple[str, int]:
     (n,) = struct.unpack_from("<I", buf, pos)
+    if pos + 4 + n > len(buf):
+        raise struct.error(f"a string of {n} bytes at {pos} passes the end of its record")
     return bytes(buf[pos + 4 : pos + 4 + n]).decode("utf-8", "replace"), pos + 4 + n
 
 
@@ -53,29 +55,43 @@ def _walk(buf: Any, out: SalvagedMcap, schemas: dict[int, str]) -> bool:
         start, end = pos + 9, pos + 9 + length
         if end > len(buf):
             if op == 0x06:  # a chunk cut off: its complete records still count
-                return _chunk(buf[start:], out, schemas) and False
+                try:
+                    _chunk(buf[start:], out, schemas)
+                except struct.error:
+                    pass
             return False
         rec = buf[start:end]
-        if op == 0x03:  # schema
-            (sid,) = struct.unpack_from("<H", rec, 0)
-            schemas[sid], _ = _string(rec, 2)
-        elif op == 0x04:  # channel
-            cid, sid = struct.unpack_from("<HH", rec, 0)
-            topic, _ = _string(rec, 4)
-            out.channels[cid] = (topic, schemas.get(sid, ""))
-            if out.keep(*out.channels[cid]):
-                out.kept.add(cid)
-        elif op == 0x05:  # message
-            cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", rec, 0)
-            out.counts[cid] = out.counts.get(cid, 0) + 1
-            if cid in out.kept:
-                out.messages.append((cid, log_time, bytes(rec[22:])))
-        elif op == 0x06 and not _chunk(rec, out, schemas):
+        try:
+            done = _record(op, rec, out, schemas)
+        except struct.error:  # a record shorter than its fields: damaged, and the framing after it unknown
             return False
-        elif op == 0x0F:  # data end: the records after it are the summary, which holds no message
-            return True
+        if done is not None:
+            return done
         pos = end
     return True
+
+
+def _record(op: int, rec: Any, out: SalvagedMcap, schemas: dict[int, str]) -> bool | None:
+    """Read one record; True / False ends the walk (the data's end / a damaged chunk), None goes on."""
+    if op == 0x03:  # schema
+        (sid,) = struct.unpack_from("<H", rec, 0)
+        schemas[sid], _ = _string(rec, 2)
+    elif op == 0x04:  # channel
+        cid, sid = struct.unpack_from("<HH", rec, 0)
+        topic, _ = _string(rec, 4)
+        out.channels[cid] = (topic, schemas.get(sid, ""))
+        if out.keep(*out.channels[cid]):
+            out.kept.add(cid)
+    elif op == 0x05:  # message
+        cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", rec, 0)
+        out.counts[cid] = out.counts.get(cid, 0) + 1
+        if cid in out.kept:
+            out.messages.append((cid, log_time, bytes(rec[22:])))
+    elif op == 0x06 and not _chunk(rec, out, schemas):
+        return False
+    elif op == 0x0F:  # data end: the records after it are the summary, which holds no message
+        return True
+    return None
 
 
 def _decompress(compression: str, data: Any, size: int) -> bytes | None:
@@ -153,5 +169,9 @@ def salvage_mcap(path: Path, keep: Callable[[str, str], bool] = lambda topic, sc
             return out
         with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm, memoryview(mm) as view:
             whole = mm[-len(MCAP_MAGIC) :] == MCAP_MAGIC  # a file ends with the magic bytes again
-            out.truncated = not _walk(view[len(MCAP_MAGIC) :], out, {}) or not whole
+            try:
+                read = _walk(view[len(MCAP_MAGIC) :], out, {})
+            except struct.error:  # (every record's own is caught in _walk: this is its header's)
+                read = False
+            out.truncated = not read or not whole
     return out

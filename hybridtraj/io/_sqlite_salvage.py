@@ -9,9 +9,10 @@ the 100-byte header gives the page size; the schema table (page 1) gives the roo
 that is a table leaf (type 0x0D) whose cells all have the shape of a ``messages`` row (rowid, integer
 ``topic_id``, integer ``timestamp``, blob ``data``) is read directly, following overflow pages for payloads
 that do not fit in the leaf. A row whose payload reaches past the end of the file is incomplete and left
-out. Rows are returned in id order (rosbag2 writes them in time order), each id once (a page SQLite freed
-may still hold a copy of a row). The file is read through ``mmap`` and never modified; only the payloads of
-the topics asked for are kept.
+out, and so is a damaged cell (counted: its topic is unknown). Rows are returned in id order (rosbag2 writes
+them in time order), each id once (a page SQLite moved may leave a copy of a row); the pages on the freelist
+are skipped (they may hold the rows of deleted messages). The file is read through ``mmap`` and never
+modified; only the payloads of the topics asked for are kept.
 """
 
 from __future__ import annotations
@@ -36,13 +37,15 @@ _INT_SIZES = {1: 1, 2: 2, 3: 3, 4: 4, 5: 6, 6: 8}
 @dataclass
 class SalvagedSqlite:
     """Topics ``{id: (name, type)}``, complete messages per topic id (``counts``), the messages of the kept
-    topics ``[(topic id, receive time ns, CDR bytes)]`` in id order, and whether the file was cut off or
-    damaged (``truncated``)."""
+    topics ``[(topic id, receive time ns, CDR bytes)]`` in id order, whether the file was cut off or
+    damaged (``truncated``), and how many rows of the messages table's pages were damaged (``damaged``)."""
 
     topics: dict[int, tuple[str, str]] = field(default_factory=dict)
     counts: dict[int, int] = field(default_factory=dict)
     messages: list[tuple[int, int, bytes]] = field(default_factory=list)
     truncated: bool = False
+    #: rows of the messages table's pages that are damaged (their topic unknown), left out
+    damaged: int = 0
 
 
 class _Damaged(Exception):
@@ -267,13 +270,15 @@ def _read(db: _File, out: SalvagedSqlite, keep: Callable[[str, str], bool]) -> N
     if not {"topic_id", "timestamp", "data"} <= set(cols):
         return
     rows: dict[int, tuple[int, int, bytes | None]] = {}
+    free = _free_pages(db)
     for n in range(1, db.pages + 1):
-        if db.kind(n) == _LEAF:
+        if n not in free and db.kind(n) == _LEAF:
             try:
-                found, complete = _message_leaf(db, n, cols, wanted)
+                found, complete, damaged = _message_leaf(db, n, cols, wanted)
             except _Damaged:
-                continue  # not a page of the messages table (or a damaged one)
+                continue  # not a page of the messages table (or one damaged beyond reading)
             out.truncated |= not complete
+            out.damaged += damaged
             rows.update(found)
     for rowid in sorted(rows):
         tid, stamp, data = rows[rowid]
@@ -282,54 +287,85 @@ def _read(db: _File, out: SalvagedSqlite, keep: Callable[[str, str], bool]) -> N
             out.messages.append((tid, stamp, data))
 
 
+def _free_pages(db: _File) -> set[int]:
+    """The pages on the database's freelist (header offsets 32 and 36): a freed page may still hold the
+    rows of a deleted message, which are not the bag's. As far as the freelist's trunk pages remain."""
+    (trunk,) = struct.unpack_from(">I", db.mm, 32)
+    free: set[int] = set()
+    while trunk and trunk not in free and 1 <= trunk <= db.pages:
+        free.add(trunk)
+        base = db.start(trunk)
+        nxt, count = struct.unpack_from(">II", db.mm, base)
+        count = min(count, (db.usable - 8) // 4)
+        free.update(struct.unpack_from(f">{count}I", db.mm, base + 8))
+        trunk = nxt
+    return free
+
+
 def _message_leaf(
     db: _File, n: int, cols: list[str], wanted: set[int]
-) -> tuple[dict[int, tuple[int, int, bytes | None]], bool]:
-    """The complete messages rows of leaf page ``n`` (payloads of topics not ``wanted`` left out) and whether
-    every row was complete (False: a payload reaches past the end of the file); :class:`_Damaged` if a cell
-    is not a messages row."""
+) -> tuple[dict[int, tuple[int, int, bytes | None]], bool, int]:
+    """The complete messages rows of leaf page ``n`` (payloads of topics not ``wanted`` left out), whether
+    every row was complete (False: a payload reaches past the end of the file), and how many of its cells
+    are damaged; :class:`_Damaged` if no cell is a messages row (a page of another table)."""
+    found: dict[int, tuple[int, int, bytes | None]] = {}
+    complete, damaged = True, 0
+    for at in db.cells(n):
+        try:
+            row = _message_row(db, n, at, cols, wanted)
+        except _Damaged:
+            damaged += 1  # a cell of another table, or a damaged one: told apart by the page's other cells
+            continue
+        if row is None:
+            complete = False
+            continue
+        found[row[0]] = row[1]
+    if not found and complete:
+        raise _Damaged
+    return found, complete, damaged
+
+
+def _message_row(
+    db: _File, n: int, at: int, cols: list[str], wanted: set[int]
+) -> tuple[int, tuple[int, int, bytes | None]] | None:
+    """The messages row of the cell at ``at`` of leaf page ``n`` as (rowid, (topic id, stamp, data or None)),
+    None if its payload reaches past the end of the file; :class:`_Damaged` if it is no messages row."""
     i_id, i_topic, i_stamp, i_data = (
         cols.index(c) if c in cols else -1 for c in ("id", "topic_id", "timestamp", "data")
     )
     end = db.start(n) + db.usable
-    found: dict[int, tuple[int, int, bytes | None]] = {}
-    complete = True
-    for at in db.cells(n):
-        rowid, size, pos, local = db.leaf_cell(at, n)
-        types, first = db.header(pos, pos + local)
-        if len(types) != len(cols) or (i_id >= 0 and types[i_id] != 0):
-            raise _Damaged  # a row of another table
-        if types[i_topic] not in _INT_TYPES or types[i_stamp] not in _INT_TYPES:
-            raise _Damaged
-        if types[i_data] < 12 or types[i_data] % 2:
-            raise _Damaged
-        offsets, p = [], first
-        for t in types:
-            offsets.append(p)
-            p += _size(t)
-        if p - pos != size:
-            raise _Damaged  # the header does not add up to the payload's size
-        head_end = offsets[max(i_topic, i_stamp)] + _size(types[max(i_topic, i_stamp)])
-        if head_end > min(pos + local, end):
-            raise _Damaged
-        tid, stamp = (_integer(db.mm, offsets[i], types[i]) for i in (i_topic, i_stamp))
-        data = None
-        if tid in wanted:
-            try:
-                record = db.payload(pos, size, local)
-            except _Damaged:
-                complete = False
-                continue
-            start = offsets[i_data] - pos
-            data = record[start : start + _size(types[i_data])]
-        elif local < size:
-            try:  # check that the payload is all there, as for the kept topics
-                _overflow_complete(db, pos + local, size - local)
-            except _Damaged:
-                complete = False
-                continue
-        found[rowid] = (tid, stamp, data)
-    return found, complete
+    rowid, size, pos, local = db.leaf_cell(at, n)
+    types, first = db.header(pos, pos + local)
+    if len(types) != len(cols) or (i_id >= 0 and types[i_id] != 0):
+        raise _Damaged  # a row of another table
+    if types[i_topic] not in _INT_TYPES or types[i_stamp] not in _INT_TYPES:
+        raise _Damaged
+    if types[i_data] < 12 or types[i_data] % 2:
+        raise _Damaged
+    offsets, p = [], first
+    for t in types:
+        offsets.append(p)
+        p += _size(t)
+    if p - pos != size:
+        raise _Damaged  # the header does not add up to the payload's size
+    head_end = offsets[max(i_topic, i_stamp)] + _size(types[max(i_topic, i_stamp)])
+    if head_end > min(pos + local, end):
+        raise _Damaged
+    tid, stamp = (_integer(db.mm, offsets[i], types[i]) for i in (i_topic, i_stamp))
+    data = None
+    if tid in wanted:
+        try:
+            record = db.payload(pos, size, local)
+        except _Damaged:
+            return None
+        start = offsets[i_data] - pos
+        data = record[start : start + _size(types[i_data])]
+    elif local < size:
+        try:  # check that the payload is all there, as for the kept topics
+            _overflow_complete(db, pos + local, size - local)
+        except _Damaged:
+            return None
+    return rowid, (tid, stamp, data)
 
 
 def _overflow_complete(db: _File, ptr: int, rest: int) -> None:

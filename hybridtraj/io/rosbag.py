@@ -49,6 +49,10 @@ POSE_TYPES = (
 _POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 
 
+class IndexNotApplicable(ValidationError):
+    """``index`` was given for a topic that is not a PoseArray (an option that does not fit this log)."""
+
+
 def _listing(topics: dict[str, tuple[str | None, int]]) -> str:
     if not topics:
         return "none"
@@ -86,7 +90,7 @@ def _point(p: Any) -> tuple[float, float, float]:
 def _collect(messages: Iterable[tuple[Any, int]], msgtype: str, index: int | None, name: str, source: str) -> Track:
     """A track from (deserialised message, receive time in ns) pairs of one pose topic."""
     if index is not None and msgtype != _POSE_ARRAY:
-        raise ValidationError(f"index selects a pose of a {_POSE_ARRAY} topic; {source} holds {msgtype}")
+        raise IndexNotApplicable(f"index selects a pose of a {_POSE_ARRAY} topic; {source} holds {msgtype}")
     sec, nsec, recv, frames, pos, vel = [], [], [], [], [], []
     poses: list[list[tuple[float, float, float]]] = []
     twist_frames_match = True
@@ -247,6 +251,8 @@ def _inside_rosbags(exc: BaseException) -> bool:
 
 def _read_rosbag(p: Path, shown: Path, topic: str | None, index: int | None, is_ros1: bool) -> Track:
     """Read the bag at ``p`` with rosbags, falling back to the salvage readers; ``shown`` names it."""
+    if not is_ros1:
+        _warn_unread_wal(p)
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.rosbag1 import ReaderError as Ros1ReaderError
     from rosbags.rosbag2 import ReaderError as Ros2ReaderError
@@ -276,6 +282,20 @@ def _read_rosbag(p: Path, shown: Path, topic: str | None, index: int | None, is_
     if len(db3) == 1:
         return _read_sqlite_salvaged(db3[0], p, topic, index, error)
     raise ValidationError(f"{p.name}: rosbags cannot read this ROS 2 bag ({error})")
+
+
+def _warn_unread_wal(p: Path) -> None:
+    """Warn when a sqlite3 bag's write-ahead log holds data: rows committed there but not yet checkpointed
+    into the database (rosbag2's resilient profile, a recording stopped abruptly) are read by neither
+    rosbags nor the salvage."""
+    for db3 in [p] if p.suffix == ".db3" else (sorted(p.glob("*.db3")) if p.is_dir() else []):
+        wal = db3.with_name(db3.name + "-wal")
+        if wal.is_file() and wal.stat().st_size > 0:
+            warnings.warn(
+                f"{db3.name}: its write-ahead log {wal.name} holds {wal.stat().st_size} bytes not yet in the database; "
+                "the messages in it are not read (open the database once with sqlite3 to move them in)",
+                stacklevel=5,
+            )
 
 
 def _keep(topic: str | None) -> Callable[[str, str], bool]:
@@ -328,6 +348,8 @@ def _read_sqlite_salvaged(db3: Path, p: Path, topic: str | None, index: int | No
     bag = salvage_sqlite(db3, _keep(topic))
     what = "is truncated" if bag.truncated else "cannot be read by rosbags"
     how = "from the pages of its sqlite3 database that remain"
+    if bag.damaged:
+        how += f" ({bag.damaged} damaged rows of its messages table, of topics unknown, were left out)"
     return _read_cdr_records(p, bag.topics, bag.counts, bag.messages, topic, index, error, what, how)
 
 

@@ -96,6 +96,8 @@ class NpzArchive:
         if self._zip is None:
             raise RuntimeError("NpzArchive.header and .read work inside its with-block only")
         info = self.names[name]
+        if info.flag_bits & 0x1:
+            raise self.fail(f"its entry {name!r} is encrypted")
         if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
             raise self.fail(f"its entry {name!r} is compressed by a method numpy does not write")
         if info.compress_type == zipfile.ZIP_STORED and info.file_size != info.compress_size:
@@ -125,6 +127,9 @@ class NpzArchive:
                 f"its entry {name!r} holds {'Python objects' if dtype.hasobject else f'dtype {dtype}'}, which is "
                 "refused unread: no pickle is executed"
             )
+        if any(not isinstance(d, int) or d < 0 for d in shape):
+            fh.close()
+            raise self.fail(f"its entry {name!r} declares the shape {shape}, not one of non-negative sizes")
         nbytes = math.prod(shape) * dtype.itemsize
         if head + nbytes != info.file_size:
             fh.close()
