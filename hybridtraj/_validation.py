@@ -54,12 +54,12 @@ def as_float_array(name: str, value: Any) -> FloatArray:
     return np.asarray(arr, dtype=np.float64)
 
 
-def check_finite(name: str, arr: FloatArray) -> None:
-    """Raise if ``arr`` holds NaN or infinity, naming the first bad index."""
+def check_finite(name: str, arr: FloatArray, hint: str = "drop or repair that sample") -> None:
+    """Raise if ``arr`` holds NaN or infinity, naming the first bad index (and what to do: ``hint``)."""
     bad = ~np.isfinite(arr)
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValidationError(f"{name} must be finite; got {arr[idx]} at index {idx} (drop or repair that sample)")
+        raise ValidationError(f"{name} must be finite; got {arr[idx]} at index {idx} ({hint})")
 
 
 def check_times(name: str, times: FloatArray, min_len: int = 1) -> None:

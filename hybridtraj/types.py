@@ -197,8 +197,10 @@ class Forecast(_ReadOnlyArrays):
         ):
             # something is wrong: the checks below find it and say what (the compiled test is an all-clear)
             check_times("times", t)
-            check_finite("positions", pos)
-            check_finite("velocities", vel)
+            # a forecast's own values: what made them is at fault, not a sample (the inputs were checked)
+            hint = f"a forecast of {self.method!r}: its model or its arithmetic overflowed, or it was built so"
+            check_finite("positions", pos, hint)
+            check_finite("velocities", vel, hint)
             if c is not None:
                 check_covariance("position_cov", c)
         object.__setattr__(self, "positions", _frozen(pos))

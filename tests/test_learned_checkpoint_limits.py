@@ -311,3 +311,19 @@ def test_a_member_of_negative_sizes_or_encrypted_is_refused(tmp_path, saved):
         assert all(i.flag_bits & 0x1 for i in z.infolist())
     with pytest.raises(CheckpointError, match="is encrypted"):
         load_checkpoint(locked)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # the overflow itself
+def test_a_forecast_that_overflows_blames_the_forecaster_not_a_sample(tmp_path, saved):
+    """Weights of 3e38 are valid float32 and load; the forecast overflows, and the error said "(drop or
+    repair that sample)" of the user's data."""
+    from hybridtraj import Predictor, ValidationError
+
+    a = _arrays(saved)
+    big = {k: np.full_like(a[k], 3e38) for k in ("fc.weight", "fc.bias")}  # their sum passes float32's range
+    path = _rewrite(saved, tmp_path / "big.npz", **big)
+    t = np.arange(21) * 0.1
+    p = np.column_stack([t, 0 * t, 0 * t])
+    with pytest.raises(ValidationError, match="must be finite") as exc:
+        Predictor.load(path, fallback=None).predict(t, p)
+    assert "drop or repair" not in str(exc.value) and "a forecast of 'learned'" in str(exc.value)
