@@ -76,3 +76,26 @@ def restore_torch_threads():
     old = torch.get_num_threads()
     yield
     torch.set_num_threads(old)
+
+
+@pytest.fixture
+def cli_training_one_thread(monkeypatch):
+    """The command line's training on one thread: train() sets torch's process-wide thread count to its
+    configuration's ``threads`` (2 unless ``--threads`` is given), and tiny RNNs on two threads of a busy
+    2-core machine run ~100x slower than on one. The thread count torch had is given back after the test."""
+    import sys
+    from dataclasses import dataclass
+
+    import torch
+
+    from hybridtraj.learned import TrainConfig
+
+    @dataclass(frozen=True)
+    class _OneThread(TrainConfig):
+        threads: int = 1
+
+    old = torch.get_num_threads()
+    # the module: the attribute hybridtraj.learned.train is the function train()
+    monkeypatch.setattr(sys.modules["hybridtraj.learned.train"], "TrainConfig", _OneThread)
+    yield
+    torch.set_num_threads(old)

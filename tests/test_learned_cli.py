@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 import json
-import sys
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -18,22 +16,9 @@ from hybridtraj.learned.pipeline import load_flights, make_datasets, save_flight
 from hybridtraj.synth import simulate_flights
 
 
-@dataclass(frozen=True)
-class _OneThread(TrainConfig):
-    """The CLI's training configuration on one thread: train() sets torch's process-wide thread count to
-    ``threads`` (2 unless ``--threads`` is given), and tiny RNNs on two threads of a busy 2-core machine run
-    ~100x slower than on one."""
-
-    threads: int = 1
-
-
 @pytest.fixture(autouse=True)
-def _one_thread(monkeypatch):
-    old = torch.get_num_threads()
-    # the module: the attribute hybridtraj.learned.train is the function train()
-    monkeypatch.setattr(sys.modules["hybridtraj.learned.train"], "TrainConfig", _OneThread)
-    yield
-    torch.set_num_threads(old)
+def _one_thread(cli_training_one_thread):
+    """Training on one thread (conftest.cli_training_one_thread)."""
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,9 @@ from __future__ import annotations
 import json
 import re
 import sys
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
-import torch
 
 from hybridtraj.cli import main
 from hybridtraj.exceptions import ValidationError
@@ -21,19 +19,9 @@ from hybridtraj.learned.train import train
 from hybridtraj.synth import simulate_flights
 
 
-@dataclass(frozen=True)
-class _OneThread(TrainConfig):
-    """The CLI's training configuration on one thread (tiny RNNs on two threads of a busy machine crawl)."""
-
-    threads: int = 1
-
-
 @pytest.fixture(autouse=True)
-def _one_thread(monkeypatch):
-    old = torch.get_num_threads()
-    monkeypatch.setattr(sys.modules["hybridtraj.learned.train"], "TrainConfig", _OneThread)
-    yield
-    torch.set_num_threads(old)
+def _one_thread(cli_training_one_thread):
+    """Training on one thread (conftest.cli_training_one_thread)."""
 
 
 @pytest.fixture

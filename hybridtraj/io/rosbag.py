@@ -387,13 +387,8 @@ def _read_cdr_records(
     msgs, bad = _decoded(
         lambda raw: store.deserialize_cdr(_uncompressed(raw), msgtype), ((t, raw) for c, t, raw in messages if c in ids)
     )
-    _none_decoded(p, chosen, msgs, bad)
-    warnings.warn(
-        f"{p.name} {what} (rosbags: {error}); read the {len(msgs) + bad} complete messages of {chosen} {how}"
-        f"{_skipped(bad)}",
-        stacklevel=5,
-    )
-    return _collect(msgs, msgtype, index, _stem(p), f"{p.name}, topic {chosen}")
+    said = f"{p.name} {what} (rosbags: {error}); read the {len(msgs) + bad} complete messages of {chosen} {how}"
+    return _salvaged_track(p, chosen, msgtype, msgs, bad, index, said, stacklevel=6)
 
 
 def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str, what: str | None = None) -> Track:
@@ -425,10 +420,23 @@ def _read_salvaged(p: Path, topic: str | None, index: int | None, error: str, wh
         return (store if typ in store.types else noetic).deserialize_ros1(rec[1], typ)
 
     msgs, bad = _decoded(decode, ((t, (cid, raw)) for cid, t, raw in bag.messages))
+    said = f"{p.name} {what} (rosbags: {error}); read the {len(bag.messages)} complete messages of {chosen}"
+    said += " record by record"
+    return _salvaged_track(p, chosen, msgtype, msgs, bad, index, said, stacklevel=5)
+
+
+def _salvaged_track(
+    p: Path,
+    chosen: str,
+    msgtype: str,
+    msgs: list[tuple[Any, int]],
+    bad: int,
+    index: int | None,
+    said: str,
+    stacklevel: int,
+) -> Track:
+    """The track of the decoded salvaged messages ``msgs`` of topic ``chosen``, with the warning ``said`` (and
+    how many of them could not be decoded, ``bad``); a ValidationError if none could."""
     _none_decoded(p, chosen, msgs, bad)
-    warnings.warn(
-        f"{p.name} {what} (rosbags: {error}); read the {len(bag.messages)} complete messages of {chosen} "
-        f"record by record{_skipped(bad)}",
-        stacklevel=4,
-    )
+    warnings.warn(said + _skipped(bad), stacklevel=stacklevel)
     return _collect(msgs, msgtype, index, _stem(p), f"{p.name}, topic {chosen}")
