@@ -32,3 +32,11 @@ def tiny_learned_model(t, p, seed: int = 0, **kw):  # noqa: ANN001, ANN201
     torch.nn.init.normal_(net.fc.bias, std=0.3)
     x = window_features(KalmanFrontEnd(), t - t[:, -1:], p - p[:, -1:], cfg.features).x
     return LearnedModel(cfg, Normalizer.fit(x, cfg.normalisation), 1.3, net.eval(), 1.2)
+
+
+def npz_arrays(path):  # noqa: ANN001, ANN201
+    """Every array of the ``.npz`` file at ``path``, read by numpy (no pickle)."""
+    import numpy as np
+
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}

@@ -9,7 +9,7 @@ import zipfile
 import numpy as np
 import pytest
 import torch
-from _helpers import Touch
+from _helpers import Touch, npz_arrays
 
 from hybridtraj import ModelNotAvailableError, ValidationError
 from hybridtraj.estimators import KalmanFrontEnd
@@ -61,14 +61,9 @@ def saved(tmp_path):
     return model, save_checkpoint(model, tmp_path / "sub" / "m.npz")
 
 
-def _arrays(path):
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
 def _rewrite(src, dst, meta=None, **arrays):
     """Copy of checkpoint ``src`` at ``dst`` with its metadata replaced by ``meta`` and some arrays replaced."""
-    a = _arrays(src)
+    a = npz_arrays(src)
     if meta is not None:
         a[META] = np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)
     a.update(arrays)
@@ -77,7 +72,7 @@ def _rewrite(src, dst, meta=None, **arrays):
 
 
 def _meta(path):
-    return json.loads(_arrays(path)[META].tobytes().decode("utf-8"))
+    return json.loads(npz_arrays(path)[META].tobytes().decode("utf-8"))
 
 
 # ---------------------------------------------------------------- round trip
@@ -130,12 +125,12 @@ def test_round_trip_of_other_architectures(tmp_path, kw):
     )
 
 
-def test_file_holds_only_plain_arrays(saved):
+def test_file_holds_only_plainnpz_arrays(saved):
     _, path = saved
     with zipfile.ZipFile(path) as zf:
         names = zf.namelist()
     assert f"{META}.npy" in names
-    for k, a in _arrays(path).items():  # loads with allow_pickle=False: no object arrays inside
+    for k, a in npz_arrays(path).items():  # loads with allow_pickle=False: no object arrays inside
         assert a.dtype.kind in "fu", k
     meta = _meta(path)
     assert meta["format"] == FORMAT == "hybridtraj-checkpoint-1"
@@ -182,7 +177,7 @@ def test_foreign_npz(tmp_path):
 def test_corrupt_metadata(saved, tmp_path, payload):
     _, path = saved
     bad = _rewrite(path, tmp_path / "bad.npz")
-    a = _arrays(bad)
+    a = npz_arrays(bad)
     a[META] = np.frombuffer(payload, dtype=np.uint8)
     np.savez(bad, **a)
     with pytest.raises(CheckpointError, match="bad.npz: its metadata is corrupt"):
@@ -250,7 +245,7 @@ def test_weight_of_wrong_shape(saved, tmp_path):
 @pytest.mark.parametrize("value", [np.nan, np.inf])
 def test_weight_not_finite(saved, tmp_path, value):
     _, path = saved
-    w = _arrays(path)["gru1.weight_hh_l0"].copy()
+    w = npz_arrays(path)["gru1.weight_hh_l0"].copy()
     w[2, 3] = value
     bad = _rewrite(path, tmp_path / "nan.npz", **{"gru1.weight_hh_l0": w})
     with pytest.raises(CheckpointError, match="nan.npz: weight gru1.weight_hh_l0 must be finite floats"):
@@ -266,7 +261,7 @@ def test_weight_of_integer_dtype(saved, tmp_path):
 
 def test_missing_and_extra_weights(saved, tmp_path):
     _, path = saved
-    a = _arrays(path)
+    a = npz_arrays(path)
     a.pop("fc.bias")
     a["evil.weight"] = np.zeros(2, np.float32)
     p = tmp_path / "keys.npz"
@@ -293,7 +288,7 @@ def test_hostile_metadata_is_never_unpickled(saved, tmp_path):
     _, path = saved
     marker = tmp_path / "pwned-meta"
     hostile = tmp_path / "meta-hostile.npz"
-    a = _arrays(path)
+    a = npz_arrays(path)
     a[META] = np.array([Touch(marker)], dtype=object)
     np.savez(hostile, **a)
     with pytest.raises(CheckpointError):

@@ -11,7 +11,7 @@ import zipfile
 import numpy as np
 import pytest
 import torch
-from _helpers import Touch
+from _helpers import Touch, npz_arrays
 
 from hybridtraj._paths import default_model_path
 from hybridtraj.cli import main
@@ -38,14 +38,9 @@ def saved(tmp_path, model):
     return save_checkpoint(model, tmp_path / "m.npz")
 
 
-def _arrays(path):
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
-
-
 def _rewrite(src, dst, change=None, **arrays):
     """Copy of checkpoint ``src`` at ``dst``, its metadata changed in place by ``change``, arrays replaced."""
-    a = _arrays(src)
+    a = npz_arrays(src)
     if change is not None:
         meta = json.loads(a[META].tobytes())
         change(meta)
@@ -165,7 +160,7 @@ def test_a_saved_checkpoint_has_the_permissions_of_a_new_file(tmp_path, model):
 
 # ---------------------------------------------------------------- hostile archives
 def test_deeply_nested_metadata_is_refused(saved, tmp_path):
-    a = _arrays(saved)
+    a = npz_arrays(saved)
     a[META] = np.frombuffer(b"[" * 100_000 + b"]" * 100_000, dtype=np.uint8)
     np.savez(tmp_path / "deep.npz", **a)
     with pytest.raises(CheckpointError, match="deep.npz: its metadata is corrupt .*nested too deeply"):
@@ -178,7 +173,7 @@ def test_a_header_that_declares_more_than_the_member_holds(saved, tmp_path):
     with pytest.raises(CheckpointError, match=r"huge.npz: weights do not match .*unexpected \['junk'\]"):
         load_checkpoint(bad)
     # in place of a weight the configuration expects: refused from its header, which the member does not back
-    a = _arrays(saved)
+    a = npz_arrays(saved)
     a.pop("fc.bias")
     np.savez(tmp_path / "base.npz", **a)
     bad = _add_member(tmp_path / "base.npz", tmp_path / "huge2.npz", "fc.bias.npy", _npy_header((10**12,)))
@@ -228,7 +223,7 @@ def test_configuration_sizes_are_bounded(saved, tmp_path, n):
 
 
 def test_many_unexpected_members_give_a_short_message(saved, tmp_path):
-    a = _arrays(saved)
+    a = npz_arrays(saved)
     a.update({f"x{k:04d}": np.zeros(1, np.float32) for k in range(300)})
     np.savez(tmp_path / "many.npz", **a)
     with pytest.raises(CheckpointError) as info:
@@ -319,7 +314,7 @@ def test_a_forecast_that_overflows_blames_the_forecaster_not_a_sample(tmp_path, 
     repair that sample)" of the user's data."""
     from hybridtraj import Predictor, ValidationError
 
-    a = _arrays(saved)
+    a = npz_arrays(saved)
     big = {k: np.full_like(a[k], 3e38) for k in ("fc.weight", "fc.bias")}  # their sum passes float32's range
     path = _rewrite(saved, tmp_path / "big.npz", **big)
     t = np.arange(21) * 0.1
