@@ -13,7 +13,10 @@ could leave stale machine code in the cache (wrong numbers, or a crash). The ker
 therefore cached in a directory named after a hash of the whole package's source
 (``~/.cache/hybridtraj/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit starts a fresh cache. This
 is a cache locator registered with numba for this package's files only; other numba code in the process
-is not affected. A directory no process has used for 30 days is removed (a few MB each).
+is not affected. A directory no process has used for 30 days is removed (a few MB each). Where that
+directory cannot be created or written (a read-only home, a numba without the locator API), the kernels
+are compiled in every process instead, not cached: numba's own fallback, next to the sources, could run
+stale code after an edit, and fails outright where the sources are read-only too.
 
 Threads: kernels release the GIL; :func:`run_rows` splits a large batch over plain Python threads that
 live for one call, so there is no thread pool to be shared between callers or to break across ``fork``
@@ -83,7 +86,7 @@ def _prune(base: Path, keep: Path) -> None:
             continue
 
 
-#: Where this package's kernels are cached (None: numba's own choice, next to the sources).
+#: Where this package's kernels are cached (None: nowhere, they are compiled in every process).
 CACHE_DIR: Path | None = None
 
 
@@ -95,7 +98,7 @@ def _register_locator() -> None:
 
         base = caching.UserProvidedCacheLocator
         locators = caching.CacheImpl._locator_classes
-    except (ImportError, AttributeError):  # another numba: its default cache, next to the sources
+    except (ImportError, AttributeError):  # another numba: no cache (its default could run stale code)
         return
     target = _cache_dir()
     if target is None:
@@ -125,8 +128,9 @@ _register_locator()
 
 
 def njit(fn: F | None = None, **options: Any) -> Any:
-    """``numba.njit`` with on-disk caching and the GIL released; usable as ``@njit`` or ``@njit(...)``."""
-    opts = {"cache": True, "nogil": True, **options}
+    """``numba.njit`` with on-disk caching (in :data:`CACHE_DIR`, none without one) and the GIL released;
+    usable as ``@njit`` or ``@njit(...)``."""
+    opts = {"cache": CACHE_DIR is not None, "nogil": True, **options}
     if fn is None:
         return lambda f: numba.njit(**opts)(f)
     return numba.njit(**opts)(fn)

@@ -61,8 +61,17 @@ def fit_weights(
     noise; a warning says when no scale within e^-3 to e^3 of the likelihood fit reaches it."""
     if not (isinstance(target, (int, float)) and 0.0 < float(target) < 1.0):
         raise ValidationError(f"target must be a coverage share in (0, 1); got {target!r}")
+    if not flights or not noise_levels:
+        raise ValidationError(
+            f"fit_weights needs flights and noise levels; got {len(flights)} flights and {len(noise_levels)} levels"
+        )
     fc = KinematicForecaster(kind, weights=(1.0, 1.0, 1.0, 1.0))
-    data = [d for s in noise_levels for d in _collect(fc, flights, s, seed)]
+    data = [d for s in noise_levels for d in _collect(fc, flights, s, seed) if len(d[1])]
+    if not data:
+        raise ValidationError(
+            "fit_weights needs flights long enough for one window (31 samples on the 0.1 s grid); none of the "
+            f"{len(flights)} is"
+        )
     E = np.concatenate([d[1] for d in data])
     allparts = VarianceParts(
         *(np.concatenate([getattr(d[2], f) for d in data]) for f in VarianceParts.__dataclass_fields__)
@@ -96,7 +105,7 @@ def fit_weights(
             f"the scale stops at e^{0.5 * (lo + hi):+.0f}",
             stacklevel=2,
         )
-    w = w * np.exp(0.5 * (lo + hi))
+    w = w * np.exp(hi)  # the bisection's upper end: the coverage there is at least target (its middle need not be)
     return tuple(float(x) for x in w)  # type: ignore[return-value]
 
 

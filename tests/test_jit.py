@@ -122,3 +122,20 @@ def test_stale_cache_directories_are_pruned(tmp_path, monkeypatch):
     current = _jit._cache_dir()
     assert current is not None and current.is_dir()
     assert not old.exists() and recent.exists()
+
+
+def test_without_a_usable_cache_directory_the_kernels_are_compiled_not_cached_beside_the_sources(tmp_path):
+    """XDG_CACHE_HOME and HOME a regular file: no cache directory can be made. numba then cached beside the
+    sources (stale code after an edit: its check reads a kernel's own file only), and where the sources are
+    read-only too, `import hybridtraj` raised "cannot cache function"."""
+    import os
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("")
+    env = {**os.environ, "XDG_CACHE_HOME": str(blocker), "HOME": str(blocker)}
+    code = "from hybridtraj import _jit, _checks\nprint(_jit.CACHE_DIR, type(_checks.forecast_ok._cache).__name__)\n"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["None", "NullCache"]

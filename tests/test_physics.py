@@ -530,3 +530,23 @@ def test_the_fits_shooting_keeps_unit_quaternions_at_high_rates():
     states, _ = mhe._knots(z)
     norms = np.linalg.norm(np.asarray(states)[:, 6:10], axis=1)
     np.testing.assert_allclose(norms, 1.0, atol=1e-12)
+
+
+def test_fly_refuses_times_it_would_integrate_wrongly_and_bad_references():
+    """A non-uniform t was integrated at its first step (a 3 m/s reference ended at x = 0.09 m after 2 s);
+    a NaN reference flew NaN states, a velocity of another shape raised a bare IndexError."""
+    prm = QuadrotorParams().broadcast(1)
+    gains = design_gains(prm, bandwidth=2.0)
+    t = np.array([0.0, 0.01, 0.5, 2.0])
+    rp = np.zeros((1, 4, 3))
+    rv = np.zeros_like(rp)
+    with pytest.raises(ValidationError, match="t must be uniform and increasing"):
+        fly(t, (rp, rv, rv), prm, gains)
+    t = np.arange(4) * 0.01
+    with pytest.raises(ValidationError, match="reference must be positions, velocities and accelerations of one"):
+        fly(t, (rp, rv[:, :2], rv), prm, gains)
+    bad = rp.copy()
+    bad[0, 2, 1] = np.nan
+    with pytest.raises(ValidationError, match="reference positions must be finite"):
+        fly(t, (bad, rv, rv), prm, gains)
+    fly(t + 1.7e9, (rp, rv, rv), prm, gains)  # uniform to rounding at Unix times: accepted

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hybridtraj import Predictor
-from hybridtraj.baselines import PolynomialForecaster
+from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
 from hybridtraj.blend import BlendedForecaster
 from hybridtraj.calibration import fit_weights
 from hybridtraj.evaluation import InputCorruption, evaluate, flight_windows
@@ -123,3 +123,32 @@ def test_the_dirty_input_report_compares_the_windows_of_its_clean_evaluation():
         dirty_input_report(fcs, flights, evaluate(fcs, flights, InputCorruption(noise_std=0.2), stride=7))
     with pytest.raises(ValidationError, match=r"clean has no score for \['ca'\]"):
         dirty_input_report({"ca": KinematicForecaster("ca")}, flights, clean)
+
+
+def test_simulate_flights_checks_seed_flown_and_duration():
+    for bad, exc, said in (
+        (dict(seed=-1), ValidationError, "seed must be an integer >= 0"),
+        (dict(seed=1.5), TypeError, "seed must be an integer; got float"),
+        (dict(seed=None), TypeError, "seed must be an integer"),
+        (dict(flown="no"), ValidationError, "flown must be True or False"),
+        (dict(duration=0.004), ValidationError, "duration must span at least one sample step"),
+    ):
+        with pytest.raises(exc, match=said):
+            simulate_flights(3, kinds=("line",), **bad)
+
+
+def test_fit_weights_needs_windows_and_reaches_its_target():
+    """No window (a 10-sample track) gave weights of e^-3 and thousands of warnings; empty flights a bare
+    ValueError. The scale returned is the bisection's upper end, whose coverage is at least the target
+    (its middle gave 0.9471 for 0.95)."""
+    with pytest.raises(ValidationError, match="needs flights long enough for one window"):
+        fit_weights("cv", [("a", _line(0.1))], noise_levels=(0.05,))
+    with pytest.raises(ValidationError, match="needs flights and noise levels"):
+        fit_weights("cv", [], noise_levels=(0.05,))
+    from hybridtraj.calibration import _collect, _coverage
+
+    sim = simulate_flights(4, duration=20.0, seed=3, vehicle="pointmass")
+    flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
+    w = fit_weights("cv", flights, noise_levels=(0.05,))
+    at05 = _collect(KinematicForecaster("cv", weights=(1.0, 1.0, 1.0, 1.0)), flights, 0.05, 0)
+    assert _coverage(at05, w) >= 0.95

@@ -76,6 +76,17 @@ def fly(
     if gains.position.shape != (F,):
         raise ValidationError(f"gains must hold {F} vehicles; got {gains.position.shape[0]}")
     dt = float(t[1] - t[0]) if S > 1 else 0.0
+    if S > 1 and not (dt > 0 and np.allclose(np.diff(t), dt, rtol=1e-9, atol=1e-12 * max(1.0, abs(float(t[-1]))))):
+        raise ValidationError(f"t must be uniform and increasing (the steps are integrated as {dt:g} s); got steps "
+                              f"from {float(np.min(np.diff(t))):g} to {float(np.max(np.diff(t))):g} s")  # fmt: skip
+    if rv.shape != rp.shape or ra.shape != rp.shape:
+        raise ValidationError(
+            f"reference must be positions, velocities and accelerations of one shape {rp.shape}; got "
+            f"{rp.shape}, {rv.shape} and {ra.shape}"
+        )
+    for name, ref in zip(("positions", "velocities", "accelerations"), reference, strict=True):
+        if not np.all(np.isfinite(ref)):
+            raise ValidationError(f"reference {name} must be finite; got a non-finite value")
     # the autopilot's loop runs at least at 1 / MAX_STEP whatever the output rate (a 10 Hz output would
     # otherwise hold the attitude command for 0.1 s and integrate a 20 ms rate loop in one RK4 step)
     n = max(substeps, int(np.ceil(dt / MAX_STEP - 1e-9))) if dt > 0 else 1

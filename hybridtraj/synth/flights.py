@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._validation import FloatArray, check_choice, check_int, check_positive, check_share
+from .._validation import FloatArray, check_choice, check_int, check_positive, check_share, describe
 from ..exceptions import ValidationError
 from ..types import Track
 from . import references
@@ -162,6 +162,13 @@ def simulate_flights(
     if bad or not kinds:
         raise ValidationError(f"kinds must be a non-empty tuple from {ALL_KINDS}; got {kinds!r}")
     check_choice("vehicle", vehicle, VEHICLES)
+    check_int("seed", seed, 0)  # None would not be reproducible
+    if not isinstance(flown, (bool, np.bool_)):
+        raise ValidationError(f"flown must be True or False; got {describe(flown)}")
+    if duration * rate < 1.0:
+        raise ValidationError(
+            f"duration must span at least one sample step (1 / rate = {1.0 / rate:g} s); got {duration!r} s"
+        )
     rng = np.random.default_rng(seed)
     t = np.arange(int(round(duration * rate)) + 1) / rate
     which = np.array([kinds[i % len(kinds)] for i in range(n)])

@@ -21,7 +21,10 @@ each one with a first-order response saturated at its acceleration limit, so man
 abruptly, unlike the smooth curves above; ``agiles`` are circles and figure-eights flown fast, at the
 rate that gives each a peak acceleration of 3-15 m/s^2 (the shapes above reach at most 5 and 20 m/s^2,
 most far less); ``dashes`` are smooth 3-D curves through random waypoints 1-5 m apart (as tours), flown at
-the pace that gives each a peak acceleration of 10-40 m/s^2 (at most 15 m/s), as racing lines are.
+the pace that gives each spline a peak acceleration of 10-40 m/s^2 (at most 15 m/s), as racing lines are.
+The spline is drawn until it outlasts the flight, so its sharpest turn may lie beyond the flight's end and
+the flight itself peak lower (an eighth of 60 s flights at 100 Hz below 10 m/s^2, the lowest 2.9 m/s^2): the
+shipped model was trained on these flights, so the draw stays as it is (its command reproduces it).
 """
 
 from __future__ import annotations
