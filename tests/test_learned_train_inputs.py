@@ -71,12 +71,21 @@ def test_simulate_refuses_flights_that_cannot_be_trained_on(tmp_path, capsys, op
     [
         (dict(rate=15.0, duration=5.0), r"r.npz: its times: the sample step \(0.0666667 s, 15 Hz\) must divide"),
         (dict(duration=2.0), "r.npz: its times span 2 s; a training window needs 3 s"),
-        (dict(duration=0.001), r"r.npz: its times must hold at least 2 samples .*got shape \(1,\)"),
+        (dict(samples=1), r"r.npz: its times must hold at least 2 samples .*got shape \(1,\)"),
     ],
     ids=["15-Hz", "2-s", "one-sample"],
 )
 def test_train_on_flights_that_cannot_be_cut_into_windows(tmp_path, capsys, kw, message):
+    kw = dict(kw)  # (the parameter itself stays as it is)
+    samples = kw.pop("samples", None)
     path = save_flights(simulate_flights(3, seed=0, vehicle="pointmass", **kw), tmp_path / "r.npz", 0)
+    if samples is not None:  # a file cut to its first samples (simulate_flights refuses so short a flight)
+        with np.load(path) as z:
+            a = {k: z[k] for k in z.files}
+        a["times"] = a["times"][:samples]
+        for k in ("positions", "velocities", "accelerations"):
+            a[k] = a[k][:, :samples]
+        np.savez(path, **a)
     cfg = ModelConfig(hidden_size=4, num_layers=1, dropout=0.0)
     with pytest.raises(ValidationError, match=message):
         train_model(cfg, flights_path=str(path), progress=False)
