@@ -308,3 +308,27 @@ def test_an_mcap_record_shorter_than_its_fields_ends_the_salvage_cleanly(tmp_pat
     assert salvage_mcap(f).truncated
     with pytest.raises(ValidationError, match="no message is recoverable"):
         load_track(bag)
+
+
+def test_only_errors_raised_in_rosbags_count_as_rosbags_errors(tmp_path):
+    """The test looked for a directory named "rosbags" anywhere in a frame's path: installed under such a
+    directory, every error of hybridtraj's own would have been taken for one of rosbags'."""
+    import importlib.util
+
+    pytest.importorskip("rosbags")
+    from rosbags.typesys import get_types_from_msg
+
+    from hybridtraj.io.rosbag import _inside_rosbags
+
+    mod = tmp_path / "rosbags" / "elsewhere.py"
+    mod.parent.mkdir()
+    mod.write_text("def boom():\n    raise KeyError('not rosbags')\n")
+    spec = importlib.util.spec_from_file_location("elsewhere", mod)
+    elsewhere = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(elsewhere)
+    with pytest.raises(KeyError) as mine:
+        elsewhere.boom()
+    assert not _inside_rosbags(mine.value)
+    with pytest.raises(Exception) as theirs:  # noqa: PT011 - whatever rosbags raises
+        get_types_from_msg("int32 x\n!!bad", "a/msg/B")
+    assert _inside_rosbags(theirs.value)

@@ -245,8 +245,11 @@ def _rosbags_errors() -> tuple[type[BaseException], ...]:
 
 def _inside_rosbags(exc: BaseException) -> bool:
     """Whether ``exc`` was raised in rosbags' code (or below it), not in this module's."""
+    import rosbags  # a namespace package: its directories, not a file
+
+    homes = [Path(d).resolve() for d in rosbags.__path__]
     frames = traceback.extract_tb(exc.__traceback__)
-    return any("rosbags" in Path(f.filename).parts for f in frames)
+    return any(Path(f.filename).resolve().is_relative_to(h) for f in frames for h in homes)
 
 
 def _read_rosbag(p: Path, shown: Path, topic: str | None, index: int | None, is_ros1: bool) -> Track:

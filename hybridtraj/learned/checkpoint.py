@@ -18,7 +18,7 @@ import math
 import numbers
 import os
 import re
-import tempfile
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -83,23 +83,17 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
         raise CheckpointError(f"the model to save as {p.name}: its metadata cannot be written as JSON: {exc}") from None
     arrays[_META] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    # a new file of a name no other writer uses, with the permissions of any new file (the umask's: mkstemp's
+    # would be private, and reading the umask means setting it, which is not thread-safe)
+    tmp = p.parent / f".{p.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
     try:
-        with os.fdopen(fd, "wb") as fh:
+        with tmp.open("xb") as fh:
             np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
-        os.chmod(tmp, _new_file_mode())  # mkstemp's file is private (0600); a checkpoint is not
         os.replace(tmp, p)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return p
-
-
-def _new_file_mode() -> int:
-    """The permissions ``open(path, "w")`` gives a new file: 0o666 less the process's umask."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
 
 
 def _check_scale(name: str, key: str, v: object, low: float, high: float) -> None:
