@@ -53,16 +53,12 @@ def _walk(buf: Any, out: SalvagedMcap, schemas: dict[int, str]) -> bool:
         op = buf[pos]
         (length,) = struct.unpack_from("<Q", buf, pos + 1)
         start, end = pos + 9, pos + 9 + length
-        if end > len(buf):
-            if op == 0x06:  # a chunk cut off: its complete records still count
-                try:
-                    _chunk(buf[start:], out, schemas)
-                except struct.error:
-                    pass
-            return False
-        rec = buf[start:end]
         try:
-            done = _record(op, rec, out, schemas)
+            if end > len(buf):
+                if op == 0x06:  # a chunk cut off: its complete records still count
+                    _chunk(buf[start:], out, schemas)
+                return False
+            done = _record(op, buf[start:end], out, schemas)
         except struct.error:  # a record shorter than its fields: damaged, and the framing after it unknown
             return False
         if done is not None:
@@ -169,9 +165,5 @@ def salvage_mcap(path: Path, keep: Callable[[str, str], bool] = lambda topic, sc
             return out
         with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm, memoryview(mm) as view:
             whole = mm[-len(MCAP_MAGIC) :] == MCAP_MAGIC  # a file ends with the magic bytes again
-            try:
-                read = _walk(view[len(MCAP_MAGIC) :], out, {})
-            except struct.error:  # (every record's own is caught in _walk: this is its header's)
-                read = False
-            out.truncated = not read or not whole
+            out.truncated = not _walk(view[len(MCAP_MAGIC) :], out, {}) or not whole
     return out

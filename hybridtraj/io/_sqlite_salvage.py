@@ -308,11 +308,15 @@ def _message_leaf(
     """The complete messages rows of leaf page ``n`` (payloads of topics not ``wanted`` left out), whether
     every row was complete (False: a payload reaches past the end of the file), and how many of its cells
     are damaged; :class:`_Damaged` if no cell is a messages row (a page of another table)."""
+    i_id, i_topic, i_stamp, i_data = (
+        cols.index(c) if c in cols else -1 for c in ("id", "topic_id", "timestamp", "data")
+    )
+    where = (i_id, i_topic, i_stamp, i_data)
     found: dict[int, tuple[int, int, bytes | None]] = {}
     complete, damaged = True, 0
     for at in db.cells(n):
         try:
-            row = _message_row(db, n, at, cols, wanted)
+            row = _message_row(db, n, at, len(cols), where, wanted)
         except _Damaged:
             damaged += 1  # a cell of another table, or a damaged one: told apart by the page's other cells
             continue
@@ -326,17 +330,16 @@ def _message_leaf(
 
 
 def _message_row(
-    db: _File, n: int, at: int, cols: list[str], wanted: set[int]
+    db: _File, n: int, at: int, ncols: int, where: tuple[int, int, int, int], wanted: set[int]
 ) -> tuple[int, tuple[int, int, bytes | None]] | None:
     """The messages row of the cell at ``at`` of leaf page ``n`` as (rowid, (topic id, stamp, data or None)),
-    None if its payload reaches past the end of the file; :class:`_Damaged` if it is no messages row."""
-    i_id, i_topic, i_stamp, i_data = (
-        cols.index(c) if c in cols else -1 for c in ("id", "topic_id", "timestamp", "data")
-    )
+    None if its payload reaches past the end of the file; :class:`_Damaged` if it is no messages row. The
+    table has ``ncols`` columns, ``where`` the indices of id, topic_id, timestamp and data (-1: absent)."""
+    i_id, i_topic, i_stamp, i_data = where
     end = db.start(n) + db.usable
     rowid, size, pos, local = db.leaf_cell(at, n)
     types, first = db.header(pos, pos + local)
-    if len(types) != len(cols) or (i_id >= 0 and types[i_id] != 0):
+    if len(types) != ncols or (i_id >= 0 and types[i_id] != 0):
         raise _Damaged  # a row of another table
     if types[i_topic] not in _INT_TYPES or types[i_stamp] not in _INT_TYPES:
         raise _Damaged
