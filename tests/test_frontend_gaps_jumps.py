@@ -56,22 +56,92 @@ def test_a_persistent_jump_is_not_smeared_over_the_samples_before_it(model):
     truth[30:, 1] += 3.0
     est = KalmanFrontEnd(model).smooth(Track(t, truth + rng.normal(0.0, 0.05, truth.shape)))
     assert np.abs(est.position[:30, 1] - truth[:30, 1]).max() < 0.15
-    assert np.abs(est.position[34:, 1] - truth[34:, 1]).max() < 0.15
+    assert np.abs(est.position[30:, 1] - truth[30:, 1]).max() < 0.15  # 30-33 too: refiltered, not 3 m off
     assert np.abs(est.velocity[:30, 1]).max() < 0.5  # before: 5.5 m/s
 
 
-def test_forced_acceptance_is_flagged_and_puts_the_sample_on_the_gate():
+@pytest.mark.parametrize("order", [2, 3])
+def test_forced_acceptance_is_flagged_and_puts_the_sample_on_the_gate(order):
+    """Three rejections and a fourth sample outside the gate: the filter goes back to the first of them and
+    accepts it by force, then filters the rest of the run again (before: forced at the fourth, 23, and the
+    three samples between kept the prediction, 3 m off)."""
     t = np.arange(30) * 0.1
     z = np.column_stack([2.0 * t, 0.0 * t, 0.0 * t])
     z[20:, 1] += 3.0
     r = 0.1**2
-    res = kalman_filter(t[None], z[None], KinematicModel(3, 1.0), np.array([r]))
+    res = kalman_filter(t[None], z[None], KinematicModel(order, 1.0), np.array([r]))
     (k,) = np.flatnonzero(res.forced[0])
-    assert k == 23 and not res.accepted[0, 20:23].any() and res.accepted[0, 23]
+    assert k == 20 and res.accepted[0].all()
     assert res.breaks[0, k] and not res.reset[0, k]
     yy = float(np.sum((z[k] - res.x_pred[0, k, :, 0]) ** 2))
     p00 = yy / DEFAULT_GATE - r  # the inflated prior that puts d^2 on the gate
     np.testing.assert_allclose(res.P_filt[0, k, 0, 0], p00 * r / (p00 + r), rtol=1e-12)
+
+
+def _jumpy_batch(seed: int, B: int = 30, N: int = 60):
+    """Random walks at irregular steps with persistent jumps and lone outliers: forced acceptances, runs
+    that end in one, runs cut by a gap, and runs forced again after going back."""
+    rng = np.random.default_rng(seed)
+    T = np.cumsum(rng.uniform(0.05, 0.15, (B, N)), axis=1)
+    T[: B // 3, N // 2 :] += 1.5  # a gap (restart) in a third of them
+    Z = np.cumsum(rng.normal(0.0, 0.2, (B, N, 3)), axis=1) + rng.normal(0.0, 0.05, (B, N, 3))
+    for b in range(B):
+        for k in rng.integers(1, N, rng.integers(0, 4)):
+            Z[b, k:] += rng.normal(0.0, 3.0, 3)
+        for k in rng.integers(1, N, rng.integers(0, 4)):
+            Z[b, k] += rng.normal(0.0, 5.0, 3)
+    return T, Z
+
+
+@pytest.mark.parametrize("order", [2, 3])
+@pytest.mark.parametrize("robust_restarts", [False, True])
+def test_going_back_over_a_run_is_the_same_in_every_implementation(order, robust_restarts):
+    """The compiled kernel, the generic code on one track (Python floats) and on a batch (arrays), and the
+    likelihood-only pass agree bit for bit through forced acceptances and the runs they go back over."""
+    from hybridtraj.estimators import kalman as kalman_mod
+    from hybridtraj.estimators.kalman import kalman_loglik
+
+    T, Z = _jumpy_batch(7 + order)
+    B = T.shape[0]
+    r = np.full(B, 0.05**2)
+    q = np.geomspace(0.3, 30.0, B)
+    model = KinematicModel(order, 1.0)
+    kw = dict(q_scale=q, max_gap=1.0, min_outlier=0.0, robust_restarts=robust_restarts)
+    res = kalman_filter(T, Z, model, r, **kw)
+    assert res.forced.sum() > 20 and res.reset[:, 1:].sum() >= B // 3
+    gen, _ = kalman_mod._run(
+        T, Z, model, r, None, q, DEFAULT_GATE, 3, 1.0, 0.0, (15.0, 15.0), None, True, compiled=False,
+        robust_restarts=robust_restarts,
+    )  # fmt: skip
+    ll = kalman_loglik(T, Z, model, r, **kw)
+    np.testing.assert_array_equal(ll, res.loglik)
+    for b in range(B):
+        one, _ = kalman_mod._run(
+            T[b : b + 1], Z[b : b + 1], model, r[b : b + 1], None, q[b : b + 1], DEFAULT_GATE, 3, 1.0, 0.0,
+            (15.0, 15.0), None, True, compiled=False, robust_restarts=robust_restarts,
+        )  # fmt: skip
+        for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "forced", "loglik"):
+            np.testing.assert_array_equal(getattr(res, f)[b], getattr(one, f)[0], err_msg=f)
+            np.testing.assert_array_equal(getattr(gen, f)[b], getattr(one, f)[0], err_msg=f)
+        # never more than three rejections in a row; a forced sample is the first after an accepted one
+        acc, forced = res.accepted[b], res.forced[b]
+        for k in np.flatnonzero(forced):
+            assert k == 0 or acc[k - 1] or res.reset[b, k - 1]
+
+
+def test_the_samples_a_jump_hid_are_smoothed_onto_the_new_track():
+    """After a persistent jump at sample 30, the smoother puts 30-32 on the new track (before: they kept
+    the old track's prediction, 3 m off, with a reported std of a few centimetres)."""
+    rng = np.random.default_rng(11)
+    t = np.arange(50) * 0.1
+    truth = np.column_stack([3.0 * t, np.sin(t), 10.0 + 0.0 * t])
+    truth[30:] += np.array([0.0, 3.0, 1.0])
+    for model in ("cv", "ca"):
+        est = KalmanFrontEnd(model).smooth(Track(t, truth + rng.normal(0.0, 0.03, truth.shape)))
+        err = np.linalg.norm(est.position - truth, axis=1)
+        assert err.max() < 0.2, (model, err.round(2))
+        std = np.sqrt(np.trace(est.position_cov, axis1=1, axis2=2))
+        assert (err[28:34] < 4.0 * std[28:34]).all()
 
 
 @pytest.mark.parametrize("order", [2, 3])

@@ -172,29 +172,42 @@ def _jump_track():
 
 
 def test_persistent_jump_accepted_after_max_rejections():
+    """Three rejections and a fourth sample outside the gate: the filter goes back to the first rejected
+    sample, accepts it by force and filters the three after it again, so none of them is lost."""
     t, _, z = _jump_track()
     res = kalman_filter(t[None], z[None], KinematicModel(3, 0.1), np.array([0.05**2]), max_rejections=3)
-    acc = res.accepted[0]
-    assert acc[:60].all()
-    np.testing.assert_array_equal(acc[60:64], [False, False, False, True])  # 3 rejections, then accepted
-    # the accepted sample was put on the gate: its position estimate moved most of the way to it
-    assert abs(res.x_filt[0, 63, 0, 0] - z[63, 0]) < 1.0
-    # never more than max_rejections in a row, and the filter ends on the new track
-    longest = run = 0
-    for a in acc:
-        run = 0 if a else run + 1
-        longest = max(longest, run)
-    assert longest == 3
+    assert res.accepted[0].all()
+    assert np.flatnonzero(res.forced[0]).tolist() == [60]
+    # the forced sample was put on the gate: its position estimate moved most of the way to it
+    assert abs(res.x_filt[0, 60, 0, 0] - z[60, 0]) < 1.0
+    assert np.abs(res.x_filt[0, 63:, :, 0] - z[63:]).max() < 0.3
     assert np.abs(res.x_filt[0, -1, :, 0] - z[-1]).max() < 0.1
+    # with one rejection allowed, the same: forced at the first, the second refiltered
+    one = kalman_filter(t[None], z[None], KinematicModel(3, 0.1), np.array([0.05**2]), max_rejections=1)
+    assert one.accepted[0].all() and np.flatnonzero(one.forced[0]).tolist() == [60]
+    # with none allowed there is no run to go back over: the first sample outside is forced at once
+    zero = kalman_filter(t[None], z[None], KinematicModel(3, 0.1), np.array([0.05**2]), max_rejections=0)
+    assert zero.accepted[0].all() and zero.forced[0, 60]
+
+
+def test_a_burst_of_outliers_shorter_than_the_run_is_still_rejected():
+    """max_rejections outliers in a row, then the track again: nothing is forced, nothing refiltered."""
+    rng = np.random.default_rng(5)
+    t, truth, z = _noisy_line(rng)
+    z[50:53] += np.array([4.0, -3.0, 2.0])
+    res = kalman_filter(t[None], z[None], KinematicModel(3, 0.1), np.array([0.05**2]), max_rejections=3)
+    assert not res.accepted[0, 50:53].any() and res.accepted[0, 53:].all() and not res.forced.any()
+    xs, _ = rts_smooth(res)
+    assert np.abs(xs[0, :, :, 0] - truth).max() < 0.1
 
 
 def test_persistent_jump_is_followed_without_overshoot():
     t, truth, z = _jump_track()
     res = kalman_filter(t[None], z[None], KinematicModel(3, 1.0), np.array([0.05**2]), max_rejections=3)
-    assert res.accepted[0, 63:].all()
+    assert res.accepted[0, 60:].all()
     v_true = np.array([2.0, -1.0, 0.5])
-    assert np.abs(res.x_filt[0, 63:, :, 1] - v_true).max() < 10.0
-    assert np.abs(res.x_filt[0, 63:, :, 0] - z[63:]).max() < 1.0
+    assert np.abs(res.x_filt[0, 60:, :, 1] - v_true).max() < 10.0
+    assert np.abs(res.x_filt[0, 60:, :, 0] - z[60:]).max() < 1.0
 
 
 def test_min_outlier_protects_small_innovations():

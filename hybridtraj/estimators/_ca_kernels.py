@@ -90,9 +90,17 @@ def filter_track(
         fresh0 = False
     rejections = 0
     loglik = 0.0
-    for k in range(N):
+    # a forced acceptance goes back to the first rejected sample of its run (kalman._run): its prior
+    snap_k = -1  # (the index of that sample, or -1 outside a run) and its predicted state
+    s0 = s1 = s2 = t0 = t1 = t2 = u0 = u1 = u2 = 0.0
+    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    replay = False
+    k = 0
+    while k < N:
         a_z, b_z, c_z = Z[k, 0], Z[k, 1], Z[k, 2]
-        if k > 0:
+        if replay:  # the run's first sample again, from its restored prior (already predicted)
+            fresh = False
+        elif k > 0:
             fresh = RES[k]
             h = T[k] - T[k - 1]
             # F(h) x per axis, then F P F^T + Q(h) (see kalman._predict_mean / _predict_cov)
@@ -123,6 +131,7 @@ def filter_track(
                 p00, p01, p02 = rc[0, 0, 0], rc[0, 0, 1], rc[0, 0, 2]
                 p11, p12, p22 = rc[0, 1, 1], rc[0, 1, 2], rc[0, 2, 2]
                 rejections = 0
+                snap_k = -1
                 fresh = False
             elif fresh:  # from this sample alone: it is the prior, and is not applied again
                 x0, x1, x2 = a_z, 0.0, 0.0
@@ -131,6 +140,7 @@ def filter_track(
                 p00, p01, p02 = r_init, 0.0, 0.0
                 p11, p12, p22 = pv0, 0.0, pa0
                 rejections = 0
+                snap_k = -1
         else:
             fresh = fresh0
         if store:
@@ -144,9 +154,18 @@ def filter_track(
         if not gated:
             ok = obs
         else:
-            forced = rejections >= max_rejections
+            forced = rejections >= max_rejections or replay
             inside = (d2 <= g) or (yy <= mo2)
             ok = obs and (inside or fresh or forced)
+            if obs and forced and not (inside or fresh) and snap_k >= 0 and not replay:
+                # back to the run's first rejected sample: forced there, the rest of the run filtered again
+                k = snap_k
+                x0, x1, x2, y0, y1, y2, w0, w1, w2 = s0, s1, s2, t0, t1, t2, u0, u1, u2
+                p00, p01, p02, p11, p12, p22 = c00, c01, c02, c11, c12, c22
+                snap_k = -1
+                rejections = 0
+                replay = True
+                continue
             if obs and forced and not (inside or fresh):
                 # a manoeuvre, not an outlier: the prior position variance is inflated to put the sample
                 # on the gate, and decorrelated from the higher states (see kalman.kalman_filter)
@@ -160,8 +179,14 @@ def filter_track(
             loglik = loglik + -0.5 * (d2 + 3.0 * math.log(S) + 3.0 * _LOG2PI)
         if ok:
             rejections = 0
+            snap_k = -1
         elif obs:
             rejections = rejections + 1
+            if rejections == 1:  # a run starts: its prior, which the rejection left as it was
+                snap_k = k
+                s0, s1, s2, t0, t1, t2, u0, u1, u2 = x0, x1, x2, y0, y1, y2, w0, w1, w2
+                c00, c01, c02, c11, c12, c22 = p00, p01, p02, p11, p12, p22
+        replay = False
         if ok and not fresh:
             k0, k1, k2 = p00 / S, p01 / S, p02 / S
             x0, x1, x2 = x0 + k0 * ea, x1 + k1 * ea, x2 + k2 * ea
@@ -177,6 +202,7 @@ def filter_track(
         if store:
             acc[k] = 2 if forced_now else (1 if ok else 0)
             _store(sf, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, p22)
+        k += 1
     return loglik
 
 
@@ -191,7 +217,8 @@ def ca_filter(T, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, prior, has_i
     gap starts from the robust start of the samples after it (:func:`segment_start`), ``m0``/``c0``
     (B, 3, 3) a prior at the first sample when ``has_init``. Writes the log-likelihoods into ``ll`` (B,)
     and, when ``store``, the filtered and predicted rows into ``sf``/``sp`` (B, N, 18) and into ``acc``
-    (B, N) int8: 0 rejected, 1 accepted, 2 accepted by force (after ``max_rejections`` rejections).
+    (B, N) int8: 0 rejected, 1 accepted, 2 accepted by force (the first of ``max_rejections`` rejections,
+    gone back to: see :func:`~.kalman.kalman_filter`).
     (The prior's entries travel as one tuple: numba 0.68's dispatcher keeps ~400 bytes per call of a
     function of exactly 20 arguments until the garbage collector runs; this one has 19.)
     """

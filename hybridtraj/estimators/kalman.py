@@ -19,12 +19,13 @@ and the order of operations are identical, so both give the same numbers.
 
 Robustness: an update whose innovation fails a chi-square test on the 3-D innovation
 (``d^2 = |y|^2 / S > gate``) and is longer than ``min_outlier`` metres is skipped, so an outlier is
-rejected rather than followed; after ``max_rejections`` rejections in a row the filter concludes that the
-target really moved and accepts the sample with its prior position variance inflated to put it on the
-gate (and decorrelated from the higher states), so a jump moves the position without throwing the
-velocity estimate; the smoother does not bridge that step. A step longer than ``max_gap`` seconds
-re-initialises the filter, from that sample or (``robust_restarts``) from the robust start of the samples
-after the gap; the smoother does not bridge it either.
+rejected rather than followed; when the sample after ``max_rejections`` rejections in a row is outside the
+gate too, the filter concludes that the target really moved: it goes back to the first sample of the run,
+accepts it with its prior position variance inflated to put it on the gate (and decorrelated from the
+higher states), so a jump moves the position without throwing the velocity estimate, and filters the
+rest of the run again, so that none of its samples is lost; the smoother does not bridge that step. A
+step longer than ``max_gap`` seconds re-initialises the filter, from that sample or (``robust_restarts``)
+from the robust start of the samples after the gap; the smoother does not bridge it either.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ __all__ = ["FilterResult", "kalman_filter", "kalman_loglik", "DEFAULT_GATE"]
 
 #: chi-square(3 dof) quantile 0.9999: a genuine sample is rejected once in 10,000.
 DEFAULT_GATE = 21.108
-#: Consecutive rejections after which a sample is accepted with an inflated prior.
+#: Consecutive rejections after which the filter goes back to the first and accepts it with an inflated prior.
 DEFAULT_MAX_REJECTIONS = 3
 #: Prior standard deviations of velocity (m/s) and acceleration (m/s^2) at a (re)start.
 DEFAULT_INIT_STD = (15.0, 15.0)
@@ -72,8 +73,9 @@ class FilterResult:
     loglik : (B,)
         Gaussian log-likelihood of the accepted innovations after each (re)start.
     forced : (B, N) bool
-        Whether the sample was accepted only after ``max_rejections`` rejections in a row, with its prior
-        inflated onto the gate (a jump or a manoeuvre the model did not expect). The smoother does not
+        Whether the sample was accepted by force, with its prior inflated onto the gate (a jump or a
+        manoeuvre the model did not expect): the first of ``max_rejections`` rejected samples in a row
+        whose next sample is outside the gate too (the samples after it are then filtered again). The smoother does not
         bridge such a step, as it does not bridge a restart: the inflated prior is no process noise the
         backward pass could explain the jump with, and bridging it would smear the jump over the
         samples accepted before it.
@@ -204,7 +206,9 @@ def kalman_filter(
     gate : float or None
         Chi-square threshold on the 3-D innovation; None disables gating.
     max_rejections : int
-        Consecutive rejections after which a sample is accepted with an inflated prior.
+        Consecutive rejections after which, when the next sample is outside the gate too, the filter goes
+        back to the first of them, accepts it with an inflated prior and filters the others again (0: a
+        sample outside the gate is accepted so at once, and no sample is ever rejected).
     max_gap : float
         A step longer than this (s) re-initialises the filter.
     min_outlier : float
@@ -397,9 +401,9 @@ def _run(
 
     # storage: arrays (N, 3n + n^2, B) written per step (batched), or flat tuples (one track)
     width = 3 * n + n * n
-    store_f: Any = np.empty((N, width, B)) if batched and store else []
-    store_p: Any = np.empty((N, width, B)) if batched and store else []
-    acc_rows: list[Any] = []
+    store_f: Any = np.empty((N, width, B)) if batched and store else [None] * (N if store else 0)
+    store_p: Any = np.empty((N, width, B)) if batched and store else [None] * (N if store else 0)
+    acc_rows: list[Any] = [None] * N
 
     def flat(x: list[list[Any]], P: list[list[Any]]) -> tuple[Any, ...]:
         return (*x[0], *x[1], *x[2], *P[0], *P[1], *P[2]) if n == 3 else (*x[0], *x[1], *x[2], *P[0], *P[1])
@@ -414,10 +418,19 @@ def _run(
             x = m0[0].tolist()
             P = c0[0].tolist()
     RES0 = RES[0] if initial is None else (np.zeros(B, dtype=bool) if batched else False)
-    for k in range(N):
+    # A forced acceptance goes back to the first sample of the run it ends (see kalman_filter): one track
+    # does it in place from a snapshot of that sample's prior; the tracks of a batch that would, run again
+    # alone afterwards (a batch steps its tracks together; the one-track code is the same arithmetic).
+    rewound = np.zeros(B, dtype=bool)
+    snap: tuple[int, list[list[Any]], list[list[Any]]] | None = None
+    replay = False
+    k = 0
+    while k < N:
         zk = [Z[0][k], Z[1][k], Z[2][k]]
         fresh: Any = RES[k] if k > 0 else RES0
-        if k > 0:
+        if replay:  # the prior of the run's first sample, restored: already predicted (and restarted)
+            fresh = False
+        elif k > 0:
             h = H[k]
             x = [_predict_mean(xa, h, n) for xa in x]
             P = _predict_cov(P, q, h, n)
@@ -432,6 +445,7 @@ def _run(
                 x = [[where(fresh, x0[a][i], x[a][i]) for i in range(n)] for a in range(3)]
                 P = [[where(fresh, P0[i][j], P[i][j]) for j in range(n)] for i in range(n)]
                 rejections = where(fresh, 0, rejections)
+                snap = None
                 if restart is not None:
                     fresh = zero > 0.0 if batched else False
         if not store:
@@ -439,7 +453,7 @@ def _run(
         elif batched:
             store_p[k] = flat(x, P)
         else:
-            store_p.append(flat(x, P))
+            store_p[k] = flat(x, P)
 
         obs = OBS[k]
         forced_now: Any = zero > 0.0 if batched else False
@@ -450,11 +464,19 @@ def _run(
         if gate is None:
             ok = obs
         else:
-            forced = rejections >= max_rejections
+            forced = (rejections >= max_rejections) | replay
             small = yy <= mo2
             inside = (d2 <= g) | small
             ok = obs & (inside | fresh | forced)
             inflate = obs & forced & NOT(inside | fresh)
+            if batched:
+                if max_rejections > 0:
+                    rewound |= inflate
+            elif inflate and snap is not None and not replay:
+                # back to the run's first rejected sample: forced there, the rest of the run filtered again
+                k, x, P = snap[0], [xa[:] for xa in snap[1]], [Pi[:] for Pi in snap[2]]
+                snap, replay, rejections = None, True, 0
+                continue
             if inflate.any() if batched else inflate:
                 # The target has left the gate several times running: a manoeuvre, not an outlier.
                 # Inflate the prior so that the sample sits on the gate boundary, and follow it.
@@ -479,6 +501,13 @@ def _run(
         ll_term = -0.5 * (d2 + 3.0 * log(S) + 3.0 * _LOG2PI)
         loglik = loglik + where(ok & NOT(fresh), ll_term, 0.0)
         rejections = where(ok, 0, where(obs, rejections + 1, rejections))
+        if batched:
+            pass
+        elif ok:
+            snap = None
+        elif obs and rejections == 1:  # a run starts: its prior, which the rejection left as it was
+            snap = (k, [xa[:] for xa in x], [Pi[:] for Pi in P])
+        replay = False
 
         K = [P[i][0] / S for i in range(n)]
         xn = [[x[a][i] + K[i] * y[a] for i in range(n)] for a in range(3)]
@@ -491,25 +520,35 @@ def _run(
             x, P = xn, Pn
         elif upd:
             x, P = xn, Pn
-        if not store:
-            continue
-        acc_rows.append(where(forced_now, 2, where(ok, 1, 0)))
-        if batched:
+        if store:
+            acc_rows[k] = where(forced_now, 2, where(ok, 1, 0))
             store_f[k] = flat(x, P)
-        else:
-            store_f.append(flat(x, P))
+        k += 1
 
     def unpack(store: Any) -> tuple[FloatArray, FloatArray]:
         arr = np.moveaxis(store, -1, 0) if batched else np.asarray(store, dtype=np.float64)[None]
         return arr[..., : 3 * n].reshape(B, N, 3, n), arr[..., 3 * n :].reshape(B, N, n, n)
 
     ll = np.asarray(loglik, dtype=np.float64).reshape(B)
+    if store:
+        xf, Pf = unpack(store_f)
+        xp, Pp = unpack(store_p)
+        codes = np.asarray(acc_rows, dtype=np.int8)
+        codes = codes.T if batched else codes[None]
+    r_b = np.broadcast_to(np.asarray(r, dtype=np.float64).reshape(-1), (B,))
+    for b in np.flatnonzero(rewound).tolist():  # these tracks again, one at a time
+        q_b = None if q_scale is None else np.broadcast_to(np.asarray(q_scale, dtype=np.float64), (B,))[b : b + 1]
+        init_b = None if initial is None else (initial[0][b : b + 1], initial[1][b : b + 1])
+        one, ll_b = _run(
+            times[b : b + 1], z[b : b + 1], model, r_b[b : b + 1], observed[b : b + 1], q_b, gate, max_rejections,
+            max_gap, min_outlier, init_std, init_b, store, compiled, robust_restarts,
+        )  # fmt: skip
+        ll[b] = ll_b[0]
+        if one is not None:
+            xf[b], Pf[b], xp[b], Pp[b] = one.x_filt[0], one.P_filt[0], one.x_pred[0], one.P_pred[0]
+            codes[b] = np.where(one.forced[0], 2, np.where(one.accepted[0], 1, 0))  # type: ignore[index]
     if not store:
         return None, ll
-    xf, Pf = unpack(store_f)
-    xp, Pp = unpack(store_p)
-    codes = np.asarray(acc_rows, dtype=np.int8)
-    codes = codes.T if batched else codes[None]
     return FilterResult(xf, Pf, xp, Pp, dts, codes > 0, resets, ll, codes == 2), ll
 
 
