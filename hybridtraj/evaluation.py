@@ -165,6 +165,9 @@ def corrupt_windows(
                 f"jitter must be less than half the sample spacing ({0.5 * spacing:.3g} s) so that times stay in "
                 f"order; got {corruption.jitter} s"
             )
+    # the noise is drawn first, so that every scenario at one noise level adds the same noise to its samples
+    # and a ratio to the noise-only evaluation compares like with like
+    noise = rng.normal(0.0, corruption.noise_std, size=hp.shape) if corruption.noise_std > 0 else None
     if corruption.jitter > 0:
         if raw is None:
             raise ValidationError(
@@ -173,8 +176,8 @@ def corrupt_windows(
         ht = ht + rng.uniform(-corruption.jitter, corruption.jitter, size=ht.shape)
         ht = np.clip(ht, raw.times[0], raw.times[-1])
         hp = np.stack([np.interp(ht, raw.times, raw.positions[:, a]) for a in range(3)], axis=-1)
-    if corruption.noise_std > 0:
-        hp = hp + rng.normal(0.0, corruption.noise_std, size=hp.shape)
+    if noise is not None:
+        hp = hp + noise
     if corruption.outlier_fraction > 0:
         hit = rng.random((W, N)) < corruption.outlier_fraction
         d = rng.normal(size=(W, N, 3))
@@ -218,7 +221,8 @@ def dirty_input_report(
     """The issues' dirty-input scenarios at 0.05 m noise (20% dropped + jitter +-30 ms; 3% outliers of 5 m):
     one line per scenario with each method's score and its ratio to ``clean`` (the same flights at 0.05 m
     noise alone). The scenarios use ``clean``'s stride (``stride``, if given, must equal it) and seed, so
-    that a ratio compares the same windows."""
+    that a ratio compares the same windows with the same noise on each sample (:func:`corrupt_windows` draws
+    the noise first)."""
     c = clean.corruption
     if c.noise_std != 0.05 or c.drop_fraction or c.jitter or c.outlier_fraction:
         raise ValidationError(

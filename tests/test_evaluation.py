@@ -174,6 +174,20 @@ def test_corruption_jitter_keeps_times_increasing(jitter):
     np.testing.assert_array_equal(cw.fut_p, w.fut_p)
 
 
+def test_every_scenario_at_one_noise_level_adds_the_same_noise():
+    """The dirty-input ratios divide by the noise-only evaluation of the same seed: the jittered and the
+    outlier scenarios add the same noise to each sample as it does (before: jitter drew the noise afresh,
+    so the ratio carried 0.5% of draw-to-draw spread)."""
+    tr, w = _windows()
+    base = corrupt_windows(w, InputCorruption(noise_std=0.05), np.random.default_rng(4)).hist_p - w.hist_p
+    jit = corrupt_windows(w, InputCorruption(noise_std=0.05, jitter=0.03), np.random.default_rng(4), raw=tr)
+    on_track = np.stack([np.interp(jit.hist_t, tr.times, tr.positions[:, a]) for a in range(3)], axis=-1)
+    np.testing.assert_allclose(jit.hist_p - on_track, base, rtol=0, atol=1e-12)
+    out = corrupt_windows(w, InputCorruption(noise_std=0.05, outlier_fraction=0.03), np.random.default_rng(4))
+    hit = np.linalg.norm(out.hist_p - w.hist_p - base, axis=-1) > 1e-9
+    assert 0 < hit.mean() < 0.1  # only the outliers differ from the noise-only inputs
+
+
 def test_corruption_jitter_of_half_the_spacing_is_refused():
     tr, w = _windows()
     with pytest.raises(ValidationError, match="jitter must be less than half the sample spacing"):
