@@ -9,7 +9,9 @@ steps, on simulated flights only:
 2. one common factor, so that the 95% ellipsoid 1 s ahead holds 95% of the truths at 0.05 m input
    noise (mean over the simulated kinds, as the protocol averages families).
 
-``python -m hybridtraj.calibration`` refits the shipped defaults and prints them.
+``python -m hybridtraj.calibration`` refits the weights on the flights the shipped defaults were fitted on,
+behind today's front end, and prints them: they differ from the shipped ones, which were fitted behind an
+earlier front end and are kept (see :data:`~hybridtraj.baselines.kinematic.DEFAULT_WEIGHTS`).
 """
 
 from __future__ import annotations
@@ -110,7 +112,8 @@ def fit_weights(
 
 
 def main() -> None:
-    """Refit the default weights on 60 simulated flights (seed 123) and print them."""
+    """Refit the weights on the 60 simulated flights (seed 123) the shipped ones were fitted on, behind
+    today's front end, and print them (they are not the shipped ones: see the module's docstring)."""
     from .synth import simulate_flights
 
     sim = simulate_flights(60, seed=123, vehicle="pointmass")  # the flights the weights were fitted on

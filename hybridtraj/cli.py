@@ -561,7 +561,11 @@ def _parser() -> argparse.ArgumentParser:
 
     def common(sp: argparse.ArgumentParser, plot_default: str | None) -> None:
         sp.add_argument(
-            "--methods", type=_methods_arg, default=None, help="comma-separated methods (default: all available)"
+            "--methods",
+            type=_methods_arg,
+            default=None,
+            help="comma-separated methods (default: cv,ca,poly,quadrotor,default where available; default+mirror "
+            "and ensemble only when named)",
         )
         sp.add_argument(
             "--noise", type=_finite_non_negative, default=0.05, help="Gaussian noise added to the inputs (m)"
@@ -597,7 +601,11 @@ def _parser() -> argparse.ArgumentParser:
 
     pr = sub.add_parser("predict", help="a forecast at every sample of a log, streaming, written as CSV")
     pr.add_argument("log", help="log file or ROS 2 bag directory")
-    pr.add_argument("--out", required=True, help="CSV to write: " + ",".join(PREDICT_COLUMNS))
+    pr.add_argument(
+        "--out",
+        required=True,
+        help="CSV to write: " + ",".join(PREDICT_COLUMNS) + " (sxx, syy, szz: the position variances, m^2)",
+    )
     pr.add_argument("--method", default="cv", choices=METHODS, help="forecaster (default: cv)")
     pr.add_argument("--topic", default=None, help="ULog topic or bag topic to read (ULog files and bags only)")
     _time_scale_option(pr)
