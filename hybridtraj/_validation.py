@@ -62,6 +62,24 @@ def check_finite(name: str, arr: FloatArray, hint: str = "drop or repair that sa
         raise ValidationError(f"{name} must be finite; got {arr[idx]} at index {idx} ({hint})")
 
 
+#: The largest position coordinate (m) a forecast input may have. No Earth frame reaches past ~6.4e6 m (ECEF);
+#: beyond 1e9 m a value is a receiver's "no fix" sentinel (FLT_MAX, 1e10, ...) or not in metres, and as the
+#: reference point of a history (its last sample) it would cancel the others' digits (1e16 + 1 == 1e16).
+MAX_POSITION = 1e9
+
+
+def check_position_range(name: str, arr: FloatArray) -> None:
+    """Raise if a coordinate of ``arr`` lies beyond :data:`MAX_POSITION` metres, naming the first such index."""
+    big = np.abs(arr) > MAX_POSITION
+    if big.any():
+        idx = tuple(int(i) for i in np.argwhere(big)[0])
+        raise ValidationError(
+            f"{name} must lie within {MAX_POSITION:g} m of the origin in every coordinate (no Earth frame reaches "
+            f"further); got {arr[idx]!r} m at index {idx} (a receiver's 'no fix' value, or not metres? drop or "
+            "repair that sample)"
+        )
+
+
 def check_times(name: str, times: FloatArray, min_len: int = 1) -> None:
     """Check a time axis along the last dimension: finite, strictly increasing, long enough."""
     check_finite(name, times)

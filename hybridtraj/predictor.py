@@ -5,16 +5,19 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections import deque
 from typing import Any
 
 import numpy as np
 
 from ._validation import (
+    MAX_POSITION,
     FloatArray,
     as_float_array,
     check_finite,
     check_int,
+    check_position_range,
     check_positive,
     check_shape,
     check_times,
@@ -128,8 +131,8 @@ class Predictor:
         max_gap: float | None = None,
         forecaster: Forecaster | None = None,
     ) -> None:
-        self.dt = check_positive("dt", dt)
-        self.steps = check_int("steps", steps, 1)
+        self.dt = dt  # (checked by the properties)
+        self.steps = steps
         self._history = check_positive("history", history)
         self.noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
         gap = 1.0 if max_gap is None else check_positive("max_gap", max_gap, allow_inf=True)
@@ -156,6 +159,27 @@ class Predictor:
         self.method = self.forecaster.name
         self._times: deque[float] = deque()
         self._positions: deque[tuple[float, float, float]] = deque()
+        # the stream before a sample that came long after the one before it, until a later sample confirms it
+        self._before_jump: tuple[deque[float], deque[tuple[float, float, float]]] | None = None
+        self._warned_steps = False
+
+    @property
+    def dt(self) -> float:
+        """Spacing of the default forecast points (s); setting it checks the value."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        self._dt = check_positive("dt", value)
+
+    @property
+    def steps(self) -> int:
+        """Number of default forecast points; setting it checks the value."""
+        return self._steps
+
+    @steps.setter
+    def steps(self, value: int) -> None:
+        self._steps = check_int("steps", value, 1)
 
     def _check_history_need(self, history: float) -> None:
         need = getattr(self.forecaster, "min_history", None)  # seconds of history a forecaster's fit needs
@@ -199,7 +223,7 @@ class Predictor:
         dt: float = 0.1,
         steps: int = 10,
         history: float = 2.0,
-        max_gap: float = 1.0,
+        max_gap: float | None = None,
         mirror: bool = False,
         ensemble: bool = False,
         anchor: bool | None = None,
@@ -288,7 +312,7 @@ class Predictor:
             paths, name = list(path), "learned-ensemble"
         else:
             paths, name = [path], "learned"
-        frontend = KalmanFrontEnd(max_gap=max_gap)
+        frontend = KalmanFrontEnd(max_gap=1.0 if max_gap is None else max_gap)
         if len(paths) == 1:
             fc = _load_one(paths[0], name, frontend, fallback, mirror, anchor)
         else:
@@ -319,6 +343,7 @@ class Predictor:
             check_shape("positions", p, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
         check_times("times", t, min_len=self.min_samples)
         check_finite("positions", p)
+        check_position_range("positions", p)
         return t, p
 
     def _future(self, t_last: FloatArray, at: Any, single: bool = False) -> FloatArray:
@@ -403,6 +428,8 @@ class Predictor:
         batch of one); ``trimmed``: the histories hold no sample older than ``history`` needs (a stream)."""
         fut = self._future(t[:, -1], at, single)
         n_keep = np.full(1, t.shape[1]) if trimmed else self._trim(t)
+        if not self._warned_steps and t.shape[1] > 2:
+            self._check_steps(t, n_keep)
         # Forecasters work relative to each history's last sample time and position, so positions far
         # from the origin (1e5-1e6 m) and Unix timestamps (~1.7e9 s) cost no precision: float64 then
         # resolves micrometres and nanoseconds within a history.
@@ -454,6 +481,28 @@ class Predictor:
             return Forecast._derived(fut[0], out_pos[0], vel[0], None if c is None else c[0], self.method)
         return Forecast._derived(fut, out_pos, vel, c, self.method)
 
+    def _check_steps(self, t: FloatArray, n_keep: FloatArray) -> None:
+        """Warn, once per predictor, when every step of a history is longer than ``max_gap``: the filter
+        then restarts at every sample and estimates no velocity (times in milliseconds, or a slow log)."""
+        gap = self.max_gap
+        if gap is None or not math.isfinite(gap):
+            return
+        if t.shape[0] == 1 and not float(t[0, -1]) - float(t[0, -2]) > gap:  # (a scalar test on a stream)
+            return
+        n = int(n_keep.min())
+        if n < 3:
+            return
+        every = (np.diff(t[:, -n:], axis=1) > gap).all(axis=1)
+        if every.any():
+            self._warned_steps = True
+            b = int(np.argmax(every))
+            warnings.warn(
+                f"every step of {'the' if t.shape[0] == 1 else f'history {b} of the'} history is longer than max_gap "
+                f"({gap:g} s), so the filter restarts at every sample and estimates no velocity (its forecasts stand "
+                "still): are the times in seconds? A log sampled that slowly needs a larger max_gap",
+                stacklevel=4,
+            )
+
     def _check_answer(self, f: Any, asked: FloatArray) -> None:
         """Refuse a forecaster's answer at other times than it was asked (relative to the last sample)."""
         got = getattr(f, "times", None)
@@ -492,14 +541,41 @@ class Predictor:
         x, y, z = p.tolist()
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             check_finite("position", p)  # names the bad coordinate
+        if abs(x) > MAX_POSITION or abs(y) > MAX_POSITION or abs(z) > MAX_POSITION:
+            check_position_range("position", p)
         if self._times and tf <= self._times[-1]:
-            raise ValidationError(
-                f"t must be later than the previous sample ({self._times[-1]} s); got {tf} s "
-                "(the sample was ignored; the stream is unchanged)"
-            )
+            if not self._undo_jump(tf):
+                raise ValidationError(
+                    f"t must be later than the previous sample ({self._times[-1]} s); got {tf} s (the sample was "
+                    "ignored; the stream is unchanged; reset() starts it again)"
+                )
+        elif self._before_jump is not None:
+            self._before_jump = None  # a later sample: the jump's time stamp was right
+        if self._times and tf - self._times[-1] > min(self.history, math.inf if self.max_gap is None else self.max_gap):
+            self._before_jump = (self._times.copy(), self._positions.copy())  # (a copy of at most history's samples)
         self._times.append(tf)
         self._positions.append((x, y, z))
         self._trim_stream()
+
+    def _undo_jump(self, tf: float) -> bool:
+        """Whether the newest sample, which came longer than ``max_gap`` (or ``history``) after the one before
+        it, was dropped because the sample at ``tf`` falls between the two: a time stamp far ahead (a clock
+        glitch) would otherwise refuse every later sample until the clock reached it."""
+        if self._before_jump is None:
+            return False
+        times, positions = self._before_jump
+        if not tf > times[-1]:
+            return False
+        t_bad = self._times[-1]
+        warnings.warn(
+            f"Predictor.update: dropped the sample at t={t_bad} s, which came {t_bad - times[-1]:.6g} s after the one "
+            f"before it: the next sample (t={tf} s) falls between the two (a wrong time stamp?); the samples before "
+            "it are back in the stream",
+            stacklevel=3,
+        )
+        self._times, self._positions = times, positions
+        self._before_jump = None
+        return True
 
     def forecast(self, at: Any = None) -> Forecast:
         """Forecast from the samples given to :meth:`update`: equal to :meth:`predict` on them."""
@@ -517,6 +593,7 @@ class Predictor:
         """Forget the stream (and any warm start the forecaster keeps)."""
         self._times.clear()
         self._positions.clear()
+        self._before_jump = None
         reset_forecasters(self.forecaster)
 
     @property

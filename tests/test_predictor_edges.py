@@ -112,10 +112,12 @@ def test_a_forecast_gone_bad_is_named_as_the_forecasters():
             f = self._cv.predict(times, positions, future_times)
             return Forecast(f.times, f.positions + 1.7e308, f.velocities, f.position_cov, "wild")
 
-    with pytest.raises(
-        ValidationError, match=r"forecaster 'wild' produced a forecast that is not valid from valid input"
-    ):
+    # inputs that far out (whose offset overflowed the forecaster's answer, once named as the forecaster's) are
+    # refused before any forecaster runs: within 1e9 m the offset cannot overflow a finite answer
+    with pytest.raises(ValidationError, match=r"positions must lie within 1e\+09 m"):
         Predictor(forecaster=Wild()).predict(T, P + 1.7e308)
+    f = Predictor(forecaster=Wild()).predict(T, P - 9e8)
+    assert np.isfinite(f.positions).all()
 
 
 # ------------------------------------------------------------------------------------------ poly and gaps

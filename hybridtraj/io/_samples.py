@@ -4,8 +4,10 @@ Logs break the guarantees of a track in ordinary ways: a tracker publishes a sam
 arrive out of order, an estimator writes NaN before it converges. Every reader hands its samples to
 :func:`make_track`, which repairs these in one documented way and says so with a warning:
 
-1. samples whose time or position is not finite are dropped; if a kept sample's (recorded) velocity
-   is not finite, the track keeps no velocities (positions are what a track is for);
+1. samples whose time or position is not finite, or with a coordinate beyond
+   :data:`~hybridtraj._validation.MAX_POSITION` (1e9 m: a receiver's "no fix" value such as FLT_MAX, which
+   no Earth frame reaches), are dropped; if a kept sample's (recorded) velocity is not finite, the track
+   keeps no velocities (positions are what a track is for);
 2. samples stamped exactly 0 s among stamps of an epoch clock (all others past 10^6 s: a clock not yet
    set) are dropped;
 3. the rest are sorted by time (a stable sort, so equal times keep their order in the file); the warning
@@ -25,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_float_array, check_shape
+from .._validation import MAX_POSITION, FloatArray, as_float_array, check_shape
 from ..exceptions import ValidationError
 from ..types import Track
 
@@ -106,11 +108,14 @@ def make_track(
         v = as_float_array("velocities", velocities)
         check_shape("velocities", v, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
 
-    finite = np.isfinite(t) & np.isfinite(p).all(axis=1)
+    with np.errstate(invalid="ignore"):
+        finite = np.isfinite(t) & (np.abs(p) <= MAX_POSITION).all(axis=1)  # (False for NaN and infinity)
     n_bad = int((~finite).sum())
     if n_bad:
+        n_far = int((np.isfinite(t) & np.isfinite(p).all(axis=1) & ~finite).sum())
+        far = f" ({n_far} of them beyond {MAX_POSITION:g} m: a 'no fix' value?)" if n_far else ""
         warnings.warn(
-            f"{source}: dropped {n_bad} of {t.shape[0]} samples whose time or position is not finite",
+            f"{source}: dropped {n_bad} of {t.shape[0]} samples whose time or position is not finite{far}",
             stacklevel=3,
         )
         t, p = t[finite], p[finite]

@@ -1,0 +1,134 @@
+"""The stream and the histories against a receiver's sentinel values and clock glitches: each test fails on
+the code before the fix it guards (a review's findings)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from hybridtraj import Predictor
+from hybridtraj.exceptions import ValidationError
+from hybridtraj.io import load_track
+
+FLT_MAX = float(np.finfo(np.float32).max)
+
+
+def _utm_track(n: int = 40, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    t = 1.7e9 + 0.1 * np.arange(n)
+    p = np.array([4.5e5, 5.2e6, 30.0]) + np.column_stack([3.0 * (t - t[0]), np.sin(t - t[0]), 0.0 * t])
+    return t, p + rng.normal(0.0, 0.03, p.shape)
+
+
+@pytest.mark.parametrize("method", ["cv", "default"])
+def test_a_no_fix_sentinel_is_refused_and_the_stream_goes_on(method):
+    """FLT_MAX as the newest sample was accepted, and the forecast came out at the origin with a 0.1-0.3 m
+    std (the history's digits cancelled against it); it is refused like any bad sample."""
+    t, p = _utm_track()
+    pred = Predictor.load() if method == "default" else Predictor(method)
+    twin = Predictor.load() if method == "default" else Predictor(method)
+    for tk, pk in zip(t[:-1], p[:-1], strict=True):
+        pred.update(tk, pk)
+        twin.update(tk, pk)
+    with pytest.raises(ValidationError, match=r"position must lie within 1e\+09 m .*no fix"):
+        pred.update(t[-1], [FLT_MAX, FLT_MAX, FLT_MAX])
+    with pytest.raises(ValidationError, match="position must lie within"):
+        pred.update(t[-1], [4.5e5, -2e9, 30.0])
+    pred.update(t[-1], p[-1])
+    twin.update(t[-1], p[-1])
+    a, b = pred.forecast(), twin.forecast()
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert np.linalg.norm(a.positions[-1] - p[-1]) < 10.0
+    bad = p.copy()
+    bad[-1] = FLT_MAX
+    with pytest.raises(ValidationError, match=r"positions must lie within .* at index \(39, 0\)"):
+        Predictor("cv").predict(t, bad)
+    with pytest.raises(ValidationError, match=r"positions must lie within .* at index \(1, 39, 0\)"):
+        Predictor("cv").predict_batch(np.stack([t, t]), np.stack([p, bad]))
+
+
+def test_a_log_drops_its_sentinel_samples_with_a_warning(tmp_path):
+    t, p = _utm_track()
+    p[10] = FLT_MAX
+    p[20, 2] = np.nan
+    f = tmp_path / "log.csv"
+    np.savetxt(f, np.column_stack([t, p]), delimiter=",", header="t,x,y,z", comments="", fmt="%.17g")
+    with pytest.warns(UserWarning, match=r"dropped 2 of 40 samples .*not finite \(1 of them beyond 1e\+09 m"):
+        track = load_track(f)
+    assert len(track) == 38 and np.abs(track.positions).max() < 1e7
+
+
+def _stream(pred: Predictor, t, p) -> None:
+    for tk, pk in zip(t, p, strict=True):
+        pred.update(tk, pk)
+
+
+@pytest.mark.parametrize("method", ["cv", "default"])
+def test_a_time_stamp_far_ahead_does_not_wedge_the_stream(method):
+    """One stamp a million times too large was accepted, the history trimmed to it, and every later sample
+    refused as earlier than it. Now the next sample, between the two, drops it (with a warning) and brings the
+    samples before it back: the stream goes on as if the bad sample had never come."""
+    t, p = _utm_track(60)
+    pred = Predictor.load() if method == "default" else Predictor(method)
+    twin = Predictor.load() if method == "default" else Predictor(method)
+    _stream(pred, t[:40], p[:40])
+    _stream(twin, t[:40], p[:40])
+    pred.update(t[39] * 1e6, p[39])  # microseconds among seconds
+    with pytest.warns(UserWarning, match=r"dropped the sample at t=1700000003900000\.0 s, .*falls between the two"):
+        pred.update(t[40], p[40])
+    twin.update(t[40], p[40])
+    _stream(pred, t[41:], p[41:])
+    _stream(twin, t[41:], p[41:])
+    assert pred.stream_length == twin.stream_length
+    np.testing.assert_array_equal(pred.forecast().positions, twin.forecast().positions)
+
+
+def test_a_real_pause_is_kept_and_an_old_sample_still_refused():
+    t, p = _utm_track(60)
+    pred = Predictor("cv")
+    _stream(pred, t[:30], p[:30])
+    pred.update(t[30] + 5.0, p[30])  # a pause of 5 s
+    with pytest.raises(ValidationError, match="reset\\(\\) starts it again"):
+        pred.update(t[28], p[28])  # before the sample before the pause: a bad sample, refused
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _stream(pred, t[31:] + 5.0, p[31:])  # the pause confirmed: no warning
+    assert pred.stream_length == 21
+
+
+def test_dt_and_steps_are_checked_when_set():
+    pred = Predictor("cv")
+    for name, value, match in (
+        ("steps", 2.5, "steps must be an integer"),
+        ("steps", 0, "steps must be"),
+        ("dt", -0.1, "dt must be"),
+        ("dt", float("nan"), "dt must be"),
+        ("dt", "0.1", "dt must be"),
+    ):
+        with pytest.raises((ValidationError, TypeError), match=match):
+            setattr(pred, name, value)
+    assert pred.dt == 0.1 and pred.steps == 10
+    pred.steps = 5
+    t, p = _utm_track()
+    assert Predictor("cv").predict(t, p).times.shape == (10,) and pred.predict(t, p).times.shape == (5,)
+
+
+def test_load_takes_max_gap_none_as_predictor_does():
+    assert Predictor.load(max_gap=None).max_gap == 1.0 == Predictor("cv", max_gap=None).max_gap
+
+
+def test_steps_all_longer_than_max_gap_are_named_once():
+    """Times in milliseconds read as seconds (or a 0.5 Hz log): every step restarts the filter and the
+    forecast stands still with a wide ellipsoid; that is now said, once per predictor."""
+    t, p = _utm_track()
+    ms = (t - t[0]) * 1000.0
+    pred = Predictor("cv")
+    with pytest.warns(UserWarning, match=r"every step of the history is longer than max_gap \(1 s\)"):
+        pred.predict(ms, p)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pred.predict(ms, p)  # once
+        Predictor("cv").predict(t, p)  # seconds: nothing to say
+        Predictor("cv", max_gap=np.inf).predict(ms, p)
