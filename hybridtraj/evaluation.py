@@ -47,13 +47,27 @@ NED_FAMILIES = ("ansfl",)
 
 
 def flight_family(path: str | Path) -> str:
-    """The family of a flight file: its name's prefix before the first underscore."""
+    """The family of a flight file: its name's prefix before the first underscore.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The flight file (only its name is used: the stem, without directory and suffix).
+    """
     return Path(path).stem.split("_", 1)[0]
 
 
 def load_flight(path: str | Path, time_scale: float = 1.0) -> Track:
-    """Read a flight CSV of ../shared/data/flights as an ENU track (NED families are converted);
-    ``time_scale``: seconds per unit of its time column (see :func:`~hybridtraj.io.read_csv`)."""
+    """Read a flight CSV of ../shared/data/flights as an ENU track (NED families are converted).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The flight CSV (columns t, x, y, z, optionally vx, vy, vz); its family (:func:`flight_family`)
+        says whether it is NED.
+    time_scale : float
+        Seconds per unit of its time column (see :func:`~hybridtraj.io.read_csv`).
+    """
     tr = read_csv(path, time_scale=time_scale)
     if flight_family(path) in NED_FAMILIES:
         p = tr.positions
@@ -68,7 +82,15 @@ def load_flight(path: str | Path, time_scale: float = 1.0) -> Track:
 
 
 def resample(track: Track, dt: float = 0.1) -> tuple[FloatArray, FloatArray]:
-    """Linear interpolation onto t0 + dt k for all k with t0 + dt k < t_last: (M,) times, (M, 3) positions."""
+    """Linear interpolation onto t0 + dt k for all k with t0 + dt k < t_last: (M,) times, (M, 3) positions.
+
+    Parameters
+    ----------
+    track : Track
+        The flight.
+    dt : float
+        Grid spacing (s), positive.
+    """
     check_positive("dt", dt)
     t = track.times
     k = np.arange(int(np.ceil((t[-1] - t[0]) / dt)) + 1)
@@ -80,7 +102,19 @@ def resample(track: Track, dt: float = 0.1) -> tuple[FloatArray, FloatArray]:
 
 @dataclass(frozen=True)
 class Windows:
-    """History/future pairs: ``hist_t`` (W, N), ``hist_p`` (W, N, 3), ``fut_t`` (W, H), ``fut_p`` (W, H, 3)."""
+    """History/future pairs of W windows, N history and H future samples each.
+
+    Attributes
+    ----------
+    hist_t : (W, N) ndarray
+        History sample times (s).
+    hist_p : (W, N, 3) ndarray
+        History positions (m).
+    fut_t : (W, H) ndarray
+        Future sample times (s).
+    fut_p : (W, H, 3) ndarray
+        True future positions (m).
+    """
 
     hist_t: FloatArray
     hist_p: FloatArray
@@ -94,7 +128,26 @@ class Windows:
 def make_windows(
     times: FloatArray, positions: FloatArray, history: int = 21, horizon: int = 10, stride: int = 5
 ) -> Windows:
-    """Cut a resampled track into windows of ``history`` inputs and ``horizon`` future samples."""
+    """Cut a resampled track into windows of ``history`` inputs and ``horizon`` future samples.
+
+    Parameters
+    ----------
+    times : (M,) array_like
+        Grid times (s), finite (as :func:`resample` returns them).
+    positions : (M, 3) array_like
+        Positions at those times (m).
+    history : int
+        Samples of each window's history, >= 2.
+    horizon : int
+        Future samples of each window, >= 1.
+    stride : int
+        Samples between window starts, >= 1.
+
+    Returns
+    -------
+    Windows
+        Every window that fits (none when M < history + horizon).
+    """
     check_int("history", history, 2)
     check_int("horizon", horizon, 1)
     check_int("stride", stride, 1)
@@ -149,7 +202,27 @@ class InputCorruption:
 def corrupt_windows(
     windows: Windows, corruption: InputCorruption, rng: np.random.Generator, raw: Track | None = None
 ) -> Windows:
-    """Apply ``corruption`` to the histories; ``raw`` (the un-resampled flight) is needed for jitter."""
+    """Apply ``corruption`` to the histories; ``raw`` (the un-resampled flight) is needed for jitter.
+
+    The noise is drawn first, then the jitter, the outliers and the dropped samples, in that order.
+
+    Parameters
+    ----------
+    windows : Windows
+        Clean windows (:func:`make_windows`); their futures are kept as they are.
+    corruption : InputCorruption
+        What to do to the histories.
+    rng : numpy.random.Generator
+        Source of every random draw.
+    raw : Track or None
+        The flight before resampling, whose positions are interpolated at the jittered times; needed when
+        ``corruption.jitter`` > 0.
+
+    Returns
+    -------
+    Windows
+        New windows; with dropped samples, ``hist_t`` and ``hist_p`` hold fewer samples per window.
+    """
     ht, hp = windows.hist_t.copy(), windows.hist_p.copy()
     W, N = ht.shape
     n_drop = int(np.floor(corruption.drop_fraction * N + 0.5))
@@ -203,8 +276,30 @@ def flight_windows(
 ) -> tuple[Windows, Windows]:
     """The clean and the corrupted windows of one flight, exactly as :func:`evaluate` builds them.
 
-    ``seed`` is the flight's own seed (:func:`evaluate` passes ``seed + i`` for flight i), so that
-    ``flight_windows(track, c, seed=s + i)`` reproduces the inputs the evaluation gave the forecasters.
+    Parameters
+    ----------
+    track : Track
+        The flight (in a z-up frame).
+    corruption : InputCorruption
+        What happens to the histories of the corrupted windows.
+    seed : int
+        The flight's own seed (:func:`evaluate` passes ``seed + i`` for flight i), so that
+        ``flight_windows(track, c, seed=s + i)`` reproduces the inputs the evaluation gave the forecasters.
+    stride : int
+        Grid samples between window starts.
+    dt : float
+        Grid spacing (s) the track is resampled on (:func:`resample`).
+    history : int
+        Grid samples of each window's history.
+    horizon : int
+        Grid samples of each window's future.
+
+    Returns
+    -------
+    clean : Windows
+        The windows of the resampled track.
+    corrupted : Windows
+        The same windows with corrupted histories (:func:`corrupt_windows`).
     """
     gt, gp = resample(track, dt)
     win = make_windows(gt, gp, history, horizon, stride)
@@ -222,7 +317,24 @@ def dirty_input_report(
     one line per scenario with each method's score and its ratio to ``clean`` (the same flights at 0.05 m
     noise alone). The scenarios use ``clean``'s stride (``stride``, if given, must equal it) and seed, so
     that a ratio compares the same windows with the same noise on each sample (:func:`corrupt_windows` draws
-    the noise first)."""
+    the noise first).
+
+    Parameters
+    ----------
+    forecasters : mapping of name to Forecaster
+        The methods, each scored in ``clean`` under the same name.
+    flights : sequence of (family, Track)
+        The flights ``clean`` was evaluated on.
+    clean : Evaluation
+        The evaluation of ``forecasters`` on ``flights`` at 0.05 m of noise and no other corruption.
+    stride : int or None
+        None, or ``clean.stride``.
+
+    Returns
+    -------
+    list of str
+        One line per scenario.
+    """
     c = clean.corruption
     if c.noise_std != 0.05 or c.drop_fraction or c.jitter or c.outlier_fraction:
         raise ValidationError(
@@ -249,7 +361,25 @@ def dirty_input_report(
 
 @dataclass
 class MethodScore:
-    """Per-window figures of one method on one family (arrays over windows)."""
+    """Per-window figures of one method on one family (arrays over its W windows, H forecast steps).
+
+    Attributes
+    ----------
+    rmse : (W,) ndarray
+        RMSE of the 3-D error over the steps (m).
+    ade : (W,) ndarray
+        Average displacement error (m).
+    fde : (W,) ndarray
+        Final displacement error, at the last step (m).
+    step_sq : (W, H) ndarray
+        Squared 3-D error at each step (m^2).
+    inside : (W,) ndarray
+        1.0 where the last step's truth lies inside the 95% ellipsoid, else 0.0; NaN without covariance.
+    time : (W,) ndarray or None
+        Time of each window's last history sample (s, grid time).
+    flight : (W,) ndarray or None
+        Index of each window's flight in the flights evaluated.
+    """
 
     rmse: FloatArray
     ade: FloatArray
@@ -273,7 +403,21 @@ class MethodScore:
 
 @dataclass
 class Evaluation:
-    """Scores per method and family; :meth:`score` averages families with equal weight."""
+    """Scores per method and family; :meth:`score` averages families with equal weight.
+
+    Attributes
+    ----------
+    corruption : InputCorruption
+        What was done to the inputs.
+    families : dict of str to dict of str to MethodScore
+        Family name, then method name, to the method's per-window figures on that family.
+    windows : dict of str to int
+        Family name to its number of windows.
+    seed : int
+        Seed of the corruption: flight i was corrupted with ``seed + i`` (see :func:`flight_windows`).
+    stride : int
+        Grid samples between window starts.
+    """
 
     corruption: InputCorruption
     families: dict[str, dict[str, MethodScore]] = field(default_factory=dict)  # family -> method -> score
@@ -283,19 +427,42 @@ class Evaluation:
 
     @property
     def methods(self) -> list[str]:
+        """The methods' names, as scored on the first family."""
         first = next(iter(self.families.values()), {})
         return list(first)
 
     def family_metric(self, method: str, metric: str = "rmse") -> dict[str, float]:
-        """Mean over windows of ``metric`` for each family."""
+        """Mean over windows of ``metric`` for each family.
+
+        Parameters
+        ----------
+        method : str
+            A method's name.
+        metric : {"rmse", "ade", "fde", "coverage"}
+            The figure (m, or a share of windows for "coverage").
+        """
         return {f: float(self.families[f][method].summary[metric]) for f in self.families}  # type: ignore[arg-type]
 
     def score(self, method: str, metric: str = "rmse") -> float:
-        """Mean over families of the per-family mean of ``metric``."""
+        """Mean over families of the per-family mean of ``metric``.
+
+        Parameters
+        ----------
+        method : str
+            A method's name.
+        metric : {"rmse", "ade", "fde", "coverage"}
+            The figure (m, or a share of windows for "coverage").
+        """
         return float(np.mean(list(self.family_metric(method, metric).values())))
 
     def table(self, metrics_: Sequence[str] = ("rmse", "coverage")) -> str:
-        """A plain-text table: one row per method, one column per family and metric, then the mean."""
+        """A plain-text table: one row per method, one column per family and metric, then the mean.
+
+        Parameters
+        ----------
+        metrics_ : sequence of str
+            The figures, one block each: any of "rmse", "ade", "fde", "coverage".
+        """
         fams = list(self.families)
         w = max([12] + [len(m) + 2 for m in self.methods])  # long method names keep the columns aligned
         cw = {f: max(11, len(f) + 2) for f in fams}
@@ -312,11 +479,23 @@ class Evaluation:
         return "\n".join(lines)
 
     def rmse_by_step(self, method: str) -> FloatArray:
-        """RMSE over windows at each horizon step, mean over families, (H,) metres."""
+        """RMSE over windows at each horizon step, mean over families, (H,) metres.
+
+        Parameters
+        ----------
+        method : str
+            A method's name.
+        """
         return np.mean([np.asarray(self.families[f][method].summary["rmse_by_step"]) for f in self.families], axis=0)
 
     def step_table(self, dt: float = 0.1) -> str:
-        """A plain-text table of the RMSE at each horizon step (mean over families), one row per method."""
+        """A plain-text table of the RMSE at each horizon step (mean over families), one row per method.
+
+        Parameters
+        ----------
+        dt : float
+            Grid spacing of the evaluation (s), for the column headings (``k dt`` s).
+        """
         w = max([12] + [len(m) + 2 for m in self.methods])
         H = len(self.rmse_by_step(self.methods[0])) if self.methods else 0
         head = f"{'method':<{w}}" + "".join(f"{f'{(k + 1) * dt:.1f} s':>8}" for k in range(H))
@@ -343,6 +522,7 @@ def evaluate(
     Parameters
     ----------
     forecasters : mapping of name to Forecaster
+        The methods, by the names the scores are kept under.
     flights : sequence of (family, Track)
         Tracks in a z-up frame (see :func:`load_flight`).
     corruption : InputCorruption
@@ -351,6 +531,13 @@ def evaluate(
         Grid samples between window starts (5: every 0.5 s).
     seed : int
         Seed of the corruption; flight i uses ``seed + i`` (see :func:`flight_windows`).
+    dt : float
+        Spacing of the grid each flight is resampled on (s).
+    history : int
+        Grid samples of each window's history (21: 2 s at 0.1 s). A count of samples, unlike
+        ``Predictor(history=...)``, which is in seconds.
+    horizon : int
+        Grid samples forecast after each history (10: 1 s at 0.1 s), also a count of samples.
     progress : bool
         Show a progress bar (per flight and method) when the output is a terminal.
 

@@ -42,42 +42,100 @@ def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
 
 
 def step_errors(pred: object, truth: object) -> FloatArray:
-    """3-D Euclidean error at every step, shape (..., H), metres."""
+    """3-D Euclidean error at every step, shape (..., H), metres.
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    """
     p, t = _pair(pred, truth)
     return np.linalg.norm(p - t, axis=-1)
 
 
 def rmse(pred: object, truth: object) -> FloatArray:
-    """Per-window RMSE of the 3-D error, sqrt(mean_k e_k^2), shape (...)."""
+    """Per-window RMSE of the 3-D error, sqrt(mean_k e_k^2), shape (...).
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    """
     e = step_errors(pred, truth)
     return np.sqrt(np.mean(e * e, axis=-1))
 
 
 def ade(pred: object, truth: object) -> FloatArray:
-    """Average displacement error, mean_k e_k, shape (...)."""
+    """Average displacement error, mean_k e_k, shape (...).
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    """
     return np.mean(step_errors(pred, truth), axis=-1)
 
 
 def fde(pred: object, truth: object) -> FloatArray:
-    """Final displacement error, e_H, shape (...)."""
+    """Final displacement error, e_H, shape (...).
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    """
     return step_errors(pred, truth)[..., -1]
 
 
 def rmse_by_step(pred: object, truth: object) -> FloatArray:
-    """RMSE over windows at each horizon step, sqrt(mean_windows e_k^2), shape (H,)."""
+    """RMSE over windows at each horizon step, sqrt(mean_windows e_k^2), shape (H,).
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    """
     e = step_errors(pred, truth)
     e = e.reshape(-1, e.shape[-1])
     return np.sqrt(np.mean(e * e, axis=0))
 
 
 def mae(pred: object, truth: object) -> FloatArray:
-    """Per-window mean absolute coordinate error, mean over steps and axes, shape (...)."""
+    """Per-window mean absolute coordinate error, mean over steps and axes, shape (...).
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    """
     p, t = _pair(pred, truth)
     return np.mean(np.abs(p - t), axis=(-2, -1))
 
 
 def r2(pred: object, truth: object) -> float:
-    """Coefficient of determination over all windows, steps and axes (1 is perfect)."""
+    """Coefficient of determination over all windows, steps and axes (1 is perfect).
+
+    NaN when every true position is the same (the truth does not vary).
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    """
     p, t = _pair(pred, truth)
     ss_res = float(np.sum((p - t) ** 2))
     ss_tot = float(np.sum((t - t.reshape(-1, 3).mean(axis=0)) ** 2))
@@ -88,6 +146,15 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
     """Normalised estimation error squared e^T C^-1 e per point, shape (..., H).
 
     Its mean is 3 for a consistent 3-D estimator.
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    cov : array_like (..., H, 3, 3)
+        Position covariance of each forecast point (m^2), symmetric positive definite.
     """
     p, t = _pair(pred, truth)
     c = as_float_array("cov", cov)
@@ -107,6 +174,17 @@ def coverage(pred: object, truth: object, cov: object, threshold: float = CHI2_3
 
     With the default threshold the ellipsoid is the 95% one of a 3-D Gaussian. Pass one horizon step
     (..., 1, 3) to get the coverage at that step.
+
+    Parameters
+    ----------
+    pred : array_like (..., H, 3)
+        Forecast positions (m), finite.
+    truth : array_like (..., H, 3)
+        True positions (m), finite, of the shape of ``pred``.
+    cov : array_like (..., H, 3, 3)
+        Position covariance of each forecast point (m^2), symmetric positive definite.
+    threshold : float
+        Bound on the squared Mahalanobis distance, positive; the default is the chi-square(3) 0.95 quantile.
     """
     threshold = check_positive("threshold", threshold)
     return float(np.mean(nees(pred, truth, cov) <= threshold))

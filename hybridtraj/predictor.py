@@ -235,6 +235,35 @@ class Predictor:
         foreign or corrupt file raises a clear error. Loading and forecasting need no torch: a GRU network
         (the shipped model's) runs in NumPy; only an LSTM, bidirectional or start-offset one imports torch to run.
 
+        Parameters
+        ----------
+        path : str, os.PathLike, list or tuple of them, or None
+            A checkpoint saved by :func:`~hybridtraj.learned.save_checkpoint`; a list or tuple of at least
+            two loads the ensemble of those checkpoints; None (the default) the shipped model.
+        fallback : {"cv", None}
+            "cv" blends the network's forecast with the constant-velocity one (see above); None returns
+            the network alone.
+        dt : float
+            Spacing of the forecast points (s).
+        steps : int
+            Number of forecast points.
+        history : float
+            How much of the most recent history the forecaster uses (s).
+        max_gap : float
+            A gap between samples longer than this (s) restarts the front end (inf: never).
+        mirror : bool
+            Average each forecast with that of the histories mirrored in a vertical plane (see above).
+        ensemble : bool
+            Load the shipped ensemble (with no ``path``).
+        anchor : bool or None
+            With ``fallback="cv"``: None or True keeps the network's mean and widens the covariance to
+            cover both forecasts; False blends the means too. True needs ``fallback="cv"``.
+
+        Returns
+        -------
+        Predictor
+            Its ``forecaster`` is the learned one, behind ``KalmanFrontEnd(max_gap=max_gap)``.
+
         Raises
         ------
         ModelNotAvailableError
@@ -387,8 +416,12 @@ class Predictor:
         Parameters
         ----------
         times : array_like (B, N)
+            Strictly increasing sample times of each history (s), N >= ``min_samples``.
         positions : array_like (B, N, 3)
+            Positions (m).
         at : array_like (H,) or (B, H), optional
+            Forecast times (s) after each history's last sample, the same for every history or one row
+            each; default ``times[:, -1:] + dt * (1..steps)``.
 
         Returns
         -------
@@ -476,6 +509,13 @@ class Predictor:
         A sample that is not finite, has the wrong shape, or is not later than the previous one raises
         ``ValueError`` / ``TypeError`` and leaves the stream exactly as it was. Samples older than
         ``history`` seconds before the newest are dropped, so memory stays bounded.
+
+        Parameters
+        ----------
+        t : float
+            The sample's time (s), a real number (not a bool), finite and later than the previous sample's.
+        position : array_like (3,)
+            The sample's position (m), finite.
         """
         if isinstance(t, np.ndarray) and t.ndim == 0 and t.dtype.kind in "iuf":  # a 0-d array, as indexing gives
             t = t.item()
@@ -502,7 +542,23 @@ class Predictor:
         self._trim_stream()
 
     def forecast(self, at: Any = None) -> Forecast:
-        """Forecast from the samples given to :meth:`update`: equal to :meth:`predict` on them."""
+        """Forecast from the samples given to :meth:`update`: equal to :meth:`predict` on them.
+
+        Parameters
+        ----------
+        at : array_like (H,), optional
+            Forecast times (s) after the newest sample; default ``t_newest + dt * (1..steps)``.
+
+        Returns
+        -------
+        Forecast
+            ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3).
+
+        Raises
+        ------
+        ValidationError
+            The stream holds fewer than :attr:`min_samples` samples.
+        """
         if len(self._times) < self.min_samples:
             raise ValidationError(
                 f"forecast needs at least {self.min_samples} samples in the stream; got {len(self._times)} "

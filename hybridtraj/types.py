@@ -100,7 +100,20 @@ class Track(_ReadOnlyArrays):
         return float(self.times[-1] - self.times[0])
 
     def slice_time(self, start: float, stop: float) -> Track:
-        """The samples with ``start <= t < stop``, as a new track."""
+        """The samples with ``start <= t < stop``, as a new track (with their velocities, frame and name).
+
+        Parameters
+        ----------
+        start : float
+            First time kept (s), inclusive.
+        stop : float
+            End of the span (s), exclusive.
+
+        Raises
+        ------
+        ValidationError
+            No sample lies in [start, stop).
+        """
         keep = (self.times >= start) & (self.times < stop)
         if not keep.any():
             raise ValidationError(
@@ -117,6 +130,19 @@ class StateEstimate(_ReadOnlyArrays):
     Guarantees: ``times`` (N,) strictly increasing; ``position``, ``velocity``, ``acceleration`` (N, 3);
     ``covariance`` (N, 9, 9), symmetric positive semi-definite, state order
     (px, py, pz, vx, vy, vz, ax, ay, az). Units m, m/s, m/s^2.
+
+    Parameters
+    ----------
+    times : array_like, shape (N,)
+        Times of the estimates (s).
+    position : array_like, shape (N, 3)
+        Positions (m).
+    velocity : array_like, shape (N, 3)
+        Velocities (m/s).
+    acceleration : array_like, shape (N, 3)
+        Accelerations (m/s^2); zero from a constant-velocity front end.
+    covariance : array_like, shape (N, 9, 9)
+        Covariance of the full state, in the order above.
     """
 
     times: FloatArray
@@ -167,6 +193,20 @@ class Forecast(_ReadOnlyArrays):
     One forecast has ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3);
     a batch adds a leading axis B to each. ``position_cov`` may be None for a method without
     uncertainty. ``times`` are absolute (the same clock as the input), strictly increasing along H.
+
+    Parameters
+    ----------
+    times : array_like, shape (H,) or (B, H)
+        Forecast times (s).
+    positions : array_like, shape (..., H, 3)
+        Forecast positions (m), finite.
+    velocities : array_like, shape (..., H, 3)
+        Forecast velocities (m/s), finite.
+    position_cov : array_like, shape (..., H, 3, 3), or None
+        Position covariance of each point (m^2), symmetric positive semi-definite; None for a method
+        without uncertainty.
+    method : str
+        Name of the method that made the forecast (non-empty).
     """
 
     times: FloatArray

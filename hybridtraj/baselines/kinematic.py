@@ -135,14 +135,49 @@ class KinematicForecaster:
         return f"KinematicForecaster(kind={self.kind!r}, frontend={self.frontend!r}, weights={self.weights!r})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
-        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
+        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`).
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times of each history (s), N >= :attr:`min_samples`.
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        future_times : (B, H) ndarray
+            Forecast times (s), strictly increasing along each row, after the row's last sample time.
+
+        Returns
+        -------
+        Forecast
+            A batch forecast: ``positions`` and ``velocities`` (B, H, 3), ``position_cov`` (B, H, 3, 3)
+            from the variance parts weighted by ``weights``.
+        """
         pos, vel, parts = self.forecast_parts(times, positions, future_times)
         return Forecast(future_times, pos, vel, parts.combine(self.weights), self.name)
 
     def forecast_parts(
         self, times: FloatArray, positions: FloatArray, future_times: FloatArray
     ) -> tuple[FloatArray, FloatArray, VarianceParts]:
-        """Positions (B, H, 3), velocities (B, H, 3) and the unweighted variance parts."""
+        """Positions (B, H, 3), velocities (B, H, 3) and the unweighted variance parts.
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times of each history (s), N >= :attr:`min_samples`.
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        future_times : (B, H) ndarray
+            Forecast times (s), after each row's last sample time.
+
+        Returns
+        -------
+        positions : (B, H, 3) ndarray
+            Extrapolated positions (m).
+        velocities : (B, H, 3) ndarray
+            Extrapolated velocities (m/s).
+        parts : VarianceParts
+            The unweighted parts of the covariance, (B, H) (m^2) each, ``u`` (B, H, 3) (m).
+        """
         st = self.frontend.filter_last(times, positions)
         tau = future_times - st.time[:, None]  # (B, H)
         m, P = st.mean, st.cov  # (B, 3, n), (B, n, n)

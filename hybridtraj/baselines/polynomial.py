@@ -52,7 +52,24 @@ class PolynomialForecaster:
         return f"PolynomialForecaster(degree={self.degree!r}, noise_std={self.noise_std!r}{gap})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
-        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
+        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`).
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times of each history (s), N >= :attr:`min_samples`
+            (``degree + 2``).
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        future_times : (B, H) ndarray
+            Forecast times (s), strictly increasing along each row, after the row's last sample time.
+
+        Returns
+        -------
+        Forecast
+            A batch forecast: ``positions`` and ``velocities`` (B, H, 3), an isotropic ``position_cov``
+            (B, H, 3, 3) from the fit (see the module docstring).
+        """
         B, N = times.shape
         d = self.degree
         t_last = times[:, -1:]

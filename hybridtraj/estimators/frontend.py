@@ -107,11 +107,21 @@ def _histories(
 
 @dataclass(frozen=True)
 class LastState:
-    """Filtered state at the last sample of each of B histories.
+    """Filtered state at the last sample of each of B histories, with n states per axis (3 for "ca",
+    2 for "cv").
 
-    ``mean`` (B, 3, n) per axis (position, velocity[, acceleration]); ``cov`` (B, n, n), shared by the
-    axes; ``noise_std`` (B,) the measurement noise used (m); ``process_density`` (B,) the density used;
-    ``time`` (B,) the last sample time (s).
+    Attributes
+    ----------
+    time : (B,) ndarray
+        The last sample time (s).
+    mean : (B, 3, n) ndarray
+        Filtered mean per axis (x, y, z): position (m), velocity (m/s)[, acceleration (m/s^2)].
+    cov : (B, n, n) ndarray
+        Filtered covariance, shared by the three axes.
+    noise_std : (B,) ndarray
+        The measurement noise standard deviation used (m).
+    process_density : (B,) ndarray
+        The process density used (m^2/s^5 for "ca", m^2/s^3 for "cv").
     """
 
     time: FloatArray
@@ -204,7 +214,28 @@ class KalmanFrontEnd:
         return None if key is None else _CHI2_3DOF[key]
 
     def noise_variance(self, times: FloatArray, positions: FloatArray) -> FloatArray:
-        """Measurement noise standard deviation per history, (B,) metres."""
+        """The measurement noise standard deviation (m) per history, not a variance despite the name.
+
+        ``noise_std`` when the front end was given one (at least 1e-6 m), otherwise estimated from the
+        positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`, no lower than ``noise_floor``).
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing times (s); N >= 5 when the noise is estimated.
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+
+        Returns
+        -------
+        (B,) ndarray
+            Standard deviations (m), the same on each axis.
+
+        Raises
+        ------
+        ValidationError
+            The noise is to be estimated from fewer than 5 samples per history.
+        """
         B = times.shape[0]
         if self.noise_std is not None:
             return np.full(B, max(float(self.noise_std), 1e-6))
@@ -251,7 +282,22 @@ class KalmanFrontEnd:
         )
 
     def select_density(self, times: FloatArray, positions: FloatArray, std: FloatArray) -> FloatArray:
-        """The process density per history: fixed, or by maximum likelihood times ``responsiveness``."""
+        """The process density per history: fixed, or by maximum likelihood times ``responsiveness``.
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing times (s).
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        std : (B,) ndarray
+            Measurement noise standard deviation per history (m), as :meth:`noise_variance` returns it.
+
+        Returns
+        -------
+        (B,) ndarray
+            Spectral density of the driving white noise: m^2/s^5 for "ca", m^2/s^3 for "cv".
+        """
         B = times.shape[0]
         if not isinstance(self.process_density, str):
             return np.full(B, float(self.process_density))

@@ -27,7 +27,15 @@ __all__ = ["KinematicModel", "ConstantVelocity", "ConstantAcceleration", "transi
 
 
 def transition_matrix(dt: FloatArray | float, order: int) -> FloatArray:
-    """State transition F(dt) of an ``order``-state integrator chain, shape (*dt.shape, order, order)."""
+    """State transition F(dt) of an ``order``-state integrator chain, shape (*dt.shape, order, order).
+
+    Parameters
+    ----------
+    dt : float or ndarray
+        Step(s) (s), any shape; not checked (a negative step propagates backwards exactly).
+    order : int
+        States per axis: 2 (position, velocity) or 3 (position, velocity, acceleration).
+    """
     dt = np.asarray(dt, dtype=np.float64)
     F = np.zeros(dt.shape + (order, order))
     for i in range(order):
@@ -37,7 +45,22 @@ def transition_matrix(dt: FloatArray | float, order: int) -> FloatArray:
 
 
 def process_noise(dt: FloatArray | float, order: int, q: float) -> FloatArray:
-    """Discrete process noise Q(dt) for continuous white noise of density ``q`` on the highest derivative."""
+    """Discrete process noise Q(dt) for continuous white noise of density ``q`` on the highest derivative.
+
+    Parameters
+    ----------
+    dt : float or ndarray
+        Step(s) (s), any shape; not checked.
+    order : int
+        States per axis: 2 (position, velocity) or 3 (position, velocity, acceleration).
+    q : float
+        Power spectral density of the driving noise (m^2/s^3 for order 2, m^2/s^5 for order 3).
+
+    Returns
+    -------
+    ndarray
+        Shape (*dt.shape, order, order).
+    """
     dt = np.asarray(dt, dtype=np.float64)
     Q = np.empty(dt.shape + (order, order))
     n = order
@@ -69,11 +92,23 @@ class KinematicModel:
         object.__setattr__(self, "q", check_positive("q", self.q))
 
     def F(self, dt: FloatArray | float) -> FloatArray:
-        """Transition matrix for step(s) ``dt`` (s), shape (*dt.shape, order, order)."""
+        """Transition matrix for step(s) ``dt`` (s), shape (*dt.shape, order, order).
+
+        Parameters
+        ----------
+        dt : float or array_like
+            Finite, non-negative step(s) (s), any shape.
+        """
         return transition_matrix(self._dt(dt), self.order)
 
     def Q(self, dt: FloatArray | float) -> FloatArray:
-        """Process-noise covariance for step(s) ``dt`` (s), shape (*dt.shape, order, order)."""
+        """Process-noise covariance for step(s) ``dt`` (s), shape (*dt.shape, order, order).
+
+        Parameters
+        ----------
+        dt : float or array_like
+            Finite, non-negative step(s) (s), any shape.
+        """
         return process_noise(self._dt(dt), self.order, self.q)
 
     @staticmethod
@@ -86,10 +121,32 @@ class KinematicModel:
 
 
 def ConstantVelocity(q: float) -> KinematicModel:
-    """Constant velocity (white-noise acceleration of density ``q``, m^2/s^3)."""
+    """Constant velocity (white-noise acceleration of density ``q``, m^2/s^3).
+
+    Parameters
+    ----------
+    q : float
+        Positive power spectral density of the white-noise acceleration (m^2/s^3).
+
+    Returns
+    -------
+    KinematicModel
+        ``KinematicModel(order=2, q=q)``.
+    """
     return KinematicModel(order=2, q=q)
 
 
 def ConstantAcceleration(q: float) -> KinematicModel:
-    """Constant acceleration (white-noise jerk of density ``q``, m^2/s^5)."""
+    """Constant acceleration (white-noise jerk of density ``q``, m^2/s^5).
+
+    Parameters
+    ----------
+    q : float
+        Positive power spectral density of the white-noise jerk (m^2/s^5).
+
+    Returns
+    -------
+    KinematicModel
+        ``KinematicModel(order=3, q=q)``.
+    """
     return KinematicModel(order=3, q=q)

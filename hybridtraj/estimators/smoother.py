@@ -54,6 +54,15 @@ def rts_smooth(result: FilterResult, compiled: bool = True) -> tuple[FloatArray,
     so they are solved by composing those maps with recursive doubling (vectorised over time) rather
     than by a Python loop: the same numbers, up to rounding, in log2(N) array operations.
 
+    Parameters
+    ----------
+    result : FilterResult
+        The forward filter's output for B tracks of N samples (:func:`~hybridtraj.estimators.kalman_filter`).
+        The smoother does not bridge the steps its ``breaks`` mark (restarts and forced acceptances).
+    compiled : bool
+        Use the compiled recursion for constant-acceleration results (n = 3); False runs the NumPy
+        recursive doubling, which gives the same numbers up to rounding.
+
     Returns
     -------
     x_smooth : (B, N, 3, n)

@@ -37,10 +37,13 @@ def read_csv(
     ----------
     path : path-like
         The file.
-    time_column, position_columns : str
-        Header names of the time (s) and position (m) columns.
-    velocity_columns : tuple of str or None
-        Header names of velocity columns (m/s), used when all three are present.
+    time_column : str
+        Header name of the time column (in units of ``time_scale``).
+    position_columns : tuple of 3 str
+        Header names of the x, y and z position columns (m).
+    velocity_columns : tuple of 3 str or None
+        Header names of the x, y and z velocity columns (m/s), used when all three are present; None
+        reads no velocities.
     frame : str
         Frame name stored on the track.
     time_scale : float

@@ -64,7 +64,25 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     does not fit the configuration, metadata that JSON cannot hold) raises :class:`CheckpointError` and
     nothing is written. The file is written beside ``path`` under a temporary name and then moved onto
     it, so that ``path`` holds the old checkpoint or the new one, never part of one. NumPy scalars among
-    the scales and the ``info`` are stored as the numbers they hold."""
+    the scales and the ``info`` are stored as the numbers they hold.
+
+    Parameters
+    ----------
+    model : LearnedModel
+        The model to save (its weights, configuration, normaliser, scales and ``info``).
+    path : str or os.PathLike
+        The file to write (missing parent directories are created); an existing file is replaced.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    CheckpointError
+        The model cannot be saved as a checkpoint that loads (nothing is written).
+    """
     p = Path(path)
     arrays: dict[str, np.ndarray] = dict(model.weights)
     meta = {
@@ -202,6 +220,23 @@ def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
     weight is decompressed. The model holds the weights as float32 arrays (which must be finite: a float64
     value beyond float32's range is refused, not turned into an infinity); its torch network is built only
     when ``model.net`` is first used (training, ``engine="torch"``, ONNX export).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The checkpoint file (``.npz``).
+
+    Returns
+    -------
+    LearnedModel
+        The model, holding its weights as read-only float32 arrays.
+
+    Raises
+    ------
+    ModelNotAvailableError
+        No file at ``path``.
+    CheckpointError
+        The file is truncated, corrupt, foreign, newer than this hybridtraj, or does not match its metadata.
     """
     p = Path(path)
     if not p.is_file():

@@ -106,7 +106,24 @@ def _interp_samples(times: FloatArray, positions: FloatArray, grid: FloatArray) 
 
 
 def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray, kind: str) -> WindowFeatures:
-    """Features of B histories (times (B, N), positions (B, N, 3)), vectorised."""
+    """Features of B histories (times (B, N), positions (B, N, 3)), vectorised.
+
+    Parameters
+    ----------
+    frontend : KalmanFrontEnd
+        The front end whose smoothed states, on the 0.1 s grid of the last 2 s, the features are made of.
+    times : (B, N) ndarray
+        Strictly increasing sample times (s), N >= 5 when the front end estimates the noise.
+    positions : (B, N, 3) ndarray
+        Measured positions (m).
+    kind : str
+        One of :data:`FEATURE_KINDS` (see the module docstring).
+
+    Returns
+    -------
+    WindowFeatures
+        ``x`` (B, 21, F) with F = :func:`feature_size` of ``kind``, and the last filtered state.
+    """
     t_last = times[:, -1]
     grid = t_last[:, None] - STEP * np.arange(HISTORY_STEPS - 1, -1, -1)[None, :]
     std = frontend.noise_variance(times, positions)

@@ -60,7 +60,8 @@ class LearnedForecaster:
     model : LearnedModel
         The trained model (see :func:`~hybridtraj.learned.checkpoint.load_checkpoint`).
     frontend : KalmanFrontEnd or None
-        The filter feeding the network; by default the one the model was trained behind.
+        The filter feeding the network; None: ``KalmanFrontEnd()``, the default front end, which the
+        shipped models were trained behind.
     name : str
         Method name in tables.
     engine : {"auto", "numpy", "torch"}
@@ -68,12 +69,13 @@ class LearnedForecaster:
         unidirectional GRU networks without a start-offset head, built from ``model.weights`` as they are
         when the forecaster is built; needs no torch), "torch" (the module ``model.net`` itself, one
         thread), or "auto": NumPy where it applies, torch otherwise.
-
     restart_fallback : KinematicForecaster or None
         What forecasts a history whose samples since the front end's last (re)start span less than
         :data:`MIN_SPAN` (the first 0.6 s of a stream, or after a gap longer than the front end's
         ``max_gap``); None: ``KinematicForecaster("cv", frontend)``.
 
+    Notes
+    -----
     Forecasts at the network's own grid (t_last + 0.1 k, k = 1..10) come straight from it; other
     future times are interpolated along the forecast (linearly in position and variance), and times
     past its end continue at the last forecast velocity with the variance growing as tau^3.
@@ -149,7 +151,15 @@ class LearnedForecaster:
 
     def set_frame(self, t_ref: FloatArray, p_ref: FloatArray) -> None:
         """Pass the frame of the next call's histories on to a non-cv baseline that warm-starts (see
-        :meth:`~hybridtraj.physics.QuadrotorForecaster.set_frame`), as the Predictor gives it."""
+        :meth:`~hybridtraj.physics.QuadrotorForecaster.set_frame`), as the Predictor gives it.
+
+        Parameters
+        ----------
+        t_ref : (B,) array_like
+            Absolute time (s) that each history's times of the next call are relative to.
+        p_ref : (B, 3) array_like
+            Absolute position (m) that each history's positions of the next call are relative to.
+        """
         pass_frame(t_ref, p_ref, self._baseline_forecaster())
 
     def __repr__(self) -> str:
@@ -159,7 +169,24 @@ class LearnedForecaster:
         )
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
-        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
+        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`).
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times of each history (s), N >= :attr:`min_samples` (5).
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        future_times : (B, H) ndarray
+            Forecast times (s), strictly increasing along each row, after the row's last sample time.
+
+        Returns
+        -------
+        Forecast
+            A batch forecast: ``positions`` and ``velocities`` (B, H, 3), ``position_cov`` (B, H, 3, 3)
+            (horizontal variance on x and y, vertical on z). Rows whose samples since the front end's last
+            (re)start span less than :data:`MIN_SPAN` are ``restart_fallback``'s forecast.
+        """
         # work relative to the last sample time and position, so absolute offsets cannot cost precision
         t0 = times[:, -1:]
         p0 = positions[:, -1:]

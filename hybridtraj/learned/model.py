@@ -79,8 +79,42 @@ class ModelConfig:
     """Everything that defines a learned forecaster's architecture and its inputs and outputs.
 
     A value that does not fit raises :class:`~hybridtraj.exceptions.ValidationError` (a ValueError) naming
-    the field; ``hidden_size`` is at most :data:`MAX_HIDDEN_SIZE` and ``num_layers`` at most
-    :data:`MAX_LAYERS`."""
+    the field.
+
+    Parameters
+    ----------
+    features : str
+        The input features per 0.1 s history step, one of
+        :data:`~hybridtraj.learned.features.FEATURE_KINDS` (see :mod:`hybridtraj.learned.features`).
+    hidden_size : int
+        Width of the encoder and decoder RNNs, 1 to :data:`MAX_HIDDEN_SIZE`.
+    num_layers : int
+        Depth of both RNNs, 1 to :data:`MAX_LAYERS`.
+    cell : {"gru", "lstm"}
+        Recurrent cell (NumPy runs a unidirectional GRU without an offset head; the others need torch).
+    bidirectional : bool
+        Bidirectional encoder.
+    dropout : float
+        Dropout between stacked layers, in [0, 1) (a 1-layer network has none).
+    residual : bool
+        The network outputs velocity residuals on the baseline (its head starts at zero, so an untrained
+        network forecasts the baseline); False: absolute velocities.
+    baseline : {"cv", "quadrotor"}
+        The physical baseline a residual model corrects; "quadrotor" needs ``residual=True``.
+    uncertainty : bool
+        Add the head of the horizontal and vertical position-error log-variances.
+    normalisation : {"white", "max"}
+        Input normalisation (:class:`Normalizer`).
+    horizon : int
+        Forecast steps; must be 10 (1 s at 0.1 s).
+    step : float
+        Forecast grid step (s); must be 0.1, the grid of the features.
+    frame : {"world", "heading"}
+        Read the features in the world frame, or in each history's heading frame (rotated about the
+        vertical so that the last filtered horizontal velocity points along +x).
+    offset : bool
+        Add the start-offset head: a correction to the filtered position the forecast starts from.
+    """
 
     features: str = "vel+acc"
     hidden_size: int = 64
@@ -132,6 +166,7 @@ class ModelConfig:
             raise ValidationError(f"dropout must be a number in [0, 1); got {self.dropout!r}")
 
     def to_dict(self) -> dict[str, object]:
+        """The fields as a dict, field name to value (what a checkpoint's metadata stores)."""
         return asdict(self)
 
     def parameter_shapes(self) -> dict[str, tuple[int, ...]]:
@@ -197,7 +232,19 @@ class ModelConfig:
 @dataclass(frozen=True)
 class Normalizer:
     """Input normalisation: ``max`` divides by one scale, ``white`` maps x to (x - mean) @ W.T with
-    W the inverse of the Cholesky factor of the feature covariance (as in the VECTOR paper)."""
+    W the inverse of the Cholesky factor of the feature covariance (as in the VECTOR paper).
+
+    Parameters
+    ----------
+    mode : {"max", "white"}
+        How features are normalised (not checked here: a checkpoint's is checked when it loads or saves).
+    mean : (F,) ndarray
+        Feature mean, subtracted by "white" (zeros for "max").
+    matrix : (F, F) ndarray
+        Whitening matrix W of "white" (the identity for "max").
+    scale : float
+        Divisor of "max": the largest absolute feature value, as :meth:`fit` finds it (1.0 for "white").
+    """
 
     mode: str
     mean: FloatArray = field(default_factory=lambda: np.zeros(1))
@@ -206,7 +253,16 @@ class Normalizer:
 
     @classmethod
     def fit(cls, x: FloatArray, mode: str) -> Normalizer:
-        """Statistics of features x (..., F)."""
+        """Statistics of features x (..., F).
+
+        Parameters
+        ----------
+        x : (..., F) ndarray
+            Features, any leading shape (windows, steps).
+        mode : {"max", "white"}
+            "max": the largest absolute value (1.0 if all are zero); any other value: "white", the mean
+            and the inverse Cholesky factor of the covariance (plus 1e-9 on its diagonal).
+        """
         flat = x.reshape(-1, x.shape[-1]).astype(np.float64)
         if mode == "max":
             return cls("max", np.zeros(flat.shape[1]), np.eye(flat.shape[1]), float(np.max(np.abs(flat))) or 1.0)
@@ -216,7 +272,13 @@ class Normalizer:
         return cls("white", mean, W, 1.0)
 
     def apply(self, x: torch.Tensor) -> torch.Tensor:
-        """Normalised features, a tensor of the dtype of x (..., F)."""
+        """Normalised features, a tensor of the dtype of x (..., F). Imports torch.
+
+        Parameters
+        ----------
+        x : torch.Tensor (..., F)
+            Features.
+        """
         import torch
 
         if self.mode == "max":
@@ -226,6 +288,7 @@ class Normalizer:
         return (x - m) @ W.T
 
     def to_dict(self) -> dict[str, object]:
+        """The normaliser as JSON-ready values: mode, mean and matrix as nested lists, scale."""
         return {
             "mode": self.mode,
             "mean": np.asarray(self.mean).tolist(),
@@ -235,6 +298,13 @@ class Normalizer:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Normalizer:
+        """The normaliser that :meth:`to_dict` described.
+
+        Parameters
+        ----------
+        d : mapping
+            Its keys "mode", "mean", "matrix" and "scale", as :meth:`to_dict` writes them.
+        """
         return cls(
             str(d["mode"]), np.asarray(d["mean"], dtype=float), np.asarray(d["matrix"], dtype=float), float(d["scale"])
         )

@@ -85,12 +85,24 @@ class TrajectoryRNN(nn.Module):
         return h.view(L, 2, h.shape[1], h.shape[2]).sum(dim=1)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Map histories (B, N, input_size) to outputs (B, horizon, 3) and log-variances (B, horizon, 2) or None."""
+        """Map histories (B, N, input_size) to outputs (B, horizon, 3) and log-variances (B, horizon, 2) or None.
+
+        Parameters
+        ----------
+        x : torch.Tensor (B, N, input_size)
+            Normalised features of N history steps.
+        """
         y, logvar, _ = self.forward_all(x)
         return y, logvar
 
     def forward_all(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-        """As :meth:`forward`, and the start offset (B, 3) or None (no offset head)."""
+        """As :meth:`forward`, and the start offset (B, 3) or None (no offset head).
+
+        Parameters
+        ----------
+        x : torch.Tensor (B, N, input_size)
+            Normalised features of N history steps.
+        """
         _, state = self.gru1(x)
         if self.cell == "lstm":
             h, c = state

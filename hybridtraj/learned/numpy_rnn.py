@@ -69,7 +69,20 @@ def _gru_layer(
 
 
 def gru_encoder_decoder(weights: Mapping[str, FloatArray], x: FloatArray, horizon: int = 10) -> FloatArray:
-    """Outputs (B, horizon, 3) of the VECTOR encoder-decoder for inputs x (B, T, I), in float64."""
+    """Outputs (B, horizon, 3) of the VECTOR encoder-decoder for inputs x (B, T, I), in float64.
+
+    The reference GRU recurrence, step by step (the linear head ``fc`` only, no log-variance head).
+
+    Parameters
+    ----------
+    weights : mapping of str to array
+        The parameters of a unidirectional GRU :class:`~hybridtraj.learned.network.TrajectoryRNN` by their
+        torch names (``gru1.*``, ``gru2.*``, ``fc.*``).
+    x : (B, T, I) array_like
+        Normalised input features, T history steps of I features.
+    horizon : int
+        Decoder steps.
+    """
     w = {k: np.asarray(v, dtype=np.float64) for k, v in weights.items()}
     L = len([k for k in w if k.startswith("gru1.weight_hh_l")])
     H = w["gru1.weight_hh_l0"].shape[1]

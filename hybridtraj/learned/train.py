@@ -49,21 +49,46 @@ __all__ = [
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimiser and schedule. ``max_minutes`` stops training early (after the current epoch).
+    """Optimiser and schedule. A value that does not fit raises ValueError naming the field.
 
-    ``anneal_at`` (a fraction in (0, 1), with ``max_minutes``): once that share of the time budget has
-    passed, the learning rate is multiplied by ``gamma`` once more and the early-stopping patience starts
-    over: a budget too short for StepLR's first step (50 epochs) still ends on a lower learning rate.
-
-    ``ema`` (a decay in (0, 1), None by default): an exponential moving average of the weights, updated
-    after every optimiser step, is what the validation scores, early stopping keeps and annealing restarts
-    from; the model returned carries the averaged weights. Its time constant is ``1 / (1 - ema)`` steps
-    (0.9998: 5,000 steps, about one epoch of 1.4 million windows at batch 256).
-
-    ``distill`` (a weight in [0, 1), 0 by default; with teachers given to :func:`train`): the training
-    target of every window is ``(1 - distill)`` times the true future displacement plus ``distill`` times
-    the mean of the teachers' forecasts of the same window (knowledge distillation: one network learns
-    what an ensemble says). Validation, early stopping and the variance head's errors stay on the truth.
+    Parameters
+    ----------
+    epochs : int
+        Most epochs (passes over the training windows), >= 1.
+    batch_size : int
+        Windows per optimiser step, >= 1.
+    lr : float
+        Adam's learning rate, > 0.
+    step_size : int
+        Epochs between StepLR's decays of the learning rate, >= 1.
+    gamma : float
+        Factor of each decay (StepLR's, and ``anneal_at``'s), in (0, 1].
+    patience : int
+        Epochs without a lower validation RMSE (by 1e-5 m) after which training stops, >= 0.
+    nll_weight : float
+        Weight of the variance head's Gaussian negative log-likelihood in the loss, >= 0 (0: the head is
+        not trained).
+    seed : int
+        Seed of torch (the initialisation, dropout) and of the order of the batches, >= 0.
+    threads : int
+        Threads torch runs on during training, >= 1.
+    max_minutes : float or None
+        Time budget (minutes), > 0: training stops after the epoch that passes it; None: no budget.
+    anneal_at : float or None
+        A fraction in (0, 1), with ``max_minutes``: once that share of the time budget has passed, the
+        learning rate is multiplied by ``gamma`` once more, training goes on from the best weights so far
+        and the early-stopping patience starts over: a budget too short for StepLR's first step (50
+        epochs) still ends on a lower learning rate.
+    ema : float or None
+        A decay in (0, 1), None by default: an exponential moving average of the weights, updated after
+        every optimiser step, is what the validation scores, early stopping keeps and annealing restarts
+        from; the model returned carries the averaged weights. Its time constant is ``1 / (1 - ema)`` steps
+        (0.9998: 5,000 steps, about one epoch of 1.4 million windows at batch 256).
+    distill : float
+        A weight in [0, 1), 0 by default; with teachers given to :func:`train`: the training target of
+        every window is ``(1 - distill)`` times the true future displacement plus ``distill`` times the
+        mean of the teachers' forecasts of the same window (knowledge distillation: one network learns
+        what an ensemble says). Validation, early stopping and the variance head's errors stay on the truth.
     """
 
     epochs: int = 60
@@ -256,12 +281,40 @@ def train(
     """Train a model of ``config``; returns the best model on the validation set, calibrated. Torch runs
     on ``tc.threads`` threads meanwhile (its setting before the call is restored after it).
 
-    ``teachers`` (with ``tc.distill`` > 0): models whose mean forecast of each training window enters
-    its target (:class:`TrainConfig`); they must read the same features in the same frame as ``config``.
-
     Dropout acts between stacked layers: a 1-layer ``config`` with dropout > 0 is trained with none, and
-    the model's configuration (and its record) says dropout 0, with a UserWarning. The history's ``lr`` is
-    the rate each epoch trained at."""
+    the model's configuration (and its record) says dropout 0, with a UserWarning.
+
+    Parameters
+    ----------
+    config : ModelConfig
+        Architecture, inputs and outputs of the model to train.
+    train_set : WindowSet
+        Training windows (:func:`~hybridtraj.learned.dataset.build_windows`), of ``config``'s features; at
+        least one.
+    val_set : WindowSet
+        Validation windows (other flights'): they pick the best epoch, stop training early and calibrate
+        the variances; at least one.
+    tc : TrainConfig
+        Optimiser and schedule.
+    progress : bool
+        Show a progress bar of the epochs (tqdm).
+    record : str, pathlib.Path or None
+        A JSON file to write the configuration and the model's ``info`` to (the training history included);
+        None: none.
+    info : dict or None
+        What data and recipe made the model, copied into its ``info`` (stored in checkpoints), beside what
+        training adds (``train_config``, ``history``, ``best_val_rmse``, ...). Each epoch of the history
+        records its ``lr``, the rate it trained at.
+    teachers : sequence of LearnedModel or None
+        With ``tc.distill`` > 0 (and only then): models whose mean forecast of each training window enters
+        its target (:class:`TrainConfig`); they must read the same features in the same frame as ``config``.
+
+    Returns
+    -------
+    LearnedModel
+        The weights of the best validation epoch, with ``variance_scale`` calibrated on ``val_set`` (1 without
+        an uncertainty head).
+    """
     import torch
 
     if tc.distill > 0 and not teachers:

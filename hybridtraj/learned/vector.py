@@ -39,18 +39,48 @@ _NAME = re.compile(r"(?P<kind>pos|vel)_(?P<norm>max|white)_(?P<h>\d+)x(?P<l>\d+)
 
 
 class VectorCheckpoint:
-    """A published model: its network, kind ("pos" or "vel"), normalisation and statistics."""
+    """A published model: its network, kind ("pos" or "vel"), normalisation and statistics.
+
+    Parameters
+    ----------
+    net : TrajectoryRNN
+        The network, with the published weights (3 input features, 10 output steps).
+    kind : {"pos", "vel"}
+        A position model (21 positions in, 10 positions out, m) or a velocity model (velocities, m/s).
+    norm : {"max", "white"}
+        Its normalisation: division by ``max_velocity`` (or ``max_length``), or whitening by ``input_mean``
+        and ``L_matrix``; outputs are mapped back by the same statistics.
+    stats : dict of str to ndarray
+        The statistics file's arrays: ``input_mean`` (3,) and ``L_matrix`` (3, 3) for "white",
+        ``max_velocity`` (vel) or ``max_length`` (pos) for "max".
+    name : str
+        The checkpoint's name (its file name without the suffix, such as "vel_white_64x2").
+    """
 
     def __init__(self, net: TrajectoryRNN, kind: str, norm: str, stats: dict[str, np.ndarray], name: str) -> None:
         self.net, self.kind, self.norm, self.stats, self.name = net, kind, norm, stats, name
         self.hidden_size, self.num_layers = net.hidden_size, net.num_layers
 
     def normalise(self, x: FloatArray) -> FloatArray:
+        """Inputs x (..., 3) in physical units (m or m/s), normalised as the network reads them.
+
+        Parameters
+        ----------
+        x : (..., 3) ndarray
+            Positions (m) for a "pos" model, velocities (m/s) for "vel".
+        """
         if self.norm == "max":
             return x / self._max
         return (x - self.stats["input_mean"]) @ self.stats["L_matrix"].T
 
     def denormalise(self, y: FloatArray) -> FloatArray:
+        """Network outputs y (..., 3) back in physical units (the inverse of :meth:`normalise`).
+
+        Parameters
+        ----------
+        y : (..., 3) ndarray
+            Normalised outputs of the network.
+        """
         if self.norm == "max":
             return y * self._max
         return y @ np.linalg.inv(self.stats["L_matrix"].T) + self.stats["input_mean"]
@@ -61,14 +91,40 @@ class VectorCheckpoint:
         return float(np.asarray(self.stats[key]).reshape(-1)[0])
 
     def run(self, x: FloatArray) -> FloatArray:
-        """Raw outputs (B, 10, 3) in physical units for inputs (B, 21, 3) in physical units."""
+        """Raw outputs (B, 10, 3) in physical units for inputs (B, 21, 3) in physical units.
+
+        Parameters
+        ----------
+        x : (B, 21, 3) ndarray
+            The history on the 0.1 s grid: positions (m) for a "pos" model, velocities (m/s) for "vel".
+        """
         with torch.no_grad(), single_thread():
             y, _ = self.net(torch.as_tensor(self.normalise(x), dtype=torch.float32))
         return self.denormalise(y.numpy().astype(np.float64))
 
 
 def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | None = None) -> VectorCheckpoint:
-    """Load ``{pos,vel}_{max,white}_{H}x{L}.pth`` and its stats file (by default beside it)."""
+    """Load ``{pos,vel}_{max,white}_{H}x{L}.pth`` and its stats file (by default beside it).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The checkpoint, a weights-only PyTorch ``state_dict`` whose file name says its kind, normalisation
+        and size (such as ``vel_white_64x2.pth``).
+    stats : str, os.PathLike or None
+        Its statistics file (``.npz``); None: ``{kind}_stats.npz`` beside ``path``.
+
+    Returns
+    -------
+    VectorCheckpoint
+
+    Raises
+    ------
+    ModelNotAvailableError
+        The checkpoint or its statistics file is missing.
+    CheckpointError
+        The file name, the weights or the statistics are not those of a VECTOR model.
+    """
     p = Path(path)
     m = _NAME.search(p.name)
     if m is None:
@@ -155,6 +211,14 @@ class VectorForecaster:
 
     The covariance is not part of the published models; it is filled with a constant-velocity figure
     (the history's velocity spread) so the contract holds, and is not calibrated.
+
+    Parameters
+    ----------
+    checkpoint : VectorCheckpoint
+        The published model (:func:`load_vector`).
+    frontend : KalmanFrontEnd or None
+        None: the authors' way (finite differences of the resampled history); a front end: its smoothed
+        velocities as inputs (velocity models only).
     """
 
     min_samples = 5
@@ -172,7 +236,23 @@ class VectorForecaster:
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories at the network's grid (t_last + 0.1 k); other times are interpolated, and
-        times past its end (1 s) continue at the last forecast velocity."""
+        times past its end (1 s) continue at the last forecast velocity.
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times of each history (s), N >= :attr:`min_samples` (5).
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        future_times : (B, H) ndarray
+            Forecast times (s), strictly increasing along each row, after the row's last sample time.
+
+        Returns
+        -------
+        Forecast
+            A batch forecast: ``positions`` and ``velocities`` (B, H, 3), an uncalibrated isotropic
+            ``position_cov`` (B, H, 3, 3).
+        """
         t0 = times[:, -1:]
         if self.ckpt.kind == "pos":
             hist = _grid_history(times, positions)

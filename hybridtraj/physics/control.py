@@ -38,8 +38,19 @@ MAX_CORRECTION = 3.0  #: the position loop adds at most this speed to the refere
 
 @dataclass(frozen=True)
 class ControllerGains:
-    """Gains of :func:`control_inputs`, arrays of shape (F,): position (1/s), velocity (1/s), attitude
-    (1/s) and yaw (1/s)."""
+    """Gains of :func:`control_inputs`, one per vehicle.
+
+    Attributes
+    ----------
+    position : (F,) ndarray
+        Position-loop gain (1/s): velocity correction per metre of position error.
+    velocity : (F,) ndarray
+        Velocity-loop gain (1/s): acceleration per m/s of velocity error.
+    attitude : (F,) ndarray
+        Reduced-attitude gain (1/s): commanded body rate per radian of tilt error.
+    yaw : (F,) ndarray
+        Yaw gain (1/s): commanded body z rate per radian of yaw error.
+    """
 
     position: FloatArray
     velocity: FloatArray
@@ -55,8 +66,22 @@ def design_gains(
 ) -> ControllerGains:
     """Design the cascade's gains for each vehicle of ``params`` (see module docstring).
 
-    ``bandwidth`` (rad/s) and ``damping`` (>= 1/sqrt(2), where the LQR weights stay non-negative) may be
-    arrays of shape (F,).
+    Parameters
+    ----------
+    params : QuadrotorParams
+        One vehicle or a batch of F.
+    bandwidth : float or (F,) array_like
+        Closed-loop natural frequency of the translational loops (rad/s), positive.
+    damping : float or (F,) array_like
+        Damping ratio of the translational loops, in [1/sqrt(2), 5] (from 1/sqrt(2) the LQR weights stay
+        non-negative).
+    attitude_damping : float
+        Damping ratio of the attitude loop closed around the rate loop, in [0.3, 3].
+
+    Returns
+    -------
+    ControllerGains
+        Arrays of shape (F,) (F = 1 for a single vehicle); the yaw gain is 1 (1/s).
     """
     F = params.batch or 1
     prm = params.broadcast(F)
@@ -91,7 +116,20 @@ def design_gains(
 
 
 def random_gains(rng: np.random.Generator, params: QuadrotorParams) -> ControllerGains:
-    """Gains for tuned-by-hand autopilots: bandwidth 1.5-4 rad/s, damping 0.75-1 per vehicle."""
+    """Gains for tuned-by-hand autopilots: bandwidth 1.5-4 rad/s, damping 0.75-1 per vehicle.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the draws (uniform).
+    params : QuadrotorParams
+        One vehicle or a batch of F.
+
+    Returns
+    -------
+    ControllerGains
+        From :func:`design_gains` with the drawn bandwidths and dampings, arrays of shape (F,).
+    """
     F = params.batch or 1
     return design_gains(params, rng.uniform(1.5, 4.0, F), rng.uniform(0.75, 1.0, F))
 

@@ -176,12 +176,36 @@ class QuadrotorForecaster:
         """Say that the histories of the next call are given relative to times ``t_ref`` (B,) and positions
         ``p_ref`` (B, 3), as :class:`~hybridtraj.predictor.Predictor` gives them (relative to each history's
         last sample): the warm start of a stream then knows how much time has passed since the previous
-        fit, and shifts the previous solution by the intervals elapsed. Used by the next call only."""
+        fit, and shifts the previous solution by the intervals elapsed. Used by the next call only.
+
+        Parameters
+        ----------
+        t_ref : (B,) array_like
+            Absolute time (s) that each history's times of the next call are relative to.
+        p_ref : (B, 3) array_like
+            Absolute position (m) that each history's positions of the next call are relative to.
+        """
         self._frame = (np.asarray(t_ref, dtype=np.float64).reshape(-1), np.asarray(p_ref, dtype=np.float64))
 
     def fit(self, times: FloatArray, positions: FloatArray) -> QuadrotorFit:
         """Fit every history (see :class:`QuadrotorFit`; where a history covers fewer than :data:`MIN_BINS`
-        knots, or IPOPT does not converge, the front end's smoothed state stands in for the fit)."""
+        knots, or IPOPT does not converge, the front end's smoothed state stands in for the fit).
+
+        A single history (B = 1) warm-starts from the previous call's fit and keeps its own for the next;
+        a batch neither uses nor keeps one.
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times (s), N >= 5 when the front end estimates the noise.
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+
+        Returns
+        -------
+        QuadrotorFit
+            The state at the window's end relative to each history's last sample, with covariances.
+        """
         B = times.shape[0]
         # work relative to each history's last sample: Unix times and far-away positions cost no precision
         t_loc, p_loc = times[:, -1].copy(), positions[:, -1].copy()
@@ -268,7 +292,20 @@ class QuadrotorForecaster:
         """Per history, the manoeuvre process's standard deviation (m/s^2): fixed if ``manoeuvre_std`` was
         given, else from the jerk density q the front end chose for that history: an Ornstein-Uhlenbeck
         acceleration of time constant T (``time``; default ``manoeuvre_time``) whose increments match that
-        density has s^2 = q T / 2."""
+        density has s^2 = q T / 2, clipped to [0.2, 50] m/s^2.
+
+        Parameters
+        ----------
+        density : (B,) ndarray
+            The process density the front end chose per history (m^2/s^5 for its "ca" model).
+        time : float, optional
+            Time constant T of the manoeuvre process (s); None: ``manoeuvre_time``.
+
+        Returns
+        -------
+        (B,) ndarray
+            Standard deviations (m/s^2).
+        """
         if self.fixed_std is not None:
             return np.full(density.shape, self.fixed_std)
         T = self.manoeuvre_time if time is None else time
@@ -305,7 +342,22 @@ class QuadrotorForecaster:
         return out
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
-        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
+        """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`).
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times of each history (s), N >= :attr:`min_samples` (5).
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        future_times : (B, H) ndarray
+            Forecast times (s), strictly increasing along each row, after the row's last sample time.
+
+        Returns
+        -------
+        Forecast
+            A batch forecast: ``positions`` and ``velocities`` (B, H, 3), ``position_cov`` (B, H, 3, 3).
+        """
         B = times.shape[0]
         if times.shape[1] < self.min_samples:
             raise ValidationError(

@@ -53,10 +53,21 @@ _ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 @dataclass(frozen=True)
 class MheSolution:
-    """One fit: the decision vector ``z``, the knot states (M + 1, 10) (p, v, q), the inputs (M, 3)
-    (collective, roll rate, pitch rate), the knot accelerations (M + 1, 3), whether IPOPT converged, and
-    the Gauss-Newton covariance (12, 12) of the last knot's (p, v, a, tilt x/y, collective) ... see
-    :meth:`MovingHorizonEstimator.terminal_covariance`."""
+    """One fit of :meth:`MovingHorizonEstimator.fit` (which returns the covariance beside it).
+
+    Attributes
+    ----------
+    z : (nz,) ndarray
+        The decision vector (:attr:`MovingHorizonEstimator.nz`).
+    states : (M + 1, 10) ndarray
+        The knot states: position (m), velocity (m/s), quaternion (w, x, y, z).
+    inputs : (M, 3) ndarray
+        Per interval: collective (m/s^2), roll rate and pitch rate (rad/s).
+    accelerations : (M + 1, 3) ndarray
+        The vehicle's acceleration at each knot (m/s^2).
+    success : bool
+        Whether IPOPT converged (to its tolerance or an acceptable level) to a finite solution.
+    """
 
     z: FloatArray
     states: FloatArray
@@ -240,7 +251,22 @@ class MovingHorizonEstimator:
     def initial_guess(self, velocity: FloatArray, acceleration: FloatArray, position: FloatArray) -> FloatArray:
         """A decision vector that follows smoothed knot states (M + 1, 3) each: the knot-0 position and
         velocity, the attitude that gives each knot's acceleration, the collective and the roll and pitch
-        rates that turn one knot's attitude into the next."""
+        rates that turn one knot's attitude into the next (all within the vehicle's limits).
+
+        Parameters
+        ----------
+        velocity : (M + 1, 3) ndarray
+            Velocity at each knot (m/s).
+        acceleration : (M + 1, 3) ndarray
+            Acceleration at each knot (m/s^2).
+        position : (M + 1, 3) ndarray
+            Position at each knot (m); only the first knot's is used.
+
+        Returns
+        -------
+        (nz,) ndarray
+            A start ``z0`` for :meth:`fit`.
+        """
         M, h = self.intervals, self.window / self.intervals
         prm = self.params
         d = np.array([prm.drag_xy, prm.drag_xy, prm.drag_z])
@@ -265,7 +291,20 @@ class MovingHorizonEstimator:
         return z
 
     def shift(self, sol: MheSolution, steps: int) -> FloatArray:
-        """The previous solution moved ``steps`` intervals later: a warm start for the next fit."""
+        """The previous solution moved ``steps`` intervals later: a warm start for the next fit.
+
+        Parameters
+        ----------
+        sol : MheSolution
+            The previous fit.
+        steps : int
+            Intervals elapsed since it, clipped to [0, M]; the last interval's inputs fill the end.
+
+        Returns
+        -------
+        (nz,) ndarray
+            A start ``z0`` for :meth:`fit`: the state at knot ``steps`` (yaw removed) and the inputs after it.
+        """
         M = self.intervals
         steps = int(min(max(steps, 0), M))
         x = sol.states[steps]
@@ -296,11 +335,32 @@ class MovingHorizonEstimator:
     ) -> tuple[MheSolution, FloatArray]:
         """Solve one fit from binned measurements (see :func:`bin_measurements`) and a start ``z0``.
 
-        ``arrival`` is the arrival cost: a prior mean (6,) and covariance (6, 6) of the window's first
-        position and velocity, summarising the history before the window (from a filter); None: none.
-        ``manoeuvre_std`` overrides the estimator's for this fit (an agile history wants a wider prior).
-        Returns the solution and the Gauss-Newton covariance (9, 9) of the last knot's position,
-        velocity and acceleration.
+        Parameters
+        ----------
+        y : (M + 1, 3) ndarray
+            Median position of the samples at each knot (m).
+        d : (M + 1,) array_like
+            Mean time offset of those samples from their knot (s).
+        w : (M + 1,) array_like
+            Weight of each knot, its sample count (0: an empty bin, which weighs nothing).
+        sigma : float
+            Standard deviation of a position measurement (m), positive.
+        z0 : (nz,) array_like
+            Initial guess (:meth:`initial_guess` or :meth:`shift`).
+        arrival : tuple of (6,) and (6, 6) array_like, optional
+            The arrival cost: a prior mean and a symmetric positive definite covariance of the window's
+            first position and velocity, summarising the history before the window (from a filter);
+            None: none.
+        manoeuvre_std : float, optional
+            Overrides the estimator's ``manoeuvre_std`` (m/s^2) for this fit (an agile history wants a
+            wider prior).
+
+        Returns
+        -------
+        solution : MheSolution
+            The fit (at ``z0`` where IPOPT returned a non-finite solution; ``success`` then False).
+        covariance : (9, 9) ndarray
+            Gauss-Newton covariance of the last knot's position, velocity and acceleration.
         """
         M1 = self.intervals + 1
         if arrival is None:

@@ -103,7 +103,26 @@ class QuadrotorModel:
     # -- discretisation --------------------------------------------------------------------------
     @staticmethod
     def rk4(f: ca.Function, x: Sym, u: Sym, dt: float | ca.SX, substeps: int = 1) -> Sym:
-        """``substeps`` classical Runge-Kutta steps of ``f`` over ``dt`` with ``u`` held (symbolic)."""
+        """``substeps`` classical Runge-Kutta steps of ``f`` over ``dt`` with ``u`` held (symbolic).
+
+        Parameters
+        ----------
+        f : casadi.Function
+            ``xdot = f(x, u)``, such as :attr:`dynamics` or :attr:`rate_dynamics`.
+        x : casadi expression or array_like
+            The state at the start of the step.
+        u : casadi expression or array_like
+            The input, held over the step.
+        dt : float or casadi.SX
+            Length of the whole step (s).
+        substeps : int
+            Number of RK4 steps of ``dt / substeps`` each.
+
+        Returns
+        -------
+        casadi expression
+            The state after ``dt``.
+        """
         h = dt / substeps
         for _ in range(substeps):
             k1 = f(x, u)
@@ -114,7 +133,20 @@ class QuadrotorModel:
         return x
 
     def step_function(self, dt: float, substeps: int = 1) -> ca.Function:
-        """``x_next = F(x, u)``: an RK4 discretisation over ``dt`` of the full model."""
+        """``x_next = F(x, u)``: an RK4 discretisation over ``dt`` of the full model.
+
+        Parameters
+        ----------
+        dt : float
+            Step (s).
+        substeps : int
+            RK4 steps within ``dt``.
+
+        Returns
+        -------
+        casadi.Function
+            ``x_next = F(x, u)``, x (13,), u (4,).
+        """
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
         return ca.Function(
@@ -124,7 +156,20 @@ class QuadrotorModel:
     # -- linearisation ---------------------------------------------------------------------------
     @staticmethod
     def hover_point(position: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
-        """State and input of hover: level, at rest, collective g."""
+        """State and input of hover: level, at rest, collective g.
+
+        Parameters
+        ----------
+        position : array_like (3,), optional
+            Where the vehicle hovers (m); the origin by default.
+
+        Returns
+        -------
+        x : (13,) ndarray
+            The state: position, zero velocity, identity quaternion (1, 0, 0, 0), zero rates.
+        u : (4,) ndarray
+            The input: collective g (m/s^2), zero commanded rates.
+        """
         x = np.zeros(NX)
         if position is not None:
             x[:3] = position
@@ -133,7 +178,15 @@ class QuadrotorModel:
         return x, u
 
     def linearize(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Jacobians (A (13, 13), B (13, 4)) of the continuous dynamics at (x, u)."""
+        """Jacobians (A (13, 13), B (13, 4)) of the continuous dynamics at (x, u).
+
+        Parameters
+        ----------
+        x : array_like (13,)
+            State: position (m), velocity (m/s), quaternion (w, x, y, z), body rates (rad/s).
+        u : array_like (4,)
+            Input: collective (m/s^2), commanded body rates (rad/s).
+        """
         A, B = self.jacobians(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
         return np.asarray(A), np.asarray(B)
 

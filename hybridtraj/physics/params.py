@@ -36,14 +36,24 @@ _RANGES: dict[str, tuple[float, float]] = {
 class QuadrotorParams:
     """Parameters of one quadrotor (floats) or of a batch of F quadrotors (arrays of shape (F,)).
 
+    Each parameter is a float or an array of shape (F,) (all arrays of one shape), finite and within its
+    allowed range (checked on construction).
+
     Attributes
     ----------
-    mass : kg.
-    drag_xy, drag_z : linear rotor-drag coefficients along the body x/y and z axes (1/s).
-    thrust_to_weight : maximum collective thrust over weight (> 1).
-    max_tilt : largest angle between the body z axis and the vertical that the controller commands (rad).
-    max_rate : limit of each commanded body rate (rad/s).
-    rate_time_constant : first-order time constant of the body-rate loop (motors and rate controller), s.
+    mass : float or (F,) ndarray
+        Mass (kg), in [1e-3, 1e3].
+    drag_xy, drag_z : float or (F,) ndarray
+        Linear rotor-drag coefficients along the body x/y and z axes (1/s), in [0, 5].
+    thrust_to_weight : float or (F,) ndarray
+        Maximum collective thrust over weight, in [1.05, 10].
+    max_tilt : float or (F,) ndarray
+        Largest angle between the body z axis and the vertical that the controller commands (rad), in
+        [5, 85] degrees.
+    max_rate : float or (F,) ndarray
+        Limit of each commanded body rate (rad/s), in [0.1, 50].
+    rate_time_constant : float or (F,) ndarray
+        First-order time constant of the body-rate loop (motors and rate controller) (s), in [1e-3, 1].
     """
 
     mass: float | FloatArray = 1.0
@@ -89,7 +99,13 @@ class QuadrotorParams:
         return self.thrust_to_weight * G
 
     def broadcast(self, F: int) -> QuadrotorParams:
-        """Every parameter as an array of shape (F,)."""
+        """Every parameter as an array of shape (F,).
+
+        Parameters
+        ----------
+        F : int
+            Number of vehicles; a batch must already hold F.
+        """
         if self.batch not in (None, F):
             raise ValidationError(f"params hold {self.batch} vehicles; {F} were asked for")
         return QuadrotorParams(
@@ -97,16 +113,38 @@ class QuadrotorParams:
         )
 
     def select(self, index: int | slice | np.ndarray) -> QuadrotorParams:
-        """The vehicle(s) at ``index`` of a batch (a single vehicle for an int)."""
+        """The vehicle(s) at ``index`` of a batch (a single vehicle for an int).
+
+        Parameters
+        ----------
+        index : int, slice or ndarray
+            NumPy index into the batch axis (F,); a single vehicle counts as a batch of one.
+        """
         b = self.broadcast(self.batch or 1)
         return QuadrotorParams(**{f.name: getattr(b, f.name)[index] for f in fields(self)})
 
     def as_dict(self) -> dict[str, float | FloatArray]:
+        """The parameters as a dict, field name to value (float or (F,) array)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 def random_params(rng: np.random.Generator, F: int) -> QuadrotorParams:
-    """F vehicles drawn from ranges spanning small indoor quadrotors, camera drones and racers."""
+    """F vehicles drawn from ranges spanning small indoor quadrotors, camera drones and racers.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the draws.
+    F : int
+        Number of vehicles.
+
+    Returns
+    -------
+    QuadrotorParams
+        A batch of F: mass log-uniform in [0.03, 3] kg; uniform drag_xy in [0.05, 0.4] and drag_z in
+        [0.02, 0.2] 1/s, thrust_to_weight in [1.6, 4], max_tilt in [25, 55] degrees, max_rate in [3, 12]
+        rad/s, rate_time_constant in [0.02, 0.08] s.
+    """
     return QuadrotorParams(
         mass=np.exp(rng.uniform(np.log(0.03), np.log(3.0), F)),
         drag_xy=rng.uniform(0.05, 0.4, F),

@@ -26,8 +26,25 @@ MAX_STEP = 0.01
 
 @dataclass(frozen=True)
 class QuadrotorFlights:
-    """What :func:`fly` returns: ``times`` (S,), and per flight (F, S, ...) positions, velocities and
-    accelerations (3), attitude quaternions (4), body rates (3) and the inputs applied (4)."""
+    """What :func:`fly` returns: the true states of F flights at S sample times.
+
+    Attributes
+    ----------
+    times : (S,) ndarray
+        Sample times (s).
+    positions : (F, S, 3) ndarray
+        Positions (m).
+    velocities : (F, S, 3) ndarray
+        Velocities (m/s).
+    accelerations : (F, S, 3) ndarray
+        Accelerations (m/s^2), the model's at each sample.
+    attitudes : (F, S, 4) ndarray
+        Unit quaternions (w, x, y, z) rotating body to world.
+    rates : (F, S, 3) ndarray
+        Body rates (rad/s).
+    inputs : (F, S, 4) ndarray
+        The inputs applied from each sample: collective thrust (m/s^2) and commanded body rates (rad/s).
+    """
 
     times: FloatArray
     positions: FloatArray
@@ -63,9 +80,25 @@ def fly(
 ) -> QuadrotorFlights:
     """Fly F quadrotors along references (p, v, a), each (F, S, 3), sampled on ``t`` (S,), uniform.
 
-    ``substeps``: control and RK4 steps per output step, at least (more where the output step is longer
-    than :data:`MAX_STEP`). Returns the true states at ``t`` (the accelerations are the model's, at each
-    sample).
+    Parameters
+    ----------
+    t : (S,) ndarray
+        Uniform, increasing sample times (s).
+    reference : tuple of 3 (F, S, 3) ndarrays
+        Finite reference positions (m), velocities (m/s) and accelerations (m/s^2) at ``t``; each flight
+        starts on its reference.
+    params : QuadrotorParams
+        One vehicle (the same for every flight) or a batch of F.
+    gains : ControllerGains
+        Gains of the F vehicles, as :func:`~hybridtraj.physics.design_gains` returns them.
+    substeps : int
+        Control and RK4 steps per output step, at least (more where the output step is longer than
+        :data:`MAX_STEP`).
+
+    Returns
+    -------
+    QuadrotorFlights
+        The true states at ``t`` (the accelerations are the model's, at each sample).
     """
     check_int("substeps", substeps, 1)
     rp, rv, ra = reference
