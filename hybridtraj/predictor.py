@@ -273,8 +273,8 @@ class Predictor:
             Number of forecast points.
         history : float
             How much of the most recent history the forecaster uses (s).
-        max_gap : float
-            A gap between samples longer than this (s) restarts the front end (inf: never).
+        max_gap : float or None
+            A gap between samples longer than this (s) restarts the front end; None: 1 s (inf: never).
         mirror : bool
             Average each forecast with that of the histories mirrored in a vertical plane (see above).
         ensemble : bool
