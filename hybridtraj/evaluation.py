@@ -315,9 +315,9 @@ def dirty_input_report(
 ) -> list[str]:
     """The issues' dirty-input scenarios at 0.05 m noise (20% dropped + jitter +-30 ms; 3% outliers of 5 m):
     one line per scenario with each method's score and its ratio to ``clean`` (the same flights at 0.05 m
-    noise alone). The scenarios use ``clean``'s stride (``stride``, if given, must equal it) and seed, so
-    that a ratio compares the same windows with the same noise on each sample (:func:`corrupt_windows` draws
-    the noise first).
+    noise alone). The scenarios use ``clean``'s stride (``stride``, if given, must equal it), seed and windows
+    (``dt``, ``history``, ``horizon``), so that a ratio compares the same windows with the same noise on each
+    sample (:func:`corrupt_windows` draws the noise first).
 
     Parameters
     ----------
@@ -353,7 +353,10 @@ def dirty_input_report(
         ("20% dropped + jitter +-30 ms", InputCorruption(noise_std=0.05, drop_fraction=0.2, jitter=0.03)),
         ("3% outliers of 5 m", InputCorruption(noise_std=0.05, outlier_fraction=0.03)),
     ):
-        ev = evaluate(forecasters, flights, cor, stride=clean.stride, seed=clean.seed)
+        ev = evaluate(
+            forecasters, flights, cor, stride=clean.stride, seed=clean.seed, dt=clean.dt, history=clean.history,
+            horizon=clean.horizon,
+        )  # fmt: skip
         ratios = ", ".join(f"{m} {ev.score(m):.3f} m ({ev.score(m) / clean.score(m):.3f}x)" for m in forecasters)
         lines.append(f"{label} at 0.05 m noise: {ratios}")
     return lines
@@ -417,6 +420,10 @@ class Evaluation:
         Seed of the corruption: flight i was corrupted with ``seed + i`` (see :func:`flight_windows`).
     stride : int
         Grid samples between window starts.
+    dt : float
+        Spacing of the grid the flights were resampled on (s).
+    history, horizon : int
+        Grid samples of each window's history and forecast.
     """
 
     corruption: InputCorruption
@@ -424,6 +431,9 @@ class Evaluation:
     windows: dict[str, int] = field(default_factory=dict)
     seed: int = 0  # flight i was corrupted with seed + i (see flight_windows)
     stride: int = 5  # grid samples between window starts
+    dt: float = 0.1
+    history: int = 21
+    horizon: int = 10
 
     @property
     def methods(self) -> list[str]:
@@ -548,7 +558,7 @@ def evaluate(
     """
     from tqdm import tqdm
 
-    ev = Evaluation(corruption, seed=seed, stride=stride)
+    ev = Evaluation(corruption, seed=seed, stride=stride, dt=dt, history=history, horizon=horizon)
     per_family: dict[str, list[tuple[Windows, dict[str, tuple], FloatArray, np.ndarray]]] = {}
     bar = tqdm(total=len(flights) * len(forecasters), desc="forecasts", unit="run", disable=None if progress else True)
     for i, (family, track) in enumerate(flights):

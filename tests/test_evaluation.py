@@ -11,6 +11,7 @@ from hybridtraj.evaluation import (
     InputCorruption,
     Windows,
     corrupt_windows,
+    dirty_input_report,
     evaluate,
     flight_family,
     load_flight,
@@ -315,6 +316,28 @@ def test_evaluate_cv_on_two_recorded_flights(flights_dir):
         assert np.isfinite(s["rmse"]) and 0 < s["rmse"] < 10.0
         assert all(np.isfinite(s["rmse_by_step"])) and 0.0 <= s["coverage"] <= 1.0
     assert np.isfinite(ev.score("cv"))
+
+
+def test_the_dirty_scenarios_use_the_clean_evaluations_windows(sim_flights, monkeypatch):
+    """clean evaluated with other windows (history 11, horizon 5, dt 0.2) was divided by scenarios run with the
+    default windows: ratios of different windows, and nothing said so."""
+    import hybridtraj.evaluation as E
+
+    fcs = {"cv": Predictor("cv").forecaster}
+    clean = evaluate(
+        fcs, sim_flights, InputCorruption(noise_std=0.05), stride=5, seed=11, dt=0.2, history=11, horizon=5
+    )
+    assert (clean.dt, clean.history, clean.horizon) == (0.2, 11, 5)
+    seen = []
+    real = E.evaluate
+
+    def spy(*args, **kw):  # noqa: ANN002, ANN003, ANN202
+        seen.append((kw["dt"], kw["history"], kw["horizon"], kw["stride"], kw["seed"]))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(E, "evaluate", spy)
+    lines = dirty_input_report(fcs, sim_flights, clean)
+    assert len(lines) == 2 and seen == [(0.2, 11, 5, 5, 11)] * 2
 
 
 def test_step_table_lists_the_rmse_at_every_step(sim_flights):

@@ -189,3 +189,18 @@ def test_export_creates_the_folder(tmp_path, model):
 
     out = export_onnx(model, tmp_path / "new" / "m.onnx")
     assert out.is_file() and out.parent.name == "new"
+
+
+def test_a_normaliser_mode_is_checked_and_the_reference_gru_refuses_a_bidirectional_one():
+    """A typo in the mode gave a whitening normaliser; bidirectional weights ended in a KeyError."""
+    from hybridtraj.learned.model import Normalizer
+    from hybridtraj.learned.numpy_rnn import gru_encoder_decoder
+
+    x = np.random.default_rng(0).normal(size=(50, 4))
+    assert Normalizer.fit(x, "white").mode == "white" and Normalizer.fit(x, "max").mode == "max"
+    with pytest.raises(ValidationError, match="mode must be 'max' or 'white'; got 'whitee'"):
+        Normalizer.fit(x, "whitee")
+    net = TrajectoryRNN(input_size=3, hidden_size=4, num_layers=1, bidirectional=True)
+    weights = {k: v.detach().numpy() for k, v in net.state_dict().items()}
+    with pytest.raises(ValueError, match="unidirectional GRU networks; got a bidirectional one"):
+        gru_encoder_decoder(weights, np.zeros((2, 21, 3)))

@@ -357,6 +357,29 @@ def test_mhe_recovers_the_state_and_inputs_it_generated():
     assert cov.shape == (9, 9) and np.all(np.linalg.eigvalsh(cov) > 0)
 
 
+def test_mhe_takes_lists_and_the_forecaster_refuses_a_cv_front_end():
+    """A list y reached y.shape (AttributeError), as d, w and z0 did not; a cv front end's density (m^2/s^3)
+    was read as a jerk density (m^2/s^5), shrinking the forecast's std by 2.6x on a gentle track."""
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.physics import QuadrotorForecaster
+    from hybridtraj.physics.mhe import MovingHorizonEstimator, bin_measurements
+
+    rng = np.random.default_rng(8)
+    mhe = MovingHorizonEstimator(QuadrotorParams(), manoeuvre_std=3.0, manoeuvre_time=1.0)
+    x0 = np.zeros(10)
+    x0[6] = 1.0
+    t, _, y = _mhe_flight(mhe, np.column_stack([np.full(10, G), np.zeros(10), np.zeros(10)]), x0, 0.01, rng)
+    yb, d, w = bin_measurements(t, y - y[-1], t[-1], mhe.window, mhe.intervals)
+    z0 = mhe.initial_guess(np.zeros((11, 3)), np.zeros((11, 3)), np.zeros((11, 3)))
+    a, _ = mhe.fit(yb, d, w, 0.01, z0)
+    b, _ = mhe.fit(yb.tolist(), d.tolist(), w.tolist(), 0.01, z0.tolist())
+    np.testing.assert_array_equal(a.states, b.states)
+    with pytest.raises(ValidationError, match="y must have shape"):
+        mhe.fit(yb[:-1].tolist(), d, w, 0.01, z0)
+    with pytest.raises(ValidationError, match=r"frontend must be a constant-acceleration front end.*model='cv'"):
+        QuadrotorForecaster(frontend=KalmanFrontEnd("cv"))
+
+
 def test_mhe_respects_the_limits():
     from hybridtraj.physics.mhe import MovingHorizonEstimator, bin_measurements
 

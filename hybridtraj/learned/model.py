@@ -260,9 +260,11 @@ class Normalizer:
         x : (..., F) ndarray
             Features, any leading shape (windows, steps).
         mode : {"max", "white"}
-            "max": the largest absolute value (1.0 if all are zero); any other value: "white", the mean
-            and the inverse Cholesky factor of the covariance (plus 1e-9 on its diagonal).
+            "max": the largest absolute value (1.0 if all are zero); "white": the mean and the inverse
+            Cholesky factor of the covariance (plus 1e-9 on its diagonal).
         """
+        if mode not in ("max", "white"):
+            raise ValidationError(f"mode must be 'max' or 'white'; got {mode!r}")
         flat = x.reshape(-1, x.shape[-1]).astype(np.float64)
         if mode == "max":
             return cls("max", np.zeros(flat.shape[1]), np.eye(flat.shape[1]), float(np.max(np.abs(flat))) or 1.0)

@@ -84,6 +84,8 @@ def gru_encoder_decoder(weights: Mapping[str, FloatArray], x: FloatArray, horizo
         Decoder steps.
     """
     w = {k: np.asarray(v, dtype=np.float64) for k, v in weights.items()}
+    if any(k.endswith("_reverse") for k in w):
+        raise ValueError("gru_encoder_decoder handles unidirectional GRU networks; got a bidirectional one")
     L = len([k for k in w if k.startswith("gru1.weight_hh_l")])
     H = w["gru1.weight_hh_l0"].shape[1]
     B = x.shape[0]

@@ -101,7 +101,8 @@ class QuadrotorForecaster:
     model_mismatch : float
         Position error (m) the nominal model is allowed beside the measurement noise in the fit.
     frontend : KalmanFrontEnd, optional
-        Estimates the noise level and the starting point of each fit.
+        Estimates the noise level and the starting point of each fit; a constant-acceleration one
+        (``model="ca"``, the default).
     """
 
     name = "quadrotor"
@@ -145,6 +146,12 @@ class QuadrotorForecaster:
         self.covariance_scale = check_positive("covariance_scale", covariance_scale)
         self.model_mismatch = check_positive("model_mismatch", model_mismatch, allow_zero=True)
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
+        if getattr(self.frontend, "model", "ca") != "ca":
+            raise ValidationError(
+                "frontend must be a constant-acceleration front end (model='ca'): the fit starts from its "
+                "acceleration and reads its density as a jerk density (m^2/s^5) for the manoeuvre process; got "
+                f"model={self.frontend.model!r}"
+            )
         g = design_gains(params)  # the rollout's attitude loop (designed once: an LQR per call is not free)
         self._gains = tuple(float(getattr(g, k)[0]) for k in g.__dataclass_fields__)
         self._last: tuple[float, FloatArray, MheSolution] | None = None  # (t_end, last position, solution)

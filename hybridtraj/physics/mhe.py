@@ -375,6 +375,7 @@ class MovingHorizonEstimator:
                 L0 = np.linalg.cholesky(np.linalg.inv(P0)).T  # L0^T L0 = P^-1
             except np.linalg.LinAlgError:
                 raise ValidationError("arrival's covariance must be symmetric positive definite") from None
+        y = np.asarray(y, dtype=float)
         if y.shape != (M1, 3):
             raise ValidationError(f"y must have shape ({M1}, 3); got {y.shape}")
         d, w, z0 = (np.asarray(a, dtype=float) for a in (d, w, z0))
