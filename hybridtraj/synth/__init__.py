@@ -3,7 +3,7 @@ measurement models (noise, outliers, dropped samples, timestamp jitter). Everyth
 
 from .flights import ALL_KINDS, KINDS, SimulatedFlights, simulate_flights
 from .measurement import add_noise, add_outliers, drop_samples, jitter_times
-from .references import agiles, circles, dashes, hovers, infinities, lines, races, sticks, sweeps, tours
+from .references import agiles, circles, cruises, dashes, hovers, infinities, lines, races, sticks, sweeps, tours
 from .vehicle import VehicleParams, fly, random_params
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "sticks",
     "agiles",
     "dashes",
+    "cruises",
     "VehicleParams",
     "fly",
     "random_params",

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 __all__ = ["KINDS", "ALL_KINDS", "VEHICLES", "SimulatedFlights", "simulate_flights"]
 
 KINDS = ("circle", "infinity", "line", "tour", "hover")  #: the default mix (the VECTOR paper's shapes and more)
-ALL_KINDS = (*KINDS, "sweep", "race", "stick", "agile", "dash")  #: every reference shape there is
+ALL_KINDS = (*KINDS, "sweep", "race", "stick", "agile", "dash", "cruise")  #: every reference shape there is
 VEHICLES = ("quadrotor", "pointmass")
 _CHUNK = 512  #: quadrotor flights integrated together
 _GENERATORS = {
@@ -40,6 +40,7 @@ _GENERATORS = {
     "stick": references.sticks,
     "agile": references.agiles,
     "dash": references.dashes,
+    "cruise": references.cruises,
 }
 
 

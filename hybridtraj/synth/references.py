@@ -14,6 +14,7 @@ as common as fast ones); ``hovers`` is a tour at walking pace within a few metre
 inspection); ``sweeps`` are excitation manoeuvres as flown for system identification, dead-reckoning
 datasets and survey zig-zags: a slow tour with an oscillation of 0.2-0.8 Hz along one axis (vertical, or
 a horizontal direction), between sinusoidal and triangular in shape, switched on and off in bouts;
+``cruises`` fly long straight legs (60-400 m) at steady speeds of 3-20 m/s (transit and survey flight);
 ``races`` fly laps of a closed gate course (5-8 gates within 6-25 m of its centre) at 3-14 m/s;
 ``sticks`` are flown by hand in velocity mode (as PX4's position mode or a DJI's sticks): the pilot
 holds random velocity commands for a few tenths of a second to a few seconds and the vehicle chases
@@ -106,6 +107,28 @@ def agiles(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
 
 def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10.0) -> Reference:
     """Straight legs between random waypoints, each with accelerate / cruise / decelerate / hover."""
+    return _legs(t, rng, F, (5.0, 40.0), (0.3, max_speed), (0.5, 8.0), (0.0, 3.0))
+
+
+def cruises(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Long straight legs (60-400 m) at a steady cruise speed log-uniform in 3-20 m/s, the speed changed at
+    0.5-4 m/s^2 at each end, a pause of up to 1 s between legs: transit and survey flight, where the speed
+    holds for tens of seconds (the lines above reach 10 m/s for a few seconds at most)."""
+    return _legs(t, rng, F, (60.0, 400.0), (3.0, 20.0), (0.5, 4.0), (0.0, 1.0))
+
+
+def _legs(
+    t: FloatArray,
+    rng: np.random.Generator,
+    F: int,
+    length: tuple[float, float],
+    speed: tuple[float, float],
+    accel: tuple[float, float],
+    pause: tuple[float, float],
+) -> Reference:
+    """Straight legs between random waypoints, each of a length uniform in ``length`` (m), a peak speed
+    log-uniform in ``speed`` (m/s), reached and left at an acceleration uniform in ``accel`` (m/s^2; a
+    triangular profile where the leg is too short), then a hover uniform in ``pause`` (s)."""
     S = t.shape[0]
     pos = np.empty((F, S, 3))
     vel = np.zeros((F, S, 3))
@@ -119,15 +142,15 @@ def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10
             d = rng.normal(size=3)
             d[2] *= 0.3
             d /= np.linalg.norm(d)
-            L = rng.uniform(5.0, 40.0)
-            vmax = float(np.exp(rng.uniform(np.log(0.3), np.log(max_speed))))
-            amax = rng.uniform(0.5, 8.0)
+            L = rng.uniform(*length)
+            vmax = float(np.exp(rng.uniform(np.log(speed[0]), np.log(speed[1]))))
+            amax = rng.uniform(*accel)
             ta = vmax / amax
             if amax * ta * ta > L:  # triangular profile
                 ta = np.sqrt(L / amax)
                 vmax = amax * ta
             tc = (L - amax * ta * ta) / vmax
-            hover = rng.uniform(0.0, 3.0)
+            hover = rng.uniform(*pause)
             segs.append((tt, ta, tc, amax, p0.copy(), d))
             p0 = p0 + L * d
             tt += 2 * ta + tc + hover
