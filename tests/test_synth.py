@@ -301,6 +301,35 @@ def test_lines_speed_and_acceleration_limits():
     np.testing.assert_allclose(np.gradient(pos, T_REF, axis=1)[:, 2:-2], vel[:, 2:-2], atol=0.05)
 
 
+def test_cruises_hold_steady_speeds_on_long_straight_legs():
+    from hybridtraj.synth import cruises
+
+    t = np.arange(0.0, 120.0, 0.05)
+    pos, vel, acc = cruises(t, np.random.default_rng(7), 8)
+    speed = np.linalg.norm(vel, axis=-1)
+    assert speed.max() <= 20.0 + 1e-9 and np.linalg.norm(acc, axis=-1).max() <= 4.0 + 1e-9
+    np.testing.assert_allclose(np.linalg.norm(np.cross(vel, acc), axis=-1), 0.0, atol=1e-9)  # straight legs
+    steady = (np.linalg.norm(acc, axis=-1) == 0.0) & (speed > 0.1)
+    assert steady.mean() > 0.6 and (steady & (speed > 12.0)).any()  # mostly at a steady cruise, some of it fast
+    np.testing.assert_allclose(np.gradient(pos, t, axis=1)[:, 2:-2], vel[:, 2:-2], atol=0.05)
+
+
+def test_the_shipped_models_flights_are_drawn_as_they_were():
+    """The shipped default's command reproduces its flights only while every kind it names draws as it did:
+    the last positions of a small draw of its kinds, taken before the cruise kind shared the lines' code."""
+    kinds = ("circle", "infinity", "line", "tour", "hover", "sweep", "agile", "dash", "sweep")
+    sim = simulate_flights(18, duration=30.0, rate=10.0, kinds=kinds, seed=3, vehicle="pointmass")
+    last = [
+        [-8.7009, 32.1155, 14.9679], [-0.8867, -20.4525, 8.3847], [28.0681, -35.2562, -21.2201],
+        [12.821, -8.0667, 14.164], [30.5786, -22.2527, 5.5041], [-35.5678, -31.195, 11.6763],
+        [-24.2223, -0.7728, 9.4766], [-23.1498, 42.7847, 8.5182], [-11.8044, -21.9908, 16.7763],
+        [-11.5112, -4.9703, 11.5804], [-13.9438, 8.788, 15.7627], [-1.4047, -38.3545, 36.3311],
+        [-22.5047, 56.0228, 9.5636], [-31.77, 38.1777, 6.7634], [-24.5214, -26.3577, 17.3958],
+        [-27.3761, 6.1319, 12.4275], [6.704, -35.1071, 15.9228], [0.1687, -1.7894, 13.4915],
+    ]  # fmt: skip
+    np.testing.assert_allclose(sim.positions[:, -1, :], last, rtol=0, atol=1e-4)
+
+
 def test_tours_are_smooth_and_start_at_rest():
     pos, vel, acc = tours(T_REF, np.random.default_rng(6), 6, 10.0)
     np.testing.assert_allclose(vel[:, 0], 0.0, atol=1e-9)  # clamped spline
