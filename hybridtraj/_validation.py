@@ -80,11 +80,15 @@ def check_position_range(name: str, arr: FloatArray) -> None:
         )
 
 
-def check_times(name: str, times: FloatArray, min_len: int = 1) -> None:
-    """Check a time axis along the last dimension: finite, strictly increasing, long enough."""
-    check_finite(name, times)
+def check_times(name: str, times: FloatArray, min_len: int = 1, forecast: bool = False) -> None:
+    """Check a time axis along the last dimension: finite, strictly increasing, long enough (``forecast``:
+    the times asked for, not sample times, as the messages then say)."""
+    check_finite(name, times, "forecast times must be finite" if forecast else "drop or repair that sample")
     if times.shape[-1] < min_len:
-        raise ValidationError(f"{name} must hold at least {min_len} samples; got {times.shape[-1]}")
+        what = "forecast time" if forecast else "sample"
+        raise ValidationError(
+            f"{name} must hold at least {min_len} {what}{'s' if min_len != 1 else ''}; got {times.shape[-1]}"
+        )
     if times.shape[-1] > 1:
         d = np.diff(times, axis=-1)
         if (d <= 0).any():
@@ -94,7 +98,8 @@ def check_times(name: str, times: FloatArray, min_len: int = 1) -> None:
             where = f"{k + 1}" if len(idx) == 1 else f"{(*idx[:-1], k + 1)}"  # (row, sample) in a batch
             raise ValidationError(
                 f"{name} must be strictly increasing; got {kind} times at index {where} "
-                f"({times[idx[:-1] + (k,)]} then {times[idx[:-1] + (k + 1,)]}); sort the samples and drop duplicates"
+                f"({times[idx[:-1] + (k,)]} then {times[idx[:-1] + (k + 1,)]}); "
+                + ("sort them" if forecast else "sort the samples and drop duplicates")
             )
 
 

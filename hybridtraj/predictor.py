@@ -392,14 +392,14 @@ class Predictor:
         if a.ndim == 0:  # one forecast time
             a = a.reshape(1)
         if a.ndim == 1:
-            check_times("at", a)  # the index in a message is then the caller's own (k, not (0, k))
+            check_times("at", a, forecast=True)  # the index in a message is then the caller's own (k, not (0, k))
             a = np.broadcast_to(a, (t_last.shape[0], a.shape[0]))
         elif single:
             check_shape("at", a, (1, None), "(forecast times: (H,) or (1, H))", "H")
-            check_times("at", a)
+            check_times("at", a, forecast=True)
         else:
             check_shape("at", a, (t_last.shape[0], None), "(forecast times: (H,) for every history, or (B, H))", "H")
-            check_times("at", a)
+            check_times("at", a, forecast=True)
         early = np.flatnonzero(a[:, 0] <= t_last)
         if early.size:
             b = int(early[0])

@@ -132,3 +132,18 @@ def test_steps_all_longer_than_max_gap_are_named_once():
         pred.predict(ms, p)  # once
         Predictor("cv").predict(t, p)  # seconds: nothing to say
         Predictor("cv", max_gap=np.inf).predict(ms, p)
+
+
+def test_bad_forecast_times_are_named_as_forecast_times():
+    """NaN in ``at`` was told "(drop or repair that sample)", an empty one "at least 1 samples"."""
+    t, p = _utm_track()
+    pred = Predictor("cv")
+    last = t[-1]
+    with pytest.raises(ValidationError, match=r"at must be finite; got nan at index \(1,\) \(forecast times must be"):
+        pred.predict(t, p, at=[last + 0.1, np.nan])
+    with pytest.raises(ValidationError, match=r"^at must hold at least 1 forecast time; got 0$"):
+        pred.predict(t, p, at=np.zeros(0))
+    with pytest.raises(ValidationError, match=r"at must be strictly increasing; .*sort them$"):
+        pred.predict(t, p, at=[last + 0.2, last + 0.1])
+    with pytest.raises(ValidationError, match=r"times must be finite; .*\(drop or repair that sample\)"):
+        pred.predict(np.r_[t[:-1], np.nan], p)

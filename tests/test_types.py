@@ -76,7 +76,7 @@ class TestTrack:
         "times, positions, exc, match",
         [
             (np.zeros((2, 3)), np.zeros((2, 3)), ValidationError, r"times must have shape \(N,\); got \(2, 3\)"),
-            (np.zeros(0), np.zeros((0, 3)), ValidationError, "times must hold at least 1 samples; got 0"),
+            (np.zeros(0), np.zeros((0, 3)), ValidationError, "times must hold at least 1 sample; got 0"),
             ([0.0, np.nan, 2.0], np.zeros((3, 3)), ValidationError, r"times must be finite; got nan at index \(1,\)"),
             (
                 [0.0, 2.0, 1.0],
