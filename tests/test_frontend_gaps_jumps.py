@@ -123,10 +123,30 @@ def test_going_back_over_a_run_is_the_same_in_every_implementation(order, robust
         for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "forced", "loglik"):
             np.testing.assert_array_equal(getattr(res, f)[b], getattr(one, f)[0], err_msg=f)
             np.testing.assert_array_equal(getattr(gen, f)[b], getattr(one, f)[0], err_msg=f)
-        # never more than three rejections in a row; a forced sample is the first after an accepted one
+        # a forced sample comes after at most three rejections in a row
         acc, forced = res.accepted[b], res.forced[b]
         for k in np.flatnonzero(forced):
-            assert k == 0 or acc[k - 1] or res.reset[b, k - 1]
+            assert k < 4 or acc[k - 4 : k].any() or res.reset[b, k - 3 : k + 1].any()
+
+
+@pytest.mark.parametrize("method", ["cv", "default"])
+def test_an_outlier_just_before_a_jump_is_not_taken_for_it(method):
+    """A lone 8 m outlier, then a 3 m jump on the last three samples: going back to the run's first sample
+    forced the outlier and rejected the jump's samples after it (the forecast 12 m off); the run's samples are
+    tried in turn, each kept only if the sample after it fits, so the jump is followed from its first sample."""
+    rng = np.random.default_rng(1)
+    t = np.arange(21) * 0.1
+    truth = np.column_stack([2.0 * t, np.zeros_like(t), np.full_like(t, 10.0)])
+    p = truth + rng.normal(0.0, 0.05, truth.shape)
+    p[-3:, 1] += 3.0
+    p[-4] += [0.0, -8.0, 6.0]
+    pred = Predictor.load() if method == "default" else Predictor(method)
+    f = pred.predict(t, p)
+    assert np.linalg.norm(f.positions[0] - [2.0 * (t[-1] + 0.1), 3.0, 10.0]) < 0.3
+    res = kalman_filter(t[None], p[None], KinematicModel(3, 1.0), np.array([0.05**2]))
+    assert not res.accepted[0, -4] and res.accepted[0, -3:].all() and res.forced[0, -3] and res.forced.sum() == 1
+    est = KalmanFrontEnd().smooth(Track(t, p))
+    assert np.abs(est.position[-4] - truth[-4]).max() < 0.3  # the outlier rejected, the track before kept
 
 
 def test_the_samples_a_jump_hid_are_smoothed_onto_the_new_track():

@@ -90,10 +90,17 @@ def filter_track(
         fresh0 = False
     rejections = 0
     loglik = 0.0
-    # a forced acceptance goes back to the first rejected sample of its run (kalman._run): its prior
-    snap_k = -1  # (the index of that sample, or -1 outside a run) and its predicted state
+    # a run of rejections that ends outside the gate goes back to its first sample and tries its samples in
+    # turn (kalman._run): the prior of the run's first sample (snap_k: its index, -1 outside a run), the
+    # log-likelihood then, the sample on trial (cand: its place in the run, -1: none), the run's samples
+    # seen since going back, and whether the next sample decides the trial (check)
+    snap_k = -1
     s0 = s1 = s2 = t0 = t1 = t2 = u0 = u1 = u2 = 0.0
     c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    snap_ll = 0.0
+    cand = -1
+    seen = 0
+    check = False
     replay = False
     k = 0
     while k < N:
@@ -132,6 +139,8 @@ def filter_track(
                 p11, p12, p22 = rc[0, 1, 1], rc[0, 1, 2], rc[0, 2, 2]
                 rejections = 0
                 snap_k = -1
+                cand = -1
+                check = False
                 fresh = False
             elif fresh:  # from this sample alone: it is the prior, and is not applied again
                 x0, x1, x2 = a_z, 0.0, 0.0
@@ -141,6 +150,8 @@ def filter_track(
                 p11, p12, p22 = pv0, 0.0, pa0
                 rejections = 0
                 snap_k = -1
+                cand = -1
+                check = False
         else:
             fresh = fresh0
         if store:
@@ -154,18 +165,41 @@ def filter_track(
         if not gated:
             ok = obs
         else:
-            forced = rejections >= max_rejections or replay
             inside = (d2 <= g) or (yy <= mo2)
-            ok = obs and (inside or fresh or forced)
-            if obs and forced and not (inside or fresh) and snap_k >= 0 and not replay:
-                # back to the run's first rejected sample: forced there, the rest of the run filtered again
+            trial_here = False
+            back = False
+            if obs and check and not fresh:
+                # the sample after the one on trial: the trial holds if this one is inside the gate it gives
+                check = False
+                if inside:
+                    cand = -1
+                    snap_k = -1
+                else:  # the run's next sample on trial (the one that ended the run comes last)
+                    cand = cand + 1
+                    back = True
+            elif obs and cand >= 0:
+                trial_here = seen == cand
+                seen = seen + 1
+            forced = rejections >= max_rejections or trial_here
+            if obs and forced and not (inside or fresh) and snap_k >= 0 and cand < 0:
+                cand = 0  # a run ended outside the gate: back to its first sample, the first on trial
+                back = True
+            if back:
                 k = snap_k
                 x0, x1, x2, y0, y1, y2, w0, w1, w2 = s0, s1, s2, t0, t1, t2, u0, u1, u2
                 p00, p01, p02, p11, p12, p22 = c00, c01, c02, c11, c12, c22
-                snap_k = -1
+                loglik = snap_ll
                 rejections = 0
+                seen = 0
                 replay = True
                 continue
+            ok = obs and (inside or fresh or forced)
+            if trial_here:
+                if cand < max_rejections:
+                    check = True  # the next observed sample decides
+                else:  # the sample that ended the run: forced, as no earlier one fitted the sample after it
+                    cand = -1
+                    snap_k = -1
             if obs and forced and not (inside or fresh):
                 # a manoeuvre, not an outlier: the prior position variance is inflated to put the sample
                 # on the gate, and decorrelated from the higher states (see kalman.kalman_filter)
@@ -179,13 +213,15 @@ def filter_track(
             loglik = loglik + -0.5 * (d2 + 3.0 * math.log(S) + 3.0 * _LOG2PI)
         if ok:
             rejections = 0
-            snap_k = -1
+            if cand < 0:  # (a trial keeps the run's start until the sample after it decides)
+                snap_k = -1
         elif obs:
             rejections = rejections + 1
-            if rejections == 1:  # a run starts: its prior, which the rejection left as it was
+            if rejections == 1 and cand < 0:  # a run starts: its prior, which the rejection left as it was
                 snap_k = k
                 s0, s1, s2, t0, t1, t2, u0, u1, u2 = x0, x1, x2, y0, y1, y2, w0, w1, w2
                 c00, c01, c02, c11, c12, c22 = p00, p01, p02, p11, p12, p22
+                snap_ll = loglik
         replay = False
         if ok and not fresh:
             k0, k1, k2 = p00 / S, p01 / S, p02 / S
@@ -217,8 +253,7 @@ def ca_filter(T, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, prior, has_i
     gap starts from the robust start of the samples after it (:func:`segment_start`), ``m0``/``c0``
     (B, 3, 3) a prior at the first sample when ``has_init``. Writes the log-likelihoods into ``ll`` (B,)
     and, when ``store``, the filtered and predicted rows into ``sf``/``sp`` (B, N, 18) and into ``acc``
-    (B, N) int8: 0 rejected, 1 accepted, 2 accepted by force (the first of ``max_rejections`` rejections,
-    gone back to: see :func:`~.kalman.kalman_filter`).
+    (B, N) int8: 0 rejected, 1 accepted, 2 accepted by force (see :func:`~.kalman.kalman_filter`).
     (The prior's entries travel as one tuple: numba 0.68's dispatcher keeps ~400 bytes per call of a
     function of exactly 20 arguments until the garbage collector runs; this one has 19.)
     """

@@ -20,10 +20,12 @@ and the order of operations are identical, so both give the same numbers.
 Robustness: an update whose innovation fails a chi-square test on the 3-D innovation
 (``d^2 = |y|^2 / S > gate``) and is longer than ``min_outlier`` metres is skipped, so an outlier is
 rejected rather than followed; when the sample after ``max_rejections`` rejections in a row is outside the
-gate too, the filter concludes that the target really moved: it goes back to the first sample of the run,
-accepts it with its prior position variance inflated to put it on the gate (and decorrelated from the
-higher states), so a jump moves the position without throwing the velocity estimate, and filters the
-rest of the run again, so that none of its samples is lost; the smoother does not bridge that step. A
+gate too, the filter concludes that the target really moved. It goes back over the run and accepts by force
+the first of its samples that the sample after it agrees with (falls inside the gate of the state it
+gives), or the sample that ended the run if none does: its prior position variance is inflated to put it
+on the gate (and decorrelated from the higher states), so a jump moves the position without throwing the
+velocity estimate, and the samples after it are filtered again, so that a jump loses none of its samples
+and an outlier just before it is not taken for it. The smoother does not bridge that step. A
 step longer than ``max_gap`` seconds re-initialises the filter, from that sample or (``robust_restarts``)
 from the robust start of the samples after the gap; the smoother does not bridge it either.
 """
@@ -74,8 +76,9 @@ class FilterResult:
         Gaussian log-likelihood of the accepted innovations after each (re)start.
     forced : (B, N) bool
         Whether the sample was accepted by force, with its prior inflated onto the gate (a jump or a
-        manoeuvre the model did not expect): the first of ``max_rejections`` rejected samples in a row
-        whose next sample is outside the gate too (the samples after it are then filtered again). The smoother does not
+        manoeuvre the model did not expect): of a run of ``max_rejections`` rejected samples whose next
+        sample is outside the gate too, the first that the sample after it agrees with, or that next sample
+        (the samples after it are then filtered again). The smoother does not
         bridge such a step, as it does not bridge a restart: the inflated prior is no process noise the
         backward pass could explain the jump with, and bridging it would smear the jump over the
         samples accepted before it.
@@ -207,8 +210,9 @@ def kalman_filter(
         Chi-square threshold on the 3-D innovation; None disables gating.
     max_rejections : int
         Consecutive rejections after which, when the next sample is outside the gate too, the filter goes
-        back to the first of them, accepts it with an inflated prior and filters the others again (0: a
-        sample outside the gate is accepted so at once, and no sample is ever rejected).
+        back over them and accepts with an inflated prior the first that the sample after it agrees with
+        (or that next sample), then filters the rest again (0: a sample outside the gate is accepted so at
+        once, and no sample is ever rejected).
     max_gap : float
         A step longer than this (s) re-initialises the filter.
     min_outlier : float
@@ -418,11 +422,15 @@ def _run(
             x = m0[0].tolist()
             P = c0[0].tolist()
     RES0 = RES[0] if initial is None else (np.zeros(B, dtype=bool) if batched else False)
-    # A forced acceptance goes back to the first sample of the run it ends (see kalman_filter): one track
-    # does it in place from a snapshot of that sample's prior; the tracks of a batch that would, run again
-    # alone afterwards (a batch steps its tracks together; the one-track code is the same arithmetic).
+    # A run of rejections that ends outside the gate goes back to its first sample and tries its samples in
+    # turn (see kalman_filter): one track does it in place, from a snapshot of the run's first prior and the
+    # log-likelihood then (``snap``), the sample on trial (``cand``: its place in the run, -1: none), the
+    # run's samples seen since going back and whether the next sample decides the trial (``check``); the
+    # tracks of a batch that would, run again alone afterwards (a batch steps its tracks together; the
+    # one-track code is the same arithmetic).
     rewound = np.zeros(B, dtype=bool)
-    snap: tuple[int, list[list[Any]], list[list[Any]]] | None = None
+    snap: tuple[int, list[list[Any]], list[list[Any]], Any] | None = None
+    cand, seen, check = -1, 0, False
     replay = False
     k = 0
     while k < N:
@@ -445,7 +453,8 @@ def _run(
                 x = [[where(fresh, x0[a][i], x[a][i]) for i in range(n)] for a in range(3)]
                 P = [[where(fresh, P0[i][j], P[i][j]) for j in range(n)] for i in range(n)]
                 rejections = where(fresh, 0, rejections)
-                snap = None
+                if not batched:
+                    snap, cand, check = None, -1, False
                 if restart is not None:
                     fresh = zero > 0.0 if batched else False
         if not store:
@@ -464,19 +473,38 @@ def _run(
         if gate is None:
             ok = obs
         else:
-            forced = (rejections >= max_rejections) | replay
             small = yy <= mo2
             inside = (d2 <= g) | small
-            ok = obs & (inside | fresh | forced)
+            trial_here = back = False
+            if batched:
+                pass
+            elif obs and check and not fresh:
+                # the sample after the one on trial: the trial holds if this one is inside the gate it gives
+                check = False
+                if inside:
+                    cand, snap = -1, None
+                else:  # the run's next sample on trial (the one that ended the run comes last)
+                    cand, back = cand + 1, True
+            elif obs and cand >= 0:
+                trial_here = seen == cand
+                seen += 1
+            forced = (rejections >= max_rejections) | trial_here
             inflate = obs & forced & NOT(inside | fresh)
             if batched:
                 if max_rejections > 0:
                     rewound |= inflate
-            elif inflate and snap is not None and not replay:
-                # back to the run's first rejected sample: forced there, the rest of the run filtered again
-                k, x, P = snap[0], [xa[:] for xa in snap[1]], [Pi[:] for Pi in snap[2]]
-                snap, replay, rejections = None, True, 0
+            elif inflate and snap is not None and cand < 0:
+                cand, back = 0, True  # a run ended outside the gate: back to its first sample, the first on trial
+            if back and snap is not None:
+                k, x, P, loglik = snap[0], [xa[:] for xa in snap[1]], [Pi[:] for Pi in snap[2]], snap[3]
+                rejections, seen, replay = 0, 0, True
                 continue
+            ok = obs & (inside | fresh | forced)
+            if trial_here:
+                if cand < max_rejections:
+                    check = True  # the next observed sample decides
+                else:  # the sample that ended the run: forced, as no earlier one fitted the sample after it
+                    cand, snap = -1, None
             if inflate.any() if batched else inflate:
                 # The target has left the gate several times running: a manoeuvre, not an outlier.
                 # Inflate the prior so that the sample sits on the gate boundary, and follow it.
@@ -504,9 +532,10 @@ def _run(
         if batched:
             pass
         elif ok:
-            snap = None
-        elif obs and rejections == 1:  # a run starts: its prior, which the rejection left as it was
-            snap = (k, [xa[:] for xa in x], [Pi[:] for Pi in P])
+            if cand < 0:  # (a trial keeps the run's start until the sample after it decides)
+                snap = None
+        elif obs and rejections == 1 and cand < 0:  # a run starts: its prior, which the rejection left as it was
+            snap = (k, [xa[:] for xa in x], [Pi[:] for Pi in P], loglik)
         replay = False
 
         K = [P[i][0] / S for i in range(n)]
