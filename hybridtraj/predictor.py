@@ -528,9 +528,9 @@ class Predictor:
         every = (np.diff(t[:, -n:], axis=1) > gap).all(axis=1)
         if every.any():
             self._warned_steps = True
-            b = int(np.argmax(every))
+            which = "the history" if t.shape[0] == 1 else f"history {int(np.argmax(every))} of the batch"
             warnings.warn(
-                f"every step of {'the' if t.shape[0] == 1 else f'history {b} of the'} history is longer than max_gap "
+                f"every step of {which} is longer than max_gap "
                 f"({gap:g} s), so the filter restarts at every sample and estimates no velocity (its forecasts stand "
                 "still): are the times in seconds? A log sampled that slowly needs a larger max_gap",
                 stacklevel=4,
@@ -555,9 +555,14 @@ class Predictor:
     def update(self, t: Any, position: Any) -> None:
         """Add one sample to the stream.
 
-        A sample that is not finite, has the wrong shape, or is not later than the previous one raises
-        ``ValueError`` / ``TypeError`` and leaves the stream exactly as it was. Samples older than
-        ``history`` seconds before the newest are dropped, so memory stays bounded.
+        A sample that is not finite, lies beyond 1e9 m (a receiver's "no fix" value), has the wrong shape, or
+        is not later than the previous one raises ``ValueError`` / ``TypeError`` and leaves the stream
+        exactly as it was. Samples older than ``history`` seconds before the newest are dropped, so memory
+        stays bounded. A sample that comes longer than ``max_gap`` (or ``history``) after the one before it
+        is taken with a copy of the stream before it: if the next sample's time falls between the two, the
+        jumped sample is taken for a wrong time stamp, dropped with a warning and the copy restored, so one
+        stamp far ahead does not refuse every later sample (a real pause followed by one late, out-of-order
+        sample loses the sample after the pause instead; two wrong stamps in a row still need :meth:`reset`).
 
         Parameters
         ----------
@@ -604,9 +609,9 @@ class Predictor:
         if self._before_jump is None:
             return False
         times, positions = self._before_jump
-        if not tf > times[-1]:
-            return False
         t_bad = self._times[-1]
+        if not times[-1] < tf < t_bad:  # (a repeat of the newest sample's time is a repeat: refused)
+            return False
         warnings.warn(
             f"Predictor.update: dropped the sample at t={t_bad} s, which came {t_bad - times[-1]:.6g} s after the one "
             f"before it: the next sample (t={tf} s) falls between the two (a wrong time stamp?); the samples before "

@@ -98,6 +98,17 @@ def test_a_real_pause_is_kept_and_an_old_sample_still_refused():
     assert pred.stream_length == 21
 
 
+def test_a_repeat_of_the_sample_after_a_pause_is_refused_as_a_repeat():
+    t, p = _utm_track(40)
+    pred = Predictor("cv")
+    _stream(pred, t[:30], p[:30])
+    pred.update(t[29] + 5.0, p[30])
+    before = pred.forecast().positions
+    with pytest.raises(ValidationError, match="t must be later than the previous sample"):
+        pred.update(t[29] + 5.0, p[31])  # the same time again: a repeat, not a sign the stamp was wrong
+    np.testing.assert_array_equal(pred.forecast().positions, before)  # (before: the pause's sample dropped)
+
+
 def test_dt_and_steps_are_checked_when_set():
     pred = Predictor("cv")
     for name, value, match in (
@@ -127,6 +138,8 @@ def test_steps_all_longer_than_max_gap_are_named_once():
     pred = Predictor("cv")
     with pytest.warns(UserWarning, match=r"every step of the history is longer than max_gap \(1 s\)"):
         pred.predict(ms, p)
+    with pytest.warns(UserWarning, match=r"every step of history 1 of the batch is longer than max_gap"):
+        Predictor("cv").predict_batch(np.stack([t, ms]), np.stack([p, p]))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         pred.predict(ms, p)  # once

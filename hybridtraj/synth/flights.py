@@ -133,7 +133,7 @@ def simulate_flights(
     kinds : tuple of str
         Reference shapes, from ``ALL_KINDS``, repeats weighting the mix.
     max_speed : float
-        Cruise-speed bound of lines and tours (m/s).
+        Cruise-speed bound of lines and tours (m/s); the other kinds have their own (``cruise``: 3-20 m/s).
     flown : bool
         True: the vehicle flies the references (lag, overshoot, saturation). False: the ideal curves
         themselves, as the VECTOR paper's synthetic shapes (the vehicle parameters are still drawn, so
