@@ -15,7 +15,11 @@ compute the same thing one track at a time and the tests check that the two agre
 Because ``n <= 3`` and ``H`` picks one state, every matrix product is written out entry by entry. The
 same code then runs on NumPy arrays of shape (B,) (a batch of tracks: the only loop is over time) or on
 plain Python floats (one long track, where NumPy's per-call overhead would dominate): the arithmetic
-and the order of operations are identical, so both give the same numbers.
+and the order of operations are identical, so both give the same numbers. (A track of a batch whose run of
+rejections ends outside the gate is filtered again alone, on Python floats, as going back over the run
+cannot be done in step with the others: constant-velocity batches full of jumps cost that much more, a
+third of 1,024 windows of 21 samples 0.67 s instead of 0.03 s; constant-acceleration tracks, the front
+end's default, run the compiled kernel, which goes back in place.)
 
 Robustness: an update whose innovation fails a chi-square test on the 3-D innovation
 (``d^2 = |y|^2 / S > gate``) and is longer than ``min_outlier`` metres is skipped, so an outlier is
