@@ -69,19 +69,20 @@ def _long_track():
     return t, p
 
 
+@pytest.mark.parametrize("order", [2, 3])
 @pytest.mark.parametrize("robust_start, robust_restarts", [(False, False), (True, False), (True, True)])
-def test_compiled_filter_equals_generic_on_a_long_track(robust_start, robust_restarts):
-    """Constant-acceleration tracks run the compiled kernel; the generic code runs on Python floats for one
-    track and on arrays for a batch: the same numbers, bit for bit, through outliers, a manoeuvre, a gap
-    (and, with robust restarts, an outlier just after the gap)."""
+def test_compiled_filter_equals_generic_on_a_long_track(order, robust_start, robust_restarts):
+    """Both models run a compiled kernel; the generic code runs on Python floats for one track and on arrays
+    for a batch: the same numbers, bit for bit, through outliers, a manoeuvre, a jump, a gap (and, with robust
+    restarts, an outlier just after the gap)."""
     t, p = _long_track()
     if robust_restarts:
         k = int(np.argmax(np.diff(t) > 1.0)) + 1  # the first sample after the gap
         p = p.copy()
         p[k, 1] += 6.0
-    model = KinematicModel(3, 5.0)
+    model = KinematicModel(order, 5.0)
     r = np.array([4e-4])
-    init = robust_initial_state(t[None], p[None], np.sqrt(r), 3) if robust_start else None
+    init = robust_initial_state(t[None], p[None], np.sqrt(r), order) if robust_start else None
     kw = dict(gate=21.108, max_gap=1.0, min_outlier=0.2, initial=init, robust_restarts=robust_restarts)
     fast = kalman_filter(t[None], p[None], model, r, **kw)
     args = (model, r, None, None, 21.108, 3, 1.0, 0.2, (15.0, 15.0))

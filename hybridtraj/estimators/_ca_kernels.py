@@ -25,6 +25,7 @@ __all__ = ["ca_filter", "ca_smooth", "filter_track", "smooth_track"]
 _LOG2PI = math.log(2.0 * math.pi)
 #: The robust start's squared prior standard deviations (constant acceleration) and its absent mask.
 _START_VAR3 = np.array([s**2 for s in START_STD])
+_START_VAR2 = np.array([s**2 for s in START_STD[:2]])
 _NO_MASK = np.zeros((0, 0), dtype=np.bool_)
 
 
@@ -39,11 +40,11 @@ def _store(out, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, 
 
 
 @njit
-def segment_start(T, Z, OBS, RES, k, std, mean, cov):
+def segment_start(T, Z, OBS, RES, k, std, start_var, mean, cov):
     """The robust start of a restart at ``k`` (``kalman._restart_priors``): the prior of
     :func:`~hybridtraj.estimators._start_kernels.robust_start` fitted to the first START_SAMPLES observed
     samples from ``k`` on, before the next restart (``kalman.restart_samples``), written into ``mean``
-    (1, 3, 3) and ``cov`` (1, 3, 3)."""
+    (1, 3, n) and ``cov`` (1, n, n) for the ``n`` of ``start_var`` (the squared START_STD of the model)."""
     N = T.shape[0]
     idx = np.empty(START_SAMPLES, dtype=np.int64)
     n = 0
@@ -63,7 +64,7 @@ def segment_start(T, Z, OBS, RES, k, std, mean, cov):
             zs[0, i, a] = Z[idx[i], a]
     sd = np.empty(1)
     sd[0] = std
-    robust_start(ts, zs, sd, _NO_MASK, False, n, _START_VAR3, START_SLOPE_INFLATION, _NO_SLOPE_VAR, math.inf, mean, cov)
+    robust_start(ts, zs, sd, _NO_MASK, False, n, start_var, START_SLOPE_INFLATION, _NO_SLOPE_VAR, math.inf, mean, cov)
 
 
 @njit
@@ -131,7 +132,7 @@ def filter_track(
             if fresh and robust:  # the robust start of the samples after the gap, gated like any sample
                 rm = np.empty((1, 3, 3))  # (allocated here: restarts are rare, filter calls are not)
                 rc = np.empty((1, 3, 3))
-                segment_start(T, Z, OBS, RES, k, math.sqrt(rv), rm, rc)
+                segment_start(T, Z, OBS, RES, k, math.sqrt(rv), _START_VAR3, rm, rc)
                 x0, x1, x2 = rm[0, 0, 0], rm[0, 0, 1], rm[0, 0, 2]
                 y0, y1, y2 = rm[0, 1, 0], rm[0, 1, 1], rm[0, 1, 2]
                 w0, w1, w2 = rm[0, 2, 0], rm[0, 2, 1], rm[0, 2, 2]

@@ -15,11 +15,10 @@ compute the same thing one track at a time and the tests check that the two agre
 Because ``n <= 3`` and ``H`` picks one state, every matrix product is written out entry by entry. The
 same code then runs on NumPy arrays of shape (B,) (a batch of tracks: the only loop is over time) or on
 plain Python floats (one long track, where NumPy's per-call overhead would dominate): the arithmetic
-and the order of operations are identical, so both give the same numbers. (A track of a batch whose run of
-rejections ends outside the gate is filtered again alone, on Python floats, as going back over the run
-cannot be done in step with the others: constant-velocity batches full of jumps cost that much more, a
-third of 1,024 windows of 21 samples 0.67 s instead of 0.03 s; constant-acceleration tracks, the front
-end's default, run the compiled kernel, which goes back in place.)
+and the order of operations are identical, so both give the same numbers. Both models run compiled kernels
+(:mod:`._ca_kernels`, :mod:`._cv_kernels`) with the same arithmetic again; this generic code is their
+reference. (In it, a track of a batch whose run of rejections ends outside the gate is filtered again
+alone, on Python floats, as going back over the run cannot be done in step with the others.)
 
 Robustness: an update whose innovation fails a chi-square test on the 3-D innovation
 (``d^2 = |y|^2 / S > gate``) and is longer than ``min_outlier`` metres is skipped, so an outlier is
@@ -47,6 +46,7 @@ from numpy.typing import NDArray
 from .._validation import FloatArray
 from ..exceptions import ValidationError
 from ._ca_kernels import ca_filter
+from ._cv_kernels import cv_filter
 from .motion import KinematicModel
 
 __all__ = ["FilterResult", "kalman_filter", "kalman_loglik", "DEFAULT_GATE"]
@@ -363,9 +363,9 @@ def _run(
     robust_restarts: bool = False,
 ) -> tuple[FilterResult | None, FloatArray]:
     """The forward filter behind :func:`kalman_filter` and :func:`kalman_loglik`: returns the result, or
-    with ``store=False`` only the log-likelihoods (B,) (nothing per sample is kept). Constant-acceleration
-    tracks run the compiled kernel unless ``compiled`` is False (the generic code below, on arrays for a
-    batch and on Python floats for one track, is the reference the kernel is tested against)."""
+    with ``store=False`` only the log-likelihoods (B,) (nothing per sample is kept). Tracks run the
+    compiled kernel of their order unless ``compiled`` is False (the generic code below, on arrays for a
+    batch and on Python floats for one track, is the reference the kernels are tested against)."""
     B, N = times.shape
     n = model.order
     batched = B > 1
@@ -376,9 +376,10 @@ def _run(
     g = math.inf if gate is None else float(gate)
     mo2 = float(min_outlier) ** 2
     prior = [0.0] + [s * s for s in init_std[: n - 1]]
-    if n == 3 and compiled:  # constant acceleration: the compiled kernel, written out entry by entry
-        return _run_ca(
-            times, z, dts, observed, resets, qv, r, gate, max_rejections, mo2, prior, initial, store, robust_restarts
+    if compiled:  # the compiled kernels, written out entry by entry for each order
+        return _run_compiled(
+            n, times, z, dts, observed, resets, qv, r, gate, max_rejections, mo2, prior, initial, store,
+            robust_restarts,
         )  # fmt: skip
     restart = _restart_priors(times, z, observed, resets, r, n) if robust_restarts else None
 
@@ -585,7 +586,8 @@ def _run(
     return FilterResult(xf, Pf, xp, Pp, dts, codes > 0, resets, ll, codes == 2), ll
 
 
-def _run_ca(
+def _run_compiled(
+    n: int,
     times: FloatArray,
     z: FloatArray,
     dts: FloatArray,
@@ -601,29 +603,34 @@ def _run_ca(
     store: bool,
     robust_restarts: bool,
 ) -> tuple[FilterResult | None, FloatArray]:
-    """:func:`_run` for the constant-acceleration model, by the compiled kernel
-    (:func:`~hybridtraj.estimators._ca_kernels.ca_filter`)."""
+    """:func:`_run` by the compiled kernel of order ``n``: constant acceleration
+    (:func:`~hybridtraj.estimators._ca_kernels.ca_filter`) or constant velocity
+    (:func:`~hybridtraj.estimators._cv_kernels.cv_filter`)."""
     B, N = times.shape
     if initial is None:
-        m0 = c0 = np.zeros((B, 3, 3))
+        m0, c0 = np.zeros((B, 3, n)), np.zeros((B, n, n))
     else:
         m0 = np.ascontiguousarray(initial[0], dtype=np.float64)
         c0 = np.ascontiguousarray(initial[1], dtype=np.float64)
     width = N if store else 0
-    sf = np.empty((B, width, 18))
-    sp = np.empty((B, width, 18))
+    row = 3 * n + n * n
+    sf = np.empty((B, width, row))
+    sp = np.empty((B, width, row))
     acc = np.zeros((B, width), dtype=np.int8)
     ll = np.empty(B)
     rv = np.broadcast_to(np.asarray(r, dtype=np.float64).reshape(-1), (B,)) + 0.0
-    ca_filter(
+    robust = 1.0 if robust_restarts else 0.0
+    kernel, prior_args = (
+        (ca_filter, (float(prior[1]), float(prior[2]), robust)) if n == 3 else (cv_filter, (float(prior[1]), robust))
+    )
+    kernel(
         np.ascontiguousarray(times, dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64),
         np.ascontiguousarray(observed), np.ascontiguousarray(resets), np.ascontiguousarray(qv, dtype=np.float64),
         rv, math.inf if gate is None else float(gate), gate is not None, int(max_rejections), float(mo2),
-        (float(prior[1]), float(prior[2]), 1.0 if robust_restarts else 0.0), initial is not None, m0, c0, store,
-        sf, sp, acc, ll,
+        prior_args, initial is not None, m0, c0, store, sf, sp, acc, ll,
     )  # fmt: skip
     if not store:
         return None, ll
-    xf, Pf = sf[..., :9].reshape(B, N, 3, 3), sf[..., 9:].reshape(B, N, 3, 3)
-    xp, Pp = sp[..., :9].reshape(B, N, 3, 3), sp[..., 9:].reshape(B, N, 3, 3)
+    xf, Pf = sf[..., : 3 * n].reshape(B, N, 3, n), sf[..., 3 * n :].reshape(B, N, n, n)
+    xp, Pp = sp[..., : 3 * n].reshape(B, N, 3, n), sp[..., 3 * n :].reshape(B, N, n, n)
     return FilterResult(xf, Pf, xp, Pp, dts, acc > 0, resets, ll, acc == 2), ll
