@@ -68,6 +68,40 @@ def segment_start(T, Z, OBS, RES, k, std, start_var, mean, cov):
 
 
 @njit
+def run_trial(obs, fresh, inside, rejections, max_rejections, snap_k, cand, seen, check):
+    """One sample's step of the trials of a run of rejections that ended outside the gate (see
+    :func:`filter_track`; ``kalman._run`` is the reference): returns ``back`` (go back to the run's first
+    sample, ``snap_k``, and filter again), ``forced`` (accept this sample by force) and the new ``snap_k``,
+    ``cand`` (the run's sample on trial, -1: none), ``seen`` (the run's samples seen since going back) and
+    ``check`` (this sample's successor decides the trial)."""
+    trial_here = False
+    back = False
+    if obs and check and not fresh:
+        # the sample after the one on trial: the trial holds if this one is inside the gate it gives
+        check = False
+        if inside:
+            cand = -1
+            snap_k = -1
+        else:  # the run's next sample on trial (the one that ended the run comes last)
+            cand = cand + 1
+            back = True
+    elif obs and cand >= 0:
+        trial_here = seen == cand
+        seen = seen + 1
+    forced = rejections >= max_rejections or trial_here
+    if obs and forced and not (inside or fresh) and snap_k >= 0 and cand < 0:
+        cand = 0  # a run ended outside the gate: back to its first sample, the first on trial
+        back = True
+    if trial_here:
+        if cand < max_rejections:
+            check = True  # the next observed sample decides
+        else:  # the sample that ended the run: forced, as no earlier one fitted the sample after it
+            cand = -1
+            snap_k = -1
+    return back, forced, snap_k, cand, seen, check
+
+
+@njit
 def filter_track(
     T, Z, OBS, RES, q, rv, g, gated, max_rejections, mo2, pv0, pa0, robust, has_init, m0, c0, store, sf, sp, acc
 ):
@@ -167,24 +201,9 @@ def filter_track(
             ok = obs
         else:
             inside = (d2 <= g) or (yy <= mo2)
-            trial_here = False
-            back = False
-            if obs and check and not fresh:
-                # the sample after the one on trial: the trial holds if this one is inside the gate it gives
-                check = False
-                if inside:
-                    cand = -1
-                    snap_k = -1
-                else:  # the run's next sample on trial (the one that ended the run comes last)
-                    cand = cand + 1
-                    back = True
-            elif obs and cand >= 0:
-                trial_here = seen == cand
-                seen = seen + 1
-            forced = rejections >= max_rejections or trial_here
-            if obs and forced and not (inside or fresh) and snap_k >= 0 and cand < 0:
-                cand = 0  # a run ended outside the gate: back to its first sample, the first on trial
-                back = True
+            back, forced, snap_k, cand, seen, check = run_trial(
+                obs, fresh, inside, rejections, max_rejections, snap_k, cand, seen, check
+            )
             if back:
                 k = snap_k
                 x0, x1, x2, y0, y1, y2, w0, w1, w2 = s0, s1, s2, t0, t1, t2, u0, u1, u2
@@ -195,12 +214,6 @@ def filter_track(
                 replay = True
                 continue
             ok = obs and (inside or fresh or forced)
-            if trial_here:
-                if cand < max_rejections:
-                    check = True  # the next observed sample decides
-                else:  # the sample that ended the run: forced, as no earlier one fitted the sample after it
-                    cand = -1
-                    snap_k = -1
             if obs and forced and not (inside or fresh):
                 # a manoeuvre, not an outlier: the prior position variance is inflated to put the sample
                 # on the gate, and decorrelated from the higher states (see kalman.kalman_filter)

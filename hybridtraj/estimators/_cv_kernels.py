@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .._jit import njit
-from ._ca_kernels import _START_VAR2, segment_start
+from ._ca_kernels import _START_VAR2, run_trial, segment_start
 
 __all__ = ["cv_filter", "filter_track_cv"]
 
@@ -115,23 +115,9 @@ def filter_track_cv(
             ok = obs
         else:
             inside = (d2 <= g) or (yy <= mo2)
-            trial_here = False
-            back = False
-            if obs and check and not fresh:
-                check = False
-                if inside:
-                    cand = -1
-                    snap_k = -1
-                else:
-                    cand = cand + 1
-                    back = True
-            elif obs and cand >= 0:
-                trial_here = seen == cand
-                seen = seen + 1
-            forced = rejections >= max_rejections or trial_here
-            if obs and forced and not (inside or fresh) and snap_k >= 0 and cand < 0:
-                cand = 0
-                back = True
+            back, forced, snap_k, cand, seen, check = run_trial(
+                obs, fresh, inside, rejections, max_rejections, snap_k, cand, seen, check
+            )
             if back:
                 k = snap_k
                 x0, x1, y0, y1, w0, w1 = s0, s1, t0, t1, u0, u1
@@ -142,12 +128,6 @@ def filter_track_cv(
                 replay = True
                 continue
             ok = obs and (inside or fresh or forced)
-            if trial_here:
-                if cand < max_rejections:
-                    check = True
-                else:
-                    cand = -1
-                    snap_k = -1
             if obs and forced and not (inside or fresh):
                 # the prior position variance inflated to put the sample on the gate, decorrelated from the
                 # velocity (see kalman.kalman_filter)
