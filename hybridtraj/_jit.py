@@ -1,6 +1,6 @@
 """Compiled kernels: numba's ``njit`` with the project's settings, and batches split over threads.
 
-The hot loops of the library (the constant-acceleration Kalman filter and RTS smoother, the robust start
+The hot loops of the library (the Kalman filter of both models, the constant-acceleration RTS smoother, the robust start
 and the noise estimate, the GRU's recurrence, the fused forecast of the shipped model) are written once, in
 the subset of Python that numba compiles, and compiled on first use. With the environment variable
 ``NUMBA_DISABLE_JIT=1`` the same functions run as plain Python: slow, but the same arithmetic, which is

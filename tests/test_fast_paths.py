@@ -73,8 +73,8 @@ def _long_track():
 @pytest.mark.parametrize("robust_start, robust_restarts", [(False, False), (True, False), (True, True)])
 def test_compiled_filter_equals_generic_on_a_long_track(order, robust_start, robust_restarts):
     """Both models run a compiled kernel; the generic code runs on Python floats for one track and on arrays
-    for a batch: the same numbers, bit for bit, through outliers, a manoeuvre, a jump, a gap (and, with robust
-    restarts, an outlier just after the gap)."""
+    for a batch: the same numbers, bit for bit (the log-likelihood of the arrays to a unit in the last place),
+    through outliers, a manoeuvre, a jump, a gap (and, with robust restarts, an outlier just after the gap)."""
     t, p = _long_track()
     if robust_restarts:
         k = int(np.argmax(np.diff(t) > 1.0)) + 1  # the first sample after the gap
@@ -96,7 +96,9 @@ def test_compiled_filter_equals_generic_on_a_long_track(order, robust_start, rob
         assert not fast.accepted[0, k] and fast.accepted[0, k + 1 : k + 5].all()
     for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "reset", "loglik", "forced"):
         np.testing.assert_array_equal(getattr(fast, f)[0], getattr(scalar, f)[0], err_msg=f)
-        np.testing.assert_array_equal(getattr(fast, f)[0], getattr(arrays, f)[1], err_msg=f)
+        if f != "loglik":  # (NumPy's log on an array may differ from math.log by a unit in the last place)
+            np.testing.assert_array_equal(getattr(fast, f)[0], getattr(arrays, f)[1], err_msg=f)
+    np.testing.assert_allclose(fast.loglik[0], arrays.loglik[1], rtol=1e-14, atol=0)
     assert (~fast.accepted).sum() > 10 and fast.reset.sum() == 2
 
 

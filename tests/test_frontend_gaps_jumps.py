@@ -122,7 +122,9 @@ def test_going_back_over_a_run_is_the_same_in_every_implementation(order, robust
         )  # fmt: skip
         for f in ("x_filt", "P_filt", "x_pred", "P_pred", "accepted", "forced", "loglik"):
             np.testing.assert_array_equal(getattr(res, f)[b], getattr(one, f)[0], err_msg=f)
-            np.testing.assert_array_equal(getattr(gen, f)[b], getattr(one, f)[0], err_msg=f)
+            if f != "loglik":  # (NumPy's log on an array may differ from math.log by a unit in the last place)
+                np.testing.assert_array_equal(getattr(gen, f)[b], getattr(one, f)[0], err_msg=f)
+        np.testing.assert_allclose(gen.loglik[b], one.loglik[0], rtol=1e-14, atol=0)
         # a forced sample comes after at most three rejections in a row
         acc, forced = res.accepted[b], res.forced[b]
         for k in np.flatnonzero(forced):

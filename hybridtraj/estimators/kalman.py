@@ -15,7 +15,9 @@ compute the same thing one track at a time and the tests check that the two agre
 Because ``n <= 3`` and ``H`` picks one state, every matrix product is written out entry by entry. The
 same code then runs on NumPy arrays of shape (B,) (a batch of tracks: the only loop is over time) or on
 plain Python floats (one long track, where NumPy's per-call overhead would dominate): the arithmetic
-and the order of operations are identical, so both give the same numbers. Both models run compiled kernels
+and the order of operations are identical, so both give the same numbers (but for the log-likelihood,
+where NumPy's ``log`` on an array may differ from ``math.log`` by a unit in the last place). Both models
+run compiled kernels
 (:mod:`._ca_kernels`, :mod:`._cv_kernels`) with the same arithmetic again; this generic code is their
 reference. (In it, a track of a batch whose run of rejections ends outside the gate is filtered again
 alone, on Python floats, as going back over the run cannot be done in step with the others.)
@@ -225,8 +227,9 @@ def kalman_filter(
     init_std : (float, float)
         Prior standard deviations of velocity (m/s) and acceleration (m/s^2) at (re)initialisation.
     initial : (mean (B, 3, n), cov (B, n, n)), optional
-        A prior at the first sample time instead of the diffuse one centred on the first measurement;
-        the first sample is then gated against it like any other (see
+        A prior at the first sample time instead of the diffuse one centred on the first measurement
+        (a symmetric covariance: the compiled kernels read its upper triangle); the first sample is then
+        gated against it like any other (see
         :func:`~hybridtraj.estimators.robust.robust_initial_state`).
     robust_restarts : bool
         Whether a restart after a gap starts from the robust start of the samples that follow it (up to
