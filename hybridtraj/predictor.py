@@ -596,8 +596,10 @@ class Predictor:
                 )
         elif self._before_jump is not None:
             self._before_jump = None  # a later sample: the jump's time stamp was right
-        if self._times and tf - self._times[-1] > min(self.history, math.inf if self.max_gap is None else self.max_gap):
-            self._before_jump = (self._times.copy(), self._positions.copy())  # (a copy of at most history's samples)
+        if self._times:
+            step, gap = tf - self._times[-1], self.max_gap
+            if step > self._history or (gap is not None and step > gap):  # a long step: keep the stream as it was
+                self._before_jump = (self._times.copy(), self._positions.copy())  # (at most history's samples)
         self._times.append(tf)
         self._positions.append((x, y, z))
         self._trim_stream()
