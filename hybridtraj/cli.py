@@ -484,6 +484,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.anneal_at is not None and args.max_minutes is None:
         print("hybridtraj train: --anneal-at needs --max-minutes (it is a share of the time budget)", file=sys.stderr)
         return 2
+    if args.anneal_at is not None and args.anneal_epoch is not None:
+        print("hybridtraj train: --anneal-at and --anneal-epoch set the same drop; give one", file=sys.stderr)
+        return 2
     if bool(args.teachers) != (args.distill > 0):
         print(
             "hybridtraj train: --teachers and --distill go together (distillation needs both); got "
@@ -505,6 +508,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_minutes=args.max_minutes,
         anneal_at=args.anneal_at,
+        anneal_epoch=args.anneal_epoch,
         ema=args.ema,
         distill=args.distill,
         **({} if args.threads is None else {"threads": args.threads}),
@@ -653,6 +657,13 @@ def _parser() -> argparse.ArgumentParser:
         type=_fraction,
         default=None,
         help="with --max-minutes: after this share of the budget, the learning rate drops by StepLR's gamma",
+    )
+    t.add_argument(
+        "--anneal-epoch",
+        type=_positive_int,
+        default=None,
+        help="the same drop after this many epochs: with --epochs, replays a timed run from its record "
+        "(annealed_after_epoch, and the number of epochs in its history)",
     )
     t.add_argument(
         "--ema",

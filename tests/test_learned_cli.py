@@ -152,6 +152,16 @@ def test_train_dropout_anneal_and_frame_reach_the_model(flights_file, tmp_path, 
     assert ck.config.frame == "heading"
     assert main([*base, "--anneal-at", "0.8", "--out", str(tmp_path / "n.npz")]) == 2
     assert "--anneal-at needs --max-minutes" in capsys.readouterr().err
+    assert (
+        main(
+            [*base, "--anneal-at", "0.8", "--max-minutes", "5", "--anneal-epoch", "3", "--out", str(tmp_path / "n.npz")]
+        )
+        == 2
+    )
+    assert "--anneal-at and --anneal-epoch set the same drop" in capsys.readouterr().err
+    assert main([*base, "--anneal-epoch", "1", "--threads", "1", "--out", str(tmp_path / "e.npz")]) == 0
+    replay = load_checkpoint(tmp_path / "e.npz")
+    assert replay.info["train_config"]["anneal_epoch"] == 1 and replay.info["annealed_after_epoch"] == 1
     assert not (tmp_path / "n.npz").exists()
 
 

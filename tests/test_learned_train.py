@@ -381,6 +381,50 @@ def _weights(net):
     return np.concatenate([p.detach().numpy().ravel() for p in net.parameters()])
 
 
+def test_a_timed_run_replays_from_its_record_epoch_for_epoch(windows, monkeypatch):
+    """The shipped models were trained against a time budget; their record says how many epochs ran and
+    after which the rate dropped, and those two, as epochs and anneal_epoch, give the same weights."""
+    import sys
+
+    train_module = sys.modules["hybridtraj.learned.train"]
+    ws, vs = windows
+    cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc", dropout=0.0)
+    monkeypatch.setattr(train_module, "time", _Clock(10.0))  # an epoch is 30 s of a 2-minute budget
+    timed = train(
+        cfg,
+        ws,
+        vs,
+        TrainConfig(epochs=50, batch_size=64, lr=3e-2, seed=0, threads=1, max_minutes=2.0, anneal_at=0.5),
+        progress=False,
+    )
+    hist = timed.info["history"]
+    k = timed.info["annealed_after_epoch"]
+    assert k is not None and [h["lr"] for h in hist].index(hist[-1]["lr"]) == k  # the first epoch at the low rate
+    assert 1 < k < len(hist)
+    assert int(np.argmin([h["val_rmse"] for h in hist])) + 1 > k  # the weights kept were trained after the drop
+    monkeypatch.setattr(train_module, "time", _Clock(1000.0))  # the replay keeps no time: any clock
+    replay = train(
+        cfg,
+        ws,
+        vs,
+        TrainConfig(epochs=len(hist), batch_size=64, lr=3e-2, seed=0, threads=1, anneal_epoch=k),
+        progress=False,
+    )
+    np.testing.assert_array_equal(_weights(replay.net), _weights(timed.net))
+    assert [h["val_rmse"] for h in replay.info["history"]] == [h["val_rmse"] for h in hist]
+    assert [h["lr"] for h in replay.info["history"]] == [h["lr"] for h in hist]
+    assert replay.variance_scale == timed.variance_scale and replay.info["annealed_after_epoch"] == k
+    # one epoch off, and the weights differ: the test can tell
+    other = train(
+        cfg,
+        ws,
+        vs,
+        TrainConfig(epochs=len(hist), batch_size=64, lr=3e-2, seed=0, threads=1, anneal_epoch=k + 1),
+        progress=False,
+    )
+    assert not np.array_equal(_weights(other.net), _weights(timed.net))
+
+
 def test_ema_returns_the_averaged_weights(windows):
     ws, vs = windows
     cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc")
@@ -407,6 +451,8 @@ def test_ema_returns_the_averaged_weights(windows):
         (dict(anneal_at=0.5), "anneal_at needs max_minutes"),
         (dict(anneal_at=1.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 1.0"),
         (dict(anneal_at=0.0, max_minutes=5.0), r"anneal_at must be a fraction in \(0, 1\); got 0.0"),
+        (dict(anneal_epoch=0), "anneal_epoch must be a positive integer; got 0"),
+        (dict(anneal_epoch=2, anneal_at=0.5, max_minutes=5.0), "anneal_epoch and anneal_at are two ways"),
         (dict(ema=1.0), r"ema must be a decay in \(0, 1\) or None; got 1.0"),
         (dict(ema=0.0), r"ema must be a decay in \(0, 1\) or None; got 0.0"),
         (dict(ema=True), r"ema must be a decay in \(0, 1\) or None; got True"),

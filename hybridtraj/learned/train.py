@@ -79,6 +79,12 @@ class TrainConfig:
         learning rate is multiplied by ``gamma`` once more, training goes on from the best weights so far
         and the early-stopping patience starts over: a budget too short for StepLR's first step (50
         epochs) still ends on a lower learning rate.
+    anneal_epoch : int or None
+        The same drop, after this many epochs instead of a share of the time budget (not with
+        ``anneal_at``). A timed run depends on the machine's speed; its record says after which epoch the
+        rate dropped (``annealed_after_epoch``) and how many epochs ran, and ``epochs`` and ``anneal_epoch``
+        set to them, with the rest of the configuration, replay it epoch for epoch (bit for bit on the same
+        CPU and torch build; tested).
     ema : float or None
         A decay in (0, 1), None by default: an exponential moving average of the weights, updated after
         every optimiser step, is what the validation scores, early stopping keeps and annealing restarts
@@ -102,6 +108,7 @@ class TrainConfig:
     threads: int = 2
     max_minutes: float | None = None
     anneal_at: float | None = None
+    anneal_epoch: int | None = None
     ema: float | None = None
     distill: float = 0.0
 
@@ -119,6 +126,13 @@ class TrainConfig:
             _real("anneal_at", self.anneal_at, 0.0, 1.0, True, True, "a fraction in (0, 1)")
             if self.max_minutes is None:
                 raise ValueError("anneal_at needs max_minutes (it is a share of the time budget); got max_minutes=None")
+        if self.anneal_epoch is not None:
+            _integer("anneal_epoch", self.anneal_epoch, 1)
+            if self.anneal_at is not None:
+                raise ValueError(
+                    "anneal_epoch and anneal_at are two ways to set one drop of the learning rate; got both "
+                    f"(anneal_epoch={self.anneal_epoch!r}, anneal_at={self.anneal_at!r})"
+                )
         if self.ema is not None:
             _real("ema", self.ema, 0.0, 1.0, True, True, "a decay in (0, 1) or None")
         _real("distill", self.distill, 0.0, 1.0, False, True, "a weight in [0, 1)")
@@ -379,6 +393,7 @@ def _train(
     gen = torch.Generator().manual_seed(tc.seed)
     best, best_state, bad, hist = np.inf, None, 0, []
     annealed = False
+    annealed_after: int | None = None
     params = list(model.net.parameters())
     ema = None if tc.ema is None else [p.detach().clone() for p in params]
     keep = 1.0 - float(tc.ema or 0.0)  # the share of each step's live weights the average takes
@@ -431,8 +446,9 @@ def _train(
         if tc.max_minutes is not None and time.time() - t0 > 60 * tc.max_minutes:
             break
         budget = None if tc.anneal_at is None or tc.max_minutes is None else 60 * tc.max_minutes * tc.anneal_at
-        if budget is not None and not annealed and time.time() - t0 > budget:
-            annealed = True
+        due = (budget is not None and time.time() - t0 > budget) or epoch + 1 == tc.anneal_epoch
+        if due and not annealed:
+            annealed, annealed_after = True, epoch + 1
             for group in opt.param_groups:
                 group["lr"] *= tc.gamma
             if best_state is not None:  # go on from the best weights, at the lower rate
@@ -453,6 +469,7 @@ def _train(
             "train_config": asdict(tc),
             "history": hist,
             "best_val_rmse": best,
+            "annealed_after_epoch": annealed_after,
             "train_windows": len(train_set),
             "val_windows": len(val_set),
             "minutes": (time.time() - t0) / 60,
