@@ -216,6 +216,20 @@ def test_kinematic_frontend_model_cv():
     np.testing.assert_allclose(f.positions, truth, rtol=0, atol=1e-6)
 
 
+def test_ca_holds_its_front_end_to_constant_acceleration_at_every_forecast():
+    """Refused at construction, and also when a constant-velocity front end is swapped in later (it
+    forecast then, from a state with no acceleration in it)."""
+    t, p, fut, _, _ = _exact_track(accel=True)
+    with pytest.raises(ValidationError, match=r"kind 'ca' needs a constant-acceleration front end.*got model='cv'"):
+        KinematicForecaster("ca", KalmanFrontEnd(model="cv"))
+    f = KinematicForecaster("ca")
+    f.frontend = KalmanFrontEnd(model="cv")
+    with pytest.raises(ValidationError, match=r"kind 'ca' needs a constant-acceleration front end.*got model='cv'"):
+        f.predict(t, p, fut)
+    f.frontend = KalmanFrontEnd()
+    assert np.all(np.isfinite(f.predict(t, p, fut).positions))
+
+
 def test_polynomial_degrees():
     t, p, fut, truth, _ = _exact_track(accel=True)
     np.testing.assert_allclose(PolynomialForecaster(3).predict(t, p, fut).positions, truth, rtol=0, atol=1e-6)

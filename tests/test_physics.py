@@ -378,6 +378,10 @@ def test_mhe_takes_lists_and_the_forecaster_refuses_a_cv_front_end():
         mhe.fit(yb[:-1].tolist(), d, w, 0.01, z0)
     with pytest.raises(ValidationError, match=r"frontend must be a constant-acceleration front end.*model='cv'"):
         QuadrotorForecaster(frontend=KalmanFrontEnd("cv"))
+    swapped = QuadrotorForecaster()
+    swapped.frontend = KalmanFrontEnd("cv")  # after construction: held at the forecast, before any fit
+    with pytest.raises(ValidationError, match=r"frontend must be a constant-acceleration front end.*model='cv'"):
+        swapped.predict(t[None, -41::2], y[None, -41::2, :3], t[None, -1:] + 0.5)
 
 
 def test_mhe_respects_the_limits():

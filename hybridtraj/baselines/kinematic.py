@@ -117,14 +117,19 @@ class KinematicForecaster:
         if frontend is not None and not isinstance(frontend, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {type(frontend).__name__}")
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
-        if kind == "ca" and self.frontend.model != "ca":
-            raise ValidationError(
-                "kind 'ca' needs a constant-acceleration front end (KalmanFrontEnd(model='ca')); "
-                f"got model={self.frontend.model!r}"
-            )
+        self._check_frontend()
         w = DEFAULT_WEIGHTS[kind] if weights is None else _weights(weights)
         self.weights: tuple[float, float, float, float] = w  # type: ignore[assignment]
         self.name = kind
+
+    def _check_frontend(self) -> None:
+        """Refuse a front end that cannot give what ``kind`` extrapolates (checked again at every forecast,
+        so a front end swapped in after construction is held to it too)."""
+        if self.kind == "ca" and getattr(self.frontend, "model", None) != "ca":
+            raise ValidationError(
+                "kind 'ca' needs a constant-acceleration front end (KalmanFrontEnd(model='ca')); "
+                f"got model={getattr(self.frontend, 'model', None)!r}"
+            )
 
     @property
     def min_samples(self) -> int:
@@ -178,6 +183,7 @@ class KinematicForecaster:
         parts : VarianceParts
             The unweighted parts of the covariance, (B, H) (m^2) each, ``u`` (B, H, 3) (m).
         """
+        self._check_frontend()
         st = self.frontend.filter_last(times, positions)
         tau = future_times - st.time[:, None]  # (B, H)
         m, P = st.mean, st.cov  # (B, 3, n), (B, n, n)

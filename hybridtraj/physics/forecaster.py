@@ -146,12 +146,7 @@ class QuadrotorForecaster:
         self.covariance_scale = check_positive("covariance_scale", covariance_scale)
         self.model_mismatch = check_positive("model_mismatch", model_mismatch, allow_zero=True)
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
-        if getattr(self.frontend, "model", "ca") != "ca":
-            raise ValidationError(
-                "frontend must be a constant-acceleration front end (model='ca'): the fit starts from its "
-                "acceleration and reads its density as a jerk density (m^2/s^5) for the manoeuvre process; got "
-                f"model={self.frontend.model!r}"
-            )
+        self._check_frontend()
         g = design_gains(params)  # the rollout's attitude loop (designed once: an LQR per call is not free)
         self._gains = tuple(float(getattr(g, k)[0]) for k in g.__dataclass_fields__)
         self._last: tuple[float, FloatArray, MheSolution] | None = None  # (t_end, last position, solution)
@@ -348,6 +343,16 @@ class QuadrotorForecaster:
                 out[b] = (mean, cov + 1e-12 * np.eye(6))
         return out
 
+    def _check_frontend(self) -> None:
+        """Refuse a front end other than constant acceleration (checked again at every forecast, so one
+        swapped in after construction is held to it too)."""
+        if getattr(self.frontend, "model", "ca") != "ca":
+            raise ValidationError(
+                "frontend must be a constant-acceleration front end (model='ca'): the fit starts from its "
+                "acceleration and reads its density as a jerk density (m^2/s^5) for the manoeuvre process; got "
+                f"model={self.frontend.model!r}"
+            )
+
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`).
 
@@ -365,6 +370,7 @@ class QuadrotorForecaster:
         Forecast
             A batch forecast: ``positions`` and ``velocities`` (B, H, 3), ``position_cov`` (B, H, 3, 3).
         """
+        self._check_frontend()
         B = times.shape[0]
         if times.shape[1] < self.min_samples:
             raise ValidationError(
