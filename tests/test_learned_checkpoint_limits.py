@@ -272,7 +272,7 @@ def test_a_checkpoint_of_a_newer_minor_version_loads(saved, tmp_path):
 
 def test_every_shipped_model_still_loads():
     paths = sorted(default_model_path().parent.glob("*.npz"))
-    assert len(paths) >= 6
+    assert len(paths) >= 3  # the default and the ensemble's two other members
     for p in paths:
         m = load_checkpoint(p)
         assert m.config.hidden_size == 64 and 1 < m.variance_scale < 2, p.name

@@ -246,3 +246,22 @@ def test_shipped_model_loads_and_forecasts_with_covariance():
         assert np.all(np.linalg.eigvalsh(f.position_cov) > 0)
         # a smooth, almost straight flight: the forecast 1 s ahead lands within a metre of the truth
         assert np.linalg.norm(f.positions[-1] - np.array([12.0, 2 * np.sin(3.0), 11.5])) < 1.0
+
+
+@pytest.mark.parametrize("ensemble", [False, True], ids=["default", "ensemble"])
+def test_the_shipped_models_keep_pace_on_fast_straight_flight(ensemble):
+    """A straight line at a steady 15 m/s (20 Hz, 2 cm noise, four headings): the shipped models' forecast
+    1 s ahead stays within 0.15 m of the truth along the track. The default before 2026-12-15, trained
+    without the `cruise` kind, fell 2.4 m behind, its ensemble 1.8 m (benchmarks/straight_flight.py)."""
+    from hybridtraj._paths import default_model_path
+
+    if not default_model_path().is_file():
+        pytest.skip("the shipped model is not installed")
+    pred = Predictor.load(ensemble=ensemble)
+    t = np.arange(0.0, 2.05, 0.05)
+    for k, yaw in enumerate(np.linspace(0.0, 2.0 * np.pi, 4, endpoint=False)):
+        u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        p = 15.0 * t[:, None] * u + [3.0, -2.0, 10.0] + np.random.default_rng(k).normal(0.0, 0.02, (t.size, 3))
+        f = pred.predict(t, p)
+        along = float((f.positions[-1] - (15.0 * f.times[-1] * u + [3.0, -2.0, 10.0])) @ u)
+        assert abs(along) < 0.15, (yaw, along)

@@ -314,19 +314,35 @@ def test_cruises_hold_steady_speeds_on_long_straight_legs():
     np.testing.assert_allclose(np.gradient(pos, t, axis=1)[:, 2:-2], vel[:, 2:-2], atol=0.05)
 
 
-def test_the_shipped_models_flights_are_drawn_as_they_were():
-    """The shipped default's command reproduces its flights only while every kind it names draws as it did:
-    the last positions of a small draw of its kinds, taken before the cruise kind shared the lines' code."""
-    kinds = ("circle", "infinity", "line", "tour", "hover", "sweep", "agile", "dash", "sweep")
-    sim = simulate_flights(18, duration=30.0, rate=10.0, kinds=kinds, seed=3, vehicle="pointmass")
-    last = [
+_SHIPPED_DRAWS = {
+    # the shipped default's kinds (cruise flight among them, from 2026-12-15)
+    ("circle", "infinity", "line", "tour", "hover", "sweep", "agile", "dash", "sweep", "cruise"): [
+        [33.6673, 20.4078, 19.6745], [-29.5237, -7.15, 8.8762], [38.3676, -22.6304, 15.0532],
+        [12.2629, 34.7873, 13.9838], [11.6322, -13.6849, 14.7542], [48.4516, 49.3335, 23.1408],
+        [17.6889, 1.4124, 11.8999], [34.178, -32.6618, 14.7059], [25.7543, 1.1088, 12.3391],
+        [-19.2002, -177.088, 48.6363], [28.4865, 25.7139, 8.2607], [2.5336, 14.0238, 6.6247],
+        [10.5072, 25.4853, 24.4597], [36.3362, -120.6976, -0.041], [-39.0715, 29.3046, 19.9422],
+        [11.7517, 25.7575, 7.1621], [-8.3816, -13.801, 15.5128], [-0.5705, -55.6825, 13.3399],
+        [5.3137, -25.4631, 19.1455], [-4.767, 97.1375, 42.5725],
+    ],
+    # the kinds of the ensemble's older members (the defaults before), taken before cruise shared the lines' code
+    ("circle", "infinity", "line", "tour", "hover", "sweep", "agile", "dash", "sweep"): [
         [-8.7009, 32.1155, 14.9679], [-0.8867, -20.4525, 8.3847], [28.0681, -35.2562, -21.2201],
         [12.821, -8.0667, 14.164], [30.5786, -22.2527, 5.5041], [-35.5678, -31.195, 11.6763],
         [-24.2223, -0.7728, 9.4766], [-23.1498, 42.7847, 8.5182], [-11.8044, -21.9908, 16.7763],
         [-11.5112, -4.9703, 11.5804], [-13.9438, 8.788, 15.7627], [-1.4047, -38.3545, 36.3311],
         [-22.5047, 56.0228, 9.5636], [-31.77, 38.1777, 6.7634], [-24.5214, -26.3577, 17.3958],
         [-27.3761, 6.1319, 12.4275], [6.704, -35.1071, 15.9228], [0.1687, -1.7894, 13.4915],
-    ]  # fmt: skip
+    ],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("kinds", list(_SHIPPED_DRAWS), ids=["default", "older"])
+def test_the_shipped_models_flights_are_drawn_as_they_were(kinds):
+    """The shipped models' commands reproduce their flights only while every kind they name draws as it
+    did: the last positions of a small draw of their kinds (a flight per kind, and two more)."""
+    last = _SHIPPED_DRAWS[kinds]
+    sim = simulate_flights(len(last), duration=30.0, rate=10.0, kinds=kinds, seed=3, vehicle="pointmass")
     np.testing.assert_allclose(sim.positions[:, -1, :], last, rtol=0, atol=1e-4)
 
 
