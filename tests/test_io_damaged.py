@@ -129,18 +129,45 @@ def test_csv_column_arguments_and_encoding_are_checked(tmp_path):
         ("t,x,y,z\n", r"a.csv: a track needs at least 1 valid sample; the file has no data rows"),
         ("", r"a.csv: a CSV track needs a header row naming t, x, y, z; the file is empty"),
         (
-            "t,x,y,z\n0,1,,3\n1,2,3,4\n",
-            r"a.csv: every data row must hold 4 numbers, like the header 't,x,y,z' "
-            r"\(could not convert string '' to float64 at row 0, column 3.; rows counted from 0 after the header\)",
+            "t,x,y,z\n0,1,zero,3\n1,2,3,4\n",
+            r"a.csv: column 'y' must hold numbers \(an empty cell counts as missing\); row 0 \(counted from 0 after "
+            r"the header\) holds 'zero'",
         ),
-        ("t,x,y,z\n0,1,2\n1,2,3,4\n", r"a.csv: every data row must hold 4 numbers"),  # not the last row: no repair
-        ("t,x,y,z\n0,1,2,3,4\n1,2,3,4,5\n", r"a.csv: rows must have 4 values like the header; got 5"),
+        (  # not the last row: no repair
+            "t,x,y,z\n0,1,2\n1,2,3,4\n",
+            r"a.csv: every data row must hold the header's 4 fields \('t,x,y,z'\); row 0 \(counted from 0 after the "
+            r"header\) holds 3: '0,1,2'",
+        ),
+        (
+            "t,x,y,z\n0,1,2,3\n1,2,3,4,5\n",
+            r"a.csv: every data row must hold the header's 4 fields .*; row 1 .* holds 5",
+        ),
         ("t;x;y;z\n0;1;2;3\n", r"missing t, x, y, z \(header is 't;x;y;z'; it has no comma, so it was split at white"),
     ],
 )
 def test_csv_faults_are_named(tmp_path, content, match):
     with pytest.raises(ValidationError, match=match):
         read_csv(_write(tmp_path, "a.csv", content))
+
+
+def test_csv_reads_only_the_columns_it_uses(tmp_path):
+    """Columns the reader does not use may hold text, gaps or repeated names; an empty cell of a column it does
+    use (what pandas writes for NaN) is a missing value, repaired like a written nan."""
+    rows = "".join(f"{0.1 * k:.1f},{k},2,3,POSCTL,{'' if k % 2 else 12.5},,\n" for k in range(5))
+    tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z,mode,battery,,\n" + rows))
+    np.testing.assert_array_equal(tr.positions[:, 0], np.arange(5))
+    assert said == []
+    tr, said = _read(_write(tmp_path, "b.csv", "t,x,y,z,n,n\n0,1,2,3,a,b\n0.1,,2,3,a,b\n0.2,2,3,4,a,b\n"))
+    np.testing.assert_array_equal(tr.times, [0.0, 0.2])
+    assert said == ["b.csv: dropped 1 of 3 samples whose time or position is not finite"]
+    same, said_nan = _read(_write(tmp_path, "b2.csv", "t,x,y,z,n,n\n0,1,2,3,a,b\n0.1,nan,2,3,a,b\n0.2,2,3,4,a,b\n"))
+    np.testing.assert_array_equal(same.positions, tr.positions)
+    assert said_nan == ["b2.csv: dropped 1 of 3 samples whose time or position is not finite"]
+    tr, said = _read(_write(tmp_path, "c.csv", "t,x,y,z,vx,vy,vz\n0,1,2,3,,,\n1,2,3,4,1,1,1\n"))
+    assert len(tr) == 2 and tr.velocities is None
+    assert said == [
+        "c.csv: 1 of 2 samples have a velocity that is not finite; the track keeps their positions and no velocities"
+    ]
 
 
 def test_csv_non_finite_velocities_keep_the_positions(tmp_path):

@@ -1,9 +1,10 @@
 """CSV tracks: a header row naming at least ``t, x, y, z`` (optionally ``vx, vy, vz``), comma-separated
 (a file whose header has no comma is read as separated by white space: tabs or spaces). Names match
-exactly, else regardless of case; a UTF-8 byte-order mark (Excel's "CSV UTF-8") is skipped.
+exactly, else regardless of case; a UTF-8 byte-order mark (Excel's "CSV UTF-8") is skipped. Only the
+columns named are read: the others may hold text, gaps or repeated names.
 
-Rows that are not finite, out of order or repeat a time are repaired with a warning (see
-:func:`hybridtraj.io._samples.make_track`).
+An empty cell of a column read (what pandas writes for NaN) is a missing value. Rows that are not finite,
+out of order or repeat a time are repaired with a warning (see :func:`hybridtraj.io._samples.make_track`).
 """
 
 from __future__ import annotations
@@ -83,11 +84,11 @@ def read_csv(
     delimiter = "," if "," in header else None  # None: runs of white space
     fields = [h.strip() for h in (header.split(",") if delimiter else header.split())]
     names = fields[:-1] if delimiter and len(fields) > 1 and fields[-1] == "" else fields  # "t,x,y,z,"
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise ValidationError(f"{p.name}: every header name must be distinct; {', '.join(map(repr, twice))} repeat")
     col = {n: i for i, n in enumerate(names)}
     needed = (time_column, *position_columns)
+    twice = sorted({n for n in names if names.count(n) > 1 and n in (*needed, *(velocity_columns or ()))})
+    if twice:  # a name the reader uses: which column is meant? (repeats among the others do no harm)
+        raise ValidationError(f"{p.name}: every header name must be distinct; {', '.join(map(repr, twice))} repeat")
     missing = [c for c in needed if _find(col, c) is None]
     if missing:
         sep = "" if delimiter else "; it has no comma, so it was split at white space"
@@ -101,18 +102,21 @@ def read_csv(
         lines = lines[:-1]
     if not lines:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the file has no data rows")
-    try:
-        cols = range(len(names)) if len(names) < len(fields) else None  # the trailing separator's empty field
-        data = np.loadtxt(lines, delimiter=delimiter, ndmin=2, usecols=cols, comments=None)
-    except ValueError as exc:
-        raise ValidationError(
-            f"{p.name}: every data row must hold {len(names)} numbers, like the header {header!r} ({exc}; rows "
-            "counted from 0 after the header)"
-        ) from None
-    if data.shape[1] != len(names):
-        raise ValidationError(f"{p.name}: rows must have {len(names)} values like the header; got {data.shape[1]}")
+    rows = [_split(line, delimiter) for line in lines]
+    for r, row in enumerate(rows):  # every row has the header's fields (a stray separator would shift columns)
+        if len(row) < len(names) or any(f.strip() for f in row[len(names) :]):
+            raise ValidationError(
+                f"{p.name}: every data row must hold the header's {len(names)} fields ({header!r}); row {r} "
+                f"(counted from 0 after the header) holds {len(row)}: {lines[r].strip()!r}"
+            )
     wanted = (*needed, *(velocity_columns or ()))
     at = {c: i for c in wanted if (i := _find(col, c)) is not None}
+    used = sorted(set(at.values()))  # only these are read: the other columns may hold anything
+    data = np.full((len(rows), len(names)), np.nan)
+    try:
+        data[:, used] = np.loadtxt(lines, delimiter=delimiter, ndmin=2, usecols=used, comments=None)
+    except ValueError:  # an empty cell (what pandas writes for NaN) is a missing value; anything else a fault
+        data[:, used] = _parse(p, rows, used, names)
     t = data[:, at[time_column]] * scale
     pos = data[:, [at[c] for c in position_columns]]
     vel = None
@@ -135,6 +139,22 @@ def _check_names(time_column: object, position_columns: object, velocity_columns
             )
         if not all(isinstance(v, str) for v in value):
             raise TypeError(f"{arg} must hold column names (str); got {value!r}")
+
+
+def _parse(p: Path, rows: list[list[str]], used: list[int], names: list[str]) -> np.ndarray:
+    """The ``used`` columns of ``rows`` as numbers, an empty cell as NaN; a cell that is no number is named."""
+    out = np.empty((len(rows), len(used)))
+    for r, row in enumerate(rows):
+        for j, c in enumerate(used):
+            cell = row[c].strip()
+            try:
+                out[r, j] = float(cell) if cell else np.nan
+            except ValueError:
+                raise ValidationError(
+                    f"{p.name}: column {names[c]!r} must hold numbers (an empty cell counts as missing); row {r} "
+                    f"(counted from 0 after the header) holds {cell!r}"
+                ) from None
+    return out
 
 
 def _split(line: str, delimiter: str | None) -> list[str]:
