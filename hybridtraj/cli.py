@@ -23,7 +23,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from .evaluation import Evaluation, InputCorruption, evaluate, flight_family, load_flight
+from .evaluation import Evaluation, InputCorruption, evaluate, flight_family, load_flight, resample
 from .exceptions import ModelNotAvailableError, ValidationError
 from .forecaster import Forecaster
 from .predictor import METHODS, Predictor
@@ -184,8 +184,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     args.methods = args.methods or _available_methods()
-    tracks = _load_logs(args.logs, args.topic or [], time_scale=args.time_scale, index=args.index)
-    flights = list(zip(_families(args.logs), tracks, strict=True))
+    families = _families(args.logs)
+    tracks = _load_logs(args.logs, args.topic or [], time_scale=args.time_scale, index=args.index, families=families)
+    flights = list(zip(families, tracks, strict=True))
     fcs = _forecasters(args.methods)
     ev = evaluate(
         fcs, flights, InputCorruption(noise_std=args.noise), stride=args.stride, seed=args.seed, progress=True
@@ -197,6 +198,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
+    short = [f"{path} ({tr.times[-1] - tr.times[0]:.3g} s)" for path, tr in zip(args.logs, tracks, strict=True)]
+    short = [s for s, tr in zip(short, tracks, strict=True) if resample(tr)[0].shape[0] < 31]
+    if short:  # the others give the tables; say which logs they leave out
+        warnings.warn(
+            f"hybridtraj compare: {len(short)} of {len(tracks)} logs are too short for one window (2 s of history "
+            f"and 1 s of forecast at 0.1 s) and are left out of the tables: {', '.join(short)}",
+            stacklevel=1,
+        )
     _report(ev, args, flights, fcs, "hybridtraj compare")
     return 0
 
@@ -225,8 +234,12 @@ def _load_logs(
     protocol_frames: bool = True,
     time_scale: float = 1.0,
     index: int | None = None,
+    families: Sequence[str] | None = None,
 ) -> list[Track]:
     """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
+
+    ``families`` (one per path; None: each file name's prefix) decide, with ``protocol_frames``, which flight
+    CSVs are NED and turned into ENU: the families the results are reported under.
 
     ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
     must be used by some log. A ULog topic's name given where no log is a ULog file is a bag's topic.
@@ -265,7 +278,7 @@ def _load_logs(
     tracks: list[Track] = []
     used: set[str | None] = set()
     indexed = False
-    for path in paths:
+    for i, path in enumerate(paths):
         try:
             fmt = formats[path]
             scale = time_scale if fmt in ("csv", "tum") else 1.0
@@ -275,7 +288,7 @@ def _load_logs(
             # for the protocol (compare), a flight CSV keeps the family rule of load_flight: NED families are
             # turned into ENU; a forecast of a log (predict) stays in the log's own frame
             if fmt == "csv" and protocol_frames:
-                tracks.append(load_flight(path, time_scale=scale))
+                tracks.append(load_flight(path, time_scale=scale, family=None if families is None else families[i]))
             else:
                 bag_index = index if fmt in ("ros1", "ros2") else None
                 try:

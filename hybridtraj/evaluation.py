@@ -57,19 +57,24 @@ def flight_family(path: str | Path) -> str:
     return Path(path).stem.split("_", 1)[0]
 
 
-def load_flight(path: str | Path, time_scale: float = 1.0) -> Track:
+def load_flight(path: str | Path, time_scale: float = 1.0, family: str | None = None) -> Track:
     """Read a flight CSV of ../shared/data/flights as an ENU track (NED families are converted).
 
     Parameters
     ----------
     path : str or pathlib.Path
-        The flight CSV (columns t, x, y, z, optionally vx, vy, vz); its family (:func:`flight_family`)
-        says whether it is NED.
+        The flight CSV (columns t, x, y, z, optionally vx, vy, vz); its family says whether it is NED.
     time_scale : float
         Seconds per unit of its time column (see :func:`~hybridtraj.io.read_csv`).
+    family : str or None
+        The flight's family; None: :func:`flight_family` of ``path`` (the file name's prefix). Give it
+        where the family comes from elsewhere (``hybridtraj compare`` names files of one name after their
+        directories), so that the frame follows the family the results are reported under.
     """
+    if family is not None and not isinstance(family, str):
+        raise TypeError(f"family must be a family name (str) or None; got {type(family).__name__} {family!r}")
     tr = read_csv(path, time_scale=time_scale)
-    if flight_family(path) in NED_FAMILIES:
+    if (flight_family(path) if family is None else family) in NED_FAMILIES:
         p = tr.positions
         enu = np.column_stack([p[:, 1], p[:, 0], -p[:, 2]])
         vel = (

@@ -144,3 +144,25 @@ def test_compare_families_tell_files_of_one_name_apart(tmp_path):
     # distinct names keep the rule of the evaluation protocol: the prefix before the first underscore
     assert _families(["a/euroc_MH_01.csv", "b/gazebo_px4_C1.csv"]) == ["euroc", "gazebo"]
     assert _families([str(euroc[0]), "other/flight.csv"]) == ["data", "flight"]
+
+
+def test_compare_turns_the_family_it_reports_into_enu(tmp_path):
+    """Files of one name take their family from a directory: the NED-to-ENU turn follows that family."""
+    from hybridtraj.cli import _families, _load_logs
+    from hybridtraj.evaluation import load_flight
+
+    paths = []
+    for d in ("ansfl_horizontal_2", "euroc_MH_01"):
+        (tmp_path / d).mkdir()
+        rows = "".join(f"{0.1 * k:.1f},{k},{2 * k},{-0.5 - 0.01 * k}\n" for k in range(40))
+        (tmp_path / d / "data.csv").write_text("t,x,y,z\n" + rows)
+        paths.append(str(tmp_path / d / "data.csv"))
+    families = _families(paths)
+    assert families == ["ansfl", "euroc"]
+    ned, enu = _load_logs(paths, [], families=families)
+    np.testing.assert_allclose(ned.positions[:5], [[2 * k, k, 0.5 + 0.01 * k] for k in range(5)])  # (y, x, -z)
+    np.testing.assert_allclose(enu.positions[:5], [[k, 2 * k, -0.5 - 0.01 * k] for k in range(5)])
+    same, _ = _load_logs(paths, [])  # without the families: each file's own name (data), as before
+    np.testing.assert_allclose(same.positions, enu.positions)
+    with pytest.raises(TypeError, match=r"family must be a family name \(str\) or None; got int 3"):
+        load_flight(paths[0], family=3)  # type: ignore[arg-type]

@@ -31,6 +31,20 @@ def test_compare_without_a_single_window_fails(tmp_path, capsys):
     assert not (tmp_path / "s.json").exists()
 
 
+def test_compare_names_the_logs_it_leaves_out(tmp_path, capsys):
+    """A log too short for a window used to vanish from the tables without a word; a --time-scale meant for
+    one log that would squeeze another into nanoseconds is refused."""
+    long, short = _csv(tmp_path / "long_a.csv"), _csv(tmp_path / "short_b.csv", duration=2.0)
+    with pytest.warns(UserWarning, match=r"1 of 2 logs are too short for one window .*: .*short_b.csv \(1.95 s\)"):
+        assert main(["compare", str(long), str(short), "--methods", "cv"]) == 0
+    assert "long" in capsys.readouterr().out
+    ns = tmp_path / "ns_c.csv"
+    t = np.arange(0, 6e9, 5e7)
+    np.savetxt(ns, np.column_stack([t, np.zeros((t.size, 3))]), delimiter=",", header="t,x,y,z", comments="")
+    with pytest.raises(SystemExit, match=r"cannot read .*long_a.csv: .*median step is 5e-11 s, no position log"):
+        main(["compare", str(ns), str(long), "--methods", "cv", "--time-scale", "1e-9"])
+
+
 def test_outputs_are_checked_before_the_work(tmp_path):
     log = _csv(tmp_path / "log.csv")
     with pytest.raises(SystemExit, match="--json .*: expected a file to write; got a directory"):

@@ -248,7 +248,9 @@ def test_times_not_in_seconds_are_refused_before_any_repair_with_the_remedy_of_t
             read_csv(_write(tmp_path, "a.csv", "t,x,y,z\n" + rows))
     assert [str(w.message) for w in record] == []
     us = "t,x,y,z\n" + "".join(f"{1_000 * k},{k},0,0\n" for k in range(20))  # microseconds at 1 kHz
-    with pytest.raises(ValidationError, match=r"Pass time_scale= \(1e-9 for ns, 1e-6 for us; on the command line"):
+    with pytest.raises(
+        ValidationError, match=r"Pass time_scale= \(1e-9 for ns, 1e-6 for us, 1e-3 for ms; on the command line"
+    ):
         read_csv(_write(tmp_path, "us.csv", us))
     assert len(read_csv(tmp_path / "us.csv", time_scale=1e-6)) == 20
     # the readers of formats that state their unit say what it is, not "pass time_scale", which they refuse
@@ -262,6 +264,23 @@ def test_times_not_in_seconds_are_refused_before_any_repair_with_the_remedy_of_t
     with pytest.raises(ValidationError, match="Header stamps are sec \\+ nanosec, which the reader converts") as exc:
         load_track(bag)
     assert "time_scale" not in str(exc.value)
+
+
+def test_times_scaled_too_far_are_refused_and_slow_steps_warned_of(tmp_path):
+    """Seconds scaled as if nanoseconds (a --time-scale meant for another log) are refused; milliseconds read
+    as seconds (steps of 100 at 10 Hz) are read with a warning that names the remedy."""
+    rows = "".join(f"{0.1 * k:.1f},{k},0,0\n" for k in range(40))
+    p = _write(tmp_path, "s.csv", "t,x,y,z\n" + rows)
+    with pytest.raises(ValidationError, match=r"s.csv: times must be in seconds; their median step is 1e-10 s, no "):
+        read_csv(p, time_scale=1e-9)
+    assert len(read_csv(p, time_scale=1e-5)) == 40  # 1 us steps: fast, but read
+    ms = _write(tmp_path, "ms.csv", "t,x,y,z\n" + "".join(f"{100 * k},{k},0,0\n" for k in range(40)))
+    with pytest.warns(UserWarning, match=r"ms.csv: the times' median step is 100 s \(10 s or more\): if they are "):
+        tr = read_csv(ms)
+    assert tr.times[-1] == 3900.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert read_csv(ms, time_scale=1e-3).times[-1] == pytest.approx(3.9)
 
 
 def test_stamps_of_a_clock_not_yet_set_are_dropped():

@@ -151,7 +151,7 @@ def test_pose_array_index_selects_a_target(tmp_path, msgs):
         np.testing.assert_array_equal(tr.positions, expect)
     with pytest.raises(ValidationError, match=r"index must choose a target of bag.*hold 1 to 3 poses; pass index=0..2"):
         read_rosbag(bag)
-    with pytest.warns(UserWarning), pytest.raises(ValidationError, match="needs at least 1 valid sample"):
+    with pytest.raises(ValidationError, match=r"hold 1 to 3 poses; got index=7, past all of them \(pass index=0..2\)"):
         read_rosbag(bag, index=7)
 
 

@@ -16,7 +16,10 @@ arrive out of order, an estimator writes NaN before it converges. Every reader h
 
 Times whose median step is :data:`MAX_MEDIAN_STEP` or more are refused, before any repair: no position
 log samples that slowly, and nanoseconds or microseconds read as seconds look like that (microseconds at
-1 kHz are steps of exactly 1,000).
+1 kHz are steps of exactly 1,000). So are times whose median step is under :data:`MIN_MEDIAN_STEP` (1 us:
+no position log samples that fast; seconds scaled as if they were nanoseconds look like that). A median
+step of :data:`SLOW_MEDIAN_STEP` (10 s) or more is read, with a warning: milliseconds read as seconds
+look like that (a 10 Hz log's steps of 100), though a slow tracker may log so.
 """
 
 from __future__ import annotations
@@ -31,13 +34,17 @@ from .._validation import MAX_POSITION, FloatArray, as_float_array, check_shape
 from ..exceptions import ValidationError
 from ..types import Track
 
-__all__ = ["make_track", "MAX_MEDIAN_STEP"]
+__all__ = ["make_track", "MAX_MEDIAN_STEP", "MIN_MEDIAN_STEP", "SLOW_MEDIAN_STEP"]
 
 #: The median step between samples (s) from which a track is refused: a log in nanoseconds (or microseconds)
 #: read as seconds has steps of 10^6-10^8 (10^3-10^5) "seconds".
 MAX_MEDIAN_STEP = 1000.0
+#: The median step (s) under which a track is refused: seconds scaled by 1e-9 have steps of nanoseconds.
+MIN_MEDIAN_STEP = 1e-6
+#: The median step (s) from which a track is read with a warning: milliseconds read as seconds?
+SLOW_MEDIAN_STEP = 10.0
 #: The remedy named when times are not in seconds, for the readers that take ``time_scale``.
-TEXT_UNIT_HINT = "Pass time_scale= (1e-9 for ns, 1e-6 for us; on the command line, --time-scale)"
+TEXT_UNIT_HINT = "Pass time_scale= (1e-9 for ns, 1e-6 for us, 1e-3 for ms; on the command line, --time-scale)"
 #: Stamps past this (s) are of an epoch clock (10^6 s is 11.6 days after its start).
 _EPOCH_CLOCK = 1e6
 
@@ -96,8 +103,8 @@ def make_track(
     Raises
     ------
     ValidationError
-        No valid sample is left, or the median time step is :data:`MAX_MEDIAN_STEP` or more (times not
-        in seconds; checked before any repair).
+        No valid sample is left, or the median time step is :data:`MAX_MEDIAN_STEP` or more or under
+        :data:`MIN_MEDIAN_STEP` (times not in seconds; checked before any repair).
     """
     t = as_float_array("times", times)
     check_shape("times", t, (None,))
@@ -132,6 +139,18 @@ def make_track(
             raise ValidationError(
                 f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
                 f"({MAX_MEDIAN_STEP:g} s or more): nanoseconds or microseconds read as seconds? {unit_hint}"
+            )
+        if step < MIN_MEDIAN_STEP:
+            raise ValidationError(
+                f"{source}: times must be in seconds; their median step is {step:.6g} s, no position log's "
+                f"(under {MIN_MEDIAN_STEP:g} s): times already in seconds scaled as if in a smaller unit? "
+                f"{unit_hint}"
+            )
+        if step >= SLOW_MEDIAN_STEP:
+            warnings.warn(
+                f"{source}: the times' median step is {step:.6g} s ({SLOW_MEDIAN_STEP:g} s or more): if they are "
+                f"milliseconds read as seconds, the track is 1,000 times too slow. {unit_hint}",
+                stacklevel=3,
             )
     if v is not None and not np.isfinite(v).all():
         n_v = int((~np.isfinite(v).all(axis=1)).sum())

@@ -133,6 +133,11 @@ def _collect(messages: Iterable[tuple[Any, int]], msgtype: str, index: int | Non
                     f"{sizes.max()} poses; pass index=0..{max(sizes.max() - 1, 0)}"
                 )
             index = 0
+        if not (sizes > index).any():  # every message would be skipped: the index is out of range
+            raise ValidationError(
+                f"index must choose a target of {source}: its PoseArray messages hold {sizes.min()} to "
+                f"{sizes.max()} poses; got index={index}, past all of them (pass index=0..{max(sizes.max() - 1, 0)})"
+            )
         keep = sizes > index
         n_short = int((~keep).sum())
         if n_short:
