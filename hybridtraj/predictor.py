@@ -134,9 +134,9 @@ class Predictor:
         self.dt = dt  # (checked by the properties)
         self.steps = steps
         self._history = check_positive("history", history)
-        self.noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
+        self._noise_std = None if noise_std is None else check_positive("noise_std", noise_std, allow_zero=True)
         gap = 1.0 if max_gap is None else check_positive("max_gap", max_gap, allow_inf=True)
-        self.max_gap: float | None = gap
+        self._max_gap: float | None = gap
         if forecaster is not None:
             if not isinstance(forecaster, Forecaster):
                 raise TypeError(
@@ -150,11 +150,13 @@ class Predictor:
                     f"({type(forecaster).__name__}) has its own: configure it there"
                 )
             self.forecaster = forecaster
-            frontend = getattr(forecaster, "frontend", None)
-            self.noise_std = getattr(frontend, "noise_std", None)
-            self.max_gap = getattr(frontend, "max_gap", None)
+            self._max_gap = self._noise_std = None  # where the forecaster has no front end
         else:
-            self.forecaster = _build(method, self.noise_std, gap)
+            self.forecaster = _build(method, self._noise_std, gap)
+        # what the settings are read from, so that they follow a front end changed later
+        self._settings: object | None = getattr(self.forecaster, "frontend", None)
+        if self._settings is None and hasattr(self.forecaster, "max_gap"):  # poly: its own
+            self._settings = self.forecaster
         self._check_history_need(self._history)
         self.method = self.forecaster.name
         self._times: deque[float] = deque()
@@ -162,6 +164,36 @@ class Predictor:
         # the stream before a sample that came long after the one before it, until a later sample confirms it
         self._before_jump: tuple[deque[float], deque[tuple[float, float, float]]] | None = None
         self._warned_steps = False
+
+    @property
+    def max_gap(self) -> float | None:
+        """A gap between samples longer than this (s) restarts the front end (None: the forecaster has no
+        front end the predictor knows of). Read from the front end, so a change made there is seen; it is
+        set when the predictor is built (``max_gap=``), or on the front end itself."""
+        src = self._settings
+        return self._max_gap if src is None else getattr(src, "max_gap", self._max_gap)
+
+    @max_gap.setter
+    def max_gap(self, value: object) -> None:
+        raise AttributeError(
+            f"max_gap configures the front end, so it is set when a Predictor is built: Predictor(..., "
+            f"max_gap={value!r}), or on the front end itself (predictor.forecaster.frontend.max_gap, where it has one)"
+        )
+
+    @property
+    def noise_std(self) -> float | None:
+        """The sensor's position noise (m) the front end is told, None where it estimates it (or the
+        forecaster has no front end the predictor knows of); like :attr:`max_gap`, read from the front end."""
+        src = self._settings
+        return self._noise_std if src is None else getattr(src, "noise_std", self._noise_std)
+
+    @noise_std.setter
+    def noise_std(self, value: object) -> None:
+        raise AttributeError(
+            f"noise_std configures the front end, so it is set when a Predictor is built: Predictor(..., "
+            f"noise_std={value!r}), or on the front end itself (predictor.forecaster.frontend.noise_std, where it "
+            "has one)"
+        )
 
     @property
     def dt(self) -> float:
@@ -350,7 +382,7 @@ class Predictor:
             members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror, anchor) for i, p in enumerate(paths)]
             fc = EnsembleForecaster(members, name=f"{name}+mirror" if mirror else name)
         pred = cls(dt=dt, steps=steps, history=history, forecaster=fc)
-        pred.max_gap = frontend.max_gap
+        pred._settings = frontend  # every member's (an ensemble or a blend has no front end attribute)
         return pred
 
     # ------------------------------------------------------------------ validation

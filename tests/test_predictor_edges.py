@@ -326,3 +326,24 @@ def test_load_names_a_bad_path_and_dt_names_forecast_times_that_round_together()
     t = np.arange(21) * 0.1 + 1.7e9
     with pytest.raises(ValidationError, match=r"dt must be large enough .* 1700000002\.0 s"):
         Predictor("cv", dt=1e-8).predict(t, np.zeros((21, 3)))
+
+
+def test_front_end_settings_are_read_from_the_front_end_and_not_set_on_the_predictor():
+    """Setting max_gap or noise_std on a Predictor changed nothing in its filter (and took -3 or a string
+    silently) while the stream's own gap logic read the new value; now they are read-only, and read live."""
+    pr = Predictor("cv", max_gap=2.0, noise_std=0.05)
+    assert (pr.max_gap, pr.noise_std) == (2.0, 0.05)
+    with pytest.raises(AttributeError, match=r"max_gap configures the front end, .*Predictor\(\.\.\., max_gap=5\.0\)"):
+        pr.max_gap = 5.0
+    with pytest.raises(AttributeError, match=r"noise_std configures the front end, .*noise_std='loud'"):
+        pr.noise_std = "loud"
+    pr.forecaster.frontend.max_gap = 0.5  # changed where it acts: the predictor reports it
+    assert pr.max_gap == 0.5
+    assert Predictor("poly", max_gap=3.0).max_gap == 3.0
+    assert Predictor.load(max_gap=4.0).max_gap == 4.0 and Predictor.load().noise_std is None
+    ens = Predictor.load(ensemble=True, max_gap=2.5)
+    assert ens.max_gap == 2.5
+    from hybridtraj.blend import BlendedForecaster
+
+    bare = Predictor(forecaster=BlendedForecaster(KinematicForecaster("cv"), KinematicForecaster("ca")))
+    assert bare.max_gap is None and bare.noise_std is None
