@@ -464,3 +464,29 @@ def test_no_shipped_ensemble_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(paths, "ensemble_model_paths", lambda: [paths.default_model_path()])
     with pytest.raises(ModelNotAvailableError, match="ships no ensemble members beside the default model"):
         Predictor.load(ensemble=True)
+
+
+@pytest.mark.parametrize("anchor", [False, True])
+def test_fused_floors_the_variance_beyond_the_training_noise_as_the_modular_path(anchor, monkeypatch):
+    """At 1-3 m of noise (the networks trained on 0.3 m at most) both paths floor each step's variance at the
+    front end's state propagated without process noise, and agree; without the floor they agreed too, lower."""
+    import hybridtraj.learned.forecaster as lf
+
+    model = load_checkpoint(default_model_path())
+    rng = np.random.default_rng(4)
+    hist = [(t, p + rng.normal(0, [1.0, 3.0][i % 2], p.shape)) for i, (t, p) in enumerate(_histories(16, 3))]
+    modular, fused = _pair(model, KalmanFrontEnd(), anchor=anchor)
+    floored = []
+    for t, p in hist:
+        a, b = modular.predict(t, p), fused.predict(t, p)
+        _assert_same(a, b, atol=1e-4)
+        floored.append(b.position_cov)
+    monkeypatch.setattr(lf, "trained_noise", lambda m: float("inf"))
+    modular, fused = _pair(model, KalmanFrontEnd(), anchor=anchor)
+    raised = 0
+    for (t, p), c in zip(hist, floored, strict=True):
+        a, b = modular.predict(t, p), fused.predict(t, p)
+        _assert_same(a, b, atol=1e-4)
+        assert np.all(np.trace(c, axis1=-2, axis2=-1) >= np.trace(b.position_cov, axis1=-2, axis2=-1) * (1 - 1e-9))
+        raised += np.trace(c[0]) > 1.2 * np.trace(b.position_cov[0])  # where the head was the surer
+    assert raised >= 4

@@ -265,3 +265,49 @@ def test_the_shipped_models_keep_pace_on_fast_straight_flight(ensemble):
         f = pred.predict(t, p)
         along = float((f.positions[-1] - (15.0 * f.times[-1] * u + [3.0, -2.0, 10.0])) @ u)
         assert abs(along) < 0.15, (yaw, along)
+
+
+def _circles(B: int, sigma: float, seed: int = 11):
+    """B circles (radius 5-30 m, 2-8 m/s) at 10 Hz: noisy 2 s histories and their true next second."""
+    rng = np.random.default_rng(seed)
+    t = np.tile(0.1 * np.arange(31), (B, 1))
+    r, ph = rng.uniform(5, 30, B)[:, None], rng.uniform(0, 2 * np.pi, B)[:, None]
+    w = rng.uniform(2, 8, B)[:, None] / r
+    truth = np.stack([r * np.cos(w * t + ph), r * np.sin(w * t + ph), 10 + 0 * t], axis=-1)
+    return t[:, :21], truth[:, :21] + rng.normal(0, sigma, (B, 21, 3)), truth[:, 21:]
+
+
+@pytest.mark.parametrize("method", ["default", "ensemble"])
+def test_the_ellipsoid_holds_beyond_the_training_noise(method, monkeypatch):
+    """At 2 m of noise (GNSS grade; the networks trained on 0.3 m at most) the shipped default's 95% ellipsoid
+    0.1 s ahead held 65% of truths (the ensemble's 64%); with each step's variance floored at the front end's
+    state propagated without process noise, 95%, as cv's. Within the training range nothing changes."""
+    import hybridtraj.learned.forecaster as lf
+
+    t, p, truth = _circles(300, 2.0)
+    f = Predictor(method).predict_batch(t, p)
+    e = truth - f.positions
+    inside = (np.einsum("whi,whij,whj->wh", e, np.linalg.inv(f.position_cov), e) <= 7.815).mean(axis=0)
+    assert inside.min() >= 0.9
+    t2, p2, _ = _circles(50, 0.05)
+    within = Predictor(method).predict_batch(t2, p2).position_cov
+    monkeypatch.setattr(lf, "trained_noise", lambda model: float("inf"))  # as before: no floor
+    before = Predictor(method)
+    g = before.predict_batch(t, p)
+    np.testing.assert_array_equal(g.positions, f.positions)  # the mean stays the network's (anchored)
+    e = truth - g.positions
+    assert (np.einsum("wi,wij,wj->w", e[:, 0], np.linalg.inv(g.position_cov[:, 0]), e[:, 0]) <= 7.815).mean() < 0.8
+    np.testing.assert_array_equal(before.predict_batch(t2, p2).position_cov, within)
+
+
+def test_the_noise_limit_follows_the_model_record():
+    from hybridtraj.learned.dataset import MAX_NOISE
+    from hybridtraj.learned.forecaster import trained_noise
+
+    m = _model()
+    assert trained_noise(m) == MAX_NOISE == 0.3  # a record that does not say: the default of build_windows
+    m.info = {"data": {"max_noise": 1.5}}
+    assert trained_noise(m) == 1.5 and LearnedForecaster(m).noise_limit == 1.5
+    m.info = {"data": {"max_noise": True}}
+    assert trained_noise(m) == MAX_NOISE
+    assert trained_noise(load_checkpoint(str(default_model_path()))) == MAX_NOISE

@@ -50,12 +50,16 @@ __all__ = [
     "check_sampling",
     "WINDOW_SAMPLES",
     "WINDOW_SECONDS",
+    "MAX_NOISE",
 ]
 
 HORIZON_STEPS = 10
 #: Samples of one training window on the 0.1 s grid (21 of history and 10 of forecast) and the seconds it spans.
 WINDOW_SAMPLES = HISTORY_STEPS + HORIZON_STEPS
 WINDOW_SECONDS = round((WINDOW_SAMPLES - 1) * STEP, 9)
+#: The highest input-noise level (m) of the training windows by default (:func:`build_windows`), and what a
+#: model whose record does not say (``info["data"]["max_noise"]``) is taken to have been trained on.
+MAX_NOISE = 0.3
 
 
 def check_sampling(rate: float, duration: float) -> None:
@@ -265,7 +269,7 @@ def build_windows(
     kind: str,
     *,
     stride: int = 5,
-    max_noise: float = 0.3,
+    max_noise: float = MAX_NOISE,
     zero_noise_share: float = 0.25,
     max_truth_jitter: float = 0.04,
     quantised_share: float = 0.1,

@@ -78,7 +78,8 @@ class WindowFeatures:
 
     ``x`` (B, 21, F) features; ``origin`` (B, 3) last filtered position; ``velocity`` (B, 3) last
     filtered velocity; ``time`` (B,) last sample time; ``origin_var`` (B,) and ``velocity_var`` (B,)
-    the filter's variance of the origin and of the velocity (per axis).
+    the filter's variance of the origin and of the velocity (per axis); ``noise_std`` (B,) the front end's
+    noise level (m).
     """
 
     x: FloatArray
@@ -87,6 +88,7 @@ class WindowFeatures:
     time: FloatArray
     origin_var: FloatArray
     velocity_var: FloatArray
+    noise_std: FloatArray
 
 
 def _levels(std: FloatArray, q: FloatArray) -> FloatArray:
@@ -154,7 +156,7 @@ def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: Floa
         x = np.concatenate([vel, acc, rel, resid, _levels(std, q)], axis=-1)
     else:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
-    return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1])
+    return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1], std)
 
 
 def heading(velocity: FloatArray) -> tuple[FloatArray, FloatArray]:

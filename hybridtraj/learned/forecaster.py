@@ -12,20 +12,30 @@ from ..estimators import KalmanFrontEnd
 from ..estimators.kalman import last_restart
 from ..forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from ..types import Forecast
-from .dataset import baseline_forecaster, baseline_velocities
+from .dataset import MAX_NOISE, baseline_forecaster, baseline_velocities
 from .features import from_heading, heading, rotate_features, to_heading, window_features
 from .model import LearnedModel, displacements, single_thread
 from .numpy_rnn import NumpyGRUNet
 
-__all__ = ["LearnedForecaster", "ENGINES", "MIN_SPAN", "settled_span"]
+__all__ = ["LearnedForecaster", "ENGINES", "MIN_SPAN", "settled_span", "trained_noise"]
 
 #: Seconds of samples since the front end's last (re)start (the history's first sample, or the first after a
 #: step longer than its ``max_gap``) that a network forecast needs; over a shorter span the forecast is
 #: constant velocity's. Just after a restart the network reads a grid of states from before the gap and a
-#: velocity the filter does not know yet, and its variance head knows nothing of it: on a 10 Hz circle
-#: with 1.5 s dropouts its 95% ellipsoid at 1 s missed the truth at 94% of the first samples after a gap
-#: (cv 0%), and its error stayed above cv's for 0.5 s (at 10, 20 and 50 Hz alike), below it from 0.6 s.
+#: velocity the filter does not know yet, and its variance head knows nothing of it: on a circle with 1.5 s
+#: dropouts the shipped default's 95% ellipsoid at 1 s misses the truth at 20-38% of the first four samples
+#: after a gap without it (cv 0%), and its error stays above cv's for 0.6 s, at 10, 20 and 50 Hz
+#: (``benchmarks/restart_fallback.py``).
 MIN_SPAN = 0.6
+
+
+def trained_noise(model: LearnedModel) -> float:
+    """The highest input-noise level (m) among the model's training windows: its record's
+    ``info["data"]["max_noise"]``, else :data:`~hybridtraj.learned.dataset.MAX_NOISE`, the default of
+    :func:`~hybridtraj.learned.dataset.build_windows` (every shipped model's)."""
+    data = model.info.get("data") if isinstance(model.info, dict) else None
+    value = data.get("max_noise") if isinstance(data, dict) else None
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else MAX_NOISE
 
 
 def settled_span(times: FloatArray, max_gap: float) -> FloatArray:
@@ -116,6 +126,11 @@ class LearnedForecaster:
         self.restart_fallback = (
             restart_fallback if restart_fallback is not None else KinematicForecaster("cv", self.frontend)
         )
+        #: Above this noise level (m) of the front end's estimate, noisier than every training window, the
+        #: variance head extrapolates (at 2 m of noise its 95% ellipsoid held 58% of truths 0.1 s ahead):
+        #: there each step's variance is at least the front end's state propagated without process noise,
+        #: the origin's variance plus the velocity's times tau^2 (what a model without a head reports).
+        self.noise_limit = trained_noise(model)
         self._baseline: Forecaster | None = None  # the non-cv baseline's forecaster, built on first use
         self.engine = engine
         self._numpy: NumpyGRUNet | None = None
@@ -209,6 +224,10 @@ class LearnedForecaster:
         tau_grid = step * np.arange(0, H + 1)
         if lv is not None:
             var = np.exp(lv) * self.model.variance_scale  # (B, H, 2)
+            beyond = f.noise_std > self.noise_limit  # noisier than any training window: see noise_limit
+            if beyond.any():
+                floor = f.origin_var[:, None] + f.velocity_var[:, None] * tau_grid[None, 1:] ** 2
+                var = np.where(beyond[:, None, None], np.maximum(var, floor[..., None]), var)
         else:
             var = (f.origin_var[:, None] + f.velocity_var[:, None] * tau_grid[None, 1:] ** 2)[..., None].repeat(2, -1)
         disp = np.concatenate([np.zeros((B, 1, 3)), disp], axis=1)

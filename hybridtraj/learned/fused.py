@@ -102,7 +102,7 @@ def _unpack(row, mean, cov):
 
 
 #: Length of the context a history's front end hands to its back end (:func:`_front`, :func:`_back`).
-_CTX = 34
+_CTX = 36
 #: Seconds within which a grid point is the sample before it (:func:`_front`'s merge): far below any
 #: sampling step, far above the rounding of times relative to the last sample (~1e-16 s for times of
 #: seconds; times of 10^9 s, epoch stamps, round to ~1e-7 s and then keep a row per grid point).
@@ -131,8 +131,10 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     inputs xn (G, F) and the context ``_back`` needs, ctx (_CTX,): the last sample's time, the time of the
     last sample in its own frame, the offset of that frame (3), the filtered velocity (3) and position (3)
     at the last grid point, its position variance, the heading's cosine and sine, the process density, the
-    filter's packed row at the last sample (18) and the seconds since the last (re)start. ``fe`` = (noise
-    floor, gate, gated, squared min outlier, max gap, responsiveness); ``kind`` the index of the feature
+    filter's packed row at the last sample (18), the seconds since the last (re)start, the velocity's
+    variance at the last grid point and 1 where the noise estimate is above the model's training range (0
+    otherwise). ``fe`` = (noise floor, gate, gated, squared min outlier, max gap, responsiveness, the
+    highest noise level of the training windows); ``kind`` the index of the feature
     kind in FEATURE_KINDS. With ``mirror``, also the inputs of the history mirrored in the plane y = 0, xn_m
     (G, F): the same features with their y components negated, in either frame (the front end is odd in y,
     and the mirror's heading is the heading mirrored), normalised."""
@@ -324,6 +326,8 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     for c in range(18):
         ctx[15 + c] = sf[last, c]
     ctx[33] = t[0, N - 1] - t[0, start]
+    ctx[34] = gcov[G - 1, 1, 1]
+    ctx[35] = 1.0 if std > fe[6] else 0.0
 
 
 @njit(error_model="numpy")
@@ -361,8 +365,11 @@ def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, anchor
                 v = v0[a] + v
             fp[k + 1, 3 + a] = v
             fp[k + 1, a] = fp[k, a] + 0.5 * STEP * (fp[k, 3 + a] + v)
+        floor = ctx[11] + ctx[34] * (STEP * float(k + 1)) ** 2  # noisier than the training: LearnedForecaster
         for c in range(2):
             fp[k + 1, 6 + c] = math.exp(np.float64(lv[k, c])) * var_scale
+            if ctx[35] > 0.0:
+                fp[k + 1, 6 + c] = max(fp[k + 1, 6 + c], floor)
     tg = np.empty(KH + 1)
     for k in range(KH + 1):
         tg[k] = STEP * float(k)
@@ -618,6 +625,7 @@ class FusedForecaster:
                 float(fe.min_outlier) ** 2,
                 fe.max_gap,
                 fe.responsiveness,
+                self.primary.noise_limit,
             ]
         )
         self._args = (

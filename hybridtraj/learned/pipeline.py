@@ -24,7 +24,7 @@ from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..synth import KINDS, SimulatedFlights, simulate_flights
 from .checkpoint import load_checkpoint, save_checkpoint
-from .dataset import WindowSet, build_windows, concat_windows, grid_every, split_flights
+from .dataset import MAX_NOISE, WindowSet, build_windows, concat_windows, grid_every, split_flights
 from .flights_file import _read_flights, load_flights, save_flights
 from .model import LearnedModel, ModelConfig
 from .train import TrainConfig, check_teachers, train
@@ -231,6 +231,7 @@ def train_model(
             "kinds": sorted(set(str(k) for sim in sims for k in sim.kinds)),
             "kind_counts": dict(sorted(Counter(str(k) for sim in sims for k in sim.kinds).items())),
             "preparation_minutes": data_minutes,
+            "max_noise": MAX_NOISE,  # of build_windows, which window_sets calls with its default
         }
     }
     if stamp_error_share > 0:  # recorded only when used, so records of models trained without them read as before
