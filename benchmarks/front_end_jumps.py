@@ -1,12 +1,12 @@
-"""The front end through jumps and outlier bursts: cv forecasts 1 s ahead from 2 s histories.
+"""The front end through jumps and outlier bursts: forecasts 1 s ahead from 2 s histories (cv by default).
 
 Histories of 21 samples at 10 Hz with 3 cm of noise, on random constant-acceleration tracks; in each case a
 persistent jump of 1.5-5 m (the forecast is scored against the jumped truth), outliers of 5-10 m before or
 after it, or a burst of outliers with the track coming back. Prints, per case, the mean, median and 90th
-percentile of the forecast's RMSE (m) and the share over 1 m. Run it with ``PYTHONPATH`` at another
-checkout to compare versions.
+percentile of the forecast's RMSE (m) and the share over 1 m, for each method asked for (every method sees
+the same histories). Run it with ``PYTHONPATH`` at another checkout to compare versions.
 
-    python benchmarks/front_end_jumps.py [--trials 400]
+    python benchmarks/front_end_jumps.py [--trials 400] [--methods cv,default]
 """
 
 from __future__ import annotations
@@ -30,12 +30,13 @@ CASES = ("jump", "outlier+jump", "2 outliers+jump", "jump+outlier after", "burst
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=positive_int, default=400)
+    ap.add_argument("--methods", default="cv", help="comma-separated Predictor methods")
     args = ap.parse_args()
-    pred = Predictor("cv")
+    preds = {m: Predictor(m) for m in args.methods.split(",") if m}
     rng = np.random.default_rng(0)
     t = np.arange(21) * 0.1
     ft = t[-1] + np.arange(1, 11) * 0.1
-    errors: dict[str, list[float]] = {c: [] for c in CASES}
+    errors: dict[str, dict[str, list[float]]] = {m: {c: [] for c in CASES} for m in preds}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for _ in range(args.trials):
@@ -73,15 +74,17 @@ def main() -> None:
                 else:
                     k = min(k, 16)
                     p[k : k + 4] += o
-                f = pred.predict(t, p, at=ft)
-                errors[case].append(float(np.sqrt(np.mean(np.sum((f.positions - fut) ** 2, axis=1)))))
-    print(f"cv forecast RMSE 1 s ahead (m), {args.trials} histories per case")
-    for case, e in errors.items():
-        a = np.array(e)
-        print(
-            f"{case:20s} mean {a.mean():6.3f}  median {np.median(a):6.3f}  p90 {np.quantile(a, 0.9):6.3f}  "
-            f">1 m {np.mean(a > 1.0):5.1%}"
-        )
+                for m, pred in preds.items():
+                    f = pred.predict(t, p, at=ft)
+                    errors[m][case].append(float(np.sqrt(np.mean(np.sum((f.positions - fut) ** 2, axis=1)))))
+    for m, by_case in errors.items():
+        print(f"{m} forecast RMSE 1 s ahead (m), {args.trials} histories per case")
+        for case, e in by_case.items():
+            a = np.array(e)
+            print(
+                f"{case:20s} mean {a.mean():6.3f}  median {np.median(a):6.3f}  p90 {np.quantile(a, 0.9):6.3f}  "
+                f">1 m {np.mean(a > 1.0):5.1%}"
+            )
 
 
 if __name__ == "__main__":

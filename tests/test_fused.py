@@ -490,3 +490,22 @@ def test_fused_floors_the_variance_beyond_the_training_noise_as_the_modular_path
         assert np.all(np.trace(c, axis1=-2, axis2=-1) >= np.trace(b.position_cov, axis1=-2, axis2=-1) * (1 - 1e-9))
         raised += np.trace(c[0]) > 1.2 * np.trace(b.position_cov[0])  # where the head was the surer
     assert raised >= 4
+
+
+def test_a_grid_point_at_a_forced_acceptance_reads_the_same_state_in_both_paths():
+    """A 1 m step in a 10 Hz history (on the network's grid to rounding): the front end accepts the third
+    sample after it by force, and the smoother starts over there, so the states just before and at that
+    sample differ by metres. The fused merge gave a grid point within 1e-9 s of the sample the sample's state;
+    the modular path's sort put it before or after the sample as its rounding fell (0.75 m apart 1 s ahead)."""
+    t = np.arange(21) * 0.1
+    rng = np.random.default_rng(0)
+    p = np.column_stack([3 * np.sin(t / 2), t, 1 + 0.3 * t]) + rng.normal(0, 0.03, (21, 3))
+    p[14:, 0] += 1.0
+    modular, fused = _pair(load_checkpoint(default_model_path()), KalmanFrontEnd(), anchor=True)
+    grid = t[-1] - 0.1 * np.arange(20, -1, -1)
+    assert np.any((grid < t) & (t - grid < 1e-12))  # grid points a rounding before their samples
+    _assert_same(modular.predict(t, p), fused.predict(t, p), atol=1e-4)
+    from hybridtraj.estimators.frontend import _snap_to_samples
+
+    snapped = _snap_to_samples(t[None], np.array([[0.3 - 1e-12, 0.35, 0.7 + 2e-9, 2.0]]))
+    np.testing.assert_array_equal(snapped, [[t[3], 0.35, 0.7 + 2e-9, t[20]]])

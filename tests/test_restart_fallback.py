@@ -145,3 +145,39 @@ def test_a_history_too_short_for_the_network_is_refused():
     with pytest.raises(ValidationError, match=r"history must cover the 0.6 s"):
         Predictor(forecaster=Predictor("default+mirror").forecaster, history=0.4)
     assert Predictor("default", history=0.6).history == 0.6
+
+
+def test_a_jump_within_the_networks_two_seconds_falls_back_to_constant_velocity():
+    """A persistent jump (a relocalisation) that the gate had to accept by force: the smoother starts over
+    there, and the states before it are the rejected samples' coasting predictions, metres off. The network
+    read them: 1 s ahead the default's error was 1.6 times cv's (0.99 against 0.63 m over 400 such histories,
+    benchmarks/front_end_jumps.py); it now gives cv's forecast while the jump is within its 2 s."""
+    from hybridtraj.learned.features import window_features
+
+    rng = np.random.default_rng(5)
+    t = np.arange(21) * 0.1
+    ft = t[-1] + 0.1 * np.arange(1, 11)
+    default, cv = Predictor("default"), Predictor("cv")
+    model = Predictor.load().forecaster.primary.model
+    modular = LearnedForecaster(model, KalmanFrontEnd())
+    errs, forced = {"default": [], "cv": []}, 0
+    for _ in range(30):
+        v, a = rng.normal(0, 3, 3), rng.normal(0, 1, 3)
+        tt = np.r_[t, ft]
+        truth = np.outer(tt, v) + 0.5 * np.outer(tt**2, a) + [0.0, 0.0, 10.0]
+        d = rng.normal(size=3)
+        d *= rng.uniform(1.5, 5.0) / np.linalg.norm(d)
+        p = truth[:21] + rng.normal(0, 0.03, (21, 3))
+        p[int(rng.integers(8, 19)) :] += d
+        f, g = default.predict(t, p), cv.predict(t, p)
+        for name, h in (("default", f), ("cv", g)):
+            errs[name].append(np.sqrt(np.mean(np.sum((h.positions - (truth[21:] + d)) ** 2, axis=1))))
+        at = window_features(KalmanFrontEnd(), (t - t[-1])[None], (p - p[-1])[None], "vel+acc+levels").forced_at[0]
+        if at > -2.0:  # forced within the grid: cv's forecast, mean and covariance, in both paths
+            forced += 1
+            m = modular.predict(t[None], p[None], ft[None])
+            for h in (f, m):
+                np.testing.assert_allclose(np.reshape(h.positions, (10, 3)), g.positions, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(f.position_cov, g.position_cov, rtol=1e-9, atol=1e-12)
+    assert forced >= 20
+    assert np.mean(errs["default"]) <= 1.02 * np.mean(errs["cv"])

@@ -45,7 +45,27 @@ from .robust import robust_initial_state
 from .sharing import active, lookup, remember
 from .smoother import rts_smooth
 
-__all__ = ["KalmanFrontEnd", "LastState"]
+__all__ = ["KalmanFrontEnd", "LastState", "COINCIDE"]
+
+#: Seconds within which a requested time is the sample's at or before it (:meth:`KalmanFrontEnd.smooth_at`,
+#: and the fused kernel's merge, ``hybridtraj.learned.fused``): far below any sampling step, far above the
+#: rounding of times relative to the last sample (~1e-16 s for times of seconds).
+COINCIDE = 1e-9
+
+
+def _snap_to_samples(times: FloatArray, g: FloatArray) -> FloatArray:
+    """``g`` (B, M), with each time within :data:`COINCIDE` of the last sample at or before ``g + COINCIDE``
+    replaced by that sample's time (rows of ``times`` (B, N) strictly increasing)."""
+    B, N = times.shape
+    out = g.copy()
+    step = max(1, 4_000_000 // max(1, g.shape[1] * N))  # rows per chunk: a bounded (rows, M, N) comparison
+    for a in range(0, B, step):
+        t, gg = times[a : a + step], g[a : a + step]
+        near = np.clip(np.sum(t[:, None, :] <= (gg + COINCIDE)[..., None], axis=-1) - 1, 0, N - 1)
+        t_near = np.take_along_axis(t, near, axis=1)
+        out[a : a + step] = np.where(np.abs(t_near - gg) <= COINCIDE, t_near, gg)
+    return out
+
 
 _CHI2_3DOF = {0.99: 11.345, 0.999: 16.266, 0.9999: 21.108, 0.99999: 25.902}
 
@@ -395,6 +415,19 @@ class KalmanFrontEnd:
         mean : (B, M, 3, n)
         cov : (B, M, n, n)
         """
+        mean, cov, _ = self.smooth_at_forced(times, positions, grid, noise_std, density)
+        return mean, cov
+
+    def smooth_at_forced(
+        self,
+        times: FloatArray,
+        positions: FloatArray,
+        grid: FloatArray,
+        noise_std: FloatArray | None = None,
+        density: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`smooth_at`, and per history (B,) the time of its last sample accepted by force (a jump
+        the gate had to accept, where the smoother starts over: ``FilterResult.forced``), -inf if none."""
         times, positions, noise_std, density = _histories(times, positions, noise_std, density)
         B, N = times.shape
         grid = as_float_array("grid", grid)
@@ -414,6 +447,10 @@ class KalmanFrontEnd:
         std = self.noise_variance(times, positions) if noise_std is None else noise_std
         q = self.select_density(times, positions, std) if density is None else density
         g = np.maximum(grid, times[:, :1])
+        # a grid time within COINCIDE of a sample is that sample's time: its state after the sample's update
+        # whichever way the grid's rounding fell (where the smoother breaks, at a forced acceptance, the two
+        # sides differ by metres), as the fused kernel merges them (hybridtraj.learned.fused)
+        g = _snap_to_samples(times, g)
         all_t = np.concatenate([times, g], axis=1)
         order = np.argsort(all_t, axis=1, kind="stable")
         merged = np.take_along_axis(all_t, order, axis=1)
@@ -427,6 +464,7 @@ class KalmanFrontEnd:
             rows = np.arange(B)
             last = LastState(times[:, -1].copy(), res.x_filt[rows, j], res.P_filt[rows, j], std, q)
             remember(self, "last", (times, positions, std, q), last)
+        forced_at = np.max(np.where(res.forced & observed, merged, -np.inf), axis=1)
         xs, Ps = rts_smooth(res)
         pick = ~observed  # grid entries, in grid order within each row
         mean = xs[pick].reshape(B, M, 3, self.order)
@@ -438,7 +476,7 @@ class KalmanFrontEnd:
             mean = np.where(
                 before[..., None, None], np.einsum("bmij,bmaj->bmai", back, np.broadcast_to(first, mean.shape)), mean
             )
-        return mean, cov
+        return mean, cov, forced_at
 
     def smooth(self, track: Track, times: object = None) -> StateEstimate:
         """Filter and smooth a whole track.

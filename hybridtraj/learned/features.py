@@ -79,7 +79,8 @@ class WindowFeatures:
     ``x`` (B, 21, F) features; ``origin`` (B, 3) last filtered position; ``velocity`` (B, 3) last
     filtered velocity; ``time`` (B,) last sample time; ``origin_var`` (B,) and ``velocity_var`` (B,)
     the filter's variance of the origin and of the velocity (per axis); ``noise_std`` (B,) the front end's
-    noise level (m).
+    noise level (m); ``forced_at`` (B,) the time of the last sample the front end accepted by force (a jump;
+    -inf if none).
     """
 
     x: FloatArray
@@ -89,6 +90,7 @@ class WindowFeatures:
     origin_var: FloatArray
     velocity_var: FloatArray
     noise_std: FloatArray
+    forced_at: FloatArray
 
 
 def _levels(std: FloatArray, q: FloatArray) -> FloatArray:
@@ -130,7 +132,7 @@ def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: Floa
     grid = t_last[:, None] - STEP * np.arange(HISTORY_STEPS - 1, -1, -1)[None, :]
     std = frontend.noise_variance(times, positions)
     q = frontend.select_density(times, positions, std)
-    mean, cov = frontend.smooth_at(times, positions, grid, std, q)  # (B, 21, 3, n), (B, 21, n, n)
+    mean, cov, forced_at = frontend.smooth_at_forced(times, positions, grid, std, q)  # (B,21,3,n), (B,21,n,n)
     pos, vel = mean[..., 0], mean[..., 1]
     acc = mean[..., 2] if mean.shape[-1] > 2 else np.zeros_like(pos)
     origin = pos[:, -1]
@@ -156,7 +158,7 @@ def window_features(frontend: KalmanFrontEnd, times: FloatArray, positions: Floa
         x = np.concatenate([vel, acc, rel, resid, _levels(std, q)], axis=-1)
     else:
         raise ValueError(f"kind must be one of {FEATURE_KINDS}; got {kind!r}")
-    return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1], std)
+    return WindowFeatures(x, origin, vel[:, -1], t_last, cov[:, -1, 0, 0], cov[:, -1, 1, 1], std, forced_at)
 
 
 def heading(velocity: FloatArray) -> tuple[FloatArray, FloatArray]:

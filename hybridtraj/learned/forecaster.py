@@ -9,11 +9,12 @@ import numpy as np
 from .._validation import FloatArray
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
+from ..estimators.frontend import COINCIDE
 from ..estimators.kalman import last_restart
 from ..forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from ..types import Forecast
 from .dataset import MAX_NOISE, baseline_forecaster, baseline_velocities
-from .features import from_heading, heading, rotate_features, to_heading, window_features
+from .features import HISTORY_STEPS, STEP, from_heading, heading, rotate_features, to_heading, window_features
 from .model import LearnedModel, displacements, single_thread
 from .numpy_rnn import NumpyGRUNet
 
@@ -82,7 +83,9 @@ class LearnedForecaster:
     restart_fallback : KinematicForecaster or None
         What forecasts a history whose samples since the front end's last (re)start span less than
         :data:`MIN_SPAN` (the first 0.6 s of a stream, or after a gap longer than the front end's
-        ``max_gap``); None: ``KinematicForecaster("cv", frontend)``.
+        ``max_gap``), or whose network inputs (the last 2 s) hold a sample the front end accepted by force
+        (a jump the gate had to accept, where the smoother starts over: the states before it are the
+        rejected samples' coasting predictions, metres off); None: ``KinematicForecaster("cv", frontend)``.
 
     Notes
     -----
@@ -248,6 +251,7 @@ class LearnedForecaster:
         cov[..., 2, 2] = var_f[..., 1]
         pos_abs = pos_f + (f.origin + p0[:, 0])[:, None]
         short = settled_span(times - t0, self.frontend.max_gap) < MIN_SPAN - 1e-9  # the front end's frame
+        short |= f.forced_at > -STEP * (HISTORY_STEPS - 1) + COINCIDE  # a jump within the network's grid
         if short.any():  # too little since the last restart for the network: constant velocity (see MIN_SPAN)
             rows = np.flatnonzero(short)
             cv = self.restart_fallback.predict(times[rows] - t0[rows], positions[rows] - p0[rows], tau[rows])

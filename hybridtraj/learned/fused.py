@@ -47,7 +47,7 @@ from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..estimators._ca_kernels import filter_track, smooth_track
 from ..estimators._start_kernels import noise_level, robust_start
-from ..estimators.frontend import _BANK_LOG10
+from ..estimators.frontend import _BANK_LOG10, COINCIDE
 from ..estimators.kalman import DEFAULT_INIT_STD, DEFAULT_MAX_REJECTIONS
 from ..estimators.noise import _MEDIAN_CHI2_3
 from ..estimators.robust import _NO_SLOPE_VAR, START_SAMPLES, START_SLOPE_INFLATION, START_STD
@@ -102,11 +102,12 @@ def _unpack(row, mean, cov):
 
 
 #: Length of the context a history's front end hands to its back end (:func:`_front`, :func:`_back`).
-_CTX = 36
-#: Seconds within which a grid point is the sample before it (:func:`_front`'s merge): far below any
-#: sampling step, far above the rounding of times relative to the last sample (~1e-16 s for times of
-#: seconds; times of 10^9 s, epoch stamps, round to ~1e-7 s and then keep a row per grid point).
-_COINCIDE = 1e-9
+_CTX = 37
+#: Seconds within which a grid point is the sample before it (:func:`_front`'s merge), as in
+#: ``KalmanFrontEnd.smooth_at``: far below any sampling step, far above the rounding of times relative to the
+#: last sample (~1e-16 s for times of seconds; times of 10^9 s, epoch stamps, round to ~1e-7 s and then keep a
+#: row per grid point).
+_COINCIDE = COINCIDE
 
 
 @njit(error_model="numpy")
@@ -132,12 +133,13 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     last sample in its own frame, the offset of that frame (3), the filtered velocity (3) and position (3)
     at the last grid point, its position variance, the heading's cosine and sine, the process density, the
     filter's packed row at the last sample (18), the seconds since the last (re)start, the velocity's
-    variance at the last grid point and 1 where the noise estimate is above the model's training range (0
-    otherwise). ``fe`` = (noise floor, gate, gated, squared min outlier, max gap, responsiveness, the
-    highest noise level of the training windows); ``kind`` the index of the feature
-    kind in FEATURE_KINDS. With ``mirror``, also the inputs of the history mirrored in the plane y = 0, xn_m
-    (G, F): the same features with their y components negated, in either frame (the front end is odd in y,
-    and the mirror's heading is the heading mirrored), normalised."""
+    variance at the last grid point, 1 where the noise estimate is above the model's training range (0
+    otherwise) and 1 where a sample accepted by force (a jump) lies within the grid (0 otherwise). ``fe`` =
+    (noise floor, gate, gated, squared min outlier, max gap, responsiveness, the highest noise level of the
+    training windows); ``kind`` the index of the feature kind in FEATURE_KINDS. With ``mirror``, also the
+    inputs of the history mirrored in the plane y = 0, xn_m (G, F): the same features with their y components
+    negated, in either frame (the front end is odd in y, and the mirror's heading is the heading mirrored),
+    normalised."""
     floor, gate, gated, mo2, max_gap, resp = fe[0], fe[1], fe[2] > 0.0, fe[3], fe[4], fe[5]
     N = t_in.shape[0]
     G = HISTORY_STEPS
@@ -328,6 +330,11 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     ctx[33] = t[0, N - 1] - t[0, start]
     ctx[34] = gcov[G - 1, 1, 1]
     ctx[35] = 1.0 if std > fe[6] else 0.0
+    jumped = False  # LearnedForecaster: a forced acceptance within the network's grid falls back to cv
+    for r in range(M):
+        if mobs[r] and acc[r] == 2 and mt[r] > grid[0] + _COINCIDE:
+            jumped = True
+    ctx[36] = 1.0 if jumped else 0.0
 
 
 @njit(error_model="numpy")
@@ -339,7 +346,7 @@ def _back(ctx, fut, y, lv, out_scale, var_scale, residual, w_cv, heading, anchor
     KH = y.shape[0]
     Hf = fut.shape[0]
     t_last0, tl, hc, hs, q = ctx[0], ctx[1], ctx[12], ctx[13], ctx[14]
-    settling = ctx[33] < _MIN_SPAN - 1e-9  # too little since the last restart for the network
+    settling = ctx[33] < _MIN_SPAN - 1e-9 or ctx[36] > 0.0  # too little since a restart, or a jump, for the network
     p_off = ctx[2:5]
     v0 = ctx[5:8]
     origin = ctx[8:11]
