@@ -426,8 +426,21 @@ class KalmanFrontEnd:
         noise_std: FloatArray | None = None,
         density: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """:meth:`smooth_at`, and per history (B,) the time of its last sample accepted by force (a jump
-        the gate had to accept, where the smoother starts over: ``FilterResult.forced``), -inf if none."""
+        """:meth:`smooth_at`, and per history the time of its last sample accepted by force (a jump the gate
+        had to accept, where the smoother starts over: ``FilterResult.forced``).
+
+        Parameters
+        ----------
+        times, positions, grid, noise_std, density
+            As for :meth:`smooth_at`.
+
+        Returns
+        -------
+        mean : (B, M, 3, n)
+        cov : (B, M, n, n)
+        forced_at : (B,)
+            The time (s) of each history's last sample accepted by force, -inf where there is none.
+        """
         times, positions, noise_std, density = _histories(times, positions, noise_std, density)
         B, N = times.shape
         grid = as_float_array("grid", grid)
