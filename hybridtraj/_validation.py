@@ -47,6 +47,17 @@ def as_float_array(name: str, value: Any) -> FloatArray:
         raise ValidationError(
             f"{name} must be a rectangular array of real numbers; got {describe(value)} ({exc})"
         ) from None
+    if (
+        arr.dtype == object
+        and arr.size
+        and all(isinstance(x, int) and not isinstance(x, bool) for x in arr.reshape(-1).tolist())
+    ):  # Python integers past int64 (2**70): numbers, for the range checks to judge
+        try:
+            return np.asarray(arr.astype(np.float64), dtype=np.float64)
+        except OverflowError:
+            raise ValidationError(
+                f"{name} must hold real numbers a float can hold; got an integer past 1.8e308"
+            ) from None
     if arr.dtype == object or arr.dtype.kind in "USVMmc":
         raise TypeError(f"{name} must hold real numbers; got {describe(arr)}")
     if arr.dtype.kind == "b":
@@ -120,9 +131,13 @@ def check_shape(name: str, arr: FloatArray, shape: tuple[int | None, ...], conte
         raise ValidationError(f"{name} must have shape {want}{extra}; got {arr.shape}")
 
 
-def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9) -> None:
-    """Check a stack of covariance matrices (..., n, n): finite, symmetric, positive semi-definite."""
-    check_finite(name, cov)
+def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9, hint: str | None = None) -> None:
+    """Check a stack of covariance matrices (..., n, n): finite (``hint``: what to do, for the message, as
+    :func:`check_finite`'s), symmetric, positive semi-definite."""
+    if hint is None:
+        check_finite(name, cov)
+    else:
+        check_finite(name, cov, hint)
     if cov.ndim < 2 or cov.shape[-1] != cov.shape[-2]:
         raise ValidationError(f"{name} must be a stack of square matrices (..., n, n); got shape {cov.shape}")
     if not cov.size:

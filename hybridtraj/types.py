@@ -242,7 +242,7 @@ class Forecast(_ReadOnlyArrays):
             check_finite("positions", pos, hint)
             check_finite("velocities", vel, hint)
             if c is not None:
-                check_covariance("position_cov", c)
+                check_covariance("position_cov", c, hint=hint)
         object.__setattr__(self, "positions", _frozen(pos))
         object.__setattr__(self, "velocities", _frozen(vel))
         if c is not None:

@@ -70,6 +70,22 @@ class TestAsFloatArray:
         with pytest.raises(exc, match=match):
             as_float_array("x", value)
 
+    def test_python_integers_past_int64_are_numbers(self):
+        """2**70 made an object array, refused as 'not real numbers'; it is a number the range checks judge."""
+        np.testing.assert_array_equal(as_float_array("x", [2**70, 0, 1]), [2.0**70, 0.0, 1.0])
+        with pytest.raises(ValidationError, match=r"^x must hold real numbers a float can hold; got an integer past"):
+            as_float_array("x", [2**1100, 0, 0])
+        with pytest.raises(TypeError, match="^x must hold real numbers; got .*dtype object"):
+            as_float_array("x", np.array([2**70, "a"], dtype=object))
+        from hybridtraj import Forecast, Predictor
+
+        with pytest.raises(ValidationError, match=r"^position must lie within 1e\+09 m of the origin"):
+            Predictor("cv").update(0.0, [2**70, 0, 0])
+        cov = np.tile(np.eye(3), (2, 1, 1))
+        cov[1, 0, 0] = np.nan  # a forecast's covariance comes from no sample: the forecast's hint, as its positions'
+        with pytest.raises(ValidationError, match=r"position_cov must be finite; .*\(a forecast of 'mine': its model"):
+            Forecast([1.0, 2.0], np.zeros((2, 3)), np.zeros((2, 3)), cov, "mine")
+
 
 def test_check_finite_names_first_bad_index():
     a = np.zeros((3, 4))
