@@ -12,7 +12,7 @@ import pytest
 from _logs import LOCAL_POSITION_FIELDS, Msgs, write_ros2_bag, write_ulog
 
 from hybridtraj import ValidationError, load_track
-from hybridtraj.io import read_csv, read_tum, read_ulog
+from hybridtraj.io import detect_format, read_csv, read_tum, read_ulog
 from hybridtraj.io._samples import MAX_MEDIAN_STEP, make_track
 
 
@@ -399,3 +399,21 @@ def test_load_track_passes_the_ulog_instance(tmp_path):
         load_track(path, instance=1)
     with pytest.raises(ValidationError, match="instance applies to ULog files; b.csv is a csv file"):
         load_track(_write(tmp_path, "b.csv", "t,x,y,z\n0,0,0,0\n"), instance=0)
+
+
+def test_euroc_headers_as_written_and_a_csv_named_txt(tmp_path):
+    """A blank first line, or '# timestamp' with a space, is still EuRoC (it was detected as EuRoC and then
+    refused, or read as a plain CSV asking for t, x, y, z); a comma-separated .txt file is told to be a CSV."""
+    rows = "1403636579758555392,1,2,3\n1403636579808555392,1.1,2,3\n"
+    for name, head in (
+        ("blank.csv", "\n#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m]\n"),
+        ("space.csv", "# timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m]\n"),
+    ):
+        p = _write(tmp_path, name, head + rows)
+        assert detect_format(p) == "euroc"
+        tr = load_track(p)
+        np.testing.assert_allclose(tr.times - tr.times[0], [0.0, 0.05], atol=1e-6)
+        np.testing.assert_array_equal(tr.positions[:, 0], [1.0, 1.1])
+    txt = _write(tmp_path, "flight.txt", "t,x,y,z\n0,1,2,3\n0.1,1.1,2,3\n")
+    with pytest.raises(ValidationError, match=r"got 1 \(its rows hold commas: a CSV file\? name it .csv, or read it"):
+        load_track(txt)

@@ -73,7 +73,9 @@ def test_tum_out_of_order_and_duplicates(tmp_path):
 def test_tum_errors(tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text("0 1 2 3\n1 2 3 4\n")
-    with pytest.raises(ValidationError, match=r"TUM rows must have 8 values \(t x y z qx qy qz qw\); got 4"):
+    with pytest.raises(
+        ValidationError, match=r"TUM rows must have 8 values \(t x y z qx qy qz qw\), separated by white space; got 4$"
+    ):
         read_tum(bad)
     bad.write_text("# only a comment\n")
     with pytest.raises(

@@ -27,7 +27,7 @@ from ..types import Track
 from ._bag1_salvage import ROS1_MAGIC
 from .csv import read_csv
 from .rosbag import read_rosbag
-from .tum import EUROC_HEADER_START, read_euroc, read_tum
+from .tum import is_euroc_header, read_euroc, read_tum
 from .ulog import ULOG_MAGIC, read_ulog
 
 __all__ = ["load_track", "detect_format", "FORMATS", "TOPIC_FORMATS"]
@@ -95,8 +95,9 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     if kind is not None:
         return {"mcap": "ros2", "sqlite": "ros2"}.get(kind, kind)
     if suffix == ".csv":
-        text = head.removeprefix(b"\xef\xbb\xbf").lstrip()  # a UTF-8 byte-order mark, as Excel writes
-        return "euroc" if text.startswith(EUROC_HEADER_START.encode()) else "csv"
+        with p.open("rb") as fh:  # past blank lines and a UTF-8 byte-order mark, as Excel writes
+            start = fh.read(4096).removeprefix(b"\xef\xbb\xbf").decode("utf-8", errors="replace")
+        return "euroc" if is_euroc_header(start) else "csv"
     if suffix in (".txt", ".tum"):
         return "tum"
     raise ValidationError(

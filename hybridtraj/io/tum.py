@@ -25,7 +25,7 @@ from ..types import Track
 from ._samples import make_track
 from ._text import drop_cut_row, read_text
 
-__all__ = ["read_tum", "read_euroc", "EUROC_HEADER_START"]
+__all__ = ["read_tum", "read_euroc", "EUROC_HEADER_START", "is_euroc_header"]
 
 #: How the header line of a EuRoC ground-truth CSV starts.
 EUROC_HEADER_START = "#timestamp"
@@ -98,17 +98,31 @@ def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
     scale = check_positive("time_scale", time_scale)
     rows = _load_text(p, None, "TUM trajectory", _TUM_COLUMNS)
     if rows.shape[1] != _TUM_COLUMNS:
+        comma = "," in rows[0, 0]
         raise ValidationError(
-            f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw); got {rows.shape[1]}"
+            f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw), separated by white space; "
+            f"got {rows.shape[1]}"
+            + (
+                " (its rows hold commas: a CSV file? name it .csv, or read it with hybridtraj.io.read_csv)"
+                if comma
+                else ""
+            )
         )
     data = _as_float(p, rows[:, :4], "t, x, y, z")
     return make_track(data[:, 0] * scale, data[:, 1:4], frame="world", name=p.stem, source=p.name)
 
 
+def is_euroc_header(text: str) -> bool:
+    """Whether ``text`` (a file's start, blank lines and a byte-order mark allowed before it) begins with a
+    EuRoC header: ``#timestamp``, or ``# timestamp``."""
+    t = text.removeprefix("\ufeff").lstrip()
+    return t.startswith("#") and t[1:].lstrip().startswith(EUROC_HEADER_START[1:])
+
+
 def _euroc_names(p: Path) -> list[str]:
     lines, _ = read_text(p, "EuRoC CSV")
-    header = lines[0].strip() if lines else ""
-    if not header.startswith(EUROC_HEADER_START):
+    header = next((line.strip() for line in lines if line.strip()), "")  # blank lines before it are no rows
+    if not is_euroc_header(header):
         raise ValidationError(
             f"{p.name}: a EuRoC CSV must start with a header line {EUROC_HEADER_START!r}; got {header[:60]!r}"
         )
