@@ -50,8 +50,8 @@ def as_float_array(name: str, value: Any) -> FloatArray:
     if (
         arr.dtype == object
         and arr.size
-        and all(isinstance(x, int) and not isinstance(x, bool) for x in arr.reshape(-1).tolist())
-    ):  # Python integers past int64 (2**70): numbers, for the range checks to judge
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in arr.reshape(-1).tolist())
+    ):  # Python integers past int64 (2**70), beside floats or not: numbers, for the range checks to judge
         try:
             return np.asarray(arr.astype(np.float64), dtype=np.float64)
         except OverflowError:

@@ -23,7 +23,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from .evaluation import Evaluation, InputCorruption, evaluate, flight_family, load_flight, resample
+from .evaluation import NED_FAMILIES, Evaluation, InputCorruption, evaluate, flight_family, load_flight, resample
 from .exceptions import ModelNotAvailableError, ValidationError
 from .forecaster import Forecaster
 from .predictor import METHODS, Predictor
@@ -239,7 +239,7 @@ def _load_logs(
     """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
 
     ``families`` (one per path; None: each file name's prefix) decide, with ``protocol_frames``, which flight
-    CSVs are NED and turned into ENU: the families the results are reported under.
+    CSVs are NED and turned into ENU: those whose reported family is NED, or whose file name's is.
 
     ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
     must be used by some log. A ULog topic's name given where no log is a ULog file is a bag's topic.
@@ -288,7 +288,10 @@ def _load_logs(
             # for the protocol (compare), a flight CSV keeps the family rule of load_flight: NED families are
             # turned into ENU; a forecast of a log (predict) stays in the log's own frame
             if fmt == "csv" and protocol_frames:
-                tracks.append(load_flight(path, time_scale=scale, family=None if families is None else families[i]))
+                # NED by the family reported (EuRoC-style data.csv under ansfl/) or by the file's own name
+                # (ansfl_vertical_1.csv under run1/, which the report names after its directory)
+                named = None if families is None or families[i] not in NED_FAMILIES else families[i]
+                tracks.append(load_flight(path, time_scale=scale, family=named))
             else:
                 bag_index = index if fmt in ("ros1", "ros2") else None
                 try:

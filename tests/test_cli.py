@@ -164,5 +164,14 @@ def test_compare_turns_the_family_it_reports_into_enu(tmp_path):
     np.testing.assert_allclose(enu.positions[:5], [[k, 2 * k, -0.5 - 0.01 * k] for k in range(5)])
     same, _ = _load_logs(paths, [])  # without the families: each file's own name (data), as before
     np.testing.assert_allclose(same.positions, enu.positions)
+    # files of one name in two directories: reported as run1 / run2, still NED by the file's own name
+    twins = []
+    for d in ("run1", "run2"):
+        (tmp_path / d).mkdir()
+        twins.append(str(tmp_path / d / "ansfl_vertical_1.csv"))
+        (tmp_path / d / "ansfl_vertical_1.csv").write_text((tmp_path / "ansfl_horizontal_2" / "data.csv").read_text())
+    assert _families(twins) == ["run1", "run2"]
+    for tr in _load_logs(twins, [], families=_families(twins)):
+        np.testing.assert_allclose(tr.positions, ned.positions)
     with pytest.raises(TypeError, match=r"family must be a family name \(str\) or None; got int 3"):
         load_flight(paths[0], family=3)  # type: ignore[arg-type]

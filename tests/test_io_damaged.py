@@ -170,6 +170,16 @@ def test_csv_reads_only_the_columns_it_uses(tmp_path):
     ]
 
 
+def test_csv_repeats_of_a_used_name_regardless_of_case_and_a_last_row_with_text(tmp_path):
+    """'T,X,Y,Z,X' read the second X as x (the case-blind match kept the last repeat); a last row without a
+    line end was dropped as cut off for the text or gap of a column the reader does not use."""
+    with pytest.raises(ValidationError, match=r"every header name must be distinct; 'X' repeat"):
+        read_csv(_write(tmp_path, "a.csv", "T,X,Y,Z,X\n0,1,2,3,-100\n1,2,3,4,-101\n"))
+    rows = "".join(f"{0.1 * k:.1f},{k},2,3,{'POSCTL' if k % 2 else ''}\n" for k in range(10)).rstrip("\n")
+    tr, said = _read(_write(tmp_path, "b.csv", "t,x,y,z,mode\n" + rows))
+    assert len(tr) == 10 and said == []
+
+
 def test_csv_non_finite_velocities_keep_the_positions(tmp_path):
     tr, said = _read(_write(tmp_path, "a.csv", "t,x,y,z,vx,vy,vz\n0,1,2,3,nan,nan,nan\n1,2,3,4,1,1,1\n"))
     assert len(tr) == 2 and tr.velocities is None
@@ -417,3 +427,6 @@ def test_euroc_headers_as_written_and_a_csv_named_txt(tmp_path):
     txt = _write(tmp_path, "flight.txt", "t,x,y,z\n0,1,2,3\n0.1,1.1,2,3\n")
     with pytest.raises(ValidationError, match=r"got 1 \(its rows hold commas: a CSV file\? name it .csv, or read it"):
         load_track(txt)
+    spaced = _write(tmp_path, "spaced.txt", "".join(f"{0.1 * k}, {k}, 0, 0, 0, 0, 0, 1\n" for k in range(5)))
+    with pytest.raises(ValidationError, match=r"must hold numbers .*\(its fields hold commas: a CSV file\?"):
+        load_track(spaced)

@@ -155,6 +155,14 @@ def test_pose_array_index_selects_a_target(tmp_path, msgs):
         read_rosbag(bag, index=7)
 
 
+def test_pose_arrays_without_a_pose_say_so_with_or_without_an_index(tmp_path, msgs):
+    messages = [(10**9 + i * 10**7, msgs.pose_array(_stamp_ns(i), [])) for i in range(N)]
+    bag = write_ros2_bag(tmp_path / "bag", "mcap", [("/t", "geometry_msgs/msg/PoseArray", messages)])
+    for index in (None, 0):  # index=0 said "hold 0 to 0 poses; got index=0, past all of them (pass index=0..0)"
+        with pytest.raises(ValidationError, match="a track needs at least 1 valid sample; no PoseArray holds a pose"):
+            read_rosbag(bag, index=index)
+
+
 def test_pose_array_with_one_pose_needs_no_index(tmp_path, msgs):
     pos, _ = _samples()
     messages = [(10**9 + i * 10**7, msgs.pose_array(_stamp_ns(i), [pos[i]])) for i in range(N)]

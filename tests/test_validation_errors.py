@@ -73,6 +73,7 @@ class TestAsFloatArray:
     def test_python_integers_past_int64_are_numbers(self):
         """2**70 made an object array, refused as 'not real numbers'; it is a number the range checks judge."""
         np.testing.assert_array_equal(as_float_array("x", [2**70, 0, 1]), [2.0**70, 0.0, 1.0])
+        np.testing.assert_array_equal(as_float_array("x", [2**70, 1.5, 2]), [2.0**70, 1.5, 2.0])
         with pytest.raises(ValidationError, match=r"^x must hold real numbers a float can hold; got an integer past"):
             as_float_array("x", [2**1100, 0, 0])
         with pytest.raises(TypeError, match="^x must hold real numbers; got .*dtype object"):

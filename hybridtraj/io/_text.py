@@ -11,6 +11,7 @@ kept, with a warning when its last field is shorter than the row before's (the o
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 from ..exceptions import ValidationError
@@ -50,7 +51,13 @@ def _tail(row: list[str]) -> str:
 
 
 def drop_cut_row(
-    p: Path, rows: list[list[str]], n: int, line_end: bool, stacklevel: int = 3, of: str = "the header's"
+    p: Path,
+    rows: list[list[str]],
+    n: int,
+    line_end: bool,
+    stacklevel: int = 3,
+    of: str = "the header's",
+    used: Sequence[int] | None = None,
 ) -> list[list[str]]:
     """``rows`` (each a list of fields) without a last row that was cut off, with a warning.
 
@@ -69,16 +76,20 @@ def drop_cut_row(
         Of the warning.
     of : str
         Whose fields ``n`` counts, for the message.
+    used : sequence of int or None
+        The fields the reader reads, which must be numbers (None: the first ``n``); the others may hold
+        text or nothing.
     """
     if len(rows) < 2 or len(rows[-2]) < n:  # rows that do not fit throughout: a fault of the format, not a cut
         return rows
     last = rows[-1]
+    checked = last[:n] if used is None else [last[i] for i in used if i < len(last)]
     why = None
     if len(last) < n:
         why = f"holds {len(last)} of {of} {n} fields"
-    elif not line_end and any(not f.strip() for f in last[:n]):
+    elif not line_end and any(not f.strip() for f in checked):
         why = "has no line end and an empty field"
-    elif not line_end and not all(_number(f) for f in last[:n]):
+    elif not line_end and not all(_number(f) for f in checked):
         why = "has no line end and a field that is not a number"
     if why is not None:
         warnings.warn(

@@ -84,21 +84,24 @@ def read_csv(
     delimiter = "," if "," in header else None  # None: runs of white space
     fields = [h.strip() for h in (header.split(",") if delimiter else header.split())]
     names = fields[:-1] if delimiter and len(fields) > 1 and fields[-1] == "" else fields  # "t,x,y,z,"
-    col = {n: i for i, n in enumerate(names)}
     needed = (time_column, *position_columns)
-    twice = sorted({n for n in names if names.count(n) > 1 and n in (*needed, *(velocity_columns or ()))})
+    wanted = (*needed, *(velocity_columns or ()))
+    matches = {c: _matches(names, c) for c in wanted}
+    twice = sorted({names[m[0]] for m in matches.values() if len(m) > 1})
     if twice:  # a name the reader uses: which column is meant? (repeats among the others do no harm)
         raise ValidationError(f"{p.name}: every header name must be distinct; {', '.join(map(repr, twice))} repeat")
-    missing = [c for c in needed if _find(col, c) is None]
+    missing = [c for c in needed if not matches[c]]
     if missing:
         sep = "" if delimiter else "; it has no comma, so it was split at white space"
         raise ValidationError(
             f"{p.name}: the header must name the columns {', '.join(needed)}; missing {', '.join(missing)} "
             f"(header is {header!r}{sep}; pass time_column= / position_columns= to choose others)"
         )
+    at = {c: m[0] for c, m in matches.items() if m}
+    used = sorted(set(at.values()))  # only these are read: the other columns may hold anything
     lines = [line for line in text[1:] if line.strip()]
     tail = [_split(line, delimiter) for line in lines[-2:]]  # a log cut off while it was written: its last row
-    if len(drop_cut_row(p, tail, len(names), line_end)) < len(tail):
+    if len(drop_cut_row(p, tail, len(names), line_end, used=used)) < len(tail):
         lines = lines[:-1]
     if not lines:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the file has no data rows")
@@ -109,9 +112,6 @@ def read_csv(
                 f"{p.name}: every data row must hold the header's {len(names)} fields ({header!r}); row {r} "
                 f"(counted from 0 after the header) holds {len(row)}: {lines[r].strip()!r}"
             )
-    wanted = (*needed, *(velocity_columns or ()))
-    at = {c: i for c in wanted if (i := _find(col, c)) is not None}
-    used = sorted(set(at.values()))  # only these are read: the other columns may hold anything
     data = np.full((len(rows), len(names)), np.nan)
     try:
         data[:, used] = np.loadtxt(lines, delimiter=delimiter, ndmin=2, usecols=used, comments=None)
@@ -161,9 +161,8 @@ def _split(line: str, delimiter: str | None) -> list[str]:
     return line.split(delimiter) if delimiter else line.split()
 
 
-def _find(col: dict[str, int], name: str) -> int | None:
-    """The column named ``name``: the exact name, else the one name equal to it regardless of case."""
-    if name in col:
-        return col[name]
-    folded = [i for n, i in col.items() if n.casefold() == name.casefold()]
-    return folded[0] if len(folded) == 1 else None
+def _matches(names: list[str], name: str) -> list[int]:
+    """The columns named ``name``: those of the exact name, else those equal to it regardless of case (one
+    column is what a reader wants; more are ambiguous)."""
+    exact = [i for i, n in enumerate(names) if n == name]
+    return exact or [i for i, n in enumerate(names) if n.casefold() == name.casefold()]

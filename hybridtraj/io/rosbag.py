@@ -124,9 +124,9 @@ def _collect(messages: Iterable[tuple[Any, int]], msgtype: str, index: int | Non
     keep = np.ones(len(sec), dtype=bool)
     if msgtype == _POSE_ARRAY:
         sizes = np.array([len(q) for q in poses])
+        if sizes.max() == 0:
+            raise ValidationError(f"{source}: a track needs at least 1 valid sample; no PoseArray holds a pose")
         if index is None:
-            if sizes.max() == 0:
-                raise ValidationError(f"{source}: a track needs at least 1 valid sample; no PoseArray holds a pose")
             if not np.all(sizes == 1):
                 raise ValidationError(
                     f"index must choose a target of {source}: its PoseArray messages hold {sizes.min()} to "

@@ -66,7 +66,11 @@ def _as_float(p: Path, cells: NDArray[np.str_], what: str) -> NDArray[np.float64
     try:
         return cells.astype(np.float64)
     except ValueError as exc:
-        raise ValidationError(f"{p.name}: the {what} columns must hold numbers ({exc})") from None
+        comma = any("," in c for c in cells.reshape(-1)[:64].tolist())
+        hint = " (its fields hold commas: a CSV file? name it .csv, or read it with hybridtraj.io.read_csv)"
+        raise ValidationError(
+            f"{p.name}: the {what} columns must hold numbers ({exc}){hint if comma else ''}"
+        ) from None
 
 
 def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
