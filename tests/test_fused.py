@@ -509,3 +509,24 @@ def test_a_grid_point_at_a_forced_acceptance_reads_the_same_state_in_both_paths(
 
     snapped = _snap_to_samples(t[None], np.array([[0.3 - 1e-12, 0.35, 0.7 + 2e-9, 2.0]]))
     np.testing.assert_array_equal(snapped, [[t[3], 0.35, 0.7 + 2e-9, t[20]]])
+
+
+def test_a_front_end_setting_changed_after_building_takes_effect():
+    """The kernel took the front end's settings as numbers when built: a max_gap changed later was ignored,
+    while the Predictor (which reads it from the front end) and the modular path followed it."""
+    model = load_checkpoint(default_model_path())
+    t = np.r_[np.arange(10) * 0.1, 1.6 + np.arange(12) * 0.1]  # a 0.7 s gap: a restart under max_gap 0.5
+    p = np.column_stack([3 * t, np.sin(t), 10 + 0.1 * t]) + np.random.default_rng(1).normal(0, 0.02, (t.size, 3))
+    pred = Predictor.load()
+    before = pred.predict(t, p)
+    pred.forecaster.frontend.max_gap = 0.5
+    after = pred.predict(t, p)
+    assert pred.max_gap == 0.5 and pred.forecaster._fe[4] == 0.5
+    fresh = Predictor.load(max_gap=0.5).predict(t, p)
+    np.testing.assert_array_equal(after.positions, fresh.positions)
+    assert np.abs(after.positions - before.positions).max() > 1e-3
+    modular, _ = _pair(model, KalmanFrontEnd(max_gap=0.5), anchor=True)
+    _assert_same(modular.predict(t, p), after, atol=1e-4)
+    pred.forecaster.frontend.noise_std = 0.05
+    with pytest.raises(ValidationError, match=r"front end of 'default' was changed to one the fused pass does not"):
+        pred.predict(t, p)

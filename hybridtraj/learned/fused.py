@@ -592,8 +592,10 @@ class FusedForecaster:
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
     KinematicForecaster("cv", frontend), anchor=anchor)`` returns for histories in their last sample's frame (see the
     module docstring); the modular forecasters are kept as ``primary`` and ``fallback`` for inspection.
-    The front end's settings are read when the forecaster is built (the kernel takes them as numbers):
-    build a new one after changing them.
+    The front end's settings are read at every forecast, as the modular forecasters read them (the kernel
+    takes them as numbers, refreshed when one changed): a new ``max_gap``, gate or ``min_outlier`` takes
+    effect; a change the fused pass cannot run (a ``noise_std`` given, another motion model or a fixed
+    density) is refused with a ValidationError.
     """
 
     def __init__(
@@ -623,18 +625,9 @@ class FusedForecaster:
         net = self.primary._numpy
         assert net is not None  # engine="numpy" on a unidirectional GRU
         norm = model.normalizer
-        gate = fe.gate
-        self._fe = np.array(
-            [
-                fe.noise_floor,
-                math.inf if gate is None else gate,
-                0.0 if gate is None else 1.0,
-                float(fe.min_outlier) ** 2,
-                fe.max_gap,
-                fe.responsiveness,
-                self.primary.noise_limit,
-            ]
-        )
+        self._seen: tuple[object, ...] = ()
+        self._fe = np.empty(7)
+        self._sync()
         self._args = (
             self._fe,
             FEATURE_KINDS.index(c.features),
@@ -651,6 +644,32 @@ class FusedForecaster:
         )
         self.mirror = bool(mirror)
         self.anchor = bool(anchor)
+
+    def _sync(self) -> None:
+        """The kernel's front-end settings (``self._fe``, in place) from the front end, where one changed."""
+        fe = self.frontend
+        seen = (
+            fe.noise_floor, fe.gate_probability, fe.min_outlier, fe.max_gap, fe.responsiveness, fe.model,
+            fe.process_density, fe.noise_std,
+        )  # fmt: skip
+        if seen == self._seen:
+            return
+        if not fusable(self.model, fe):
+            raise ValidationError(
+                f"the front end of {self.name!r} was changed to one the fused pass does not run ({fe!r}: it needs "
+                "model='ca', process_density='auto' and noise_std=None); build a BlendedForecaster for it"
+            )
+        gate = fe.gate
+        self._fe[:] = [
+            fe.noise_floor,
+            math.inf if gate is None else gate,
+            0.0 if gate is None else 1.0,
+            float(fe.min_outlier) ** 2,
+            fe.max_gap,
+            fe.responsiveness,
+            self.primary.noise_limit,
+        ]
+        self._seen = seen
 
     @property
     def min_samples(self) -> int:
@@ -704,6 +723,7 @@ class FusedForecaster:
                 f"each history needs at least {self.min_samples} samples and one forecast time; got "
                 f"N={t.shape[1]} and H={fut.shape[1]}"
             )
+        self._sync()
         B, H = fut.shape
         pos = np.empty((B, H, 3))
         vel = np.empty((B, H, 3))
