@@ -5,8 +5,8 @@ with 0.2 to 5 m of Gaussian noise on the inputs, not told to the predictors. Pri
 windows whose truth lies inside the 95% ellipsoid 0.1 s, 0.5 s and 1 s ahead (pooled over all windows) and
 the mean RMSE of the 1 s forecast (mean over families). Where the front end's noise estimate is above the
 training range, the learned forecasters floor each step's variance at the front end's state propagated
-without process noise (``LearnedForecaster.noise_limit``); before, at 2 m, the default held 58% of truths
-0.1 s ahead.
+without process noise (``LearnedForecaster.noise_limit``); before (``--without-floor``), at 2 m, the default
+held 65% of truths 0.1 s ahead.
 
     python benchmarks/beyond_training_noise.py [--flights DIR] [--methods cv,default,ensemble] [--without-floor]
 """

@@ -492,21 +492,27 @@ def test_fused_floors_the_variance_beyond_the_training_noise_as_the_modular_path
     assert raised >= 4
 
 
-def test_a_grid_point_at_a_forced_acceptance_reads_the_same_state_in_both_paths():
-    """A 1 m step in a 10 Hz history (on the network's grid to rounding): the front end accepts the third
-    sample after it by force, and the smoother starts over there, so the states just before and at that
-    sample differ by metres. The fused merge gave a grid point within 1e-9 s of the sample the sample's state;
-    the modular path's sort put it before or after the sample as its rounding fell (0.75 m apart 1 s ahead)."""
+def test_a_grid_point_at_a_forced_acceptance_reads_the_state_after_it(monkeypatch):
+    """A 1 m step in a 10 Hz history: the front end accepts the third sample after it by force, and the
+    smoother starts over there, so the states just before and at that sample differ by metres. The fused
+    merge gives a grid point within 1e-9 s of a sample the sample's state; smooth_at's sort put it before or
+    after the sample as its rounding fell (the modular default 0.75 m from the fused one 1 s ahead, before the
+    jump fallback made both cv's)."""
+    import hybridtraj.estimators.frontend as frontend_module
+    from hybridtraj.estimators.frontend import _snap_to_samples
+
     t = np.arange(21) * 0.1
     rng = np.random.default_rng(0)
     p = np.column_stack([3 * np.sin(t / 2), t, 1 + 0.3 * t]) + rng.normal(0, 0.03, (21, 3))
     p[14:, 0] += 1.0
-    modular, fused = _pair(load_checkpoint(default_model_path()), KalmanFrontEnd(), anchor=True)
-    grid = t[-1] - 0.1 * np.arange(20, -1, -1)
-    assert np.any((grid < t) & (t - grid < 1e-12))  # grid points a rounding before their samples
-    _assert_same(modular.predict(t, p), fused.predict(t, p), atol=1e-4)
-    from hybridtraj.estimators.frontend import _snap_to_samples
-
+    fe = KalmanFrontEnd()
+    exact, _, forced_at = fe.smooth_at_forced(t[None], p[None], t[None])
+    assert forced_at[0] == t[17]
+    early = np.nextafter(t, -np.inf)[None]  # each grid time a rounding before its sample
+    np.testing.assert_allclose(fe.smooth_at(t[None], p[None], early)[0], exact, rtol=0, atol=1e-9)
+    monkeypatch.setattr(frontend_module, "_snap_to_samples", lambda times, g: g)  # as before
+    before = fe.smooth_at(t[None], p[None], early)[0]
+    assert np.abs(before[0, 17, 0, 0] - exact[0, 17, 0, 0]) > 1.0  # the coasting state, metres off
     snapped = _snap_to_samples(t[None], np.array([[0.3 - 1e-12, 0.35, 0.7 + 2e-9, 2.0]]))
     np.testing.assert_array_equal(snapped, [[t[3], 0.35, 0.7 + 2e-9, t[20]]])
 

@@ -67,7 +67,7 @@ def test_the_shipped_model_forecasts_constant_velocity_just_after_a_gap():
 
 
 def test_the_ellipsoid_holds_the_truth_after_gaps():
-    """Without the fallback, the default's 95% ellipsoid at 1 s misses the truth at 20-38% of the first
+    """Without the fallback, the default's 95% ellipsoid at 1 s misses the truth at 18-38% of the first
     samples after a gap (the default before 2026-12-15: 94-97%; cv 0%): benchmarks/restart_fallback.py."""
     times, pos, since = _gappy_stream(80.0)
     pr = Predictor("default")

@@ -24,7 +24,7 @@ __all__ = ["LearnedForecaster", "ENGINES", "MIN_SPAN", "settled_span", "trained_
 #: step longer than its ``max_gap``) that a network forecast needs; over a shorter span the forecast is
 #: constant velocity's. Just after a restart the network reads a grid of states from before the gap and a
 #: velocity the filter does not know yet, and its variance head knows nothing of it: on a circle with 1.5 s
-#: dropouts the shipped default's 95% ellipsoid at 1 s misses the truth at 20-38% of the first four samples
+#: dropouts the shipped default's 95% ellipsoid at 1 s misses the truth at 18-38% of the first four samples
 #: after a gap without it (cv 0%), and its error stays above cv's for 0.6 s, at 10, 20 and 50 Hz
 #: (``benchmarks/restart_fallback.py``).
 MIN_SPAN = 0.6
@@ -130,9 +130,10 @@ class LearnedForecaster:
             restart_fallback if restart_fallback is not None else KinematicForecaster("cv", self.frontend)
         )
         #: Above this noise level (m) of the front end's estimate, noisier than every training window, the
-        #: variance head extrapolates (at 2 m of noise its 95% ellipsoid held 58% of truths 0.1 s ahead):
-        #: there each step's variance is at least the front end's state propagated without process noise,
-        #: the origin's variance plus the velocity's times tau^2 (what a model without a head reports).
+        #: variance head extrapolates (at 2 m of noise its 95% ellipsoid held 65% of truths 0.1 s ahead on the
+        #: recorded flights): there each step's variance is at least the front end's state propagated without
+        #: process noise, the origin's variance plus the velocity's times tau^2 (what a model without a head
+        #: reports).
         self.noise_limit = trained_noise(model)
         self._baseline: Forecaster | None = None  # the non-cv baseline's forecaster, built on first use
         self.engine = engine
