@@ -302,6 +302,14 @@ def test_stamps_of_a_clock_not_yet_set_are_dropped():
     with warnings.catch_warnings():  # a clock that starts at zero keeps its first sample
         warnings.simplefilter("error")
         assert len(make_track([0.0, 0.1, 0.2], np.zeros((3, 3)), frame="ENU", name="y", source="y")) == 3
+    # a simulation clock set late (a bag's first stamps 0, the rest from 50 s): the zeros were kept, and the
+    # track began with a 50 s gap from a stale position
+    t = np.array([0.0, 0.0, 50.0, 50.1, 50.2])
+    with pytest.warns(
+        UserWarning, match=r"dropped 2 of 5 samples stamped 0 s among stamps of a clock whose first is 50 s"
+    ):
+        tr = make_track(t, np.arange(15.0).reshape(5, 3), frame="ENU", name="s", source="s")
+    np.testing.assert_array_equal(tr.times, t[2:])
 
 
 # ------------------------------------------------------------------------------------------------ ULog

@@ -8,8 +8,9 @@ arrive out of order, an estimator writes NaN before it converges. Every reader h
    :data:`~hybridtraj._validation.MAX_POSITION` (1e9 m: a receiver's "no fix" value such as FLT_MAX, which
    no Earth frame reaches), are dropped; if a kept sample's (recorded) velocity is not finite, the track
    keeps no velocities (positions are what a track is for);
-2. samples stamped exactly 0 s among stamps of an epoch clock (all others past 10^6 s: a clock not yet
-   set) are dropped;
+2. samples stamped exactly 0 s before a clock's first stamp (all others past 10^6 s, an epoch clock; or
+   several stamped 0 and all others at least :data:`UNSET_GAP` after it, a simulation clock that started
+   late: a clock not yet set) are dropped;
 3. the rest are sorted by time (a stable sort, so equal times keep their order in the file); the warning
    counts the fewest samples that had to move;
 4. of samples with exactly the same time, the first one in the file is kept.
@@ -47,6 +48,10 @@ SLOW_MEDIAN_STEP = 10.0
 TEXT_UNIT_HINT = "Pass time_scale= (1e-9 for ns, 1e-6 for us, 1e-3 for ms; on the command line, --time-scale)"
 #: Stamps past this (s) are of an epoch clock (10^6 s is 11.6 days after its start).
 _EPOCH_CLOCK = 1e6
+#: Several samples stamped 0 s with every other stamp at least this late (s) are of a clock not yet set (a
+#: clock that starts at 0 with its samples stamps one sample there and the next a sampling step later; one
+#: sample at 0 s before a gap is kept: a 1 Hz log).
+UNSET_GAP = 1.0
 
 
 def _fewest_moved(t: FloatArray) -> int:
@@ -130,7 +135,8 @@ def make_track(
     if t.shape[0] < 1:
         raise ValidationError(f"{source}: a track needs at least 1 valid sample; got none (of {finite.shape[0]} read)")
     unset = t == 0.0
-    clock_not_set = bool(unset.any() and not unset.all() and np.all(t[~unset] > _EPOCH_CLOCK))
+    late = np.all(t[~unset] > _EPOCH_CLOCK) or (unset.sum() > 1 and np.all(t[~unset] >= UNSET_GAP))
+    clock_not_set = bool(unset.any() and not unset.all() and late)
     # the unit check comes before the repairs, so that a log refused is not first said to be repaired
     distinct = np.unique(t[~unset] if clock_not_set else t)  # sorted, each time once
     if distinct.shape[0] > 1:
@@ -162,8 +168,13 @@ def make_track(
         v = None
     if clock_not_set:
         warnings.warn(
-            f"{source}: dropped {int(unset.sum())} of {t.shape[0]} samples stamped 0 s among stamps of an epoch "
-            "clock (a clock not yet set)",
+            f"{source}: dropped {int(unset.sum())} of {t.shape[0]} samples stamped 0 s among stamps of "
+            + (
+                "an epoch clock"
+                if np.all(t[~unset] > _EPOCH_CLOCK)
+                else f"a clock whose first is {t[~unset].min():.6g} s"
+            )
+            + " (a clock not yet set)",
             stacklevel=3,
         )
         t, p = t[~unset], p[~unset]
