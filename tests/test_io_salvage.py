@@ -105,6 +105,26 @@ def test_cut_bag_recorded_with_compression_mode_message(tmp_path, msgs):
         np.testing.assert_array_equal(tr.positions, whole.positions[: len(tr)])
 
 
+def test_a_whole_db3_of_compressed_messages_given_alone_is_not_called_damaged(tmp_path, msgs):
+    """Opened as a file, without its metadata.yaml, rosbags cannot decode per-message compression; the
+    salvage reads every message, and the warning said the file could not be read, as of a damaged one."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    bag = tmp_path / "bag"
+    writer = Writer(bag, version=9, storage_plugin=StoragePlugin.SQLITE3)
+    writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    with writer:
+        conn = writer.add_connection("/pose", "geometry_msgs/msg/PoseStamped", typestore=msgs.ts)
+        for recv, m in _poses(msgs, 40):
+            writer.write(conn, recv, msgs.ts.serialize_cdr(m, "geometry_msgs/msg/PoseStamped"))
+    whole = load_track(bag)
+    tr, said = _read(_storage(bag, ".db3"))
+    np.testing.assert_array_equal(tr.positions, whole.positions)
+    assert len(said) == 1 and "holds zstd-compressed messages, which rosbags reads only with the bag's" in said[0]
+    assert "nothing was found damaged; give the bag's directory" in said[0]
+
+
 def test_sqlite3_bag_whose_pages_sqlite_refuses_is_read_from_its_leaves(tmp_path, msgs):
     bag = write_ros2_bag(tmp_path / "bag", "sqlite3", [("/pose", "geometry_msgs/msg/PoseStamped", _poses(msgs, 100))])
     whole = load_track(bag)

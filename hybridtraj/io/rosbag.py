@@ -358,6 +358,10 @@ def _read_sqlite_salvaged(db3: Path, p: Path, topic: str | None, index: int | No
     how = "from the pages of its sqlite3 database that remain"
     if bag.damaged:
         how += f" ({bag.damaged} damaged rows of its messages table, of topics unknown, were left out)"
+    elif not bag.truncated and p.suffix == ".db3" and any(raw.startswith(ZSTD_MAGIC) for _, _, raw in bag.messages):
+        # a whole database of per-message compressed messages, given without the metadata.yaml that says so
+        what = "holds zstd-compressed messages, which rosbags reads only with the bag's metadata.yaml"
+        how = "from its sqlite3 database (nothing was found damaged; give the bag's directory to avoid this)"
     return _read_cdr_records(p, bag.topics, bag.counts, bag.messages, topic, index, error, what, how)
 
 
