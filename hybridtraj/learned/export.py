@@ -16,6 +16,7 @@ stores that factor as ``variance_scale``, and ``frame``, ``features`` and ``hybr
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import torch
@@ -60,7 +61,12 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
     v0 = torch.zeros(2, 3)
     outs = ["displacement", "velocity"] + (["logvar"] if model.config.uncertainty else [])
     dyn = {"features": {0: "batch"}, "v0": {0: "batch"}, **{o: {0: "batch"} for o in outs}}
-    with torch.no_grad():
+    with torch.no_grad(), warnings.catch_warnings():
+        # two warnings of the legacy exporter that do not apply to this graph: the normaliser's constants are
+        # constants (TracerWarning on torch.as_tensor), and the GRU's initial state is built inside the graph,
+        # so the dynamic batch axis holds (tests/test_learned_export.py runs batches of 1, 7 and 300)
+        warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+        warnings.filterwarnings("ignore", message="Exporting a model to ONNX with a batch_size other than 1")
         torch.onnx.export(
             graph,
             (x, v0),
