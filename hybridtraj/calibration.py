@@ -46,6 +46,8 @@ def _collect(
 def _coverage(data: list[tuple[str, np.ndarray, VarianceParts]], weights: tuple[float, float, float, float]) -> float:
     per: dict[str, list[np.ndarray]] = {}
     for kind, e, parts in data:
+        if not len(e):  # a flight too short for a window: no vote (a kind of only such flights made the mean NaN)
+            continue
         m, _ = parts.mahalanobis(e, weights)
         per.setdefault(kind, []).append(m[:, -1] <= CHI2_3DOF_95)
     return float(np.mean([np.mean(np.concatenate(v)) for v in per.values()]))
@@ -61,7 +63,9 @@ def fit_weights(
     """Fit the variance weights of a ``kind`` ("cv" or "ca") forecaster on (kind, Track) flights, scaled so
     that the 95% ellipsoid 1 s ahead holds the truth in a share ``target`` (in (0, 1)) of windows at 0.05 m of
     noise; a warning says when no scale within e^-3 to e^3 of the likelihood fit reaches it."""
-    if not (isinstance(target, (int, float)) and 0.0 < float(target) < 1.0):
+    if isinstance(target, bool) or not isinstance(target, (int, float, np.integer, np.floating)):
+        raise TypeError(f"target must be a coverage share, a real number in (0, 1); got {type(target).__name__}")
+    if not 0.0 < float(target) < 1.0:
         raise ValidationError(f"target must be a coverage share in (0, 1); got {target!r}")
     if not flights or not noise_levels:
         raise ValidationError(

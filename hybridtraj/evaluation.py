@@ -44,6 +44,8 @@ __all__ = [
 ]
 
 NED_FAMILIES = ("ansfl",)
+#: The figures :meth:`Evaluation.score` and :meth:`Evaluation.family_metric` average.
+_METRICS = ("rmse", "ade", "fde", "coverage")
 
 
 def flight_family(path: str | Path) -> str:
@@ -456,7 +458,18 @@ class Evaluation:
         metric : {"rmse", "ade", "fde", "coverage"}
             The figure (m, or a share of windows for "coverage").
         """
+        if metric not in _METRICS:
+            raise ValidationError(f"metric must be one of {', '.join(repr(m) for m in _METRICS)}; got {metric!r}")
+        self._check_method(method)
         return {f: float(self.families[f][method].summary[metric]) for f in self.families}  # type: ignore[arg-type]
+
+    def _check_method(self, method: str) -> None:
+        missing = [f for f in self.families if method not in self.families[f]]
+        if missing:
+            raise ValidationError(
+                f"method must be one of the methods evaluated ({', '.join(map(repr, self.methods)) or 'none'}); got "
+                f"{method!r}" + ("" if len(missing) == len(self.families) else f" (not scored on {missing})")
+            )
 
     def score(self, method: str, metric: str = "rmse") -> float:
         """Mean over families of the per-family mean of ``metric``.
@@ -501,22 +514,27 @@ class Evaluation:
         method : str
             A method's name.
         """
+        self._check_method(method)
         return np.mean([np.asarray(self.families[f][method].summary["rmse_by_step"]) for f in self.families], axis=0)
 
-    def step_table(self, dt: float = 0.1) -> str:
+    def step_table(self, dt: float | None = None) -> str:
         """A plain-text table of the RMSE at each horizon step (mean over families), one row per method.
 
         Parameters
         ----------
-        dt : float
-            Grid spacing of the evaluation (s), for the column headings (``k dt`` s).
+        dt : float or None
+            Grid spacing of the evaluation (s), for the column headings (``k dt`` s); None: :attr:`dt`, the
+            spacing the evaluation used.
         """
+        dt = self.dt if dt is None else check_positive("dt", dt)
         w = max([12] + [len(m) + 2 for m in self.methods])
         H = len(self.rmse_by_step(self.methods[0])) if self.methods else 0
-        head = f"{'method':<{w}}" + "".join(f"{f'{(k + 1) * dt:.1f} s':>8}" for k in range(H))
+        # one decimal as at 0.1 s, more where the steps need them (0.05 s: 0.05, 0.10, ...)
+        digits = next((d for d in range(1, 7) if abs(round(dt, d) - dt) <= 1e-9 * dt), 6)
+        head = f"{'method':<{w}}" + "".join(f"{f'{(k + 1) * dt:.{digits}f} s':>{max(8, digits + 7)}}" for k in range(H))
         lines = [f"[rmse by horizon step, mean over families, sigma={self.corruption.noise_std} m]", head]
         for m in self.methods:
-            lines.append(f"{m:<{w}}" + "".join(f"{v:>8.3f}" for v in self.rmse_by_step(m)))
+            lines.append(f"{m:<{w}}" + "".join(f"{v:>{max(8, digits + 7)}.3f}" for v in self.rmse_by_step(m)))
         return "\n".join(lines)
 
 

@@ -166,7 +166,17 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
         sol = np.linalg.solve(c, e[..., None])[..., 0]
     except np.linalg.LinAlgError:
         raise ValidationError("cov must be positive definite (invertible); got a singular matrix") from None
-    return np.sum(e * sol, axis=-1)
+    out = np.sum(e * sol, axis=-1)
+    # e^T C^-1 e < 0 only where C has a non-positive eigenvalue (within check_covariance's rounding tolerance)
+    # along e: not positive definite, and such a point would count inside every ellipsoid (coverage)
+    neg = out < 0
+    if neg.any():
+        idx = tuple(int(i) for i in np.argwhere(neg)[0])
+        raise ValidationError(
+            f"cov must be positive definite; got a matrix at index {idx} with a non-positive variance along the "
+            f"error there (e^T C^-1 e = {out[idx]:.3g}; is a variance zero up to rounding?)"
+        )
+    return out
 
 
 def coverage(pred: object, truth: object, cov: object, threshold: float = CHI2_3DOF_95) -> float:

@@ -360,3 +360,27 @@ def test_make_windows_checks_its_arrays():
         make_windows(t, np.zeros((30, 3)))  # an IndexError
     w = make_windows(list(t), np.zeros((40, 3)).tolist())  # lists: an AttributeError
     assert w.hist_p.shape == (2, 21, 3)
+
+
+def test_step_table_heads_its_columns_with_the_evaluations_own_spacing():
+    """The headings were k * 0.1 s whatever the evaluation's dt: 20 steps of 0.05 s read 0.1 ... 2.0 s."""
+    t = 0.01 * np.arange(1200)
+    tr = Track(t, np.column_stack([t, np.sin(t), 0 * t]))
+    ev = evaluate({"cv": Predictor("cv").forecaster}, [("line", tr)], dt=0.05, horizon=20)
+    head = ev.step_table().splitlines()[1].split()
+    assert head[1:3] == ["0.05", "s"] and head[-2:] == ["1.00", "s"]
+    assert ev.step_table(dt=0.1).splitlines()[1].split()[-2:] == ["2.0", "s"]  # an explicit dt still wins
+    with pytest.raises(ValidationError, match="dt must be a positive finite number; got 0"):
+        ev.step_table(dt=0)
+
+
+def test_score_names_an_unknown_method_or_metric():
+    """An unknown method or metric raised a bare KeyError ('RMSE')."""
+    t = 0.05 * np.arange(400)
+    ev = evaluate({"cv": Predictor("cv").forecaster}, [("line", Track(t, np.column_stack([t, t, t])))])
+    with pytest.raises(ValidationError, match=r"metric must be one of 'rmse', 'ade', 'fde', 'coverage'; got 'RMSE'"):
+        ev.score("cv", "RMSE")
+    with pytest.raises(ValidationError, match=r"method must be one of the methods evaluated \('cv'\); got 'ca'"):
+        ev.score("ca")
+    with pytest.raises(ValidationError, match=r"method must be one of the methods evaluated \('cv'\); got 'ca'"):
+        ev.rmse_by_step("ca")

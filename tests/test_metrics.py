@@ -151,3 +151,14 @@ def test_coverage_refuses_covariances_that_are_not_one():
     for bad in ("x", -1.0):
         with pytest.raises((ValidationError, TypeError), match="threshold must be"):
             M.coverage(pred, truth, C, threshold=bad)
+
+
+def test_coverage_refuses_a_covariance_negative_within_rounding_along_the_error():
+    """A variance of -1e-9 m^2 passes the semi-definiteness tolerance; its NEES came out -1e9, so a 1 m miss
+    along it was counted inside the 95% ellipsoid (coverage 1.0)."""
+    pred, truth = np.zeros((1, 1, 3)), np.array([[[0.0, 0.0, 1.0]]])
+    C = np.diag([1.0, 1.0, -1e-9])[None, None]
+    for fn in (M.nees, M.coverage):
+        with pytest.raises(ValidationError, match=r"cov must be positive definite; got a matrix at index \(0, 0\)"):
+            fn(pred, truth, C)
+    assert M.nees(pred, np.array([[[1.0, 0.0, 0.0]]]), C)[0, 0] == pytest.approx(1.0)  # no error along it: fine

@@ -152,3 +152,23 @@ def test_fit_weights_needs_windows_and_reaches_its_target():
     w = fit_weights("cv", flights, noise_levels=(0.05,))
     at05 = _collect(KinematicForecaster("cv", weights=(1.0, 1.0, 1.0, 1.0)), flights, 0.05, 0)
     assert _coverage(at05, w) >= 0.95
+
+
+def test_calibration_ignores_a_kind_whose_flights_are_all_too_short():
+    """A kind with no window made the coverage NaN, so the bisection ran down to e^-3 (weights ~20x too small)
+    and warned that no scale reached the target."""
+    import warnings
+
+    alone = fit_weights("ca", [("a", _line(8.0))], noise_levels=(0.05,))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with_short = fit_weights("ca", [("a", _line(8.0)), ("b", _line(2.0))], noise_levels=(0.05,))
+    np.testing.assert_allclose(with_short, alone, rtol=1e-12)
+
+
+def test_calibration_target_may_be_a_numpy_float():
+    """np.float32(0.9) was refused as not 'a coverage share in (0, 1)'."""
+    w = fit_weights("ca", [("a", _line(8.0))], noise_levels=(0.05,), target=np.float32(0.9))
+    assert all(np.isfinite(w))
+    with pytest.raises(TypeError, match="target must be a coverage share, a real number in"):
+        fit_weights("ca", [("a", _line(8.0))], noise_levels=(0.05,), target="0.9")
