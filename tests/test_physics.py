@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -577,3 +579,124 @@ def test_fly_refuses_times_it_would_integrate_wrongly_and_bad_references():
     with pytest.raises(ValidationError, match="reference positions must be finite"):
         fly(t, (bad, rv, rv), prm, gains)
     fly(t + 1.7e9, (rp, rv, rv), prm, gains)  # uniform to rounding at Unix times: accepted
+
+
+def test_the_mhe_fit_refuses_non_finite_data_negative_weights_and_an_asymmetric_prior():
+    """A NaN in y, d, z0 or the arrival made IPOPT give up quietly (success False, no word of why); a negative
+    weight gave success True beside a NaN covariance; an asymmetric arrival covariance was read by its lower
+    triangle only and accepted."""
+    from hybridtraj.physics.mhe import MovingHorizonEstimator
+
+    mhe = MovingHorizonEstimator(intervals=7, window=0.7)
+    y, d, w, z0 = np.zeros((8, 3)), np.zeros(8), np.ones(8), np.zeros(mhe.nz)
+    z0[8::3] = G
+    for name, arg in (("y", 0), ("d", 1), ("z0", 4)):
+        args = [y, d, w, 0.05, z0]
+        bad = np.array(args[arg], dtype=float)
+        bad.flat[1] = np.nan
+        args[arg] = bad
+        with pytest.raises(ValidationError, match=rf"^{name} must be finite; got nan"):
+            mhe.fit(*args)
+    with pytest.raises(ValidationError, match=r"w must hold non-negative weights \(sample counts\); got -1 at index 2"):
+        mhe.fit(y, d, np.r_[1.0, 1.0, -1.0, np.ones(5)], 0.05, z0)
+    with pytest.raises(ValidationError, match="arrival's mean must be finite"):
+        mhe.fit(y, d, w, 0.05, z0, (np.full(6, np.nan), np.eye(6)))
+    P = np.eye(6)
+    P[0, 1] = 5.0
+    with pytest.raises(ValidationError, match="arrival's covariance must be symmetric positive definite; got an asym"):
+        mhe.fit(y, d, w, 0.05, z0, (np.zeros(6), P))
+    sol, cov = mhe.fit(y, d, w, 0.05, z0, (np.zeros(6), np.eye(6)))  # a valid prior still fits
+    assert sol.success and np.all(np.isfinite(cov))
+
+
+def test_bin_measurements_names_a_bad_window_and_mismatched_samples():
+    """A window of 0 divided by zero (RuntimeWarning, garbage bins), a negative one binned silently, and
+    positions of another length raised a bare IndexError."""
+    from hybridtraj.physics.mhe import bin_measurements
+
+    t = np.linspace(-1.0, 0.0, 11)
+    p = np.c_[t, t, t]
+    for window in (0.0, -1.0):
+        with pytest.raises(ValidationError, match="window must be a positive finite number"):
+            bin_measurements(t, p, 0.0, window, 10)
+    with pytest.raises(
+        ValidationError, match=r"times must have shape \(N,\) and positions \(N, 3\).*\(11,\) and \(5, 3\)"
+    ):
+        bin_measurements(t, p[:5], 0.0, 1.0, 10)
+    with pytest.raises(ValidationError, match="positions must be finite"):
+        bin_measurements(t, np.where(t[:, None] > -0.05, np.nan, p), 0.0, 1.0, 10)
+
+
+def test_the_outlier_gate_keeps_the_samples_of_a_precise_irregular_history(monkeypatch):
+    """With a small noise told (1 mm, motion capture) and no model mismatch, the gate (6 sigma) measured each
+    sample against the nearest knot's smoothed state at constant velocity: half an interval from a knot, an
+    8 m/s^2 manoeuvre put every sample more than 6 mm off, and 26 of 40 good samples were dropped as outliers."""
+    from hybridtraj.estimators import KalmanFrontEnd
+    from hybridtraj.physics import forecaster as fmod
+    from hybridtraj.physics.mhe import knot_index
+
+    rng = np.random.default_rng(5)
+    t = np.sort(rng.uniform(0.0, 2.0, 40))
+    t[0], t[-1] = 0.0, 2.0
+    a, v = np.array([8.0, -3.0, 1.0]), np.array([2.0, 1.0, 0.0])
+    p = v * t[:, None] + 0.5 * a * t[:, None] ** 2 + rng.normal(0.0, 0.001, (40, 3))
+    seen = []
+    binned = fmod.bin_measurements
+    monkeypatch.setattr(fmod, "bin_measurements", lambda tt, *rest: seen.append(tt.copy()) or binned(tt, *rest))
+    fc = fmod.QuadrotorForecaster(model_mismatch=0.0, frontend=KalmanFrontEnd(model="ca", noise_std=0.001))
+    fitted = fc.fit(t[None], p[None])
+    in_window = np.sum(knot_index(t - t[-1], -fc.mhe.window, fc.mhe.window / fc.mhe.intervals) >= 0)
+    kept = np.sum(knot_index(seen[0], -fc.mhe.window, fc.mhe.window / fc.mhe.intervals) >= 0)
+    assert kept == in_window  # every sample of the window reaches the fit
+    assert fitted.solutions[0] is not None
+    # a real outlier is still left out
+    p[-3] += [0.5, 0.0, 0.0]
+    seen.clear()
+    fc.reset()
+    with warnings.catch_warnings():  # (without it and the last sample, too few of this draw's bins hold samples)
+        warnings.simplefilter("ignore", UserWarning)
+        fc.fit(t[None], p[None])
+    assert not np.any(np.isclose(seen[0], t[-3] - t[-1], rtol=0.0, atol=1e-12))
+
+
+def test_the_quadrotor_forecaster_and_model_name_bad_arguments():
+    """A str front end was taken (AttributeError at the first forecast); substeps=0 divided by zero, a
+    negative or NaN dt built a step function quietly; a state of the wrong size reached CasADi's own error."""
+    from hybridtraj.physics import QuadrotorForecaster
+
+    with pytest.raises(TypeError, match="frontend must be a KalmanFrontEnd or None; got str"):
+        QuadrotorForecaster(frontend="ca")  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="intervals must be an integer; got float"):
+        QuadrotorForecaster(intervals=10.0)  # type: ignore[arg-type]
+    m = QuadrotorModel()
+    with pytest.raises(ValidationError, match="substeps must be an integer >= 1; got 0"):
+        m.step_function(0.1, 0)
+    with pytest.raises(TypeError, match="substeps must be an integer"):
+        m.step_function(0.1, 2.5)  # type: ignore[arg-type]
+    for dt in (-0.1, float("nan")):
+        with pytest.raises(ValidationError, match="dt must be a positive finite number"):
+            m.step_function(dt)
+    with pytest.raises(ValidationError, match=r"x must have shape \(13,\) .* got \(12,\) and \(4,\)"):
+        m.linearize(np.zeros(12), np.zeros(4))
+    with pytest.raises(ValidationError, match=r"position must be 3 finite coordinates"):
+        QuadrotorModel.hover_point([1.0, 2.0])
+    x, u = QuadrotorModel.hover_point([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(np.asarray(m.step_function(0.1, 2)(x, u)).ravel(), x, atol=1e-12)  # hover holds
+
+
+def test_design_gains_params_and_manoeuvre_variance_name_bad_arguments():
+    """design_gains(None) raised AttributeError, a str attitude_damping a bare '<=' TypeError; max_tilt given
+    in degrees was refused with no unit in the message; a negative tau gave a negative variance."""
+    with pytest.raises(TypeError, match="params must be a QuadrotorParams; got NoneType"):
+        design_gains(None)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="attitude_damping must be a real number; got str"):
+        design_gains(PRM, attitude_damping="0.8")  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match=r"max_tilt must lie in \[0.0872665, 1.48353\] rad; got 40 rad \(an angle "
+                       r"in degrees\? give np.deg2rad\(40\) = 0.698132 rad\)"):  # fmt: skip
+        QuadrotorParams(max_tilt=40)
+    with pytest.raises(ValidationError, match=r"mass must lie in \[0.001, 1000\] kg; got -1 kg$"):
+        QuadrotorParams(mass=-1.0)
+    with pytest.raises(ValidationError, match=r"tau must hold non-negative, finite times ahead \(s\); got -0.5"):
+        manoeuvre_variance(np.array([-0.5, 0.5]), 1.0, 0.3)
+    with pytest.raises(ValidationError, match="std must be a non-negative finite number"):
+        manoeuvre_variance(np.array([0.5]), -1.0, 0.3)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from .._validation import FloatArray, as_float_array
+from .._validation import FloatArray, as_float_array, check_positive
 from ..exceptions import ValidationError
 from .dynamics import drag_acceleration, rotation, yaw_of
 from .params import G, QuadrotorParams
@@ -83,6 +83,9 @@ def design_gains(
     ControllerGains
         Arrays of shape (F,) (F = 1 for a single vehicle); the yaw gain is 1 (1/s).
     """
+    if not isinstance(params, QuadrotorParams):
+        raise TypeError(f"params must be a QuadrotorParams; got {type(params).__name__}")
+    attitude_damping = check_positive("attitude_damping", attitude_damping)
     F = params.batch or 1
     prm = params.broadcast(F)
     wn_in, zeta_in = as_float_array("bandwidth", bandwidth), as_float_array("damping", damping)

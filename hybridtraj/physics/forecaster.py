@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import FloatArray, check_positive
+from .._validation import FloatArray, check_int, check_positive
 from ..estimators.frontend import KalmanFrontEnd
 from ..estimators.motion import process_noise, transition_matrix
 from ..exceptions import ValidationError
@@ -47,6 +47,10 @@ MODEL_MISMATCH = 0.04
 MIN_BINS = 8
 #: Samples farther than this many (noise + mismatch) deviations from the smoothed track are outliers.
 OUTLIER_GATE = 6.0
+#: The least deviation (m) the outlier gate assumes: its track is the smoothed state of the nearest knot carried
+#: to each sample at constant acceleration, a few mm off a manoeuvring vehicle half an interval away, so a
+#: precise history (a front end told of mm noise, ``model_mismatch=0``) keeps its samples.
+OUTLIER_FLOOR = 0.01
 #: The longest rollout step (s): the forecast is interpolated linearly between the steps (the rollout
 #: substeps a rate loop faster than the step allows, :func:`~hybridtraj.physics.rollout.rollout`).
 MAX_DT = 0.1
@@ -125,6 +129,13 @@ class QuadrotorForecaster:
         frontend: KalmanFrontEnd | None = None,
     ) -> None:
         self.params = params
+        if frontend is not None and not isinstance(frontend, KalmanFrontEnd):
+            raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {type(frontend).__name__}")
+        if check_int("intervals", intervals, 2) + 1 < MIN_BINS:  # before the (slow) build of the fit
+            raise ValidationError(
+                f"intervals must be at least {MIN_BINS - 1} (a fit needs {MIN_BINS} knots with samples); "
+                f"got {intervals}"
+            )
         self.fixed_std = None if manoeuvre_std is None else check_positive("manoeuvre_std", manoeuvre_std)
         self.manoeuvre_time = check_positive(
             "manoeuvre_time", DEFAULT_MANOEUVRE_TIME if manoeuvre_time is None else manoeuvre_time
@@ -152,11 +163,6 @@ class QuadrotorForecaster:
         self._last: tuple[float, FloatArray, MheSolution] | None = None  # (t_end, last position, solution)
         self._frame: tuple[FloatArray, FloatArray] | None = None  # set_frame's offsets for the next call
         self._warned = False  # whether the window's knots were found too sparse (warned once)
-        if intervals + 1 < MIN_BINS:
-            raise ValidationError(
-                f"intervals must be at least {MIN_BINS - 1} (a fit needs {MIN_BINS} knots with samples); "
-                f"got {intervals}"
-            )
 
     def __repr__(self) -> str:
         return (
@@ -237,10 +243,14 @@ class QuadrotorForecaster:
             t, p_last = times[b], positions[b, -1]
             rel = positions[b] - p_last
             m = sm[b]  # (M + 1, 3, n)
-            # outliers: samples far from the smoothed track (nearest knot, first order) are left out
+            # outliers: samples far from the smoothed track (nearest knot, second order) are left out
             k = np.clip(knot_index(t, knots[b, 0], h), 0, self.mhe.intervals)
-            pred = m[k, :, 0] + m[k, :, 1] * (t - at[b, k])[:, None]
-            keep = np.linalg.norm(positions[b] - pred, axis=1) <= OUTLIER_GATE * sigma_fit[b]
+            dt_k = (t - at[b, k])[:, None]
+            pred = m[k, :, 0] + m[k, :, 1] * dt_k
+            if m.shape[-1] == 3:
+                pred = pred + 0.5 * m[k, :, 2] * dt_k**2
+            gate = OUTLIER_GATE * max(float(sigma_fit[b]), OUTLIER_FLOOR)
+            keep = np.linalg.norm(positions[b] - pred, axis=1) <= gate
             # (the last sample too: it stays the frame's origin, but a wild one is no measurement of the fit;
             # in a stream every outlier is the last sample when it arrives)
             y, d, w = bin_measurements(t[keep], rel[keep], float(t[-1]), self.mhe.window, self.mhe.intervals)

@@ -36,7 +36,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .._validation import FloatArray, check_int, check_positive
+from .._validation import FloatArray, check_finite, check_int, check_positive
 from ..exceptions import ValidationError
 from .dynamics import rotation
 from .model import QuadrotorModel
@@ -89,6 +89,14 @@ def bin_measurements(
     """Median position (M + 1, 3), mean time offset (M + 1,) and count (M + 1,) of the samples within half
     an interval of each knot t_end - window + k h (samples outside the window are ignored)."""
     check_int("intervals", intervals, 1)
+    window = check_positive("window", window)
+    times, positions = np.asarray(times, dtype=float), np.asarray(positions, dtype=float)
+    if times.ndim != 1 or positions.shape != (times.shape[0], 3):
+        raise ValidationError(
+            f"times must have shape (N,) and positions (N, 3) to match; got {times.shape} and {positions.shape}"
+        )
+    check_finite("times", times)
+    check_finite("positions", positions)
     h = window / intervals
     knots = t_end - window + h * np.arange(intervals + 1)
     k = knot_index(times, knots[0], h)
@@ -371,6 +379,15 @@ class MovingHorizonEstimator:
                 raise ValidationError(
                     f"arrival must be a mean (6,) and a covariance (6, 6); got {X0.shape} and {P0.shape}"
                 )
+            check_finite("arrival's mean", X0, "give a finite prior, or arrival=None")
+            check_finite("arrival's covariance", P0, "give a finite prior, or arrival=None")
+            # Cholesky reads one triangle only: an asymmetric matrix would pass unnoticed
+            asym = float(np.max(np.abs(P0 - P0.T)))
+            if asym > 1e-9 * max(1.0, float(np.max(np.abs(P0)))):
+                raise ValidationError(
+                    f"arrival's covariance must be symmetric positive definite; got an asymmetry of {asym:.3g} "
+                    "(symmetrise it: 0.5 * (P + P.T))"
+                )
             try:
                 L0 = np.linalg.cholesky(np.linalg.inv(P0)).T  # L0^T L0 = P^-1
             except np.linalg.LinAlgError:
@@ -382,6 +399,19 @@ class MovingHorizonEstimator:
         if d.shape != (M1,) or w.shape != (M1,) or z0.shape != (self.nz,):
             raise ValidationError(
                 f"d and w must have shape ({M1},) and z0 ({self.nz},); got {d.shape}, {w.shape} and {z0.shape}"
+            )
+        # a NaN here makes IPOPT give up (or, in w, the covariance NaN beside a "successful" fit)
+        for name, arr, hint in (
+            ("y", y, "an empty bin takes any finite value and the weight 0"),
+            ("d", d, "an empty bin takes 0"),
+            ("w", w, "an empty bin takes the weight 0"),
+            ("z0", z0, "start from initial_guess or shift"),
+        ):
+            check_finite(name, arr, hint)
+        if np.any(w < 0):
+            raise ValidationError(
+                f"w must hold non-negative weights (sample counts); got {float(w[w < 0][0]):g} at index "
+                f"{int(np.flatnonzero(w < 0)[0])}"
             )
         sigma = check_positive("sigma", sigma)
         s = self.manoeuvre_std if manoeuvre_std is None else check_positive("manoeuvre_std", manoeuvre_std)

@@ -15,7 +15,7 @@ import casadi as ca
 import control
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, check_int, check_positive
 from ..exceptions import ValidationError
 from .params import G, QuadrotorParams
 
@@ -123,6 +123,9 @@ class QuadrotorModel:
         casadi expression
             The state after ``dt``.
         """
+        substeps = check_int("substeps", substeps, 1)
+        if not isinstance(dt, (ca.SX, ca.MX)):
+            dt = check_positive("dt", dt)
         h = dt / substeps
         for _ in range(substeps):
             k1 = f(x, u)
@@ -147,6 +150,8 @@ class QuadrotorModel:
         casadi.Function
             ``x_next = F(x, u)``, x (13,), u (4,).
         """
+        dt = check_positive("dt", dt)
+        substeps = check_int("substeps", substeps, 1)
         x = ca.SX.sym("x", NX)
         u = ca.SX.sym("u", NU)
         return ca.Function(
@@ -172,7 +177,10 @@ class QuadrotorModel:
         """
         x = np.zeros(NX)
         if position is not None:
-            x[:3] = position
+            p = np.asarray(position, dtype=float)
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise ValidationError(f"position must be 3 finite coordinates (m), shape (3,); got {p!r}")
+            x[:3] = p
         x[6] = 1.0
         u = np.array([G, 0.0, 0.0, 0.0])
         return x, u
@@ -187,7 +195,12 @@ class QuadrotorModel:
         u : array_like (4,)
             Input: collective (m/s^2), commanded body rates (rad/s).
         """
-        A, B = self.jacobians(np.asarray(x, dtype=float), np.asarray(u, dtype=float))
+        x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
+        if x.shape != (NX,) or u.shape != (NU,):
+            raise ValidationError(
+                f"x must have shape ({NX},) (p, v, q, w) and u ({NU},) (collective, rates); got {x.shape} and {u.shape}"
+            )
+        A, B = self.jacobians(x, u)
         return np.asarray(A), np.asarray(B)
 
     def hover_system(self) -> control.StateSpace:

@@ -20,6 +20,17 @@ __all__ = ["G", "QuadrotorParams", "random_params"]
 #: Standard gravity (m/s^2).
 G = 9.81
 
+#: Unit of each parameter, for the messages.
+_UNITS: dict[str, str] = {
+    "mass": " kg",
+    "drag_xy": " 1/s",
+    "drag_z": " 1/s",
+    "thrust_to_weight": "",
+    "max_tilt": " rad",
+    "max_rate": " rad/s",
+    "rate_time_constant": " s",
+}
+
 #: Allowed range of each parameter: (low, high), inclusive.
 _RANGES: dict[str, tuple[float, float]] = {
     "mass": (1e-3, 1e3),
@@ -75,7 +86,11 @@ class QuadrotorParams:
             lo, hi = _RANGES[f.name]
             if np.any(arr < lo) or np.any(arr > hi):
                 bad = arr[(arr < lo) | (arr > hi)].ravel()[0]
-                raise ValidationError(f"{f.name} must lie in [{lo:g}, {hi:g}]; got {bad:g}")
+                hint = ""
+                if f.name == "max_tilt" and np.rad2deg(lo) <= bad <= np.rad2deg(hi):  # degrees, not radians
+                    hint = f" (an angle in degrees? give np.deg2rad({bad:g}) = {np.deg2rad(bad):g} rad)"
+                unit = _UNITS[f.name]
+                raise ValidationError(f"{f.name} must lie in [{lo:g}, {hi:g}]{unit}; got {bad:g}{unit}{hint}")
             if arr.ndim == 1:
                 if shape is not None and arr.shape != shape:
                     raise ValidationError(

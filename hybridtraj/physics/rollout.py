@@ -108,6 +108,12 @@ def manoeuvre_variance(tau: FloatArray, std: float, time_constant: float) -> Flo
                          - 4 alpha tau e^(-alpha tau)]
     """
     al = 1.0 / check_positive("time_constant", time_constant)
+    std = check_positive("std", std, allow_zero=True)
+    tau = np.asarray(tau, dtype=float)
+    ok = np.isfinite(tau) & (tau >= 0)  # before 0 the formula would give a negative variance
+    if not np.all(ok):
+        bad = tau[~ok].ravel()[0]
+        raise ValidationError(f"tau must hold non-negative, finite times ahead (s); got {bad:g}")
     q = 2 * al * std**2
-    x = al * np.asarray(tau, dtype=float)
+    x = al * tau
     return q / (2 * al**5) * (1 - np.exp(-2 * x) + 2 * x + 2 * x**3 / 3 - 2 * x**2 - 4 * x * np.exp(-x))
