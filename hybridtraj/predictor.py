@@ -215,7 +215,12 @@ class Predictor:
 
     def _check_history_need(self, history: float) -> None:
         need = getattr(self.forecaster, "min_history", None)  # seconds of history a forecaster's fit needs
-        if isinstance(need, float) and need > history * (1 + _TIME_TOL):
+        # (any real number: a user's forecaster may say 2, not 2.0)
+        if (
+            isinstance(need, (int, float, np.integer, np.floating))
+            and not isinstance(need, bool)
+            and (need > history * (1 + _TIME_TOL))
+        ):
             raise ValidationError(
                 f"history must cover the {need:g} s that {getattr(self.forecaster, 'name', 'the forecaster')} "
                 "needs (a quadrotor fit's window, a network's MIN_SPAN), or every forecast would fall back (on "
@@ -685,10 +690,12 @@ class Predictor:
         return self._predict(t[None], p[None], at, single=True, trimmed=True)
 
     def reset(self) -> None:
-        """Forget the stream (and any warm start the forecaster keeps)."""
+        """Forget the stream (and any warm start the forecaster keeps); the next stream is warned afresh
+        (the once-per-predictor warning that every step is longer than ``max_gap``)."""
         self._times.clear()
         self._positions.clear()
         self._before_jump = None
+        self._warned_steps = False
         reset_forecasters(self.forecaster)
 
     @property

@@ -227,6 +227,24 @@ def test_composites_report_the_history_their_fits_need():
     assert BlendedForecaster(cv, KinematicForecaster("ca")).min_history is None
 
 
+def test_a_forecasters_min_history_may_be_an_integer():
+    """A user's forecaster that says min_history = 2 (an int, or a numpy number) was not checked at all: only
+    a float was."""
+
+    class Wide(KinematicForecaster):
+        pass
+
+    for need in (2, np.int64(2), np.float32(2.0)):
+        fc = Wide("cv")
+        fc.min_history = need  # type: ignore[attr-defined]
+        with pytest.raises(ValidationError, match=r"history must cover the 2 s that cv needs"):
+            Predictor(forecaster=fc, history=1.0)
+        assert Predictor(forecaster=fc, history=2.0).history == 2.0
+    fc = Wide("cv")
+    fc.min_history = True  # type: ignore[attr-defined]  # not a number of seconds: ignored, as None is
+    assert Predictor(forecaster=fc, history=0.5).history == 0.5
+
+
 def test_setting_history_trims_the_stream_at_once():
     pr = Predictor("cv")
     t = 0.1 * np.arange(40)

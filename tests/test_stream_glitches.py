@@ -145,6 +145,9 @@ def test_steps_all_longer_than_max_gap_are_named_once():
         pred.predict(ms, p)  # once
         Predictor("cv").predict(t, p)  # seconds: nothing to say
         Predictor("cv", max_gap=np.inf).predict(ms, p)
+    pred.reset()  # a new stream (another log, another vehicle) is warned afresh
+    with pytest.warns(UserWarning, match=r"every step of the history is longer than max_gap"):
+        pred.predict(ms, p)
 
 
 def test_bad_forecast_times_are_named_as_forecast_times():
