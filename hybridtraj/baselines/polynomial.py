@@ -10,8 +10,9 @@ nothing of manoeuvres to come, so it is narrow a second ahead (the comparison ta
 A step between samples longer than ``max_gap`` starts the fit over, as it restarts the Kalman front
 end: only the samples after the last such gap are fitted. When fewer than ``degree + 2`` are left, the
 forecast restarts as the front end does, at the last sample with no velocity known: its position is
-held, with a variance of the noise plus (15 m/s x the time ahead)^2 per axis (the filter's prior on
-the velocity, :data:`~hybridtraj.estimators.kalman.DEFAULT_INIT_STD`).
+held, with a variance of the noise told (``noise_std``; none where it is not told, as there is no fit to
+estimate it from) plus (15 m/s x the time ahead)^2 per axis (the filter's prior on the velocity,
+:data:`~hybridtraj.estimators.kalman.DEFAULT_INIT_STD`).
 """
 
 from __future__ import annotations
