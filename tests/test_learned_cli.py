@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -90,6 +91,7 @@ def test_train_writes_checkpoint_and_record(flights_file, tmp_path, capsys):
     assert rec["data"]["split"] == "80/10/10 by flight"
     assert np.isfinite(rec["test_rmse_sim"]) and np.isfinite(rec["best_val_rmse"])
     assert rec["train_config"]["epochs"] == 2 and rec["train_config"]["threads"] == 1
+    assert rec["environment"]["torch"] == torch.__version__ and rec["environment"]["numpy"] == np.__version__
     assert model.info == {k: v for k, v in rec.items() if k != "config"}  # the record is the checkpoint's info
     assert np.isfinite(model.variance_scale) and model.variance_scale > 0
     # the checkpoint forecasts
@@ -359,3 +361,33 @@ def test_train_model_checks_teachers_before_simulating(monkeypatch):
         pipeline.train_model(cfg, flights=3, train_config=tc)
     with pytest.raises(ValidationError, match=r"teachers need distill > 0 \(they would be ignored\)"):
         pipeline.train_model(cfg, flights=3, train_config=TrainConfig(threads=1), teachers=["ensemble"])
+
+
+def test_the_record_names_the_code_and_machine_that_trained_it(monkeypatch):
+    """A replay gives the same weights only with the same code, builds and CPU (the shipped default's first
+    epoch, replayed on another CPU with its own commit's code, agreed to 8-9 digits, not bit for bit; with a
+    later front end, to 4): the record says which."""
+    import subprocess
+    from pathlib import Path
+
+    import hybridtraj
+    from hybridtraj.learned import pipeline
+
+    env = pipeline.environment()
+    assert env["hybridtraj"] == hybridtraj.__version__ and env["torch"] == torch.__version__
+    assert isinstance(env["cpu"], str) and env["cpu"] and env["cpu_count"] == os.cpu_count()
+    root = Path(hybridtraj.__file__).resolve().parents[1]
+    git = subprocess.run(
+        ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True
+    )
+    if git.returncode == 0 and Path(git.stdout.split()[0]).resolve() == root:  # a checkout (CI's clone)
+        assert env["commit"] == git.stdout.split()[1] and isinstance(env["dirty"], bool)
+    else:  # an installed package: no commit to name
+        assert env["commit"] is None and env["dirty"] is None
+
+    def no_git(*args, **kwargs):
+        raise FileNotFoundError("git")
+
+    monkeypatch.setattr(pipeline.subprocess, "run", no_git)
+    env = pipeline.environment()
+    assert env["commit"] is None and env["dirty"] is None and env["torch"] == torch.__version__

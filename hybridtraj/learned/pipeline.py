@@ -11,6 +11,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import platform
+import subprocess
+import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -37,6 +40,7 @@ __all__ = [
     "TRAIN_VEHICLES",
     "PAPER_GRID",
     "run_grid",
+    "environment",
 ]
 
 #: What may fly the training references: one of the simulator's vehicles, or "mixed", a fleet of both
@@ -87,6 +91,66 @@ def load_teachers(config: ModelConfig, paths: list[Path]) -> list[LearnedModel]:
     except ValueError as exc:
         raise ValidationError(f"teachers: {exc}") from None
     return models
+
+
+def environment() -> dict[str, Any]:
+    """What a record says of the code and machine that trained a model: the package's version and, run from
+    a git checkout, its commit (``dirty`` where the working tree differs from it; None elsewhere), the
+    versions of Python, NumPy, torch and numba, and the CPU. A replay (``--epochs E --anneal-epoch K``) gives
+    the same weights bit for bit only with the same code, builds and CPU: the data's windows change with the
+    front end's code, and the arithmetic's rounding with the CPU's and the libraries' kernels."""
+    import torch
+
+    from .. import __version__
+
+    try:
+        import numba
+
+        numba_version: str | None = numba.__version__
+    except ImportError:  # pragma: no cover - numba is a dependency
+        numba_version = None
+    root = Path(__file__).resolve().parents[2]  # the checkout holding hybridtraj/, where it is one
+    commit: str | None = None
+    dirty: bool | None = None
+    try:
+        top = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        lines = top.stdout.split()
+        if top.returncode == 0 and len(lines) == 2 and Path(lines[0]).resolve() == root:
+            commit = lines[1]
+            status = subprocess.run(
+                ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", "hybridtraj"],
+                capture_output=True,
+                text=True,
+                timeout=10,
+            )
+            dirty = bool(status.stdout.strip()) if status.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):  # no git, or it hung: the commit is not known
+        pass
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:  # Linux: the model name, as lscpu gives it
+            names = [ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")]
+        if names:
+            cpu = names[0]
+    except OSError:
+        pass
+    return {
+        "hybridtraj": __version__,
+        "commit": commit,
+        "dirty": dirty,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "torch": torch.__version__,
+        "numba": numba_version,
+        "platform": f"{sys.platform}-{platform.machine()}",
+        "cpu": cpu,
+        "cpu_count": os.cpu_count(),
+    }
 
 
 def make_datasets(
@@ -244,6 +308,7 @@ def train_model(
             "teacher_sha256": [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in teacher_paths],
             "note": "train_rmse in the history is against the blended target; val_rmse against the truth",
         }
+    info["environment"] = environment()
     if len(sims) > 1:
         info["data"]["flights_per_vehicle"] = {sim.vehicle: len(sim) for sim in sims}
     del sims, parts
