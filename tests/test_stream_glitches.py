@@ -163,3 +163,33 @@ def test_bad_forecast_times_are_named_as_forecast_times():
         pred.predict(t, p, at=[last + 0.2, last + 0.1])
     with pytest.raises(ValidationError, match=r"times must be finite; .*\(drop or repair that sample\)"):
         pred.predict(np.r_[t[:-1], np.nan], p)
+
+
+def _circle_stream_forecasts(min_outlier: float | None, glitch: float, method: str = "ca") -> np.ndarray:
+    """1 s-ahead forecasts made in the 2 s after a glitch at t = 4 s of a 100 Hz circle with 1 mm of noise."""
+    t = np.arange(0.0, 7.0, 0.01)
+    truth = np.column_stack([2.0 * np.cos(t), 2.0 * np.sin(t), np.ones_like(t)])
+    p = truth + np.random.default_rng(1).normal(0.0, 0.001, truth.shape)
+    p[400, 0] += glitch
+    pred = Predictor(method)
+    if min_outlier is not None:
+        pred.forecaster.frontend.min_outlier = min_outlier  # type: ignore[attr-defined]
+    out = []
+    for i in range(t.shape[0]):
+        pred.update(t[i], p[i])
+        if 400 <= i < 600 and i % 10 == 0:
+            out.append(pred.forecast().positions[-1])
+    return np.asarray(out)
+
+
+@pytest.mark.parametrize("method", ["cv", "ca"])
+def test_min_outlier_zero_keeps_a_precise_stream_through_a_mid_size_glitch(method):
+    """README, Known limitations: a 0.5 m glitch on a 1 mm track is shorter than the default min_outlier (1 m),
+    so it is followed, and ca's forecasts in the 2 s after it were up to 1.3 km off
+    (benchmarks/stream_glitch.py). The advice given there, min_outlier=0 on the kinematic front end, must hold:
+    the forecasts stay within a few centimetres of those of the stream without the glitch."""
+    clean = _circle_stream_forecasts(0.0, 0.0, method)
+    glitched = _circle_stream_forecasts(0.0, 0.5, method)
+    assert np.max(np.linalg.norm(glitched - clean, axis=1)) < 0.05  # (ca: 0.027 m, its error 1 s ahead ~0.45 m)
+    followed = _circle_stream_forecasts(None, 0.5, method)  # the default: the limitation the README states
+    assert np.max(np.linalg.norm(followed - clean, axis=1)) > 1.0
