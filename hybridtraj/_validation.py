@@ -65,7 +65,11 @@ def as_float_array(name: str, value: Any) -> FloatArray:
     return np.asarray(arr, dtype=np.float64)
 
 
-def check_finite(name: str, arr: FloatArray, hint: str = "drop or repair that sample") -> None:
+#: What :func:`check_finite` tells a caller to do about a value that is not finite, by default (an input sample's).
+SAMPLE_HINT = "drop or repair that sample"
+
+
+def check_finite(name: str, arr: FloatArray, hint: str = SAMPLE_HINT) -> None:
     """Raise if ``arr`` holds NaN or infinity, naming the first bad index (and what to do: ``hint``)."""
     bad = ~np.isfinite(arr)
     if bad.any():
@@ -131,13 +135,10 @@ def check_shape(name: str, arr: FloatArray, shape: tuple[int | None, ...], conte
         raise ValidationError(f"{name} must have shape {want}{extra}; got {arr.shape}")
 
 
-def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9, hint: str | None = None) -> None:
+def check_covariance(name: str, cov: FloatArray, tol: float = 1e-9, hint: str = SAMPLE_HINT) -> None:
     """Check a stack of covariance matrices (..., n, n): finite (``hint``: what to do, for the message, as
     :func:`check_finite`'s), symmetric, positive semi-definite."""
-    if hint is None:
-        check_finite(name, cov)
-    else:
-        check_finite(name, cov, hint)
+    check_finite(name, cov, hint)
     if cov.ndim < 2 or cov.shape[-1] != cov.shape[-2]:
         raise ValidationError(f"{name} must be a stack of square matrices (..., n, n); got shape {cov.shape}")
     if not cov.size:
