@@ -82,8 +82,8 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         raise ValidationError(
             f"path {p.name!r} is a directory without metadata.yaml, .db3 or .mcap files; {_SUPPORTED}"
         )
-    with p.open("rb") as fh:
-        head = fh.read(16)
+    with p.open("rb") as fh:  # the magic numbers, or a text file's first lines
+        head = fh.read(4096)
     kind = _magic_kind(head)
     suffix = p.suffix.lower()
     expected = _SUFFIX.get(suffix)
@@ -94,10 +94,8 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         )
     if kind is not None:
         return {"mcap": "ros2", "sqlite": "ros2"}.get(kind, kind)
-    if suffix == ".csv":
-        with p.open("rb") as fh:  # past blank lines and a UTF-8 byte-order mark, as Excel writes
-            start = fh.read(4096).removeprefix(b"\xef\xbb\xbf").decode("utf-8", errors="replace")
-        return "euroc" if is_euroc_header(start) else "csv"
+    if suffix == ".csv":  # (is_euroc_header looks past blank lines and a byte-order mark, as Excel writes)
+        return "euroc" if is_euroc_header(head.decode("utf-8", errors="replace")) else "csv"
     if suffix in (".txt", ".tum"):
         return "tum"
     raise ValidationError(

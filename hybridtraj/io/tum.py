@@ -27,6 +27,8 @@ from ._text import drop_cut_row, read_text
 
 __all__ = ["read_tum", "read_euroc", "EUROC_HEADER_START", "is_euroc_header"]
 
+#: What a TUM file whose fields hold commas is told (after "its fields hold commas").
+_CSV_HINT = ": a CSV file? name it .csv, or read it with hybridtraj.io.read_csv"
 #: How the header line of a EuRoC ground-truth CSV starts.
 EUROC_HEADER_START = "#timestamp"
 _TUM_COLUMNS = 8
@@ -67,10 +69,8 @@ def _as_float(p: Path, cells: NDArray[np.str_], what: str) -> NDArray[np.float64
         return cells.astype(np.float64)
     except ValueError as exc:
         comma = any("," in c for c in cells.reshape(-1)[:64].tolist())
-        hint = " (its fields hold commas: a CSV file? name it .csv, or read it with hybridtraj.io.read_csv)"
-        raise ValidationError(
-            f"{p.name}: the {what} columns must hold numbers ({exc}){hint if comma else ''}"
-        ) from None
+        hint = f" (its fields hold commas{_CSV_HINT})" if comma else ""
+        raise ValidationError(f"{p.name}: the {what} columns must hold numbers ({exc}){hint}") from None
 
 
 def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
@@ -105,12 +105,7 @@ def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
         comma = "," in rows[0, 0]
         raise ValidationError(
             f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw), separated by white space; "
-            f"got {rows.shape[1]}"
-            + (
-                " (its rows hold commas: a CSV file? name it .csv, or read it with hybridtraj.io.read_csv)"
-                if comma
-                else ""
-            )
+            f"got {rows.shape[1]}" + (f" (its rows hold commas{_CSV_HINT})" if comma else "")
         )
     data = _as_float(p, rows[:, :4], "t, x, y, z")
     return make_track(data[:, 0] * scale, data[:, 1:4], frame="world", name=p.stem, source=p.name)
