@@ -67,6 +67,11 @@ def fit_weights(
         raise TypeError(f"target must be a coverage share, a real number in (0, 1); got {type(target).__name__}")
     if not 0.0 < float(target) < 1.0:
         raise ValidationError(f"target must be a coverage share in (0, 1); got {target!r}")
+    flights = list(flights)  # read more than once below: a generator would be spent after the first noise level
+    noise_levels = list(noise_levels)
+    for i, item in enumerate(flights):
+        if not (isinstance(item, tuple) and len(item) == 2 and isinstance(item[1], Track)):
+            raise TypeError(f"flights[{i}] must be a (kind, Track) pair; got {type(item).__name__}")
     if not flights or not noise_levels:
         raise ValidationError(
             f"fit_weights needs flights and noise levels; got {len(flights)} flights and {len(noise_levels)} levels"

@@ -230,6 +230,10 @@ def corrupt_windows(
     Windows
         New windows; with dropped samples, ``hist_t`` and ``hist_p`` hold fewer samples per window.
     """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(
+            f"rng must be a numpy.random.Generator (numpy.random.default_rng(seed)); got {type(rng).__name__}"
+        )
     ht, hp = windows.hist_t.copy(), windows.hist_p.copy()
     W, N = ht.shape
     n_drop = int(np.floor(corruption.drop_fraction * N + 0.5))

@@ -172,3 +172,34 @@ def test_calibration_target_may_be_a_numpy_float():
     assert all(np.isfinite(w))
     with pytest.raises(TypeError, match="target must be a coverage share, a real number in"):
         fit_weights("ca", [("a", _line(8.0))], noise_levels=(0.05,), target="0.9")
+
+
+def test_calibration_reads_flights_given_as_a_generator_at_every_noise_level():
+    """A generator was spent by the first noise level: the fit saw one level, the coverage bisection no
+    flight (NaN), and the weights came out at e^-3 with a false "no scale reached" warning. A bare Track in
+    place of a (kind, Track) pair failed with 'cannot unpack non-iterable Track object'."""
+    import warnings
+
+    flights = [("a", _line(8.0)), ("b", _line(9.0, rate=50.0))]
+    as_list = fit_weights("ca", flights, noise_levels=(0.0, 0.05))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        as_gen = fit_weights("ca", (f for f in flights), noise_levels=(x for x in (0.0, 0.05)))
+    np.testing.assert_allclose(as_gen, as_list, rtol=1e-12)
+    with pytest.raises(TypeError, match=r"flights\[0\] must be a \(kind, Track\) pair; got Track"):
+        fit_weights("ca", [_line(8.0)], noise_levels=(0.05,))
+
+
+def test_corrupt_windows_names_an_rng_that_is_not_a_generator():
+    """A seed given as rng failed inside with "'int' object has no attribute 'normal'" (and only when the
+    corruption drew something)."""
+    from hybridtraj.evaluation import corrupt_windows, make_windows
+
+    tr = _line(5.0, rate=10.0)
+    w = make_windows(tr.times, tr.positions)
+    with pytest.raises(TypeError, match="rng must be a numpy.random.Generator .*; got int"):
+        corrupt_windows(w, InputCorruption(noise_std=0.05), 42)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="got int"):
+        corrupt_windows(w, InputCorruption(), 42)  # type: ignore[arg-type]
+    out = corrupt_windows(w, InputCorruption(noise_std=0.05), np.random.default_rng(42))
+    assert out.hist_p.shape == w.hist_p.shape
