@@ -700,3 +700,24 @@ def test_design_gains_params_and_manoeuvre_variance_name_bad_arguments():
         manoeuvre_variance(np.array([-0.5, 0.5]), 1.0, 0.3)
     with pytest.raises(ValidationError, match="std must be a non-negative finite number"):
         manoeuvre_variance(np.array([0.5]), -1.0, 0.3)
+
+
+def test_a_noise_free_stream_told_no_noise_and_no_mismatch_is_fitted_at_every_sample():
+    """Told noise_std=0 (the front end's 1 um) and model_mismatch=0, the fit's cost was scaled by 1e12 and
+    IPOPT stopped at its iteration limit on 17 of 59 warm-started fits of this stream (each forecast then fell
+    back to the front end's state), 2 of the 10 here: the fit now weighs no position at less than
+    FIT_SIGMA_FLOOR."""
+    from hybridtraj.estimators.frontend import KalmanFrontEnd
+    from hybridtraj.physics.forecaster import FIT_SIGMA_FLOOR, QuadrotorForecaster
+
+    assert FIT_SIGMA_FLOOR == 1e-3
+    T = np.arange(31) * 0.1
+    P = np.c_[3 * np.cos(T), 3 * np.sin(T), 0 * T]
+    fc = QuadrotorForecaster(frontend=KalmanFrontEnd(noise_std=0.0), model_mismatch=0.0)
+    statuses = []
+    for i in range(21, 31):
+        t, p = T[i - 21 : i], P[i - 21 : i]
+        fit = fc.fit(t[None], p[None])
+        statuses.append(fc.mhe.last_stats["status"])
+        assert fit.solutions[0] is not None, (i, fc.mhe.last_stats)
+    assert set(statuses) <= {"Solve_Succeeded", "Solved_To_Acceptable_Level"}

@@ -51,6 +51,10 @@ OUTLIER_GATE = 6.0
 #: to each sample at constant acceleration, a few mm off a manoeuvring vehicle half an interval away, so a
 #: precise history (a front end told of mm noise, ``model_mismatch=0``) keeps its samples.
 OUTLIER_FLOOR = 0.01
+#: The least deviation (m) the fit weighs a position with: a front end told of no noise gives 1 um, and with
+#: ``model_mismatch=0`` the fit's cost was scaled by 1e12, so that IPOPT stopped at its iteration limit on 17
+#: of 59 fits of a noise-free stream (their forecasts fell back to the front end's state); 1 mm: none.
+FIT_SIGMA_FLOOR = 1e-3
 #: The longest rollout step (s): the forecast is interpolated linearly between the steps (the rollout
 #: substeps a rate loop faster than the step allows, :func:`~hybridtraj.physics.rollout.rollout`).
 MAX_DT = 0.1
@@ -103,7 +107,8 @@ class QuadrotorForecaster:
     covariance_scale : float
         Factor on the covariance.
     model_mismatch : float
-        Position error (m) the nominal model is allowed beside the measurement noise in the fit.
+        Position error (m) the nominal model is allowed beside the measurement noise in the fit (the two
+        together at least :data:`FIT_SIGMA_FLOOR`).
     frontend : KalmanFrontEnd, optional
         Estimates the noise level and the starting point of each fit; a constant-acceleration one
         (``model="ca"``, the default).
@@ -235,7 +240,7 @@ class QuadrotorForecaster:
         before = np.sum(knot_index(times, knots[:, :1], h) < 0, axis=1)  # samples before the window's first bin
         arrivals = self._arrivals(times, positions, before, knots[:, 0], sigma, density)
         # the model cannot follow a real drone to the millimetre: its mismatch adds to the noise
-        sigma_fit = np.sqrt(sigma**2 + self.model_mismatch**2)
+        sigma_fit = np.maximum(np.sqrt(sigma**2 + self.model_mismatch**2), FIT_SIGMA_FLOOR)
         out = np.empty((B, 3, 3))
         covs = np.empty((B, 9, 9))
         sols: list[MheSolution | None] = []
