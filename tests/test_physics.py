@@ -721,3 +721,21 @@ def test_a_noise_free_stream_told_no_noise_and_no_mismatch_is_fitted_at_every_sa
         statuses.append(fc.mhe.last_stats["status"])
         assert fit.solutions[0] is not None, (i, fc.mhe.last_stats)
     assert set(statuses) <= {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+
+
+def test_quadrotor_params_refuse_an_empty_batch_and_a_bad_count():
+    """An empty batch was accepted, and then read as a single vehicle: select(0) said "params hold 0 vehicles;
+    1 were asked for"; broadcast(-1) failed inside NumPy ("all elements of broadcast shape must be
+    non-negative"); random_params(rng, 0) made the empty batch."""
+    with pytest.raises(ValidationError, match="mass must hold at least one vehicle; got an empty array"):
+        QuadrotorParams(mass=np.array([]))
+    with pytest.raises(ValidationError, match="F must be"):
+        QuadrotorParams().broadcast(-1)
+    with pytest.raises(ValidationError, match="F must be"):
+        QuadrotorParams().broadcast(0)
+    with pytest.raises(ValidationError, match="F must be"):
+        random_params(np.random.default_rng(0), 0)
+    with pytest.raises(TypeError, match="rng must be a numpy.random.Generator; got int"):
+        random_params(0, 3)  # type: ignore[arg-type]
+    assert QuadrotorParams().broadcast(3).batch == 3
+    assert random_params(np.random.default_rng(0), 2).select(1).batch is None

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .._validation import FloatArray, as_float_array, check_finite
+from .._validation import FloatArray, as_float_array, check_finite, check_int
 from ..exceptions import ValidationError
 
 __all__ = ["G", "QuadrotorParams", "random_params"]
@@ -92,6 +92,8 @@ class QuadrotorParams:
                 unit = _UNITS[f.name]
                 raise ValidationError(f"{f.name} must lie in [{lo:g}, {hi:g}]{unit}; got {bad:g}{unit}{hint}")
             if arr.ndim == 1:
+                if arr.size == 0:  # no vehicle: broadcast and select read a batch of 0 as a single vehicle
+                    raise ValidationError(f"{f.name} must hold at least one vehicle; got an empty array")
                 if shape is not None and arr.shape != shape:
                     raise ValidationError(
                         f"{f.name} must have the batch shape {shape} of the other parameters; got {arr.shape}"
@@ -121,6 +123,7 @@ class QuadrotorParams:
         F : int
             Number of vehicles; a batch must already hold F.
         """
+        F = check_int("F", F, 1)
         if self.batch not in (None, F):
             raise ValidationError(f"params hold {self.batch} vehicles; {F} were asked for")
         return QuadrotorParams(
@@ -135,7 +138,7 @@ class QuadrotorParams:
         index : int, slice or ndarray
             NumPy index into the batch axis (F,); a single vehicle counts as a batch of one.
         """
-        b = self.broadcast(self.batch or 1)
+        b = self.broadcast(1 if self.batch is None else self.batch)
         return QuadrotorParams(**{f.name: getattr(b, f.name)[index] for f in fields(self)})
 
     def as_dict(self) -> dict[str, float | FloatArray]:
@@ -160,6 +163,9 @@ def random_params(rng: np.random.Generator, F: int) -> QuadrotorParams:
         [0.02, 0.2] 1/s, thrust_to_weight in [1.6, 4], max_tilt in [25, 55] degrees, max_rate in [3, 12]
         rad/s, rate_time_constant in [0.02, 0.08] s.
     """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator; got {type(rng).__name__}")
+    check_int("F", F, 1)
     return QuadrotorParams(
         mass=np.exp(rng.uniform(np.log(0.03), np.log(3.0), F)),
         drag_xy=rng.uniform(0.05, 0.4, F),
