@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._validation import FloatArray, check_int
+from .._validation import FloatArray, check_int, check_positive, check_share, describe
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..forecaster import Forecaster
@@ -67,6 +67,8 @@ def check_sampling(rate: float, duration: float) -> None:
     :func:`~hybridtraj.synth.simulate_flights` samples them, can be cut into training windows: the sample
     step must divide the 0.1 s grid (a rate that is a multiple of 10 Hz) and a flight must hold one window
     (:data:`WINDOW_SECONDS`). Arithmetic only: nothing is simulated."""
+    check_positive("rate", rate)
+    check_positive("duration", duration)
     every = rate * STEP
     if not (math.isfinite(every) and round(every) >= 1 and abs(every - round(every)) <= 1e-9 * every):
         raise ValidationError(
@@ -202,9 +204,22 @@ def baseline_velocities(
 def split_flights(
     n: int, fractions: tuple[float, float] = (0.8, 0.1), seed: int = 0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Random train / validation / test flight indices."""
+    """Random train / validation / test flight indices, reproducible from ``seed``: ``fractions`` are the
+    train and validation shares (the test set gets the rest), each split at least one flight."""
+    check_int("n", n, 0)
     if n < 3:
         raise ValidationError(f"training needs at least 3 flights (one per split: train, validation, test); got {n}")
+    if not isinstance(fractions, (tuple, list, np.ndarray)) or np.ndim(fractions) != 1 or len(fractions) != 2:
+        raise ValidationError(
+            f"fractions must be the (train, validation) shares, two numbers; got {describe(fractions)}"
+        )
+    f_train = check_share("fractions[0]", fractions[0], include_one=True)
+    f_val = check_share("fractions[1]", fractions[1], include_one=True)
+    if f_train + f_val > 1.0:
+        raise ValidationError(
+            f"fractions must leave the test set a share: train + validation at most 1; got {tuple(fractions)!r}"
+        )
+    check_int("seed", seed, 0)  # None would draw another split each time
     perm = np.random.default_rng(seed).permutation(n)
     n_val = max(1, int(np.floor(fractions[1] * n + 0.5)))
     n_test = max(1, n - int(np.floor(fractions[0] * n + 0.5)) - n_val)
@@ -262,6 +277,24 @@ def sample_noise_levels(rng: np.random.Generator, n: int, max_noise: float, zero
     return np.where(rng.random(n) < zero_noise_share, 0.0, levels)
 
 
+def _check_flights(flights: object, n: int) -> np.ndarray:
+    """``flights`` as an array of distinct flight indices in [0, n), or ValidationError saying what arrived."""
+    arr = np.asarray(flights)
+    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
+        raise ValidationError(
+            "flights must be a 1-D array of flight indices (integers, as split_flights gives; not a mask); got "
+            f"{describe(arr)}"
+        )
+    if arr.size == 0:
+        raise ValidationError("flights must name at least one flight; got none")
+    bad = arr[(arr < 0) | (arr >= n)]
+    if bad.size:
+        raise ValidationError(f"flights must be indices of the {n} flights (0 to {n - 1}); got {int(bad[0])}")
+    if np.unique(arr).size != arr.size:
+        raise ValidationError("flights must name each flight once (its windows would be counted twice); got repeats")
+    return arr.astype(np.int64)
+
+
 def build_windows(
     sim: SimulatedFlights,
     flights: np.ndarray,
@@ -291,12 +324,20 @@ def build_windows(
     generator, so every other draw is the same with or without them (0: none; the shipped default: 0.125)."""
     check_int("stride", stride, 1)
     check_int("seed", seed, 0)
+    check_int("chunk", chunk, 1)
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}; got {frame!r}")
-    if not 0.0 <= stamp_error_share <= 1.0:
-        raise ValueError(f"stamp_error_share must be a share in [0, 1]; got {stamp_error_share!r}")
-    if len(flights) == 0:
-        raise ValueError("flights must name at least one flight; got none")
+    feature_size(kind)  # an unknown kind, before any work
+    if baseline not in ("cv", "quadrotor"):
+        raise ValueError(f"baseline must be 'cv' or 'quadrotor'; got {baseline!r}")
+    check_share("stamp_error_share", stamp_error_share, include_one=True)
+    check_share("zero_noise_share", zero_noise_share, include_one=True)
+    check_share("quantised_share", quantised_share, include_one=True)
+    check_positive("max_noise", max_noise, allow_zero=True)
+    check_positive("max_truth_jitter", max_truth_jitter, allow_zero=True)
+    if not isinstance(yaw, (bool, np.bool_)):
+        raise ValidationError(f"yaw must be True or False; got {describe(yaw)}")
+    flights = _check_flights(flights, len(sim))
     every = grid_every(sim.times, "the flights' times")
     rng = np.random.default_rng(seed)
     t = sim.times[::every]

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._validation import check_int, describe
 from ..exceptions import ValidationError
 from ..physics.params import QuadrotorParams
 from ..synth import SimulatedFlights
@@ -27,6 +28,9 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int,
     ``seed`` and ``flown`` are what :func:`~hybridtraj.synth.simulate_flights` was given (``flown=False``:
     the ideal curves, which no vehicle flew); they are stored in the metadata with ``sim.vehicle``, the
     vehicle whose parameters were drawn, so that a model trained on the file can record them."""
+    seed = check_int("seed", seed, 0)  # what load_flights accepts back (and JSON can write: a Python int)
+    if not isinstance(flown, (bool, np.bool_)):
+        raise ValidationError(f"flown must be True or False; got {describe(flown)}")
     p = Path(path)
     if p.suffix != ".npz":
         p = p.with_name(p.name + ".npz")  # what numpy would write anyway
@@ -57,7 +61,7 @@ def load_flights(path: str | os.PathLike[str]) -> SimulatedFlights:
     """Read flights written by :func:`save_flights` (no pickle); a ValidationError names a file that is
     missing, damaged, or not such a file, and the array that does not fit: ``times`` (S,) finite and
     increasing, ``positions``, ``velocities``, ``accelerations`` (F, S, 3) finite, ``kinds`` (F,) reference
-    shapes, every ``param_*`` (F,) real numbers."""
+    shapes, every ``param_*`` of the vehicle (F,) finite real numbers."""
     return _read_flights(path)[0]
 
 
@@ -65,8 +69,9 @@ def _read_flights(path: str | os.PathLike[str]) -> tuple[SimulatedFlights, dict[
     """:func:`load_flights`, and the file's metadata (its ``seed``, ``vehicle``, ``flown`` where stored)."""
     p = Path(path)
     if not p.is_file():
+        what = "a directory" if p.is_dir() else "which does not exist"
         raise ValidationError(f"flights file: expected a file written by `hybridtraj simulate`; got {str(p)!r}, "
-                              "which does not exist")  # fmt: skip
+                              f"{what}")  # fmt: skip
     arrays = read_npz(p, "flights file (written by `hybridtraj simulate`)", ValidationError)
     meta: dict[str, Any] = {}
     if "metadata" in arrays:
@@ -95,6 +100,13 @@ def _read_flights(path: str | os.PathLike[str]) -> tuple[SimulatedFlights, dict[
             raise ValidationError(f"{p.name}: the metadata's {key} must be {what}; got {meta[key]!r:.60}")
     _check_flight_arrays(p.name, arrays)
     values = {k[6:]: arrays[k] for k in arrays if k.startswith("param_")}
+    kind = QuadrotorParams if vehicle == "quadrotor" else VehicleParams
+    absent = [f"param_{f.name}" for f in fields(kind) if f.name not in values]
+    if absent:  # the quadrotor's would otherwise be its defaults, not the flights' vehicles
+        raise ValidationError(
+            f"{p.name}: the {vehicle} flights' parameters must all be stored (one array per parameter); "
+            f"missing {', '.join(absent)}"
+        )
     prm: VehicleParams | QuadrotorParams
     try:
         prm = QuadrotorParams(**values) if vehicle == "quadrotor" else VehicleParams(**values)
@@ -149,3 +161,6 @@ def _check_flight_arrays(name: str, arrays: dict[str, np.ndarray]) -> None:
         a = arrays[key]
         if a.dtype.kind not in "iuf" or a.shape != (F,):
             raise ValidationError(f"{name}: {key} must be {F} real numbers (one per flight); got {a.dtype} {a.shape}")
+        if not np.all(np.isfinite(a)):
+            f = int(np.argmax(~np.isfinite(a)))
+            raise ValidationError(f"{name}: {key} must be finite; got {a[f]} for flight {f}")

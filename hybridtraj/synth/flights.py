@@ -17,7 +17,7 @@ from .._validation import FloatArray, check_choice, check_int, check_positive, c
 from ..exceptions import ValidationError
 from ..types import Track
 from . import references
-from .measurement import add_noise, add_outliers, drop_samples, jitter_times
+from .measurement import add_noise, add_outliers, check_rng, drop_samples, jitter_times
 from .vehicle import VehicleParams, fly, random_params
 
 if TYPE_CHECKING:
@@ -84,7 +84,7 @@ class SimulatedFlights:
             check_positive(name, v, allow_zero=True)
         check_share("outlier_fraction", outlier_fraction)
         check_share("drop_fraction", drop_fraction)
-        rng = np.random.default_rng(index) if rng is None else rng
+        rng = np.random.default_rng(index) if rng is None else check_rng(rng)
         t = self.times
         idx = drop_samples(t.shape[0], drop_fraction, rng) if drop_fraction > 0 else np.arange(t.shape[0])
         tt = t[idx]
@@ -139,8 +139,8 @@ def simulate_flights(
         themselves, as the VECTOR paper's synthetic shapes (the vehicle parameters are still drawn, so
         both variants of one seed share the same references).
     vehicle : {"quadrotor", "pointmass"}
-        Which model flies (see module docstring). Each draws its own parameters after the references'
-        common draws, so one seed gives the same references to both.
+        Which model flies (see module docstring). The point mass's parameters are drawn first, by both
+        vehicles, the quadrotor's after the references, so one seed gives the same references to both.
     seed : int
         Seed of every random draw.
     every : int

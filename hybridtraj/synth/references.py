@@ -46,6 +46,7 @@ __all__ = [
     "sticks",
     "agiles",
     "dashes",
+    "cruises",
     "Reference",
 ]
 
