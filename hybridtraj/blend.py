@@ -33,13 +33,39 @@ import numpy as np
 
 from ._checks import forecast_ok
 from ._jit import njit
-from ._validation import FloatArray
+from ._validation import FloatArray, describe
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
 from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from .types import Forecast
 
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
+
+
+def _check_name(name: object) -> str:
+    """``name`` as a non-empty string (it becomes every forecast's ``method``), or an error that says what came."""
+    if not isinstance(name, str):
+        raise TypeError(f"name must be a non-empty string; got {describe(name)}")
+    if not name:
+        raise ValidationError("name must be a non-empty string; got ''")
+    return name
+
+
+def _member(f: Forecast, future_times: FloatArray, who: str, need_cov: bool = True) -> Forecast:
+    """A member's forecast, held to the times it was asked for: a batch at ``future_times`` (a forecast at other
+    times, or of one history only, cannot be mixed point by point with the others'), with a covariance where
+    ``need_cov``."""
+    fut = np.asarray(future_times, dtype=np.float64)
+    t = f.times
+    if t.shape != fut.shape or not np.all(np.abs(t - fut) <= 1e-9 + 1e-14 * np.abs(fut)):
+        got = f"shape {t.shape}" if t.shape != fut.shape else "other times"
+        raise ValidationError(
+            f"{who} must forecast at the future_times it is given (shape {fut.shape}); got a forecast at {got} "
+            f"from {f.method!r}"
+        )
+    if need_cov and f.position_cov is None:
+        raise ValidationError(f"{who} must return a position covariance; {f.method!r} returned none")
+    return f
 
 
 class BlendedForecaster:
@@ -72,8 +98,10 @@ class BlendedForecaster:
                 raise TypeError(f"{arg} must follow the Forecaster protocol; got {type(f).__name__}")
         self.primary = primary
         self.fallback = fallback
-        self.name = name
-        self.shared_frontend = bool(shared_frontend)
+        self.name = _check_name(name)
+        if not isinstance(shared_frontend, bool):
+            raise ValidationError(f"shared_frontend must be True or False; got {describe(shared_frontend)}")
+        self.shared_frontend = shared_frontend
         if not isinstance(anchor, bool):
             raise ValidationError(f"anchor must be True or False; got {anchor!r}")
         self.anchor = anchor
@@ -112,6 +140,8 @@ class BlendedForecaster:
             b = self.fallback.predict(times, positions, future_times)
         if a.position_cov is None or b.position_cov is None:
             raise ValidationError("both forecasters of a blend must return a position covariance")
+        _member(a, future_times, "primary")
+        _member(b, future_times, "fallback")
         ta = np.trace(a.position_cov, axis1=-2, axis2=-1)
         tb = np.trace(b.position_cov, axis1=-2, axis2=-1)
         total = ta + tb
@@ -164,15 +194,23 @@ class MirrorAveragedForecaster:
     def __init__(self, forecaster: Forecaster, mirrors: tuple[str, ...] = ("y",), name: str = "mirrored") -> None:
         if not isinstance(forecaster, Forecaster):
             raise TypeError(f"forecaster must follow the Forecaster protocol; got {type(forecaster).__name__}")
-        mirrors = (mirrors,) if isinstance(mirrors, str) else tuple(mirrors)  # "yz" is one mirror, not two
-        bad = [m for m in mirrors if m not in MIRRORS]
+        bad_arg = ValidationError(
+            f"mirrors must be distinct names from {sorted(MIRRORS)}, at least one; got {describe(mirrors)}"
+        )
+        if isinstance(mirrors, str):
+            mirrors = (mirrors,)  # "yz" is one mirror, not two
+        elif isinstance(mirrors, (list, tuple)):
+            mirrors = tuple(mirrors)
+        else:
+            raise bad_arg
+        bad = [m for m in mirrors if not isinstance(m, str) or m not in MIRRORS]
         if not mirrors or bad or len(set(mirrors)) != len(mirrors):
             raise ValidationError(
                 f"mirrors must be distinct names from {sorted(MIRRORS)}, at least one; got {mirrors!r}"
             )
         self.forecaster = forecaster
         self.mirrors = mirrors
-        self.name = name
+        self.name = _check_name(name)
         self._signs = [np.asarray(MIRRORS[m]) for m in mirrors]
         # a forecaster that warm-starts across calls gets one copy per mirror image, so that each copy's warm
         # start follows one image of the stream, not the other images' solutions
@@ -214,12 +252,12 @@ class MirrorAveragedForecaster:
         frame, self._frame = self._frame, None
         if frame is not None:
             pass_frame(frame[0], frame[1], self.forecaster)
-        first = self.forecaster.predict(times, p, future_times)
+        first = _member(self.forecaster.predict(times, p, future_times), future_times, "forecaster", need_cov=False)
         pos, vel, cov = [first.positions], [first.velocities], [first.position_cov]
         for s, image in zip(self._signs, self._images, strict=True):
             if frame is not None and image is not self.forecaster:
                 pass_frame(frame[0], frame[1] * s, image)
-            f = image.predict(times, p * s, future_times)
+            f = _member(image.predict(times, p * s, future_times), future_times, "forecaster", need_cov=False)
             pos.append(f.positions * s)
             vel.append(f.velocities * s)
             cov.append(None if f.position_cov is None else f.position_cov * (s[:, None] * s[None, :]))
@@ -234,6 +272,11 @@ def mixture(
     covariances (each (..., 3, 3), or None): the mean position and velocity, and the mean covariance plus
     the spread of the positions about their mean, ``mean(C_i) + mean((p_i - p)(p_i - p)^T)`` (None when any
     forecast has none)."""
+    if not len(positions) or len(velocities) != len(positions) or len(covs) != len(positions):
+        raise ValidationError(
+            "mixture needs one velocity and one covariance (or None) per position, at least one forecast; got "
+            f"{len(positions)} positions, {len(velocities)} velocities and {len(covs)} covariances"
+        )
     mean = np.mean(positions, axis=0)
     out_cov = None
     if all(c is not None for c in covs):
@@ -298,7 +341,7 @@ class EnsembleForecaster:
             if not isinstance(f, Forecaster):
                 raise TypeError(f"forecasters[{i}] must follow the Forecaster protocol; got {type(f).__name__}")
         self.members = members
-        self.name = name
+        self.name = _check_name(name)
 
     def reset(self) -> None:
         """Forget any warm start of the members (a new stream)."""
@@ -334,6 +377,7 @@ class EnsembleForecaster:
         fs = [f.predict(times, positions, future_times) for f in self.members]
         if any(f.position_cov is None for f in fs):
             raise ValidationError("every member of an ensemble must return a position covariance")
+        fs = [_member(f, future_times, f"forecasters[{i}]") for i, f in enumerate(fs)]
         pos, vel, cov = mixture([f.positions for f in fs], [f.velocities for f in fs], [f.position_cov for f in fs])
         return Forecast(future_times, pos, vel, cov, self.name)
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+
 from ._validation import FloatArray
 from .types import Forecast
 
@@ -52,7 +54,10 @@ def needed_history(*forecasters: object) -> float | None:
     """The longest ``min_history`` (seconds of history a fit needs, as the quadrotor's) among the
     forecasters that have one, or None: how the blends report what they hold to the Predictor."""
     needs = [getattr(f, "min_history", None) for f in forecasters]
-    floats = [float(n) for n in needs if isinstance(n, float)]
+    # any real number, as the Predictor reads one (a user's forecaster may say 2, not 2.0); not a bool
+    floats = [
+        float(n) for n in needs if isinstance(n, (int, float, np.integer, np.floating)) and not isinstance(n, bool)
+    ]
     return max(floats) if floats else None
 
 

@@ -236,7 +236,7 @@ class Forecast(_ReadOnlyArrays):
             t.reshape(-1, t.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), flat_cov, c is not None
         ):
             # something is wrong: the checks below find it and say what (the compiled test is an all-clear)
-            check_times("times", t)
+            check_times("times", t, forecast=True)
             # a forecast's own values: what made them is at fault, not a sample (the inputs were checked)
             hint = f"a forecast of {self.method!r}: its model or its arithmetic overflowed, or it was built so"
             check_finite("positions", pos, hint)

@@ -28,6 +28,8 @@ holds (cv 97.7%, ca 95.9% at 0.05 m). None of the recorded dev flights took part
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from typing import Any
 
@@ -80,10 +82,12 @@ class VarianceParts:
 
 
 def _weights(weights: Any) -> tuple[float, ...]:
-    """``weights`` as four finite non-negative floats, or a ValidationError that says what arrived."""
+    """``weights`` as four finite non-negative floats in order (a sequence or an array, not a set), or a
+    ValidationError that says what arrived."""
     got = repr(weights)[:120] if isinstance(weights, (list, tuple)) else describe(weights)
     bad = ValidationError(f"weights must be four finite non-negative numbers; got {got}")
-    if isinstance(weights, (str, bytes)) or not hasattr(weights, "__iter__"):
+    # a set or a mapping has no order: its four numbers would land on the parts in hash order
+    if isinstance(weights, (str, bytes, AbstractSet, Mapping)) or not hasattr(weights, "__iter__"):
         raise bad
     try:
         w = tuple(float(x) for x in weights)
