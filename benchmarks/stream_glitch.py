@@ -4,11 +4,12 @@ A motion-capture-like stream (a circle of 2 m radius at 1 rad/s, 1 m up, 100 Hz,
 1 mm, 1 cm or 5 cm carries one sample displaced by 0.2-5 m at t = 4 s. Every 5th sample from 2.5 s on, the
 Predictor forecasts 1 s ahead; the script prints, per noise level, glitch size and method, the mean and the
 largest 3D error (m) of those forecasts made in the 2 s after the glitch (the glitch size 0 is the same stream
-without it). The front end never rejects an innovation shorter than ``min_outlier`` (1 m by default; README,
-"Known limitations"): ``--min-outlier`` sets it for the kinematic methods (the learned default keeps its own
-front end, which it was trained behind).
+without it). The front end never rejects an innovation shorter than ``min_outlier`` (README, "Known
+limitations"; each method's default: 1 m for cv and the learned default, 0 for ca since 2026-12-24):
+``--min-outlier`` sets it for the kinematic methods (the learned default keeps its own front end, which it was
+trained behind).
 
-    python benchmarks/stream_glitch.py [--methods cv,ca,default] [--min-outlier 1.0] [--seed 1]
+    python benchmarks/stream_glitch.py [--methods cv,ca,default] [--min-outlier M] [--seed 1]
 """
 
 from __future__ import annotations
@@ -37,15 +38,16 @@ def circle(t: np.ndarray) -> np.ndarray:
     return np.column_stack([2.0 * np.cos(t), 2.0 * np.sin(t), np.ones_like(t)])
 
 
-def predictor(method: str, min_outlier: float) -> Predictor:
+def predictor(method: str, min_outlier: float | None) -> Predictor:
     if method == "default":
         return Predictor.load()
     pred = Predictor(method)
-    pred.forecaster.frontend.min_outlier = min_outlier  # type: ignore[attr-defined]  # (the kinematic ones')
+    if min_outlier is not None:  # None: the method's own default
+        pred.forecaster.frontend.min_outlier = min_outlier  # type: ignore[attr-defined]  # (the kinematic ones')
     return pred
 
 
-def after_glitch(method: str, noise: float, glitch: float, min_outlier: float, seed: int) -> tuple[float, float]:
+def after_glitch(method: str, noise: float, glitch: float, min_outlier: float | None, seed: int) -> tuple[float, float]:
     """Mean and largest error (m) of the 1 s forecasts made within 2 s after the glitch."""
     t = np.arange(0.0, DURATION, 1.0 / RATE)
     rng = np.random.default_rng(seed)
@@ -65,11 +67,17 @@ def after_glitch(method: str, noise: float, glitch: float, min_outlier: float, s
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--methods", default="cv,ca,default", help="comma-separated Predictor methods")
-    ap.add_argument("--min-outlier", type=float, default=1.0, help="the kinematic methods' front end's (m)")
+    ap.add_argument(
+        "--min-outlier",
+        type=float,
+        default=None,
+        help="the kinematic methods' front end's (m; default: their own)",
+    )
     ap.add_argument("--seed", type=natural_int, default=1)
     args = ap.parse_args()
     methods = [m for m in args.methods.split(",") if m]
-    print(f"1 s-ahead error (m) in the 2 s after one glitch, mean / max; min_outlier={args.min_outlier:g} m")
+    said = "each method's default" if args.min_outlier is None else f"{args.min_outlier:g} m"
+    print(f"1 s-ahead error (m) in the 2 s after one glitch, mean / max; min_outlier: {said}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for noise in NOISES:

@@ -24,6 +24,7 @@ from ._validation import (
     describe,
 )
 from .baselines import KinematicForecaster, PolynomialForecaster
+from .baselines.kinematic import default_frontend
 from .estimators import KalmanFrontEnd
 from .exceptions import ModelNotAvailableError, ValidationError
 from .forecaster import Forecaster, pass_frame, reset_forecasters
@@ -46,7 +47,7 @@ def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
             max_gap=max_gap, mirror=method == "default+mirror", ensemble=method == "ensemble"
         ).forecaster
     if method in ("cv", "ca"):
-        return KinematicForecaster(method, KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
+        return KinematicForecaster(method, default_frontend(method, noise_std, max_gap))
     if method == "poly":
         return PolynomialForecaster(degree=2, noise_std=noise_std, max_gap=max_gap)
     if method == "quadrotor":

@@ -184,12 +184,34 @@ def _circle_stream_forecasts(min_outlier: float | None, glitch: float, method: s
 
 @pytest.mark.parametrize("method", ["cv", "ca"])
 def test_min_outlier_zero_keeps_a_precise_stream_through_a_mid_size_glitch(method):
-    """README, Known limitations: a 0.5 m glitch on a 1 mm track is shorter than the default min_outlier (1 m),
-    so it is followed, and ca's forecasts in the 2 s after it were up to 1.3 km off
+    """README, Known limitations: a 0.5 m glitch on a 1 mm track is shorter than the front end's default
+    min_outlier (1 m), so it is followed, and ca's forecasts in the 2 s after it were up to 1.3 km off
     (benchmarks/stream_glitch.py). The advice given there, min_outlier=0 on the kinematic front end, must hold:
-    the forecasts stay within a few centimetres of those of the stream without the glitch."""
+    the forecasts stay within a few centimetres of those of the stream without the glitch. "ca" now takes it by
+    default (CA_MIN_OUTLIER); "cv" keeps 1 m, and follows the glitch."""
     clean = _circle_stream_forecasts(0.0, 0.0, method)
     glitched = _circle_stream_forecasts(0.0, 0.5, method)
     assert np.max(np.linalg.norm(glitched - clean, axis=1)) < 0.05  # (ca: 0.027 m, its error 1 s ahead ~0.45 m)
-    followed = _circle_stream_forecasts(None, 0.5, method)  # the default: the limitation the README states
+    followed = _circle_stream_forecasts(1.0, 0.5, method)  # the front end's default: the limitation stated
     assert np.max(np.linalg.norm(followed - clean, axis=1)) > 1.0
+    by_default = _circle_stream_forecasts(None, 0.5, method)
+    if method == "ca":
+        np.testing.assert_array_equal(by_default, glitched)
+    else:
+        np.testing.assert_array_equal(by_default, followed)
+
+
+def test_ca_rejects_outliers_of_any_size_by_default_and_cv_keeps_the_front_ends_1_m():
+    """The "ca" method's default front end takes min_outlier=0 (CA_MIN_OUTLIER) wherever it is built, with
+    the noise and gap a Predictor is given; "cv" keeps the front end's own 1 m; a front end given is kept."""
+    from hybridtraj.baselines import KinematicForecaster
+    from hybridtraj.baselines.kinematic import CA_MIN_OUTLIER
+    from hybridtraj.estimators import KalmanFrontEnd
+
+    assert CA_MIN_OUTLIER == 0.0
+    assert KinematicForecaster("ca").frontend.min_outlier == 0.0
+    assert KinematicForecaster("cv").frontend.min_outlier == KalmanFrontEnd().min_outlier == 1.0
+    fe = Predictor("ca", noise_std=0.02, max_gap=0.5).forecaster.frontend  # type: ignore[attr-defined]
+    assert (fe.min_outlier, fe.noise_std, fe.max_gap) == (0.0, 0.02, 0.5)
+    assert Predictor("cv").forecaster.frontend.min_outlier == 1.0  # type: ignore[attr-defined]
+    assert KinematicForecaster("ca", KalmanFrontEnd(min_outlier=0.3)).frontend.min_outlier == 0.3

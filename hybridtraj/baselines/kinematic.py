@@ -10,7 +10,8 @@ The covariance of a forecast point is a weighted sum of four parts:
 
     w0 J P J^T I          the filter's state covariance mapped through the extrapolation
     w1 q tau^5 / 20 I     the future jerk of the white-noise-jerk model (q: the density chosen for
-                          that history, so an agile history gets a wide cone, a steady one a narrow one)
+                          that history, so an agile history gets a wide cone, a steady one a narrow one;
+                          behind a constant-velocity front end, the white-noise acceleration's q tau^3 / 3)
     w2 u u^T              cv only: the acceleration it ignores, u = a tau^2 / 2 (along a, so the
                           cone stretches in the direction the vehicle is turning)
     w3 P_aa tau^4 / 4 I   cv only: the uncertainty of that acceleration
@@ -21,7 +22,7 @@ With all weights 1 this is the model's own figure. The default weights were fitt
 simulated flights (Gaussian likelihood of the forecast errors, then one common factor so that the 95%
 ellipsoid 1 s ahead holds 95% of simulated truths at 0.05 m noise), behind the front end of the project's
 first release. ``python -m hybridtraj.calibration`` refits them behind today's front end and simulator and
-prints other values (cv 1.208, 0.208, 1.350, 0.137; ca 0.553, 0, 0, 0); the shipped ones are kept, as the
+prints other values (cv 1.208, 0.208, 1.350, 0.137; ca 0.562, 0, 0, 0); the shipped ones are kept, as the
 learned default's cv-anchored covariance was calibrated with them and their coverage on the dev flights
 holds (cv 97.7%, ca 95.9% at 0.05 m). None of the recorded dev flights took part.
 """
@@ -40,7 +41,7 @@ from ..estimators.frontend import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..types import Forecast
 
-__all__ = ["KinematicForecaster", "VarianceParts", "DEFAULT_WEIGHTS"]
+__all__ = ["KinematicForecaster", "VarianceParts", "DEFAULT_WEIGHTS", "CA_MIN_OUTLIER", "default_frontend"]
 
 #: Weights (w0, w1, w2, w3) of the variance parts, fitted on simulated flights (see module docstring).
 DEFAULT_WEIGHTS: dict[str, tuple[float, float, float, float]] = {
@@ -81,6 +82,22 @@ class VarianceParts:
         return m, logdet
 
 
+#: ``min_outlier`` of the "ca" method's default front end (m; the front end's own default is 1 m). A glitch
+#: shorter than min_outlier is followed, and constant-acceleration extrapolation amplifies the acceleration it
+#: leaves: at 100 Hz with 1 mm of noise one sample 0.5 m off gave "ca" a mean error 1 s ahead of 39 m over the
+#: 2 s after it (at most 1,327 m; 0.45 m with 0, as without the glitch; ``benchmarks/stream_glitch.py``). On
+#: the recorded dev flights 0 is also a little better at every noise level (README, Results). "cv" keeps 1 m:
+#: there 0 costs the PX4-Gazebo flights' stamp errors, which are better followed than rejected.
+CA_MIN_OUTLIER = 0.0
+
+
+def default_frontend(kind: str, noise_std: float | None = None, max_gap: float = 1.0) -> KalmanFrontEnd:
+    """The front end a ``kind`` ("cv" or "ca") forecaster gets by default (see :data:`CA_MIN_OUTLIER`)."""
+    if kind == "ca":
+        return KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap, min_outlier=CA_MIN_OUTLIER)
+    return KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap)
+
+
 def _weights(weights: Any) -> tuple[float, ...]:
     """``weights`` as four finite non-negative floats in order (a sequence or an array, not a set), or a
     ValidationError that says what arrived."""
@@ -106,7 +123,8 @@ class KinematicForecaster:
     kind : {"cv", "ca"}
         Constant velocity or constant acceleration extrapolation.
     frontend : KalmanFrontEnd or None
-        The filter; by default a constant-acceleration filter that estimates the noise itself.
+        The filter; by default a constant-acceleration filter that estimates the noise itself, for "ca" one
+        that rejects an outlier of any size (``min_outlier=0``, :data:`CA_MIN_OUTLIER`).
     weights : tuple of 4 floats or None
         Weights of the variance parts (see the module docstring); None takes ``DEFAULT_WEIGHTS``.
     """
@@ -120,7 +138,7 @@ class KinematicForecaster:
         self.kind = check_choice("kind", kind, ("cv", "ca"))
         if frontend is not None and not isinstance(frontend, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {type(frontend).__name__}")
-        self.frontend = frontend if frontend is not None else KalmanFrontEnd()
+        self.frontend = frontend if frontend is not None else default_frontend(kind)
         self._check_frontend()
         w = DEFAULT_WEIGHTS[kind] if weights is None else _weights(weights)
         self.weights: tuple[float, float, float, float] = w  # type: ignore[assignment]
