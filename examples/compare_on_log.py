@@ -30,6 +30,9 @@ from hybridtraj.io import detect_format
 from hybridtraj.plotting import plot_evaluation
 from hybridtraj.types import Track
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
+from _args import number  # noqa: E402
+
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 FLIGHTS = SHARED / "flights"
 VECTOR = SHARED / "vector" / "sim"
@@ -73,9 +76,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("logs", nargs="*", help=f"log files or ROS 2 bag folders (default: the CSVs in {FLIGHTS})")
     ap.add_argument("--topic", default=None, help="pose topic of bags, or the ULog topic")
-    ap.add_argument("--noise", type=float, default=0.05, help="Gaussian noise on the inputs (m); default 0.05")
-    ap.add_argument("--stride", type=int, default=5, help="grid samples between windows; default 5 (0.5 s)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--noise", type=number(0), default=0.05, help="Gaussian noise on the inputs (m); default 0.05")
+    ap.add_argument(
+        "--stride", type=number(1, integer=True), default=5, help="grid samples between windows; default 5 (0.5 s)"
+    )
+    ap.add_argument("--seed", type=number(0, integer=True), default=0)
     ap.add_argument(
         "--vector", type=Path, default=VECTOR, help=f"folder of published VECTOR checkpoints (default {VECTOR})"
     )
@@ -85,7 +90,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="comma-separated checkpoint names in --vector (default vel_white_64x2,pos_white_64x2)",
     )
     ap.add_argument("--plot", default="compare_on_log.png", help="figure (and its _time companion) to write")
-    ap.add_argument("--threads", type=int, default=1, help="torch threads for the networks (default 1)")
+    ap.add_argument(
+        "--threads", type=number(1, integer=True), default=1, help="torch threads for the networks (default 1)"
+    )
     args = ap.parse_args(argv)
     import torch
 
@@ -94,7 +101,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     paths = [Path(p) for p in args.logs] or sorted(FLIGHTS.glob("*.csv"))
     if not paths:
         ap.error(f"give log files (no flights found in {FLIGHTS})")
-    flights = [(flight_family(p), read_log(p, args.topic)) for p in paths]
+    try:
+        flights = [(flight_family(p), read_log(p, args.topic)) for p in paths]
+    except (OSError, ValueError, TypeError) as exc:  # a missing or unreadable log: a message, not a traceback
+        ap.error(f"cannot read a log: {exc}")
     fcs = forecasters(args.vector, [s.strip() for s in args.vector_models.split(",") if s.strip()])
     print(f"{len(flights)} logs, {len(fcs)} methods, input noise {args.noise} m, every {args.stride} grid samples")
     ev = evaluate(

@@ -35,6 +35,9 @@ from hybridtraj.io import detect_format
 from hybridtraj.plotting import plot_horizon
 from hybridtraj.types import Track
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
+from _args import number  # noqa: E402
+
 FLIGHTS = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights"
 
 
@@ -145,14 +148,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--train", nargs="*", default=None, help=f"training logs (default: euroc_MH_* in {FLIGHTS})")
     ap.add_argument("--val", nargs="*", default=None, help="validation logs (default: the last training log)")
     ap.add_argument("--test", nargs="*", default=None, help=f"held-out logs (default: euroc_V* in {FLIGHTS})")
-    ap.add_argument("--epochs", type=int, default=2)
-    ap.add_argument("--lr", type=float, default=1e-4, help="learning rate (default 1e-4, a tenth of training's)")
-    ap.add_argument("--stride", type=int, default=5, help="grid samples between training windows (default 5)")
-    ap.add_argument("--noise", type=float, default=0.05, help="input noise of the evaluation (m); default 0.05")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--epochs", type=number(1, integer=True), default=2)
+    ap.add_argument(
+        "--lr", type=number(0, above=True), default=1e-4, help="learning rate (default 1e-4, a tenth of training's)"
+    )
+    ap.add_argument(
+        "--stride", type=number(1, integer=True), default=5, help="grid samples between training windows (default 5)"
+    )
+    ap.add_argument("--noise", type=number(0), default=0.05, help="input noise of the evaluation (m); default 0.05")
+    ap.add_argument("--seed", type=number(0, integer=True), default=0)
     ap.add_argument("--out", default="finetuned.npz", help="where to save the fine-tuned checkpoint")
     ap.add_argument("--plot", default="finetune_on_logs.png", help="figure to write")
-    ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1: fastest for these small batches)")
+    ap.add_argument(
+        "--threads",
+        type=number(1, integer=True),
+        default=1,
+        help="torch threads (default 1: fastest for these small batches)",
+    )
     args = ap.parse_args(argv)
 
     from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint, save_checkpoint
@@ -180,16 +192,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"fine-tuning {path.name} ({original.config.features}) on {', '.join(p.name for p in train)}")
     print(f"validation on {', '.join(p.name for p in val)}; evaluation on {', '.join(p.name for p in test)}")
 
+    try:  # every log read before any work: a missing or unreadable one is a message, not a traceback
+        train_tracks, val_tracks, test_tracks = ([read_log(p) for p in paths] for paths in (train, val, test))
+    except (OSError, ValueError, TypeError) as exc:
+        ap.error(f"cannot read a log: {exc}")
+
     t0 = time.time()
     frontend = KalmanFrontEnd()
     kind = original.config.features
     frame = original.config.frame
-    train_set = windows_from_logs(
-        [read_log(p) for p in train], kind, frontend, stride=args.stride, seed=args.seed, frame=frame
-    )
-    val_set = windows_from_logs(
-        [read_log(p) for p in val], kind, frontend, stride=args.stride, seed=args.seed + 1, frame=frame
-    )
+    train_set = windows_from_logs(train_tracks, kind, frontend, stride=args.stride, seed=args.seed, frame=frame)
+    val_set = windows_from_logs(val_tracks, kind, frontend, stride=args.stride, seed=args.seed + 1, frame=frame)
     print(f"{len(train_set)} training and {len(val_set)} validation windows ({time.time() - t0:.0f} s)")
     tuned, history = finetune(original, train_set, val_set, epochs=args.epochs, lr=args.lr, seed=args.seed)
     tuned.info = {
@@ -211,7 +224,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "original": LearnedForecaster(original, KalmanFrontEnd(), name="original"),
         "fine-tuned": LearnedForecaster(tuned, KalmanFrontEnd(), name="fine-tuned"),
     }
-    flights = [(flight_family(p), read_log(p)) for p in test]
+    flights = [(flight_family(p), tr) for p, tr in zip(test, test_tracks, strict=True)]
     ev = evaluate(fcs, flights, InputCorruption(noise_std=args.noise), stride=5, seed=args.seed, progress=True)
     print(ev.table(("rmse", "fde", "coverage")))
     before, after = ev.score("original"), ev.score("fine-tuned")

@@ -32,6 +32,9 @@ from hybridtraj.io import detect_format
 from hybridtraj.plotting import plot_noise_sweep
 from hybridtraj.types import Forecast, Track
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
+from _args import noise_levels, number  # noqa: E402
+
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 FLIGHTS = SHARED / "flights"
 VECTOR = SHARED / "vector" / "sim" / "vel_white_64x2.pth"
@@ -78,12 +81,18 @@ def forecasters(vector: Path | None) -> dict[str, Forecaster]:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("logs", nargs="*", help=f"log files (default: the CSVs in {FLIGHTS})")
-    ap.add_argument("--noise", default=",".join(f"{v:g}" for v in NOISE), help="comma-separated noise levels (m)")
-    ap.add_argument("--stride", type=int, default=5, help="grid samples between windows; default 5 (0.5 s)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--noise", type=noise_levels, default=",".join(f"{v:g}" for v in NOISE), help="comma-separated noise levels (m)"
+    )
+    ap.add_argument(
+        "--stride", type=number(1, integer=True), default=5, help="grid samples between windows; default 5 (0.5 s)"
+    )
+    ap.add_argument("--seed", type=number(0, integer=True), default=0)
     ap.add_argument("--vector", type=Path, default=VECTOR, help=f"published velocity checkpoint (default {VECTOR})")
     ap.add_argument("--plot", default="noise_sweep.png", help="figure to write")
-    ap.add_argument("--threads", type=int, default=1, help="torch threads for the networks (default 1)")
+    ap.add_argument(
+        "--threads", type=number(1, integer=True), default=1, help="torch threads for the networks (default 1)"
+    )
     args = ap.parse_args(argv)
     import torch
 
@@ -92,8 +101,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     paths = [Path(p) for p in args.logs] or sorted(FLIGHTS.glob("*.csv"))
     if not paths:
         ap.error(f"give log files (no flights found in {FLIGHTS})")
-    levels = [float(v) for v in args.noise.split(",") if v.strip()]
-    flights = [(flight_family(p), read_log(p)) for p in paths]
+    levels = args.noise
+    try:
+        flights = [(flight_family(p), read_log(p)) for p in paths]
+    except (OSError, ValueError, TypeError) as exc:  # a missing or unreadable log: a message, not a traceback
+        ap.error(f"cannot read a log: {exc}")
     fcs = forecasters(args.vector)
     rmse: dict[str, list[float]] = {m: [] for m in fcs}
     for sigma in levels:

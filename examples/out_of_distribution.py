@@ -26,6 +26,9 @@ from hybridtraj.evaluation import InputCorruption, evaluate
 from hybridtraj.forecaster import Forecaster
 from hybridtraj.plotting import plot_evaluation
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
+from _args import noise_levels, number  # noqa: E402
+
 VECTOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "vector"
 CENTRE = np.array([-100.0, 0.0, 10.0])
 NORMAL = np.array([1.0, 1.0, 1.0])
@@ -77,10 +80,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--vector", type=Path, default=VECTOR, help=f"folder of sim/ and mixed/ checkpoints ({VECTOR})")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of flight (default 60)")
-    ap.add_argument("--noise", default="0,0.05", help="comma-separated input noise levels (m); default 0,0.05")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--noise", type=noise_levels, default="0,0.05", help="comma-separated input noise levels (m); default 0,0.05"
+    )
+    ap.add_argument("--seed", type=number(0, integer=True), default=0)
     ap.add_argument("--plot", default="out_of_distribution.png", help="figure (and its _time companion) to write")
-    ap.add_argument("--threads", type=int, default=1, help="torch threads for the networks (default 1)")
+    ap.add_argument(
+        "--threads", type=number(1, integer=True), default=1, help="torch threads for the networks (default 1)"
+    )
     args = ap.parse_args(argv)
     if not args.duration >= 3.1:
         ap.error(f"--duration must be at least 3.1 s (one window: 2 s of history and 1 s ahead); got {args.duration}")
@@ -96,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{track.duration:.0f} s at 100 Hz, speed {speed.min():.2f}-{speed.max():.2f} m/s"
     )
     fcs, inputs = forecasters(args.vector)
-    levels = [float(v) for v in args.noise.split(",") if v.strip()]
+    levels = args.noise
     evs = {s: evaluate(fcs, flights, InputCorruption(noise_std=s), stride=1, seed=args.seed) for s in levels}
     width = max(len(m) for m in fcs) + 2
     print(f"\nRMSE of the 1 s forecast (m), every window ({next(iter(evs.values())).windows['lemniscate']})")

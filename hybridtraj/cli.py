@@ -81,9 +81,13 @@ def _output(path: str | None, option: str, *, folder: bool = False, plot: bool =
     if path is None:
         return
     p = Path(path)
-    if not folder and p.is_dir():
+    try:
+        is_dir, exists = p.is_dir(), p.exists()
+    except OSError as exc:  # a name the file system refuses (too long, ...): said as the other refusals are
+        raise SystemExit(f"hybridtraj: {option} {path}: cannot be written ({exc.strerror})") from None
+    if not folder and is_dir:
         raise SystemExit(f"hybridtraj: {option} {path}: expected a file to write; got a directory")
-    if folder and p.exists() and not p.is_dir():
+    if folder and exists and not is_dir:
         raise SystemExit(f"hybridtraj: {option} {path}: expected a folder; got a file")
     if plot and p.suffix:
         from matplotlib.backend_bases import FigureCanvasBase
@@ -94,6 +98,14 @@ def _output(path: str | None, option: str, *, folder: bool = False, plot: bool =
                 f"hybridtraj: {option} {path}: expected a suffix matplotlib writes ({', '.join(sorted(kinds))}); "
                 f"got {p.suffix!r}"
             )
+        if p.suffix[1:].lower() == "pgf":  # matplotlib lists it, but writes it only through a TeX system
+            import shutil
+
+            import matplotlib
+
+            tex = matplotlib.rcParams["pgf.texsystem"]
+            if shutil.which(tex) is None:
+                raise SystemExit(f"hybridtraj: {option} {path}: a .pgf figure needs {tex}, which is not installed")
     parent = p if folder else p.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -795,6 +807,8 @@ def _run(args: argparse.Namespace) -> int:
         # outputs that cannot be written are refused before the work, not after it
         _output(getattr(args, "json", None), "--json")
         _output(getattr(args, "plot", None), "--plot", plot=True)
+        if getattr(args, "plot", None):  # and the companion figure beside it (out.png -> out_time.png)
+            _output(str(_time_figure(args.plot)), f"--plot {args.plot}: its second figure,")
         _output(getattr(args, "out", None), "--out", folder=args.command == "grid")
         _output(getattr(args, "record", None), "--record")
         _output(getattr(args, "onnx", None), "--onnx")
@@ -802,6 +816,18 @@ def _run(args: argparse.Namespace) -> int:
     except (ValidationError, ModelNotAvailableError) as exc:  # the library's own errors: a message, not a traceback
         print(f"hybridtraj {args.command}: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # an output that could not be written after all (a full disk, a dangling link): status 1
+        print(f"hybridtraj {args.command}: {exc}", file=sys.stderr)
+        return 1
+
+
+def _time_figure(plot: str) -> Path:
+    """Where ``--plot PATH`` writes its second figure (plotting's name for it, ``.png`` added to a bare name as
+    plotting saves one)."""
+    from .plotting import time_figure_path
+
+    p = time_figure_path(plot)
+    return p if p.suffix else p.with_name(p.name + ".png")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,7 +10,8 @@
   made, above the true speed, on one time axis (as in the VECTOR paper's real-flight figure).
 
 :func:`plot_horizon` draws (b) alone and :func:`plot_noise_sweep` the error against input noise.
-Every figure is in metres and seconds.
+Every figure is in metres and seconds. The horizon and the step drawn are the evaluation's own
+(``Evaluation.horizon`` samples of ``Evaluation.dt`` s: 1 s at 0.1 s in the protocol).
 """
 
 from __future__ import annotations
@@ -236,7 +237,7 @@ def _draw_horizon(ax: Any, evaluation: Evaluation) -> list[Any]:
     for name in evaluation.methods:
         steps = [np.asarray(evaluation.families[f][name].summary["rmse_by_step"]) for f in evaluation.families]
         curve = np.mean(steps, axis=0)
-        h = np.arange(1, curve.shape[0] + 1) * 0.1
+        h = np.arange(1, curve.shape[0] + 1) * evaluation.dt  # the evaluation's grid, not always 0.1 s
         label = f"{name}: {evaluation.score(name):.3f} m"
         handles += ax.plot(h, curve, marker="o", ms=3.5, lw=1.5, label=label, **styles[name])
         ends.append(float(curve[-1]))
@@ -244,10 +245,16 @@ def _draw_horizon(ax: Any, evaluation: Evaluation) -> list[Any]:
     ax.set_ylabel("RMSE of the 3-D position error (m)" + (", log scale" if _log_if_spread(ax, ends) else ""))
     if ax.get_yscale() == "linear":
         ax.set_ylim(bottom=0)
-    ax.set_xlim(0, 1.05)
-    ax.set_xticks(np.arange(0, 1.01, 0.2))
+    lead = _lead(evaluation)
+    ax.set_xlim(0, 1.05 * lead)
+    ax.set_xticks(np.arange(0, lead * (1 + 1e-9), lead / 5))
     ax.grid(True, which="major", alpha=0.3)
     return handles
+
+
+def _lead(evaluation: Evaluation) -> float:
+    """How far ahead the evaluation forecast (s): its horizon in grid samples times the grid's spacing."""
+    return float(evaluation.horizon * evaluation.dt)
 
 
 def _noise_note(evaluation: Evaluation) -> str:
@@ -267,7 +274,7 @@ def _draw_time(
     span: tuple[float, float],
     smooth: float,
 ) -> None:
-    """(c): each method's 1 s error against the time the forecast was made, and the true speed below."""
+    """(c): each method's error at the horizon against the time the forecast was made, and the true speed below."""
     ax_e, ax_v = axes
     methods = evaluation.methods
     score = evaluation.families[family]
@@ -276,7 +283,8 @@ def _draw_time(
         s = score[m]
         mask = s.flight == i if s.flight is not None else np.ones(s.fde.shape[0], dtype=bool)
         t = np.asarray(
-            s.time[mask] if s.time is not None else np.arange(int(mask.sum())) * 0.1 * evaluation.stride, float
+            s.time[mask] if s.time is not None else np.arange(int(mask.sum())) * evaluation.dt * evaluation.stride,
+            float,
         )
         e = s.fde[mask]
         series[m] = (t, e, _running_mean(t, e, smooth))
@@ -296,7 +304,7 @@ def _draw_time(
     else:
         ax_e.set_ylim(0, max(1.25 * float(runs.max()), float(np.quantile(raws, 0.995))))
     band = ax_e.axvspan(*span, color="0.88", zorder=0, label="segment of the 3-D view")
-    ax_e.set_ylabel("3-D error of the 1 s\nforecast (m" + (", log scale)" if log else ")"))
+    ax_e.set_ylabel(f"3-D error of the {_lead(evaluation):g} s\nforecast (m" + (", log scale)" if log else ")"))
     ax_e.grid(True, which="major", alpha=0.3)
     smoothed = any(r is not e for _, e, r in series.values())
     longest = max(len(h.get_label()) for h in lines.values())
@@ -351,7 +359,7 @@ def plot_evaluation(
     title : str
         A title over both figures.
     segment : float
-        Seconds of flight in the 3-D panel: the stretch with the highest mean speed (shaded in the
+        Seconds of flight in the 3-D panel: the stretch with the highest median speed (shaded in the
         time figure).
     spacing : float
         Seconds between the forecasts drawn in the 3-D panel (more with many methods, so that at most
@@ -381,10 +389,22 @@ def plot_evaluation(
             f"{', '.join(repr(m) for m in missing)}"
         )
     family, track = flights[i]
-    clean, noisy = flight_windows(track, evaluation.corruption, seed=evaluation.seed + i, stride=evaluation.stride)
+    # the windows as the evaluation cut them: its grid, history and horizon as well as its seed and stride
+    clean, noisy = flight_windows(
+        track,
+        evaluation.corruption,
+        seed=evaluation.seed + i,
+        stride=evaluation.stride,
+        dt=evaluation.dt,
+        history=evaluation.history,
+        horizon=evaluation.horizon,
+    )
     if len(clean) == 0 or family not in evaluation.families:
-        raise ValidationError(f"flight {track.name!r} is too short for one window (31 samples at 0.1 s); pick another")
-    gt, gp = resample(track)
+        raise ValidationError(
+            f"flight {track.name!r} is too short for one window ({evaluation.history + evaluation.horizon} samples "
+            f"at {evaluation.dt:g} s); pick another"
+        )
+    gt, gp = resample(track, evaluation.dt)
     speed = np.linalg.norm(np.gradient(gp, gt, axis=0), axis=1)
     origin_t = clean.hist_t[:, -1]
     horizon = float(clean.fut_t[0, -1] - origin_t[0])
@@ -404,7 +424,7 @@ def plot_evaluation(
         gs = fig.add_gridspec(2, 2, width_ratios=[1.15, 1.0], height_ratios=[1.0, 0.045 * key_rows + 0.03])
         ax3 = fig.add_subplot(gs[0, 0], projection="3d")
         handles = _draw_forecasts_3d(ax3, gp[inside], (a, b), clean.hist_p[rows, -1], forecasts)
-        ax3.set_title(f"(a) {name}: 1 s forecasts every {spacing:.3g} s, t = {a:.1f}-{b:.1f} s")
+        ax3.set_title(f"(a) {name}: {horizon:.3g} s forecasts every {spacing:.3g} s, t = {a:.1f}-{b:.1f} s")
         ax = fig.add_subplot(gs[0, 1])
         lines = _draw_horizon(ax, evaluation)
         ax.set_title(f"(b) error against horizon\n{_noise_note(evaluation)}")
@@ -422,14 +442,15 @@ def plot_evaluation(
         _draw_time(axes, evaluation, family, i, (gt, speed), (a, b), smooth)
         fig.suptitle(
             (f"{title}\n" if title else "")
-            + f"{name}: 1 s forecasts over the flight (input noise {evaluation.corruption.noise_std:g} m)"
+            + f"{name}: {horizon:.3g} s forecasts over the flight (input noise {evaluation.corruption.noise_std:g} m)"
         )
         second = _save(fig, time_figure_path(out))
     return first, second
 
 
 def plot_horizon(evaluation: Evaluation, out: str | Path, *, title: str = "") -> Path:
-    """Write the error against horizon (RMSE over windows per 0.1 s step, mean over families) to ``out``."""
+    """Write the error against horizon (RMSE over windows per grid step, 0.1 s in the protocol, mean over
+    families) to ``out``."""
     with _mpl().rc_context(_RC):
         fig = _figure(figsize=(6.0, 4.2), layout="constrained")
         ax = fig.subplots()
