@@ -58,13 +58,15 @@ def _figure(**kw: Any) -> Any:
     return _mpl().figure.Figure(**kw)
 
 
-#: The built-in methods keep their colour in every figure; other methods take the remaining ones in order.
-_FIXED = {"cv": 0, "ca": 1, "poly": 2, "default": 3, "learned": 3}
+#: The built-in methods keep their colour in every figure; other methods take the remaining ones in order (not
+#: black, the colour of the forecasts' starting points), then the colours again with other line styles.
+_FIXED = {"cv": 0, "ca": 1, "poly": 2, "default": 3, "learned": 3, "quadrotor": 4, "default+mirror": 5, "ensemble": 7}
+_BLACK = 6
 
 
 def _styles(names: Sequence[str]) -> dict[str, dict[str, str]]:
     """Colour and line style of each method, the same in every panel of a figure."""
-    free = [k for k in range(len(_COLOURS)) if k not in _FIXED.values()]
+    free = [k for k in range(len(_COLOURS)) if k not in _FIXED.values() and k != _BLACK]
     out: dict[str, dict[str, str]] = {}
     n = 0
     for name in names:

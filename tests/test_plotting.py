@@ -101,3 +101,17 @@ def test_plot_evaluation_names_a_method_without_its_forecaster(run, tmp_path):
     ev, flights, fcs = run
     with pytest.raises(ValidationError, match="forecasters must hold every method.*'poly'"):
         plot_evaluation(ev, flights, {"cv": fcs["cv"]}, tmp_path / "f.png")  # was a bare KeyError
+
+
+def test_every_built_in_method_keeps_its_colour_and_no_method_is_drawn_in_black():
+    """quadrotor, default+mirror and ensemble took the free colours in order, so they changed colour from figure
+    to figure, and a third extra method was drawn solid black, the colour of the forecasts' starting points."""
+    from hybridtraj.plotting import _styles
+
+    for name in ("quadrotor", "default+mirror", "ensemble"):
+        alone = _styles([name])[name]
+        beside = _styles(["mine", "cv", "other", name])[name]
+        assert alone == beside, name
+    many = _styles(["a", "b", "c", "d", "e", "quadrotor", "default+mirror", "ensemble"])
+    assert all(st != {"color": "#000000", "linestyle": "-"} for st in many.values())
+    assert len({(st["color"], st["linestyle"]) for st in many.values()}) == len(many)  # all told apart
