@@ -68,7 +68,7 @@ def _choose_topic(topics: dict[str, tuple[str | None, int]], topic: str | None, 
         why = "it has several" if poses else "it has none"
         raise ValidationError(
             f"topic must name one pose topic of {where} ({', '.join(POSE_TYPES)}); got None and {why}; "
-            f"pass topic=...; topics present: {_listing(topics)}"
+            f"pass topic=... (--topic on the command line); topics present: {_listing(topics)}"
         )
     if not isinstance(topic, str):
         raise TypeError(f"topic must be a string or None; got {type(topic).__name__} {topic!r}")
