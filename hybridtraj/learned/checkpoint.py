@@ -57,11 +57,32 @@ def _json_value(value: object) -> object:
     raise TypeError(f"a {type(value).__name__} ({value!r:.60}), which JSON cannot hold")
 
 
+def _odd_keys(value: object) -> list[object]:
+    """The first key that is not a str of a dict within ``value`` (dicts, lists, tuples), in a list of one,
+    or an empty list (a dict met twice, as in a circular structure, is looked into once)."""
+    stack, seen = [value], set()
+    while stack:
+        v = stack.pop()
+        if isinstance(v, (dict, list, tuple)):
+            if id(v) in seen:
+                continue
+            seen.add(id(v))
+        if isinstance(v, dict):
+            for k, item in v.items():
+                if not isinstance(k, str):
+                    return [k]
+                stack.append(item)
+        elif isinstance(v, (list, tuple)):
+            stack.extend(v)
+    return []
+
+
 def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     """Write ``model`` to ``path`` (``.npz``): its weights as float32 arrays and its metadata; returns the path.
 
     A model that :func:`load_checkpoint` would refuse (non-finite weights or scales, a normaliser that
-    does not fit the configuration, metadata that JSON cannot hold) raises :class:`CheckpointError` and
+    does not fit the configuration, metadata that JSON cannot hold, or a key in the ``info`` that is not a
+    string, which JSON would turn into one) raises :class:`CheckpointError` and
     nothing is written. The file is written beside ``path`` under a temporary name and then moved onto
     it, so that ``path`` holds the old checkpoint or the new one, never part of one. NumPy scalars among
     the scales and the ``info`` are stored as the numbers they hold.
@@ -95,6 +116,13 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
         "info": model.info,
     }
     _check_model(f"the model to save as {p.name}", model.config, model.normalizer, meta, arrays)
+    odd = _odd_keys(meta)
+    if odd:
+        raise CheckpointError(
+            f"the model to save as {p.name}: its metadata cannot be written as JSON and read back: JSON object "
+            f"keys are strings, and the key {_short(odd[0], 60)} ({type(odd[0]).__name__}) would come back as "
+            "another"
+        )
     try:
         text = json.dumps(meta, default=_json_value)
     except (TypeError, ValueError) as exc:
@@ -173,8 +201,8 @@ def _metadata(z: NpzArchive) -> dict[str, Any]:
     raw = z.read(_META)
     try:
         meta = json.loads(raw.tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CheckpointError(f"{p.name}: its metadata is corrupt ({exc})") from None
+    except ValueError as exc:  # undecodable, no JSON, or a number too long to read (int_max_str_digits)
+        raise CheckpointError(f"{p.name}: its metadata is corrupt ({str(exc)[:200]})") from None
     except RecursionError:
         raise CheckpointError(f"{p.name}: its metadata is corrupt (JSON nested too deeply to read)") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:

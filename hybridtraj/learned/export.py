@@ -15,6 +15,7 @@ stores that factor as ``variance_scale``, and ``frame``, ``features`` and ``hybr
 
 from __future__ import annotations
 
+import numbers
 import os
 import warnings
 from pathlib import Path
@@ -24,7 +25,10 @@ import torch
 from ..exceptions import ValidationError
 from .model import LearnedModel, displacements
 
-__all__ = ["export_onnx"]
+__all__ = ["export_onnx", "MIN_OPSET"]
+
+#: The oldest ONNX operator set the graph can be written in (CumSum, of the trapezoidal integration).
+MIN_OPSET = 11
 
 
 class _Graph(torch.nn.Module):
@@ -46,7 +50,14 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
 
     The graph's ``logvar`` is not calibrated: multiply ``exp(logvar)`` by ``model.variance_scale``, which
     the file's ``metadata_props`` hold as ``variance_scale`` (see the module docstring).
+
+    ``opset``: the ONNX operator set, an integer >= :data:`MIN_OPSET` (the integration's CumSum needs 11;
+    the newest is the installed torch exporter's).
     """
+    if isinstance(opset, bool) or not isinstance(opset, numbers.Integral) or opset < MIN_OPSET:
+        raise ValidationError(
+            f"opset must be an integer >= {MIN_OPSET} (the graph's CumSum needs opset 11); got {opset!r:.40}"
+        )
     if model.config.residual and model.config.baseline != "cv":
         raise ValidationError(
             f"export_onnx handles models on the cv baseline; this one corrects the {model.config.baseline!r} "
@@ -74,7 +85,7 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
             input_names=["features", "v0"],
             output_names=outs,
             dynamic_axes=dyn,
-            opset_version=opset,
+            opset_version=int(opset),
             dynamo=False,
         )
     import onnx  # torch's exporter needs it: installed wherever export works

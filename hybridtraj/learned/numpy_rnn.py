@@ -48,6 +48,25 @@ def _sigmoid(x: FloatArray) -> FloatArray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 
+def _check_gru(w: Mapping[str, FloatArray], who: str) -> int:
+    """The depth L of the GRU encoder-decoder whose parameters ``w`` are, after checking that every recurrent
+    matrix of both RNNs is a GRU's, (3 H, H) of one width H (an LSTM's is (4 H, H)); ValueError otherwise."""
+    L = len([k for k in w if k.startswith("gru1.weight_hh_l")])
+    if L == 0 or "gru1.weight_hh_l0" not in w or "gru2.weight_hh_l0" not in w or "fc.weight" not in w:
+        raise ValueError(f"{who} needs the weights of a GRU encoder-decoder (gru1.*, gru2.*, fc.*)")
+    H = np.shape(w["gru1.weight_hh_l0"])[-1]
+    for prefix in ("gru1", "gru2"):
+        for layer in range(L):
+            name = f"{prefix}.weight_hh_l{layer}"
+            shape = np.shape(w[name]) if name in w else None
+            if shape != (3 * H, H):
+                raise ValueError(
+                    f"weights: {who} handles GRU cells, whose {name} is (3 H, H) = ({3 * H}, {H}); got "
+                    f"{'none' if shape is None else shape}" + (" (an LSTM's)" if shape == (4 * H, H) else "")
+                )
+    return L
+
+
 def _gru_layer(
     x: FloatArray, h: FloatArray, w: Mapping[str, FloatArray], prefix: str, layer: int
 ) -> tuple[FloatArray, FloatArray]:
@@ -86,7 +105,7 @@ def gru_encoder_decoder(weights: Mapping[str, FloatArray], x: FloatArray, horizo
     w = {k: np.asarray(v, dtype=np.float64) for k, v in weights.items()}
     if any(k.endswith("_reverse") for k in w):
         raise ValueError("gru_encoder_decoder handles unidirectional GRU networks; got a bidirectional one")
-    L = len([k for k in w if k.startswith("gru1.weight_hh_l")])
+    L = _check_gru(w, "gru_encoder_decoder")
     H = w["gru1.weight_hh_l0"].shape[1]
     B = x.shape[0]
     seq = np.asarray(x, dtype=np.float64)
@@ -151,9 +170,7 @@ class NumpyGRUNet:
         w = {k: np.asarray(v) for k, v in weights.items()}
         if any(k.endswith("_reverse") for k in w):
             raise ValueError("NumpyGRUNet handles unidirectional GRU networks; got a bidirectional one")
-        L = len([k for k in w if k.startswith("gru1.weight_hh_l")])
-        if L == 0 or "gru2.weight_hh_l0" not in w or w["gru1.weight_hh_l0"].shape[0] % 3:
-            raise ValueError("NumpyGRUNet needs the weights of a GRU encoder-decoder (gru1.*, gru2.*, fc.*)")
+        L = _check_gru(w, "NumpyGRUNet")
         self.horizon = int(horizon)
         self.encoder = [_Layer.from_weights(w, "gru1", layer) for layer in range(L)]
         self.decoder = [_Layer.from_weights(w, "gru2", layer) for layer in range(L)]

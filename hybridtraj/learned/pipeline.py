@@ -30,7 +30,7 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .dataset import MAX_NOISE, WindowSet, build_windows, concat_windows, grid_every, split_flights
 from .flights_file import _read_flights, load_flights, save_flights
 from .model import LearnedModel, ModelConfig
-from .train import TrainConfig, check_teachers, train
+from .train import TrainConfig, check_teachers, train, write_record
 
 __all__ = [
     "save_flights",
@@ -327,7 +327,7 @@ def train_model(
         save_checkpoint(model, out)
     if record is not None:
         Path(record).parent.mkdir(parents=True, exist_ok=True)
-        Path(record).write_text(json.dumps({"config": model.config.to_dict(), **model.info}, indent=2))
+        write_record(record, model.config, model.info)  # NumPy scalars (a stride of np.int64) as numbers
     return model
 
 

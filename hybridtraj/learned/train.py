@@ -17,6 +17,7 @@ import copy
 import json
 import math
 import numbers
+import os
 import time
 import warnings
 from dataclasses import asdict, dataclass, replace
@@ -64,12 +65,14 @@ class TrainConfig:
     gamma : float
         Factor of each decay (StepLR's, and ``anneal_at``'s), in (0, 1].
     patience : int
-        Epochs without a lower validation RMSE (by 1e-5 m) after which training stops, >= 0.
+        Epochs without a lower validation RMSE (by 1e-5 m) after which training stops, >= 0 (0 stops it, as 1
+        does, at the first epoch without one; an epoch that lowers it never stops training).
     nll_weight : float
         Weight of the variance head's Gaussian negative log-likelihood in the loss, >= 0 (0: the head is
         not trained).
     seed : int
-        Seed of torch (the initialisation, dropout) and of the order of the batches, >= 0.
+        Seed of torch (the initialisation, dropout) and of the order of the batches, 0 to 2**64 - 1 (the
+        seeds torch takes).
     threads : int
         Threads torch runs on during training, >= 1.
     max_minutes : float or None
@@ -84,7 +87,7 @@ class TrainConfig:
         ``anneal_at``). A timed run depends on the machine's speed; its record says after which epoch the
         rate dropped (``annealed_after_epoch``) and how many epochs ran, and ``epochs`` and ``anneal_epoch``
         set to them, with the rest of the configuration, replay it epoch for epoch (bit for bit on the same
-        CPU and torch build; tested).
+        CPU and torch build; tested). It must be at most ``epochs``: a drop after a later epoch would never come.
     ema : float or None
         A decay in (0, 1), None by default: an exponential moving average of the weights, updated after
         every optimiser step, is what the validation scores, early stopping keeps and annealing restarts
@@ -117,6 +120,8 @@ class TrainConfig:
             _integer(name, getattr(self, name), 1)
         _integer("patience", self.patience, 0)
         _integer("seed", self.seed, 0)
+        if self.seed > _MAX_SEED:  # torch.manual_seed would refuse it, after the data were built
+            raise ValueError(f"seed must be an integer in [0, 2**64 - 1], the seeds torch takes; got {self.seed!r}")
         _real("lr", self.lr, low=0.0, open_low=True)
         _real("gamma", self.gamma, low=0.0, high=1.0, open_low=True)
         _real("nll_weight", self.nll_weight, low=0.0)
@@ -128,6 +133,11 @@ class TrainConfig:
                 raise ValueError("anneal_at needs max_minutes (it is a share of the time budget); got max_minutes=None")
         if self.anneal_epoch is not None:
             _integer("anneal_epoch", self.anneal_epoch, 1)
+            if self.anneal_epoch > self.epochs:
+                raise ValueError(
+                    f"anneal_epoch must be at most epochs ({self.epochs!r}): the rate drops after that epoch, "
+                    f"which would never come; got anneal_epoch={self.anneal_epoch!r}"
+                )
             if self.anneal_at is not None:
                 raise ValueError(
                     "anneal_epoch and anneal_at are two ways to set one drop of the learning rate; got both "
@@ -136,6 +146,26 @@ class TrainConfig:
         if self.ema is not None:
             _real("ema", self.ema, 0.0, 1.0, True, True, "a decay in (0, 1) or None")
         _real("distill", self.distill, 0.0, 1.0, False, True, "a weight in [0, 1)")
+
+
+#: The class itself, for the check of train()'s ``tc`` (the name ``TrainConfig`` of this module may be
+#: rebound to a subclass, as the tests' fixture of the command line's one thread does).
+_TRAIN_CONFIG = TrainConfig
+#: The largest seed torch.manual_seed takes.
+_MAX_SEED = 2**64 - 1
+
+
+def _json_value(value: object) -> object:
+    """``json.dumps``' fallback for a record: NumPy scalars as the Python numbers they hold (as a checkpoint
+    stores them)."""
+    if isinstance(value, np.generic) and value.dtype.kind in "biuf":
+        return value.item()
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+
+def write_record(path: str | os.PathLike[str], config: ModelConfig, info: dict[str, object]) -> None:
+    """Write the JSON record of a model: its configuration and its ``info`` (NumPy scalars as numbers)."""
+    Path(path).write_text(json.dumps({"config": config.to_dict(), **info}, indent=2, default=_json_value))
 
 
 def _integer(name: str, value: object, low: int) -> None:
@@ -211,9 +241,11 @@ def position_loss(
 
 
 def predict_windows(model: LearnedModel, ws: WindowSet, batch: int = 4096) -> tuple[np.ndarray, np.ndarray | None]:
-    """Displacements (W, H, 3) and log-variances (W, H, 2) or None, in evaluation mode."""
+    """Displacements (W, H, 3) and log-variances (W, H, 2) or None, in evaluation mode (``batch`` windows
+    at a time, >= 1)."""
     import torch
 
+    _integer("batch", batch, 1)
     x, v0, _, base = _tensors(ws, model.config)
     model.net.eval()
     outs, lvs = [], []
@@ -228,7 +260,9 @@ def predict_windows(model: LearnedModel, ws: WindowSet, batch: int = 4096) -> tu
 
 
 def calibrate_variance(model: LearnedModel, ws: WindowSet, target: float = 0.95) -> float:
-    """The factor on the head's variances that puts ``target`` of the 1 s truths inside the 95% ellipsoid."""
+    """The factor on the head's variances that puts ``target`` (a share in (0, 1)) of the 1 s truths inside
+    the 95% ellipsoid."""
+    _real("target", target, 0.0, 1.0, True, True, "a share in (0, 1)")
     disp, lv = predict_windows(model, ws)
     if lv is None:
         return 1.0
@@ -258,6 +292,7 @@ def teacher_displacements(teachers: Sequence[LearnedModel], ws: WindowSet, batch
     its forecasts would be of other inputs."""
     if not teachers:
         raise ValueError("teachers must hold at least one model; got none")
+    _integer("batch", batch, 1)
     width = ws.x.shape[-1]
     total = np.zeros(ws.target.shape, dtype=np.float64)
     for k, t in enumerate(teachers):
@@ -331,6 +366,10 @@ def train(
     """
     import torch
 
+    if not isinstance(config, ModelConfig):
+        raise TypeError(f"config must be a ModelConfig; got {type(config).__name__}")
+    if not isinstance(tc, _TRAIN_CONFIG):
+        raise TypeError(f"tc must be a TrainConfig; got {type(tc).__name__}")
     if tc.distill > 0 and not teachers:
         raise ValueError(f"distill={tc.distill!r} needs teachers; got {teachers!r}")
     if teachers and tc.distill == 0:
@@ -349,6 +388,12 @@ def train(
             raise ValidationError(
                 f"{name} must hold at least one window; got none (flights shorter than a window of 3.1 s, "
                 "or a stride longer than the flights)"
+            )
+        width = feature_size(config.features)
+        if ws.x.ndim != 3 or ws.x.shape[-1] != width:
+            raise ValidationError(
+                f"{name} must hold windows of the configuration's features {config.features!r} ({width} per "
+                f"step); got windows of shape {ws.x.shape}"
             )
     threads = torch.get_num_threads()
     torch.set_num_threads(tc.threads)
@@ -437,7 +482,8 @@ def _train(
         if bar is not None:
             bar.set_postfix(train=f"{tot / n:.3f}", val=f"{val:.3f}")
             bar.update(1)
-        if val < best - 1e-5:
+        improved = val < best - 1e-5
+        if improved:
             best, best_state, bad = val, copy.deepcopy(model.net.state_dict()), 0
         else:
             bad += 1
@@ -457,7 +503,7 @@ def _train(
                     _assign(ema, params)
             bad = 0
             continue
-        if bad >= tc.patience:
+        if not improved and bad >= tc.patience:  # patience 0: the first epoch without a lower RMSE stops
             break
     if bar is not None:
         bar.close()
@@ -476,5 +522,5 @@ def _train(
         }
     )
     if record is not None:
-        Path(record).write_text(json.dumps({"config": config.to_dict(), **model.info}, indent=2))
+        write_record(record, config, model.info)
     return model

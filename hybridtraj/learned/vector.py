@@ -152,7 +152,11 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
             f"{p.name}: gru1.weight_hh_l0 must have shape (3 H, H) for a GRU of width H; got {tuple(w_hh.shape)}"
         )
     H = int(w_hh.shape[1])
-    L = len([k for k in sd if str(k).startswith("gru1.weight_hh_l")])
+    L = len([k for k in sd if re.fullmatch(r"gru1\.weight_hh_l\d+", str(k))])
+    if (H, L) != (int(m["h"]), int(m["l"])):  # the name says the size: a renamed file is not what it says
+        raise CheckpointError(
+            f"{p.name}: its name says a {int(m['h'])}x{int(m['l'])} network; the weights are of a {H}x{L} one"
+        )
     net = TrajectoryRNN(3, H, L, horizon=10, dropout=0.5)
     try:
         net.load_state_dict(sd)
