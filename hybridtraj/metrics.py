@@ -36,6 +36,8 @@ def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
         raise ValidationError(f"pred and truth must have the same shape; got {p.shape} and {t.shape}")
     if p.ndim < 2 or p.shape[-1] != 3:
         raise ValidationError(f"pred must have shape (..., H, 3); got {p.shape}")
+    if p.shape[-2] == 0:
+        raise ValidationError(f"pred must hold at least one forecast step (H >= 1); got shape {p.shape}")
     check_finite("pred", p)
     check_finite("truth", t)
     return p, t
@@ -106,6 +108,8 @@ def rmse_by_step(pred: object, truth: object) -> FloatArray:
         True positions (m), finite, of the shape of ``pred``.
     """
     e = step_errors(pred, truth)
+    if e.size == 0:
+        raise ValidationError(f"pred must hold at least one window; got shape {e.shape + (3,)}")
     e = e.reshape(-1, e.shape[-1])
     return np.sqrt(np.mean(e * e, axis=0))
 
@@ -197,4 +201,7 @@ def coverage(pred: object, truth: object, cov: object, threshold: float = CHI2_3
         Bound on the squared Mahalanobis distance, positive; the default is the chi-square(3) 0.95 quantile.
     """
     threshold = check_positive("threshold", threshold)
-    return float(np.mean(nees(pred, truth, cov) <= threshold))
+    d2 = nees(pred, truth, cov)
+    if d2.size == 0:
+        raise ValidationError(f"pred must hold at least one point; got shape {d2.shape + (3,)}")
+    return float(np.mean(d2 <= threshold))

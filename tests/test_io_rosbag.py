@@ -310,7 +310,8 @@ def test_ros1_bag_equals_rosbags(ros1_bag, topic, count):
 def test_ros1_bag_topic_errors(ros1_bag):
     with pytest.raises(
         ValidationError,
-        match=r"got None and it has several; pass topic=... \(--topic on the command line\); topics present: ORB-SLAM \(geometry_msgs/msg/PoseStamped, "
+        match=r"got None and it has several; pass topic=... \(--topic on the command line\); topics present: "
+        r"ORB-SLAM \(geometry_msgs/msg/PoseStamped, "
         r"8362 messages\), S-PTAM .*groundtruth \(geometry_msgs/msg/PoseStamped, 12765 messages\)",
     ):
         load_track(ros1_bag)

@@ -16,6 +16,7 @@ from hybridtraj.estimators.robust import (
     START_STD,
     robust_initial_state,
 )
+from hybridtraj.exceptions import ValidationError
 
 RTOL = 1e-12
 
@@ -254,7 +255,10 @@ def test_noise_estimate_equals_numpy(B, N):
 
 
 def test_noise_estimate_degenerate_input():
-    """Repeated and NaN times, NaN and infinite positions, a NaN floor, views: the reference's numbers."""
+    """Repeated and NaN times, NaN and infinite positions, a NaN floor, views: the reference's numbers (the
+    kernel's parity, behind the front end's unchecked entry; estimate_noise_std itself refuses such input)."""
+    from hybridtraj.estimators.noise import noise_std_checked as estimate_noise_std
+
     t, p, _, _ = _histories(16, 42, seed=8)
     t, p = t[::2, ::2].copy(), p[::2, ::2].copy()
     t[0, 2] = t[0, 1]
@@ -267,8 +271,12 @@ def test_noise_estimate_degenerate_input():
         for floor in (1e-3, np.nan):
             fast = estimate_noise_std(t, p, floor)
             np.testing.assert_array_equal(fast, estimate_noise_std(t, p, floor, compiled=False))
-        assert np.isnan(estimate_noise_std(t, p)[:5]).sum() >= 3
-        assert estimate_noise_std(t, p)[5] == 1e-3
+        assert np.isnan(estimate_noise_std(t, p, 1e-3)[:5]).sum() >= 3
+        assert estimate_noise_std(t, p, 1e-3)[5] == 1e-3
+    with pytest.raises(ValidationError, match="times must be finite"):
+        noise_mod.estimate_noise_std(t, p)
+    with pytest.raises(ValidationError, match="floor must be non-negative"):
+        noise_mod.estimate_noise_std(t[5:8], p[5:8], np.array([0.1, -0.2, 0.3]))
 
 
 def test_noise_estimate_runs_compiled(monkeypatch):

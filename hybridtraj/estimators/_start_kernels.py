@@ -151,27 +151,20 @@ def robust_start(times, z, std, observed, use_observed, m, start_var, inflation,
     p0 = np.empty(3)
     for r in range(B):
         # the first kmax observed samples before a step longer than max_gap (the filter's first restart);
-        # without such a step and with fewer observed, the first unobserved ones complete the set: the order
-        # of np.argsort(~observed, kind="stable")
+        # fewer where fewer are observed (an unobserved row's z is a placeholder, no position)
         n = 0
-        cut = False
         for s in range(N):
             if n == kmax:
                 break
             if use_observed and not observed[r, s]:
                 continue
             if n > 0 and times[r, s] - times[r, idx[n - 1]] > max_gap:
-                cut = True
                 break
             idx[n] = s
             n += 1
-        if use_observed and not cut:
-            for s in range(N):
-                if n == kmax:
-                    break
-                if not observed[r, s]:
-                    idx[n] = s
-                    n += 1
+        if n == 0:  # none observed (a filter's first sample must be): the first row, as the NumPy reference
+            idx[0] = 0
+            n = 1
         k = n
         for s in range(k):
             t[s] = times[r, idx[s]]

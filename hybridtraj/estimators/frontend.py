@@ -40,7 +40,7 @@ from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
 from .kalman import FilterResult, kalman_filter, kalman_loglik
 from .motion import KinematicModel, transition_matrix
-from .noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
+from .noise import MIN_SAMPLES_FOR_NOISE, noise_std_checked
 from .robust import robust_initial_state
 from .sharing import active, lookup, remember
 from .smoother import rts_smooth
@@ -125,6 +125,35 @@ def _histories(
     return times, positions, out[0], out[1]
 
 
+#: The settings of :class:`KalmanFrontEnd` checked whenever one is set (``gate_probability`` is checked where
+#: it is used, :attr:`KalmanFrontEnd.gate`, as before).
+_SETTINGS = frozenset(
+    ("model", "process_density", "responsiveness", "noise_std", "noise_floor", "min_outlier", "max_gap")
+)
+
+
+def _check_setting(name: str, value: Any) -> Any:
+    """``value`` for the :class:`KalmanFrontEnd` setting ``name`` (one of :data:`_SETTINGS`), or a
+    ValidationError / TypeError naming the setting."""
+    if name == "model":
+        check_choice("model", value, ("ca", "cv"))
+    elif name == "process_density":
+        if isinstance(value, str):
+            check_choice("process_density", value, ("auto",))
+        else:
+            check_positive("process_density", value)
+    elif name == "noise_std":
+        if value is not None:
+            check_positive("noise_std", value, allow_zero=True)
+    elif name == "min_outlier":
+        check_positive("min_outlier", value, allow_zero=True)
+    elif name == "max_gap":
+        check_positive("max_gap", value, allow_inf=True)  # inf: never restart
+    else:  # responsiveness, noise_floor
+        check_positive(name, value)
+    return value
+
+
 @dataclass(frozen=True)
 class LastState:
     """Filtered state at the last sample of each of B histories, with n states per axis (3 for "ca",
@@ -154,6 +183,9 @@ class LastState:
 class KalmanFrontEnd:
     """Kalman filter and RTS smoother with automatic noise estimation and outlier gating.
 
+    Each setting is an attribute; one set after construction is checked as the constructor checks it
+    (``gate_probability`` where it is used).
+
     Parameters
     ----------
     model : {"ca", "cv"}
@@ -177,7 +209,17 @@ class KalmanFrontEnd:
         (``benchmarks/front_end_glitches.py`` measures it; README, "Known limitations").
     max_gap : float
         A gap between samples longer than this (s) restarts the filter (inf: never).
+
     """
+
+    model: str
+    process_density: float | str
+    responsiveness: float
+    noise_std: float | None
+    noise_floor: float
+    gate_probability: float | None
+    min_outlier: float
+    max_gap: float
 
     def __init__(
         self,
@@ -190,29 +232,32 @@ class KalmanFrontEnd:
         min_outlier: float = 1.0,
         max_gap: float = 1.0,
     ) -> None:
-        self.model = model
-        self.process_density = process_density
-        self.responsiveness = responsiveness
-        self.noise_std = noise_std
-        self.noise_floor = noise_floor
-        self.gate_probability = gate_probability
-        self.min_outlier = min_outlier
-        self.max_gap = max_gap
+        settings = dict(
+            model=model, process_density=process_density, responsiveness=responsiveness, noise_std=noise_std,
+            noise_floor=noise_floor, gate_probability=gate_probability, min_outlier=min_outlier, max_gap=max_gap,
+        )  # fmt: skip
+        for name, value in settings.items():  # checked together below (setting one later checks it alone)
+            object.__setattr__(self, name, value)
         self._check()
 
     def _check(self) -> None:
-        check_choice("model", self.model, ("ca", "cv"))
-        if isinstance(self.process_density, str):
-            check_choice("process_density", self.process_density, ("auto",))
-        else:
-            check_positive("process_density", self.process_density)
-        check_positive("responsiveness", self.responsiveness)
-        if self.noise_std is not None:
-            check_positive("noise_std", self.noise_std, allow_zero=True)
-        check_positive("noise_floor", self.noise_floor)
-        check_positive("min_outlier", self.min_outlier, allow_zero=True)
-        check_positive("max_gap", self.max_gap, allow_inf=True)  # inf: never restart
+        for name in (
+            "model",
+            "process_density",
+            "responsiveness",
+            "noise_std",
+            "noise_floor",
+            "min_outlier",
+            "max_gap",
+        ):
+            _check_setting(name, getattr(self, name))
         self.gate_probability = _gate_key(self.gate_probability)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        # a setting changed after construction (``frontend.max_gap = 0.5``) is checked as the constructor checks it
+        if name in _SETTINGS:
+            value = _check_setting(name, value)
+        object.__setattr__(self, name, value)
 
     def __repr__(self) -> str:
         return (
@@ -254,8 +299,14 @@ class KalmanFrontEnd:
         Raises
         ------
         ValidationError
-            The noise is to be estimated from fewer than 5 samples per history.
+            The noise is to be estimated from fewer than 5 samples per history, or the arguments are not of
+            those kinds.
         """
+        times, positions, _, _ = _histories(times, positions)
+        return self._noise_std(times, positions)
+
+    def _noise_std(self, times: FloatArray, positions: FloatArray) -> FloatArray:
+        """:meth:`noise_variance` on arguments already checked."""
         B = times.shape[0]
         if self.noise_std is not None:
             return np.full(B, max(float(self.noise_std), 1e-6))
@@ -266,7 +317,7 @@ class KalmanFrontEnd:
             )
         std = lookup(self, "noise", (times, positions))
         if std is None:
-            std = estimate_noise_std(times, positions, floor=self.noise_floor)
+            std = noise_std_checked(times, positions, self.noise_floor)
             if np.isinf(std).any():  # finite positions whose squared residuals overflow
                 b = int(np.argmax(np.isinf(std)))
                 raise ValidationError(
@@ -318,6 +369,16 @@ class KalmanFrontEnd:
         (B,) ndarray
             Spectral density of the driving white noise: m^2/s^5 for "ca", m^2/s^3 for "cv".
         """
+        times, positions, _, _ = _histories(times, positions)
+        B = times.shape[0]
+        std = as_float_array("std", std)
+        check_shape("std", std, (B,), f"(one per history; B={B})")
+        if not (np.isfinite(std).all() and (std > 0).all()):
+            raise ValidationError(f"std must hold positive finite numbers; got {std}")
+        return self._select_density(times, positions, std)
+
+    def _select_density(self, times: FloatArray, positions: FloatArray, std: FloatArray) -> FloatArray:
+        """:meth:`select_density` on arguments already checked."""
         B = times.shape[0]
         if not isinstance(self.process_density, str):
             return np.full(B, float(self.process_density))
@@ -378,8 +439,8 @@ class KalmanFrontEnd:
             :meth:`select_density` return them (computed here when not given).
         """
         times, positions, noise_std, density = _histories(times, positions, noise_std, density)
-        std = self.noise_variance(times, positions) if noise_std is None else noise_std
-        q = self.select_density(times, positions, std) if density is None else density
+        std = self._noise_std(times, positions) if noise_std is None else noise_std
+        q = self._select_density(times, positions, std) if density is None else density
         last = lookup(self, "last", (times, positions, std, q))
         if last is None:
             res = self._filter(times, positions, std, q)
@@ -457,8 +518,8 @@ class KalmanFrontEnd:
         if (np.diff(grid, axis=1) < 0).any():
             raise ValidationError("grid must be non-decreasing along each row; got a decreasing step")
         M = grid.shape[1]
-        std = self.noise_variance(times, positions) if noise_std is None else noise_std
-        q = self.select_density(times, positions, std) if density is None else density
+        std = self._noise_std(times, positions) if noise_std is None else noise_std
+        q = self._select_density(times, positions, std) if density is None else density
         g = np.maximum(grid, times[:, :1])
         # a grid time within COINCIDE of a sample is that sample's time: its state after the sample's update
         # whichever way the grid's rounding fell (where the smoother breaks, at a forced acceptance, the two
@@ -516,7 +577,7 @@ class KalmanFrontEnd:
         if not isinstance(track, Track):
             raise TypeError(f"track must be a hybridtraj.Track; got {type(track).__name__}")
         t, p = track.times, track.positions
-        std = self.noise_variance(t[None], p[None])
+        std = self._noise_std(t[None], p[None])
         q = self._track_density(t, p, std)
         if times is None:
             res = self._filter(t[None], p[None], std, q)
@@ -554,7 +615,7 @@ class KalmanFrontEnd:
         n_win = int(min(max(MIN_SAMPLES_FOR_NOISE, round(2.0 * rate) + 1), t.shape[0]))
         starts = np.unique(np.linspace(0, t.shape[0] - n_win, min(64, t.shape[0] - n_win + 1)).astype(int))
         idx = starts[:, None] + np.arange(n_win)
-        q = self.select_density(t[idx], p[idx], np.repeat(std, starts.shape[0]))
+        q = self._select_density(t[idx], p[idx], np.repeat(std, starts.shape[0]))
         return np.array([float(np.median(q))])
 
     @staticmethod

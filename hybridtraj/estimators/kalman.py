@@ -45,7 +45,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from .._validation import FloatArray
+from .._validation import FloatArray, check_int, check_positive, describe
 from ..exceptions import ValidationError
 from ._ca_kernels import ca_filter
 from ._cv_kernels import cv_filter
@@ -202,7 +202,8 @@ def kalman_filter(
     times : (B, N)
         Non-decreasing sample times of each track (s); validated by the caller.
     z : (B, N, 3)
-        Position measurements (m). Entries where ``observed`` is False are ignored.
+        Position measurements (m), finite where observed (not checked: the caller's, as for ``times``).
+        Entries where ``observed`` is False are ignored.
     model : KinematicModel
         Motion model: its order and process density give F(dt), Q(dt).
     r : (B,)
@@ -237,7 +238,7 @@ def kalman_filter(
         alone: one outlier just after a gap is then rejected instead of becoming the state. A restart
         from one sample takes it as the position (variance r) without counting it twice.
     """
-    _check_r(r, times)
+    _check_args(times, z, model, r, observed, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial)
     res, _ = _run(
         times, z, model, r, observed, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, True,
         robust_restarts=robust_restarts,
@@ -265,12 +266,77 @@ def kalman_loglik(
     The arguments are those of :func:`kalman_filter` (every sample observed). A bank of filters that is
     only asked which process density explains the data best needs nothing else.
     """
-    _check_r(r, times)
+    _check_args(times, z, model, r, None, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial)
     _, ll = _run(
         times, z, model, r, None, q_scale, gate, max_rejections, max_gap, min_outlier, init_std, initial, False,
         robust_restarts=robust_restarts,
     )  # fmt: skip
     return ll
+
+
+def _check_args(
+    times: Any,
+    z: Any,
+    model: Any,
+    r: Any,
+    observed: Any,
+    q_scale: Any,
+    gate: Any,
+    max_rejections: Any,
+    max_gap: Any,
+    min_outlier: Any,
+    init_std: Any,
+    initial: Any,
+) -> None:
+    """Raise ValidationError (or TypeError) naming the argument unless the arguments of :func:`kalman_filter`
+    have the kinds and shapes it documents. Only O(B) work: the content of ``times`` (non-decreasing) and
+    ``z`` (finite where observed) is the caller's to check, as documented. (The compiled kernels read the
+    arrays without bounds checks: a ``z`` shorter than ``times`` would be read past its end.)"""
+    if not isinstance(model, KinematicModel):
+        raise TypeError(f"model must be a KinematicModel; got {describe(model)}")
+    if not (isinstance(times, np.ndarray) and times.ndim == 2 and times.shape[1] >= 1):
+        raise ValidationError(f"times must be an array of shape (B, N) with N >= 1; got {describe(times)}")
+    B, N = times.shape
+    if times.dtype.kind not in "fiu":
+        raise TypeError(f"times must hold real numbers; got {describe(times)}")
+    if not (isinstance(z, np.ndarray) and z.shape == (B, N, 3) and z.dtype.kind in "fiu"):
+        raise ValidationError(
+            f"z must be an array of real numbers of shape ({B}, {N}, 3) to match times; got {describe(z)}"
+        )
+    _check_r(r, times)
+    if observed is not None:
+        if not (isinstance(observed, np.ndarray) and observed.dtype == np.bool_ and observed.shape == (B, N)):
+            raise ValidationError(
+                f"observed must be a boolean array of shape ({B}, {N}) to match times; got {describe(observed)}"
+            )
+        if not observed[:, 0].all():
+            b = int(np.argmin(observed[:, 0]))
+            raise ValidationError(f"observed must be True at the first sample of each track; got False in track {b}")
+    if q_scale is not None:
+        qs = np.asarray(q_scale)
+        if qs.dtype.kind not in "fiu" or qs.size not in (1, B) or qs.ndim > 1:
+            raise ValidationError(f"q_scale must hold one positive finite number per track (B={B}); got {describe(qs)}")
+        qs = qs.astype(np.float64)
+        if not (np.isfinite(qs).all() and (qs > 0).all()):
+            raise ValidationError(f"q_scale must hold positive finite numbers; got {qs!r}")
+    if gate is not None:
+        check_positive("gate", gate, allow_inf=True)
+    check_int("max_rejections", max_rejections, 0)
+    check_positive("max_gap", max_gap, allow_zero=True, allow_inf=True)
+    check_positive("min_outlier", min_outlier, allow_zero=True)
+    if not (isinstance(init_std, (tuple, list)) and len(init_std) == 2):
+        raise ValidationError(f"init_std must be a pair (velocity std, acceleration std); got {describe(init_std)}")
+    for name, v in zip(("init_std[0]", "init_std[1]"), init_std, strict=True):
+        check_positive(name, v)
+    if initial is not None:
+        n = model.order
+        if not (isinstance(initial, (tuple, list)) and len(initial) == 2):
+            raise ValidationError(f"initial must be a pair (mean, cov); got {describe(initial)}")
+        for name, a, shape in (("initial mean", initial[0], (B, 3, n)), ("initial cov", initial[1], (B, n, n))):
+            if not (isinstance(a, np.ndarray) and a.shape == shape and a.dtype.kind in "fiu"):
+                raise ValidationError(f"{name} must be an array of real numbers of shape {shape}; got {describe(a)}")
+            if not np.isfinite(a).all():
+                raise ValidationError(f"{name} must be finite; got a value that is not")
 
 
 def _check_r(r: Any, times: Any) -> None:

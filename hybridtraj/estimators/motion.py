@@ -87,7 +87,7 @@ class KinematicModel:
     q: float
 
     def __post_init__(self) -> None:
-        if self.order not in (2, 3):
+        if isinstance(self.order, bool) or not isinstance(self.order, (int, np.integer)) or self.order not in (2, 3):
             raise ValueError(f"order must be 2 (constant velocity) or 3 (constant acceleration); got {self.order!r}")
         object.__setattr__(self, "q", check_positive("q", self.q))
 

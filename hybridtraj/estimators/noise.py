@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FloatArray, as_float_array, check_finite, check_positive, check_shape, check_times
+from ..exceptions import ValidationError
 from ._start_kernels import noise_level
 
 __all__ = ["estimate_noise_std", "MIN_SAMPLES_FOR_NOISE"]
@@ -50,9 +51,9 @@ def estimate_noise_std(
         Strictly increasing times (s), N >= 5.
     positions : (B, N, 3)
         Measured positions (m).
-    floor : float
-        Lower bound of the estimate (m): no sensor is perfect, and a zero variance would make the
-        filter trust every sample exactly.
+    floor : float or (B,) array
+        Lower bound of the estimate (m), for all histories or one each: no sensor is perfect, and a zero
+        variance would make the filter trust every sample exactly.
     compiled : bool
         Float64 ``times`` and ``positions`` with a scalar ``floor`` go through the compiled kernel
         (:func:`~hybridtraj.estimators._start_kernels.noise_level`) unless this is False; anything else
@@ -61,7 +62,33 @@ def estimate_noise_std(
     Returns
     -------
     (B,) standard deviations in metres.
+
+    Raises
+    ------
+    ValidationError
+        ``times`` is not (B, N) finite and strictly increasing along each row, ``positions`` not (B, N, 3)
+        finite, ``floor`` not non-negative finite numbers (one, or one per history), or N < 5.
     """
+    times = as_float_array("times", times)
+    positions = as_float_array("positions", positions)
+    check_shape("times", times, (None, None))
+    check_times("times", times)
+    check_shape("positions", positions, (times.shape[0], times.shape[1], 3), "to match times", axes="BN")
+    check_finite("positions", positions)
+    if np.ndim(floor) == 0:
+        floor = check_positive("floor", floor, allow_zero=True)
+    else:  # one floor per history (the NumPy reference takes it)
+        each = as_float_array("floor", floor)
+        check_shape("floor", each, (times.shape[0],), "(one per history), or a number", axes="B")
+        check_finite("floor", each)
+        if np.any(each < 0):
+            raise ValidationError(f"floor must be non-negative; got {float(each[each < 0][0])!r}")
+        floor = each  # type: ignore[assignment]
+    return noise_std_checked(times, positions, floor, compiled=compiled)
+
+
+def noise_std_checked(times: FloatArray, positions: FloatArray, floor: float, *, compiled: bool = True) -> FloatArray:
+    """:func:`estimate_noise_std` on arguments its caller has checked (the front end's hot path)."""
     if times.shape[1] < MIN_SAMPLES_FOR_NOISE:
         raise ValueError(
             f"estimating the noise needs at least {MIN_SAMPLES_FOR_NOISE} samples per track; got {times.shape[1]} "

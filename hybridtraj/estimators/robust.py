@@ -131,12 +131,14 @@ def _robust_initial_state_numpy(
     t = np.take_along_axis(times, first, axis=1)
     p = np.take_along_axis(z, first[..., None], axis=1)
     # a step longer than max_gap between fitted observed samples is the filter's first restart: the fit
-    # ends before it (and then takes no unobserved samples either)
+    # ends before it
     o = np.take_along_axis(obs, first, axis=1)
     step = (np.diff(t, axis=1) > max_gap) & o[:, 1:]
-    counts = np.full(B, t.shape[1])
+    # only observed samples are fitted (an unobserved row's z is a placeholder): fewer where fewer are
+    # observed, and the first row where none is (a filter's first sample must be observed)
+    counts = np.maximum(np.sum(o, axis=1), 1)
     if step.shape[1]:
-        counts = np.where(step.any(axis=1), 1 + np.argmax(step, axis=1), counts)
+        counts = np.where(step.any(axis=1), np.minimum(1 + np.argmax(step, axis=1), counts), counts)
     mean = np.zeros((B, 3, order))
     cov = np.zeros((B, order, order))
     for k in np.unique(counts):

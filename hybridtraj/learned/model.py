@@ -156,10 +156,12 @@ class ModelConfig:
             if not isinstance(v, (bool, np.bool_)):
                 raise ValidationError(f"{name} must be True or False; got {type(v).__name__} {v!r}")
             object.__setattr__(self, name, bool(v))
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon != 10:
+        h = self.horizon
+        if isinstance(h, (bool, np.bool_)) or not isinstance(h, numbers.Integral) or h != 10:
             raise ValidationError(
-                f"horizon must be the integer 10 (the 1 s forecast at 0.1 s the datasets hold); got {self.horizon!r}"
+                f"horizon must be the integer 10 (the 1 s forecast at 0.1 s the datasets hold); got {h!r}"
             )
+        object.__setattr__(self, "horizon", int(h))  # as hidden_size: a NumPy integer is stored as a Python one
         if isinstance(self.step, bool) or not isinstance(self.step, numbers.Real) or self.step != STEP:
             raise ValidationError(f"step must be {STEP} s (the grid of the features); got {self.step!r}")
         if isinstance(self.dropout, bool) or not isinstance(self.dropout, numbers.Real) or not 0 <= self.dropout < 1:
