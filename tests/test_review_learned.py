@@ -231,3 +231,12 @@ def test_export_names_a_bad_opset(tmp_path, opset):
     with pytest.raises(ValidationError, match=r"opset must be an integer >= 11 .*got"):
         export_onnx(_tiny_model(), tmp_path / "m.onnx", opset=opset)
     assert not (tmp_path / "m.onnx").exists()
+
+
+def test_model_config_takes_a_numpy_integer_horizon_as_it_takes_its_sizes():
+    """horizon=np.int64(10) was refused ("must be the integer 10") where hidden_size=np.int64(64) was taken."""
+    c = ModelConfig(horizon=np.int64(10), hidden_size=np.int64(16))
+    assert type(c.horizon) is int and c.horizon == 10 and type(c.hidden_size) is int
+    for bad in (11, np.True_, 10.0):
+        with pytest.raises(ValidationError, match="horizon must be the integer 10"):
+            ModelConfig(horizon=bad)  # type: ignore[arg-type]
