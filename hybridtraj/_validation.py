@@ -95,6 +95,18 @@ def check_position_range(name: str, arr: FloatArray) -> None:
         )
 
 
+def check_histories(times: Any, positions: Any) -> tuple[FloatArray, FloatArray]:
+    """B histories as float arrays: ``times`` (B, N) finite and strictly increasing along each row,
+    ``positions`` (B, N, 3) finite, or the error that names what does not fit."""
+    times = as_float_array("times", times)
+    positions = as_float_array("positions", positions)
+    check_shape("times", times, (None, None))
+    check_times("times", times)
+    check_shape("positions", positions, (times.shape[0], times.shape[1], 3), "to match times", axes="BN")
+    check_finite("positions", positions)
+    return times, positions
+
+
 def check_times(name: str, times: FloatArray, min_len: int = 1, forecast: bool = False) -> None:
     """Check a time axis along the last dimension: finite, strictly increasing, long enough (``forecast``:
     the times asked for, not sample times, as the messages then say)."""

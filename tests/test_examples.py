@@ -171,3 +171,26 @@ def test_the_readme_code_runs_as_written():
         exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the project's own README
     f = namespace["f"]
     assert f.positions.shape == (10, 3) and f.position_cov.shape == (10, 3, 3)
+
+
+@pytest.mark.parametrize(
+    ("name", "argv", "message"),
+    [
+        ("compare_on_log", ["{missing}"], "cannot read a log"),
+        ("compare_on_log", ["{log}", "--noise", "-0.1"], "argument --noise"),
+        ("noise_sweep", ["{log}", "--noise", "0,abc"], "argument --noise"),
+        ("noise_sweep", ["{log}", "--stride", "0"], "argument --stride"),
+        ("out_of_distribution", ["--duration", "8", "--noise=-0.1"], "argument --noise"),
+        ("out_of_distribution", ["--duration", "8", "--noise", ""], "argument --noise"),
+        ("finetune_on_logs", ["--train", "{missing}", "--val", "{missing}"], "cannot read a log"),
+        ("finetune_on_logs", ["--lr", "0"], "argument --lr"),
+    ],
+)
+def test_the_examples_refuse_bad_arguments_with_a_usage_message(tmp_path, capsys, name, argv, message):
+    """Before: a traceback (FileNotFoundError, ValidationError, ValueError, StopIteration), some after the work."""
+    log = _log(tmp_path, "simA_1.csv")
+    argv = [a.format(log=log, missing=tmp_path / "missing.csv") for a in argv]
+    with pytest.raises(SystemExit) as exc:
+        _main(name)(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err

@@ -1,9 +1,8 @@
 """The command line's outputs that cannot be written, the figures of an evaluation whose horizon is not 1 s, and
-the examples' bad arguments (each test fails on the code before its fix)."""
+the examples' bad arguments (tests/test_examples.py; each test fails on the code before its fix)."""
 
 from __future__ import annotations
 
-import runpy
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +11,6 @@ import pytest
 from hybridtraj import Predictor, Track
 from hybridtraj.cli import main
 from hybridtraj.evaluation import InputCorruption, evaluate
-
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def _csv(path: Path, duration: float = 6.0, rate: float = 20.0) -> Path:
@@ -105,41 +102,3 @@ def test_the_3d_panel_draws_the_windows_the_evaluation_scored(two_second_run, tm
     fc.asked.clear()
     plot_evaluation(ev, flights, {"cv": fc}, tmp_path / "f.png")
     assert fc.asked and all(shape[-1] == 20 for shape in fc.asked)
-
-
-# ----------------------------------------------------------------------------------------- examples
-@pytest.fixture
-def _keep_torch_threads():
-    import torch
-
-    old = torch.get_num_threads()
-    yield
-    torch.set_num_threads(old)  # the examples set their own
-
-
-def _main(name: str):
-    return runpy.run_path(str(EXAMPLES / f"{name}.py"), run_name=f"example_{name}")["main"]
-
-
-@pytest.mark.parametrize(
-    ("name", "argv", "message"),
-    [
-        ("compare_on_log", ["{missing}"], "cannot read a log"),
-        ("compare_on_log", ["{log}", "--noise", "-0.1"], "argument --noise"),
-        ("noise_sweep", ["{log}", "--noise", "0,abc"], "argument --noise"),
-        ("noise_sweep", ["{log}", "--stride", "0"], "argument --stride"),
-        ("out_of_distribution", ["--duration", "8", "--noise=-0.1"], "argument --noise"),
-        ("out_of_distribution", ["--duration", "8", "--noise", ""], "argument --noise"),
-        ("finetune_on_logs", ["--train", "{missing}", "--val", "{missing}"], "cannot read a log"),
-        ("finetune_on_logs", ["--lr", "0"], "argument --lr"),
-    ],
-)
-@pytest.mark.usefixtures("_keep_torch_threads")
-def test_the_examples_refuse_bad_arguments_with_a_usage_message(tmp_path, capsys, name, argv, message):
-    """Before: a traceback (FileNotFoundError, ValidationError, ValueError, StopIteration), some after the work."""
-    log = _csv(tmp_path / "simA_1.csv")
-    argv = [a.format(log=log, missing=tmp_path / "missing.csv") for a in argv]
-    with pytest.raises(SystemExit) as exc:
-        _main(name)(argv)
-    assert exc.value.code == 2
-    assert message in capsys.readouterr().err

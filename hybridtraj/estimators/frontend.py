@@ -31,6 +31,7 @@ from .._validation import (
     as_float_array,
     check_choice,
     check_finite,
+    check_histories,
     check_positive,
     check_shape,
     check_times,
@@ -105,12 +106,7 @@ def _histories(
         and bool((times[:, 1:] > times[:, :-1]).all())
     )
     if not fast:
-        times = as_float_array("times", times)
-        positions = as_float_array("positions", positions)
-        check_shape("times", times, (None, None))
-        check_times("times", times)
-        check_shape("positions", positions, (times.shape[0], times.shape[1], 3), "to match times", axes="BN")
-        check_finite("positions", positions)
+        times, positions = check_histories(times, positions)
     B = times.shape[0]
     out: list[FloatArray | None] = []
     for name, v in (("noise_std", noise_std), ("density", density)):

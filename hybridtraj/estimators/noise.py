@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import FloatArray, as_float_array, check_finite, check_positive, check_shape, check_times
+from .._validation import FloatArray, as_float_array, check_finite, check_histories, check_positive, check_shape
 from ..exceptions import ValidationError
 from ._start_kernels import noise_level
 
@@ -69,12 +69,7 @@ def estimate_noise_std(
         ``times`` is not (B, N) finite and strictly increasing along each row, ``positions`` not (B, N, 3)
         finite, ``floor`` not non-negative finite numbers (one, or one per history), or N < 5.
     """
-    times = as_float_array("times", times)
-    positions = as_float_array("positions", positions)
-    check_shape("times", times, (None, None))
-    check_times("times", times)
-    check_shape("positions", positions, (times.shape[0], times.shape[1], 3), "to match times", axes="BN")
-    check_finite("positions", positions)
+    times, positions = check_histories(times, positions)
     if np.ndim(floor) == 0:
         floor = check_positive("floor", floor, allow_zero=True)
     else:  # one floor per history (the NumPy reference takes it)
