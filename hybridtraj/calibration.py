@@ -120,9 +120,17 @@ def fit_weights(
     return tuple(float(x) for x in w)  # type: ignore[return-value]
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> None:
     """Refit the weights on the 60 simulated flights (seed 123) the shipped ones were fitted on, behind
-    today's front end, and print them (they are not the shipped ones: see the module's docstring)."""
+    today's front end, and print them (they are not the shipped ones: see the module's docstring). It takes
+    no options (``--help`` says so; anything else is refused before the refit)."""
+    import argparse
+
+    argparse.ArgumentParser(
+        prog="python -m hybridtraj.calibration",
+        description="Refit the cv and ca variance weights on the 60 simulated flights (seed 123) the shipped ones "
+        "were fitted on, behind today's front end, and print them.",
+    ).parse_args(argv)
     from .synth import simulate_flights
 
     sim = simulate_flights(60, seed=123, vehicle="pointmass")  # the flights the weights were fitted on

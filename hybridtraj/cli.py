@@ -214,7 +214,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     short = [s for s, tr in zip(short, tracks, strict=True) if resample(tr)[0].shape[0] < 31]
     if short:  # the others give the tables; say which logs they leave out
         warnings.warn(
-            f"hybridtraj compare: {len(short)} of {len(tracks)} logs are too short for one window (2 s of history "
+            f"{len(short)} of {len(tracks)} logs are too short for one window (2 s of history "
             f"and 1 s of forecast at 0.1 s) and are left out of the tables: {', '.join(short)}",
             stacklevel=1,
         )

@@ -258,3 +258,11 @@ def test_predict_on_a_log_too_short_for_one_forecast_fails(tmp_path, capsys):
     out = tmp_path / "f.csv"
     assert main(["predict", str(log), "--out", str(out)]) == 1  # before: 0, and an empty table
     assert "no forecast" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_left_out_logs_warning_names_the_command_once(tmp_path, capsys):
+    """It read "hybridtraj compare: warning: hybridtraj compare: 1 of 2 logs are too short ..."."""
+    long, short = _csv(tmp_path / "long_a.csv"), _csv(tmp_path / "short_b.csv", duration=2.0)
+    assert main(["compare", str(long), str(short), "--methods", "cv"], plain_warnings=True) == 0
+    line = next(x for x in capsys.readouterr().err.splitlines() if "too short for one window" in x)
+    assert line.startswith("hybridtraj compare: warning: 1 of 2 logs are too short") and line.count("hybridtraj") == 1

@@ -203,3 +203,17 @@ def test_corrupt_windows_names_an_rng_that_is_not_a_generator():
         corrupt_windows(w, InputCorruption(), 42)  # type: ignore[arg-type]
     out = corrupt_windows(w, InputCorruption(noise_std=0.05), np.random.default_rng(42))
     assert out.hist_p.shape == w.hist_p.shape
+
+
+def test_the_calibration_command_answers_help_without_refitting(capsys, monkeypatch):
+    """`python -m hybridtraj.calibration --help` started the refit (minutes) and printed weights."""
+    import hybridtraj.synth as synth
+    from hybridtraj.calibration import main
+
+    monkeypatch.setattr(synth, "simulate_flights", lambda *a, **k: pytest.fail("the refit ran"))
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0 and "usage: python -m hybridtraj.calibration" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main(["--noise", "0.1"])
+    assert exc.value.code == 2
