@@ -39,21 +39,21 @@ METHODS = ("cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemb
 _TIME_TOL = 1e-9
 
 
-def _build(method: str, noise_std: float | None, max_gap: float) -> Forecaster:
+def _build(method: str, noise_std: float | None, max_gap: float) -> tuple[Forecaster, object | None]:
+    """The forecaster of a built-in ``method``, and what its settings are read from (None: its own front end)."""
     if method in ("default", "default+mirror", "ensemble"):
         if noise_std is not None:
             raise ValidationError(f"noise_std cannot be given to the learned {method!r} method: it estimates the noise")
-        return Predictor.load(
-            max_gap=max_gap, mirror=method == "default+mirror", ensemble=method == "ensemble"
-        ).forecaster
+        loaded = Predictor.load(max_gap=max_gap, mirror=method == "default+mirror", ensemble=method == "ensemble")
+        return loaded.forecaster, loaded._settings  # an ensemble's members share one front end: read it
     if method in ("cv", "ca"):
-        return KinematicForecaster(method, default_frontend(method, noise_std, max_gap))
+        return KinematicForecaster(method, default_frontend(method, noise_std, max_gap)), None
     if method == "poly":
-        return PolynomialForecaster(degree=2, noise_std=noise_std, max_gap=max_gap)
+        return PolynomialForecaster(degree=2, noise_std=noise_std, max_gap=max_gap), None
     if method == "quadrotor":
         from .physics.forecaster import QuadrotorForecaster  # imports casadi: only when asked for
 
-        return QuadrotorForecaster(frontend=KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap))
+        return QuadrotorForecaster(frontend=KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap)), None
     raise ValidationError(f"method must be one of {', '.join(repr(m) for m in METHODS)}; got {describe(method)}")
 
 
@@ -152,10 +152,11 @@ class Predictor:
                 )
             self.forecaster = forecaster
             self._max_gap = self._noise_std = None  # where the forecaster has no front end
+            settings: object | None = None
         else:
-            self.forecaster = _build(method, self._noise_std, gap)
+            self.forecaster, settings = _build(method, self._noise_std, gap)
         # what the settings are read from, so that they follow a front end changed later
-        self._settings: object | None = getattr(self.forecaster, "frontend", None)
+        self._settings: object | None = settings if settings is not None else getattr(self.forecaster, "frontend", None)
         if self._settings is None and hasattr(self.forecaster, "max_gap"):  # poly: its own
             self._settings = self.forecaster
         self._check_history_need(self._history)
