@@ -95,6 +95,22 @@ def check_position_range(name: str, arr: FloatArray) -> None:
         )
 
 
+def check_rng(rng: Any, name: str = "rng") -> np.random.Generator:
+    """``rng`` itself, or TypeError unless it is a ``numpy.random.Generator`` (an int seed is not one)."""
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"{name} must be a numpy.random.Generator (np.random.default_rng(seed)); got {describe(rng)}")
+    return rng
+
+
+def check_name(name: Any, what: str = "name") -> str:
+    """A forecaster's ``name`` (every forecast's ``method``): a non-empty string (TypeError for another type)."""
+    if not isinstance(name, str):
+        raise TypeError(f"{what} must be a non-empty string; got {describe(name)}")
+    if not name:
+        raise ValidationError(f"{what} must be a non-empty string; got ''")
+    return name
+
+
 def check_histories(times: Any, positions: Any) -> tuple[FloatArray, FloatArray]:
     """B histories as float arrays: ``times`` (B, N) finite and strictly increasing along each row,
     ``positions`` (B, N, 3) finite, or the error that names what does not fit."""

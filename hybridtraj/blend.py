@@ -33,22 +33,13 @@ import numpy as np
 
 from ._checks import forecast_ok
 from ._jit import njit
-from ._validation import FloatArray, describe
+from ._validation import FloatArray, check_name, describe
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
 from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from .types import Forecast
 
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
-
-
-def _check_name(name: object) -> str:
-    """``name`` as a non-empty string (it becomes every forecast's ``method``), or an error that says what came."""
-    if not isinstance(name, str):
-        raise TypeError(f"name must be a non-empty string; got {describe(name)}")
-    if not name:
-        raise ValidationError("name must be a non-empty string; got ''")
-    return name
 
 
 def _member(f: Forecast, future_times: FloatArray, who: str, need_cov: bool = True) -> Forecast:
@@ -98,7 +89,7 @@ class BlendedForecaster:
                 raise TypeError(f"{arg} must follow the Forecaster protocol; got {type(f).__name__}")
         self.primary = primary
         self.fallback = fallback
-        self.name = _check_name(name)
+        self.name = check_name(name)
         if not isinstance(shared_frontend, bool):
             raise ValidationError(f"shared_frontend must be True or False; got {describe(shared_frontend)}")
         self.shared_frontend = shared_frontend
@@ -210,7 +201,7 @@ class MirrorAveragedForecaster:
             )
         self.forecaster = forecaster
         self.mirrors = mirrors
-        self.name = _check_name(name)
+        self.name = check_name(name)
         self._signs = [np.asarray(MIRRORS[m]) for m in mirrors]
         # a forecaster that warm-starts across calls gets one copy per mirror image, so that each copy's warm
         # start follows one image of the stream, not the other images' solutions
@@ -341,7 +332,7 @@ class EnsembleForecaster:
             if not isinstance(f, Forecaster):
                 raise TypeError(f"forecasters[{i}] must follow the Forecaster protocol; got {type(f).__name__}")
         self.members = members
-        self.name = _check_name(name)
+        self.name = check_name(name)
 
     def reset(self) -> None:
         """Forget any warm start of the members (a new stream)."""

@@ -22,7 +22,16 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
-from ._validation import FloatArray, as_float_array, check_finite, check_int, check_positive, check_shape, check_share
+from ._validation import (
+    FloatArray,
+    as_float_array,
+    check_finite,
+    check_int,
+    check_positive,
+    check_rng,
+    check_shape,
+    check_share,
+)
 from .exceptions import ValidationError
 from .forecaster import Forecaster
 from .io.csv import read_csv
@@ -230,10 +239,7 @@ def corrupt_windows(
     Windows
         New windows; with dropped samples, ``hist_t`` and ``hist_p`` hold fewer samples per window.
     """
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(
-            f"rng must be a numpy.random.Generator (numpy.random.default_rng(seed)); got {type(rng).__name__}"
-        )
+    check_rng(rng)
     ht, hp = windows.hist_t.copy(), windows.hist_p.copy()
     W, N = ht.shape
     n_drop = int(np.floor(corruption.drop_fraction * N + 0.5))

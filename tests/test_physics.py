@@ -735,7 +735,7 @@ def test_quadrotor_params_refuse_an_empty_batch_and_a_bad_count():
         QuadrotorParams().broadcast(0)
     with pytest.raises(ValidationError, match="F must be"):
         random_params(np.random.default_rng(0), 0)
-    with pytest.raises(TypeError, match="rng must be a numpy.random.Generator; got int"):
+    with pytest.raises(TypeError, match=r"rng must be a numpy.random.Generator .*; got int"):
         random_params(0, 3)  # type: ignore[arg-type]
     assert QuadrotorParams().broadcast(3).batch == 3
     assert random_params(np.random.default_rng(0), 2).select(1).batch is None

@@ -44,8 +44,8 @@ def test_fused_refuses_a_mode_that_is_not_a_bool(model, arg, value):
 
 def test_fused_and_learned_refuse_a_bad_name_or_front_end(model):
     for cls in (FusedForecaster, LearnedForecaster):
-        for name in (5, ""):
-            with pytest.raises(ValidationError, match="name must be a non-empty string; got"):
+        for name, exc in ((5, TypeError), ("", ValidationError)):
+            with pytest.raises(exc, match="name must be a non-empty string; got"):
                 cls(model, name=name)
         with pytest.raises(TypeError, match="frontend must be a KalmanFrontEnd or None; got str"):
             cls(model, frontend="ca")

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import FloatArray, describe
+from .._validation import FloatArray, check_name, describe
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..estimators.frontend import COINCIDE
 from ..estimators.kalman import last_restart
-from ..exceptions import ValidationError
 from ..forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
 from ..types import Forecast
 from .dataset import MAX_NOISE, baseline_forecaster, baseline_velocities
@@ -121,8 +120,7 @@ class LearnedForecaster:
             )
         if frontend is not None and not isinstance(frontend, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {describe(frontend)}")
-        if not isinstance(name, str) or not name:  # it becomes every forecast's method
-            raise ValidationError(f"name must be a non-empty string; got {describe(name)}")
+        check_name(name)  # it becomes every forecast's method
         self.model = model
         self.frontend = frontend if frontend is not None else KalmanFrontEnd()
         self.name = name

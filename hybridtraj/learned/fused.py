@@ -42,7 +42,7 @@ import numpy as np
 
 from .._checks import forecast_ok
 from .._jit import njit, run_rows
-from .._validation import FloatArray, describe
+from .._validation import FloatArray, check_name, describe
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..estimators._ca_kernels import filter_track, smooth_track
@@ -612,8 +612,7 @@ class FusedForecaster:
             raise TypeError(f"model must be a LearnedModel; got {type(model).__name__}")
         if not isinstance(fe, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {describe(frontend)}")
-        if not isinstance(name, str) or not name:
-            raise ValidationError(f"name must be a non-empty string; got {describe(name)}")
+        check_name(name)  # it becomes every forecast's method
         for arg, value in (("mirror", mirror), ("anchor", anchor)):
             if not isinstance(value, bool):  # a truthy "no" or 0.0 must not switch a mode on or off
                 raise ValidationError(f"{arg} must be True or False; got {describe(value)}")

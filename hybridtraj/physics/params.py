@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .._validation import FloatArray, as_float_array, check_finite, check_int
+from .._validation import FloatArray, as_float_array, check_finite, check_int, check_rng
 from ..exceptions import ValidationError
 
 __all__ = ["G", "QuadrotorParams", "random_params"]
@@ -163,8 +163,7 @@ def random_params(rng: np.random.Generator, F: int) -> QuadrotorParams:
         [0.02, 0.2] 1/s, thrust_to_weight in [1.6, 4], max_tilt in [25, 55] degrees, max_rate in [3, 12]
         rad/s, rate_time_constant in [0.02, 0.08] s.
     """
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator; got {type(rng).__name__}")
+    check_rng(rng)
     check_int("F", F, 1)
     return QuadrotorParams(
         mass=np.exp(rng.uniform(np.log(0.03), np.log(3.0), F)),

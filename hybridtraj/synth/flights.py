@@ -13,11 +13,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._validation import FloatArray, check_choice, check_int, check_positive, check_share, describe
+from .._validation import FloatArray, check_choice, check_int, check_positive, check_rng, check_share, describe
 from ..exceptions import ValidationError
 from ..types import Track
 from . import references
-from .measurement import add_noise, add_outliers, check_rng, drop_samples, jitter_times
+from .measurement import add_noise, add_outliers, drop_samples, jitter_times
 from .vehicle import VehicleParams, fly, random_params
 
 if TYPE_CHECKING:

@@ -8,17 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validation import FloatArray, check_int, check_positive, check_share, check_times, describe
+from .._validation import FloatArray, check_int, check_positive, check_rng, check_share, check_times
 from ..exceptions import ValidationError
 
 __all__ = ["add_noise", "add_outliers", "drop_samples", "jitter_times"]
-
-
-def check_rng(rng: object) -> np.random.Generator:
-    """``rng`` itself, or TypeError unless it is a ``numpy.random.Generator`` (an int seed is not one)."""
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"rng must be a numpy.random.Generator (np.random.default_rng(seed)); got {describe(rng)}")
-    return rng
 
 
 def add_noise(positions: FloatArray, noise_std: float, rng: np.random.Generator) -> FloatArray:
