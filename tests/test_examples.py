@@ -182,7 +182,7 @@ def test_the_readme_code_runs_as_written():
         ("noise_sweep", ["{log}", "--stride", "0"], "argument --stride"),
         ("out_of_distribution", ["--duration", "8", "--noise=-0.1"], "argument --noise"),
         ("out_of_distribution", ["--duration", "8", "--noise", ""], "argument --noise"),
-        ("finetune_on_logs", ["--train", "{missing}", "--val", "{missing}"], "cannot read a log"),
+        ("finetune_on_logs", ["--train", "{missing}", "--val", "{missing}", "--test", "{missing}"], "cannot read"),
         ("finetune_on_logs", ["--lr", "0"], "argument --lr"),
     ],
 )
