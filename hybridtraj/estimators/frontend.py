@@ -228,26 +228,15 @@ class KalmanFrontEnd:
         min_outlier: float = 1.0,
         max_gap: float = 1.0,
     ) -> None:
-        settings = dict(
-            model=model, process_density=process_density, responsiveness=responsiveness, noise_std=noise_std,
-            noise_floor=noise_floor, gate_probability=gate_probability, min_outlier=min_outlier, max_gap=max_gap,
-        )  # fmt: skip
-        for name, value in settings.items():  # checked together below (setting one later checks it alone)
-            object.__setattr__(self, name, value)
-        self._check()
-
-    def _check(self) -> None:
-        for name in (
-            "model",
-            "process_density",
-            "responsiveness",
-            "noise_std",
-            "noise_floor",
-            "min_outlier",
-            "max_gap",
-        ):
-            _check_setting(name, getattr(self, name))
-        self.gate_probability = _gate_key(self.gate_probability)
+        # each assignment is checked (__setattr__), in this order: the first bad argument is the one named
+        self.model = model
+        self.process_density = process_density
+        self.responsiveness = responsiveness
+        self.noise_std = noise_std
+        self.noise_floor = noise_floor
+        self.min_outlier = min_outlier
+        self.max_gap = max_gap
+        self.gate_probability = _gate_key(gate_probability)
 
     def __setattr__(self, name: str, value: Any) -> None:
         # a setting changed after construction (``frontend.max_gap = 0.5``) is checked as the constructor checks it

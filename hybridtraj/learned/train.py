@@ -28,6 +28,7 @@ import numpy as np
 
 from ..exceptions import ValidationError
 from ..metrics import CHI2_3DOF_95
+from .checkpoint import _json_value
 from .dataset import WindowSet
 from .features import feature_size
 from .model import LearnedModel, ModelConfig, Normalizer, displacements
@@ -153,14 +154,6 @@ class TrainConfig:
 _TRAIN_CONFIG = TrainConfig
 #: The largest seed torch.manual_seed takes.
 _MAX_SEED = 2**64 - 1
-
-
-def _json_value(value: object) -> object:
-    """``json.dumps``' fallback for a record: NumPy scalars as the Python numbers they hold (as a checkpoint
-    stores them)."""
-    if isinstance(value, np.generic) and value.dtype.kind in "biuf":
-        return value.item()
-    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
 
 
 def write_record(path: str | os.PathLike[str], config: ModelConfig, info: dict[str, object]) -> None:
