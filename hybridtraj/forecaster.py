@@ -7,8 +7,13 @@ A forecaster is configured by keyword arguments in its constructor and has one m
 with ``times`` (B, N) strictly increasing per row (s), ``positions`` (B, N, 3) (m) and
 ``future_times`` (B, H) strictly increasing per row, after each row's last time (s). The inputs
 arrive validated and float64 (the :class:`~hybridtraj.Predictor` validates them); the result is a
-batch :class:`~hybridtraj.types.Forecast` with a position covariance per point. Forecasters must be
-vectorised over B and must not depend on the absolute origin of time.
+batch :class:`~hybridtraj.types.Forecast` with a position covariance per point (None for a method
+without uncertainty), at exactly the ``future_times`` asked. Forecasters must be vectorised over B and
+must not depend on the absolute origin of time or of position: the Predictor hands each history over
+relative to its last sample (that sample's time subtracted from ``times`` and ``future_times``, its
+position from ``positions``, so each row ends at t = 0 and (0, 0, 0)) and adds the position back to the
+forecast's. A forecaster that needs the absolute frame (a warm start across a stream's calls) gets it
+from a ``set_frame(t_ref, p_ref)`` method, which the Predictor calls before it forecasts (:func:`pass_frame`).
 """
 
 from __future__ import annotations

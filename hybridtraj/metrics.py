@@ -11,6 +11,7 @@ import numpy as np
 
 from ._validation import FloatArray, as_float_array, check_covariance, check_finite, check_positive
 from .exceptions import ValidationError
+from .types import Forecast
 
 __all__ = [
     "step_errors",
@@ -30,6 +31,12 @@ CHI2_3DOF_95 = 7.814727903251178
 
 
 def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
+    for name, value in (("pred", pred), ("truth", truth)):
+        if isinstance(value, Forecast):  # (NumPy would take it apart as a sequence, into a muddled message)
+            raise TypeError(
+                f"{name} must be an array of positions (..., H, 3); got a Forecast: pass forecast.positions (and "
+                "forecast.position_cov as cov)"
+            )
     p = as_float_array("pred", pred)
     t = as_float_array("truth", truth)
     if p.shape != t.shape:

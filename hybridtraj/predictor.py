@@ -27,7 +27,7 @@ from .baselines import KinematicForecaster, PolynomialForecaster
 from .baselines.kinematic import default_frontend
 from .estimators import KalmanFrontEnd
 from .exceptions import ModelNotAvailableError, ValidationError
-from .forecaster import Forecaster, pass_frame, reset_forecasters
+from .forecaster import Forecaster, pass_frame, reset_forecasters, warm_starts
 from .types import Forecast
 
 __all__ = ["Predictor", "METHODS"]
@@ -37,6 +37,39 @@ __all__ = ["Predictor", "METHODS"]
 #: ``Predictor.load(ensemble=True)``).
 METHODS = ("cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemble")
 _TIME_TOL = 1e-9
+
+
+#: What a batch that is not B histories of one length N, each sample real, is told to do instead.
+_ONE_LENGTH = (
+    "; predict_batch takes B histories of one length N with every sample real (a ragged or NaN-padded batch is "
+    "refused): forecast histories of different lengths with predict(), or batch those of one length together"
+)
+
+
+def _not_rectangular(value: Any) -> bool:
+    """Whether ``value`` is no rectangular array: ragged nested lists, or a masked array (missing entries)."""
+    if isinstance(value, np.ma.MaskedArray):
+        return True
+    try:
+        np.asarray(value)
+    except (ValueError, TypeError):
+        return True
+    return False
+
+
+def _precision_hint(name: str, dtype: object, t: Any) -> str:
+    """What to add to the message about time stamps ``t`` (any shape) that repeat or go back, when they arrived
+    in a float type too narrow for them (``dtype``: the caller's own, None for a Python number): float32 holds
+    a Unix time to 128 s, so a stream's stamps repeat."""
+    if not (isinstance(dtype, np.dtype) and dtype.kind == "f" and dtype.itemsize < 8):
+        return ""
+    a = np.abs(np.asarray(t, dtype=np.float64))
+    a = a[np.isfinite(a)]
+    far = float(a.max()) if a.size else 0.0
+    return (
+        f" ({name} arrived as {dtype}, which resolves {far:.3g} s only to {float(np.spacing(dtype.type(far))):.3g} s: "
+        "pass float64 times, or times relative to the start)"
+    )
 
 
 def _build(method: str, noise_std: float | None, max_gap: float) -> tuple[Forecaster, object | None]:
@@ -108,7 +141,8 @@ class Predictor:
         ``forecaster`` (configure its front end instead).
     forecaster : Forecaster, optional
         A configured forecaster object instead of a built-in ``method``. ``noise_std`` and ``max_gap``
-        then report its front end's settings (None where it has none).
+        then report its front end's settings (None where it has none). It is handed each history
+        relative to the history's last sample, in time and in position (see :mod:`hybridtraj.forecaster`).
 
     Examples
     --------
@@ -150,22 +184,48 @@ class Predictor:
                     f"{' and '.join(given)} configure the front end of a built-in method; the forecaster given "
                     f"({type(forecaster).__name__}) has its own: configure it there"
                 )
-            self.forecaster = forecaster
+            self._forecaster = forecaster
             self._max_gap = self._noise_std = None  # where the forecaster has no front end
             settings: object | None = None
         else:
-            self.forecaster, settings = _build(method, self._noise_std, gap)
+            self._forecaster, settings = _build(method, self._noise_std, gap)
         # what the settings are read from, so that they follow a front end changed later
         self._settings: object | None = settings if settings is not None else getattr(self.forecaster, "frontend", None)
         if self._settings is None and hasattr(self.forecaster, "max_gap"):  # poly: its own
             self._settings = self.forecaster
         self._check_history_need(self._history)
-        self.method = self.forecaster.name
+        self._method: str = self.forecaster.name
         self._times: deque[float] = deque()
         self._positions: deque[tuple[float, float, float]] = deque()
         # the stream before a sample that came long after the one before it, until a later sample confirms it
         self._before_jump: tuple[deque[float], deque[tuple[float, float, float]]] | None = None
         self._warned_steps = False
+
+    @property
+    def forecaster(self) -> Forecaster:
+        """The forecaster the predictor wraps (read-only: the front-end settings, :attr:`method` and the stream
+        were made for it; build a new ``Predictor(forecaster=...)`` for another)."""
+        return self._forecaster
+
+    @forecaster.setter
+    def forecaster(self, value: object) -> None:
+        raise AttributeError(
+            "forecaster is fixed when a Predictor is built (its front-end settings, method name and stream go with "
+            f"it); build a new one: Predictor(forecaster=...) or Predictor('method'); got {describe(value)}"
+        )
+
+    @property
+    def method(self) -> str:
+        """Name of the forecaster (its ``name``, every forecast's :attr:`Forecast.method`); read-only: setting it
+        would relabel the forecasts, not change the method."""
+        return self._method
+
+    @method.setter
+    def method(self, value: object) -> None:
+        raise AttributeError(
+            f"method is fixed when a Predictor is built (setting it would relabel the forecasts, not change how they "
+            f"are made); build a new one: Predictor({value!r})"
+        )
 
     @property
     def max_gap(self) -> float | None:
@@ -399,8 +459,13 @@ class Predictor:
         return int(self.forecaster.min_samples)
 
     def _check_history(self, times: Any, positions: Any, batch: bool) -> tuple[FloatArray, FloatArray]:
-        t = as_float_array("times", times)
-        p = as_float_array("positions", positions)
+        try:
+            t = as_float_array("times", times)
+            p = as_float_array("positions", positions)
+        except ValidationError as exc:
+            if not (batch and (_not_rectangular(times) or _not_rectangular(positions))):
+                raise
+            raise ValidationError(f"{exc}{_ONE_LENGTH}") from None
         if batch:
             check_shape("times", t, (None, None))
             if t.shape[0] == 0:
@@ -409,8 +474,19 @@ class Predictor:
         else:
             check_shape("times", t, (None,))
             check_shape("positions", p, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
-        check_times("times", t, min_len=self.min_samples)
-        check_finite("positions", p)
+        try:
+            check_times("times", t, min_len=self.min_samples)
+            check_finite("positions", p)
+        except ValidationError as exc:
+            if not (np.isfinite(t).all() and np.isfinite(p).all()):
+                hint = _ONE_LENGTH if batch else ""
+            elif t.shape[-1] >= max(2, self.min_samples) and not (np.diff(t, axis=-1) > 0).all():  # repeated/back
+                hint = _precision_hint("times", getattr(times, "dtype", None), t)
+            else:
+                hint = ""
+            if not hint:
+                raise
+            raise ValidationError(f"{exc}{hint}") from None
         check_position_range("positions", p)
         return t, p
 
@@ -421,10 +497,14 @@ class Predictor:
             b = int(np.argmax(np.abs(t_last)))
             far = abs(float(t_last[b])) + self.steps * self.dt
             if not self.dt > 2.0 * float(np.spacing(far)):  # steps of dt then round together (or onto t_last)
+                fix = (
+                    "times past 1e11 s are no seconds since 1970: nanoseconds or microseconds? convert them to seconds"
+                    if abs(float(t_last[b])) >= 1e11
+                    else "use times relative to the start"
+                )
                 raise ValidationError(
                     "dt must be large enough for the forecast times to differ at the history's times; got "
-                    f"dt={self.dt!r} after a last sample at {float(t_last[b])!r} s, where t + dt rounds to t (use "
-                    "times relative to the start)"
+                    f"dt={self.dt!r} after a last sample at {float(t_last[b])!r} s, where t + dt rounds to t ({fix})"
                 )
             return fut
         a = as_float_array("at", at)
@@ -460,10 +540,11 @@ class Predictor:
         Parameters
         ----------
         times : array_like (N,)
-            Strictly increasing sample times (s), any spacing, N >= ``min_samples``.
+            Strictly increasing sample times (s), any spacing, N >= ``min_samples``; float64 for Unix times
+            (float32 resolves 1.7e9 s only to 128 s).
         positions : array_like (N, 3)
             Positions (m).
-        at : array_like (H,), optional
+        at : float or array_like (H,), optional
             Forecast times (s) after ``times[-1]``; default ``times[-1] + dt * (1..steps)``.
 
         Returns
@@ -480,7 +561,9 @@ class Predictor:
         Parameters
         ----------
         times : array_like (B, N)
-            Strictly increasing sample times of each history (s), N >= ``min_samples``.
+            Strictly increasing sample times of each history (s), N >= ``min_samples``. Every history has N
+            real samples (a ragged or NaN-padded batch is refused: give histories of other lengths to
+            :meth:`predict`, or batch those of one length together); each uses its last ``history`` seconds.
         positions : array_like (B, N, 3)
             Positions (m).
         at : array_like (H,) or (B, H), optional
@@ -526,8 +609,13 @@ class Predictor:
             vel = np.empty_like(pos)
             cov = np.empty((t.shape[0], H, 3, 3))
             has_cov = True
+            # a batch is no stream: a call of one row would warm-start a forecaster that does so (the
+            # quadrotor's fit) from the row before's fit, another history's, and keep one after the batch
+            warm = warm_starts(self.forecaster)
             for n in np.unique(n_keep):
                 rows = np.flatnonzero(n_keep == n)
+                if warm:
+                    reset_forecasters(self.forecaster)
                 f = self.forecaster.predict(tr[rows, -n:], pr[rows, -n:], fr[rows])
                 self._check_answer(f, fr[rows])
                 pos[rows], vel[rows] = f.positions, f.velocities
@@ -535,6 +623,8 @@ class Predictor:
                     has_cov = False
                 else:
                     cov[rows] = f.position_cov
+            if warm:
+                reset_forecasters(self.forecaster)
         # every row comes from a validated Forecast, at the times asked (_check_answer); the offset keeps them
         # finite unless it overflows
         with np.errstate(over="ignore"):  # an overflow is found and named just below
@@ -596,8 +686,9 @@ class Predictor:
 
         A sample that is not finite, lies beyond 1e9 m (a receiver's "no fix" value), has the wrong shape, or
         is not later than the previous one raises ``ValueError`` / ``TypeError`` and leaves the stream
-        exactly as it was. Samples older than ``history`` seconds before the newest are dropped, so memory
-        stays bounded. A sample that comes longer than ``max_gap`` (or ``history``) after the one before it
+        exactly as it was. Samples older than ``history`` seconds before the newest are dropped (but for the
+        newest :attr:`min_samples`, so that a forecast is possible right after a pause), so memory stays
+        bounded. A sample that comes longer than ``max_gap`` (or ``history``) after the one before it
         is taken with a copy of the stream before it: if the next sample's time falls between the two, the
         jumped sample is taken for a wrong time stamp, dropped with a warning and the copy restored, so one
         stamp far ahead does not refuse every later sample (a real pause followed by one late, out-of-order
@@ -610,6 +701,7 @@ class Predictor:
         position : array_like (3,)
             The sample's position (m), finite.
         """
+        t_dtype = getattr(t, "dtype", None)  # (a float32 stamp's resolution, for the message)
         if isinstance(t, np.ndarray) and t.ndim == 0 and t.dtype.kind in "iuf":  # a 0-d array, as indexing gives
             t = t.item()
         if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
@@ -631,7 +723,7 @@ class Predictor:
             if not self._undo_jump(tf):
                 raise ValidationError(
                     f"t must be later than the previous sample ({self._times[-1]} s); got {tf} s (the sample was "
-                    "ignored; the stream is unchanged; reset() starts it again)"
+                    f"ignored; the stream is unchanged; reset() starts it again){_precision_hint('t', t_dtype, tf)}"
                 )
         elif self._before_jump is not None:
             self._before_jump = None  # a later sample: the jump's time stamp was right
