@@ -190,5 +190,5 @@ def thrust_inputs(
     if yaw_ref is not None:
         yaw_err = np.angle(np.exp(1j * (np.asarray(yaw_ref) - yaw_of(q))))
         rate[:, 2] += gains.yaw * yaw_err
-    lim = np.asarray(params.max_rate, dtype=float)[:, None]
+    lim = np.broadcast_to(np.asarray(params.max_rate, dtype=float), (len(q),))[:, None]  # one vehicle, or F
     return np.column_stack([c, np.clip(rate, -lim, lim)])

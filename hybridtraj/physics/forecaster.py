@@ -391,6 +391,9 @@ class QuadrotorForecaster:
             raise ValidationError(
                 f"times must hold at least {self.min_samples} samples per history; got {times.shape[1]}"
             )
+        if B == 0:  # no history: an empty forecast, as the kinematic forecasters give (the rollout needs one)
+            H = future_times.shape[-1]
+            return Forecast(future_times, np.zeros((0, H, 3)), np.zeros((0, H, 3)), np.zeros((0, H, 3, 3)), self.name)
         fitted = self.fit(times, positions)
         state, covs, stds = fitted.state, fitted.covariances, fitted.manoeuvre_stds
         tau = future_times - times[:, -1:]

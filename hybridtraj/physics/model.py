@@ -3,8 +3,9 @@
 The equations are those of :mod:`hybridtraj.physics.dynamics` (state p, v, q, w; input collective c and
 commanded body rates), written once more in CasADi's symbolic SX so that IPOPT gets exact derivatives.
 :meth:`QuadrotorModel.hover_system` linearises at hover and returns a python-control state-space system
-in error coordinates (small attitude angles instead of the quaternion), which is what the controller's
-gains are designed on (:mod:`hybridtraj.physics.control`).
+in error coordinates (small attitude angles instead of the quaternion), for analysis: the controller's
+gains (:mod:`hybridtraj.physics.control`) are designed on each axis's double integrator and the rate
+loop's time constant instead, not on this system.
 """
 
 from __future__ import annotations
@@ -137,6 +138,10 @@ class QuadrotorModel:
 
     def step_function(self, dt: float, substeps: int = 1) -> ca.Function:
         """``x_next = F(x, u)``: an RK4 discretisation over ``dt`` of the full model.
+
+        The quaternion of ``x_next`` is not renormalised (NumPy's
+        :func:`~hybridtraj.physics.dynamics.rk4_step` renormalises it, so the two agree to rounding only
+        after normalising this one's; they differ by its norm's drift, 6e-6 over 0.1 s at 6 rad/s).
 
         Parameters
         ----------

@@ -11,6 +11,8 @@ every history and sample.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._validation import FloatArray, check_positive
@@ -106,6 +108,11 @@ def manoeuvre_variance(tau: FloatArray, std: float, time_constant: float) -> Flo
 
         q / (2 alpha^5) [1 - e^(-2 alpha tau) + 2 alpha tau + 2 alpha^3 tau^3 / 3 - 2 alpha^2 tau^2
                          - 4 alpha tau e^(-alpha tau)]
+
+    The bracket's terms cancel to (alpha tau)^5 / 10 for small alpha tau, so below alpha tau = 0.1 its
+    Taylor series (terms 5 to 16) stands in: the closed form loses digits as (alpha tau)^5 shrinks, all of
+    them below alpha tau ~ 1e-3, where it went negative (a time constant of 3000 s gave -1e-3 m^2 a second
+    ahead).
     """
     al = 1.0 / check_positive("time_constant", time_constant)
     std = check_positive("std", std, allow_zero=True)
@@ -116,4 +123,13 @@ def manoeuvre_variance(tau: FloatArray, std: float, time_constant: float) -> Flo
         raise ValidationError(f"tau must hold non-negative, finite times ahead (s); got {bad:g}")
     q = 2 * al * std**2
     x = al * tau
-    return q / (2 * al**5) * (1 - np.exp(-2 * x) + 2 * x + 2 * x**3 / 3 - 2 * x**2 - 4 * x * np.exp(-x))
+    closed = 1 - np.exp(-2 * x) + 2 * x + 2 * x**3 / 3 - 2 * x**2 - 4 * x * np.exp(-x)
+    series = x**5 * np.polyval(_SERIES[::-1], np.minimum(x, _SERIES_BELOW))
+    return q / (2 * al**5) * np.where(x < _SERIES_BELOW, series, closed)
+
+
+#: Below this alpha tau, manoeuvre_variance's bracket is summed as its Taylor series (the next term, 17, is
+#: below 1e-16 of the sum there, where the closed form has lost about 1e-10 to cancellation).
+_SERIES_BELOW = 0.1
+#: Its coefficients of x^5 ... x^16: (-1)^(n+1) (2^n / n! - 4 / (n - 1)!) for x^n.
+_SERIES = np.array([(-1) ** (n + 1) * (2.0**n / math.factorial(n) - 4.0 / math.factorial(n - 1)) for n in range(5, 17)])

@@ -1,9 +1,9 @@
 """The quadrotor flown by the cascaded controller along references, vectorised over flights.
 
 The controller runs at the output rate or faster (zero-order hold, as an autopilot's loop would: at
-least 100 Hz, :data:`MAX_STEP`, the reference interpolated between output samples) and the rigid body is
-integrated with one RK4 step per control step. Flights start on their reference,
-already tilted for the reference's acceleration, so there is no take-off transient.
+least 100 Hz, :data:`MAX_STEP`, and within two time constants of the rate loop, the reference interpolated
+between output samples) and the rigid body is integrated with one RK4 step per control step. Flights start
+on their reference, already tilted for the reference's acceleration, so there is no take-off transient.
 """
 
 from __future__ import annotations
@@ -93,7 +93,8 @@ def fly(
         Gains of the F vehicles, as :func:`~hybridtraj.physics.design_gains` returns them.
     substeps : int
         Control and RK4 steps per output step, at least (more where the output step is longer than
-        :data:`MAX_STEP`).
+        :data:`MAX_STEP` or than twice the fastest rate loop's time constant, beyond which RK4 on the rate
+        loop diverges).
 
     Returns
     -------
@@ -121,8 +122,11 @@ def fly(
         if not np.all(np.isfinite(ref)):
             raise ValidationError(f"reference {name} must be finite; got a non-finite value")
     # the autopilot's loop runs at least at 1 / MAX_STEP whatever the output rate (a 10 Hz output would
-    # otherwise hold the attitude command for 0.1 s and integrate a 20 ms rate loop in one RK4 step)
-    n = max(substeps, int(np.ceil(dt / MAX_STEP - 1e-9))) if dt > 0 else 1
+    # otherwise hold the attitude command for 0.1 s and integrate a 20 ms rate loop in one RK4 step), and
+    # within two time constants of the fastest rate loop: RK4 on its pole -1/tau is stable to about 2.8 tau
+    # (a 3 ms loop, which the parameters allow, blew up to 1e300 m at 100 Hz), as the rollout substeps it
+    step = min(MAX_STEP, 2.0 * float(np.min(np.asarray(prm.rate_time_constant, dtype=float))))
+    n = max(substeps, int(np.ceil(dt / step - 1e-9))) if dt > 0 else 1
     h = dt / n
     out = {k: np.empty((F, S, m)) for k, m in (("p", 3), ("v", 3), ("a", 3), ("q", 4), ("w", 3), ("u", 4))}
     x = initial_states(rp[:, 0], rv[:, 0], ra[:, 0], prm)
