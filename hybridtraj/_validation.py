@@ -90,7 +90,7 @@ def check_position_range(name: str, arr: FloatArray) -> None:
         idx = tuple(int(i) for i in np.argwhere(big)[0])
         raise ValidationError(
             f"{name} must lie within {MAX_POSITION:g} m of the origin in every coordinate (no Earth frame reaches "
-            f"further); got {arr[idx]!r} m at index {idx} (a receiver's 'no fix' value, or not metres? drop or "
+            f"further); got {float(arr[idx])!r} m at index {idx} (a receiver's 'no fix' value, or not metres? drop or "
             "repair that sample)"
         )
 

@@ -1,7 +1,13 @@
 """CSV tracks: a header row naming at least ``t, x, y, z`` (optionally ``vx, vy, vz``), comma-separated
 (a file whose header has no comma is read as separated by white space: tabs or spaces). Names match
-exactly, else regardless of case; a UTF-8 byte-order mark (Excel's "CSV UTF-8") is skipped. Only the
-columns named are read: the others may hold text, gaps or repeated names.
+exactly, else regardless of case, and may be quoted (``"t","x"``, as R's ``write.csv`` writes); a UTF-8
+byte-order mark (Excel's "CSV UTF-8") is skipped. Only the columns named are read: the others may hold
+text, gaps or repeated names.
+
+Lines that start with ``#`` are comments, and blank lines are skipped, before the header and after it (a
+line that starts with ``#`` but is a row, text in a column not read and numbers in those read, is a row). A
+comment that names the columns is the header: ``# t,x,y,z`` is what ``numpy.savetxt(..., header="t,x,y,z")``
+writes.
 
 An empty cell of a column read (what pandas writes for NaN) is a missing value. Rows that are not finite,
 out of order or repeat a time are repaired with a warning (see :func:`hybridtraj.io._samples.make_track`).
@@ -18,7 +24,7 @@ from .._validation import check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
-from ._text import drop_cut_row, read_text
+from ._text import _number, drop_cut_row, read_text
 
 __all__ = ["read_csv"]
 
@@ -78,14 +84,17 @@ def read_csv(
     scale = check_positive("time_scale", time_scale)
     _check_names(time_column, position_columns, velocity_columns)
     text, line_end = read_text(p, "CSV file")
-    if not text:
-        raise ValidationError(f"{p.name}: a CSV track needs a header row naming t, x, y, z; the file is empty")
-    header = text[0].strip()
-    delimiter = "," if "," in header else None  # None: runs of white space
-    fields = [h.strip() for h in (header.split(",") if delimiter else header.split())]
-    names = fields[:-1] if delimiter and len(fields) > 1 and fields[-1] == "" else fields  # "t,x,y,z,"
     needed = (time_column, *position_columns)
     wanted = (*needed, *(velocity_columns or ()))
+    at_header = _header_line(text, needed)
+    if at_header is None:
+        raise ValidationError(
+            f"{p.name}: a CSV track needs a header row naming {', '.join(needed)}; the file is empty"
+            + (" but for comments and blank lines" if any(line.strip() for line in text) else "")
+        )
+    header = text[at_header].strip()
+    header = header.lstrip("#").strip() if header.startswith("#") else header  # "# t,x,y,z" of numpy.savetxt
+    delimiter, names = _names(header)
     matches = {c: _matches(names, c) for c in wanted}
     twice = sorted({names[m[0]] for m in matches.values() if len(m) > 1})
     if twice:  # a name the reader uses: which column is meant? (repeats among the others do no harm)
@@ -93,18 +102,88 @@ def read_csv(
     missing = [c for c in needed if not matches[c]]
     if missing:
         sep = "" if delimiter else "; it has no comma, so it was split at white space"
+        if names and all(_number(n) for n in names):  # a file without a header: TUM, or numbers alone
+            tum = " (a TUM trajectory, t x y z qx qy qz qw? name it .txt)" if not delimiter and len(names) == 8 else ""
+            sep += f"; it holds numbers, not column names: the file has no header row{tum}"
         raise ValidationError(
             f"{p.name}: the header must name the columns {', '.join(needed)}; missing {', '.join(missing)} "
             f"(header is {header!r}{sep}; pass time_column= / position_columns= to choose others)"
         )
     at = {c: m[0] for c, m in matches.items() if m}
     used = sorted(set(at.values()))  # only these are read: the other columns may hold anything
-    lines = [line for line in text[1:] if line.strip()]
+    lines = [
+        line
+        for line in text[at_header + 1 :]
+        if (start := line.lstrip()) and (start[0] != "#" or not _comment(line, delimiter, len(names), used))
+    ]
     tail = [_split(line, delimiter) for line in lines[-2:]]  # a log cut off while it was written: its last row
     if len(drop_cut_row(p, tail, len(names), line_end, used=used)) < len(tail):
         lines = lines[:-1]
     if not lines:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the file has no data rows")
+    data = _numbers(lines, delimiter, len(names))
+    if data is None:  # not a block of the header's count of numbers: every row is looked at
+        data = _careful(p, lines, delimiter, names, header, used)
+    t = data[:, at[time_column]] * scale
+    pos = data[:, [at[c] for c in position_columns]]
+    vel = None
+    if velocity_columns is not None and all(c in at for c in velocity_columns):
+        vel = data[:, [at[c] for c in velocity_columns]]
+    return make_track(t, pos, vel, frame=frame, name=p.stem, source=p.name)
+
+
+def _comment(line: str, delimiter: str | None, n: int, used: list[int]) -> bool:
+    """Whether a line that starts with ``#`` is a comment: it is not a row (the header's fields, numbers where
+    the reader reads them) whose first, unused, column holds text that starts with ``#``."""
+    row = _split(line, delimiter)
+    return len(row) < n or not all(_number(row[i]) for i in used)
+
+
+def _names(header: str) -> tuple[str | None, list[str]]:
+    """The separator of a header line ("," or None: runs of white space) and its column names, unquoted."""
+    delimiter = "," if "," in header else None
+    fields = [_unquote(h.strip()) for h in (header.split(",") if delimiter else header.split())]
+    return delimiter, fields[:-1] if delimiter and len(fields) > 1 and fields[-1] == "" else fields  # "t,x,y,z,"
+
+
+def _unquote(name: str) -> str:
+    return name[1:-1].strip() if len(name) >= 2 and name[0] == name[-1] == '"' else name
+
+
+def _header_line(text: list[str], needed: tuple[str, ...]) -> int | None:
+    """The index of the header line: the first line that is neither blank nor a comment (``#``); if that does
+    not name every ``needed`` column, the last comment before it that does (``# t,x,y,z``). None: the file
+    holds no such line."""
+    first, named = None, None
+    for i, line in enumerate(text):
+        s = line.strip()
+        if not s:
+            continue
+        if not s.startswith("#"):
+            first = i
+            break
+        if all(_matches(_names(s.lstrip("#").strip())[1], c) for c in needed):
+            named = i
+    if first is not None and (named is None or all(_matches(_names(text[first].strip())[1], c) for c in needed)):
+        return first
+    return named
+
+
+def _numbers(lines: list[str], delimiter: str | None, n: int) -> np.ndarray | None:
+    """The rows as a (rows, n) array when every row holds ``n`` numbers (a file as it should be, read in C: a
+    large file in a fraction of the time and memory of :func:`_careful`), else None."""
+    try:
+        data = np.loadtxt(lines, delimiter=delimiter, ndmin=2, comments=None, dtype=np.float64)
+    except ValueError:
+        return None
+    return data if data.shape[1] == n else None
+
+
+def _careful(
+    p: Path, lines: list[str], delimiter: str | None, names: list[str], header: str, used: list[int]
+) -> np.ndarray:
+    """The ``used`` columns of the rows (the others NaN), row by row: a row must hold the header's fields (empty
+    ones after them allowed), and an empty cell of a used column is a missing value (NaN)."""
     rows = [_split(line, delimiter) for line in lines]
     for r, row in enumerate(rows):  # every row has the header's fields (a stray separator would shift columns)
         if len(row) < len(names) or any(f.strip() for f in row[len(names) :]):
@@ -117,12 +196,7 @@ def read_csv(
         data[:, used] = np.loadtxt(lines, delimiter=delimiter, ndmin=2, usecols=used, comments=None)
     except ValueError:  # an empty cell (what pandas writes for NaN) is a missing value; anything else a fault
         data[:, used] = _parse(p, rows, used, names)
-    t = data[:, at[time_column]] * scale
-    pos = data[:, [at[c] for c in position_columns]]
-    vel = None
-    if velocity_columns is not None and all(c in at for c in velocity_columns):
-        vel = data[:, [at[c] for c in velocity_columns]]
-    return make_track(t, pos, vel, frame=frame, name=p.stem, source=p.name)
+    return data
 
 
 def _check_names(time_column: object, position_columns: object, velocity_columns: object) -> None:
@@ -146,7 +220,7 @@ def _parse(p: Path, rows: list[list[str]], used: list[int], names: list[str]) ->
     out = np.empty((len(rows), len(used)))
     for r, row in enumerate(rows):
         for j, c in enumerate(used):
-            cell = row[c].strip()
+            cell = _unquote(row[c].strip())
             try:
                 out[r, j] = float(cell) if cell else np.nan
             except ValueError:

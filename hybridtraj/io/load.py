@@ -13,7 +13,9 @@ other ``.csv`` (``t,x,y,z`` header)    ``csv``     :func:`~hybridtraj.io.read_cs
 =====================================  ==========  =========================================
 
 The first bytes decide for the binary formats whatever the suffix (a ULog file named ``.bin`` is
-read as a ULog); a binary suffix whose file does not start with its format's magic bytes is an error.
+read as a ULog); a binary suffix whose file does not start with its format's magic bytes is an error. A
+ROS 2 bag's ``metadata.yaml`` stands for its directory, and a directory without one is read through its
+one ``.db3`` or ``.mcap`` file.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from ..exceptions import ValidationError
 from ..types import Track
 from ._bag1_salvage import ROS1_MAGIC
 from .csv import read_csv
-from .rosbag import read_rosbag
+from .rosbag import is_ros2_metadata, read_rosbag
 from .tum import is_euroc_header, read_euroc, read_tum
 from .ulog import ULOG_MAGIC, read_ulog
 
@@ -40,6 +42,13 @@ TOPIC_FORMATS = ("ulog", "ros1", "ros2")
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _MAGIC = {"ulog": ULOG_MAGIC, "ros1": ROS1_MAGIC, "mcap": _MCAP_MAGIC, "sqlite": _SQLITE_MAGIC}
+#: What a file whose first bytes are a format's magic is, and the suffix its reader wants.
+_NAMES = {
+    "ulog": ("a PX4 ULog", ".ulg"),
+    "ros1": ("a ROS 1 bag", ".bag"),
+    "mcap": ("an MCAP file (a ROS 2 bag's storage)", ".mcap"),
+    "sqlite": ("an SQLite database (a ROS 2 bag's storage?)", ".db3"),
+}
 _SUFFIX = {".ulg": "ulog", ".bag": "ros1", ".mcap": "mcap", ".db3": "sqlite"}
 _SUPPORTED = (
     "a PX4 ULog (.ulg), a ROS 1 bag (.bag), a ROS 2 bag (a directory with metadata.yaml, or a .db3 or .mcap "
@@ -82,15 +91,19 @@ def detect_format(path: str | os.PathLike[str]) -> str:
         raise ValidationError(
             f"path {p.name!r} is a directory without metadata.yaml, .db3 or .mcap files; {_SUPPORTED}"
         )
+    if is_ros2_metadata(p):  # a ROS 2 bag's metadata.yaml, given for its directory
+        return "ros2"
     with p.open("rb") as fh:  # the magic numbers, or a text file's first lines
         head = fh.read(4096)
     kind = _magic_kind(head)
     suffix = p.suffix.lower()
     expected = _SUFFIX.get(suffix)
     if expected is not None and kind != expected:
+        what = "the file is damaged or not of that format"
+        if kind is not None:
+            what = "it is {}: name it {}".format(*_NAMES[kind])
         raise ValidationError(
-            f"{p.name}: a {suffix} file must start with {_MAGIC[expected]!r}; it starts with {head[:8]!r} "
-            "(the file is damaged or not of that format)"
+            f"{p.name}: a {suffix} file must start with {_MAGIC[expected]!r}; it starts with {head[:8]!r} ({what})"
         )
     if kind is not None:
         return {"mcap": "ros2", "sqlite": "ros2"}.get(kind, kind)
@@ -101,19 +114,6 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     raise ValidationError(
         f"{p.name}: cannot tell the format from the suffix {suffix!r} or the first bytes; {_SUPPORTED}"
     )
-
-
-def _ros2_target(p: Path) -> Path:
-    """What rosbags opens for a ROS 2 bag: the directory with metadata.yaml, or its one storage file."""
-    if p.is_file() or (p / "metadata.yaml").is_file():
-        return p
-    files = sorted([*p.glob("*.db3"), *p.glob("*.mcap")])
-    if len(files) != 1:
-        raise ValidationError(
-            f"path {p.name!r} must be a ROS 2 bag directory with metadata.yaml, or hold exactly one .db3 or .mcap "
-            f"file; it holds {', '.join(f.name for f in files)} and no metadata.yaml"
-        )
-    return files[0]
 
 
 def load_track(
@@ -189,7 +189,7 @@ def load_track(
     if fmt == "ros1":
         return read_rosbag(p, topic, index=index)
     if fmt == "ros2":
-        return read_rosbag(_ros2_target(p), topic, index=index)
+        return read_rosbag(p, topic, index=index)  # (a directory without metadata.yaml: its one storage file)
     if fmt == "euroc":
         return read_euroc(p)
     if fmt == "tum":

@@ -37,7 +37,7 @@ from ._mcap_salvage import ZSTD_MAGIC, salvage_mcap, zstd_decompress
 from ._samples import make_track
 from ._sqlite_salvage import salvage_sqlite
 
-__all__ = ["read_rosbag", "POSE_TYPES"]
+__all__ = ["read_rosbag", "POSE_TYPES", "ros2_target", "is_ros2_metadata"]
 
 #: Message types :func:`read_rosbag` turns into tracks (ROS 2 names; ROS 1 bags use the same types).
 POSE_TYPES = (
@@ -45,6 +45,8 @@ POSE_TYPES = (
     "geometry_msgs/msg/PoseWithCovarianceStamped",
     "nav_msgs/msg/Odometry",
     "geometry_msgs/msg/PoseArray",
+    "geometry_msgs/msg/TransformStamped",  # motion capture (vicon_bridge): the child frame's origin
+    "geometry_msgs/msg/PointStamped",  # a tracker's position alone
 )
 _POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 
@@ -63,6 +65,8 @@ def _choose_topic(topics: dict[str, tuple[str | None, int]], topic: str | None, 
     """The topic to read: the one asked for, or the only pose topic of the bag."""
     if topic is None:
         poses = [name for name, (typ, _) in topics.items() if typ in POSE_TYPES]
+        if len(poses) > 1:  # a topic recorded but never published is no choice (ros2 bag record -a lists those)
+            poses = [name for name in poses if topics[name][1] > 0] or poses
         if len(poses) == 1:
             return poses[0]
         why = "it has several" if poses else "it has none"
@@ -76,8 +80,13 @@ def _choose_topic(topics: dict[str, tuple[str | None, int]], topic: str | None, 
         if name in topics:
             typ = topics[name][0]
             if typ not in POSE_TYPES:
+                px4 = (
+                    " (PX4's own messages, bridged to ROS 2: read the flight's ULog instead)"
+                    if str(typ).startswith("px4_msgs/")
+                    else ""
+                )
                 raise ValidationError(
-                    f"topic {name!r} of {where} holds {typ}; a track needs one of {', '.join(POSE_TYPES)}"
+                    f"topic {name!r} of {where} holds {typ}; a track needs one of {', '.join(POSE_TYPES)}{px4}"
                 )
             return name
     raise ValidationError(f"topic must be a topic of {where}; got {topic!r}; topics present: {_listing(topics)}")
@@ -105,6 +114,10 @@ def _collect(messages: Iterable[tuple[Any, int]], msgtype: str, index: int | Non
                 pos.append(_point(msg.pose.position))
             elif msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":
                 pos.append(_point(msg.pose.pose.position))
+            elif msgtype == "geometry_msgs/msg/TransformStamped":
+                pos.append(_point(msg.transform.translation))
+            elif msgtype == "geometry_msgs/msg/PointStamped":
+                pos.append(_point(msg.point))
             elif msgtype == "nav_msgs/msg/Odometry":
                 pos.append(_point(msg.pose.pose.position))
                 vel.append(_point(msg.twist.twist.linear))
@@ -170,10 +183,12 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
     Parameters
     ----------
     path : path-like
-        A ROS 1 ``.bag`` file, a ROS 2 bag directory (with ``metadata.yaml``), or a ROS 2 storage file
-        (``.db3`` or ``.mcap``).
+        A ROS 1 ``.bag`` file, a ROS 2 bag directory (with ``metadata.yaml``) or its ``metadata.yaml``, or a
+        ROS 2 storage file (``.db3`` or ``.mcap``; a directory without ``metadata.yaml`` is read through its
+        one storage file).
     topic : str, optional
-        The topic; None reads the bag's only topic of a type in :data:`POSE_TYPES`.
+        The topic; None reads the bag's only topic of a type in :data:`POSE_TYPES` (of those with messages,
+        when several are listed but only one holds any).
     index : int, optional
         Which pose of a ``geometry_msgs/msg/PoseArray`` topic (one target of a multi-target log);
         messages without a pose at ``index`` are skipped with a warning. May be None when every message
@@ -184,7 +199,9 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
     Track
         ``times`` (N,) header stamps in seconds, ``positions`` (N, 3) in metres, in the frame named by
         ``header.frame_id`` ("unknown" when empty). ``nav_msgs/msg/Odometry`` also gives ``velocities``
-        (m/s) when its twist is in the header's frame (``child_frame_id`` empty or equal to it).
+        (m/s) when its twist is in the header's frame (``child_frame_id`` empty or equal to it). A
+        ``geometry_msgs/msg/TransformStamped`` gives its translation: where the ``child_frame_id`` (the body a
+        motion-capture system tracks) is in ``header.frame_id``.
 
     Raises
     ------
@@ -204,6 +221,7 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"path must name an existing bag (file or ROS 2 directory); got {str(p)!r}")
+    p = ros2_target(p)
     if index is not None:
         index = check_int("index", index, 0)
     is_ros1 = False
@@ -219,6 +237,31 @@ def read_rosbag(path: str | os.PathLike[str], topic: str | None = None, *, index
                 return _read_salvaged(p, topic, index, "it opens only files named *.bag", "cannot be opened by rosbags")
             return _read_rosbag(link, p, topic, index, is_ros1)
     return _read_rosbag(p, p, topic, index, is_ros1)
+
+
+def is_ros2_metadata(p: Path) -> bool:
+    """Whether ``p`` is a ROS 2 bag's ``metadata.yaml`` (which stands for its directory)."""
+    if p.name != "metadata.yaml" or not p.is_file():
+        return False
+    with p.open("rb") as fh:
+        return b"rosbag2_bagfile_information" in fh.read(4096)
+
+
+def ros2_target(p: Path) -> Path:
+    """What rosbags opens for a ROS 2 bag: the directory with metadata.yaml (given, or its metadata.yaml given),
+    a storage file, or the one storage file of a directory without metadata.yaml. Other paths are returned as
+    they are."""
+    if is_ros2_metadata(p):
+        return p.parent
+    if not p.is_dir() or (p / "metadata.yaml").is_file():
+        return p
+    files = sorted([*p.glob("*.db3"), *p.glob("*.mcap")])
+    if len(files) != 1:
+        raise ValidationError(
+            f"path {p.name!r} must be a ROS 2 bag directory with metadata.yaml, or hold exactly one .db3 or .mcap "
+            f"file; it holds {', '.join(f.name for f in files) or 'none'} and no metadata.yaml"
+        )
+    return files[0]
 
 
 def _stem(p: Path) -> str:

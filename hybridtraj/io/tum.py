@@ -41,15 +41,34 @@ def _existing(path: str | os.PathLike[str], what: str) -> Path:
     return p
 
 
-def _load_text(p: Path, delimiter: str | None, what: str, n: int) -> NDArray[np.str_]:
-    """The file's data rows as a (rows, columns) array of strings, comments dropped; a last row cut off while
-    the file was written is dropped with a warning (:func:`~hybridtraj.io._text.drop_cut_row`)."""
+def _load_text(p: Path, delimiter: str | None, what: str, n: int) -> list[str]:
+    """The file's data lines, comments dropped; a last row cut off while the file was written is dropped with a
+    warning (:func:`~hybridtraj.io._text.drop_cut_row`)."""
     lines, line_end = read_text(p, what)
-    rows = [_split(text, delimiter) for line in lines if (text := line.split("#")[0]).strip()]
+    data = [text for line in lines if (text := line.split("#")[0]).strip()]
     of = "the header's" if delimiter else "a row's"
-    rows = rows[:-2] + drop_cut_row(p, rows[-2:], n, line_end, stacklevel=4, of=of)  # n: the fields a row needs
-    if not rows:
+    tail = [_split(line, delimiter) for line in data[-2:]]
+    if len(drop_cut_row(p, tail, n, line_end, stacklevel=4, of=of)) < len(tail):  # n: the fields a row needs
+        data = data[:-1]
+    if not data:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the {what} file has no data rows")
+    return data
+
+
+def _numbers(lines: list[str], delimiter: str | None, n: int) -> NDArray[np.float64] | None:
+    """The rows as an (rows, n) array of numbers when every row holds ``n`` numbers (a file as it should be,
+    read in C: a large file in a fraction of the time and memory), else None (:func:`_cells` then finds and
+    names the fault, or reads the columns that are numbers)."""
+    try:
+        data = np.loadtxt(lines, delimiter=delimiter, ndmin=2, comments=None, dtype=np.float64)
+    except ValueError:
+        return None
+    return data if data.shape[1] == n else None
+
+
+def _cells(p: Path, lines: list[str], delimiter: str | None, what: str) -> NDArray[np.str_]:
+    """The data lines as a (rows, columns) array of strings; a ValidationError if their widths differ."""
+    rows = [_split(line, delimiter) for line in lines]
     widths = sorted({len(r) for r in rows})
     if len(widths) > 1:
         at = next(i for i, r in enumerate(rows) if len(r) != len(rows[0]))
@@ -100,14 +119,17 @@ def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
     """
     p = _existing(path, "TUM trajectory")
     scale = check_positive("time_scale", time_scale)
-    rows = _load_text(p, None, "TUM trajectory", _TUM_COLUMNS)
-    if rows.shape[1] != _TUM_COLUMNS:
-        comma = "," in rows[0, 0]
-        raise ValidationError(
-            f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw), separated by white space; "
-            f"got {rows.shape[1]}" + (f" (its rows hold commas{_CSV_HINT})" if comma else "")
-        )
-    data = _as_float(p, rows[:, :4], "t, x, y, z")
+    lines = _load_text(p, None, "TUM trajectory", _TUM_COLUMNS)
+    data = _numbers(lines, None, _TUM_COLUMNS)
+    if data is None:
+        rows = _cells(p, lines, None, "TUM trajectory")
+        if rows.shape[1] != _TUM_COLUMNS:
+            comma = "," in rows[0, 0]
+            raise ValidationError(
+                f"{p.name}: TUM rows must have {_TUM_COLUMNS} values (t x y z qx qy qz qw), separated by white "
+                f"space; got {rows.shape[1]}" + (f" (its rows hold commas{_CSV_HINT})" if comma else "")
+            )
+        data = _as_float(p, rows[:, :4], "t, x, y, z")  # (the orientation is not read: it may hold anything)
     return make_track(data[:, 0] * scale, data[:, 1:4], frame="world", name=p.stem, source=p.name)
 
 
@@ -126,7 +148,8 @@ def _euroc_names(p: Path) -> list[str]:
             f"{p.name}: a EuRoC CSV must start with a header line {EUROC_HEADER_START!r}; got {header[:60]!r}"
         )
     # "#timestamp [ns]", " p_RS_R_x [m]" -> "timestamp", "p_RS_R_x"
-    return [h.strip().lstrip("#").split("[")[0].strip() for h in header.split(",")]
+    names = [h.strip().lstrip("#").split("[")[0].strip() for h in header.split(",")]
+    return names[:-1] if len(names) > 1 and not names[-1] else names  # a separator after the last name
 
 
 def read_euroc(path: str | os.PathLike[str]) -> Track:
@@ -159,17 +182,31 @@ def read_euroc(path: str | os.PathLike[str]) -> Track:
         raise ValidationError(
             f"{p.name}: the EuRoC header must name {', '.join(pos_names)}; missing {', '.join(missing)}"
         )
-    rows = _load_text(p, ",", "EuRoC CSV", len(names))
-    if rows.shape[1] != len(names):
-        raise ValidationError(f"{p.name}: rows must have {len(names)} values like the header; got {rows.shape[1]}")
-    try:
-        ns = rows[:, 0].astype(np.int64)
-    except ValueError as exc:
-        raise ValidationError(f"{p.name}: the timestamp column must hold integer nanoseconds ({exc})") from None
-    times = (ns // 10**9).astype(np.float64) + (ns % 10**9).astype(np.float64) * 1e-9
+    lines = _load_text(p, ",", "EuRoC CSV", len(names))
     col = {n: i for i, n in enumerate(names)}
-    pos = _as_float(p, rows[:, [col[n] for n in pos_names]], "position")
     vel_names = ("v_RS_R_x", "v_RS_R_y", "v_RS_R_z")
-    vel = _as_float(p, rows[:, [col[n] for n in vel_names]], "velocity") if all(n in col for n in vel_names) else None
+    has_vel = all(n in col for n in vel_names)
+    numbers, ns = _numbers(lines, ",", len(names)), None
+    if numbers is not None:  # the stamps again, as integers: nanoseconds since 1970 need more digits than a float's
+        try:
+            ns = np.loadtxt(lines, delimiter=",", ndmin=1, comments=None, dtype=np.int64, usecols=0)
+        except ValueError:
+            ns = None
+    if numbers is not None and ns is not None:
+        pos = numbers[:, [col[n] for n in pos_names]]
+        vel = numbers[:, [col[n] for n in vel_names]] if has_vel else None
+    else:
+        rows = _cells(p, lines, ",", "EuRoC CSV")
+        if rows.shape[1] == len(names) + 1 and not any(rows[:, -1]):  # a separator after every row's last value
+            rows = rows[:, :-1]
+        if rows.shape[1] != len(names):
+            raise ValidationError(f"{p.name}: rows must have {len(names)} values like the header; got {rows.shape[1]}")
+        try:
+            ns = rows[:, 0].astype(np.int64)
+        except ValueError as exc:
+            raise ValidationError(f"{p.name}: the timestamp column must hold integer nanoseconds ({exc})") from None
+        pos = _as_float(p, rows[:, [col[n] for n in pos_names]], "position")
+        vel = _as_float(p, rows[:, [col[n] for n in vel_names]], "velocity") if has_vel else None
+    times = (ns // 10**9).astype(np.float64) + (ns % 10**9).astype(np.float64) * 1e-9
     hint = "EuRoC timestamps are integer nanoseconds, which the reader converts: this file's are in another unit"
     return make_track(times, pos, vel, frame="world", name=p.stem, source=p.name, unit_hint=hint)
