@@ -182,7 +182,8 @@ def test_a_failed_fit_leaves_no_stale_warm_start(monkeypatch):
         return dataclasses.replace(sol, success=False), cov
 
     monkeypatch.setattr(fc.mhe, "fit", failing)
-    fc.fit(t[None], p[None])
+    with pytest.warns(RuntimeWarning, match="IPOPT stopped without converging"):
+        fc.fit(t[None], p[None])
     assert fc._last is None
 
 

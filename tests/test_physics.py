@@ -449,13 +449,19 @@ def test_a_fit_that_does_not_converge_falls_back_on_the_front_end():
     tr = sim.track(0, noise_std=0.05, rng=np.random.default_rng(1))
     t, p = tr.times[::10][-21:][None], tr.positions[::10][-21:][None]
     fc = QuadrotorForecaster()
+    assert fc.mhe.last_stats is None  # (before the first fit: it was an AttributeError)
     fc.mhe.max_iter = 1  # not enough for IPOPT: the fit reports failure
     fc.mhe._build()
-    fitted = fc.fit(t, p)
+    # said, once per forecaster (a stream would say it at every sample): it was told only by the solutions
+    with pytest.warns(RuntimeWarning, match=r"IPOPT stopped without converging \(Maximum_Iterations_Exceeded"):
+        fitted = fc.fit(t, p)
     assert fitted.solutions == [None]
+    assert fc.mhe.last_stats == {"status": "Maximum_Iterations_Exceeded", "iterations": 1}
     st = fc.frontend.smooth_at(t - t[:, -1:], p - p[:, -1:], np.zeros((1, 1)))[0]
     np.testing.assert_allclose(fitted.state[0, 1], st[0, -1, :, 1], atol=1e-9)  # the smoothed velocity
-    f = fc.predict(t, p, t[:, -1:] + 0.1 * np.arange(1, 11))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # not a second time
+        f = fc.predict(t, p, t[:, -1:] + 0.1 * np.arange(1, 11))
     assert np.all(np.isfinite(f.positions)) and np.all(np.isfinite(f.position_cov))
 
 

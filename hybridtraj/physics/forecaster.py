@@ -168,6 +168,7 @@ class QuadrotorForecaster:
         self._last: tuple[float, FloatArray, MheSolution] | None = None  # (t_end, last position, solution)
         self._frame: tuple[FloatArray, FloatArray] | None = None  # set_frame's offsets for the next call
         self._warned = False  # whether the window's knots were found too sparse (warned once)
+        self._warned_fit = False  # whether a fit that did not converge was reported (warned once)
 
     def __repr__(self) -> str:
         return (
@@ -284,6 +285,17 @@ class QuadrotorForecaster:
                 sol, cov = self.mhe.fit(y, d, w, float(sigma_fit[b]), z0, arr, float(fit_stds[b]))
                 if not sol.success:
                     sol = None
+                    if not self._warned_fit:
+                        self._warned_fit = True  # once per forecaster, as above
+                        stats = self.mhe.last_stats or {}
+                        warnings.warn(
+                            f"QuadrotorForecaster: IPOPT stopped without converging ({stats.get('status')} after "
+                            f"{stats.get('iterations')} iterations, max_iter={self.mhe.max_iter}) on a history: the "
+                            "front end's state (and covariance) stands in for the fit there, and wherever it happens "
+                            "again (QuadrotorFit.solutions holds None for each; said once per forecaster)",
+                            RuntimeWarning,
+                            stacklevel=3,
+                        )
             if sol is None:
                 # too short a history for the fit to see a velocity, or IPOPT did not converge: the front
                 # end's smoothed state (and covariance) stands in, and the next fit starts cold

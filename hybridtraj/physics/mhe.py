@@ -148,6 +148,8 @@ class MovingHorizonEstimator:
         self.manoeuvre_std = check_positive("manoeuvre_std", manoeuvre_std)
         self.manoeuvre_time = check_positive("manoeuvre_time", manoeuvre_time)
         self.max_iter = check_int("max_iter", max_iter, 1)
+        #: IPOPT's ``return_status`` and ``iter_count`` of the latest :meth:`fit` (None before the first)
+        self.last_stats: dict[str, object] | None = None
         self._build()
 
     def __repr__(self) -> str:
