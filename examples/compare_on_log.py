@@ -23,31 +23,17 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from hybridtraj import ModelNotAvailableError, Predictor, load_track
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight
+from hybridtraj import ModelNotAvailableError, Predictor
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_family
 from hybridtraj.forecaster import Forecaster
-from hybridtraj.io import detect_format
 from hybridtraj.plotting import plot_evaluation
-from hybridtraj.types import Track
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
-from _args import number  # noqa: E402
+from _args import check_windows, figure, number, read_log  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 FLIGHTS = SHARED / "flights"
 VECTOR = SHARED / "vector" / "sim"
-
-
-def read_log(path: str | Path, topic: str | None = None) -> Track:
-    """A log as a z-up track: flight CSVs through load_flight (it turns the NED ansfl family into ENU)."""
-    from hybridtraj.io.ulog import ULOG_TOPICS
-
-    fmt = detect_format(path)
-    if fmt == "csv":
-        return load_flight(path)
-    if fmt == "ulog":  # a bag's pose topic (given for the bags among the logs) is no ULog topic
-        return load_track(path, topic if topic in ULOG_TOPICS else None)
-    return load_track(path, topic if fmt in ("ros1", "ros2") else None)
 
 
 def forecasters(vector_dir: Path | None, vector_models: Sequence[str]) -> dict[str, Forecaster]:
@@ -89,7 +75,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         default="vel_white_64x2,pos_white_64x2",
         help="comma-separated checkpoint names in --vector (default vel_white_64x2,pos_white_64x2)",
     )
-    ap.add_argument("--plot", default="compare_on_log.png", help="figure (and its _time companion) to write")
+    ap.add_argument(
+        "--plot", type=figure, default="compare_on_log.png", help="figure (and its _time companion) to write"
+    )
     ap.add_argument(
         "--threads", type=number(1, integer=True), default=1, help="torch threads for the networks (default 1)"
     )
@@ -105,6 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         flights = [(flight_family(p), read_log(p, args.topic)) for p in paths]
     except (OSError, ValueError, TypeError) as exc:  # a missing or unreadable log: a message, not a traceback
         ap.error(f"cannot read a log: {exc}")
+    check_windows(ap, paths, [tr for _, tr in flights])
     fcs = forecasters(args.vector, [s.strip() for s in args.vector_models.split(",") if s.strip()])
     print(f"{len(flights)} logs, {len(fcs)} methods, input noise {args.noise} m, every {args.stride} grid samples")
     ev = evaluate(

@@ -8,7 +8,7 @@ evaluation protocol (every 5th window, 0.05 m input noise). Both are compared as
 Kalman front end (``Predictor.load(path)`` would blend each with constant velocity). Errors are in metres::
 
     python examples/finetune_on_logs.py
-    python examples/finetune_on_logs.py --train a.csv b.ulg --val c.csv --test d.bag --model my.npz
+    python examples/finetune_on_logs.py --train a.csv b.ulg --val c.csv --test d.bag --topic /mocap/pose --model my.npz
 
 Training windows are made the way :func:`hybridtraj.learned.dataset.build_windows` makes them from
 simulated flights: resampled to 0.1 s, 21 + 10 samples, Gaussian noise of a level drawn per window
@@ -27,23 +27,17 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridtraj import ModelNotAvailableError, Predictor, load_track
+from hybridtraj import ModelNotAvailableError, Predictor
 from hybridtraj.estimators import KalmanFrontEnd
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight, make_windows, resample
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, make_windows, resample
 from hybridtraj.forecaster import Forecaster
-from hybridtraj.io import detect_format
 from hybridtraj.plotting import plot_horizon
 from hybridtraj.types import Track
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
-from _args import number  # noqa: E402
+from _args import check_windows, figure, number, output_file, read_log  # noqa: E402
 
 FLIGHTS = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights"
-
-
-def read_log(path: str | Path) -> Track:
-    """A log as a z-up track: flight CSVs through load_flight (it turns the NED ansfl family into ENU)."""
-    return load_flight(path) if detect_format(path) == "csv" else load_track(path)
 
 
 def windows_from_logs(
@@ -148,7 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--train", nargs="*", default=None, help=f"training logs (default: euroc_MH_* in {FLIGHTS})")
     ap.add_argument("--val", nargs="*", default=None, help="validation logs (default: the last training log)")
     ap.add_argument("--test", nargs="*", default=None, help=f"held-out logs (default: euroc_V* in {FLIGHTS})")
-    ap.add_argument("--epochs", type=number(1, integer=True), default=2)
+    ap.add_argument("--topic", default=None, help="pose topic of bags, or the ULog topic")
+    ap.add_argument("--epochs", type=number(1, integer=True), default=2, help="epochs of fine-tuning (default 2)")
     ap.add_argument(
         "--lr", type=number(0, above=True), default=1e-4, help="learning rate (default 1e-4, a tenth of training's)"
     )
@@ -157,8 +152,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--noise", type=number(0), default=0.05, help="input noise of the evaluation (m); default 0.05")
     ap.add_argument("--seed", type=number(0, integer=True), default=0)
-    ap.add_argument("--out", default="finetuned.npz", help="where to save the fine-tuned checkpoint")
-    ap.add_argument("--plot", default="finetune_on_logs.png", help="figure to write")
+    ap.add_argument("--out", type=output_file, default="finetuned.npz", help="where to save the fine-tuned checkpoint")
+    ap.add_argument("--plot", type=figure, default="finetune_on_logs.png", help="figure to write")
     ap.add_argument(
         "--threads",
         type=number(1, integer=True),
@@ -193,9 +188,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"validation on {', '.join(p.name for p in val)}; evaluation on {', '.join(p.name for p in test)}")
 
     try:  # every log read before any work: a missing or unreadable one is a message, not a traceback
-        train_tracks, val_tracks, test_tracks = ([read_log(p) for p in paths] for paths in (train, val, test))
+        train_tracks, val_tracks, test_tracks = (
+            [read_log(p, args.topic) for p in paths] for paths in (train, val, test)
+        )
     except (OSError, ValueError, TypeError) as exc:
         ap.error(f"cannot read a log: {exc}")
+    check_windows(ap, test, test_tracks, "--test ")  # before the training (before: nan scores after it)
 
     t0 = time.time()
     frontend = KalmanFrontEnd()

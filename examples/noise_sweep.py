@@ -14,6 +14,7 @@ It prints the RMSE (mean over families, metres) per method and noise level and w
 
     python examples/noise_sweep.py                  # the flights of ../shared/data/flights
     python examples/noise_sweep.py my_log.csv --noise 0,0.1
+    python examples/noise_sweep.py run.bag --topic /mocap/pose
 """
 
 from __future__ import annotations
@@ -25,15 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-from hybridtraj import ModelNotAvailableError, Predictor, load_track
-from hybridtraj.evaluation import InputCorruption, evaluate, flight_family, load_flight
+from hybridtraj import ModelNotAvailableError, Predictor
+from hybridtraj.evaluation import InputCorruption, evaluate, flight_family
 from hybridtraj.forecaster import Forecaster
-from hybridtraj.io import detect_format
 from hybridtraj.plotting import plot_noise_sweep
-from hybridtraj.types import Forecast, Track
+from hybridtraj.types import Forecast
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
-from _args import noise_levels, number  # noqa: E402
+from _args import check_windows, figure, noise_levels, number, read_log  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 FLIGHTS = SHARED / "flights"
@@ -51,11 +51,6 @@ class RawCV:
         v = (positions[:, -1] - positions[:, -2]) / (times[:, -1] - times[:, -2])[:, None]
         pos = positions[:, -1][:, None] + v[:, None] * (future_times - times[:, -1:])[..., None]
         return Forecast(future_times, pos, np.broadcast_to(v[:, None], pos.shape), None, self.name)
-
-
-def read_log(path: str | Path) -> Track:
-    """A log as a z-up track: flight CSVs through load_flight (it turns the NED ansfl family into ENU)."""
-    return load_flight(path) if detect_format(path) == "csv" else load_track(path)
 
 
 def forecasters(vector: Path | None) -> dict[str, Forecaster]:
@@ -80,7 +75,8 @@ def forecasters(vector: Path | None) -> dict[str, Forecaster]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("logs", nargs="*", help=f"log files (default: the CSVs in {FLIGHTS})")
+    ap.add_argument("logs", nargs="*", help=f"log files or ROS 2 bag folders (default: the CSVs in {FLIGHTS})")
+    ap.add_argument("--topic", default=None, help="pose topic of bags, or the ULog topic")
     ap.add_argument(
         "--noise", type=noise_levels, default=",".join(f"{v:g}" for v in NOISE), help="comma-separated noise levels (m)"
     )
@@ -89,7 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--seed", type=number(0, integer=True), default=0)
     ap.add_argument("--vector", type=Path, default=VECTOR, help=f"published velocity checkpoint (default {VECTOR})")
-    ap.add_argument("--plot", default="noise_sweep.png", help="figure to write")
+    ap.add_argument("--plot", type=figure, default="noise_sweep.png", help="figure to write")
     ap.add_argument(
         "--threads", type=number(1, integer=True), default=1, help="torch threads for the networks (default 1)"
     )
@@ -103,9 +99,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.error(f"give log files (no flights found in {FLIGHTS})")
     levels = args.noise
     try:
-        flights = [(flight_family(p), read_log(p)) for p in paths]
+        flights = [(flight_family(p), read_log(p, args.topic)) for p in paths]
     except (OSError, ValueError, TypeError) as exc:  # a missing or unreadable log: a message, not a traceback
         ap.error(f"cannot read a log: {exc}")
+    check_windows(ap, paths, [tr for _, tr in flights])
     fcs = forecasters(args.vector)
     rmse: dict[str, list[float]] = {m: [] for m in fcs}
     for sigma in levels:

@@ -15,6 +15,7 @@ writes the comparison figures for four of the methods::
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,7 +28,7 @@ from hybridtraj.forecaster import Forecaster
 from hybridtraj.plotting import plot_evaluation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the examples' own _args
-from _args import noise_levels, number  # noqa: E402
+from _args import figure, noise_levels, number  # noqa: E402
 
 VECTOR = Path(__file__).resolve().parents[2] / "shared" / "data" / "vector"
 CENTRE = np.array([-100.0, 0.0, 10.0])
@@ -84,13 +85,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--noise", type=noise_levels, default="0,0.05", help="comma-separated input noise levels (m); default 0,0.05"
     )
     ap.add_argument("--seed", type=number(0, integer=True), default=0)
-    ap.add_argument("--plot", default="out_of_distribution.png", help="figure (and its _time companion) to write")
+    ap.add_argument(
+        "--plot", type=figure, default="out_of_distribution.png", help="figure (and its _time companion) to write"
+    )
     ap.add_argument(
         "--threads", type=number(1, integer=True), default=1, help="torch threads for the networks (default 1)"
     )
     args = ap.parse_args(argv)
-    if not args.duration >= 3.1:
-        ap.error(f"--duration must be at least 3.1 s (one window: 2 s of history and 1 s ahead); got {args.duration}")
+    if not 3.1 <= args.duration < math.inf:  # inf: an OverflowError before
+        ap.error(
+            "--duration must be finite and at least 3.1 s (one window: 2 s of history and 1 s ahead); "
+            f"got {args.duration}"
+        )
     import torch
 
     torch.set_num_threads(args.threads)  # small batches: one thread is fastest, and far faster on a busy machine

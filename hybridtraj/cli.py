@@ -80,6 +80,10 @@ def _output(path: str | None, option: str, *, folder: bool = False, plot: bool =
     wanted, a parent that cannot be created, a plot format matplotlib does not write."""
     if path is None:
         return
+    if not path:  # Path("") is the current folder: "got a directory" would mislead
+        raise SystemExit(
+            f"hybridtraj: {option}: expected a {'folder' if folder else 'file to write'}; got an empty path"
+        )
     p = Path(path)
     try:
         is_dir, exists = p.is_dir(), p.exists()
@@ -600,7 +604,10 @@ def _parser() -> argparse.ArgumentParser:
             "and ensemble only when named)",
         )
         sp.add_argument(
-            "--noise", type=_finite_non_negative, default=0.05, help="Gaussian noise added to the inputs (m)"
+            "--noise",
+            type=_finite_non_negative,
+            default=0.05,
+            help="standard deviation of the Gaussian noise added to the inputs (m; default 0.05)",
         )
         sp.add_argument("--seed", type=_seed, default=0)
         sp.add_argument("--json", default=None, help="write the figures as JSON here")
@@ -609,11 +616,12 @@ def _parser() -> argparse.ArgumentParser:
             default=plot_default,
             help="write figures (PNG/PDF/SVG by the suffix): PATH gets the longest flight's busiest 12 s in 3-D "
             "with forecasts and the error against horizon; PATH with _time before the suffix (out.png -> "
-            "out_time.png) gets that flight's 1 s error of every method and its true speed against time",
+            "out_time.png) gets that flight's 1 s error of every method and its true speed against time"
+            + (f" (default {plot_default})" if plot_default else " (default: no figures)"),
         )
 
     d = sub.add_parser("demo", help="compare the forecasters on flights the package simulates")
-    d.add_argument("--flights", type=_positive_int, default=2, help="flights of each kind")
+    d.add_argument("--flights", type=_positive_int, default=2, help="flights of each kind (default 2)")
     common(d, "hybridtraj_demo.png")
     d.set_defaults(func=_cmd_demo)
 
@@ -625,7 +633,9 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="topic of the bags, and/or (given again) vehicle_local_position or vehicle_odometry for ULog files",
     )
-    c.add_argument("--stride", type=_positive_int, default=1, help="grid samples between windows (1: every window)")
+    c.add_argument(
+        "--stride", type=_positive_int, default=1, help="grid samples between windows (default 1: every window)"
+    )
     _time_scale_option(c)
     _index_option(c)
     common(c, None)
@@ -645,9 +655,11 @@ def _parser() -> argparse.ArgumentParser:
     pr.set_defaults(func=_cmd_predict)
 
     s = sub.add_parser("simulate", help="write simulated flights to a .npz file")
-    s.add_argument("--flights", type=_positive_int, default=5000)
-    s.add_argument("--duration", type=_positive_number, default=60.0, help="seconds per flight")
-    s.add_argument("--rate", type=_positive_number, default=100.0, help="Hz")
+    s.add_argument("--flights", type=_positive_int, default=5000, help="flights to simulate (default 5000)")
+    s.add_argument(
+        "--duration", type=_positive_number, default=60.0, help="seconds per flight (3 at least; default 60)"
+    )
+    s.add_argument("--rate", type=_positive_number, default=100.0, help="Hz (a multiple of 10; default 100)")
     s.add_argument("--seed", type=_seed, default=0)
     s.add_argument(
         "--vehicle",
@@ -676,7 +688,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--absolute", action="store_true", help="predict absolute velocities, not residuals")
     t.add_argument("--baseline", default="cv", choices=["cv", "quadrotor"], help="what the residuals correct")
     t.add_argument("--normalisation", default="white", choices=["white", "max"])
-    t.add_argument("--epochs", type=_positive_int, default=200)
+    t.add_argument(
+        "--epochs", type=_positive_int, default=200, help="most epochs (early stopping may end sooner; default 200)"
+    )
     t.add_argument("--batch-size", type=_positive_int, default=256)
     t.add_argument("--max-minutes", type=_positive_number, default=None)
     t.add_argument("--threads", type=_positive_int, default=None, help="CPU threads torch trains with (default 2)")
@@ -750,8 +764,8 @@ def _parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("grid", help="train the VECTOR paper's 24 configurations (hours on a CPU)")
     g.add_argument("--out", required=True, help="folder for checkpoints and grid.json")
-    g.add_argument("--flights", type=_positive_int, default=5000)
-    g.add_argument("--epochs", type=_positive_int, default=200)
+    g.add_argument("--flights", type=_positive_int, default=5000, help="flights to simulate (default 5000)")
+    g.add_argument("--epochs", type=_positive_int, default=200, help="most epochs per configuration (default 200)")
     g.add_argument("--max-minutes", type=_positive_number, default=None, help="per configuration")
     g.add_argument("--seed", type=_seed, default=0)
     g.add_argument("--quiet", action="store_true")
