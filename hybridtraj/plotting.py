@@ -275,9 +275,12 @@ def _draw_time(
     truth: tuple[FloatArray, FloatArray],
     span: tuple[float, float],
     smooth: float,
+    t0: float = 0.0,
 ) -> None:
-    """(c): each method's error at the horizon against the time the forecast was made, and the true speed below."""
+    """(c): each method's error at the horizon against the time the forecast was made, and the true speed below;
+    times from ``t0``, the flight's first sample (a log's stamps may be Unix times)."""
     ax_e, ax_v = axes
+    span = (span[0] - t0, span[1] - t0)
     methods = evaluation.methods
     score = evaluation.families[family]
     series = {}
@@ -285,7 +288,7 @@ def _draw_time(
         s = score[m]
         mask = s.flight == i if s.flight is not None else np.ones(s.fde.shape[0], dtype=bool)
         t = np.asarray(
-            s.time[mask] if s.time is not None else np.arange(int(mask.sum())) * evaluation.dt * evaluation.stride,
+            s.time[mask] - t0 if s.time is not None else np.arange(int(mask.sum())) * evaluation.dt * evaluation.stride,
             float,
         )
         e = s.fde[mask]
@@ -320,6 +323,7 @@ def _draw_time(
         alignment="left",
     )
     gt, speed = truth
+    gt = gt - t0
     ax_v.plot(gt, speed, color="k", lw=1.0)
     ax_v.axvspan(*span, color="0.88", zorder=0)
     ax_v.set_ylabel("true speed (m/s)")
@@ -426,7 +430,11 @@ def plot_evaluation(
         gs = fig.add_gridspec(2, 2, width_ratios=[1.15, 1.0], height_ratios=[1.0, 0.045 * key_rows + 0.03])
         ax3 = fig.add_subplot(gs[0, 0], projection="3d")
         handles = _draw_forecasts_3d(ax3, gp[inside], (a, b), clean.hist_p[rows, -1], forecasts)
-        ax3.set_title(f"(a) {name}: {horizon:.3g} s forecasts every {spacing:.3g} s, t = {a:.1f}-{b:.1f} s")
+        t0 = float(gt[0])  # times in the flight: a log's stamps may be Unix times (1.7e9 s)
+        ax3.set_title(
+            f"(a) {name}: {horizon:.3g} s forecasts every {spacing:.3g} s, "
+            f"t = {a - t0:.1f}-{b - t0:.1f} s in the flight"
+        )
         ax = fig.add_subplot(gs[0, 1])
         lines = _draw_horizon(ax, evaluation)
         ax.set_title(f"(b) error against horizon\n{_noise_note(evaluation)}")
@@ -441,7 +449,7 @@ def plot_evaluation(
 
         fig = _figure(figsize=(10.0, 5.6), layout="constrained")
         axes = fig.subplots(2, 1, sharex=True, height_ratios=[2.2, 1.0])
-        _draw_time(axes, evaluation, family, i, (gt, speed), (a, b), smooth)
+        _draw_time(axes, evaluation, family, i, (gt, speed), (a, b), smooth, t0)
         fig.suptitle(
             (f"{title}\n" if title else "")
             + f"{name}: {horizon:.3g} s forecasts over the flight (input noise {evaluation.corruption.noise_std:g} m)"
