@@ -4,10 +4,31 @@
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
+
+
+def read_with_warnings(
+    path: Path, reader: Callable[..., object] | None = None, **kw: object
+) -> tuple[object, list[str]]:
+    """What ``reader`` (default :func:`hybridtraj.load_track`) reads from ``path``, and its warnings' messages."""
+    if reader is None:
+        from hybridtraj import load_track as reader
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        tr = reader(path, **kw)
+    return tr, [str(w.message) for w in record]
+
+
+def write_file(tmp_path: Path, name: str, content: str | bytes) -> Path:
+    """``content`` written to ``tmp_path / name`` (text as UTF-8)."""
+    p = tmp_path / name
+    p.write_bytes(content if isinstance(content, bytes) else content.encode())
+    return p
+
 
 _CODES = {"uint64_t": "Q", "float": "f", "double": "d", "uint8_t": "B", "bool": "?", "int32_t": "i"}
 

@@ -5,29 +5,17 @@ warning that says what was repaired) or fails with a ValidationError that names 
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
-from _logs import LOCAL_POSITION_FIELDS, Msgs, write_ros2_bag, write_ulog
+from _logs import LOCAL_POSITION_FIELDS, Msgs, read_with_warnings, write_file, write_ros2_bag, write_ulog
 
 from hybridtraj import ValidationError, load_track
 from hybridtraj.io import detect_format, read_csv, read_tum, read_ulog
 from hybridtraj.io._samples import MAX_MEDIAN_STEP, make_track
 
-
-def _read(path, **kw):
-    """The track and the warnings' messages."""
-    with warnings.catch_warnings(record=True) as record:
-        warnings.simplefilter("always")
-        tr = load_track(path, **kw)
-    return tr, [str(w.message) for w in record]
-
-
-def _write(tmp_path: Path, name: str, content: str | bytes) -> Path:
-    p = tmp_path / name
-    p.write_bytes(content if isinstance(content, bytes) else content.encode())
-    return p
+_read = read_with_warnings
+_write = write_file
 
 
 # ------------------------------------------------------------------------------------------------- CSV

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _logs import Msgs, typestore, write_ros2_bag
+from _logs import Msgs, read_with_warnings, typestore, write_file, write_ros2_bag
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -25,18 +25,8 @@ from hybridtraj.io import tum as tum_module
 BASE_NS = 1_700_000_000 * 10**9
 
 
-def _read(path, reader=load_track, **kw):
-    """The track and the warnings' messages."""
-    with warnings.catch_warnings(record=True) as record:
-        warnings.simplefilter("always")
-        tr = reader(path, **kw)
-    return tr, [str(w.message) for w in record]
-
-
-def _write(tmp_path: Path, name: str, content: str | bytes) -> Path:
-    p = tmp_path / name
-    p.write_bytes(content if isinstance(content, bytes) else content.encode())
-    return p
+_read = read_with_warnings
+_write = write_file
 
 
 ROWS = "0,1,2,3\n0.1,2,3,4\n0.2,3,4,5\n"
