@@ -14,6 +14,9 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import NDArray
+
 from ..exceptions import ValidationError
 
 __all__ = ["read_text", "drop_cut_row"]
@@ -43,6 +46,17 @@ def _number(field: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+def number_block(lines: list[str], delimiter: str | None, n: int) -> NDArray[np.float64] | None:
+    """The data lines as an (rows, n) array when every row holds ``n`` numbers (a file as it should be, read
+    in C: a large file in a fraction of the time and memory of a reader's row-by-row path), else None (that
+    path then finds and names the fault, or reads the columns that are numbers)."""
+    try:
+        data = np.loadtxt(lines, delimiter=delimiter, ndmin=2, comments=None, dtype=np.float64)
+    except ValueError:
+        return None
+    return data if data.shape[1] == n else None
 
 
 def _tail(row: list[str]) -> str:

@@ -24,7 +24,7 @@ from .._validation import check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
-from ._text import _number, drop_cut_row, read_text
+from ._text import _number, drop_cut_row, number_block, read_text
 
 __all__ = ["read_csv"]
 
@@ -121,7 +121,7 @@ def read_csv(
         lines = lines[:-1]
     if not lines:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the file has no data rows")
-    data = _numbers(lines, delimiter, len(names))
+    data = number_block(lines, delimiter, len(names))
     if data is None:  # not a block of the header's count of numbers: every row is looked at
         data = _careful(p, lines, delimiter, names, header, used)
     t = data[:, at[time_column]] * scale
@@ -167,16 +167,6 @@ def _header_line(text: list[str], needed: tuple[str, ...]) -> int | None:
     if first is not None and (named is None or all(_matches(_names(text[first].strip())[1], c) for c in needed)):
         return first
     return named
-
-
-def _numbers(lines: list[str], delimiter: str | None, n: int) -> np.ndarray | None:
-    """The rows as a (rows, n) array when every row holds ``n`` numbers (a file as it should be, read in C: a
-    large file in a fraction of the time and memory of :func:`_careful`), else None."""
-    try:
-        data = np.loadtxt(lines, delimiter=delimiter, ndmin=2, comments=None, dtype=np.float64)
-    except ValueError:
-        return None
-    return data if data.shape[1] == n else None
 
 
 def _careful(

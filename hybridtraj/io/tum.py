@@ -23,7 +23,7 @@ from .._validation import check_positive
 from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
-from ._text import drop_cut_row, read_text
+from ._text import drop_cut_row, number_block, read_text
 
 __all__ = ["read_tum", "read_euroc", "EUROC_HEADER_START", "is_euroc_header"]
 
@@ -53,17 +53,6 @@ def _load_text(p: Path, delimiter: str | None, what: str, n: int) -> list[str]:
     if not data:
         raise ValidationError(f"{p.name}: a track needs at least 1 valid sample; the {what} file has no data rows")
     return data
-
-
-def _numbers(lines: list[str], delimiter: str | None, n: int) -> NDArray[np.float64] | None:
-    """The rows as an (rows, n) array of numbers when every row holds ``n`` numbers (a file as it should be,
-    read in C: a large file in a fraction of the time and memory), else None (:func:`_cells` then finds and
-    names the fault, or reads the columns that are numbers)."""
-    try:
-        data = np.loadtxt(lines, delimiter=delimiter, ndmin=2, comments=None, dtype=np.float64)
-    except ValueError:
-        return None
-    return data if data.shape[1] == n else None
 
 
 def _cells(p: Path, lines: list[str], delimiter: str | None, what: str) -> NDArray[np.str_]:
@@ -120,7 +109,7 @@ def read_tum(path: str | os.PathLike[str], *, time_scale: float = 1.0) -> Track:
     p = _existing(path, "TUM trajectory")
     scale = check_positive("time_scale", time_scale)
     lines = _load_text(p, None, "TUM trajectory", _TUM_COLUMNS)
-    data = _numbers(lines, None, _TUM_COLUMNS)
+    data = number_block(lines, None, _TUM_COLUMNS)
     if data is None:
         rows = _cells(p, lines, None, "TUM trajectory")
         if rows.shape[1] != _TUM_COLUMNS:
@@ -186,7 +175,7 @@ def read_euroc(path: str | os.PathLike[str]) -> Track:
     col = {n: i for i, n in enumerate(names)}
     vel_names = ("v_RS_R_x", "v_RS_R_y", "v_RS_R_z")
     has_vel = all(n in col for n in vel_names)
-    numbers, ns = _numbers(lines, ",", len(names)), None
+    numbers, ns = number_block(lines, ",", len(names)), None
     if numbers is not None:  # the stamps again, as integers: nanoseconds since 1970 need more digits than a float's
         try:
             ns = np.loadtxt(lines, delimiter=",", ndmin=1, comments=None, dtype=np.int64, usecols=0)
