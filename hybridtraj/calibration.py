@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.optimize import minimize
 
+from ._validation import check_int, check_positive
 from .baselines.kinematic import KinematicForecaster, VarianceParts
 from .evaluation import InputCorruption, corrupt_windows, make_windows, resample
 from .exceptions import ValidationError
@@ -61,14 +62,16 @@ def fit_weights(
     seed: int = 0,
 ) -> tuple[float, float, float, float]:
     """Fit the variance weights of a ``kind`` ("cv" or "ca") forecaster on (kind, Track) flights, scaled so
-    that the 95% ellipsoid 1 s ahead holds the truth in a share ``target`` (in (0, 1)) of windows at 0.05 m of
-    noise; a warning says when no scale within e^-3 to e^3 of the likelihood fit reaches it."""
+    that the 95% ellipsoid 1 s ahead holds the truth in at least a share ``target`` (in (0, 1)) of windows at
+    0.05 m of noise (the mean over the flights' kinds of each kind's share, as the protocol averages families);
+    a warning says when no scale within e^-3 to e^3 of the likelihood fit reaches it."""
     if isinstance(target, bool) or not isinstance(target, (int, float, np.integer, np.floating)):
         raise TypeError(f"target must be a coverage share, a real number in (0, 1); got {type(target).__name__}")
     if not 0.0 < float(target) < 1.0:
         raise ValidationError(f"target must be a coverage share in (0, 1); got {target!r}")
     flights = list(flights)  # read more than once below: a generator would be spent after the first noise level
-    noise_levels = list(noise_levels)
+    noise_levels = [check_positive(f"noise_levels[{i}]", s, allow_zero=True) for i, s in enumerate(noise_levels)]
+    check_int("seed", seed, 0)  # numpy's own refusal of -1 or 0.5 did not say which argument
     for i, item in enumerate(flights):
         if not (isinstance(item, tuple) and len(item) == 2 and isinstance(item[1], Track)):
             raise TypeError(f"flights[{i}] must be a (kind, Track) pair; got {type(item).__name__}")

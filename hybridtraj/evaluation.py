@@ -15,7 +15,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,11 +31,13 @@ from ._validation import (
     check_rng,
     check_shape,
     check_share,
+    check_times,
+    describe,
 )
 from .exceptions import ValidationError
 from .forecaster import Forecaster
 from .io.csv import read_csv
-from .types import Track
+from .types import Forecast, Track
 
 __all__ = [
     "flight_family",
@@ -149,9 +151,9 @@ def make_windows(
     Parameters
     ----------
     times : (M,) array_like
-        Grid times (s), finite (as :func:`resample` returns them).
+        Grid times (s), finite and strictly increasing (as :func:`resample` returns them).
     positions : (M, 3) array_like
-        Positions at those times (m).
+        Positions at those times (m), finite.
     history : int
         Samples of each window's history, >= 2.
     horizon : int
@@ -171,7 +173,8 @@ def make_windows(
     positions = as_float_array("positions", positions)
     check_shape("times", times, (None,))
     check_shape("positions", positions, (times.shape[0], 3), f"to match times (N={times.shape[0]})")
-    check_finite("times", times)
+    check_times("times", times, min_len=0)  # finite, increasing: unsorted times gave windows no forecaster takes
+    check_finite("positions", positions)
     L = history + horizon
     M = times.shape[0]
     if M < L:
@@ -318,6 +321,9 @@ def flight_windows(
     corrupted : Windows
         The same windows with corrupted histories (:func:`corrupt_windows`).
     """
+    if not isinstance(track, Track):
+        raise TypeError(f"track must be a Track; got {describe(track)}")
+    check_int("seed", seed, 0)  # numpy's own refusal of -1 or 0.5 did not say which argument
     gt, gp = resample(track, dt)
     win = make_windows(gt, gp, history, horizon, stride)
     return win, corrupt_windows(win, corruption, np.random.default_rng(seed), raw=track)
@@ -341,7 +347,8 @@ def dirty_input_report(
     forecasters : mapping of name to Forecaster
         The methods, each scored in ``clean`` under the same name.
     flights : sequence of (family, Track)
-        The flights ``clean`` was evaluated on.
+        The flights ``clean`` was evaluated on (a ValidationError when their windows per family are not
+        ``clean.windows``).
     clean : Evaluation
         The evaluation of ``forecasters`` on ``flights`` at 0.05 m of noise and no other corruption.
     stride : int or None
@@ -365,6 +372,16 @@ def dirty_input_report(
     missing = [m for m in forecasters if m not in clean.methods]
     if missing:
         raise ValidationError(f"clean has no score for {missing} (it has {clean.methods})")
+    flights = _check_flights(flights)
+    counts: dict[str, int] = {}
+    for family, track in flights:  # cheap: the windows' count, before the forecasts
+        n = len(make_windows(*resample(track, clean.dt), clean.history, clean.horizon, clean.stride))
+        if n:
+            counts[family] = counts.get(family, 0) + n
+    if counts != clean.windows:  # other flights: each ratio would compare different windows
+        raise ValidationError(
+            f"flights must be those clean was evaluated on; they give the windows {counts}, clean has {clean.windows}"
+        )
     lines = []
     for label, cor in (
         ("20% dropped + jitter +-30 ms", InputCorruption(noise_std=0.05, drop_fraction=0.2, jitter=0.03)),
@@ -411,7 +428,7 @@ class MethodScore:
 
     @property
     def summary(self) -> dict[str, object]:
-        """Means over windows."""
+        """Means over windows of rmse, ade, fde and coverage; rmse_by_step: the RMSE over windows at each step."""
         return {
             "rmse": float(np.mean(self.rmse)),
             "ade": float(np.mean(self.ade)),
@@ -474,6 +491,11 @@ class Evaluation:
         return {f: float(self.families[f][method].summary[metric]) for f in self.families}  # type: ignore[arg-type]
 
     def _check_method(self, method: str) -> None:
+        if not self.families:  # the mean over no family was NaN, for any method name
+            raise ValidationError(
+                f"method {method!r} has no score: the evaluation holds no windows (every flight is shorter than "
+                f"{self.history} + {self.horizon} grid samples of {self.dt:g} s, or there were no flights)"
+            )
         missing = [f for f in self.families if method not in self.families[f]]
         if missing:
             raise ValidationError(
@@ -494,7 +516,7 @@ class Evaluation:
         return float(np.mean(list(self.family_metric(method, metric).values())))
 
     def table(self, metrics_: Sequence[str] = ("rmse", "coverage")) -> str:
-        """A plain-text table: one row per method, one column per family and metric, then the mean.
+        """A plain-text table, one block per metric: a row per method, a column per family, then the mean.
 
         Parameters
         ----------
@@ -548,6 +570,38 @@ class Evaluation:
         return "\n".join(lines)
 
 
+def _check_flights(flights: object) -> list[tuple[str, Track]]:
+    """``flights`` as a list of (family, Track) pairs, or the TypeError that says which item is not one."""
+    if isinstance(flights, (str, bytes, Track)) or not isinstance(flights, Iterable):
+        raise TypeError(f"flights must be a sequence of (family, Track) pairs; got {describe(flights)}")
+    out = list(flights)
+    for i, item in enumerate(out):
+        pair = isinstance(item, (tuple, list)) and len(item) == 2
+        if not (pair and isinstance(item[0], str) and isinstance(item[1], Track)):
+            raise TypeError(
+                f"flights[{i}] must be a (family, Track) pair, family a str (see flight_family); got {describe(item)}"
+            )
+    return [(str(f), tr) for f, tr in out]
+
+
+def _check_forecast(name: str, fcst: object, windows: Windows) -> None:
+    """Refuse a forecast of another shape, or at other times, than the windows' futures it was asked for (its
+    errors would be measured against the truth at the asked times)."""
+    asked = windows.fut_t
+    got = getattr(fcst, "times", None)
+    if not isinstance(fcst, Forecast) or got is None:
+        raise TypeError(f"forecaster {name!r} must return a Forecast from predict(); got {describe(fcst)}")
+    ref = windows.hist_t[:, -1:]
+    tol = 1e-9 * np.maximum(1.0, np.abs(asked - ref)) + 8 * np.spacing(np.abs(asked))
+    bad_shape = got.shape != asked.shape or fcst.positions.shape != windows.fut_p.shape
+    if bad_shape or not np.all(np.abs(got - asked) <= tol):
+        shown = f"positions of shape {fcst.positions.shape}" if bad_shape else f"times {got.ravel()[:3].tolist()}..."
+        raise ValidationError(
+            f"forecaster {name!r} must answer at the {asked.shape} future times it was asked for "
+            f"({asked.ravel()[:3].tolist()}...); got {shown}"
+        )
+
+
 def evaluate(
     forecasters: Mapping[str, Forecaster],
     flights: Sequence[tuple[str, Track]],
@@ -587,10 +641,26 @@ def evaluate(
     Returns
     -------
     Evaluation
-        Per family and method the per-window figures, with each window's time and flight index.
+        Per family and method the per-window figures, with each window's time and flight index (no family
+        when no flight is long enough for a window: its scores then raise).
+
+    Raises
+    ------
+    TypeError
+        ``forecasters`` is not a mapping, an item of ``flights`` not a (family, Track) pair, or a forecaster
+        returns something else than a Forecast.
+    ValidationError
+        A bad ``seed``, ``stride``, ``dt``, ``history`` or ``horizon``, or a forecast at other times (or of
+        another shape) than the windows' futures it was asked for.
     """
     from tqdm import tqdm
 
+    flights = _check_flights(flights)
+    if not isinstance(forecasters, Mapping):
+        raise TypeError(
+            f"forecasters must be a mapping of name to Forecaster ({{'cv': ...}}); got {describe(forecasters)}"
+        )
+    check_int("seed", seed, 0)
     ev = Evaluation(corruption, seed=seed, stride=stride, dt=dt, history=history, horizon=horizon)
     per_family: dict[str, list[tuple[Windows, dict[str, tuple], FloatArray, np.ndarray]]] = {}
     bar = tqdm(total=len(flights) * len(forecasters), desc="forecasts", unit="run", disable=None if progress else True)
@@ -605,6 +675,7 @@ def evaluate(
         for name, fc in forecasters.items():
             bar.set_postfix_str(f"{track.name or f'flight {i}'}: {name}", refresh=False)
             fcst = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
+            _check_forecast(name, fcst, cw)
             out[name] = (fcst.positions, fcst.position_cov)
             bar.update(1)
         per_family.setdefault(family, []).append((cw, out, win.hist_t[:, -1], np.full(len(win), i)))

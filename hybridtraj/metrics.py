@@ -148,6 +148,8 @@ def r2(pred: object, truth: object) -> float:
         True positions (m), finite, of the shape of ``pred``.
     """
     p, t = _pair(pred, truth)
+    if p.size == 0:  # the mean of no truth: NaN, with NumPy's warnings
+        raise ValidationError(f"pred must hold at least one window; got shape {p.shape}")
     ss_res = float(np.sum((p - t) ** 2))
     ss_tot = float(np.sum((t - t.reshape(-1, 3).mean(axis=0)) ** 2))
     return 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
@@ -176,7 +178,9 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
     try:
         sol = np.linalg.solve(c, e[..., None])[..., 0]
     except np.linalg.LinAlgError:
-        raise ValidationError("cov must be positive definite (invertible); got a singular matrix") from None
+        at = np.argwhere(np.linalg.det(c) == 0)  # the factorisation's exact zero pivot, which solve refused
+        where = f" at index {tuple(int(i) for i in at[0])}" if len(at) else ""
+        raise ValidationError(f"cov must be positive definite (invertible); got a singular matrix{where}") from None
     out = np.sum(e * sol, axis=-1)
     # e^T C^-1 e < 0 only where C has a non-positive eigenvalue (within check_covariance's rounding tolerance)
     # along e: not positive definite, and such a point would count inside every ellipsoid (coverage)
