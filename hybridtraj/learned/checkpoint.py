@@ -4,7 +4,8 @@ Loading reads the archive with :class:`~hybridtraj.learned._npz.NpzArchive`: no 
 whatever the file holds, and nothing is decompressed or allocated before the metadata has said what the
 file must hold. The metadata records the format, the version of hybridtraj that wrote it, the model
 configuration, the normalisation, the output and variance scales, and what data and recipe trained the
-model. A missing, truncated, foreign, tampered or newer file raises :class:`CheckpointError` saying which.
+model. A truncated, foreign, tampered or newer file raises :class:`CheckpointError` saying which (a
+missing one :class:`~hybridtraj.exceptions.ModelNotAvailableError`, a FileNotFoundError).
 Neither saving nor loading needs torch: the weights are checked against the names and shapes the
 configuration implies (:meth:`~hybridtraj.learned.model.ModelConfig.parameter_shapes`), from the archive's
 entries and their headers before any is read, and kept as float32 NumPy arrays, which must be finite
@@ -13,6 +14,7 @@ entries and their headers before any is read, and kept as float32 NumPy arrays, 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import numbers
@@ -83,8 +85,9 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     A model that :func:`load_checkpoint` would refuse (non-finite weights or scales, a normaliser that
     does not fit the configuration, metadata that JSON cannot hold, or a key in the ``info`` that is not a
     string, which JSON would turn into one) raises :class:`CheckpointError` and
-    nothing is written. The file is written beside ``path`` under a temporary name and then moved onto
-    it, so that ``path`` holds the old checkpoint or the new one, never part of one. NumPy scalars among
+    nothing is written. The file is written beside ``path`` under a temporary name, flushed to disk and
+    then moved onto it, so that ``path`` holds the old checkpoint or the new one, never part of one, even
+    after a crash of the machine. NumPy scalars among
     the scales and the ``info`` are stored as the numbers they hold.
 
     Parameters
@@ -131,15 +134,34 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     p.parent.mkdir(parents=True, exist_ok=True)
     # a new file of a name no other writer uses, with the permissions of any new file (the umask's: mkstemp's
     # would be private, and reading the umask means setting it, which is not thread-safe)
-    tmp = p.parent / f".{p.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    # (the name's first 32 characters only: a file name near the file system's limit of 255 bytes is valid,
+    # and the temporary one must be too)
+    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
     try:
         with tmp.open("xb") as fh:
             np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+            fh.flush()
+            os.fsync(fh.fileno())  # on disk before the rename: after a crash, the old file or the whole new one
         os.replace(tmp, p)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    _sync_directory(p.parent)
     return p
+
+
+def _sync_directory(folder: Path) -> None:
+    """Flush the directory entry of a rename to disk, where the platform can (POSIX; not Windows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # a directory some file systems cannot sync: the rename stands, as on any other
+        pass
+    finally:
+        os.close(fd)
 
 
 def _check_scale(name: str, key: str, v: object, low: float, high: float) -> None:
@@ -227,6 +249,47 @@ def _metadata(z: NpzArchive) -> dict[str, Any]:
     return meta
 
 
+#: What every checkpoint's metadata records (save_checkpoint writes them all; "info" may be absent).
+_META_FIELDS = ("config", "normalizer", "output_scale", "variance_scale")
+_NORMALIZER_FIELDS = ("mode", "mean", "matrix", "scale")
+#: Configuration fields a checkpoint may lack, taking their defaults: a field added to ModelConfig after
+#: checkpoints were written (the shipped ones among them) must be listed here, with a default that gives
+#: the model those checkpoints hold, or they stop loading. Every field of today's ModelConfig is recorded
+#: by every checkpoint written so far.
+_OPTIONAL_CONFIG_FIELDS: tuple[str, ...] = ()
+
+
+def _check_fields(name: str, meta: dict[str, Any]) -> None:
+    """Raise CheckpointError (naming ``name``) unless the metadata holds every entry a checkpoint records:
+    a configuration field that is missing would otherwise take its default, which for ``frame`` or
+    ``residual`` is another model (metres off) whose weights have the same shapes."""
+    bad = f"{name}: the metadata does not describe a valid model"
+    missing = [k for k in _META_FIELDS if k not in meta]
+    if missing:
+        raise CheckpointError(f"{bad}: it lacks {missing}, which every checkpoint records (a damaged file?)")
+    fields = [f.name for f in dataclasses.fields(ModelConfig)]
+    required = [f for f in fields if f not in _OPTIONAL_CONFIG_FIELDS]
+    for key, need in (("config", required), ("normalizer", list(_NORMALIZER_FIELDS)), ("info", [])):
+        if key not in meta:  # ("info" only: the others were checked above)
+            continue
+        entry = meta[key]
+        if not isinstance(entry, dict):
+            raise CheckpointError(
+                f"{bad}: its {key} must be a JSON object; got {type(entry).__name__} {_short(entry, 60)}"
+            )
+        missing = [k for k in need if k not in entry]
+        if missing:
+            raise CheckpointError(
+                f"{bad}: its {key} lacks {missing[:5]}, which every checkpoint records (a damaged file?)"
+            )
+    unknown = sorted(str(k) for k in set(meta["config"]) - set(fields))
+    if unknown:
+        raise CheckpointError(
+            f"{bad}: its config holds fields this hybridtraj ({__version__}) does not know: {_short(unknown[:5], 120)} "
+            "(written by a newer hybridtraj? upgrade to load it)"
+        )
+
+
 def _short(value: object, most: int = 80) -> str:
     """``repr(value)``, cut to ``most`` characters (a hostile file's value may be megabytes long)."""
     text = repr(value)
@@ -264,13 +327,16 @@ def load_checkpoint(path: str | os.PathLike[str]) -> LearnedModel:
     ModelNotAvailableError
         No file at ``path``.
     CheckpointError
-        The file is truncated, corrupt, foreign, newer than this hybridtraj, or does not match its metadata.
+        The file is truncated, corrupt, foreign, newer than this hybridtraj, or does not match its metadata,
+        or its metadata lacks an entry every checkpoint records (such as a field of the configuration,
+        which is not taken to be its default: a missing ``frame`` would make the shipped model another).
     """
     p = Path(path)
     if not p.is_file():
         raise ModelNotAvailableError(f"path must name an existing checkpoint file; got {str(p)!r}")
     with NpzArchive(p, "checkpoint", CheckpointError) as z:
         meta = _metadata(z)
+        _check_fields(p.name, meta)
         try:
             config = ModelConfig(**meta["config"])
             normalizer = Normalizer.from_dict(meta["normalizer"])

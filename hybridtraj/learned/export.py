@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numbers
 import os
+import uuid
 import warnings
 from pathlib import Path
 
@@ -51,8 +52,9 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
     The graph's ``logvar`` is not calibrated: multiply ``exp(logvar)`` by ``model.variance_scale``, which
     the file's ``metadata_props`` hold as ``variance_scale`` (see the module docstring).
 
-    ``opset``: the ONNX operator set, an integer >= :data:`MIN_OPSET` (the integration's CumSum needs 11;
-    the newest is the installed torch exporter's).
+    ``opset``: the ONNX operator set, an integer >= :data:`MIN_OPSET` (the integration's CumSum needs 11)
+    and at most the newest the installed torch exports (23 for torch 2.13). An existing file at ``path`` is
+    replaced whole: the graph is written beside it under a temporary name and moved onto it.
     """
     if isinstance(opset, bool) or not isinstance(opset, numbers.Integral) or opset < MIN_OPSET:
         raise ValidationError(
@@ -63,8 +65,34 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
             f"export_onnx handles models on the cv baseline; this one corrects the {model.config.baseline!r} "
             "baseline, which is computed outside the network"
         )
+    newest = _newest_opset()
+    if newest is not None and opset > newest:  # torch would print its whole graph and raise a bare RuntimeError
+        raise ValidationError(
+            f"opset must be at most {newest}, the newest the installed torch ({torch.__version__}) exports; "
+            f"got {opset!r:.40}"
+        )
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)  # as save_checkpoint does
+    # written under a temporary name beside it and moved onto it, as save_checkpoint does: ``path`` holds the
+    # old graph or the new one, never part of one, nor the new one without its metadata
+    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    try:
+        _write(model, tmp, int(opset))
+        os.replace(tmp, p)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return p
+
+
+def _newest_opset() -> int | None:
+    """The newest operator set the installed torch exports (None where it does not say)."""
+    newest = getattr(getattr(torch.onnx, "_constants", None), "ONNX_MAX_OPSET", None)
+    return newest if isinstance(newest, int) else None
+
+
+def _write(model: LearnedModel, p: Path, opset: int) -> None:
+    """The graph of ``model`` and its metadata at ``p``."""
     model.net.eval()
     graph = _Graph(model).eval()
     F = model.net.gru1.input_size
@@ -85,7 +113,7 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
             input_names=["features", "v0"],
             output_names=outs,
             dynamic_axes=dyn,
-            opset_version=int(opset),
+            opset_version=opset,
             dynamo=False,
         )
     import onnx  # torch's exporter needs it: installed wherever export works
@@ -102,5 +130,7 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
     for key, value in props.items():
         entry = graph_file.metadata_props.add()
         entry.key, entry.value = key, value
-    onnx.save(graph_file, str(p))
-    return p
+    with p.open("wb") as fh:
+        fh.write(graph_file.SerializeToString())
+        fh.flush()
+        os.fsync(fh.fileno())

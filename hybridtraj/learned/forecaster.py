@@ -4,6 +4,8 @@ position covariance at every forecast point. Torch is imported only when the net
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .._validation import FloatArray, check_name, describe
@@ -32,11 +34,14 @@ MIN_SPAN = 0.6
 
 def trained_noise(model: LearnedModel) -> float:
     """The highest input-noise level (m) among the model's training windows: its record's
-    ``info["data"]["max_noise"]``, else :data:`~hybridtraj.learned.dataset.MAX_NOISE`, the default of
+    ``info["data"]["max_noise"]`` where that is a finite non-negative number, else
+    :data:`~hybridtraj.learned.dataset.MAX_NOISE`, the default of
     :func:`~hybridtraj.learned.dataset.build_windows` (every shipped model's)."""
     data = model.info.get("data") if isinstance(model.info, dict) else None
     value = data.get("max_noise") if isinstance(data, dict) else None
-    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else MAX_NOISE
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+        return MAX_NOISE  # (a NaN would never floor the variances, -1 always would)
+    return float(value)
 
 
 def settled_span(times: FloatArray, max_gap: float) -> FloatArray:

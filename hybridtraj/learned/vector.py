@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -136,10 +137,13 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
     if not sp.is_file():
         raise ModelNotAvailableError(f"the statistics file {str(sp)!r} of {p.name} is missing")
     try:
-        sd = torch.load(p, weights_only=True, map_location="cpu")
+        with warnings.catch_warnings():  # (a plain pickle of another protocol: refused below, if not tensors)
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            sd = torch.load(p, weights_only=True, map_location="cpu")
     except Exception as exc:  # torch raises many types for bad files
         raise CheckpointError(
-            f"{p.name} is not a loadable weights-only PyTorch state_dict ({type(exc).__name__}: {exc})"
+            f"{p.name} is not a loadable weights-only PyTorch state_dict ({_load_failure(p, exc)}); nothing in it "
+            "was executed"
         ) from None
     if not isinstance(sd, dict) or "gru1.weight_hh_l0" not in sd or "fc.weight" not in sd:
         raise CheckpointError(f"{p.name} does not hold VECTOR weights (gru1.*, gru2.*, fc.*)")
@@ -181,14 +185,17 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
     missing = [k for k in need if k not in st]
     if missing:
         raise CheckpointError(f"{sp.name} lacks {', '.join(missing)}, which a {norm!r} {kind} model needs")
-    if norm == "max":
+    f32, tiny = float(np.finfo(np.float32).max), float(np.finfo(np.float32).tiny)
+    if norm == "max":  # the inputs are divided by it in float32: a denormal one would make them infinite
         v = st[need[0]]
-        if v.size != 1 or not (np.isfinite(v).all() and float(v.reshape(-1)[0]) > 0):
-            raise CheckpointError(f"{sp.name}: {need[0]} must be one positive finite number; got {v!r}")
+        if v.size != 1 or not (np.isfinite(v).all() and tiny <= float(v.reshape(-1)[0]) <= f32):
+            raise CheckpointError(
+                f"{sp.name}: {need[0]} must be one positive finite number, within float32's normal range "
+                f"[{tiny:.3g}, {f32:.3g}] in which the network reads its inputs; got {v!r}"
+            )
     shapes_ok = norm == "max" or (st["input_mean"].shape == (3,) and st["L_matrix"].shape == (3, 3))
     if not shapes_ok or not all(np.all(np.isfinite(st[k])) for k in need):
         raise CheckpointError(f"{sp.name}: the statistics must be finite, input_mean (3,) and L_matrix (3, 3)")
-    f32 = float(np.finfo(np.float32).max)
     big = [k for k in need if float(np.max(np.abs(st[k]))) > f32]
     if big:
         raise CheckpointError(
@@ -198,6 +205,20 @@ def load_vector(path: str | os.PathLike[str], stats: str | os.PathLike[str] | No
     if norm == "white" and not np.linalg.cond(st["L_matrix"]) < 1e12:
         raise CheckpointError(f"{sp.name}: L_matrix must be invertible (the outputs are whitened by it)")
     return VectorCheckpoint(net, kind, norm, st, p.stem)
+
+
+def _load_failure(p: Path, exc: Exception) -> str:
+    """Why ``torch.load(p, weights_only=True)`` failed, in one short line: torch's own message, without its
+    advice to load the file with ``weights_only=False`` or to allowlist its globals, which would run whatever
+    the file's pickle calls (a hostile file's payload)."""
+    text = str(exc)
+    if "WeightsUnpickler error:" in text:  # the weights-only unpickler refused an opcode or a global
+        why = text.split("WeightsUnpickler error:", 1)[1].strip().split(". ")[0].split("\n")[0]
+        return f"it holds something other than tensors, which a weights-only load refuses: {why[:160]}"
+    if p.stat().st_size == 0:
+        return "the file is empty"
+    first = text.strip().split("\n")[0] or "the data ends early"
+    return f"truncated, corrupt or not a PyTorch file: {type(exc).__name__}: {first[:160]}"
 
 
 def _grid_history(times: FloatArray, positions: FloatArray) -> FloatArray:
