@@ -31,6 +31,18 @@ from .._jit import njit
 
 __all__ = ["robust_start", "noise_level"]
 
+SUPPORT_GATE = 21.108
+
+
+@njit
+def _medoid_line(p, t, k, v, t0, p0, dist, scratch):
+    """p0: the medoid of the positions carried back along v (the start's own position), p untouched."""
+    for s in range(k):
+        h = t[s] - t0
+        for a in range(3):
+            scratch[s, a] = p[s, a] - v[a] * h
+    _medoid(scratch, k, dist, p0)
+
 
 @njit
 def _block_sum(a, lo, n):
@@ -200,6 +212,28 @@ def robust_start(times, z, std, observed, use_observed, m, start_var, inflation,
                         slopes[c, a] = (p[j, a] - p[i, a]) / dt
                     c += 1
             _medoid(slopes, npairs, dist, v)
+        if use_slope and k > 2:
+            # the line must agree with most of its own samples (within the gate of the prior it gives):
+            # two equal wrong samples among five (a stale fix repeated) make a medoid slope of hundreds of
+            # m/s that no later sample can correct; such a start takes no slope instead
+            _medoid_line(p, t, k, v, t0, p0, dist, slopes)
+            c00 = std[r] * std[r] + start_var[0] + w * s2 / det
+            c01 = -(w * s1 / det)
+            c11 = start_var[1] + vv
+            inside = 0
+            for s in range(k):
+                h = t[s] - t0
+                e2 = 0.0
+                for a in range(3):
+                    e = p[s, a] - (p0[a] + v[a] * h)
+                    e2 += e * e
+                var = c00 + 2.0 * h * c01 + h * h * c11 + std[r] * std[r]
+                if e2 <= SUPPORT_GATE * var:
+                    inside += 1
+            if 2 * inside <= k:
+                use_slope = False
+                for a in range(3):
+                    v[a] = 0.0
         # the positions carried back to the history's first time along the medoid velocity
         for s in range(k):
             h = t[s] - t0

@@ -491,7 +491,7 @@ class KalmanFrontEnd:
         B, N = times.shape
         grid = as_float_array("grid", grid)
         check_shape("grid", grid, (B, None), "(one row of times per history)", axes="M")
-        check_finite("grid", grid)
+        check_finite("grid", grid, "the times asked for must be finite")
         t_end = times[:, -1:]
         late = grid > t_end + 1e-6 + 1e-12 * np.abs(t_end)  # beyond rounding (a grid built as last - k h)
         if late.any():
@@ -570,7 +570,7 @@ class KalmanFrontEnd:
             return self._to_estimate(t, xs[0], Ps[0])
         grid = as_float_array("times", times)
         check_shape("times", grid, (None,))
-        check_finite("times", grid)
+        check_finite("times", grid, "the times asked for must be finite")
         check_times("times", grid)
         slack = 1e-6 + 1e-12 * max(abs(t[0]), abs(t[-1]))  # rounding, as smooth_at (a grid built as t0 + k h)
         if grid[0] < t[0] - slack or grid[-1] > t[-1] + slack:

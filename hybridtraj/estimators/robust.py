@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from .._validation import FloatArray
-from ._start_kernels import robust_start
+from ._start_kernels import SUPPORT_GATE, robust_start
 
 __all__ = ["robust_initial_state"]
 
@@ -169,6 +169,17 @@ def _line_start(
         dt = (t[:, j] - t[:, i])[..., None]
         slopes = (p[:, j] - p[:, i]) / np.maximum(dt, 1e-12)  # (B, pairs, 3)
         v = np.where(use[:, None], _medoid(slopes), 0.0)
+        if k > 2:  # the line must agree with most of its own samples (the kernel's SUPPORT_GATE)
+            pl = _medoid(p - v[:, None] * h[..., None])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                c00 = noise_std * noise_std + _START_VAR[order][0] + w * s2 / det
+                c01 = -(w * s1 / det)
+                c11 = _START_VAR[order][1] + vv
+            e = p - (pl[:, None] + v[:, None] * h[..., None])
+            var = c00[:, None] + 2.0 * h * c01[:, None] + h * h * c11[:, None] + (noise_std * noise_std)[:, None]
+            inside = np.sum(np.sum(e * e, axis=-1) <= SUPPORT_GATE * var, axis=1)
+            use = use & (2 * inside > k)
+            v = np.where(use[:, None], v, 0.0)
     p0 = _medoid(p - v[:, None] * h[..., None])
     mean = np.zeros((B, 3, order))
     mean[..., 0] = p0
