@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._jit import run_rows
 from .._validation import FloatArray, check_int
 from ..exceptions import ValidationError
 from .control import ControllerGains, control_inputs, saturate_thrust
@@ -19,6 +20,9 @@ from .dynamics import rk4_step, state_derivative
 from .params import G, QuadrotorParams
 
 __all__ = ["QuadrotorFlights", "fly", "initial_states", "MAX_STEP"]
+
+#: The implementations of :func:`fly` (see its ``engine``).
+ENGINES = ("compiled", "numpy")
 
 #: Longest integration and control step (s).
 MAX_STEP = 0.01
@@ -77,6 +81,7 @@ def fly(
     params: QuadrotorParams,
     gains: ControllerGains,
     substeps: int = 1,
+    engine: str = "compiled",
 ) -> QuadrotorFlights:
     """Fly F quadrotors along references (p, v, a), each (F, S, 3), sampled on ``t`` (S,), uniform.
 
@@ -95,6 +100,10 @@ def fly(
         Control and RK4 steps per output step, at least (more where the output step is longer than
         :data:`MAX_STEP` or than twice the fastest rate loop's time constant, beyond which RK4 on the rate
         loop diverges).
+    engine : {"compiled", "numpy"}
+        ``"compiled"`` (default) flies each flight in a compiled loop (:mod:`hybridtraj.physics._fly_kernel`,
+        the flights split over the cores); ``"numpy"`` runs the same equations vectorised over the flights
+        in NumPy, the reference (the two agree to rounding), many times slower for a few flights.
 
     Returns
     -------
@@ -102,6 +111,8 @@ def fly(
         The true states at ``t`` (the accelerations are the model's, at each sample).
     """
     check_int("substeps", substeps, 1)
+    if engine not in ENGINES:
+        raise ValidationError(f"engine must be one of {', '.join(map(repr, ENGINES))}; got {engine!r}")
     rp, rv, ra = reference
     F, S, _ = rp.shape
     if t.shape != (S,):
@@ -130,6 +141,26 @@ def fly(
     h = dt / n
     out = {k: np.empty((F, S, m)) for k, m in (("p", 3), ("v", 3), ("a", 3), ("q", 4), ("w", 3), ("u", 4))}
     x = initial_states(rp[:, 0], rv[:, 0], ra[:, 0], prm)
+    if engine == "compiled":
+        from ._fly_kernel import fly_rows
+
+        names = ("drag_xy", "drag_z", "rate_time_constant", "max_collective", "max_tilt", "max_rate")
+        table = np.ascontiguousarray(np.column_stack([np.asarray(getattr(prm, k), dtype=float) for k in names]))
+        k_table = np.ascontiguousarray(
+            np.column_stack(
+                [np.asarray(getattr(gains, k), dtype=float) for k in ("position", "velocity", "attitude", "yaw")]
+            )
+        )
+        refs = [np.ascontiguousarray(r, dtype=float) for r in (rp, rv, ra)]
+        x0 = np.ascontiguousarray(x)
+
+        def work(lo: int, hi: int) -> None:
+            fly_rows(
+                lo, hi, *refs, x0, n, h, table, k_table, out["p"], out["v"], out["a"], out["q"], out["w"], out["u"]
+            )
+
+        run_rows(work, F, min_rows=4)
+        return QuadrotorFlights(t, out["p"], out["v"], out["a"], out["q"], out["w"], out["u"])
     for k in range(S):
         u = control_inputs(x, rp[:, k], rv[:, k], ra[:, k], gains, prm)
         xd = state_derivative(x, u, prm)
