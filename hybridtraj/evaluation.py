@@ -515,14 +515,16 @@ class Evaluation:
         """
         return float(np.mean(list(self.family_metric(method, metric).values())))
 
-    def table(self, metrics_: Sequence[str] = ("rmse", "coverage")) -> str:
+    def table(self, metrics_: str | Sequence[str] = ("rmse", "coverage")) -> str:
         """A plain-text table, one block per metric: a row per method, a column per family, then the mean.
 
         Parameters
         ----------
-        metrics_ : sequence of str
-            The figures, one block each: any of "rmse", "ade", "fde", "coverage".
+        metrics_ : str or sequence of str
+            The figures, one block each: any of "rmse", "ade", "fde", "coverage" (one name: one block).
         """
+        if isinstance(metrics_, str):  # one name, not its letters
+            metrics_ = (metrics_,)
         fams = list(self.families)
         w = max([12] + [len(m) + 2 for m in self.methods])  # long method names keep the columns aligned
         cw = {f: max(11, len(f) + 2) for f in fams}

@@ -189,3 +189,12 @@ def test_evaluate_equals_the_protocol_done_by_hand_on_recorded_flights(flights_d
         assert got.keys() == fam.keys()
         np.testing.assert_allclose([got[k] for k in fam], [v[j] for v in fam.values()], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(ev.score("cv", metric), np.mean([v[j] for v in fam.values()]), rtol=1e-12)
+
+
+def test_a_table_of_one_metric_named_as_a_string():
+    """``table("rmse")`` iterated the string's letters and failed on the metric 'r'."""
+    ev = evaluate({"d": _LastDifference()}, [("a", _line(60)), ("b", _line(70, speed=2.0))])
+    one = ev.table("rmse")
+    assert one == ev.table(["rmse"])
+    assert one.splitlines()[0].startswith("[rmse, sigma=") and "[coverage" not in one
+    assert len(one.splitlines()) == 3  # the block's title, its header and the one method
