@@ -7,6 +7,7 @@ is obvious.
 
 from __future__ import annotations
 
+import datetime
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,23 @@ def describe(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         return f"{type(value).__name__} of length {len(value)}"
     return f"{type(value).__name__} {value!r}"[:120]
+
+
+def datetime_hint(value: Any) -> str:
+    """What to add to a message about a value that is no number where it holds dates and times
+    (``numpy.datetime64``, ``datetime.datetime``, a pandas ``Timestamp``, arrays of them): how to give seconds."""
+    first = value
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "M":
+            first = value.reshape(-1)[0] if value.size else np.datetime64("NaT")
+        elif value.dtype == object and value.size:
+            first = value.reshape(-1)[0]
+    if isinstance(first, (np.datetime64, datetime.datetime, datetime.date)):
+        return (
+            " (a date and time: give seconds, e.g. (t - t0) / np.timedelta64(1, 's') for a datetime64, "
+            "t.timestamp() for a datetime)"
+        )
+    return ""
 
 
 def as_float_array(name: str, value: Any) -> FloatArray:
@@ -59,7 +77,7 @@ def as_float_array(name: str, value: Any) -> FloatArray:
                 f"{name} must hold real numbers a float can hold; got an integer past 1.8e308"
             ) from None
     if arr.dtype == object or arr.dtype.kind in "USVMmc":
-        raise TypeError(f"{name} must hold real numbers; got {describe(arr)}")
+        raise TypeError(f"{name} must hold real numbers; got {describe(arr)}{datetime_hint(arr)}")
     if arr.dtype.kind == "b":
         raise TypeError(f"{name} must hold real numbers, not booleans; got {describe(arr)}")
     return np.asarray(arr, dtype=np.float64)

@@ -173,7 +173,8 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
     c = as_float_array("cov", cov)
     if c.shape != p.shape + (3,):
         raise ValidationError(f"cov must have shape {p.shape + (3,)} to match pred; got {c.shape}")
-    check_covariance("cov", c)  # finite, symmetric, positive semi-definite: a -C would count every miss inside
+    # finite, symmetric, positive semi-definite: a -C would count every miss inside
+    check_covariance("cov", c, hint="a forecast's covariance must be finite")
     e = p - t
     try:
         sol = np.linalg.solve(c, e[..., None])[..., 0]

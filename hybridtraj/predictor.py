@@ -3,7 +3,6 @@ histories, or a stream of samples."""
 
 from __future__ import annotations
 
-import datetime
 import math
 import os
 import warnings
@@ -22,6 +21,7 @@ from ._validation import (
     check_positive,
     check_shape,
     check_times,
+    datetime_hint,
     describe,
 )
 from .baselines import KinematicForecaster, PolynomialForecaster
@@ -71,19 +71,6 @@ def _precision_hint(name: str, dtype: object, t: Any) -> str:
         f" ({name} arrived as {dtype}, which resolves {far:.3g} s only to {float(np.spacing(dtype.type(far))):.3g} s: "
         "pass float64 times, or times relative to the start)"
     )
-
-
-def _datetime_hint(t: Any) -> str:
-    """What to add to the message about a time stamp ``t`` that is no number, when it is a date and time
-    (``numpy.datetime64``, ``datetime.datetime``, a pandas ``Timestamp``): how to give it in seconds."""
-    if isinstance(t, (np.datetime64, datetime.datetime, datetime.date)) or (
-        isinstance(t, np.ndarray) and t.dtype.kind == "M"
-    ):
-        return (
-            " (a date and time: give seconds, e.g. (t - t0) / np.timedelta64(1, 's') for a datetime64, "
-            "t.timestamp() for a datetime)"
-        )
-    return ""
 
 
 def _build(method: str, noise_std: float | None, max_gap: float) -> tuple[Forecaster, object | None]:
@@ -719,7 +706,7 @@ class Predictor:
         if isinstance(t, np.ndarray) and t.ndim == 0 and t.dtype.kind in "iuf":  # a 0-d array, as indexing gives
             t = t.item()
         if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
-            raise TypeError(f"t must be a real number (seconds); got {describe(t)}{_datetime_hint(t)}")
+            raise TypeError(f"t must be a real number (seconds); got {describe(t)}{datetime_hint(t)}")
         try:
             tf = float(t)
         except OverflowError:  # an int beyond float's range

@@ -101,6 +101,20 @@ def test_save_takes_any_name_the_file_system_takes_and_loads_it_back_bit_for_bit
     assert sorted(os.listdir(tmp_path)) == [name]  # no temporary file left
 
 
+def test_save_writes_through_a_symbolic_link(tmp_path, shipped):
+    """A link to the models' store (``current.npz -> store/v2.npz``) was replaced by a regular file, the
+    link gone and its target left as it was."""
+    store = tmp_path / "store"
+    store.mkdir()
+    (store / "v2.npz").write_bytes(b"old")
+    link = tmp_path / "current.npz"
+    link.symlink_to(store / "v2.npz")
+    assert save_checkpoint(shipped, link) == link
+    assert link.is_symlink() and os.readlink(link) == str(store / "v2.npz")
+    assert load_checkpoint(store / "v2.npz").config == shipped.config
+    assert sorted(os.listdir(store)) == ["v2.npz"] and sorted(os.listdir(tmp_path)) == ["current.npz", "store"]
+
+
 def test_save_puts_the_data_on_disk_before_the_rename(tmp_path, shipped, monkeypatch):
     """Without an fsync before os.replace, a crash of the machine could leave the new name on an empty file,
     the old checkpoint gone."""

@@ -87,8 +87,8 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     string, which JSON would turn into one) raises :class:`CheckpointError` and
     nothing is written. The file is written beside ``path`` under a temporary name, flushed to disk and
     then moved onto it, so that ``path`` holds the old checkpoint or the new one, never part of one, even
-    after a crash of the machine. NumPy scalars among
-    the scales and the ``info`` are stored as the numbers they hold.
+    after a crash of the machine; a symbolic link at ``path`` is written through (its target replaced).
+    NumPy scalars among the scales and the ``info`` are stored as the numbers they hold.
 
     Parameters
     ----------
@@ -131,22 +131,23 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"the model to save as {p.name}: its metadata cannot be written as JSON: {exc}") from None
     arrays[_META] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
-    p.parent.mkdir(parents=True, exist_ok=True)
+    target = p.resolve() if p.is_symlink() else p  # a link is written through, as open() would, not replaced
+    target.parent.mkdir(parents=True, exist_ok=True)
     # a new file of a name no other writer uses, with the permissions of any new file (the umask's: mkstemp's
     # would be private, and reading the umask means setting it, which is not thread-safe)
     # (the name's first 32 characters only: a file name near the file system's limit of 255 bytes is valid,
     # and the temporary one must be too)
-    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    tmp = target.parent / f".{target.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
     try:
         with tmp.open("xb") as fh:
             np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
             fh.flush()
             os.fsync(fh.fileno())  # on disk before the rename: after a crash, the old file or the whole new one
-        os.replace(tmp, p)
+        os.replace(tmp, target)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _sync_directory(p.parent)
+    _sync_directory(target.parent)
     return p
 
 

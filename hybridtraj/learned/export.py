@@ -72,13 +72,14 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
             f"got {opset!r:.40}"
         )
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)  # as save_checkpoint does
+    target = p.resolve() if p.is_symlink() else p  # a link is written through, as save_checkpoint does
+    target.parent.mkdir(parents=True, exist_ok=True)  # as save_checkpoint does
     # written under a temporary name beside it and moved onto it, as save_checkpoint does: ``path`` holds the
     # old graph or the new one, never part of one, nor the new one without its metadata
-    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    tmp = target.parent / f".{target.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
     try:
         _write(model, tmp, int(opset))
-        os.replace(tmp, p)
+        os.replace(tmp, target)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
