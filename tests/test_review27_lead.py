@@ -41,3 +41,17 @@ def test_a_covariance_that_is_not_finite_is_named_as_a_covariance():
     with pytest.raises(ValidationError, match="cov must be finite") as info:
         M.coverage(pred, pred, cov)
     assert "a forecast's covariance must be finite" in str(info.value) and "sample" not in str(info.value)
+
+
+def test_a_wild_sample_in_the_first_second_of_a_stream_costs_little_from_21_samples():
+    """README, "Known limitations" (benchmarks/stream_start_outlier.py): shorter streams follow the outlier;
+    from 21 samples on the noise estimate holds and the sample is gated."""
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 1.05, 0.05)
+    p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
+    wild, clean = Predictor("cv"), Predictor("cv")
+    for i in range(21):
+        wild.update(t[i], p[i] + ([100.0, 0.0, 0.0] if i == 10 else 0.0))
+        if i != 10:
+            clean.update(t[i], p[i])
+    assert np.abs(wild.forecast().positions - clean.forecast().positions).max() < 0.1
