@@ -4,10 +4,13 @@ front end, a :class:`Forecast` comes out of a forecaster.
 All are frozen dataclasses validated on construction. Units are SI (metres, seconds, m/s, m/s^2); the
 last axis of every vector quantity is (x, y, z) in the track's frame, z up unless the frame says otherwise.
 Arrays are stored as read-only float64 copies, so a value, once built, cannot change under a caller.
+Values compare (``==``) and hash by identity, as arrays have no single truth value: compare the fields with
+``numpy.array_equal`` (or ``numpy.allclose``) to compare two values.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +23,7 @@ from ._validation import (
     check_finite,
     check_shape,
     check_times,
+    describe,
 )
 from .exceptions import ValidationError
 
@@ -111,9 +115,16 @@ class Track(_ReadOnlyArrays):
 
         Raises
         ------
+        TypeError
+            ``start`` or ``stop`` is not a real number.
         ValidationError
-            No sample lies in [start, stop).
+            ``start`` or ``stop`` is NaN, or no sample lies in [start, stop).
         """
+        for nm, v in (("start", start), ("stop", stop)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise TypeError(f"slice_time: {nm} must be a real number (s); got {describe(v)}")
+            if math.isnan(v):
+                raise ValidationError(f"slice_time: {nm} must be a time (s), not NaN; got {v!r}")
         keep = (self.times >= start) & (self.times < stop)
         if not keep.any():
             raise ValidationError(

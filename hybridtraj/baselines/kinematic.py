@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, check_choice, describe
+from .._validation import FloatArray, as_float_array, check_choice, check_shape, check_times, describe
 from ..estimators.frontend import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..types import Forecast
@@ -98,6 +98,23 @@ def default_frontend(kind: str, noise_std: float | None = None, max_gap: float =
     return KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap)
 
 
+def check_future_times(t_last: FloatArray, future_times: Any) -> FloatArray:
+    """``future_times`` as a float array (B, H), finite, strictly increasing along each row and after each
+    history's last sample time ``t_last`` (B,), or the error that names what does not fit."""
+    B = t_last.shape[0]
+    f = as_float_array("future_times", future_times)
+    check_shape("future_times", f, (B, None), f"(a row of forecast times per history; B={B})", "H")
+    check_times("future_times", f, forecast=True)
+    early = np.flatnonzero(~(f[:, 0] > t_last))
+    if early.size:
+        b = int(early[0])
+        raise ValidationError(
+            f"future_times must lie after each history's last sample time; got {float(f[b, 0])!r} s for history "
+            f"{b}, whose last sample is at {float(t_last[b])!r} s"
+        )
+    return f
+
+
 def _weights(weights: Any) -> tuple[float, ...]:
     """``weights`` as four finite non-negative floats in order (a sequence or an array, not a set), or a
     ValidationError that says what arrived."""
@@ -129,20 +146,36 @@ class KinematicForecaster:
         Weights of the variance parts (see the module docstring); None takes ``DEFAULT_WEIGHTS``.
     """
 
+    kind: str
+    frontend: KalmanFrontEnd
+    weights: tuple[float, float, float, float]
+
     def __init__(
         self,
         kind: str = "cv",
         frontend: KalmanFrontEnd | None = None,
         weights: tuple[float, float, float, float] | None = None,
     ) -> None:
-        self.kind = check_choice("kind", kind, ("cv", "ca"))
+        object.__setattr__(self, "kind", check_choice("kind", kind, ("cv", "ca")))
         if frontend is not None and not isinstance(frontend, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {type(frontend).__name__}")
+        # frontend and weights are checked on every assignment (__setattr__), here and after construction
         self.frontend = frontend if frontend is not None else default_frontend(kind)
         self._check_frontend()
-        w = DEFAULT_WEIGHTS[kind] if weights is None else _weights(weights)
-        self.weights: tuple[float, float, float, float] = w  # type: ignore[assignment]
+        self.weights = DEFAULT_WEIGHTS[kind] if weights is None else weights
         self.name = kind
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "kind":
+            raise AttributeError(
+                "kind is fixed when a KinematicForecaster is built (its default weights, front end and name go "
+                f"with it); build a new one: KinematicForecaster({value!r})"
+            )
+        if name == "frontend" and not isinstance(value, KalmanFrontEnd):
+            raise TypeError(f"frontend must be a KalmanFrontEnd; got {describe(value)}")
+        if name == "weights":  # four floats in order, or the error that says what arrived
+            value = _weights(value)
+        object.__setattr__(self, name, value)
 
     def _check_frontend(self) -> None:
         """Refuse a front end that cannot give what ``kind`` extrapolates (checked again at every forecast,
@@ -207,6 +240,7 @@ class KinematicForecaster:
         """
         self._check_frontend()
         st = self.frontend.filter_last(times, positions)
+        future_times = check_future_times(st.time, future_times)
         tau = future_times - st.time[:, None]  # (B, H)
         m, P = st.mean, st.cov  # (B, 3, n), (B, n, n)
         n = m.shape[-1]
