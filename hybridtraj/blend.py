@@ -33,7 +33,7 @@ import numpy as np
 
 from ._checks import forecast_ok
 from ._jit import njit
-from ._validation import FloatArray, check_name, describe
+from ._validation import FloatArray, as_float_array, check_name, describe
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
 from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
@@ -129,10 +129,10 @@ class BlendedForecaster:
         with shared_passes() if self.shared_frontend else nullcontext():
             a = self.primary.predict(times, positions, future_times)
             b = self.fallback.predict(times, positions, future_times)
-        if a.position_cov is None or b.position_cov is None:
-            raise ValidationError("both forecasters of a blend must return a position covariance")
-        _member(a, future_times, "primary")
+        _member(a, future_times, "primary")  # names the forecaster that answered at other times or without one
         _member(b, future_times, "fallback")
+        if a.position_cov is None or b.position_cov is None:  # (refused by _member: for the type checker)
+            raise ValidationError("both forecasters of a blend must return a position covariance")
         ta = np.trace(a.position_cov, axis1=-2, axis2=-1)
         tb = np.trace(b.position_cov, axis1=-2, axis2=-1)
         total = ta + tb
@@ -262,12 +262,34 @@ def mixture(
     """The equal-weight Gaussian mixture of K forecasts' positions, velocities (each (..., 3)) and position
     covariances (each (..., 3, 3), or None): the mean position and velocity, and the mean covariance plus
     the spread of the positions about their mean, ``mean(C_i) + mean((p_i - p)(p_i - p)^T)`` (None when any
-    forecast has none)."""
+    forecast has none). Each list is a list or tuple (or an array along its first axis); every position and
+    velocity has the first position's shape, every covariance that shape plus (3,), all finite."""
+    for arg, value in (("positions", positions), ("velocities", velocities), ("covs", covs)):
+        if not isinstance(value, (list, tuple, np.ndarray)):
+            raise TypeError(f"{arg} must be a list or tuple of per-forecast arrays; got {describe(value)}")
     if not len(positions) or len(velocities) != len(positions) or len(covs) != len(positions):
         raise ValidationError(
             "mixture needs one velocity and one covariance (or None) per position, at least one forecast; got "
             f"{len(positions)} positions, {len(velocities)} velocities and {len(covs)} covariances"
         )
+    pos = [as_float_array(f"positions[{i}]", q) for i, q in enumerate(positions)]
+    shape = pos[0].shape
+    if not shape or shape[-1] != 3:
+        raise ValidationError(f"positions[0] must have shape (..., 3); got {shape}")
+    vel = [as_float_array(f"velocities[{i}]", q) for i, q in enumerate(velocities)]
+    cs = [None if c is None else as_float_array(f"covs[{i}]", c) for i, c in enumerate(covs)]
+    for arg, arrays, want in (("positions", pos, shape), ("velocities", vel, shape), ("covs", cs, shape + (3,))):
+        for i, q in enumerate(arrays):
+            if q is None:
+                continue
+            if q.shape != want:
+                raise ValidationError(
+                    f"{arg}[{i}] must have shape {want} to match positions[0]; got {q.shape} (every forecast of a "
+                    "mixture is at the same points)"
+                )
+            if not np.isfinite(q).all():
+                raise ValidationError(f"{arg}[{i}] must be finite; got {int(np.sum(~np.isfinite(q)))} NaN or inf")
+    positions, velocities, covs = pos, vel, cs
     mean = np.mean(positions, axis=0)
     out_cov = None
     if all(c is not None for c in covs):

@@ -17,12 +17,12 @@ earlier front end and are kept (see :data:`~hybridtraj.baselines.kinematic.DEFAU
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 from scipy.optimize import minimize
 
-from ._validation import check_int, check_positive
+from ._validation import check_int, check_positive, describe
 from .baselines.kinematic import KinematicForecaster, VarianceParts
 from .evaluation import InputCorruption, corrupt_windows, make_windows, resample
 from .exceptions import ValidationError
@@ -69,6 +69,10 @@ def fit_weights(
         raise TypeError(f"target must be a coverage share, a real number in (0, 1); got {type(target).__name__}")
     if not 0.0 < float(target) < 1.0:
         raise ValidationError(f"target must be a coverage share in (0, 1); got {target!r}")
+    for arg, value in (("flights", flights), ("noise_levels", noise_levels)):
+        if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+            what = "(kind, Track) pairs" if arg == "flights" else "noise levels (m), e.g. (0.0, 0.05)"
+            raise TypeError(f"{arg} must be a sequence of {what}; got {describe(value)}")
     flights = list(flights)  # read more than once below: a generator would be spent after the first noise level
     noise_levels = [check_positive(f"noise_levels[{i}]", s, allow_zero=True) for i, s in enumerate(noise_levels)]
     check_int("seed", seed, 0)  # numpy's own refusal of -1 or 0.5 did not say which argument
