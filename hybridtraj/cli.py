@@ -15,11 +15,12 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from .exceptions import ModelNotAvailableError, ValidationError
 from .forecaster import Forecaster
 from .predictor import METHODS, Predictor
 from .types import Track
+
+if TYPE_CHECKING:
+    from .learned.train import TrainConfig
 
 __all__ = ["main"]
 
@@ -468,6 +472,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_config(command: str, kind: Callable[..., TrainConfig], **options: object) -> TrainConfig:
+    """``kind(**options)`` (the TrainConfig class), or the end of ``command`` with status 2 and the refusal
+    worded with the options' names (``--anneal-epoch`` for ``anneal_epoch``): values that each option's
+    parser takes may still not fit together (``--anneal-epoch`` after the last of ``--epochs``) or exceed
+    what torch takes (a ``--seed`` over 2**64 - 1)."""
+    try:
+        return kind(**options)
+    except ValueError as exc:
+        text = str(exc)
+        for name in sorted(options, key=len, reverse=True):
+            text = re.sub(rf"(?<![\w-]){name}(?!\w)", "--" + name.replace("_", "-"), text)
+        print(f"hybridtraj {command}: {text}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from .learned.model import ModelConfig
     from .learned.pipeline import train_model
@@ -534,7 +553,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         except ValueError as exc:  # a missing file, no checkpoint (CheckpointError), another input
             print(f"hybridtraj train: {exc}", file=sys.stderr)
             return 2
-    tc = TrainConfig(
+    tc = _train_config(
+        "train",
+        TrainConfig,
         epochs=args.epochs,
         batch_size=args.batch_size,
         seed=args.seed,
@@ -573,7 +594,7 @@ def _cmd_grid(args: argparse.Namespace) -> int:
     from .learned.pipeline import run_grid
     from .learned.train import TrainConfig
 
-    tc = TrainConfig(epochs=args.epochs, seed=args.seed, max_minutes=args.max_minutes)
+    tc = _train_config("grid", TrainConfig, epochs=args.epochs, seed=args.seed, max_minutes=args.max_minutes)
     rows = run_grid(args.out, flights=args.flights, seed=args.seed, train_config=tc, progress=not args.quiet)
     for r in rows:
         print(f"{r['name']:<28} test RMSE (simulated) {r['test_rmse_sim']:.3f} m  ({r['minutes']:.1f} min)")
@@ -675,7 +696,12 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train a learned forecaster on simulated flights")
     t.add_argument("--out", required=True, help="checkpoint to write (.npz)")
     t.add_argument("--record", default=None, help="JSON record of configuration, data and metrics")
-    t.add_argument("--data", default=None, help="flights written by `hybridtraj simulate` (default: simulate)")
+    t.add_argument(
+        "--data",
+        default=None,
+        help="flights written by `hybridtraj simulate` (default: simulate; the file's float32 truth makes "
+        "windows within micrometres of, not bit for bit, those of the same seed simulated here)",
+    )
     t.add_argument("--flights", type=_positive_int, default=None, help="flights to simulate (default 5000)")
     t.add_argument("--stride", type=_positive_int, default=5, help="grid samples between training windows")
     t.add_argument(

@@ -142,18 +142,23 @@ class WindowSet:
         )
 
 
-def concat_windows(sets: list[WindowSet]) -> WindowSet:
+def concat_windows(sets: list[WindowSet], offsets: list[int] | None = None) -> WindowSet:
     """One window set from several (all with or all without baseline velocities). Flight ids are
-    renumbered so that each set's flights stay distinct: set k's ids are offset by the number of ids
-    (largest id + 1) of the sets before it."""
+    renumbered so that each set's flights stay distinct: set k's ids are offset by ``offsets[k]``, by
+    default the number of ids (largest id + 1) of the sets before it. Give the offsets where several
+    concatenations must number the same flights alike (the train / validation / test splits of one fleet
+    of several simulations: each simulation's offset, the flights of those before it)."""
     if not sets:
         raise ValueError("sets must hold at least one window set; got none")
     if len({s.baseline is None for s in sets}) != 1:
         raise ValueError("sets must all carry baseline velocities or all not; got a mix")
-    offsets, off = [], 0
-    for s in sets:
-        offsets.append(off)
-        off += int(s.flight.max()) + 1 if len(s) else 0
+    if offsets is None:
+        offsets, off = [], 0
+        for s in sets:
+            offsets.append(off)
+            off += int(s.flight.max()) + 1 if len(s) else 0
+    elif len(offsets) != len(sets):
+        raise ValueError(f"offsets must hold one offset per set ({len(sets)}); got {len(offsets)}")
     return WindowSet(
         np.concatenate([s.x for s in sets]),
         np.concatenate([s.origin for s in sets]),

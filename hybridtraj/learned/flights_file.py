@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import uuid
 from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,12 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int,
 
     ``seed`` and ``flown`` are what :func:`~hybridtraj.synth.simulate_flights` was given (``flown=False``:
     the ideal curves, which no vehicle flew); they are stored in the metadata with ``sim.vehicle``, the
-    vehicle whose parameters were drawn, so that a model trained on the file can record them."""
+    vehicle whose parameters were drawn, so that a model trained on the file can record them. The file is
+    replaced whole (written under a temporary name beside it, then moved onto it).
+
+    The truth is stored as float32: windows cut from the file differ from those of the same flights
+    simulated in memory (``hybridtraj train --flights N --seed S``) by that rounding (micrometres in the
+    targets), so a model trained on the file is close to, not bit for bit, the one trained from the seed."""
     seed = check_int("seed", seed, 0)  # what load_flights accepts back (and JSON can write: a Python int)
     if not isinstance(flown, (bool, np.bool_)):
         raise ValidationError(f"flown must be True or False; got {describe(flown)}")
@@ -53,7 +59,17 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int,
         metadata=np.frombuffer(meta.encode(), dtype=np.uint8),
         **prm,
     )
-    np.savez_compressed(p, **arrays)
+    # written beside the file under a temporary name and moved onto it: the old file or the whole new one
+    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    try:
+        with tmp.open("xb") as fh:
+            np.savez_compressed(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return p
 
 
@@ -85,10 +101,12 @@ def _read_flights(path: str | os.PathLike[str]) -> tuple[SimulatedFlights, dict[
     need = ("times", "positions", "velocities", "accelerations", "kinds")
     missing = [k for k in need if k not in arrays]
     if fmt != "hybridtraj-flights-1" or missing:
-        raise ValidationError(
-            f"{p.name} is not a flights file written by `hybridtraj simulate` (format {fmt!r}"
-            + (f", missing {', '.join(missing)})" if missing else ")")
-        )
+        # the format only where the file names one (a file without metadata is read as of the first format)
+        said = [f"format {fmt!r}"] if "metadata" in arrays else []
+        said += [f"missing {', '.join(missing)}"] if missing else []
+        if "__metadata__" in arrays:  # what save_checkpoint writes
+            said.append("it looks like a model checkpoint")
+        raise ValidationError(f"{p.name} is not a flights file written by `hybridtraj simulate` ({'; '.join(said)})")
     vehicle = meta.get("vehicle", "pointmass")  # files written before the quadrotor existed
     if vehicle not in VEHICLES:
         raise ValidationError(f"{p.name}: the metadata's vehicle must be one of {VEHICLES}; got {vehicle!r:.60}")

@@ -9,7 +9,6 @@ Only the project's simulated flights are used; nothing of the recorded flights t
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import platform
 import subprocess
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from .._paths import ensemble_model_paths
-from .._validation import check_int
+from .._validation import check_int, check_share
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..synth import KINDS, SimulatedFlights, simulate_flights
@@ -30,7 +29,7 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .dataset import MAX_NOISE, WindowSet, build_windows, concat_windows, grid_every, split_flights
 from .flights_file import _read_flights, load_flights, save_flights
 from .model import LearnedModel, ModelConfig
-from .train import TrainConfig, check_teachers, train, write_record
+from .train import _TRAIN_CONFIG, TrainConfig, check_teachers, train, write_json, write_record
 
 __all__ = [
     "save_flights",
@@ -213,8 +212,13 @@ def train_model(
     file's times must cut into training windows (:func:`~hybridtraj.learned.dataset.grid_every`).
     ``out`` and ``record`` must be different files; both are checked before any work.
     """
+    if not isinstance(config, ModelConfig):  # before hours of simulation, not after them
+        raise TypeError(f"config must be a ModelConfig; got {type(config).__name__}")
+    if not isinstance(train_config, _TRAIN_CONFIG):
+        raise TypeError(f"train_config must be a TrainConfig; got {type(train_config).__name__}")
     if vehicle not in TRAIN_VEHICLES:
         raise ValidationError(f"vehicle must be one of {TRAIN_VEHICLES}; got {vehicle!r}")
+    check_share("stamp_error_share", stamp_error_share, include_one=True)
     check_int("stride", stride, 1)
     check_int("seed", seed, 0)
     check_int("flights", flights, 1)
@@ -267,7 +271,11 @@ def train_model(
         )
         for k, sim in enumerate(sims)
     ]
-    ws, vs, ts = parts[0] if len(parts) == 1 else tuple(concat_windows([p[i] for p in parts]) for i in range(3))
+    # the flights of each simulation after those of the ones before it, alike in every split (one id, one flight)
+    offsets = [sum(len(sim) for sim in sims[:k]) for k in range(len(sims))]
+    ws, vs, ts = (
+        parts[0] if len(parts) == 1 else tuple(concat_windows([p[i] for p in parts], offsets) for i in range(3))
+    )
     data_minutes = (time.time() - t0) / 60
     if flights_path:  # what the file says of its flights: its own seed, and whether (and what) flew them
         file_flown = file_meta.get("flown")  # None: a file written before this was stored
@@ -323,6 +331,7 @@ def train_model(
     d, _ = predict_windows(model, ts)
     e = d - (ts.target - ts.origin[:, None])
     model.info["test_rmse_sim"] = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+    model.info["test_windows"] = len(ts)
     if out is not None:
         save_checkpoint(model, out)
     if record is not None:
@@ -340,9 +349,10 @@ def run_grid(
     train_config: TrainConfig = TrainConfig(),
     progress: bool = True,
 ) -> list[dict[str, object]]:
-    """Train the paper's 24 configurations (:data:`PAPER_GRID`) and write checkpoints, records and a
-    summary ``grid.json`` to ``out_dir``. The paper's models predict absolute velocities or positions;
-    here they sit behind the project's front end. Hours on two CPU cores at the default sizes."""
+    """Train the paper's 24 configurations (:data:`PAPER_GRID`) and write their checkpoints (each with its
+    training history in its ``info``) and a summary ``grid.json`` (rewritten whole after each one) to
+    ``out_dir``. The paper's models predict absolute velocities or positions; here they sit behind the
+    project's front end. Hours on two CPU cores at the default sizes."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, object]] = []
@@ -379,5 +389,5 @@ def run_grid(
                         "epochs": len(model.info["history"]),  # type: ignore[arg-type]  # a list
                     }
                 )
-                (out / "grid.json").write_text(json.dumps(rows, indent=2))
+                write_json(out / "grid.json", rows)  # replaced whole after each configuration
     return rows

@@ -19,6 +19,7 @@ import math
 import numbers
 import os
 import time
+import uuid
 import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -157,8 +158,41 @@ _MAX_SEED = 2**64 - 1
 
 
 def write_record(path: str | os.PathLike[str], config: ModelConfig, info: dict[str, object]) -> None:
-    """Write the JSON record of a model: its configuration and its ``info`` (NumPy scalars as numbers)."""
-    Path(path).write_text(json.dumps({"config": config.to_dict(), **info}, indent=2, default=_json_value))
+    """Write the JSON record of a model: its configuration and its ``info`` (NumPy scalars as numbers).
+
+    The record is strict JSON: a number that is not finite (the NaN of an epoch that diverged) is written
+    as ``null``, which every JSON reader takes, where ``NaN`` and ``Infinity`` are not JSON. The file is
+    replaced whole (:func:`write_json`)."""
+    write_json(path, {"config": config.to_dict(), **info})
+
+
+def write_json(path: str | os.PathLike[str], value: object) -> None:
+    """Write ``value`` as strict JSON (indented; non-finite numbers as ``null``, NumPy scalars as numbers) to
+    ``path``: written beside it under a temporary name, flushed to disk and moved onto it, so that ``path``
+    holds the old file or the whole new one, never part of one. Nothing is written if ``value`` cannot be."""
+    text = json.dumps(_finite_or_none(value), indent=2, default=_json_value, allow_nan=False)
+    p = Path(path)
+    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    try:
+        with tmp.open("x", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _finite_or_none(value: object) -> object:
+    """``value`` with every non-finite float (Python's or NumPy's) within its dicts, lists and tuples as None."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, (float, np.floating)) and not math.isfinite(value):
+        return None
+    return value
 
 
 def _integer(name: str, value: object, low: int) -> None:
@@ -345,7 +379,8 @@ def train(
         None: none.
     info : dict or None
         What data and recipe made the model, copied into its ``info`` (stored in checkpoints), beside what
-        training adds (``train_config``, ``history``, ``best_val_rmse``, ...). Each epoch of the history
+        training adds (``train_config``, ``history``, ``best_val_rmse`` and ``best_epoch``, the epoch whose weights are
+        kept, ...). Each epoch of the history
         records its ``lr``, the rate it trained at.
     teachers : sequence of LearnedModel or None
         With ``tc.distill`` > 0 (and only then): models whose mean forecast of each training window enters
@@ -356,6 +391,12 @@ def train(
     LearnedModel
         The weights of the best validation epoch, with ``variance_scale`` calibrated on ``val_set`` (1 without
         an uncertainty head).
+
+    Raises
+    ------
+    ValidationError
+        Empty window sets or windows of other features; and training that diverged, where no epoch gave a
+        finite validation RMSE (there is no best epoch to return).
     """
     import torch
 
@@ -429,7 +470,7 @@ def _train(
         w = float(tc.distill)
         goal = (1.0 - w) * d + w * torch.as_tensor(soft, dtype=torch.float32)
     gen = torch.Generator().manual_seed(tc.seed)
-    best, best_state, bad, hist = np.inf, None, 0, []
+    best, best_state, best_epoch, bad, hist = np.inf, None, 0, 0, []
     annealed = False
     annealed_after: int | None = None
     params = list(model.net.parameters())
@@ -477,7 +518,7 @@ def _train(
             bar.update(1)
         improved = val < best - 1e-5
         if improved:
-            best, best_state, bad = val, copy.deepcopy(model.net.state_dict()), 0
+            best, best_state, best_epoch, bad = val, copy.deepcopy(model.net.state_dict()), epoch + 1, 0
         else:
             bad += 1
         if live is not None:
@@ -500,14 +541,19 @@ def _train(
             break
     if bar is not None:
         bar.close()
-    if best_state is not None:
-        model.net.load_state_dict(best_state)
+    if best_state is None:  # every epoch's validation RMSE was NaN: there is no best model to return
+        raise ValidationError(
+            f"training diverged: no epoch gave a finite validation RMSE (val_rmse {[h['val_rmse'] for h in hist]}); "
+            f"try a lower learning rate than lr={tc.lr!r}, or check the windows for extreme values"
+        )
+    model.net.load_state_dict(best_state)
     model.variance_scale = calibrate_variance(model, val_set) if config.uncertainty else 1.0
     model.info.update(
         {
             "train_config": asdict(tc),
             "history": hist,
             "best_val_rmse": best,
+            "best_epoch": best_epoch,
             "annealed_after_epoch": annealed_after,
             "train_windows": len(train_set),
             "val_windows": len(val_set),
