@@ -15,12 +15,8 @@ import math
 import numpy as np
 
 from .._jit import njit
+from .control import MAX_CORRECTION, MIN_COLLECTIVE  # (compiled in as constants; an edit starts a fresh cache)
 from .params import G
-
-#: As :data:`~hybridtraj.physics.control.MIN_COLLECTIVE` and :data:`~hybridtraj.physics.control.MAX_CORRECTION`
-#: (imported by value: the kernel's constants are compiled in).
-MIN_COLLECTIVE = 0.1 * G
-MAX_CORRECTION = 3.0
 
 
 @njit
