@@ -1,11 +1,16 @@
-"""Where the package keeps its data files (no heavy imports here)."""
+"""Where the package keeps its data files, and how it writes files whole (no heavy imports here)."""
 
 from __future__ import annotations
 
+import os
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib.resources import files
 from importlib.resources.abc import Traversable
+from pathlib import Path
 
-__all__ = ["default_model_path", "ensemble_model_paths"]
+__all__ = ["default_model_path", "ensemble_model_paths", "replacing"]
 
 
 def default_model_path() -> Traversable:
@@ -22,3 +27,45 @@ def ensemble_model_paths() -> list[Traversable]:
         key=lambda f: f.name,
     )
     return [default_model_path(), *extra]
+
+
+@contextmanager
+def replacing(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Write a file whole or not at all: yields a temporary path beside ``path`` (a new name no other writer
+    uses, with the permissions of any new file) for the caller to write; on success its data are flushed to
+    disk and it is moved onto ``path`` (then the directory's entry flushed where the platform allows), so that
+    ``path`` holds the old file or the whole new one, even after a crash of the machine; on failure it is
+    removed and ``path`` left as it was. A symbolic link at ``path`` is written through (its target replaced,
+    as ``open`` would write it). The parent folder is created."""
+    p = Path(path)
+    target = p.resolve() if p.is_symlink() else p
+    target.parent.mkdir(parents=True, exist_ok=True)
+    # the name's first 32 characters only: a file name near the file system's limit of 255 bytes is valid,
+    # and the temporary one must be too
+    tmp = target.parent / f".{target.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    try:
+        yield tmp
+        fd = os.open(tmp, os.O_RDWR)  # (Windows syncs only a handle open for writing)
+        try:
+            os.fsync(fd)  # on disk before the rename: after a crash, the old file or the whole new one
+        finally:
+            os.close(fd)
+        os.replace(tmp, target)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _sync_directory(target.parent)
+
+
+def _sync_directory(folder: Path) -> None:
+    """Flush the directory entry of a rename to disk, where the platform can (POSIX; not Windows)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # a directory some file systems cannot sync: the rename stands, as on any other
+        pass
+    finally:
+        os.close(fd)

@@ -20,12 +20,12 @@ import math
 import numbers
 import os
 import re
-import uuid
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._paths import replacing
 from .._version import __version__
 from ..exceptions import ModelNotAvailableError, ValidationError
 from ._npz import NpzArchive
@@ -131,38 +131,9 @@ def save_checkpoint(model: LearnedModel, path: str | os.PathLike[str]) -> Path:
     except (TypeError, ValueError) as exc:
         raise CheckpointError(f"the model to save as {p.name}: its metadata cannot be written as JSON: {exc}") from None
     arrays[_META] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
-    target = p.resolve() if p.is_symlink() else p  # a link is written through, as open() would, not replaced
-    target.parent.mkdir(parents=True, exist_ok=True)
-    # a new file of a name no other writer uses, with the permissions of any new file (the umask's: mkstemp's
-    # would be private, and reading the umask means setting it, which is not thread-safe)
-    # (the name's first 32 characters only: a file name near the file system's limit of 255 bytes is valid,
-    # and the temporary one must be too)
-    tmp = target.parent / f".{target.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    try:
-        with tmp.open("xb") as fh:
-            np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
-            fh.flush()
-            os.fsync(fh.fileno())  # on disk before the rename: after a crash, the old file or the whole new one
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _sync_directory(target.parent)
+    with replacing(p) as tmp, tmp.open("xb") as fh:  # the old checkpoint or the whole new one, never part
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
     return p
-
-
-def _sync_directory(folder: Path) -> None:
-    """Flush the directory entry of a rename to disk, where the platform can (POSIX; not Windows)."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:  # a directory some file systems cannot sync: the rename stands, as on any other
-        pass
-    finally:
-        os.close(fd)
 
 
 def _check_scale(name: str, key: str, v: object, low: float, high: float) -> None:

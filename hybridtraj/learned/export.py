@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import numbers
 import os
-import uuid
 import warnings
 from pathlib import Path
 
 import torch
 
+from .._paths import replacing
 from ..exceptions import ValidationError
 from .model import LearnedModel, displacements
 
@@ -72,17 +72,10 @@ def export_onnx(model: LearnedModel, path: str | os.PathLike[str], opset: int = 
             f"got {opset!r:.40}"
         )
     p = Path(path)
-    target = p.resolve() if p.is_symlink() else p  # a link is written through, as save_checkpoint does
-    target.parent.mkdir(parents=True, exist_ok=True)  # as save_checkpoint does
-    # written under a temporary name beside it and moved onto it, as save_checkpoint does: ``path`` holds the
+    # written under a temporary name beside it and moved onto it (as save_checkpoint does): ``path`` holds the
     # old graph or the new one, never part of one, nor the new one without its metadata
-    tmp = target.parent / f".{target.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    try:
+    with replacing(p) as tmp:
         _write(model, tmp, int(opset))
-        os.replace(tmp, target)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return p
 
 
@@ -131,7 +124,4 @@ def _write(model: LearnedModel, p: Path, opset: int) -> None:
     for key, value in props.items():
         entry = graph_file.metadata_props.add()
         entry.key, entry.value = key, value
-    with p.open("wb") as fh:
-        fh.write(graph_file.SerializeToString())
-        fh.flush()
-        os.fsync(fh.fileno())
+    p.write_bytes(graph_file.SerializeToString())

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import json
 import os
-import uuid
 from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._paths import replacing
 from .._validation import check_int, describe
 from ..exceptions import ValidationError
 from ..physics.params import QuadrotorParams
@@ -60,16 +60,8 @@ def save_flights(sim: SimulatedFlights, path: str | os.PathLike[str], seed: int,
         **prm,
     )
     # written beside the file under a temporary name and moved onto it: the old file or the whole new one
-    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    try:
-        with tmp.open("xb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with replacing(p) as tmp, tmp.open("xb") as fh:
+        np.savez_compressed(fh, **arrays)
     return p
 
 

@@ -19,7 +19,6 @@ import math
 import numbers
 import os
 import time
-import uuid
 import warnings
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._paths import replacing
 from ..exceptions import ValidationError
 from ..metrics import CHI2_3DOF_95
 from .checkpoint import _json_value
@@ -171,17 +171,8 @@ def write_json(path: str | os.PathLike[str], value: object) -> None:
     ``path``: written beside it under a temporary name, flushed to disk and moved onto it, so that ``path``
     holds the old file or the whole new one, never part of one. Nothing is written if ``value`` cannot be."""
     text = json.dumps(_finite_or_none(value), indent=2, default=_json_value, allow_nan=False)
-    p = Path(path)
-    tmp = p.parent / f".{p.name[:32]}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    try:
-        with tmp.open("x", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with replacing(path) as tmp, tmp.open("x", encoding="utf-8") as fh:
+        fh.write(text)
 
 
 def _finite_or_none(value: object) -> object:
