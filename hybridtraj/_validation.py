@@ -275,3 +275,20 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in choices:
         raise ValidationError(f"{name} must be one of {', '.join(repr(c) for c in choices)}; got {describe(value)}")
     return value
+
+
+def check_future_times(t_last: FloatArray, future_times: Any) -> FloatArray:
+    """``future_times`` as a float array (B, H), finite, strictly increasing along each row and after each
+    history's last sample time ``t_last`` (B,), or the error that names what does not fit."""
+    B = t_last.shape[0]
+    f = as_float_array("future_times", future_times)
+    check_shape("future_times", f, (B, None), f"(a row of forecast times per history; B={B})", "H")
+    check_times("future_times", f, forecast=True)
+    early = np.flatnonzero(~(f[:, 0] > t_last))
+    if early.size:
+        b = int(early[0])
+        raise ValidationError(
+            f"future_times must lie after each history's last sample time; got {float(f[b, 0])!r} s for history "
+            f"{b}, whose last sample is at {float(t_last[b])!r} s"
+        )
+    return f

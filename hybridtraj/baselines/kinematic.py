@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, as_float_array, check_choice, check_shape, check_times, describe
+from .._validation import FloatArray, check_choice, check_future_times, describe
 from ..estimators.frontend import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..types import Forecast
@@ -96,23 +96,6 @@ def default_frontend(kind: str, noise_std: float | None = None, max_gap: float =
     if kind == "ca":
         return KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap, min_outlier=CA_MIN_OUTLIER)
     return KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap)
-
-
-def check_future_times(t_last: FloatArray, future_times: Any) -> FloatArray:
-    """``future_times`` as a float array (B, H), finite, strictly increasing along each row and after each
-    history's last sample time ``t_last`` (B,), or the error that names what does not fit."""
-    B = t_last.shape[0]
-    f = as_float_array("future_times", future_times)
-    check_shape("future_times", f, (B, None), f"(a row of forecast times per history; B={B})", "H")
-    check_times("future_times", f, forecast=True)
-    early = np.flatnonzero(~(f[:, 0] > t_last))
-    if early.size:
-        b = int(early[0])
-        raise ValidationError(
-            f"future_times must lie after each history's last sample time; got {float(f[b, 0])!r} s for history "
-            f"{b}, whose last sample is at {float(t_last[b])!r} s"
-        )
-    return f
 
 
 def _weights(weights: Any) -> tuple[float, ...]:

@@ -25,10 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import FloatArray, check_histories, check_int, check_positive
+from .._validation import FloatArray, check_future_times, check_histories, check_int, check_positive
 from ..estimators.kalman import DEFAULT_INIT_STD, last_restart
 from ..types import Forecast
-from .kinematic import check_future_times
 
 __all__ = ["PolynomialForecaster"]
 
