@@ -67,7 +67,7 @@ def _enu(a) -> np.ndarray:
 @pytest.mark.shared
 def test_real_ulog_equals_pyulog_in_enu(ulog_path):
     with pytest.warns(UserWarning, match=r"flags \d+ of 313 samples as invalid"):
-        tr = load_track(ulog_path)
+        tr = read_ulog(ulog_path, resets="keep")  # the estimate as logged (by default its one reset is undone)
     t, p, v = _pyulog_enu(ulog_path)
     assert len(tr) == 313 and tr.frame == "ENU" and tr.name == "sample_px4_events"
     np.testing.assert_array_equal(tr.times, t)

@@ -393,7 +393,8 @@ def test_real_ulog_takeoff_is_up_and_in_seconds(shared_dir):
     """The PX4 SITL flight: 313 samples over 31 s at 10 Hz, climbing (NED z down becomes ENU z up) to 2.16 m."""
     path = shared_dir / "data" / "logs" / "sample_px4_events.ulg"
     tr, said = _read(path)
-    assert len(said) == 1 and "flags 98 of 313 samples as invalid" in said[0]
+    assert len(said) == 2 and "flags 98 of 313 samples as invalid" in said[0]
+    assert "undid 2 position resets of the estimator (1 horizontal at 9.704 s; 1 vertical at 9.704 s;" in said[1]
     assert tr.frame == "ENU" and len(tr) == 313
     assert tr.times[-1] - tr.times[0] == pytest.approx(31.104, abs=1e-5)
     assert np.median(np.diff(tr.times)) == pytest.approx(0.1, abs=0.01)

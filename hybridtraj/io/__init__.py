@@ -8,7 +8,7 @@ from .csv import read_csv
 from .load import FORMATS, TOPIC_FORMATS, detect_format, load_track
 from .rosbag import POSE_TYPES, read_rosbag
 from .tum import read_euroc, read_tum
-from .ulog import ULOG_TOPICS, read_ulog
+from .ulog import ULOG_RESETS, ULOG_TOPICS, read_ulog
 
 __all__ = [
     "load_track",
@@ -18,6 +18,7 @@ __all__ = [
     "read_csv",
     "read_ulog",
     "ULOG_TOPICS",
+    "ULOG_RESETS",
     "read_rosbag",
     "POSE_TYPES",
     "read_tum",

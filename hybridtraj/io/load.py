@@ -123,6 +123,7 @@ def load_track(
     index: int | None = None,
     instance: int | None = None,
     time_scale: float = 1.0,
+    resets: str | None = None,
 ) -> Track:
     """Read a track from any supported log (see the module docstring for the dispatch).
 
@@ -140,6 +141,10 @@ def load_track(
     time_scale : float
         For CSV and TUM files: seconds per unit of their time column (1e-9 for nanoseconds). The binary
         formats and EuRoC files state their unit, so it must stay 1 for them.
+    resets : {"undo", "keep"}, optional
+        For ULog files: undo the estimator's position resets (default; the jumps EKF2 makes when it
+        re-acquires GPS or switches its height source) or keep the estimate as logged. See
+        :func:`~hybridtraj.io.read_ulog`.
 
     Returns
     -------
@@ -154,14 +159,14 @@ def load_track(
         ``path`` does not exist.
     ValidationError
         Unknown format, unknown topic (the message lists the topics present), ``topic``, ``index``,
-        ``instance`` or ``time_scale`` for a format without them, no valid sample, or times whose median
+        ``instance``, ``resets`` or ``time_scale`` for a format without them, no valid sample, or times whose median
         step is 1,000 s or more (not seconds). ``ValidationError`` is a ``ValueError``.
 
     Warns
     -----
     UserWarning
-        Samples were dropped (not finite), sorted or de-duplicated, or a truncated file was read as far
-        as it is complete.
+        Samples were dropped (not finite), sorted or de-duplicated, a truncated file was read as far
+        as it is complete, or a ULog estimate's position resets were undone.
 
     Examples
     --------
@@ -178,6 +183,8 @@ def load_track(
         raise ValidationError(f"index applies to bags with a PoseArray topic; {p.name} is a {fmt} file")
     if fmt != "ulog" and instance is not None:
         raise ValidationError(f"instance applies to ULog files; {p.name} is a {fmt} file, so pass instance=None")
+    if fmt != "ulog" and resets is not None:
+        raise ValidationError(f"resets applies to ULog files; {p.name} is a {fmt} file, so pass resets=None")
     if fmt not in ("csv", "tum") and time_scale != 1.0:
         raise ValidationError(
             f"time_scale applies to CSV and TUM files; {p.name} is a {fmt} file, whose times are converted by "
@@ -185,7 +192,10 @@ def load_track(
         )
     if fmt == "ulog":
         inst = 0 if instance is None else instance
-        return read_ulog(p, instance=inst) if topic is None else read_ulog(p, topic, instance=inst)
+        undo = "undo" if resets is None else resets
+        if topic is None:
+            return read_ulog(p, instance=inst, resets=undo)
+        return read_ulog(p, topic, instance=inst, resets=undo)
     if fmt == "ros1":
         return read_rosbag(p, topic, index=index)
     if fmt == "ros2":

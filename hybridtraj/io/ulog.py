@@ -8,6 +8,22 @@ z-up, so the reader converts to ENU::
 and turns the microsecond ``timestamp_sample`` field (when the message has one, set on every sample: the
 time the estimate is of) or else ``timestamp`` (when it was published) into seconds (``/ 1e6``). pyulog
 is imported when a file is read, not when :mod:`hybridtraj` is.
+
+EKF2 resets its position now and then (GNSS regained after dead reckoning, a switch of height source, a
+new local origin, a switch of estimator instance): the estimate jumps at one sample by an amount that is
+no motion. ``vehicle_local_position`` says so: ``xy_reset_counter`` (``z_reset_counter``) steps by one
+(a ``uint8``: 255 is followed by 0) at the first sample after a horizontal (vertical) reset, and
+``delta_xy[0..1]`` (``delta_z``) hold that reset's change, new minus old estimate, NED, until the next
+one. :func:`read_ulog` undoes them by default (``resets="undo"``): from each reset on, it subtracts the
+deltas so far, which leaves the track continuous and in the frame of its first sample::
+
+    p_track[k] = p_logged[k] - sum(delta at the resets at or before sample k)
+
+(the deltas converted to ENU like the positions; horizontal and vertical resets counted apart).
+Velocity resets (``vxy_reset_counter``, ``vz_reset_counter``) are not undone: a velocity has no origin
+to keep, and the corrected velocity is the one the continuous positions go on with.
+``vehicle_odometry`` has only ``reset_counter``, the sum of EKF2's attitude, velocity and position
+reset counts, and no deltas: its resets are named in a warning, not undone.
 """
 
 from __future__ import annotations
@@ -28,10 +44,12 @@ from ..exceptions import ValidationError
 from ..types import Track
 from ._samples import make_track
 
-__all__ = ["read_ulog", "ULOG_TOPICS", "ULOG_MAGIC"]
+__all__ = ["read_ulog", "ULOG_TOPICS", "ULOG_MAGIC", "ULOG_RESETS"]
 
 #: Topics :func:`read_ulog` understands.
 ULOG_TOPICS = ("vehicle_local_position", "vehicle_odometry")
+#: What :func:`read_ulog` can do with the estimator's position resets: undo them, or keep the jumps as logged.
+ULOG_RESETS = ("undo", "keep")
 #: The first bytes of every ULog file.
 ULOG_MAGIC = b"ULog\x01\x12\x35"
 
@@ -39,6 +57,14 @@ ULOG_MAGIC = b"ULog\x01\x12\x35"
 # which becomes RFU: x right, y forward, z up)
 _NEW_FRAMES = {1: "ENU", 2: "RFU"}  # pose_frame, PX4 >= 1.14
 _OLD_FRAMES = {0: "ENU", 1: "RFU"}  # local_frame, before PX4 1.14
+
+# vehicle_local_position's position resets: (kind, counter, delta fields, the NED axes they shift)
+_POSITION_RESETS = (
+    ("horizontal", "xy_reset_counter", ("delta_xy[0]", "delta_xy[1]"), [0, 1]),
+    ("vertical", "z_reset_counter", ("delta_z",), [2]),
+)
+#: How many reset times a warning lists before it says "...".
+_LISTED = 3
 
 
 def _fields(data: dict[str, Any], options: tuple[tuple[str, str, str], ...]) -> FloatArray | None:
@@ -81,6 +107,7 @@ def read_ulog(
     topic: str = "vehicle_local_position",
     *,
     instance: int = 0,
+    resets: str = "undo",
 ) -> Track:
     """Read a PX4 ULog position estimate as a z-up track.
 
@@ -94,6 +121,13 @@ def read_ulog(
         PX4 1.14).
     instance : int
         The topic's multi-instance id (0 for the first estimator).
+    resets : {"undo", "keep"}
+        What to do with the estimator's position resets (see the module docstring). "undo" (default):
+        subtract the reset deltas of ``vehicle_local_position``, so that the track is continuous, in the
+        frame of its first sample, with a warning that counts the resets (horizontal and vertical apart)
+        and says when they were; a ``vehicle_odometry`` track, whose log has no deltas, is kept as logged
+        with a warning that counts its resets. "keep": the estimate as logged, jumps and all, without
+        these warnings.
 
     Returns
     -------
@@ -115,13 +149,16 @@ def read_ulog(
     -----
     UserWarning
         The file is truncated (the samples up to the cut are returned); the estimator flags samples as
-        invalid; samples were dropped, sorted or de-duplicated (see :func:`hybridtraj.io._samples.make_track`).
+        invalid; position resets were undone, or could not be (no deltas logged, or several resets between
+        two logged samples, of which only the last one's delta is logged); samples were dropped, sorted or
+        de-duplicated (see :func:`hybridtraj.io._samples.make_track`).
     """
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"path must name an existing ULog file; got {str(p)!r}")
     topic = check_choice("topic", topic, ULOG_TOPICS)
     instance = check_int("instance", instance, 0)
+    resets = check_choice("resets", resets, ULOG_RESETS)
     with p.open("rb") as fh:
         magic = fh.read(16)
     if magic[:7] != ULOG_MAGIC:
@@ -183,6 +220,11 @@ def read_ulog(
                 "is 0, usually before it converges); they are kept as logged",
                 stacklevel=2,
             )
+    if resets == "undo":
+        if topic == "vehicle_odometry":
+            _note_odometry_resets(data, t, source)
+        else:
+            pos = _undo_resets(data, t, pos, source)
     enu_vel = None if vel is None else _ned_to_enu(vel)
     hint = "PX4 stamps are microseconds, which the reader converts: this log's are in another unit"
     return make_track(t, _ned_to_enu(pos), enu_vel, frame=frame, name=p.stem, source=source, unit_hint=hint)
@@ -210,3 +252,95 @@ def _odometry_frames(data: dict[str, Any], vel: FloatArray | None, source: str) 
 def _code_of(codes: dict[int, str], frame: str) -> int:
     """The PX4 frame code that maps to ``frame``."""
     return next(k for k, v in codes.items() if v == frame)
+
+
+def _steps(counter: Any, order: np.ndarray) -> np.ndarray:
+    """How many resets a uint8 counter says happened before each sample in time order (0 for the first)."""
+    c = np.asarray(counter).astype(np.int64)[order]
+    steps = np.zeros(c.shape[0], dtype=np.int64)
+    steps[1:] = np.diff(c) % 256  # (255 -> 0 is one reset)
+    return steps
+
+
+def _times(t: FloatArray, at: np.ndarray) -> str:
+    """The first few of the times ``t[at]`` (``t`` sorted), in seconds from the first sample, for a message."""
+    listed = ", ".join(f"{x:.3f} s" for x in (t[at[:_LISTED]] - t[0]).tolist())
+    return listed + (", ..." if at.shape[0] > _LISTED else "")
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def _undo_resets(data: dict[str, Any], t: FloatArray, pos: FloatArray, source: str) -> FloatArray:
+    """NED positions with vehicle_local_position's position resets undone (see the module docstring)."""
+    order = np.argsort(t, kind="stable")  # resets are between samples in time, whatever the file order
+    ts = t[order]
+    shift = np.zeros_like(pos)  # in time order: the deltas of the resets at or before each sample
+    undone: list[str] = []
+    failed: list[str] = []
+    n_undone = 0
+    biggest = 0.0
+    for kind, counter, fields, axes in _POSITION_RESETS:
+        if counter not in data:
+            continue
+        steps = _steps(data[counter], order)
+        at = np.flatnonzero(steps)  # the first sample after each reset (or resets)
+        if at.size == 0:
+            continue
+        if not all(f in data for f in fields):
+            failed.append(
+                f"{_plural(at.size, kind + ' reset')} (at {_times(ts, at)}) kept as logged: {counter} "
+                f"changes but the topic has no {', '.join(fields)}"
+            )
+            continue
+        delta = np.column_stack([np.asarray(data[f], dtype=np.float64)[order][at] for f in fields])
+        known = np.isfinite(delta).all(axis=1)
+        jumps = np.zeros((pos.shape[0], len(axes)))
+        jumps[at[known]] = delta[known]
+        shift[:, axes] = np.cumsum(jumps, axis=0)
+        if known.any():
+            n_undone += int(known.sum())
+            biggest = max(biggest, float(np.max(np.linalg.norm(delta[known], axis=1))))
+            undone.append(f"{int(known.sum())} {kind} at {_times(ts, at[known])}")
+        if not known.all():
+            failed.append(
+                f"{_plural(int((~known).sum()), kind + ' reset')} (at {_times(ts, at[~known])}) kept as "
+                "logged: the delta logged is not finite"
+            )
+        several = int((steps[at[known]] > 1).sum())
+        if several:
+            failed.append(
+                f"{counter} changes by more than 1 at {_plural(several, 'sample')} (several resets between two logged "
+                "samples): only the last reset's delta is logged, so the jumps of those before it, unless in the "
+                "same estimator update, are kept"
+            )
+    if undone:
+        warnings.warn(
+            f"{source}: undid {_plural(n_undone, 'position reset')} of the estimator ({'; '.join(undone)}; the "
+            f"largest {biggest:.3g} m; times from the first sample): the positions are continuous, in the frame of "
+            "the first sample, velocities as logged; resets='keep' keeps the jumps",
+            stacklevel=3,
+        )
+    if failed:
+        warnings.warn(f"{source}: " + "; ".join(failed), stacklevel=3)
+    out = pos.copy()
+    out[order] -= shift
+    return out
+
+
+def _note_odometry_resets(data: dict[str, Any], t: FloatArray, source: str) -> None:
+    """Warn of the resets a vehicle_odometry topic counts and cannot undo."""
+    if "reset_counter" not in data:
+        return
+    order = np.argsort(t, kind="stable")
+    ts = t[order]
+    steps = _steps(data["reset_counter"], order)
+    at = np.flatnonzero(steps)
+    if at.size:
+        warnings.warn(
+            f"{source}: reset_counter changes at {_plural(at.size, 'sample')} ({_times(ts, at)} from the first), the "
+            "estimator's resets of attitude, velocity or position; vehicle_odometry logs no deltas, so any jump in "
+            "position is kept as logged (topic vehicle_local_position has the deltas, and read_ulog undoes them)",
+            stacklevel=3,
+        )
