@@ -29,6 +29,41 @@ __all__ = [
 #: chi-square quantile, 3 degrees of freedom, probability 0.95.
 CHI2_3DOF_95 = 7.814727903251178
 
+#: Magnitudes beyond these are divided by a power of two (exactly) before they are squared or summed, so that
+#: an error of 1e160 m or 1e-170 m neither overflows to inf nor underflows to 0; between them nothing is
+#: rescaled and every figure is, bit for bit, the plain formula's.
+_BIG = 2.0**500
+_SMALL = 2.0**-500
+
+
+def _scale(x: FloatArray, axis: int | tuple[int, ...]) -> FloatArray | None:
+    """A power of two near the largest ``|x|`` of each slice along ``axis`` (kept, as size 1), where that lies
+    outside [_SMALL, _BIG], and 1 elsewhere; None where no slice needs one. ``x`` finite, not empty."""
+    m = np.max(np.abs(x), axis=axis, keepdims=True)
+    odd = (m > _BIG) | ((m < _SMALL) & (m > 0))
+    if not odd.any():
+        return None
+    s = np.ones_like(m)
+    s[odd] = np.ldexp(1.0, np.frexp(m[odd])[1] - 1)  # |x| / s <= 2; 2**1023 at most, a float
+    return s
+
+
+def _rms(e: FloatArray, axis: int) -> FloatArray:
+    """sqrt(mean of e^2) along ``axis`` (non-empty), rescaled where e^2 would overflow or underflow."""
+    s = _scale(e, axis)
+    if s is None:
+        return np.sqrt(np.mean(e * e, axis=axis))
+    u = e / s
+    return np.sqrt(np.mean(u * u, axis=axis)) * np.squeeze(s, axis=axis)
+
+
+def _mean(x: FloatArray, axis: int | tuple[int, ...]) -> FloatArray:
+    """The mean along ``axis`` (non-empty), rescaled where the sum would overflow."""
+    s = _scale(x, axis)
+    if s is None:
+        return np.mean(x, axis=axis)
+    return np.mean(x / s, axis=axis) * np.squeeze(s, axis=axis)
+
 
 def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
     for name, value in (("pred", pred), ("truth", truth)):
@@ -47,7 +82,33 @@ def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
         raise ValidationError(f"pred must hold at least one forecast step (H >= 1); got shape {p.shape}")
     check_finite("pred", p)
     check_finite("truth", t)
+    with np.errstate(over="ignore"):
+        d = p - t
+    if not np.isfinite(d).all():  # 1e308 - (-1e308): inf, and every figure after it inf or NaN
+        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(d))[0])
+        raise ValidationError(
+            f"pred and truth must differ by less than a float holds (1.8e308 m); got {p[idx]!r} and {t[idx]!r} at "
+            f"index {idx} (not metres?)"
+        )
     return p, t
+
+
+def _errors(p: FloatArray, t: FloatArray) -> FloatArray:
+    """||p - t|| over the last axis of checked ``p`` and ``t``, rescaled where the squares would overflow or
+    underflow (an error of 1e200 m was inf, one of 1e-200 m was 0)."""
+    d = p - t
+    s = _scale(d, -1)
+    if s is None:
+        e = np.linalg.norm(d, axis=-1)
+    else:
+        with np.errstate(over="ignore"):  # past 1.8e308: refused below
+            e = np.linalg.norm(d / s, axis=-1) * s[..., 0]
+    if not np.isfinite(e).all():
+        idx = tuple(int(i) for i in np.argwhere(~np.isfinite(e))[0])
+        raise ValidationError(
+            f"pred must lie within 1.8e308 m of truth (a float); got an error past that at index {idx} (not metres?)"
+        )
+    return e
 
 
 def step_errors(pred: object, truth: object) -> FloatArray:
@@ -60,8 +121,7 @@ def step_errors(pred: object, truth: object) -> FloatArray:
     truth : array_like (..., H, 3)
         True positions (m), finite, of the shape of ``pred``.
     """
-    p, t = _pair(pred, truth)
-    return np.linalg.norm(p - t, axis=-1)
+    return _errors(*_pair(pred, truth))
 
 
 def rmse(pred: object, truth: object) -> FloatArray:
@@ -74,8 +134,7 @@ def rmse(pred: object, truth: object) -> FloatArray:
     truth : array_like (..., H, 3)
         True positions (m), finite, of the shape of ``pred``.
     """
-    e = step_errors(pred, truth)
-    return np.sqrt(np.mean(e * e, axis=-1))
+    return _rms(step_errors(pred, truth), -1)
 
 
 def ade(pred: object, truth: object) -> FloatArray:
@@ -88,7 +147,7 @@ def ade(pred: object, truth: object) -> FloatArray:
     truth : array_like (..., H, 3)
         True positions (m), finite, of the shape of ``pred``.
     """
-    return np.mean(step_errors(pred, truth), axis=-1)
+    return _mean(step_errors(pred, truth), -1)
 
 
 def fde(pred: object, truth: object) -> FloatArray:
@@ -117,8 +176,7 @@ def rmse_by_step(pred: object, truth: object) -> FloatArray:
     e = step_errors(pred, truth)
     if e.size == 0:
         raise ValidationError(f"pred must hold at least one window; got shape {e.shape + (3,)}")
-    e = e.reshape(-1, e.shape[-1])
-    return np.sqrt(np.mean(e * e, axis=0))
+    return _rms(e.reshape(-1, e.shape[-1]), 0)
 
 
 def mae(pred: object, truth: object) -> FloatArray:
@@ -132,7 +190,7 @@ def mae(pred: object, truth: object) -> FloatArray:
         True positions (m), finite, of the shape of ``pred``.
     """
     p, t = _pair(pred, truth)
-    return np.mean(np.abs(p - t), axis=(-2, -1))
+    return _mean(np.abs(p - t), (-2, -1))
 
 
 def r2(pred: object, truth: object) -> float:
@@ -150,6 +208,9 @@ def r2(pred: object, truth: object) -> float:
     p, t = _pair(pred, truth)
     if p.size == 0:  # the mean of no truth: NaN, with NumPy's warnings
         raise ValidationError(f"pred must hold at least one window; got shape {p.shape}")
+    s = _scale(np.concatenate([p.ravel(), t.ravel()]), 0)  # one power of two for both: the ratio is the same
+    if s is not None:
+        p, t = p / s[0], t / s[0]
     ss_res = float(np.sum((p - t) ** 2))
     ss_tot = float(np.sum((t - t.reshape(-1, 3).mean(axis=0)) ** 2))
     return 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan")
@@ -182,7 +243,14 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
         at = np.argwhere(np.linalg.det(c) == 0)  # the factorisation's exact zero pivot, which solve refused
         where = f" at index {tuple(int(i) for i in at[0])}" if len(at) else ""
         raise ValidationError(f"cov must be positive definite (invertible); got a singular matrix{where}") from None
-    out = np.sum(e * sol, axis=-1)
+    with np.errstate(over="ignore"):  # past 1.8e308 (an error of 1e200 m, C = I) is inf, correctly: outside
+        out = np.sum(e * sol, axis=-1)
+    if np.isnan(out).any():  # inf * 0 or inf - inf, from a solution past 1.8e308
+        idx = tuple(int(i) for i in np.argwhere(np.isnan(out))[0])
+        raise ValidationError(
+            f"cov must be large enough for the error at index {idx}: C^-1 e overflows a float there (got an error "
+            f"of {float(np.linalg.norm(e[idx])):.3g} m; not metres?)"
+        )
     # e^T C^-1 e < 0 only where C has a non-positive eigenvalue (within check_covariance's rounding tolerance)
     # along e: not positive definite, and such a point would count inside every ellipsoid (coverage)
     neg = out < 0
