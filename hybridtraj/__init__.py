@@ -11,7 +11,7 @@ the only class most users need::
 """
 
 from ._version import __version__
-from .exceptions import ModelNotAvailableError, NotFittedError, ValidationError
+from .exceptions import ModelNotAvailableError, NotFittedError, TrainingDivergedError, ValidationError
 from .io import load_track
 from .predictor import METHODS, Predictor
 from .types import Forecast, StateEstimate, Track
@@ -27,4 +27,5 @@ __all__ = [
     "ValidationError",
     "ModelNotAvailableError",
     "NotFittedError",
+    "TrainingDivergedError",
 ]

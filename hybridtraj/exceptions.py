@@ -6,7 +6,7 @@ do not know this module.
 
 from __future__ import annotations
 
-__all__ = ["ValidationError", "ModelNotAvailableError", "NotFittedError"]
+__all__ = ["ValidationError", "ModelNotAvailableError", "NotFittedError", "TrainingDivergedError"]
 
 
 class ValidationError(ValueError):
@@ -22,3 +22,11 @@ class ModelNotAvailableError(FileNotFoundError):
 
 class NotFittedError(RuntimeError):
     """A method that needs fitted state was called before ``fit``."""
+
+
+class TrainingDivergedError(RuntimeError):
+    """Training ran but gave no usable model: no epoch reached a finite validation error.
+
+    A failure of the work, not of its arguments (which passed their checks): the command line exits with
+    status 1 for it, not 2.
+    """

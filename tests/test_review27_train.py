@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from hybridtraj import ValidationError
+from hybridtraj import TrainingDivergedError, ValidationError
 from hybridtraj.cli import main
 from hybridtraj.learned import ModelConfig, TrainConfig, save_checkpoint, train
 from hybridtraj.learned import pipeline as pipeline_module
@@ -64,7 +64,7 @@ def test_grid_seed_beyond_torch_exits_2(tmp_path, capsys):
         main(["grid", "--out", str(tmp_path / "g"), "--flights", "3", "--seed", str(2**64), "--quiet"])
     assert exc.value.code == 2
     assert "hybridtraj grid: --seed must be an integer in [0, 2**64 - 1]" in capsys.readouterr().err
-    assert not list((tmp_path / "g").iterdir())
+    assert not (tmp_path / "g").exists()  # the folder made for --out is removed again (review 28)
 
 
 def test_the_record_is_strict_json(tmp_path):
@@ -104,7 +104,7 @@ def test_training_that_diverges_is_refused_not_returned(tiny, tmp_path):
     """With every validation RMSE NaN, train() returned the last (NaN) weights, best_val_rmse inf."""
     _, (ws, vs, _) = tiny
     cfg = ModelConfig(hidden_size=4, num_layers=1, dropout=0.0)  # the variance head's exp() overflows first
-    with pytest.raises(ValidationError, match=r"training diverged: no epoch gave a finite validation RMSE"):
+    with pytest.raises(TrainingDivergedError, match=r"training diverged: no epoch gave a finite validation RMSE"):
         train(cfg, ws, vs, TrainConfig(epochs=2, lr=1e8, threads=1, batch_size=8), progress=False)
 
 

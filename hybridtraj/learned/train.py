@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._paths import replacing
-from ..exceptions import ValidationError
+from ..exceptions import TrainingDivergedError, ValidationError
 from ..metrics import CHI2_3DOF_95
 from .checkpoint import _json_value
 from .dataset import WindowSet
@@ -386,8 +386,10 @@ def train(
     Raises
     ------
     ValidationError
-        Empty window sets or windows of other features; and training that diverged, where no epoch gave a
-        finite validation RMSE (there is no best epoch to return).
+        Empty window sets or windows of other features.
+    TrainingDivergedError
+        Training that diverged, where no epoch gave a finite validation RMSE (there is no best epoch to
+        return). A ``RuntimeError``.
     """
     import torch
 
@@ -533,7 +535,7 @@ def _train(
     if bar is not None:
         bar.close()
     if best_state is None:  # every epoch's validation RMSE was NaN: there is no best model to return
-        raise ValidationError(
+        raise TrainingDivergedError(
             f"training diverged: no epoch gave a finite validation RMSE (val_rmse {[h['val_rmse'] for h in hist]}); "
             f"try a lower learning rate than lr={tc.lr!r}, or check the windows for extreme values"
         )
