@@ -20,6 +20,7 @@ velocity estimate that reacts a little faster to manoeuvres.
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass
 from typing import Any
@@ -141,13 +142,28 @@ def _check_setting(name: str, value: Any) -> Any:
     elif name == "noise_std":
         if value is not None:
             check_positive("noise_std", value, allow_zero=True)
+            if value != 0:
+                _check_variance_fits(name, value)
     elif name == "min_outlier":
         check_positive("min_outlier", value, allow_zero=True)
     elif name == "max_gap":
         check_positive("max_gap", value, allow_inf=True)  # inf: never restart
     else:  # responsiveness, noise_floor
         check_positive(name, value)
+        if name == "noise_floor":
+            _check_variance_fits(name, value)
     return value
+
+
+def _check_variance_fits(name: str, std: Any) -> None:
+    """A positive standard deviation whose square, the filter's measurement variance, is a positive finite
+    float (1e-300 squares to 0, which the filter refuses as a variance and the fused pass ran with)."""
+    var = float(std) * float(std)
+    if not 0.0 < var < math.inf:
+        raise ValidationError(
+            f"{name} must be a standard deviation whose square, the measurement variance, a float holds "
+            f"(about 1e-154 to 1e154 m); got {std!r}"
+        )
 
 
 @dataclass(frozen=True)
@@ -398,7 +414,12 @@ class KalmanFrontEnd:
         rows = np.arange(B)
         lm, l0, lp = ll[rows, best - 1], ll[rows, best], ll[rows, best + 1]
         curv = lm - 2.0 * l0 + lp
-        # vertex of the parabola through the three log-likelihoods (grid step 1 in log10 q)
+        # vertex of the parabola through the three log-likelihoods (grid step 1 in log10 q). Where the three
+        # bend no maximum (the best at an edge of the bank, the curve convex there), the density is the inner
+        # point next to that edge, not the edge: a pull away from the extremes that is not the likelihood's,
+        # and by design. Taking the edge itself (measured 2026-12-24, 37 of the 12,084 windows of the recorded
+        # flights, all at the low edge, mostly at 0.2 m of noise) made the shipped model's forecasts worse:
+        # 0.934 -> 0.951 m at 0.2 m, 1.050x -> 1.056x on dropped samples; its training windows were cut this way.
         shift = np.where(curv < 0, 0.5 * (lm - lp) / np.where(curv < 0, curv, -1.0), 0.0)
         log_q = grid[best] + np.clip(shift, -1.0, 1.0)
         return 10.0 ** np.clip(log_q, grid[0], grid[-1]) * self.responsiveness
@@ -552,7 +573,8 @@ class KalmanFrontEnd:
             Strictly increasing times (s) at which to report the smoothed state, within
             [track.times[0], track.times[-1]]; by default the track's own sample times. States
             between samples are exact smoother estimates (the grid points enter the filter as
-            prediction-only steps), not interpolations.
+            prediction-only steps), not interpolations; a time within :data:`COINCIDE` of a sample is
+            that sample's (its state after its update), as in :meth:`smooth_at`.
 
         Returns
         -------
@@ -579,6 +601,9 @@ class KalmanFrontEnd:
                 "(use a forecaster to go beyond the last sample)"
             )
         request, grid = grid, np.clip(grid, t[0], t[-1])
+        # a time within COINCIDE of a sample is that sample's, as in smooth_at: where the smoother breaks (a
+        # restart, a forced acceptance) the state just before the sample is metres from the one after it
+        grid = _snap_to_samples(t[None], grid[None])[0]
         all_t = np.concatenate([t, grid])
         order = np.argsort(all_t, kind="stable")
         merged = all_t[order]

@@ -207,12 +207,13 @@ def kalman_filter(
     model : KinematicModel
         Motion model: its order and process density give F(dt), Q(dt).
     r : (B,)
-        Measurement variance per track, the same on each axis (m^2).
+        Measurement variance per track, the same on each axis (m^2); one number is every track's.
     observed : (B, N) bool, optional
         False marks a time without a measurement (a prediction-only step, used to evaluate the state on
         a requested grid). The first sample of each track must be observed.
     q_scale : (B,), optional
-        Per-track multiplier of the process density (a bank of filters runs as one batch).
+        Per-track multiplier of the process density (a bank of filters runs as one batch); one number is
+        every track's.
     gate : float or None
         Chi-square threshold on the 3-D innovation; None disables gating.
     max_rejections : int
@@ -435,13 +436,21 @@ def _run(
     with ``store=False`` only the log-likelihoods (B,) (nothing per sample is kept). Tracks run the
     compiled kernel of their order unless ``compiled`` is False (the generic code below, on arrays for a
     batch and on Python floats for one track, is the reference the kernels are tested against)."""
+    # float64 throughout: the compiled kernels step by differences of float64 times, and the steps stored in
+    # the result (which the smoother reads) must be those, not differences taken in a narrower input dtype
+    times = np.asarray(times, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
     B, N = times.shape
     n = model.order
     batched = B > 1
     ops = _Ops(batched)
     where, NOT, log = ops.where, ops.NOT, ops.log
     dts, observed, resets = _steps(times, observed, max_gap)
-    qv = model.q * (np.ones(B) if q_scale is None else np.asarray(q_scale, dtype=np.float64))
+    # one density per track: a single q_scale (as _check_args allows, like r) is broadcast, as the compiled
+    # kernels read q[b] for every track without bounds checks
+    qv = model.q * (
+        np.ones(B) if q_scale is None else np.broadcast_to(np.asarray(q_scale, dtype=np.float64).reshape(-1), (B,))
+    )
     g = math.inf if gate is None else float(gate)
     mo2 = float(min_outlier) ** 2
     prior = [0.0] + [s * s for s in init_std[: n - 1]]
