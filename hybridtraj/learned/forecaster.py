@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .._validation import FloatArray, check_name, describe
+from .._validation import FloatArray, check_future_times, check_histories, check_name, describe
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..estimators.frontend import COINCIDE
@@ -213,7 +213,18 @@ class LearnedForecaster:
             A batch forecast: ``positions`` and ``velocities`` (B, H, 3), ``position_cov`` (B, H, 3, 3)
             (horizontal variance on x and y, vertical on z). Rows whose samples since the front end's last
             (re)start span less than :data:`MIN_SPAN` are ``restart_fallback``'s forecast.
+
+        Raises
+        ------
+        ValidationError
+            The histories or ``future_times`` do not fit the shapes above, are not finite, or not strictly
+            increasing, or a forecast time is not after its history's last sample (named as such).
         """
+        # checked here (a few percent of a forecast), not only by the Predictor: a forecast time at or before the
+        # last sample would be read off the network's grid extrapolated backwards (a silent number, or a
+        # covariance that is not positive semi-definite, named as the forecast's fault)
+        times, positions = check_histories(times, positions)
+        future_times = check_future_times(times[:, -1], future_times)
         # work relative to the last sample time and position, so absolute offsets cannot cost precision
         t0 = times[:, -1:]
         p0 = positions[:, -1:]

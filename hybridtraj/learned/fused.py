@@ -42,7 +42,7 @@ import numpy as np
 
 from .._checks import forecast_ok
 from .._jit import njit, run_rows
-from .._validation import FloatArray, check_name, describe
+from .._validation import FloatArray, check_future_times, check_histories, check_name, describe
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..estimators._ca_kernels import filter_track, smooth_track
@@ -192,7 +192,7 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     best = min(max(best, 1), K - 2)
     lm, l0, lp = ll[best - 1], ll[best], ll[best + 1]
     curv = lm - 2.0 * l0 + lp
-    shift = 0.5 * (lm - lp) / curv if curv < 0 else 0.0
+    shift = 0.5 * (lm - lp) / curv if curv < 0 else 0.0  # no vertex: the inner point (see _bank_density)
     log_q = _BANK[best] + min(max(shift, -1.0), 1.0)
     q = 10.0 ** min(max(log_q, _BANK[0]), _BANK[K - 1]) * resp
     # ---- 2. the filter over the samples merged with the grid, and the smoother
@@ -698,7 +698,11 @@ class FusedForecaster:
         if out is not None:
             return Forecast._derived(future_times, *out, self.name)  # the constructor's checks, compiled
         pos, vel, cov = self._run(times, positions, future_times)
-        return Forecast(future_times, pos, vel, cov, self.name)  # a problem: the constructor names it
+        # a problem: the inputs' checks name a bad input (a NaN sample, unsorted forecast times), which the
+        # kernel ran through; otherwise the constructor names what is wrong with the forecast
+        t, p = check_histories(times, positions)
+        check_future_times(t[:, -1], future_times)
+        return Forecast(future_times, pos, vel, cov, self.name)
 
     def _predict_arrays(
         self, times: FloatArray, positions: FloatArray, future_times: FloatArray
@@ -729,6 +733,8 @@ class FusedForecaster:
                 f"each history needs at least {self.min_samples} samples and one forecast time; got "
                 f"N={t.shape[1]} and H={fut.shape[1]}"
             )
+        if not (fut[:, 0] > t[:, -1]).all():  # at or before the last sample: read off the grid extrapolated back
+            check_future_times(t[:, -1], fut)  # raises, naming the row (a NaN too); one comparison per row here
         self._sync()
         B, H = fut.shape
         pos = np.empty((B, H, 3))

@@ -157,7 +157,8 @@ class NumpyGRUNet:
     ----------
     weights : mapping of str to array
         The parameters of a unidirectional :class:`~hybridtraj.learned.network.TrajectoryRNN` with GRU
-        cells, by their torch names (``net.state_dict()``, or a checkpoint's arrays).
+        cells and no start-offset head, by their torch names (``net.state_dict()``, or a checkpoint's
+        arrays); others raise ValueError (an LSTM's, a bidirectional encoder's, an ``offset_head``).
     horizon : int
         Decoder steps.
 
@@ -170,6 +171,11 @@ class NumpyGRUNet:
         w = {k: np.asarray(v) for k, v in weights.items()}
         if any(k.endswith("_reverse") for k in w):
             raise ValueError("NumpyGRUNet handles unidirectional GRU networks; got a bidirectional one")
+        if "offset_head.weight" in w:  # its outputs are those of net.forward, which the offset is not part of
+            raise ValueError(
+                "weights: NumpyGRUNet runs networks without a start-offset head; got offset_head.* (its correction "
+                "would be dropped: run the torch module, LearnedForecaster(engine='torch'))"
+            )
         L = _check_gru(w, "NumpyGRUNet")
         self.horizon = int(horizon)
         self.encoder = [_Layer.from_weights(w, "gru1", layer) for layer in range(L)]
