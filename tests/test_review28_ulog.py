@@ -305,3 +305,33 @@ def test_load_track_passes_resets_to_the_ulog_reader_and_refuses_it_elsewhere(tm
     csv.write_text("t,x,y,z\n0,0,0,0\n0.1,1,0,0\n")
     with pytest.raises(ValidationError, match="resets applies to ULog files; a.csv is a csv file"):
         load_track(csv, resets="keep")
+
+
+def test_the_command_line_undoes_resets_unless_told_to_keep_them(tmp_path, capsys):
+    """`hybridtraj predict` and `compare` read ULog files through load_track: --keep-resets reaches the reader,
+    and is refused where no log is a ULog file."""
+    from hybridtraj.cli import main
+
+    ts, ned, vel = _truth(60)
+    path = _write(tmp_path / "gps.ulg", _columns(ts, ned, vel, xy={40: (3.0, -4.0)}))
+    rows = {}
+    for keep in (False, True):
+        out = tmp_path / f"keep{keep}.csv"
+        argv = ["predict", str(path), "--out", str(out), "--method", "cv"] + (["--keep-resets"] if keep else [])
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            assert main(argv) == 0
+        assert any("undid 1 position reset" in str(w.message) for w in said) is not keep
+        rows[keep] = np.loadtxt(out, delimiter=",", skiprows=1)
+    # the last forecast, 1 s past the last sample: on the flight's line, or 3 m north and 4 m west of it (ENU
+    # x east, y north) where the jump is kept
+    last = {k: r[-1] for k, r in rows.items()}
+    ahead = _enu(ned)[-1] + _enu(vel)[-1] * (last[False][2] - last[False][0])
+    assert np.linalg.norm(last[False][3:6] - ahead) < 0.05
+    assert np.linalg.norm(last[True][3:6] - ahead - np.array([-4.0, 3.0, 0.0])) < 0.05
+    csv = tmp_path / "a.csv"
+    csv.write_text("t,x,y,z\n" + "".join(f"{0.1 * i:.1f},{i},0,0\n" for i in range(40)))
+    with pytest.raises(SystemExit) as exc:
+        main(["predict", str(csv), "--out", str(tmp_path / "b.csv"), "--keep-resets"])
+    assert exc.value.code == 2
+    assert "--keep-resets applies to none of the logs" in capsys.readouterr().err

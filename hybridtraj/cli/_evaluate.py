@@ -99,7 +99,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_compare(args: argparse.Namespace) -> int:
     args.methods = args.methods or _available_methods()
     families = _families(args.logs)
-    tracks = _load_logs(args.logs, args.topic or [], time_scale=args.time_scale, index=args.index, families=families)
+    tracks = _load_logs(
+        args.logs,
+        args.topic or [],
+        time_scale=args.time_scale,
+        index=args.index,
+        families=families,
+        keep_resets=args.keep_resets,
+    )
     flights = list(zip(families, tracks, strict=True))
     fcs = _forecasters(args.methods)
     ev = evaluate(
@@ -128,7 +135,14 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     topics = [] if args.topic is None else [args.topic]
-    (track,) = _load_logs([args.log], topics, protocol_frames=False, time_scale=args.time_scale, index=args.index)
+    (track,) = _load_logs(
+        [args.log],
+        topics,
+        protocol_frames=False,
+        time_scale=args.time_scale,
+        index=args.index,
+        keep_resets=args.keep_resets,
+    )
     predictor = Predictor(args.method)  # no shipped model for "default": a library error, status 2 (main)
     rows: list[np.ndarray] = []
     rejected = 0

@@ -1,6 +1,6 @@
 """Logs as tracks for the commands that read them (compare, predict): each file's format, its family for the
-per-family tables, and the options that choose what to read (``--topic``, ``--time-scale``, ``--index``),
-refused where they apply to none of the logs."""
+per-family tables, and the options that choose what to read (``--topic``, ``--time-scale``, ``--index``,
+``--keep-resets``), refused where they apply to none of the logs."""
 
 from __future__ import annotations
 
@@ -37,6 +37,7 @@ def _load_logs(
     time_scale: float = 1.0,
     index: int | None = None,
     families: Sequence[str] | None = None,
+    keep_resets: bool = False,
 ) -> list[Track]:
     """Logs as tracks: flight CSVs (t,x,y,z) through load_flight, other formats through load_track.
 
@@ -46,7 +47,8 @@ def _load_logs(
     ``topics`` holds at most one ULog topic (for the ULog files) and one other topic (for the bags); each
     must be used by some log. A ULog topic's name given where no log is a ULog file is a bag's topic.
     ``time_scale`` (seconds per unit of the time column) applies to the CSV and TUM logs, and there must be one;
-    ``index`` (the pose of a PoseArray topic) to the bags, and there must be one.
+    ``index`` (the pose of a PoseArray topic) to the bags, and there must be one; ``keep_resets`` (the
+    estimate as logged, its position resets not undone) to the ULog files, and there must be one.
     """
     from ..io import detect_format, load_track
     from ..io.ulog import ULOG_TOPICS
@@ -70,6 +72,8 @@ def _load_logs(
         )
     if index is not None and not any_bag:
         _bad_options(f"--index {index} applies to none of the logs (bags with a geometry_msgs/msg/PoseArray topic)")
+    if keep_resets and not any_ulog:
+        _bad_options("--keep-resets applies to none of the logs (PX4 ULog files have estimator resets)")
     if time_scale != 1.0 and not any(f in ("csv", "tum") for f in formats.values()):
         _bad_options(
             f"--time-scale {time_scale:g} applies to none of the logs (CSV and TUM logs have it; the others state "
@@ -96,8 +100,9 @@ def _load_logs(
                 tracks.append(load_flight(path, time_scale=scale, family=named))
             else:
                 bag_index = index if fmt in ("ros1", "ros2") else None
+                resets = "keep" if keep_resets and fmt == "ulog" else None
                 try:
-                    tracks.append(load_track(path, topic, time_scale=scale, index=bag_index))
+                    tracks.append(load_track(path, topic, time_scale=scale, index=bag_index, resets=resets))
                     indexed |= bag_index is not None
                 except IndexNotApplicable:  # a bag without a PoseArray topic: the index is another bag's
                     tracks.append(load_track(path, topic, time_scale=scale))

@@ -68,6 +68,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     _time_scale_option(c)
     _index_option(c)
+    _keep_resets_option(c)
     common(c, None)
     c.set_defaults(func=_cmd_compare)
 
@@ -82,6 +83,7 @@ def _parser() -> argparse.ArgumentParser:
     pr.add_argument("--topic", default=None, help="ULog topic or bag topic to read (ULog files and bags only)")
     _time_scale_option(pr)
     _index_option(pr)
+    _keep_resets_option(pr)
     pr.set_defaults(func=_cmd_predict)
 
     s = sub.add_parser("simulate", help="write simulated flights to a .npz file")
@@ -229,6 +231,14 @@ def _index_option(parser: argparse.ArgumentParser) -> None:
         type=_integer_arg(0, "a non-negative integer"),
         default=None,
         help="which pose of a bag's geometry_msgs/msg/PoseArray topic to read (one target of several; from 0)",
+    )
+
+
+def _keep_resets_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--keep-resets",
+        action="store_true",
+        help="read PX4 ULog estimates as logged, with the jumps of EKF2's position resets (default: undone)",
     )
 
 
