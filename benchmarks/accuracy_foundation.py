@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import positive_int  # noqa: E402
+from _args import description, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
@@ -61,7 +61,7 @@ class ToldCV:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--stride", type=positive_int, default=5)
     args = ap.parse_args()

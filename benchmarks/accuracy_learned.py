@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import existing_file, natural_int, positive_int  # noqa: E402
+from _args import description, existing_file, existing_files, natural_int, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, SHARED, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -37,7 +37,7 @@ from hybridtraj.evaluation import (  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--model", type=existing_file, default=None, help="checkpoint (default: the shipped model)")
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--vector", default=str(SHARED / "vector"), help="published checkpoints ('' to skip)")
@@ -47,6 +47,7 @@ def main() -> None:
     )
     ap.add_argument(
         "--ensemble",
+        type=existing_files,
         default=None,
         help="comma-separated checkpoints to score as an ensemble (default: the shipped ensemble, without --model; "
         "'' for none)",
@@ -107,13 +108,13 @@ def main() -> None:
         print(sim_gap(fcs, args.sim, args.stride, _trained_kinds(args.model)))
 
 
-def _ensemble_members(text: str | None, model: str | None) -> list[str]:
+def _ensemble_members(named: list[str] | None, model: str | None) -> list[str]:
     """The checkpoints of the ensemble to score: those named, else the shipped ensemble when the shipped model
     is scored (none when it has no members beside the default)."""
     from hybridtraj._paths import ensemble_model_paths
 
-    if text is not None:
-        return [s for s in text.split(",") if s]
+    if named is not None:
+        return named
     shipped = [str(p) for p in ensemble_model_paths()]
     return shipped if model is None and len(shipped) > 1 else []
 

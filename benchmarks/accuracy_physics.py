@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import positive_int  # noqa: E402
+from _args import description, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj.baselines import KinematicForecaster  # noqa: E402
@@ -26,7 +26,7 @@ from hybridtraj.physics import QuadrotorForecaster  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--stride", type=positive_int, default=5)
     args = ap.parse_args()

@@ -2,9 +2,9 @@
 
 Blending the network's forecast (p1, C1) with constant velocity (p2, C2) point by point, mean and
 covariance (:class:`~hybridtraj.blend.BlendedForecaster`, weight w = tr C2 / (tr C1 + tr C2)), pulls the
-mean towards ``cv`` with noisy input and costs accuracy (3.7% at 0.2 m for the 15,000-flight default).
-Anchored (the default since that model) the forecast keeps the network's mean and reports the second
-moment of the same two-component mixture about it,
+mean towards ``cv`` with noisy input and costs accuracy (3.3% at 0.2 m for the shipped default, 0.965
+against 0.934 m; measured 2026-12-24). Anchored (the default since 2026-12-14) the forecast keeps the
+network's mean and reports the second moment of the same two-component mixture about it,
 
     C = w C1 + (1 - w) (C2 + (p2 - p1)(p2 - p1)^T),
 
@@ -24,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import existing_file, positive_int  # noqa: E402
+from _args import description, existing_file, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -35,7 +35,7 @@ CLASSICAL = ("cv", "ca", "poly")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument(
         "--model", type=existing_file, default=None, help="checkpoint (default: the shipped model and ensemble)"
     )

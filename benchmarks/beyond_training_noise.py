@@ -23,6 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _args import description, methods  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -33,9 +34,14 @@ STEPS = (0, 4, 9)  # 0.1 s, 0.5 s, 1 s ahead
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
-    ap.add_argument("--methods", default="cv,default,default+mirror,ensemble")
+    ap.add_argument(
+        "--methods",
+        type=methods,
+        default="cv,default,default+mirror,ensemble",
+        help="comma-separated Predictor methods",
+    )
     ap.add_argument("--without-floor", action="store_true", help="as before the floor: no noise limit")
     args = ap.parse_args()
     if args.without_floor:
@@ -43,7 +49,7 @@ def main() -> None:
 
         learned_forecaster.trained_noise = lambda model: float("inf")  # read when each forecaster is built
     flights = dev_flights(args.flights)
-    preds = {m: Predictor(m) for m in args.methods.split(",") if m}
+    preds = {m: Predictor(m) for m in args.methods}
     print("coverage of the 95% ellipsoid 0.1 / 0.5 / 1 s ahead, and mean RMSE at 1 s (m), noise not told")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

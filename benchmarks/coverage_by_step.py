@@ -20,6 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _args import description, non_negatives  # noqa: E402
+from _args import methods as method_list  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -30,15 +32,17 @@ LEVELS = {"68%": 3.526741, "95%": 7.814728, "99%": 11.344867}
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
-    ap.add_argument("--methods", default="default,default+mirror,cv,ca")
-    ap.add_argument("--noise", default="0,0.05,0.1,0.2,0.3")
+    ap.add_argument(
+        "--methods", type=method_list, default="default,default+mirror,cv,ca", help="comma-separated Predictor methods"
+    )
+    ap.add_argument("--noise", type=non_negatives, default="0,0.05,0.1,0.2,0.3", help="input noise levels (m)")
     args = ap.parse_args()
     flights = dev_flights(args.flights)
-    methods = args.methods.split(",")
+    methods = args.methods
     fcs = {m: Predictor(m).forecaster for m in methods}
-    noises = [float(x) for x in args.noise.split(",")]
+    noises = args.noise
     t0 = time.perf_counter()
     stats: dict[tuple[str, float], np.ndarray] = {}  # (method, sigma) -> (levels, families, steps)
     families: list[str] = []

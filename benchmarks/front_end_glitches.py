@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import natural_int, positive_int  # noqa: E402
+from _args import description, natural_int, positive_int  # noqa: E402
 
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
 
@@ -56,7 +56,7 @@ def histories(n: int, seed: int, glitches: bool) -> tuple[np.ndarray, np.ndarray
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--windows", type=positive_int, default=4000)
     ap.add_argument("--seed", type=natural_int, default=42)
     args = ap.parse_args()

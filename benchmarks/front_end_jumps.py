@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import positive_int  # noqa: E402
+from _args import description, methods, positive_int  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 
@@ -28,11 +28,11 @@ CASES = ("jump", "outlier+jump", "2 outliers+jump", "jump+outlier after", "burst
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--trials", type=positive_int, default=400)
-    ap.add_argument("--methods", default="cv", help="comma-separated Predictor methods")
+    ap.add_argument("--methods", type=methods, default="cv", help="comma-separated Predictor methods")
     args = ap.parse_args()
-    preds = {m: Predictor(m) for m in args.methods.split(",") if m}
+    preds = {m: Predictor(m) for m in args.methods}
     rng = np.random.default_rng(0)
     t = np.arange(21) * 0.1
     ft = t[-1] + np.arange(1, 11) * 0.1

@@ -25,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import description, existing_files  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -60,15 +61,14 @@ def truth_stats(p: np.ndarray, dt: float = 0.1) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--model", default="", help="comma-separated checkpoints to score beside the default")
+    ap = argparse.ArgumentParser(description=description(__doc__))
+    ap.add_argument(
+        "--model", type=existing_files, default="", help="comma-separated checkpoints to score beside the default"
+    )
     ap.add_argument("--flights", default=str(DEV_FLIGHTS))
     ap.add_argument("--skip-sim", action="store_true", help="only the recorded flights")
     args = ap.parse_args()
-    models = [m for m in args.model.split(",") if m]
-    missing = [m for m in models if not Path(m).is_file()]
-    if missing:
-        ap.error(f"argument --model: expected existing files; got {missing}")
+    models = args.model
     real = dev_flights(args.flights)
     fcs = {"default": Predictor.load().forecaster, "cv": KinematicForecaster("cv")}
     for m in models:

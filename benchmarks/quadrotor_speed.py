@@ -20,7 +20,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
-from _args import positive_int  # noqa: E402
+from _args import description, positive_int  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.physics import QuadrotorForecaster  # noqa: E402
@@ -28,7 +28,7 @@ from hybridtraj.synth import simulate_flights  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--samples", type=positive_int, default=200)
     args = ap.parse_args()
     sim = simulate_flights(1, duration=60.0, rate=100.0, seed=5, kinds=("tour",))

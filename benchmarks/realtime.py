@@ -28,7 +28,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import existing_file, positive_int  # noqa: E402
+from _args import description, existing_file, positive_int  # noqa: E402
 from _timing import interleaved_times, median_ratio, median_time, ratio_spread  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -68,7 +68,7 @@ def reference(ck, hist: np.ndarray) -> np.ndarray:  # noqa: ANN001
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--vector", default=str(DEFAULT_VECTOR))
     ap.add_argument("--repeat", type=positive_int, default=5)
     ap.add_argument(

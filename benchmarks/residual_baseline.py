@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import natural_int, positive_int  # noqa: E402
+from _args import description, natural_int, positive_int  # noqa: E402
 from _dev import DEV_FLIGHTS, dev_flights  # noqa: E402
 
 from hybridtraj.evaluation import InputCorruption, evaluate  # noqa: E402
@@ -44,7 +44,7 @@ VARIANTS = {
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--flights", type=positive_int, default=300)
     ap.add_argument("--epochs", type=positive_int, default=8)
     ap.add_argument("--threads", type=positive_int, default=1)

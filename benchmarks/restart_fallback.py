@@ -22,6 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import description, non_negative  # noqa: E402
+
 import hybridtraj.learned.forecaster as learned_forecaster  # noqa: E402
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj._paths import default_model_path  # noqa: E402
@@ -81,8 +83,8 @@ def run(rate: float) -> np.ndarray:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--min-span", type=float, default=0.0, help="MIN_SPAN (s) to run with; 0: no fallback")
+    ap = argparse.ArgumentParser(description=description(__doc__))
+    ap.add_argument("--min-span", type=non_negative, default=0.0, help="MIN_SPAN (s) to run with; 0: no fallback")
     args = ap.parse_args()
     learned_forecaster.MIN_SPAN = args.min_span
     print(f"MIN_SPAN = {args.min_span:g} s (the package's: 0.6 s); columns: default, network alone, cv")

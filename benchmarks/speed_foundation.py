@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import natural_int, positive_int  # noqa: E402
+from _args import description, natural_int, positive_int  # noqa: E402
 from _timing import median_time  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
@@ -27,7 +27,7 @@ from hybridtraj.synth import simulate_flights  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--repeat", type=positive_int, default=7)
     ap.add_argument("--synth-flights", type=natural_int, default=5000, help="0: skip")
     args = ap.parse_args()

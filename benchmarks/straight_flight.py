@@ -18,6 +18,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from _args import description, existing_files  # noqa: E402
+
 from hybridtraj import Predictor  # noqa: E402
 
 SPEEDS = (3.0, 5.0, 8.0, 10.0, 12.0, 15.0, 20.0)
@@ -37,10 +39,10 @@ def along_track_error(pred: Predictor, speed: float, headings: int = 8, seed: in
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default="", help="comma-separated checkpoints to compare as well")
+    ap = argparse.ArgumentParser(description=description(__doc__))
+    ap.add_argument("--model", type=existing_files, default="", help="comma-separated checkpoints to compare as well")
     args = ap.parse_args()
-    models = {m: Predictor.load(m) for m in args.model.split(",") if m}
+    models = {m: Predictor.load(m) for m in args.model}
     models.update(
         {
             "default": Predictor.load(),

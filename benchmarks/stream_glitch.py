@@ -1,13 +1,13 @@
 """One mid-size glitch in a precise stream: forecasts 1 s ahead in the 2 s after it.
 
 A motion-capture-like stream (a circle of 2 m radius at 1 rad/s, 1 m up, 100 Hz, 8 s) with Gaussian noise of
-1 mm, 1 cm or 5 cm carries one sample displaced by 0.2-5 m at t = 4 s. Every 5th sample from 2.5 s on, the
-Predictor forecasts 1 s ahead; the script prints, per noise level, glitch size and method, the mean and the
-largest 3D error (m) of those forecasts made in the 2 s after the glitch (the glitch size 0 is the same stream
-without it). The front end never rejects an innovation shorter than ``min_outlier`` (README, "Known
-limitations"; each method's default: 1 m for cv and the learned default, 0 for ca since 2026-12-24):
-``--min-outlier`` sets it for the kinematic methods (the learned default keeps its own front end, which it was
-trained behind).
+1 mm, 1 cm or 5 cm carries one sample displaced by 0.2-5 m at t = 4 s. At every 5th sample of the 2 s from the
+glitch on, the Predictor forecasts 1 s ahead; the script prints, per noise level, glitch size and method, the
+mean and the largest 3D error (m) of those forecasts (the glitch size 0 is the same stream without it). The
+front end never rejects an innovation shorter than ``min_outlier`` (README, "Known limitations"; each method's
+default: 1 m for cv and the learned default, 0 for ca since 2026-12-24): ``--min-outlier`` sets it for the
+kinematic methods, cv and ca (the learned ones keep their own front end, which they were trained behind, and
+poly and quadrotor theirs).
 
     python benchmarks/stream_glitch.py [--methods cv,ca,default] [--min-outlier M] [--seed 1]
 """
@@ -23,9 +23,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import natural_int  # noqa: E402
+from _args import description, methods, natural_int, non_negative  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
+from hybridtraj.baselines import KinematicForecaster  # noqa: E402
 
 RATE = 100.0
 DURATION = 8.0
@@ -39,11 +40,12 @@ def circle(t: np.ndarray) -> np.ndarray:
 
 
 def predictor(method: str, min_outlier: float | None) -> Predictor:
-    if method == "default":
-        return Predictor.load()
+    """``Predictor(method)``, with ``min_outlier`` (None: the method's own) on its front end if it is a kinematic
+    forecaster's (cv, ca); the learned and other methods keep their own front ends."""
     pred = Predictor(method)
-    if min_outlier is not None:  # None: the method's own default
-        pred.forecaster.frontend.min_outlier = min_outlier  # type: ignore[attr-defined]  # (the kinematic ones')
+    fc = pred.forecaster
+    if min_outlier is not None and isinstance(fc, KinematicForecaster):
+        fc.frontend.min_outlier = min_outlier
     return pred
 
 
@@ -65,25 +67,24 @@ def after_glitch(method: str, noise: float, glitch: float, min_outlier: float | 
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--methods", default="cv,ca,default", help="comma-separated Predictor methods")
+    ap = argparse.ArgumentParser(description=description(__doc__))
+    ap.add_argument("--methods", type=methods, default="cv,ca,default", help="comma-separated Predictor methods")
     ap.add_argument(
         "--min-outlier",
-        type=float,
+        type=non_negative,
         default=None,
-        help="the kinematic methods' front end's (m; default: their own)",
+        help="the kinematic methods' (cv, ca) front end's (m; default: their own; the others keep theirs)",
     )
     ap.add_argument("--seed", type=natural_int, default=1)
     args = ap.parse_args()
-    methods = [m for m in args.methods.split(",") if m]
-    said = "each method's default" if args.min_outlier is None else f"{args.min_outlier:g} m"
+    said = "each method's default" if args.min_outlier is None else f"{args.min_outlier:g} m for cv and ca"
     print(f"1 s-ahead error (m) in the 2 s after one glitch, mean / max; min_outlier: {said}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for noise in NOISES:
             for glitch in GLITCHES:
                 cells = []
-                for m in methods:
+                for m in args.methods:
                     mean, worst = after_glitch(m, noise, glitch, args.min_outlier, args.seed)
                     cells.append(f"{m} {mean:8.3f} / {worst:8.2f}")
                 print(f"noise {noise:5.3f} m, glitch {glitch:3.1f} m:  " + "   ".join(cells))

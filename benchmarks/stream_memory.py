@@ -18,15 +18,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import positive_int  # noqa: E402
+from _args import description, method, positive_int  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--updates", type=positive_int, default=1_000_000)
-    ap.add_argument("--method", default="cv")
+    ap.add_argument("--method", type=method, default="cv", help="a Predictor method")
     ap.add_argument("--every", type=positive_int, default=1000)
     args = ap.parse_args()
     pred = Predictor(args.method)

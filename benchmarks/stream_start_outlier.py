@@ -19,7 +19,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from _args import natural_int  # noqa: E402
+from _args import description, methods, natural_int  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 
@@ -27,8 +27,8 @@ LENGTHS = (6, 8, 10, 14, 21, 41)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--methods", default="cv,default")
+    ap = argparse.ArgumentParser(description=description(__doc__))
+    ap.add_argument("--methods", type=methods, default="cv,default", help="comma-separated Predictor methods")
     ap.add_argument("--seed", type=natural_int, default=0)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -37,7 +37,7 @@ def main() -> None:
     print("largest difference (m) of the forecast with and without one sample 100 m off, in the middle of the")
     print("first N samples of a 20 Hz stream")
     print(f"{'method':<10}" + "".join(f"{'N=' + str(n):>9}" for n in LENGTHS))
-    for m in args.methods.split(","):
+    for m in args.methods:
         row = []
         for n in LENGTHS:
             wild, clean = Predictor(m), Predictor(m)
