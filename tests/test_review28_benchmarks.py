@@ -11,9 +11,32 @@ from pathlib import Path
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-sys.path.insert(0, str(BENCHMARKS))
+#: Module names of the benchmarks' files: ``_args`` is also the examples' helper module, so a benchmark module
+#: left in sys.modules would be what an example's ``from _args import ...`` finds (and the other way round).
+_NAMES = frozenset(p.stem for p in BENCHMARKS.glob("*.py"))
 
-import _args  # noqa: E402
+
+@pytest.fixture(autouse=True)
+def _benchmarks_importable():
+    """The benchmarks importable for one test, and forgotten after it (with whatever held their names before
+    put back)."""
+    path = list(sys.path)
+    held = {name: sys.modules.pop(name) for name in _NAMES if name in sys.modules}
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        yield
+    finally:
+        for name in _NAMES:
+            sys.modules.pop(name, None)
+        sys.modules.update(held)
+        sys.path[:] = path
+
+
+def _bench_args():
+    """benchmarks/_args.py (imported within a test, see _benchmarks_importable)."""
+    mod = importlib.import_module("_args")
+    assert Path(mod.__file__).parent == BENCHMARKS
+    return mod
 
 
 def _tripwire(*args: object, **kwargs: object) -> None:
@@ -64,13 +87,13 @@ def test_a_bad_option_is_refused_before_any_work(
 
 
 def test_option_types_parse_what_they_accept() -> None:
-    assert _args.methods("cv, default+mirror") == ["cv", "default+mirror"]
-    assert _args.method("ensemble") == "ensemble"
-    assert _args.non_negatives("0,0.05, 0.2") == [0.0, 0.05, 0.2]
-    assert _args.non_negative("0") == 0.0
-    assert _args.existing_files("") == []
+    assert _bench_args().methods("cv, default+mirror") == ["cv", "default+mirror"]
+    assert _bench_args().method("ensemble") == "ensemble"
+    assert _bench_args().non_negatives("0,0.05, 0.2") == [0.0, 0.05, 0.2]
+    assert _bench_args().non_negative("0") == 0.0
+    assert _bench_args().existing_files("") == []
     here = str(Path(__file__))
-    assert _args.existing_files(f"{here},{here}") == [here, here]
+    assert _bench_args().existing_files(f"{here},{here}") == [here, here]
 
 
 def test_min_outlier_goes_only_to_the_kinematic_front_ends() -> None:
@@ -106,5 +129,5 @@ def test_help_describes_the_script_in_whole_sentences(
 def test_every_benchmark_describes_itself_by_its_docstring() -> None:
     for f in sorted(BENCHMARKS.glob("[a-z]*.py")):
         doc = ast.get_docstring(ast.parse(f.read_text()))
-        assert doc and _args.description(doc).endswith((".", "?", ")")), f.name
+        assert doc and _bench_args().description(doc).endswith((".", "?", ")")), f.name
         assert "ArgumentParser(description=description(__doc__))" in f.read_text(), f.name
