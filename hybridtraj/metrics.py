@@ -65,7 +65,8 @@ def _mean(x: FloatArray, axis: int | tuple[int, ...]) -> FloatArray:
     return np.mean(x / s, axis=axis) * np.squeeze(s, axis=axis)
 
 
-def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
+def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``pred`` and ``truth`` checked, and their difference ``pred - truth`` (finite: checked too)."""
     for name, value in (("pred", pred), ("truth", truth)):
         if isinstance(value, Forecast):  # (NumPy would take it apart as a sequence, into a muddled message)
             raise TypeError(
@@ -90,13 +91,12 @@ def _pair(pred: object, truth: object) -> tuple[FloatArray, FloatArray]:
             f"pred and truth must differ by less than a float holds (1.8e308 m); got {p[idx]!r} and {t[idx]!r} at "
             f"index {idx} (not metres?)"
         )
-    return p, t
+    return p, t, d
 
 
-def _errors(p: FloatArray, t: FloatArray) -> FloatArray:
-    """||p - t|| over the last axis of checked ``p`` and ``t``, rescaled where the squares would overflow or
-    underflow (an error of 1e200 m was inf, one of 1e-200 m was 0)."""
-    d = p - t
+def _errors(d: FloatArray) -> FloatArray:
+    """||d|| over the last axis of the difference ``d`` from :func:`_pair`, rescaled where the squares would
+    overflow or underflow (an error of 1e200 m was inf, one of 1e-200 m was 0)."""
     s = _scale(d, -1)
     if s is None:
         e = np.linalg.norm(d, axis=-1)
@@ -121,7 +121,7 @@ def step_errors(pred: object, truth: object) -> FloatArray:
     truth : array_like (..., H, 3)
         True positions (m), finite, of the shape of ``pred``.
     """
-    return _errors(*_pair(pred, truth))
+    return _errors(_pair(pred, truth)[2])
 
 
 def rmse(pred: object, truth: object) -> FloatArray:
@@ -189,8 +189,7 @@ def mae(pred: object, truth: object) -> FloatArray:
     truth : array_like (..., H, 3)
         True positions (m), finite, of the shape of ``pred``.
     """
-    p, t = _pair(pred, truth)
-    return _mean(np.abs(p - t), (-2, -1))
+    return _mean(np.abs(_pair(pred, truth)[2]), (-2, -1))
 
 
 def r2(pred: object, truth: object) -> float:
@@ -205,7 +204,7 @@ def r2(pred: object, truth: object) -> float:
     truth : array_like (..., H, 3)
         True positions (m), finite, of the shape of ``pred``.
     """
-    p, t = _pair(pred, truth)
+    p, t, _ = _pair(pred, truth)
     if p.size == 0:  # the mean of no truth: NaN, with NumPy's warnings
         raise ValidationError(f"pred must hold at least one window; got shape {p.shape}")
     s = _scale(np.concatenate([p.ravel(), t.ravel()]), 0)  # one power of two for both: the ratio is the same
@@ -230,13 +229,12 @@ def nees(pred: object, truth: object, cov: object) -> FloatArray:
     cov : array_like (..., H, 3, 3)
         Position covariance of each forecast point (m^2), symmetric positive definite.
     """
-    p, t = _pair(pred, truth)
+    p, _, e = _pair(pred, truth)
     c = as_float_array("cov", cov)
     if c.shape != p.shape + (3,):
         raise ValidationError(f"cov must have shape {p.shape + (3,)} to match pred; got {c.shape}")
     # finite, symmetric, positive semi-definite: a -C would count every miss inside
     check_covariance("cov", c, hint="a forecast's covariance must be finite")
-    e = p - t
     try:
         sol = np.linalg.solve(c, e[..., None])[..., 0]
     except np.linalg.LinAlgError:

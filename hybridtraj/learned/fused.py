@@ -700,7 +700,7 @@ class FusedForecaster:
         pos, vel, cov = self._run(times, positions, future_times)
         # a problem: the inputs' checks name a bad input (a NaN sample, unsorted forecast times), which the
         # kernel ran through; otherwise the constructor names what is wrong with the forecast
-        t, p = check_histories(times, positions)
+        t, _ = check_histories(times, positions)
         check_future_times(t[:, -1], future_times)
         return Forecast(future_times, pos, vel, cov, self.name)
 
