@@ -6,8 +6,9 @@ the subset of Python that numba compiles, and compiled on first use. With the en
 ``NUMBA_DISABLE_JIT=1`` the same functions run as plain Python: slow, but the same arithmetic, which is
 how a kernel can be stepped through in a debugger.
 
-Caching: compiled code is kept on disk, so a process pays the compilation (seconds; the fused forecast
-about ten) once per installation. numba checks a cached function against its own source file only, not
+Caching: compiled code is kept on disk, so a process pays the compilation (seconds a kernel; the fused
+forecast and everything it calls about 50 s on two cores) once per installation. :func:`kernel_array` hands
+inputs over in one type, so that each kernel compiles once. numba checks a cached function against its own source file only, not
 against the kernels of other modules it calls or the constants it took from them, so an edited module
 could leave stale machine code in the cache (wrong numbers, or a crash). The kernels of this package are
 therefore cached in a directory named after a hash of the whole package's source
@@ -39,8 +40,9 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numba
+import numpy as np
 
-__all__ = ["njit", "run_rows", "CACHE_DIR"]
+__all__ = ["njit", "run_rows", "kernel_array", "CACHE_DIR"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -134,6 +136,19 @@ def njit(fn: F | None = None, **options: Any) -> Any:
     if fn is None:
         return lambda f: numba.njit(**opts)(f)
     return numba.njit(**opts)(fn)
+
+
+def kernel_array(a: Any, dtype: Any = None) -> Any:
+    """``a`` as a C-contiguous, writable array, for a kernel's input: ``a`` itself where it already is one
+    (of ``dtype``), a copy otherwise.
+
+    numba compiles a kernel once per combination of its arguments' types, and an array's layout and
+    writeability are part of its type: a kernel called with a read-only array (a
+    :class:`~hybridtraj.types.Track`'s, a loaded model's weights) and later with a writable one, or from
+    Python and from another kernel (whose own arrays are writable), is compiled twice (seconds each; the
+    test suite compiled 81 signatures before the inputs were handed over this way, 50 after). Every kernel input handed over this way keeps one compilation per kernel."""
+    arr = np.ascontiguousarray(a, dtype=dtype)
+    return arr if arr.flags.writeable else arr.copy()
 
 
 def _cores() -> int:

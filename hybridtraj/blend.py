@@ -32,7 +32,7 @@ from contextlib import nullcontext
 import numpy as np
 
 from ._checks import forecast_ok
-from ._jit import njit
+from ._jit import kernel_array, njit
 from ._validation import FloatArray, as_float_array, check_name, describe
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
@@ -422,8 +422,12 @@ class EnsembleForecaster:
             cov.reshape(-1, 3, 3),
         )
         fut = np.asarray(future_times, dtype=np.float64)
-        if not forecast_ok(
-            fut.reshape(-1, fut.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True
+        if not forecast_ok(  # one compilation (_jit.kernel_array)
+            kernel_array(fut.reshape(-1, fut.shape[-1])),
+            kernel_array(pos.reshape(-1, 3)),
+            kernel_array(vel.reshape(-1, 3)),
+            kernel_array(cov.reshape(-1, 3, 3)),
+            True,
         ):
             return None
         return pos, vel, cov

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import forecast_ok
+from ._jit import kernel_array
 from ._validation import (
     FloatArray,
     as_float_array,
@@ -243,8 +244,12 @@ class Forecast(_ReadOnlyArrays):
             raise TypeError(f"method must be a non-empty string; got {self.method!r}")
         pos, vel = arrays["positions"], arrays["velocities"]
         flat_cov = _NO_COV if c is None else c.reshape(-1, 3, 3)
-        if t.size == 0 or not forecast_ok(
-            t.reshape(-1, t.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), flat_cov, c is not None
+        if t.size == 0 or not forecast_ok(  # one compilation (_jit.kernel_array)
+            kernel_array(t.reshape(-1, t.shape[-1])),
+            kernel_array(pos.reshape(-1, 3)),
+            kernel_array(vel.reshape(-1, 3)),
+            kernel_array(flat_cov),
+            c is not None,
         ):
             # something is wrong: the checks below find it and say what (the compiled test is an all-clear)
             check_times("times", t, forecast=True)

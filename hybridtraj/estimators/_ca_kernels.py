@@ -23,10 +23,9 @@ from .robust import _NO_SLOPE_VAR, START_SAMPLES, START_SLOPE_INFLATION, START_S
 __all__ = ["ca_filter", "ca_smooth", "filter_track", "smooth_track"]
 
 _LOG2PI = math.log(2.0 * math.pi)
-#: The robust start's squared prior standard deviations (constant acceleration) and its absent mask.
+#: The robust start's squared prior standard deviations (constant acceleration, constant velocity).
 _START_VAR3 = np.array([s**2 for s in START_STD])
 _START_VAR2 = np.array([s**2 for s in START_STD[:2]])
-_NO_MASK = np.zeros((0, 0), dtype=np.bool_)
 
 
 @njit
@@ -64,7 +63,12 @@ def segment_start(T, Z, OBS, RES, k, std, start_var, mean, cov):
             zs[0, i, a] = Z[idx[i], a]
     sd = np.empty(1)
     sd[0] = std
-    robust_start(ts, zs, sd, _NO_MASK, False, n, start_var, START_SLOPE_INFLATION, _NO_SLOPE_VAR, math.inf, mean, cov)
+    # arguments typed as robust.robust_initial_state passes them (writable arrays, no literals): one compilation
+    no_mask = np.zeros((0, 0), dtype=np.bool_)
+    robust_start(
+        ts, zs, sd, no_mask, np.bool_(False), n, start_var.copy(), START_SLOPE_INFLATION, _NO_SLOPE_VAR, math.inf,
+        mean, cov,
+    )  # fmt: skip
 
 
 @njit

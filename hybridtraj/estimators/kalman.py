@@ -45,6 +45,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from .._jit import kernel_array
 from .._validation import FloatArray, check_int, check_positive, describe
 from ..exceptions import ValidationError
 from ._ca_kernels import ca_filter
@@ -688,8 +689,7 @@ def _run_compiled(
     if initial is None:
         m0, c0 = np.zeros((B, 3, n)), np.zeros((B, n, n))
     else:
-        m0 = np.ascontiguousarray(initial[0], dtype=np.float64)
-        c0 = np.ascontiguousarray(initial[1], dtype=np.float64)
+        m0, c0 = initial[0], initial[1]
     width = N if store else 0
     row = 3 * n + n * n
     sf = np.empty((B, width, row))
@@ -701,11 +701,11 @@ def _run_compiled(
     kernel, prior_args = (
         (ca_filter, (float(prior[1]), float(prior[2]), robust)) if n == 3 else (cv_filter, (float(prior[1]), robust))
     )
+    f64, ka = np.float64, kernel_array  # inputs as kernel_array hands them over: one compilation per kernel
     kernel(
-        np.ascontiguousarray(times, dtype=np.float64), np.ascontiguousarray(z, dtype=np.float64),
-        np.ascontiguousarray(observed), np.ascontiguousarray(resets), np.ascontiguousarray(qv, dtype=np.float64),
-        rv, math.inf if gate is None else float(gate), gate is not None, int(max_rejections), float(mo2),
-        prior_args, initial is not None, m0, c0, store, sf, sp, acc, ll,
+        ka(times, f64), ka(z, f64), ka(observed, np.bool_), ka(resets, np.bool_), ka(qv, f64), ka(rv),
+        math.inf if gate is None else float(gate), gate is not None, int(max_rejections), float(mo2),
+        prior_args, initial is not None, ka(m0, f64), ka(c0, f64), store, sf, sp, acc, ll,
     )  # fmt: skip
     if not store:
         return None, ll

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._jit import kernel_array
 from .._validation import FloatArray, as_float_array, check_finite, check_histories, check_positive, check_shape
 from ..exceptions import ValidationError
 from ._start_kernels import noise_level
@@ -91,7 +92,9 @@ def noise_std_checked(times: FloatArray, positions: FloatArray, floor: float, *,
         )
     if compiled and _compilable(times, positions, floor):
         out = np.empty(times.shape[0])
-        noise_level(np.ascontiguousarray(times), np.ascontiguousarray(positions), float(floor), _MEDIAN_CHI2_3, out)
+        noise_level(
+            kernel_array(times), kernel_array(positions), float(floor), _MEDIAN_CHI2_3, out
+        )  # _jit.kernel_array
         return out
     return _estimate_noise_std_numpy(times, positions, floor)
 

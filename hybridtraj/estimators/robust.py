@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from .._jit import kernel_array
 from .._validation import FloatArray
 from ._start_kernels import SUPPORT_GATE, robust_start
 
@@ -74,12 +75,12 @@ def robust_initial_state(
         B = times.shape[0]
         mean = np.empty((B, 3, order))
         cov = np.empty((B, order, order))
-        mask = _NO_MASK if observed is None else np.ascontiguousarray(observed)
-        robust_start(
-            np.ascontiguousarray(times),
-            np.ascontiguousarray(z),
-            np.ascontiguousarray(noise_std),
-            mask,
+        mask = _NO_MASK if observed is None else observed
+        robust_start(  # one compilation (_jit.kernel_array)
+            kernel_array(times),
+            kernel_array(z),
+            kernel_array(noise_std),
+            kernel_array(mask),
             observed is not None,
             int(m),
             _START_VAR[order],

@@ -41,7 +41,7 @@ import math
 import numpy as np
 
 from .._checks import forecast_ok
-from .._jit import njit, run_rows
+from .._jit import kernel_array, njit, run_rows
 from .._validation import FloatArray, check_future_times, check_histories, check_name, describe
 from ..baselines.kinematic import KinematicForecaster
 from ..estimators import KalmanFrontEnd
@@ -164,8 +164,8 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
         start_var[d] = _START_STD[d] ** 2
     if gated:  # the robust start exists to gate outliers among the first samples (KalmanFrontEnd._filter)
         robust_start(
-            t, z, std1, np.ones((1, N), dtype=np.bool_), False, _START_M, start_var, START_SLOPE_INFLATION,
-            _NO_SLOPE_VAR, max_gap, m0, c0,
+            t, z, std1, np.ones((1, N), dtype=np.bool_), np.bool_(False), np.int64(_START_M), start_var,
+            START_SLOPE_INFLATION, _NO_SLOPE_VAR, max_gap, m0, c0,
         )  # fmt: skip
     obs = np.ones(N, dtype=np.bool_)
     res = np.zeros(N, dtype=np.bool_)
@@ -177,13 +177,17 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
             start = k
     empty = np.empty((0, 18))
     no_acc = np.empty(0, dtype=np.int8)
+    # typed, not literal: filter_track is compiled once for this kernel and ca_filter (a literal argument
+    # would compile it again for each value)
+    max_rej = np.int64(_MAX_REJ)
+    no_store = np.bool_(False)
     K = _BANK.shape[0]
     ll = np.empty(K)
     for i in range(K):
         qi = 1.0 * 10.0 ** _BANK[i]
         ll[i] = filter_track(
-            t[0], z[0], obs, res, qi, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, gated, m0[0], c0[0],
-            False, empty, empty, no_acc,
+            t[0], z[0], obs, res, qi, rv, gate, gated, max_rej, mo2, _PV0, _PA0, gated, gated, m0[0], c0[0],
+            no_store, empty, empty, no_acc,
         )  # fmt: skip
     best = 0
     for i in range(1, K):
@@ -244,8 +248,8 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     sp = np.empty((M, 18))
     acc = np.zeros(M, dtype=np.int8)
     filter_track(
-        mt, mz, mobs, mres, 1.0 * q, rv, gate, gated, _MAX_REJ, mo2, _PV0, _PA0, gated, gated, m0[0], c0[0], True,
-        sf, sp, acc,
+        mt, mz, mobs, mres, 1.0 * q, rv, gate, gated, np.int64(_MAX_REJ), mo2, _PV0, _PA0, gated, gated, m0[0], c0[0],
+        np.bool_(True), sf, sp, acc,
     )  # fmt: skip
     xf = np.empty((M, 3, 3))
     Pf = np.empty((M, 3, 3))
@@ -263,9 +267,11 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     smooth_track(xf, Pf, xp, Pp, mdt, brk, xs, Ps)
     mean = np.empty((G, 3, 3))
     gcov = np.empty((G, 3, 3))
-    for g in range(G):
-        mean[g] = xs[gmap[g]]
-        gcov[g] = Ps[gmap[g]]
+    for g in range(G):  # element by element: an array assigned to a slice costs seconds of compilation
+        for i in range(3):
+            for j in range(3):
+                mean[g, i, j] = xs[gmap[g], i, j]
+                gcov[g, i, j] = Ps[gmap[g], i, j]
     last = -1
     for r in range(M):
         if mobs[r]:
@@ -539,7 +545,8 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
                 ctx[b], fut[r], y[R * b], lv[R * b], osc, vsc, residual, w_cv, heading, anchor, pos[r], vel[r], cov[r]
             )
             if mirror:
-                ctx_m[:] = ctx[b]
+                for i in range(ctx_m.shape[0]):  # (not ctx_m[:] = ctx[b]: see _front)
+                    ctx_m[i] = ctx[b, i]
                 for i in _CTX_ODD:
                     ctx_m[i] = -ctx_m[i]
                 _back(
@@ -634,18 +641,18 @@ class FusedForecaster:
         self._seen: tuple[object, ...] = ()
         self._fe = np.empty(7)
         self._sync()
-        self._args = (
-            self._fe,
+        self._args = (  # kernel inputs, one compilation whatever the model (_jit.kernel_array)
+            self._fe,  # _sync writes to it in place
             FEATURE_KINDS.index(c.features),
             net._packed,
             int(c.horizon),
-            np.asarray(norm.mean, dtype=np.float32),
-            np.ascontiguousarray(np.asarray(norm.matrix, dtype=np.float32).T),
+            kernel_array(norm.mean, np.float32),
+            kernel_array(np.asarray(norm.matrix, dtype=np.float32).T),
             np.float32(norm.scale),
             norm.mode != "max",  # as LearnedForecaster: white unless max
             float(model.output_scale),
             float(model.variance_scale),
-            np.asarray(self.fallback.weights, dtype=np.float64),
+            kernel_array(self.fallback.weights, np.float64),
             (bool(c.residual), c.frame == "heading", bool(mirror), bool(anchor)),
         )
         self.mirror = bool(mirror)
@@ -710,18 +717,24 @@ class FusedForecaster:
         """Positions, velocities and covariances of :meth:`predict`, as fresh arrays that pass every check
         of the Forecast constructor, or None when they would not (then :meth:`predict` names the problem).
         For :class:`~hybridtraj.predictor.Predictor`, which offsets them and builds one Forecast."""
-        fut = np.ascontiguousarray(future_times, dtype=np.float64)
+        fut = kernel_array(future_times, np.float64)
         pos, vel, cov = self._run(times, positions, fut)
-        if forecast_ok(fut, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True):
+        if forecast_ok(
+            fut,
+            kernel_array(pos.reshape(-1, 3)),
+            kernel_array(vel.reshape(-1, 3)),
+            kernel_array(cov.reshape(-1, 3, 3)),
+            True,
+        ):
             return pos, vel, cov
         return None
 
     def _run(
         self, times: FloatArray, positions: FloatArray, future_times: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        t = np.ascontiguousarray(times, dtype=np.float64)
-        p = np.ascontiguousarray(positions, dtype=np.float64)
-        fut = np.ascontiguousarray(future_times, dtype=np.float64)
+        t = kernel_array(times, np.float64)
+        p = kernel_array(positions, np.float64)
+        fut = kernel_array(future_times, np.float64)
         # the kernel reads what these shapes promise (compiled code checks no bounds)
         if t.ndim != 2 or p.shape != t.shape + (3,) or fut.ndim != 2 or fut.shape[0] != t.shape[0]:
             raise ValidationError(

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .._jit import njit, run_rows
+from .._jit import kernel_array, njit, run_rows
 from .._validation import FloatArray
 
 __all__ = ["gru_encoder_decoder", "NumpyGRUNet"]
@@ -197,25 +197,28 @@ class NumpyGRUNet:
             return np.ascontiguousarray(np.stack(parts), dtype=f32)
 
         # the prepared weights as the compiled kernel (_forward) takes them
-        self._packed = (
-            self.encoder[0].w_in,
-            stack(self.encoder, "w_in", 1),
-            stack(self.encoder, "w_h"),
-            stack(self.encoder, "b_in"),
-            stack(self.encoder, "b_hn"),
-            stack(self.decoder, "w_in", 1),
-            stack(self.decoder, "w_h"),
-            stack(self.decoder, "b_in"),
-            stack(self.decoder, "b_hn"),
-            self.fc_w,
-            self.fc_b,
-            np.zeros((H, 0), dtype=f32) if self.var_w is None else self.var_w,
-            np.zeros(0, dtype=f32) if self.var_b is None else self.var_b,
+        self._packed = tuple(  # one compilation whatever the weights' origin (_jit.kernel_array)
+            kernel_array(a, np.float32)
+            for a in (
+                self.encoder[0].w_in,
+                stack(self.encoder, "w_in", 1),
+                stack(self.encoder, "w_h"),
+                stack(self.encoder, "b_in"),
+                stack(self.encoder, "b_hn"),
+                stack(self.decoder, "w_in", 1),
+                stack(self.decoder, "w_h"),
+                stack(self.decoder, "b_in"),
+                stack(self.decoder, "b_hn"),
+                self.fc_w,
+                self.fc_b,
+                np.zeros((H, 0), dtype=f32) if self.var_w is None else self.var_w,
+                np.zeros(0, dtype=f32) if self.var_b is None else self.var_b,
+            )
         )
         self._V = V
 
     def __call__(self, x: F32) -> tuple[F32, F32 | None]:
-        seq = np.ascontiguousarray(x, dtype=np.float32)
+        seq = kernel_array(x, np.float32)
         if seq.ndim != 3 or seq.shape[2] != self._packed[0].shape[0]:
             raise ValueError(
                 f"x must be (B, T, {self._packed[0].shape[0]}) inputs of this network; got shape {seq.shape}"
@@ -403,7 +406,9 @@ def _tile_layer(inp, w_in, b_in, h, w_h, b_hn, out, zero_input):
             np.dot(inp[t], w_in, gi)
         np.dot(h, w_h, gh)
         _tile_gates(gi, b_in, gh, b_hn, h)
-        out[t] = h
+        for b in range(nb):  # element by element: an array assigned to a slice costs seconds of compilation
+            for j in range(H):
+                out[t, b, j] = h[b, j]
 
 
 @njit(fastmath={"contract"}, error_model="numpy")
