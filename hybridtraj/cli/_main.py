@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from ..exceptions import ModelNotAvailableError, TrainingDivergedError, ValidationError
-from ._outputs import _check_not_an_input, _check_output, _make_folder, _outputs, _remove_empty
+from ._outputs import _check_distinct, _check_not_an_input, _check_output, _make_folder, _outputs, _remove_empty
 from ._parser import _parser
 
 #: The package's folder: a warning raised from a file under it is the library's own.
@@ -67,6 +67,7 @@ def _run(args: argparse.Namespace) -> int:
         for output in outputs:
             _check_output(output)
         _check_not_an_input(args, outputs)
+        _check_distinct(args, outputs)
         for output in outputs:
             _make_folder(output, made)
         status = int(args.func(args))

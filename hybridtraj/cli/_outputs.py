@@ -84,6 +84,22 @@ def _check_not_an_input(args: argparse.Namespace, outputs: list[_Output]) -> Non
                 raise SystemExit(2)
 
 
+def _check_distinct(args: argparse.Namespace, outputs: list[_Output]) -> None:
+    """Refuse (status 2) two outputs that name one file: ``compare --json a.png --plot a.png`` wrote the
+    figure over the table, ``train --out m.npz --record m.npz`` the record over the model (the second figure
+    of ``--plot`` counts: ``--plot a.png --json a_time.png``)."""
+    files = [o for o in outputs if not o.folder and o.path]
+    for i, first in enumerate(files):
+        for second in files[i + 1 :]:
+            if _same_file(first.path, second.path):
+                print(
+                    f"hybridtraj {args.command}: {second.option} {second.path}: expected a file other than "
+                    f"{first.option} {first.path}, which the command also writes",
+                    file=sys.stderr,
+                )
+                raise SystemExit(2)
+
+
 def _check_output(output: _Output) -> None:
     """Refuse, creating nothing, an output that cannot be written: an empty path, a directory where a file is
     wanted (or a file where a folder is), a name the file system refuses, a plot format matplotlib does not

@@ -1,0 +1,75 @@
+"""Two outputs of one command may not name one file (session 29): `compare --json a.png --plot a.png` wrote
+the figure over the table, `train --out m.npz --record m.npz` the record over the model. Each case fails
+on the code before the fix (the command ran, and the second file replaced the first)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from hybridtraj.cli import main
+
+
+def _csv(path, duration=6.0, rate=20.0):
+    t = np.arange(0.0, duration, 1.0 / rate)
+    p = np.column_stack([3 * np.cos(0.4 * t), 3 * np.sin(0.4 * t), 1.5 + 0.1 * t])
+    np.savetxt(path, np.column_stack([t, p]), delimiter=",", header="t,x,y,z", comments="", fmt="%.6f")
+    return path
+
+
+def _status(argv):
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 1
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["compare", "log.csv", "--methods", "cv", "--json", "new/a.png", "--plot", "new/a.png"],
+            "--plot new/a.png: expected a file other than --json new/a.png",
+        ),
+        (  # the second figure of --plot is an output too
+            ["compare", "log.csv", "--methods", "cv", "--plot", "new/a.png", "--json", "new/a_time.png"],
+            "--plot new/a.png: its second figure, new/a_time.png: expected a file other than --json new/a_time.png",
+        ),
+        (  # one file by two spellings
+            ["compare", "log.csv", "--methods", "cv", "--json", "new/s.png", "--plot", "new/../new/s.png"],
+            "--plot new/../new/s.png: expected a file other than --json new/s.png",
+        ),
+        (
+            ["train", "--flights", "4", "--epochs", "1", "--out", "new/m.npz", "--record", "new/m.npz"],
+            "--record new/m.npz: expected a file other than --out new/m.npz",
+        ),
+    ],
+)
+def test_two_outputs_naming_one_file_are_refused(argv, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    _csv(tmp_path / "log.csv")
+    before = sorted(os.listdir(tmp_path))
+    assert _status(argv) == 2
+    assert message in capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path)) == before  # refused before the work: no folder, no file
+
+
+def test_an_existing_file_linked_under_two_names_is_refused(tmp_path, monkeypatch, capsys):
+    """A hard link is the same file under another name (os.path.samefile), not only a path that resolves alike."""
+    monkeypatch.chdir(tmp_path)
+    _csv(tmp_path / "log.csv")
+    (tmp_path / "s.json").write_text("{}")
+    os.link(tmp_path / "s.json", tmp_path / "t.png")
+    assert _status(["compare", "log.csv", "--methods", "cv", "--json", "s.json", "--plot", "t.png"]) == 2
+    assert "--plot t.png: expected a file other than --json s.json" in capsys.readouterr().err
+    assert (tmp_path / "s.json").read_text() == "{}"
+
+
+def test_distinct_outputs_still_run(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _csv(tmp_path / "log.csv")
+    assert _status(["compare", "log.csv", "--methods", "cv", "--json", "s.json", "--plot", "s.png"]) == 0
+    assert (tmp_path / "s.json").stat().st_size > 0 and (tmp_path / "s.png").stat().st_size > 0
+    assert (tmp_path / "s_time.png").exists()
