@@ -7,17 +7,17 @@ the subset of Python that numba compiles, and compiled on first use. With the en
 how a kernel can be stepped through in a debugger.
 
 Caching: compiled code is kept on disk, so a process pays the compilation (seconds a kernel; the fused
-forecast and everything it calls about 50 s on two cores) once per installation. :func:`kernel_array` hands
-inputs over in one type, so that each kernel compiles once. numba checks a cached function against its own source file only, not
-against the kernels of other modules it calls or the constants it took from them, so an edited module
-could leave stale machine code in the cache (wrong numbers, or a crash). The kernels of this package are
-therefore cached in a directory named after a hash of the whole package's source
-(``~/.cache/hybridtraj/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit starts a fresh cache. This
-is a cache locator registered with numba for this package's files only; other numba code in the process
-is not affected. A directory no process has used for 30 days is removed (a few MB each). Where that
-directory cannot be created or written (a read-only home, a numba without the locator API), the kernels
-are compiled in every process instead, not cached: numba's own fallback, next to the sources, could run
-stale code after an edit, and fails outright where the sources are read-only too.
+forecast and everything it calls about 50 s on two cores) once per installation; :func:`kernel_array` hands
+inputs over in one type, so that each kernel compiles once. numba checks a cached function against its own
+source file only, not against the kernels of other modules it calls or the constants it took from them, so an
+edited module could leave stale machine code in the cache (wrong numbers, or a crash). The kernels of this
+package are therefore cached in a directory named after a hash of the whole package's source
+(``~/.cache/hybridtraj/numba/<hash>``, or under ``$XDG_CACHE_HOME``): any edit starts a fresh cache. This is a
+cache locator registered with numba for this package's files only; other numba code in the process is not
+affected. A directory no process has used for 30 days is removed (a few MB each). Where that directory cannot
+be created or written (a read-only home, a numba without the locator API), the kernels are compiled in every
+process instead, not cached: numba's own fallback, next to the sources, could run stale code after an edit,
+and fails outright where the sources are read-only too.
 
 Threads: kernels release the GIL; :func:`run_rows` splits a large batch over plain Python threads that
 live for one call, so there is no thread pool to be shared between callers or to break across ``fork``
@@ -146,7 +146,8 @@ def kernel_array(a: Any, dtype: Any = None) -> Any:
     writeability are part of its type: a kernel called with a read-only array (a
     :class:`~hybridtraj.types.Track`'s, a loaded model's weights) and later with a writable one, or from
     Python and from another kernel (whose own arrays are writable), is compiled twice (seconds each; the
-    test suite compiled 81 signatures before the inputs were handed over this way, 50 after). Every kernel input handed over this way keeps one compilation per kernel."""
+    test suite compiled 81 signatures before the inputs were handed over this way, 50 after). Every kernel
+    input handed over this way keeps one compilation per kernel."""
     arr = np.ascontiguousarray(a, dtype=dtype)
     return arr if arr.flags.writeable else arr.copy()
 

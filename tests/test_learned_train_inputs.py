@@ -100,15 +100,19 @@ def test_train_refuses_one_file_for_checkpoint_and_record(tmp_path, capsys, no_s
     same = tmp_path / "m.npz"
     same.write_bytes(b"an earlier checkpoint")
     argv = ["train", "--flights", "3", "--out", str(same), "--record", str(tmp_path / "." / "m.npz"), "--quiet"]
-    assert main(argv) == 2
-    assert "hybridtraj train: record must name another file than out" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:  # refused with the command's other outputs checks
+        main(argv)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err  # the command line's check of its outputs (session 29) comes first
+    assert "hybridtraj train: --record " in err and "expected a file other than --out" in err
     assert same.read_bytes() == b"an earlier checkpoint"
 
 
 def test_train_absolute_on_the_quadrotor_baseline_exits_2(tmp_path, capsys, no_simulation):
-    """ModelConfig raised a plain ValueError, which the command line let through as a traceback."""
+    """ModelConfig raised a plain ValueError, which the command line let through as a traceback (the command
+    line now refuses any --baseline beside --absolute itself, test_review29_cli)."""
     assert main(["train", "--baseline", "quadrotor", "--absolute", "--out", str(tmp_path / "m.npz")]) == 2
-    assert "hybridtraj train: baseline 'quadrotor' needs residual=True" in capsys.readouterr().err
+    assert "hybridtraj train: --baseline quadrotor is what residuals correct" in capsys.readouterr().err
     with pytest.raises(ValidationError):
         ModelConfig(baseline="quadrotor", residual=False)
 

@@ -73,3 +73,13 @@ def test_distinct_outputs_still_run(tmp_path, monkeypatch):
     assert _status(["compare", "log.csv", "--methods", "cv", "--json", "s.json", "--plot", "s.png"]) == 0
     assert (tmp_path / "s.json").stat().st_size > 0 and (tmp_path / "s.png").stat().st_size > 0
     assert (tmp_path / "s_time.png").exists()
+
+
+@pytest.mark.parametrize("baseline", ["cv", "quadrotor"])
+def test_train_refuses_a_baseline_beside_absolute(baseline, tmp_path, monkeypatch, capsys):
+    """`--absolute --baseline cv` trained an absolute model and said nothing of the baseline it ignored."""
+    monkeypatch.chdir(tmp_path)
+    assert _status(["train", "--absolute", "--baseline", baseline, "--flights", "4", "--out", "m.npz"]) == 2
+    err = capsys.readouterr().err
+    assert f"--baseline {baseline} is what residuals correct; --absolute predicts absolute velocities" in err
+    assert os.listdir(tmp_path) == []

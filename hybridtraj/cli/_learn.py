@@ -64,6 +64,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from ..learned.pipeline import train_model
     from ..learned.train import TrainConfig
 
+    if args.absolute and args.baseline is not None:  # an absolute model has no baseline: it would be ignored
+        print(
+            f"hybridtraj train: --baseline {args.baseline} is what residuals correct; --absolute predicts absolute "
+            "velocities, which have no baseline (leave out one of the two)",
+            file=sys.stderr,
+        )
+        return 2
     cfg = ModelConfig(
         features=args.features,
         hidden_size=args.hidden,
@@ -71,7 +78,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cell=args.cell,
         bidirectional=args.bidirectional,
         residual=not args.absolute,
-        baseline=args.baseline,
+        baseline="cv" if args.baseline is None else args.baseline,
         normalisation=args.normalisation,
         dropout=args.dropout,
         frame=args.frame,

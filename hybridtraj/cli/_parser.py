@@ -123,7 +123,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--cell", default="gru", choices=["gru", "lstm"])
     t.add_argument("--bidirectional", action="store_true")
     t.add_argument("--absolute", action="store_true", help="predict absolute velocities, not residuals")
-    t.add_argument("--baseline", default="cv", choices=["cv", "quadrotor"], help="what the residuals correct")
+    t.add_argument(
+        "--baseline", choices=["cv", "quadrotor"], help="what the residuals correct (default cv; not with --absolute)"
+    )
     t.add_argument("--normalisation", default="white", choices=["white", "max"])
     t.add_argument(
         "--epochs", type=_positive_int, default=200, help="most epochs (early stopping may end sooner; default 200)"
