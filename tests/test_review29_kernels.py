@@ -20,6 +20,7 @@ from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.estimators._ca_kernels import ca_filter, filter_track
 from hybridtraj.estimators._start_kernels import noise_level, robust_start
 from hybridtraj.learned import fused
+from hybridtraj.learned._fused_kernels import _batch
 from hybridtraj.learned.numpy_rnn import _forward, _forward_tiled
 
 
@@ -71,7 +72,7 @@ def test_read_only_and_writable_histories_share_one_compilation(read_only_first)
         fe.smooth_at(t3, p3, t3[:, -1:])  # the modular front end: noise, robust start, bank, filter
     np.testing.assert_array_equal(out[0], out[1])
     # entered from Python: compiled here or loaded from the disk cache, one signature each
-    for kernel in (fused._batch, ca_filter, robust_start, noise_level, forecast_ok):
+    for kernel in (_batch, ca_filter, robust_start, noise_level, forecast_ok):
         sigs = kernel.signatures
         assert len(sigs) == 1, f"{kernel.py_func.__name__} compiled {len(sigs)} times: {sigs}"
     # entered from other kernels too (the fused pass, ca_filter): none listed where every caller came from
