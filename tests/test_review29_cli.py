@@ -6,24 +6,8 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
 import pytest
-
-from hybridtraj.cli import main
-
-
-def _csv(path, duration=6.0, rate=20.0):
-    t = np.arange(0.0, duration, 1.0 / rate)
-    p = np.column_stack([3 * np.cos(0.4 * t), 3 * np.sin(0.4 * t), 1.5 + 0.1 * t])
-    np.savetxt(path, np.column_stack([t, p]), delimiter=",", header="t,x,y,z", comments="", fmt="%.6f")
-    return path
-
-
-def _status(argv):
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else 1
+from test_review28_cli import _csv, _status  # the same log and exit-status helpers
 
 
 @pytest.mark.parametrize(
