@@ -10,7 +10,7 @@ from importlib.resources import files
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
-__all__ = ["default_model_path", "ensemble_model_paths", "replacing"]
+__all__ = ["default_model_path", "ensemble_model_paths", "replacing", "same_file"]
 
 
 def default_model_path() -> Traversable:
@@ -69,3 +69,15 @@ def _sync_directory(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def same_file(a: str | os.PathLike[str], b: str | os.PathLike[str]) -> bool:
+    """Whether two paths name one file: the same file on disk where both exist (a hard link or a symbolic
+    link included, :func:`os.path.samefile`), else the same path once resolved (a file about to be written)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them is not there (or cannot be read): the same file only by its name
+        try:
+            return Path(a).resolve() == Path(b).resolve()
+        except (OSError, RuntimeError):
+            return False

@@ -67,3 +67,17 @@ def test_train_refuses_a_baseline_beside_absolute(baseline, tmp_path, monkeypatc
     err = capsys.readouterr().err
     assert f"--baseline {baseline} is what residuals correct; --absolute predicts absolute velocities" in err
     assert os.listdir(tmp_path) == []
+
+
+def test_train_model_refuses_a_record_linked_to_its_checkpoint(tmp_path):
+    """train_model compared the two paths resolved: a hard link of the checkpoint passed as the record would
+    have been written over it after the training."""
+    from hybridtraj.exceptions import ValidationError
+    from hybridtraj.learned.model import ModelConfig
+    from hybridtraj.learned.pipeline import train_model
+
+    (tmp_path / "m.npz").write_bytes(b"an earlier checkpoint")
+    os.link(tmp_path / "m.npz", tmp_path / "r.json")
+    with pytest.raises(ValidationError, match="record must name another file than out"):
+        train_model(ModelConfig(), flights=2, out=tmp_path / "m.npz", record=tmp_path / "r.json", progress=False)
+    assert (tmp_path / "m.npz").read_bytes() == b"an earlier checkpoint"

@@ -10,6 +10,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._paths import same_file
+
 
 @dataclass(frozen=True)
 class _Output:
@@ -57,16 +59,6 @@ def _inputs(args: argparse.Namespace) -> list[tuple[str, str]]:
     return named
 
 
-def _same_file(a: str, b: str) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:  # one of them is not there (or cannot be read): the same file only by its name
-        try:
-            return Path(a).resolve() == Path(b).resolve()
-        except (OSError, RuntimeError):
-            return False
-
-
 def _check_not_an_input(args: argparse.Namespace, outputs: list[_Output]) -> None:
     """Refuse (status 2) an output file that names one of the command's inputs: ``predict LOG --out LOG``
     replaced the log by its forecasts, ``compare LOG --json LOG`` by the figures."""
@@ -75,7 +67,7 @@ def _check_not_an_input(args: argparse.Namespace, outputs: list[_Output]) -> Non
         if output.folder or not output.path:
             continue
         for what, path in inputs:
-            if _same_file(output.path, path):
+            if same_file(output.path, path):
                 print(
                     f"hybridtraj {args.command}: {output.option} {output.path}: expected a file other than "
                     f"{what} the command reads ({path}), which it would overwrite",
@@ -91,7 +83,7 @@ def _check_distinct(args: argparse.Namespace, outputs: list[_Output]) -> None:
     files = [o for o in outputs if not o.folder and o.path]
     for i, first in enumerate(files):
         for second in files[i + 1 :]:
-            if _same_file(first.path, second.path):
+            if same_file(first.path, second.path):
                 print(
                     f"hybridtraj {args.command}: {second.option} {second.path}: expected a file other than "
                     f"{first.option} {first.path}, which the command also writes",

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .._paths import ensemble_model_paths
+from .._paths import ensemble_model_paths, same_file
 from .._validation import check_int, check_share
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
@@ -226,7 +226,7 @@ def train_model(
         raise ValidationError(f"record must name a file to write; got {str(record)!r}, a directory")
     if out is not None and Path(out).is_dir():
         raise ValidationError(f"out must name a checkpoint file to write; got {str(out)!r}, a directory")
-    if out is not None and record is not None and Path(out).resolve() == Path(record).resolve():
+    if out is not None and record is not None and same_file(out, record):
         raise ValidationError(
             f"record must name another file than out (the record would overwrite the checkpoint); got both {str(out)!r}"
         )
