@@ -40,7 +40,7 @@ def _store(out, k, x0, x1, x2, y0, y1, y2, w0, w1, w2, p00, p01, p02, p11, p12, 
 
 @njit
 def segment_start(T, Z, OBS, RES, k, std, start_var, mean, cov):
-    """The robust start of a restart at ``k`` (``kalman._restart_priors``): the prior of
+    """The robust start of a restart at ``k`` (``_kalman_reference._restart_priors``): the prior of
     :func:`~hybridtraj.estimators._start_kernels.robust_start` fitted to the first START_SAMPLES observed
     samples from ``k`` on, before the next restart (``kalman.restart_samples``), written into ``mean``
     (1, 3, n) and ``cov`` (1, n, n) for the ``n`` of ``start_var`` (the squared START_STD of the model)."""
@@ -74,10 +74,10 @@ def segment_start(T, Z, OBS, RES, k, std, start_var, mean, cov):
 @njit
 def run_trial(obs, fresh, inside, rejections, max_rejections, snap_k, cand, seen, check):
     """One sample's step of the trials of a run of rejections that ended outside the gate (see
-    :func:`filter_track`; ``kalman._run`` is the reference): returns ``back`` (go back to the run's first
-    sample, ``snap_k``, and filter again), ``forced`` (accept this sample by force) and the new ``snap_k``,
-    ``cand`` (the run's sample on trial, -1: none), ``seen`` (the run's samples seen since going back) and
-    ``check`` (this sample's successor decides the trial)."""
+    :func:`filter_track`; ``_kalman_reference.run_reference`` is the reference): returns ``back`` (go back
+    to the run's first sample, ``snap_k``, and filter again), ``forced`` (accept this sample by force) and
+    the new ``snap_k``, ``cand`` (the run's sample on trial, -1: none), ``seen`` (the run's samples seen
+    since going back) and ``check`` (this sample's successor decides the trial)."""
     trial_here = False
     back = False
     if obs and check and not fresh:
@@ -130,9 +130,9 @@ def filter_track(
     rejections = 0
     loglik = 0.0
     # a run of rejections that ends outside the gate goes back to its first sample and tries its samples in
-    # turn (kalman._run): the prior of the run's first sample (snap_k: its index, -1 outside a run), the
-    # log-likelihood then, the sample on trial (cand: its place in the run, -1: none), the run's samples
-    # seen since going back, and whether the next sample decides the trial (check)
+    # turn (_kalman_reference.run_reference): the prior of the run's first sample (snap_k: its index, -1
+    # outside a run), the log-likelihood then, the sample on trial (cand: its place in the run, -1: none),
+    # the run's samples seen since going back, and whether the next sample decides the trial (check)
     snap_k = -1
     s0 = s1 = s2 = t0 = t1 = t2 = u0 = u1 = u2 = 0.0
     c00 = c01 = c02 = c11 = c12 = c22 = 0.0
@@ -149,7 +149,7 @@ def filter_track(
         elif k > 0:
             fresh = RES[k]
             h = T[k] - T[k - 1]
-            # F(h) x per axis, then F P F^T + Q(h) (see kalman._predict_mean / _predict_cov)
+            # F(h) x per axis, then F P F^T + Q(h) (see _kalman_reference._predict_mean / _predict_cov)
             x0, x1 = x0 + h * x1 + 0.5 * h * h * x2, x1 + h * x2
             y0, y1 = y0 + h * y1 + 0.5 * h * h * y2, y1 + h * y2
             w0, w1 = w0 + h * w1 + 0.5 * h * h * w2, w1 + h * w2
@@ -246,7 +246,7 @@ def filter_track(
             x0, x1, x2 = x0 + k0 * ea, x1 + k1 * ea, x2 + k2 * ea
             y0, y1, y2 = y0 + k0 * eb, y1 + k1 * eb, y2 + k2 * eb
             w0, w1, w2 = w0 + k0 * ec, w1 + k1 * ec, w2 + k2 * ec
-            # P - P H^T H P / S, its first row as P0j rv / S (kalman._update_cov)
+            # P - P H^T H P / S, its first row as P0j rv / S (_kalman_reference._update_cov)
             w = rv / S
             a01 = p01 * w
             a02 = p02 * w

@@ -70,7 +70,7 @@ def filter_track_cv(
         elif k > 0:
             fresh = RES[k]
             h = T[k] - T[k - 1]
-            # F(h) x per axis, then F P F^T + Q(h) (see kalman._predict_mean / _predict_cov)
+            # F(h) x per axis, then F P F^T + Q(h) (see _kalman_reference._predict_mean / _predict_cov)
             x0 = x0 + h * x1
             y0 = y0 + h * y1
             w0 = w0 + h * w1
@@ -155,7 +155,7 @@ def filter_track_cv(
             x0, x1 = x0 + k0 * ea, x1 + k1 * ea
             y0, y1 = y0 + k0 * eb, y1 + k1 * eb
             w0, w1 = w0 + k0 * ec, w1 + k1 * ec
-            # P - P H^T H P / S, its first row as P0j rv / S (kalman._update_cov)
+            # P - P H^T H P / S, its first row as P0j rv / S (_kalman_reference._update_cov)
             w = rv / S
             p00, p01, p11 = p00 * w, p01 * w, p11 - k1 * p01
         if store:
