@@ -92,9 +92,8 @@ def noise_std_checked(times: FloatArray, positions: FloatArray, floor: float, *,
         )
     if compiled and _compilable(times, positions, floor):
         out = np.empty(times.shape[0])
-        noise_level(
-            kernel_array(times), kernel_array(positions), float(floor), _MEDIAN_CHI2_3, out
-        )  # _jit.kernel_array
+        # inputs as _jit.kernel_array hands them over: one compilation of the kernel
+        noise_level(kernel_array(times), kernel_array(positions), float(floor), _MEDIAN_CHI2_3, out)
         return out
     return _estimate_noise_std_numpy(times, positions, floor)
 
