@@ -75,9 +75,17 @@ def test_train_model_refuses_a_record_linked_to_its_checkpoint(tmp_path):
     from hybridtraj.exceptions import ValidationError
     from hybridtraj.learned.model import ModelConfig
     from hybridtraj.learned.pipeline import train_model
+    from hybridtraj.learned.train import TrainConfig
 
     (tmp_path / "m.npz").write_bytes(b"an earlier checkpoint")
     os.link(tmp_path / "m.npz", tmp_path / "r.json")
     with pytest.raises(ValidationError, match="record must name another file than out"):
-        train_model(ModelConfig(), flights=2, out=tmp_path / "m.npz", record=tmp_path / "r.json", progress=False)
+        train_model(
+            ModelConfig(hidden_size=8, num_layers=1),
+            flights=3,
+            train_config=TrainConfig(epochs=1),
+            out=tmp_path / "m.npz",
+            record=tmp_path / "r.json",
+            progress=False,
+        )
     assert (tmp_path / "m.npz").read_bytes() == b"an earlier checkpoint"
