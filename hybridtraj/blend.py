@@ -421,13 +421,9 @@ class EnsembleForecaster:
             vel.reshape(-1, 3),
             cov.reshape(-1, 3, 3),
         )
-        fut = np.asarray(future_times, dtype=np.float64)
-        if not forecast_ok(  # one compilation (_jit.kernel_array)
-            kernel_array(fut.reshape(-1, fut.shape[-1])),
-            kernel_array(pos.reshape(-1, 3)),
-            kernel_array(vel.reshape(-1, 3)),
-            kernel_array(cov.reshape(-1, 3, 3)),
-            True,
+        fut = kernel_array(future_times, np.float64)  # (pos, vel and cov are fresh: already kernel arrays)
+        if not forecast_ok(
+            fut.reshape(-1, fut.shape[-1]), pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True
         ):
             return None
         return pos, vel, cov

@@ -227,14 +227,8 @@ class FusedForecaster:
         of the Forecast constructor, or None when they would not (then :meth:`predict` names the problem).
         For :class:`~hybridtraj.predictor.Predictor`, which offsets them and builds one Forecast."""
         fut = kernel_array(future_times, np.float64)
-        pos, vel, cov = self._run(times, positions, fut)
-        if forecast_ok(
-            fut,
-            kernel_array(pos.reshape(-1, 3)),
-            kernel_array(vel.reshape(-1, 3)),
-            kernel_array(cov.reshape(-1, 3, 3)),
-            True,
-        ):
+        pos, vel, cov = self._run(times, positions, fut)  # fresh arrays: already as the check takes them
+        if forecast_ok(fut, pos.reshape(-1, 3), vel.reshape(-1, 3), cov.reshape(-1, 3, 3), True):
             return pos, vel, cov
         return None
 
