@@ -18,7 +18,7 @@ from ..exceptions import ValidationError
 from ..types import Track
 from . import references
 from .measurement import add_noise, add_outliers, drop_samples, jitter_times
-from .vehicle import VehicleParams, fly, random_params
+from .vehicle import VehicleParams, fly, racer_params, random_params
 
 if TYPE_CHECKING:
     from ..physics.params import QuadrotorParams
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 __all__ = ["KINDS", "ALL_KINDS", "VEHICLES", "SimulatedFlights", "simulate_flights"]
 
 KINDS = ("circle", "infinity", "line", "tour", "hover")  #: the default mix (the VECTOR paper's shapes and more)
-ALL_KINDS = (*KINDS, "sweep", "race", "stick", "agile", "dash", "cruise")  #: every reference shape there is
+ALL_KINDS = (*KINDS, "sweep", "race", "stick", "agile", "dash", "cruise", "tight")  #: every reference shape there is
 VEHICLES = ("quadrotor", "pointmass")
 _CHUNK = 512  #: quadrotor flights integrated together
 _GENERATORS = {
@@ -41,7 +41,11 @@ _GENERATORS = {
     "agile": references.agiles,
     "dash": references.dashes,
     "cruise": references.cruises,
+    "tight": references.tights,
 }
+#: Kinds the point mass flies with a racer's envelope (:func:`~hybridtraj.synth.vehicle.racer_params`, drawn
+#: for their flights right after their references; the kinds before them in the mix draw as they did).
+_RACER_KINDS = frozenset({"tight"})
 
 
 @dataclass(frozen=True)
@@ -140,7 +144,9 @@ def simulate_flights(
         both variants of one seed share the same references).
     vehicle : {"quadrotor", "pointmass"}
         Which model flies (see module docstring). The point mass's parameters are drawn first, by both
-        vehicles, the quadrotor's after the references, so one seed gives the same references to both.
+        vehicles, the quadrotor's after the references, so one seed gives the same references to both. The
+        ``tight`` kind's flights get a racer's point-mass parameters instead, drawn right after their
+        references (the quadrotor's own parameters span what it flies).
     seed : int
         Seed of every random draw.
     every : int
@@ -186,6 +192,10 @@ def simulate_flights(
             continue
         gen: Any = _GENERATORS[kind]  # line and tour also take the speed limit
         ref = gen(t, rng, sel.size, max_speed) if kind in ("line", "tour") else gen(t, rng, sel.size)
+        if kind in _RACER_KINDS:  # the point mass's envelope for these flights (drawn by both vehicles alike)
+            racer = racer_params(rng, sel.size)
+            for f in VehicleParams.__dataclass_fields__:
+                getattr(prm, f)[sel] = getattr(racer, f)
         if lean:  # the point mass draws nothing: flying now leaves the later kinds' draws as they were
             sub = VehicleParams(*(getattr(prm, f)[sel] for f in VehicleParams.__dataclass_fields__))
             P[sel], V[sel], A[sel] = (x[:, ::every] for x in fly(t, ref, sub))

@@ -26,6 +26,10 @@ the pace that gives each spline a peak acceleration of 10-40 m/s^2 (at most 15 m
 The spline is drawn until it outlasts the flight, so its sharpest turn may lie beyond the flight's end and
 the flight itself peak lower (an eighth of 60 s flights at 100 Hz below 10 m/s^2, the lowest 2.9 m/s^2): the
 shipped model was trained on these flights, so the draw stays as it is (its command reproduces it).
+``tights`` are sustained tight turns as racing drones fly them: circles and figure-eights of 1-5 m radius in
+planes within 30 degrees of level, at the rate that gives a peak acceleration of 10-30 m/s^2 (1-3 g, a third
+of a circle or more in a second), which the agile shapes never reach; the point mass flies them with a racer's
+thrust and tilt (:func:`~hybridtraj.synth.vehicle.racer_params`), as no camera drone could.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ __all__ = [
     "agiles",
     "dashes",
     "cruises",
+    "tights",
     "Reference",
 ]
 
@@ -68,13 +73,31 @@ def _planes(rng: np.random.Generator, F: int) -> tuple[FloatArray, FloatArray]:
     return v1, v2
 
 
+def _level_planes(rng: np.random.Generator, F: int, max_tilt: float) -> tuple[FloatArray, FloatArray]:
+    """Orthonormal in-plane axes (v1, v2) of planes tilted from level by up to ``max_tilt`` (rad), their
+    normals' azimuths uniform and the tilt's cosine uniform (normals uniform on that cap of the sphere)."""
+    cz = rng.uniform(np.cos(max_tilt), 1.0, F)
+    az = rng.uniform(0.0, 2.0 * np.pi, F)
+    sz = np.sqrt(1.0 - cz**2)
+    nrm = np.column_stack([sz * np.cos(az), sz * np.sin(az), cz])
+    v1 = np.cross(nrm, np.array([[1.0, 0.0, 0.0]]))  # the normal is within 30-90 degrees of z: never along x
+    v1 /= np.linalg.norm(v1, axis=1, keepdims=True)
+    return v1, np.cross(nrm, v1)
+
+
 def _periodic(
-    t: FloatArray, rng: np.random.Generator, F: int, k2: FloatArray | float, peak: FloatArray | None = None
+    t: FloatArray,
+    rng: np.random.Generator,
+    F: int,
+    k2: FloatArray | float,
+    peak: FloatArray | None = None,
+    max_tilt: float | None = None,
 ) -> Reference:
     """Circles (k2 = 1) or figure-eights (k2 = 2) at rates uniform in 0.3-1 rad/s, or, given ``peak``
-    (F,), at the rate that gives that peak acceleration (m/s^2): r w^2 k2^2."""
+    (F,), at the rate that gives that peak acceleration (m/s^2): r w^2 k2^2; in random planes, or given
+    ``max_tilt`` (rad), in planes tilted from level by at most that."""
     c = _centres(rng, F)
-    v1, v2 = _planes(rng, F)
+    v1, v2 = _planes(rng, F) if max_tilt is None else _level_planes(rng, F, max_tilt)
     r = rng.uniform(1.0, 5.0, F)[:, None, None]
     rate = rng.uniform(0.3, 1.0, F) if peak is None else np.sqrt(peak / (r[:, 0, 0] * np.asarray(k2) ** 2))
     w = rate[:, None, None]
@@ -104,6 +127,14 @@ def agiles(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
     k2 = np.where(rng.random(F) < 0.5, 1.0, 2.0)
     peak = np.exp(rng.uniform(np.log(3.0), np.log(15.0), F))
     return _periodic(t, rng, F, k2, peak)
+
+
+def tights(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """Sustained tight turns: circles and figure-eights (half each) of 1-5 m radius, in planes within 30
+    degrees of level, flown at rates that give a peak acceleration log-uniform in 10-30 m/s^2."""
+    k2 = np.where(rng.random(F) < 0.5, 1.0, 2.0)
+    peak = np.exp(rng.uniform(np.log(10.0), np.log(30.0), F))
+    return _periodic(t, rng, F, k2, peak, max_tilt=np.deg2rad(30.0))
 
 
 def lines(t: FloatArray, rng: np.random.Generator, F: int, max_speed: float = 10.0) -> Reference:

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._validation import FloatArray
 
-__all__ = ["VehicleParams", "random_params", "fly"]
+__all__ = ["VehicleParams", "random_params", "racer_params", "fly"]
 
 G = 9.81
 
@@ -50,6 +50,23 @@ def random_params(rng: np.random.Generator, F: int) -> VehicleParams:
         thrust_to_weight=rng.uniform(1.6, 3.5, F),
         max_tilt=np.deg2rad(rng.uniform(25.0, 55.0, F)),
         tau=rng.uniform(0.04, 0.2, F),
+        drag=rng.uniform(0.05, 0.4, F),
+        kp=wn**2,
+        kd=2 * zeta * wn,
+    )
+
+
+def racer_params(rng: np.random.Generator, F: int) -> VehicleParams:
+    """Parameters of racing quadrotors, drawn per flight: thrust 4-7 times the weight, tilt up to 60-80
+    degrees, a faster actuation (30-100 ms) and tracking loop (3-6 rad/s) than :func:`random_params`' camera
+    drones to sport quads; enough for a sustained turn of 3 g (level: g tan(max_tilt) >= 17 m/s^2, and
+    g sqrt(T/W^2 - 1) >= 38 m/s^2)."""
+    wn = rng.uniform(3.0, 6.0, F)
+    zeta = rng.uniform(0.6, 1.0, F)
+    return VehicleParams(
+        thrust_to_weight=rng.uniform(4.0, 7.0, F),
+        max_tilt=np.deg2rad(rng.uniform(60.0, 80.0, F)),
+        tau=rng.uniform(0.03, 0.1, F),
         drag=rng.uniform(0.05, 0.4, F),
         kp=wn**2,
         kd=2 * zeta * wn,
