@@ -132,10 +132,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
         except ValueError as exc:  # a missing file, no checkpoint (CheckpointError), another input
             print(f"hybridtraj train: {exc}", file=sys.stderr)
             return 2
+    if args.init is not None:
+        from ..learned.pipeline import load_init
+
+        try:  # what train_model checks first, said here without a traceback
+            load_init(cfg, args.init)
+        except ValueError as exc:  # a missing file, no checkpoint (CheckpointError), another configuration
+            print(f"hybridtraj train: {exc}", file=sys.stderr)
+            return 2
     tc = _train_config(
         "train",
         TrainConfig,
         epochs=args.epochs,
+        lr=args.lr,
         batch_size=args.batch_size,
         seed=args.seed,
         max_minutes=args.max_minutes,
@@ -160,6 +169,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         kinds=args.kinds,
         stamp_error_share=args.stamp_errors,
         teachers=args.teachers,
+        init=args.init,
     )
     print(
         f"trained {cfg.cell}{cfg.hidden_size}x{cfg.num_layers} in {model.info['minutes']:.1f} min: "

@@ -170,6 +170,14 @@ def _parser() -> argparse.ArgumentParser:
         "(the truth has 1 - W; default 0)",
     )
     t.add_argument(
+        "--init",
+        default=None,
+        metavar="CKPT|default",
+        help="fine-tune this checkpoint ('default': the shipped default) instead of training from scratch; "
+        "give the options it was trained with (its record's config), and usually a lower --lr",
+    )
+    t.add_argument("--lr", type=_positive_number, default=1e-3, help="Adam's learning rate (default 1e-3)")
+    t.add_argument(
         "--frame",
         default="world",
         choices=["world", "heading"],

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .._paths import ensemble_model_paths, same_file
+from .._paths import default_model_path, ensemble_model_paths, same_file
 from .._validation import check_int, check_share
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
@@ -79,6 +79,31 @@ def resolve_teachers(teachers: list[str | os.PathLike[str]] | None) -> list[Path
             raise ValidationError(f"teachers: expected a checkpoint file; got {str(t)!r}, which does not exist")
         out.append(p)
     return out
+
+
+def load_init(config: ModelConfig, init: str | os.PathLike[str]) -> tuple[LearnedModel, dict[str, Any]]:
+    """The checkpoint ``train_model(init=...)`` fine-tunes (``"default"``: the shipped default), checked to be
+    a model of ``config``, and what a record says of it: its file's name and hash, and the data, recipe and
+    lineage its own record holds. ValidationError for a missing file, no checkpoint or another configuration."""
+    path = Path(str(default_model_path())) if str(init) == "default" else Path(init)
+    if not path.is_file():
+        raise ValidationError(f"init: expected a checkpoint file or 'default'; got {str(init)!r}, which does not exist")
+    model = load_checkpoint(path)
+    if model.config != config:
+        diff = [f for f in config.__dataclass_fields__ if getattr(model.config, f) != getattr(config, f)]
+        raise ValidationError(
+            f"init: {path.name} is a model of another configuration than the one to train ("
+            + ", ".join(f"{f}: {getattr(model.config, f)!r} there, {getattr(config, f)!r} here" for f in diff)
+            + "); give the options it was trained with"
+        )
+    own = model.info
+    meta: dict[str, Any] = {
+        "checkpoint": path.name,
+        "argument": str(init),
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        **{k: own[k] for k in ("data", "train_config", "minutes", "best_val_rmse", "init") if k in own},
+    }
+    return model, meta
 
 
 def load_teachers(config: ModelConfig, paths: list[Path]) -> list[LearnedModel]:
@@ -191,8 +216,14 @@ def train_model(
     kinds: tuple[str, ...] | None = None,
     stamp_error_share: float = 0.0,
     teachers: list[str | os.PathLike[str]] | None = None,
+    init: str | os.PathLike[str] | None = None,
 ) -> LearnedModel:
     """Simulate (or read) flights, build windows, train, calibrate, and optionally save.
+
+    ``init``: fine-tune this checkpoint (``"default"``: the shipped default) instead of training from a fresh
+    initialisation (:func:`~hybridtraj.learned.train.train`'s ``init``; ``config`` must be its
+    configuration); the record's ``init`` says which file it was (name, SHA-256) and what its own record
+    said of its data and recipe.
 
     ``teachers``: checkpoints whose mean forecast enters the training targets with the weight
     ``train_config.distill`` (:class:`~hybridtraj.learned.train.TrainConfig`); the name ``"ensemble"``
@@ -242,6 +273,7 @@ def train_model(
     if teacher_paths and train_config.distill == 0:
         raise ValidationError(f"teachers need distill > 0 (they would be ignored); got teachers={teachers!r}")
     teacher_models = load_teachers(config, teacher_paths)  # before hours of simulation, not after
+    init_model, init_meta = (None, None) if init is None else load_init(config, init)
     t0 = time.time()
     file_meta: dict[str, Any] = {}
     if flights_path:
@@ -316,12 +348,16 @@ def train_model(
             "teacher_sha256": [hashlib.sha256(Path(p).read_bytes()).hexdigest() for p in teacher_paths],
             "note": "train_rmse in the history is against the blended target; val_rmse against the truth",
         }
+    if init_meta is not None:
+        info["init"] = init_meta
     info["environment"] = environment()
     if len(sims) > 1:
         info["data"]["flights_per_vehicle"] = {sim.vehicle: len(sim) for sim in sims}
     del sims, parts
     t1 = time.time()
-    model = train(config, ws, vs, train_config, progress=progress, info=info, teachers=teacher_models or None)
+    model = train(
+        config, ws, vs, train_config, progress=progress, info=info, teachers=teacher_models or None, init=init_model
+    )
     if teacher_paths:
         model.info["distill"]["teacher_minutes"] = (  # type: ignore[index]
             (time.time() - t1) / 60 - float(model.info["minutes"])  # type: ignore[arg-type]

@@ -344,6 +344,7 @@ def train(
     record: str | Path | None = None,
     info: dict[str, object] | None = None,
     teachers: Sequence[LearnedModel] | None = None,
+    init: LearnedModel | None = None,
 ) -> LearnedModel:
     """Train a model of ``config``; returns the best model on the validation set, calibrated. Torch runs
     on ``tc.threads`` threads meanwhile (its setting before the call is restored after it).
@@ -376,6 +377,12 @@ def train(
     teachers : sequence of LearnedModel or None
         With ``tc.distill`` > 0 (and only then): models whose mean forecast of each training window enters
         its target (:class:`TrainConfig`); they must read the same features in the same frame as ``config``.
+    init : LearnedModel or None
+        Fine-tuning: training starts from this model's weights and keeps its input normalisation and output
+        scale (fitted on the data that trained it), instead of a fresh initialisation and statistics of
+        ``train_set``; its configuration must be ``config``'s (ValidationError otherwise). Its ``info`` is
+        not copied: say what it was in ``info`` (:func:`~hybridtraj.learned.pipeline.train_model` records its
+        name, hash and data). A lower ``tc.lr`` than the default's 1e-3 is the usual choice.
 
     Returns
     -------
@@ -402,6 +409,15 @@ def train(
     if teachers and tc.distill == 0:
         raise ValueError(f"teachers were given but distill is 0 (they would be ignored); got {len(teachers)}")
     check_teachers(config, teachers or ())
+    if init is not None:
+        if not isinstance(init, LearnedModel):
+            raise TypeError(f"init must be a LearnedModel; got {type(init).__name__}")
+        if init.config != config:
+            diff = [f for f in config.__dataclass_fields__ if getattr(init.config, f) != getattr(config, f)]
+            raise ValidationError(
+                "init must be a model of the configuration to train (its weights are where training starts); "
+                + ", ".join(f"{f}: config {getattr(config, f)!r}, init {getattr(init.config, f)!r}" for f in diff)
+            )
     if config.num_layers == 1 and config.dropout > 0:
         warnings.warn(
             f"dropout {config.dropout:g} acts between stacked layers and a 1-layer network has none: trained, "
@@ -426,7 +442,7 @@ def train(
     torch.set_num_threads(tc.threads)
     try:
         soft = None if not teachers else teacher_displacements(teachers, train_set)
-        return _train(config, train_set, val_set, tc, progress=progress, record=record, info=info, soft=soft)
+        return _train(config, train_set, val_set, tc, progress=progress, record=record, info=info, soft=soft, init=init)
     finally:
         torch.set_num_threads(threads)
 
@@ -441,10 +457,23 @@ def _train(
     record: str | Path | None,
     info: dict[str, object] | None,
     soft: np.ndarray | None = None,
+    init: LearnedModel | None = None,
 ) -> LearnedModel:
     import torch
 
     torch.manual_seed(tc.seed)
+    if init is not None:  # fine-tuning: the statistics its weights were trained to, and the weights themselves
+        net = config.build()
+        net.load_state_dict({k: torch.as_tensor(np.array(v)) for k, v in init.weights.items()})
+        model = LearnedModel(config, init.normalizer, float(init.output_scale), net, 1.0, dict(info or {}))
+    else:
+        model = _fresh_model(config, train_set, info)
+    _fit(model, config, train_set, val_set, tc, progress=progress, record=record, soft=soft)
+    return model
+
+
+def _fresh_model(config: ModelConfig, train_set: WindowSet, info: dict[str, object] | None) -> LearnedModel:
+    """A model of ``config`` with fresh weights, its normalisation and output scale fitted to ``train_set``."""
     norm = Normalizer.fit(train_set.x, config.normalisation)
     if config.residual:
         # residual velocities are small: scale them by the spread of the true future velocity change
@@ -454,7 +483,23 @@ def _train(
         out_scale = float(np.std(v_mean - ref)) or 1.0
     else:
         out_scale = float(np.std(train_set.velocity)) or 1.0
-    model = LearnedModel(config, norm, out_scale, config.build(), 1.0, dict(info or {}))
+    return LearnedModel(config, norm, out_scale, config.build(), 1.0, dict(info or {}))
+
+
+def _fit(
+    model: LearnedModel,
+    config: ModelConfig,
+    train_set: WindowSet,
+    val_set: WindowSet,
+    tc: TrainConfig,
+    *,
+    progress: bool,
+    record: str | Path | None,
+    soft: np.ndarray | None,
+) -> None:
+    """Train ``model`` in place: keep the best validation epoch's weights, calibrate, fill its ``info``."""
+    import torch
+
     opt = torch.optim.Adam(model.net.parameters(), lr=tc.lr)
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=tc.step_size, gamma=tc.gamma)
     x, v0, d, base = _tensors(train_set, config)
@@ -555,4 +600,3 @@ def _train(
     )
     if record is not None:
         write_record(record, config, model.info)
-    return model

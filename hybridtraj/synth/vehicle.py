@@ -59,8 +59,9 @@ def random_params(rng: np.random.Generator, F: int) -> VehicleParams:
 def racer_params(rng: np.random.Generator, F: int) -> VehicleParams:
     """Parameters of racing quadrotors, drawn per flight: thrust 4-7 times the weight, tilt up to 60-80
     degrees, a faster actuation (30-100 ms) and tracking loop (3-6 rad/s) than :func:`random_params`' camera
-    drones to sport quads; enough for a sustained turn of 3 g (level: g tan(max_tilt) >= 17 m/s^2, and
-    g sqrt(T/W^2 - 1) >= 38 m/s^2)."""
+    drones to sport quads. A level turn at hover's collective may pull g tan(max_tilt), 1.7-5.7 g (at most 1.4 g
+    there), the collective allowing g sqrt(T/W^2 - 1) >= 3.9 g: the tight turns' 1-3 g, except a racer of
+    little tilt on the steepest of them, which saturates as it would."""
     wn = rng.uniform(3.0, 6.0, F)
     zeta = rng.uniform(0.6, 1.0, F)
     return VehicleParams(
