@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +90,8 @@ def load_init(config: ModelConfig, init: str | os.PathLike[str]) -> tuple[Learne
     if not path.is_file():
         raise ValidationError(f"init: expected a checkpoint file or 'default'; got {str(init)!r}, which does not exist")
     model = load_checkpoint(path)
+    if config.num_layers == 1:  # trained, and recorded, without dropout (train's warning says so)
+        config = replace(config, dropout=0.0)
     if model.config != config:
         diff = [f for f in config.__dataclass_fields__ if getattr(model.config, f) != getattr(config, f)]
         raise ValidationError(

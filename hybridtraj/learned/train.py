@@ -409,6 +409,14 @@ def train(
     if teachers and tc.distill == 0:
         raise ValueError(f"teachers were given but distill is 0 (they would be ignored); got {len(teachers)}")
     check_teachers(config, teachers or ())
+    if config.num_layers == 1 and config.dropout > 0:
+        warnings.warn(
+            f"dropout {config.dropout:g} acts between stacked layers and a 1-layer network has none: trained, "
+            "and recorded, with dropout 0",
+            UserWarning,
+            stacklevel=2,
+        )
+        config = replace(config, dropout=0.0)
     if init is not None:
         if not isinstance(init, LearnedModel):
             raise TypeError(f"init must be a LearnedModel; got {type(init).__name__}")
@@ -418,14 +426,6 @@ def train(
                 "init must be a model of the configuration to train (its weights are where training starts); "
                 + ", ".join(f"{f}: config {getattr(config, f)!r}, init {getattr(init.config, f)!r}" for f in diff)
             )
-    if config.num_layers == 1 and config.dropout > 0:
-        warnings.warn(
-            f"dropout {config.dropout:g} acts between stacked layers and a 1-layer network has none: trained, "
-            "and recorded, with dropout 0",
-            UserWarning,
-            stacklevel=2,
-        )
-        config = replace(config, dropout=0.0)
     for name, ws in (("train_set", train_set), ("val_set", val_set)):
         if len(ws) == 0:
             raise ValidationError(
