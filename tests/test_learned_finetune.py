@@ -117,3 +117,16 @@ def test_cli_train_init_errors_exit_2_and_a_fine_tune_runs(tmp_path, capsys, win
     )
     tuned = load_checkpoint(tmp_path / "b.npz")
     assert tuned.info["init"]["checkpoint"] == "a.npz" and tuned.info["train_config"]["lr"] == 1e-4
+
+
+def test_a_fine_tune_that_never_beats_the_checkpoint_returns_it(windows):
+    """The checkpoint is epoch 0: a rate that wrecks the weights (Adam at 10 m/s of residual per step) leaves
+    the best epoch at 0, and the model returned is the checkpoint, its validation RMSE recorded."""
+    (tr, va), (ftr, fva) = windows
+    base = train(CFG, tr, va, TrainConfig(epochs=1, threads=1, seed=0), progress=False)
+    wrecked = train(CFG, ftr, fva, TrainConfig(epochs=2, lr=10.0, threads=1, seed=1), progress=False, init=base)
+    assert wrecked.info["best_epoch"] == 0
+    assert wrecked.info["init_val_rmse"] == pytest.approx(_val_rmse(base, fva), rel=1e-9)
+    assert all(h["val_rmse"] > wrecked.info["init_val_rmse"] for h in wrecked.info["history"])
+    for k, w in base.weights.items():
+        np.testing.assert_array_equal(wrecked.weights[k], w)

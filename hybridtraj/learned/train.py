@@ -468,8 +468,15 @@ def _train(
         model = LearnedModel(config, init.normalizer, float(init.output_scale), net, 1.0, dict(info or {}))
     else:
         model = _fresh_model(config, train_set, info)
-    _fit(model, config, train_set, val_set, tc, progress=progress, record=record, soft=soft)
+    _fit(model, config, train_set, val_set, tc, progress=progress, record=record, soft=soft, fine_tune=init is not None)
     return model
+
+
+def _val_rmse(model: LearnedModel, ws: WindowSet) -> float:
+    """Mean per-window RMSE (m) of ``model``'s forecasts of ``ws``: what validation scores."""
+    pd, _ = predict_windows(model, ws)
+    e = pd - (ws.target - ws.origin[:, None])
+    return float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
 
 
 def _fresh_model(config: ModelConfig, train_set: WindowSet, info: dict[str, object] | None) -> LearnedModel:
@@ -496,8 +503,11 @@ def _fit(
     progress: bool,
     record: str | Path | None,
     soft: np.ndarray | None,
+    fine_tune: bool = False,
 ) -> None:
-    """Train ``model`` in place: keep the best validation epoch's weights, calibrate, fill its ``info``."""
+    """Train ``model`` in place: keep the best validation epoch's weights, calibrate, fill its ``info``. With
+    ``fine_tune`` the model's weights before training count as epoch 0 (``best_epoch`` 0: none was better), and
+    ``info`` holds their validation RMSE, ``init_val_rmse``."""
     import torch
 
     opt = torch.optim.Adam(model.net.parameters(), lr=tc.lr)
@@ -509,6 +519,10 @@ def _fit(
         goal = (1.0 - w) * d + w * torch.as_tensor(soft, dtype=torch.float32)
     gen = torch.Generator().manual_seed(tc.seed)
     best, best_state, best_epoch, bad, hist = np.inf, None, 0, 0, []
+    start_val = None
+    if fine_tune:  # the checkpoint is the epoch to beat: a fine-tune that never improves on it returns it
+        start_val = _val_rmse(model, val_set)
+        best, best_state = start_val, copy.deepcopy(model.net.state_dict())
     annealed = False
     annealed_after: int | None = None
     params = list(model.net.parameters())
@@ -545,9 +559,7 @@ def _fit(
         if ema is not None:  # score (and keep) the averaged weights; the optimiser goes on from the live ones
             live = [p.detach().clone() for p in params]
             _assign(params, ema)
-        pd, _ = predict_windows(model, val_set)
-        e = pd - (val_set.target - val_set.origin[:, None])
-        val = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+        val = _val_rmse(model, val_set)
         hist.append(
             {"epoch": epoch + 1, "train_rmse": tot / n, "val_rmse": val, "seconds": time.time() - t0, "lr": lr_now}
         )
@@ -592,6 +604,7 @@ def _fit(
             "history": hist,
             "best_val_rmse": best,
             "best_epoch": best_epoch,
+            **({} if start_val is None else {"init_val_rmse": start_val}),
             "annealed_after_epoch": annealed_after,
             "train_windows": len(train_set),
             "val_windows": len(val_set),
