@@ -19,10 +19,10 @@ the Kalman front end.
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -93,47 +93,37 @@ def _val_rmse(model, ws) -> float:
     return float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
 
 
-def finetune(model, train_set, val_set, *, epochs: int, lr: float, batch_size: int = 256, seed: int = 0):
-    """Continue training a copy of ``model``; keeps the best epoch on ``val_set`` and recalibrates its variances."""
-    import torch
+def finetune(
+    model,
+    train_set,
+    val_set,
+    *,
+    epochs: int,
+    lr: float,
+    batch_size: int = 256,
+    seed: int = 0,
+    threads: int = 1,
+    info=None,
+):
+    """Continue training ``model`` (:func:`hybridtraj.learned.train.train` with ``init``: its weights, input
+    normalisation and output scale kept); keeps the best epoch on ``val_set``, the model itself where no epoch
+    beats it, and recalibrates its variances. Returns the fine-tuned model and its history (epoch 0: before)."""
+    from hybridtraj.learned import TrainConfig
+    from hybridtraj.learned.train import train
 
-    from hybridtraj.learned.model import displacements
-    from hybridtraj.learned.train import calibrate_variance, position_loss
-
-    torch.manual_seed(seed)
-    model = copy.deepcopy(model)
     nll_weight = float(model.info.get("train_config", {}).get("nll_weight", 0.05))
-    opt = torch.optim.Adam(model.net.parameters(), lr=lr)
-    x = torch.as_tensor(train_set.x, dtype=torch.float32)
-    v0 = torch.as_tensor(train_set.velocity, dtype=torch.float32)
-    d = torch.as_tensor(train_set.target - train_set.origin[:, None], dtype=torch.float32)
-    gen = torch.Generator().manual_seed(seed)
-    best, best_state = _val_rmse(model, val_set), copy.deepcopy(model.net.state_dict())
-    history = [{"epoch": 0, "val_rmse": best}]
-    print(f"validation RMSE before fine-tuning: {best:.3f} m")
-    for epoch in range(1, epochs + 1):
-        model.net.train()
-        perm = torch.randperm(x.shape[0], generator=gen)
-        total = 0.0
-        for a in range(0, x.shape[0], batch_size):
-            idx = perm[a : a + batch_size]
-            disp, _, logvar = displacements(model, x[idx], v0[idx])
-            loss, rmse = position_loss(disp, logvar, d[idx], nll_weight)
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.net.parameters(), 5.0)
-            opt.step()
-            total += float(rmse.detach()) * idx.shape[0]
-        val = _val_rmse(model, val_set)
-        history.append({"epoch": epoch, "train_rmse": total / x.shape[0], "val_rmse": val})
-        print(f"epoch {epoch}: training RMSE {total / x.shape[0]:.3f} m, validation RMSE {val:.3f} m")
-        if val < best:
-            best, best_state = val, copy.deepcopy(model.net.state_dict())
-    model.net.load_state_dict(best_state)
-    model.net.eval()
-    if model.config.uncertainty:
-        model.variance_scale = calibrate_variance(model, val_set)
-    return model, history
+    tc = TrainConfig(
+        epochs=epochs, lr=lr, batch_size=batch_size, seed=seed, threads=threads, nll_weight=nll_weight, patience=epochs
+    )
+    config = model.config if model.config.num_layers > 1 else replace(model.config, dropout=0.0)  # one layer: none
+    tuned = train(config, train_set, val_set, tc, progress=False, info=info, init=model)
+    print(f"validation RMSE before fine-tuning: {tuned.info['init_val_rmse']:.3f} m")
+    for h in tuned.info["history"]:
+        print(f"epoch {h['epoch']}: training RMSE {h['train_rmse']:.3f} m, validation RMSE {h['val_rmse']:.3f} m")
+    history = [{"epoch": 0, "val_rmse": tuned.info["init_val_rmse"]}] + [
+        {k: h[k] for k in ("epoch", "train_rmse", "val_rmse")} for h in tuned.info["history"]
+    ]
+    return tuned, history
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -202,9 +192,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     train_set = windows_from_logs(train_tracks, kind, frontend, stride=args.stride, seed=args.seed, frame=frame)
     val_set = windows_from_logs(val_tracks, kind, frontend, stride=args.stride, seed=args.seed + 1, frame=frame)
     print(f"{len(train_set)} training and {len(val_set)} validation windows ({time.time() - t0:.0f} s)")
-    tuned, history = finetune(original, train_set, val_set, epochs=args.epochs, lr=args.lr, seed=args.seed)
-    tuned.info = {
-        **tuned.info,
+    what = {
+        "init": {
+            "checkpoint": path.name,
+            **{k: original.info[k] for k in ("data", "train_config") if k in original.info},
+        },
         "finetune": {
             "from": path.name,
             "logs": [p.name for p in train],
@@ -212,9 +204,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             "epochs": args.epochs,
             "lr": args.lr,
             "stride": args.stride,
-            "history": history,
         },
     }
+    tuned, history = finetune(
+        original, train_set, val_set, epochs=args.epochs, lr=args.lr, seed=args.seed, threads=args.threads, info=what
+    )
+    tuned.info["finetune"]["history"] = history
     print(f"wrote {save_checkpoint(tuned, args.out)}")
 
     fcs: dict[str, Forecaster] = {

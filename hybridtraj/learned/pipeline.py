@@ -15,7 +15,6 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,7 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .dataset import MAX_NOISE, WindowSet, build_windows, concat_windows, grid_every, split_flights
 from .flights_file import _read_flights, load_flights, save_flights
 from .model import LearnedModel, ModelConfig
-from .train import _TRAIN_CONFIG, TrainConfig, check_teachers, train, write_json, write_record
+from .train import _TRAIN_CONFIG, TrainConfig, check_teachers, config_differences, train, write_json, write_record
 
 __all__ = [
     "save_flights",
@@ -90,10 +89,8 @@ def load_init(config: ModelConfig, init: str | os.PathLike[str]) -> tuple[Learne
     if not path.is_file():
         raise ValidationError(f"init: expected a checkpoint file or 'default'; got {str(init)!r}, which does not exist")
     model = load_checkpoint(path)
-    if config.num_layers == 1:  # trained, and recorded, without dropout (train's warning says so)
-        config = replace(config, dropout=0.0)
-    if model.config != config:
-        diff = [f for f in config.__dataclass_fields__ if getattr(model.config, f) != getattr(config, f)]
+    diff = config_differences(model.config, config)
+    if diff:
         raise ValidationError(
             f"init: {path.name} is a model of another configuration than the one to train ("
             + ", ".join(f"{f}: {getattr(model.config, f)!r} there, {getattr(config, f)!r} here" for f in diff)

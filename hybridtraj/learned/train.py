@@ -420,8 +420,8 @@ def train(
     if init is not None:
         if not isinstance(init, LearnedModel):
             raise TypeError(f"init must be a LearnedModel; got {type(init).__name__}")
-        if init.config != config:
-            diff = [f for f in config.__dataclass_fields__ if getattr(init.config, f) != getattr(config, f)]
+        diff = config_differences(init.config, config)
+        if diff:
             raise ValidationError(
                 "init must be a model of the configuration to train (its weights are where training starts); "
                 + ", ".join(f"{f}: config {getattr(config, f)!r}, init {getattr(init.config, f)!r}" for f in diff)
@@ -470,6 +470,14 @@ def _train(
         model = _fresh_model(config, train_set, info)
     _fit(model, config, train_set, val_set, tc, progress=progress, record=record, soft=soft, fine_tune=init is not None)
     return model
+
+
+def config_differences(a: ModelConfig, b: ModelConfig) -> list[str]:
+    """The fields in which two model configurations differ, the dropout of a 1-layer network not counted (it
+    acts between stacked layers: one layer has none, whatever the field says)."""
+    if a.num_layers == b.num_layers == 1:
+        a, b = replace(a, dropout=0.0), replace(b, dropout=0.0)
+    return [f for f in a.__dataclass_fields__ if getattr(a, f) != getattr(b, f)]
 
 
 def _val_rmse(model: LearnedModel, ws: WindowSet) -> float:
