@@ -42,18 +42,32 @@ class VehicleParams:
     kd: FloatArray
 
 
-def random_params(rng: np.random.Generator, F: int) -> VehicleParams:
-    """Parameters drawn per flight from the ranges of real multirotors."""
-    wn = rng.uniform(1.5, 4.0, F)  # tracking bandwidth (rad/s)
+def _draw(
+    rng: np.random.Generator,
+    F: int,
+    wn: tuple[float, float],
+    thrust_to_weight: tuple[float, float],
+    tilt_deg: tuple[float, float],
+    tau: tuple[float, float],
+) -> VehicleParams:
+    """Parameters drawn per flight, uniform in the ranges given (tracking bandwidth ``wn`` in rad/s, damping
+    0.6-1, drag 0.05-0.4 1/s), in this order: the draws of a seed stay as they were."""
+    w = rng.uniform(*wn, F)
     zeta = rng.uniform(0.6, 1.0, F)
     return VehicleParams(
-        thrust_to_weight=rng.uniform(1.6, 3.5, F),
-        max_tilt=np.deg2rad(rng.uniform(25.0, 55.0, F)),
-        tau=rng.uniform(0.04, 0.2, F),
+        thrust_to_weight=rng.uniform(*thrust_to_weight, F),
+        max_tilt=np.deg2rad(rng.uniform(*tilt_deg, F)),
+        tau=rng.uniform(*tau, F),
         drag=rng.uniform(0.05, 0.4, F),
-        kp=wn**2,
-        kd=2 * zeta * wn,
+        kp=w**2,
+        kd=2 * zeta * w,
     )
+
+
+def random_params(rng: np.random.Generator, F: int) -> VehicleParams:
+    """Parameters drawn per flight from the ranges of real multirotors: tracking bandwidth 1.5-4 rad/s, thrust
+    1.6-3.5 times the weight, tilt up to 25-55 degrees, actuation lag 40-200 ms."""
+    return _draw(rng, F, (1.5, 4.0), (1.6, 3.5), (25.0, 55.0), (0.04, 0.2))
 
 
 def racer_params(rng: np.random.Generator, F: int) -> VehicleParams:
@@ -62,16 +76,7 @@ def racer_params(rng: np.random.Generator, F: int) -> VehicleParams:
     drones to sport quads. A level turn at hover's collective may pull g tan(max_tilt), 1.7-5.7 g (at most 1.4 g
     there), the collective allowing g sqrt(T/W^2 - 1) >= 3.9 g: the tight turns' 1-3 g, except a racer of
     little tilt on the steepest of them, which saturates as it would."""
-    wn = rng.uniform(3.0, 6.0, F)
-    zeta = rng.uniform(0.6, 1.0, F)
-    return VehicleParams(
-        thrust_to_weight=rng.uniform(4.0, 7.0, F),
-        max_tilt=np.deg2rad(rng.uniform(60.0, 80.0, F)),
-        tau=rng.uniform(0.03, 0.1, F),
-        drag=rng.uniform(0.05, 0.4, F),
-        kp=wn**2,
-        kd=2 * zeta * wn,
-    )
+    return _draw(rng, F, (3.0, 6.0), (4.0, 7.0), (60.0, 80.0), (0.03, 0.1))
 
 
 def _saturate(u: FloatArray, prm: VehicleParams) -> FloatArray:
