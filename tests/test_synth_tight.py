@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hybridtraj.synth import simulate_flights
-from hybridtraj.synth.references import agiles, tights
+from hybridtraj.synth.references import agiles, tights, turns
 from hybridtraj.synth.vehicle import G, racer_params, random_params
 
 
@@ -52,3 +52,18 @@ def test_tight_flights_are_flown_with_the_racer_envelope_and_sustain_their_turns
     # seeded: the same draw again
     again = simulate_flights(12, duration=20.0, kinds=("agile", "tight"), vehicle="pointmass", seed=5)
     np.testing.assert_array_equal(again.positions, sim.positions)
+
+
+def test_turns_are_the_tight_turns_up_to_2g_and_fly_with_the_racer_envelope():
+    t = np.arange(0, 30, 0.01)
+    pos, vel, acc = turns(t, np.random.default_rng(11), 40)
+    peak = np.linalg.norm(acc, axis=-1).max(axis=1)
+    assert np.all(peak >= 10.0 * 0.99) and np.all(peak <= 20.0 * 1.02)
+    assert peak.max() > 17.0  # the range is used, not only its low end
+    # the same shapes and planes as the tight turns of the same draw, only slower
+    tpos = tights(t, np.random.default_rng(11), 40)[0]
+    np.testing.assert_allclose(pos[:, 0], tpos[:, 0])  # same centres and phases at t = 0
+    sim = simulate_flights(8, duration=10.0, kinds=("agile", "turn"), vehicle="pointmass", seed=3)
+    turn = sim.kinds == "turn"
+    assert np.all(sim.params.max_tilt[turn] >= np.deg2rad(60.0))
+    assert np.all(sim.params.max_tilt[~turn] <= np.deg2rad(55.0))

@@ -26,7 +26,17 @@ if TYPE_CHECKING:
 __all__ = ["KINDS", "ALL_KINDS", "VEHICLES", "SimulatedFlights", "simulate_flights"]
 
 KINDS = ("circle", "infinity", "line", "tour", "hover")  #: the default mix (the VECTOR paper's shapes and more)
-ALL_KINDS = (*KINDS, "sweep", "race", "stick", "agile", "dash", "cruise", "tight")  #: every reference shape there is
+ALL_KINDS = (
+    *KINDS,
+    "sweep",
+    "race",
+    "stick",
+    "agile",
+    "dash",
+    "cruise",
+    "tight",
+    "turn",
+)  #: every reference shape there is
 VEHICLES = ("quadrotor", "pointmass")
 _CHUNK = 512  #: quadrotor flights integrated together
 _GENERATORS = {
@@ -42,10 +52,11 @@ _GENERATORS = {
     "dash": references.dashes,
     "cruise": references.cruises,
     "tight": references.tights,
+    "turn": references.turns,
 }
 #: Kinds the point mass flies with a racer's envelope (:func:`~hybridtraj.synth.vehicle.racer_params`, drawn
 #: for their flights right after their references; the kinds before them in the mix draw as they did).
-_RACER_KINDS = frozenset({"tight"})
+_RACER_KINDS = frozenset({"tight", "turn"})
 
 
 @dataclass(frozen=True)
@@ -145,7 +156,7 @@ def simulate_flights(
     vehicle : {"quadrotor", "pointmass"}
         Which model flies (see module docstring). The point mass's parameters are drawn first, by both
         vehicles, the quadrotor's after the references, so one seed gives the same references to both. The
-        ``tight`` kind's flights get a racer's point-mass parameters instead, drawn right after their
+        ``tight`` and ``turn`` kinds' flights get a racer's point-mass parameters instead, drawn right after their
         references (the quadrotor's own parameters span what it flies).
     seed : int
         Seed of every random draw.

@@ -29,7 +29,8 @@ shipped model was trained on these flights, so the draw stays as it is (its comm
 ``tights`` are sustained tight turns as racing drones fly them: circles and figure-eights of 1-5 m radius in
 planes within 30 degrees of level, at the rate that gives a peak acceleration of 10-30 m/s^2 (1-3 g, a third
 of a circle or more in a second), which the agile shapes never reach; the point mass flies them with a racer's
-thrust and tilt (:func:`~hybridtraj.synth.vehicle.racer_params`), as no camera drone could.
+thrust and tilt (:func:`~hybridtraj.synth.vehicle.racer_params`), as no camera drone could. ``turns`` are the
+same up to 2 g (10-20 m/s^2).
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ __all__ = [
     "dashes",
     "cruises",
     "tights",
+    "turns",
     "Reference",
 ]
 
@@ -132,8 +134,17 @@ def agiles(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
 def tights(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
     """Sustained tight turns: circles and figure-eights (half each) of 1-5 m radius, in planes within 30
     degrees of level, flown at rates that give a peak acceleration log-uniform in 10-30 m/s^2."""
+    return _sustained_turns(t, rng, F, 10.0, 30.0)
+
+
+def turns(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
+    """The tight turns up to 2 g: as :func:`tights`, at a peak acceleration log-uniform in 10-20 m/s^2."""
+    return _sustained_turns(t, rng, F, 10.0, 20.0)
+
+
+def _sustained_turns(t: FloatArray, rng: np.random.Generator, F: int, lo: float, hi: float) -> Reference:
     k2 = np.where(rng.random(F) < 0.5, 1.0, 2.0)
-    peak = np.exp(rng.uniform(np.log(10.0), np.log(30.0), F))
+    peak = np.exp(rng.uniform(np.log(lo), np.log(hi), F))
     return _periodic(t, rng, F, k2, peak, max_tilt=np.deg2rad(30.0))
 
 
