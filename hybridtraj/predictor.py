@@ -4,13 +4,14 @@ histories, or a stream of samples."""
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from collections import deque
 from typing import Any
 
 import numpy as np
 
+from ._predictor_inputs import check_histories, forecast_times, precision_hint
+from ._methods import METHODS, build_method, load_learned
 from ._validation import (
     MAX_POSITION,
     FloatArray,
@@ -20,100 +21,16 @@ from ._validation import (
     check_position_range,
     check_positive,
     check_shape,
-    check_times,
     datetime_hint,
     describe,
 )
-from .baselines import KinematicForecaster, PolynomialForecaster
-from .baselines.kinematic import default_frontend
-from .estimators import KalmanFrontEnd
-from .exceptions import ModelNotAvailableError, ValidationError
+from .exceptions import ValidationError
 from .forecaster import Forecaster, pass_frame, reset_forecasters, warm_starts
 from .types import Forecast
 
 __all__ = ["Predictor", "METHODS"]
 
-#: Built-in method names ("default": the shipped learned model, loaded on first use; "default+mirror": the
-#: same averaged with its mirror image, ``Predictor.load(mirror=True)``; "ensemble": the shipped ensemble,
-#: ``Predictor.load(ensemble=True)``).
-METHODS = ("cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemble")
 _TIME_TOL = 1e-9
-
-
-#: What a batch that is not B histories of one length N, each sample real, is told to do instead.
-_ONE_LENGTH = (
-    "; predict_batch takes B histories of one length N with every sample real (a ragged or NaN-padded batch is "
-    "refused): forecast histories of different lengths with predict(), or batch those of one length together"
-)
-
-
-def _not_rectangular(value: Any) -> bool:
-    """Whether ``value`` is no rectangular array: ragged nested lists, or a masked array (missing entries)."""
-    if isinstance(value, np.ma.MaskedArray):
-        return True
-    try:
-        np.asarray(value)
-    except (ValueError, TypeError):
-        return True
-    return False
-
-
-def _precision_hint(name: str, dtype: object, t: Any) -> str:
-    """What to add to the message about time stamps ``t`` (any shape) that repeat or go back, when they arrived
-    in a float type too narrow for them (``dtype``: the caller's own, None for a Python number): float32 holds
-    a Unix time to 128 s, so a stream's stamps repeat."""
-    if not (isinstance(dtype, np.dtype) and dtype.kind == "f" and dtype.itemsize < 8):
-        return ""
-    a = np.abs(np.asarray(t, dtype=np.float64))
-    a = a[np.isfinite(a)]
-    far = float(a.max()) if a.size else 0.0
-    return (
-        f" ({name} arrived as {dtype}, which resolves {far:.3g} s only to {float(np.spacing(dtype.type(far))):.3g} s: "
-        "pass float64 times, or times relative to the start)"
-    )
-
-
-def _build(method: str, noise_std: float | None, max_gap: float) -> tuple[Forecaster, object | None]:
-    """The forecaster of a built-in ``method``, and what its settings are read from (None: its own front end)."""
-    if method in ("default", "default+mirror", "ensemble"):
-        if noise_std is not None:
-            raise ValidationError(f"noise_std cannot be given to the learned {method!r} method: it estimates the noise")
-        loaded = Predictor.load(max_gap=max_gap, mirror=method == "default+mirror", ensemble=method == "ensemble")
-        return loaded.forecaster, loaded._settings  # an ensemble's members share one front end: read it
-    if method in ("cv", "ca"):
-        return KinematicForecaster(method, default_frontend(method, noise_std, max_gap)), None
-    if method == "poly":
-        return PolynomialForecaster(degree=2, noise_std=noise_std, max_gap=max_gap), None
-    if method == "quadrotor":
-        from .physics.forecaster import QuadrotorForecaster  # imports casadi: only when asked for
-
-        return QuadrotorForecaster(frontend=KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap)), None
-    raise ValidationError(f"method must be one of {', '.join(repr(m) for m in METHODS)}; got {describe(method)}")
-
-
-def _load_one(
-    path: Any, name: str, frontend: KalmanFrontEnd, fallback: str | None, mirror: bool, anchor: bool = False
-) -> Forecaster:
-    """The forecaster of :meth:`Predictor.load` for one checkpoint."""
-    from .learned import LearnedForecaster, load_checkpoint
-
-    model = load_checkpoint(path)
-    fc: Forecaster = LearnedForecaster(model, frontend, name=name if fallback is None else f"{name}-net")
-    if fallback == "cv":
-        from .blend import BlendedForecaster
-        from .learned.fused import FusedForecaster, fusable
-
-        if fusable(model, frontend):  # the same blend, in one compiled pass (the mirror, too)
-            fc = FusedForecaster(
-                model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror, anchor=anchor
-            )
-        else:
-            fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name, anchor=anchor)
-    if mirror and not getattr(fc, "mirror", False):
-        from .blend import MirrorAveragedForecaster
-
-        fc = MirrorAveragedForecaster(fc, ("y",), name=f"{fc.name}+mirror")
-    return fc
 
 
 class Predictor:
@@ -189,7 +106,7 @@ class Predictor:
             self._max_gap = self._noise_std = None  # where the forecaster has no front end
             settings: object | None = None
         else:
-            self._forecaster, settings = _build(method, self._noise_std, gap)
+            self._forecaster, settings = build_method(method, self._noise_std, gap)
         # what the settings are read from, so that they follow a front end changed later
         self._settings: object | None = settings if settings is not None else getattr(self.forecaster, "frontend", None)
         if self._settings is None and hasattr(self.forecaster, "max_gap"):  # poly: its own
@@ -395,60 +312,9 @@ class Predictor:
         hybridtraj.learned.CheckpointError
             The file is not a valid hybridtraj checkpoint.
         """
-        from ._paths import default_model_path, ensemble_model_paths
-
-        if fallback not in ("cv", None):
-            raise ValidationError(f"fallback must be 'cv' or None; got {describe(fallback)}")
-        if not isinstance(mirror, bool):
-            raise ValidationError(f"mirror must be True or False; got {describe(mirror)}")
-        if not isinstance(ensemble, bool):
-            raise ValidationError(f"ensemble must be True or False; got {describe(ensemble)}")
-        if anchor is not None and not isinstance(anchor, bool):
-            raise ValidationError(f"anchor must be True, False or None; got {describe(anchor)}")
-        if anchor and fallback is None:
-            raise ValidationError("anchor=True anchors the blend with cv on the network's mean; it needs fallback='cv'")
-        anchor = anchor is not False and fallback is not None
-        if ensemble and path is not None:
-            raise ValidationError(
-                "ensemble=True loads the shipped ensemble and takes no path (pass a list of paths to load an "
-                f"ensemble of your own checkpoints); got path={describe(path)}"
-            )
-        for one in path if isinstance(path, (list, tuple)) else [] if path is None else [path]:
-            if not isinstance(one, (str, os.PathLike)) or not str(one):
-                raise ValidationError(
-                    "path must be a checkpoint's file name (str or os.PathLike), a list or tuple of them, or None "
-                    f"for the shipped model; got {describe(one)}"
-                )
-        if path is None:
-            ref = default_model_path()
-            if not ref.is_file():
-                raise ModelNotAvailableError(
-                    "this installation of hybridtraj ships no default model (hybridtraj/learned/models/default.npz "
-                    "is missing); train one with `hybridtraj train --out model.npz` and call "
-                    "Predictor.load('model.npz')"
-                )
-            paths, name = (
-                ([str(p) for p in ensemble_model_paths()], "ensemble") if ensemble else ([str(ref)], "default")
-            )
-            if ensemble and len(paths) < 2:
-                raise ModelNotAvailableError(
-                    "this installation of hybridtraj ships no ensemble members beside the default model "
-                    "(hybridtraj/learned/models/ensemble-*.npz); call Predictor.load() for the default alone"
-                )
-        elif isinstance(path, (list, tuple)):
-            if len(path) < 2:
-                raise ValidationError(f"an ensemble needs a list or tuple of at least two paths; got {len(path)}")
-            paths, name = list(path), "learned-ensemble"
-        else:
-            paths, name = [path], "learned"
-        frontend = KalmanFrontEnd(max_gap=1.0 if max_gap is None else max_gap)
-        if len(paths) == 1:
-            fc = _load_one(paths[0], name, frontend, fallback, mirror, anchor)
-        else:
-            from .blend import EnsembleForecaster
-
-            members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror, anchor) for i, p in enumerate(paths)]
-            fc = EnsembleForecaster(members, name=f"{name}+mirror" if mirror else name)
+        fc, frontend = load_learned(
+            path, fallback=fallback, max_gap=max_gap, mirror=mirror, ensemble=ensemble, anchor=anchor
+        )
         pred = cls(dt=dt, steps=steps, history=history, forecaster=fc)
         pred._settings = frontend  # every member's (an ensemble or a blend has no front end attribute)
         return pred
@@ -458,76 +324,6 @@ class Predictor:
     def min_samples(self) -> int:
         """Fewest history samples a forecast needs."""
         return int(self.forecaster.min_samples)
-
-    def _check_history(self, times: Any, positions: Any, batch: bool) -> tuple[FloatArray, FloatArray]:
-        try:
-            t = as_float_array("times", times)
-            p = as_float_array("positions", positions)
-        except ValidationError as exc:
-            if not (batch and (_not_rectangular(times) or _not_rectangular(positions))):
-                raise
-            raise ValidationError(f"{exc}{_ONE_LENGTH}") from None
-        if batch:
-            check_shape("times", t, (None, None))
-            if t.shape[0] == 0:
-                raise ValidationError(f"times must hold at least one history (B >= 1); got shape {t.shape}")
-            check_shape("positions", p, (t.shape[0], t.shape[1], 3), f"to match times (B={t.shape[0]}, N={t.shape[1]})")
-        else:
-            check_shape("times", t, (None,))
-            check_shape("positions", p, (t.shape[0], 3), f"to match times (N={t.shape[0]})")
-        try:
-            check_times("times", t, min_len=self.min_samples)
-            check_finite("positions", p)
-        except ValidationError as exc:
-            if not (np.isfinite(t).all() and np.isfinite(p).all()):
-                hint = _ONE_LENGTH if batch else ""
-            elif t.shape[-1] >= max(2, self.min_samples) and not (np.diff(t, axis=-1) > 0).all():  # repeated/back
-                hint = _precision_hint("times", getattr(times, "dtype", None), t)
-            else:
-                hint = ""
-            if not hint:
-                raise
-            raise ValidationError(f"{exc}{hint}") from None
-        check_position_range("positions", p)
-        return t, p
-
-    def _future(self, t_last: FloatArray, at: Any, single: bool = False) -> FloatArray:
-        """Forecast times (B, H) from the last sample times (B,)."""
-        if at is None:
-            fut = t_last[:, None] + self.dt * np.arange(1, self.steps + 1)
-            b = int(np.argmax(np.abs(t_last)))
-            far = abs(float(t_last[b])) + self.steps * self.dt
-            if not self.dt > 2.0 * float(np.spacing(far)):  # steps of dt then round together (or onto t_last)
-                fix = (
-                    "times past 1e11 s are no seconds since 1970: nanoseconds or microseconds? convert them to seconds"
-                    if abs(float(t_last[b])) >= 1e11
-                    else "use times relative to the start"
-                )
-                raise ValidationError(
-                    "dt must be large enough for the forecast times to differ at the history's times; got "
-                    f"dt={self.dt!r} after a last sample at {float(t_last[b])!r} s, where t + dt rounds to t ({fix})"
-                )
-            return fut
-        a = as_float_array("at", at)
-        if a.ndim == 0:  # one forecast time
-            a = a.reshape(1)
-        if a.ndim == 1:
-            check_times("at", a, forecast=True)  # the index in a message is then the caller's own (k, not (0, k))
-            a = np.broadcast_to(a, (t_last.shape[0], a.shape[0]))
-        elif single:
-            check_shape("at", a, (1, None), "(forecast times: (H,) or (1, H))", "H")
-            check_times("at", a, forecast=True)
-        else:
-            check_shape("at", a, (t_last.shape[0], None), "(forecast times: (H,) for every history, or (B, H))", "H")
-            check_times("at", a, forecast=True)
-        early = np.flatnonzero(a[:, 0] <= t_last)
-        if early.size:
-            b = int(early[0])
-            row = "" if single else f" of history {b}"
-            raise ValidationError(
-                f"at must lie after the last sample time{row} ({float(t_last[b])} s); got {float(a[b, 0])} s"
-            )
-        return np.array(a, dtype=np.float64)
 
     def _trim(self, t: FloatArray) -> FloatArray:
         """Per history, how many of the last samples lie within ``history`` seconds of the last one."""
@@ -553,7 +349,7 @@ class Predictor:
         Forecast
             ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3).
         """
-        t, p = self._check_history(times, positions, batch=False)
+        t, p = check_histories(times, positions, False, self.min_samples)
         return self._predict(t[None], p[None], at, single=True)
 
     def predict_batch(self, times: Any, positions: Any, at: Any = None) -> Forecast:
@@ -576,13 +372,13 @@ class Predictor:
         Forecast
             A batch forecast: ``times`` (B, H), ``positions`` (B, H, 3), ``position_cov`` (B, H, 3, 3).
         """
-        t, p = self._check_history(times, positions, batch=True)
+        t, p = check_histories(times, positions, True, self.min_samples)
         return self._predict(t, p, at)
 
     def _predict(self, t: FloatArray, p: FloatArray, at: Any, single: bool = False, trimmed: bool = False) -> Forecast:
         """Forecasts of the histories t (B, N), p (B, N, 3); ``single``: the one forecast of B = 1 (not a
         batch of one); ``trimmed``: the histories hold no sample older than ``history`` needs (a stream)."""
-        fut = self._future(t[:, -1], at, single)
+        fut = forecast_times(t[:, -1], at, self.dt, self.steps, single)
         n_keep = np.full(1, t.shape[1]) if trimmed else self._trim(t)
         if not self._warned_steps and t.shape[1] > 2:
             self._check_steps(t, n_keep)
@@ -724,7 +520,7 @@ class Predictor:
             if not self._undo_jump(tf):
                 raise ValidationError(
                     f"t must be later than the previous sample ({self._times[-1]} s); got {tf} s (the sample was "
-                    f"ignored; the stream is unchanged; reset() starts it again){_precision_hint('t', t_dtype, tf)}"
+                    f"ignored; the stream is unchanged; reset() starts it again){precision_hint('t', t_dtype, tf)}"
                 )
         elif self._before_jump is not None:
             self._before_jump = None  # a later sample: the jump's time stamp was right
