@@ -319,7 +319,7 @@ class Predictor:
         pred._settings = frontend  # every member's (an ensemble or a blend has no front end attribute)
         return pred
 
-    # ------------------------------------------------------------------ validation
+    # ------------------------------------------------------------------ histories
     @property
     def min_samples(self) -> int:
         """Fewest history samples a forecast needs."""
