@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from ._predictor_inputs import check_histories, forecast_times, precision_hint
 from ._methods import METHODS, build_method, load_learned
+from ._predictor_inputs import check_histories, forecast_times, precision_hint
 from ._validation import (
     MAX_POSITION,
     FloatArray,
