@@ -26,17 +26,8 @@ if TYPE_CHECKING:
 __all__ = ["KINDS", "ALL_KINDS", "VEHICLES", "SimulatedFlights", "simulate_flights"]
 
 KINDS = ("circle", "infinity", "line", "tour", "hover")  #: the default mix (the VECTOR paper's shapes and more)
-ALL_KINDS = (
-    *KINDS,
-    "sweep",
-    "race",
-    "stick",
-    "agile",
-    "dash",
-    "cruise",
-    "tight",
-    "turn",
-)  #: every reference shape there is
+#: every reference shape there is
+ALL_KINDS = (*KINDS, "sweep", "race", "stick", "agile", "dash", "cruise", "tight", "turn")
 VEHICLES = ("quadrotor", "pointmass")
 _CHUNK = 512  #: quadrotor flights integrated together
 _GENERATORS = {
