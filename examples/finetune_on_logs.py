@@ -85,14 +85,6 @@ def windows_from_logs(
     return WindowSet(*(np.concatenate(a) for a in zip(*parts, strict=True)))
 
 
-def _val_rmse(model, ws) -> float:
-    from hybridtraj.learned.train import predict_windows
-
-    d, _ = predict_windows(model, ws)
-    e = d - (ws.target - ws.origin[:, None])
-    return float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
-
-
 def finetune(
     model,
     train_set,

@@ -16,7 +16,7 @@ from ._validation import (
 )
 from .exceptions import ValidationError
 
-__all__ = ["check_histories", "forecast_times", "not_rectangular", "precision_hint"]
+__all__ = ["check_history_input", "forecast_times", "not_rectangular", "precision_hint"]
 
 #: What a batch that is not B histories of one length N, each sample real, is told to do instead.
 _ONE_LENGTH = (
@@ -51,7 +51,7 @@ def precision_hint(name: str, dtype: object, t: Any) -> str:
     )
 
 
-def check_histories(times: Any, positions: Any, batch: bool, min_samples: int) -> tuple[FloatArray, FloatArray]:
+def check_history_input(times: Any, positions: Any, batch: bool, min_samples: int) -> tuple[FloatArray, FloatArray]:
     """Histories as float arrays, checked: one ``times`` (N,) and ``positions`` (N, 3), or with ``batch`` B of
     them, (B, N) and (B, N, 3); every time finite and strictly increasing, N >= ``min_samples``, every position
     finite and within range. The messages name the argument, and say what to do where a batch is ragged or

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ._methods import METHODS, build_method, load_learned
-from ._predictor_inputs import check_histories, forecast_times, precision_hint
+from ._predictor_inputs import check_history_input, forecast_times, precision_hint
 from ._validation import (
     MAX_POSITION,
     FloatArray,
@@ -349,7 +349,7 @@ class Predictor:
         Forecast
             ``times`` (H,), ``positions`` and ``velocities`` (H, 3), ``position_cov`` (H, 3, 3).
         """
-        t, p = check_histories(times, positions, False, self.min_samples)
+        t, p = check_history_input(times, positions, False, self.min_samples)
         return self._predict(t[None], p[None], at, single=True)
 
     def predict_batch(self, times: Any, positions: Any, at: Any = None) -> Forecast:
@@ -372,7 +372,7 @@ class Predictor:
         Forecast
             A batch forecast: ``times`` (B, H), ``positions`` (B, H, 3), ``position_cov`` (B, H, 3, 3).
         """
-        t, p = check_histories(times, positions, True, self.min_samples)
+        t, p = check_history_input(times, positions, True, self.min_samples)
         return self._predict(t, p, at)
 
     def _predict(self, t: FloatArray, p: FloatArray, at: Any, single: bool = False, trimmed: bool = False) -> Forecast:

@@ -130,6 +130,7 @@ def test_finetune_windows_are_in_the_models_frame():
     from hybridtraj.estimators import KalmanFrontEnd
     from hybridtraj.evaluation import make_windows, resample
     from hybridtraj.learned import LearnedForecaster, default_model_path, load_checkpoint
+    from hybridtraj.learned.train import window_rmse
     from hybridtraj.synth import simulate_flights
 
     mod = runpy.run_path(str(EXAMPLES / "finetune_on_logs.py"), run_name="example_finetune_on_logs")
@@ -139,7 +140,7 @@ def test_finetune_windows_are_in_the_models_frame():
     tracks = [sim.track(i) for i in range(len(sim))]
     fe = KalmanFrontEnd()
     ws = mod["windows_from_logs"](tracks, model.config.features, fe, max_noise=0.0, frame="heading", stride=10)
-    script = mod["_val_rmse"](model, ws)
+    script = window_rmse(model, ws)
     fc = LearnedForecaster(model, fe)
     errs = []
     for tr in tracks:

@@ -29,7 +29,16 @@ from .checkpoint import load_checkpoint, save_checkpoint
 from .dataset import MAX_NOISE, WindowSet, build_windows, concat_windows, grid_every, split_flights
 from .flights_file import _read_flights, load_flights, save_flights
 from .model import LearnedModel, ModelConfig
-from .train import _TRAIN_CONFIG, TrainConfig, check_teachers, config_differences, train, write_json, write_record
+from .train import (
+    _TRAIN_CONFIG,
+    TrainConfig,
+    check_teachers,
+    config_differences,
+    train,
+    window_rmse,
+    write_json,
+    write_record,
+)
 
 __all__ = [
     "save_flights",
@@ -362,11 +371,7 @@ def train_model(
         model.info["distill"]["teacher_minutes"] = (  # type: ignore[index]
             (time.time() - t1) / 60 - float(model.info["minutes"])  # type: ignore[arg-type]
         )
-    from .train import predict_windows
-
-    d, _ = predict_windows(model, ts)
-    e = d - (ts.target - ts.origin[:, None])
-    model.info["test_rmse_sim"] = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+    model.info["test_rmse_sim"] = window_rmse(model, ts)
     model.info["test_windows"] = len(ts)
     if out is not None:
         save_checkpoint(model, out)
@@ -410,11 +415,7 @@ def run_grid(
                 )
                 name = f"{dataset}_{features}_{norm}_{h}x{layers}"
                 model = train(cfg, ws, vs, train_config, progress=progress, info={"grid": name})
-                from .train import predict_windows
-
-                d, _ = predict_windows(model, ts)
-                e = d - (ts.target - ts.origin[:, None])
-                rmse = float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
+                rmse = window_rmse(model, ts)
                 save_checkpoint(model, out / f"{name}.npz")
                 rows.append(
                     {

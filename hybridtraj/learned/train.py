@@ -44,6 +44,7 @@ __all__ = [
     "train",
     "position_loss",
     "predict_windows",
+    "window_rmse",
     "calibrate_variance",
     "teacher_displacements",
     "check_teachers",
@@ -480,8 +481,9 @@ def config_differences(a: ModelConfig, b: ModelConfig) -> list[str]:
     return [f for f in a.__dataclass_fields__ if getattr(a, f) != getattr(b, f)]
 
 
-def _val_rmse(model: LearnedModel, ws: WindowSet) -> float:
-    """Mean per-window RMSE (m) of ``model``'s forecasts of ``ws``: what validation scores."""
+def window_rmse(model: LearnedModel, ws: WindowSet) -> float:
+    """Mean per-window RMSE (m) of ``model``'s forecasts of ``ws``: the protocol's score, what validation and
+    the simulated test score."""
     pd, _ = predict_windows(model, ws)
     e = pd - (ws.target - ws.origin[:, None])
     return float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
@@ -529,7 +531,7 @@ def _fit(
     best, best_state, best_epoch, bad, hist = np.inf, None, 0, 0, []
     start_val = None
     if fine_tune:  # the checkpoint is the epoch to beat: a fine-tune that never improves on it returns it
-        start_val = _val_rmse(model, val_set)
+        start_val = window_rmse(model, val_set)
         best, best_state = start_val, copy.deepcopy(model.net.state_dict())
     annealed = False
     annealed_after: int | None = None
@@ -567,7 +569,7 @@ def _fit(
         if ema is not None:  # score (and keep) the averaged weights; the optimiser goes on from the live ones
             live = [p.detach().clone() for p in params]
             _assign(params, ema)
-        val = _val_rmse(model, val_set)
+        val = window_rmse(model, val_set)
         hist.append(
             {"epoch": epoch + 1, "train_rmse": tot / n, "val_rmse": val, "seconds": time.time() - t0, "lr": lr_now}
         )

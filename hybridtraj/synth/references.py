@@ -143,6 +143,7 @@ def turns(t: FloatArray, rng: np.random.Generator, F: int) -> Reference:
 
 
 def _sustained_turns(t: FloatArray, rng: np.random.Generator, F: int, lo: float, hi: float) -> Reference:
+    """The tight turns at a peak acceleration log-uniform in ``lo``-``hi`` (m/s^2), drawn in one order for both."""
     k2 = np.where(rng.random(F) < 0.5, 1.0, 2.0)
     peak = np.exp(rng.uniform(np.log(lo), np.log(hi), F))
     return _periodic(t, rng, F, k2, peak, max_tilt=np.deg2rad(30.0))
