@@ -499,7 +499,7 @@ def test_a_grid_point_at_a_forced_acceptance_reads_the_state_after_it(monkeypatc
     after the sample as its rounding fell (the modular default 0.75 m from the fused one 1 s ahead, before the
     jump fallback made both cv's)."""
     import hybridtraj.estimators.frontend as frontend_module
-    from hybridtraj.estimators.frontend import _snap_to_samples
+    from hybridtraj.estimators._frontend_inputs import snap_to_samples
 
     t = np.arange(21) * 0.1
     rng = np.random.default_rng(0)
@@ -510,10 +510,10 @@ def test_a_grid_point_at_a_forced_acceptance_reads_the_state_after_it(monkeypatc
     assert forced_at[0] == t[17]
     early = np.nextafter(t, -np.inf)[None]  # each grid time a rounding before its sample
     np.testing.assert_allclose(fe.smooth_at(t[None], p[None], early)[0], exact, rtol=0, atol=1e-9)
-    monkeypatch.setattr(frontend_module, "_snap_to_samples", lambda times, g: g)  # as before
+    monkeypatch.setattr(frontend_module, "snap_to_samples", lambda times, g: g)  # as before
     before = fe.smooth_at(t[None], p[None], early)[0]
     assert np.abs(before[0, 17, 0, 0] - exact[0, 17, 0, 0]) > 1.0  # the coasting state, metres off
-    snapped = _snap_to_samples(t[None], np.array([[0.3 - 1e-12, 0.35, 0.7 + 2e-9, 2.0]]))
+    snapped = snap_to_samples(t[None], np.array([[0.3 - 1e-12, 0.35, 0.7 + 2e-9, 2.0]]))
     np.testing.assert_array_equal(snapped, [[t[3], 0.35, 0.7 + 2e-9, t[20]]])
 
 

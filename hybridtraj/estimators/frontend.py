@@ -20,27 +20,26 @@ velocity estimate that reacts a little faster to manoeuvres.
 
 from __future__ import annotations
 
-import math
-import numbers
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .._validation import (
-    FloatArray,
-    as_float_array,
-    check_choice,
-    check_finite,
-    check_histories,
-    check_positive,
-    check_shape,
-    check_times,
-    describe,
-)
+from .._validation import FloatArray, as_float_array, check_finite, check_shape, check_times
 from ..exceptions import ValidationError
 from ..types import StateEstimate, Track
-from .kalman import FilterResult, kalman_filter, kalman_loglik
+from ._frontend_inputs import (
+    CHI2_3DOF,
+    COINCIDE,
+    SETTINGS,
+    check_setting,
+    checked_histories,
+    gate_key,
+    merge_grid,
+    snap_to_samples,
+)
+from .density import bank_density
+from .kalman import FilterResult, kalman_filter
 from .motion import KinematicModel, transition_matrix
 from .noise import MIN_SAMPLES_FOR_NOISE, noise_std_checked
 from .robust import robust_initial_state
@@ -48,122 +47,6 @@ from .sharing import active, lookup, remember
 from .smoother import rts_smooth
 
 __all__ = ["KalmanFrontEnd", "LastState", "COINCIDE"]
-
-#: Seconds within which a requested time is the sample's at or before it (:meth:`KalmanFrontEnd.smooth_at`,
-#: and the fused kernel's merge, ``hybridtraj.learned.fused``): far below any sampling step, far above the
-#: rounding of times relative to the last sample (~1e-16 s for times of seconds).
-COINCIDE = 1e-9
-
-
-def _snap_to_samples(times: FloatArray, g: FloatArray) -> FloatArray:
-    """``g`` (B, M), with each time within :data:`COINCIDE` of the last sample at or before ``g + COINCIDE``
-    replaced by that sample's time (rows of ``times`` (B, N) strictly increasing)."""
-    B, N = times.shape
-    out = g.copy()
-    step = max(1, 4_000_000 // max(1, g.shape[1] * N))  # rows per chunk: a bounded (rows, M, N) comparison
-    for a in range(0, B, step):
-        t, gg = times[a : a + step], g[a : a + step]
-        near = np.clip(np.sum(t[:, None, :] <= (gg + COINCIDE)[..., None], axis=-1) - 1, 0, N - 1)
-        t_near = np.take_along_axis(t, near, axis=1)
-        out[a : a + step] = np.where(np.abs(t_near - gg) <= COINCIDE, t_near, gg)
-    return out
-
-
-_CHI2_3DOF = {0.99: 11.345, 0.999: 16.266, 0.9999: 21.108, 0.99999: 25.902}
-
-
-def _gate_key(value: object) -> float | None:
-    """``gate_probability`` as the key of :data:`_CHI2_3DOF` it stands for (a float32 0.9999 is 0.9999)."""
-    if value is None:
-        return None
-    if isinstance(value, (numbers.Real, np.floating)) and not isinstance(value, (bool, np.bool_)):
-        for key in _CHI2_3DOF:
-            if abs(float(value) - key) <= 1e-6 * key:
-                return key
-    raise ValidationError(f"gate_probability must be None or one of {sorted(_CHI2_3DOF)}; got {describe(value)}")
-
-
-#: log10 of the process densities of the "auto" bank, for each model order.
-_BANK_LOG10 = {3: np.arange(0.0, 5.0), 2: np.arange(-2.0, 3.0)}
-
-
-def _histories(
-    times: Any, positions: Any, noise_std: Any = None, density: Any = None
-) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray | None]:
-    """The arguments of :meth:`KalmanFrontEnd.filter_last` and :meth:`~KalmanFrontEnd.smooth_at` as float
-    arrays, or a ValidationError that names the argument: ``times`` (B, N) finite and strictly increasing
-    along each row, ``positions`` (B, N, 3) finite, ``noise_std`` and ``density`` (B,) positive finite.
-    Arrays already of those kinds pass a fast check (a few microseconds)."""
-    fast = (
-        isinstance(times, np.ndarray)
-        and isinstance(positions, np.ndarray)
-        and times.dtype == np.float64
-        and positions.dtype == np.float64
-        and times.ndim == 2
-        and times.shape[1] >= 1
-        and positions.shape == times.shape + (3,)
-        and bool(np.isfinite(positions).all())
-        and bool(np.isfinite(times).all())
-        and bool((times[:, 1:] > times[:, :-1]).all())
-    )
-    if not fast:
-        times, positions = check_histories(times, positions)
-    B = times.shape[0]
-    out: list[FloatArray | None] = []
-    for name, v in (("noise_std", noise_std), ("density", density)):
-        if v is None:
-            out.append(None)
-            continue
-        a = as_float_array(name, v)
-        check_shape(name, a, (B,), f"(one per history; B={B})")
-        if not (np.isfinite(a).all() and (a > 0).all()):
-            raise ValidationError(f"{name} must hold positive finite numbers; got {a}")
-        out.append(a)
-    return times, positions, out[0], out[1]
-
-
-#: The settings of :class:`KalmanFrontEnd` checked whenever one is set (``gate_probability`` is checked where
-#: it is used, :attr:`KalmanFrontEnd.gate`, as before).
-_SETTINGS = frozenset(
-    ("model", "process_density", "responsiveness", "noise_std", "noise_floor", "min_outlier", "max_gap")
-)
-
-
-def _check_setting(name: str, value: Any) -> Any:
-    """``value`` for the :class:`KalmanFrontEnd` setting ``name`` (one of :data:`_SETTINGS`), or a
-    ValidationError / TypeError naming the setting."""
-    if name == "model":
-        check_choice("model", value, ("ca", "cv"))
-    elif name == "process_density":
-        if isinstance(value, str):
-            check_choice("process_density", value, ("auto",))
-        else:
-            check_positive("process_density", value)
-    elif name == "noise_std":
-        if value is not None:
-            check_positive("noise_std", value, allow_zero=True)
-            if value != 0:
-                _check_variance_fits(name, value)
-    elif name == "min_outlier":
-        check_positive("min_outlier", value, allow_zero=True)
-    elif name == "max_gap":
-        check_positive("max_gap", value, allow_inf=True)  # inf: never restart
-    else:  # responsiveness, noise_floor
-        check_positive(name, value)
-        if name == "noise_floor":
-            _check_variance_fits(name, value)
-    return value
-
-
-def _check_variance_fits(name: str, std: Any) -> None:
-    """A positive standard deviation whose square, the filter's measurement variance, is a positive finite
-    float (1e-300 squares to 0, which the filter refuses as a variance and the fused pass ran with)."""
-    var = float(std) * float(std)
-    if not 0.0 < var < math.inf:
-        raise ValidationError(
-            f"{name} must be a standard deviation whose square, the measurement variance, a float holds "
-            f"(about 1e-154 to 1e154 m); got {std!r}"
-        )
 
 
 @dataclass(frozen=True)
@@ -252,12 +135,12 @@ class KalmanFrontEnd:
         self.noise_floor = noise_floor
         self.min_outlier = min_outlier
         self.max_gap = max_gap
-        self.gate_probability = _gate_key(gate_probability)
+        self.gate_probability = gate_key(gate_probability)
 
     def __setattr__(self, name: str, value: Any) -> None:
         # a setting changed after construction (``frontend.max_gap = 0.5``) is checked as the constructor checks it
-        if name in _SETTINGS:
-            value = _check_setting(name, value)
+        if name in SETTINGS:
+            value = check_setting(name, value)
         object.__setattr__(self, name, value)
 
     def __repr__(self) -> str:
@@ -276,8 +159,8 @@ class KalmanFrontEnd:
     @property
     def gate(self) -> float | None:
         """Chi-square threshold of the innovation gate, or None."""
-        key = _gate_key(self.gate_probability)
-        return None if key is None else _CHI2_3DOF[key]
+        key = gate_key(self.gate_probability)
+        return None if key is None else CHI2_3DOF[key]
 
     def noise_variance(self, times: FloatArray, positions: FloatArray) -> FloatArray:
         """The measurement noise standard deviation (m) per history, not a variance despite the name.
@@ -303,7 +186,7 @@ class KalmanFrontEnd:
             The noise is to be estimated from fewer than 5 samples per history, or the arguments are not of
             those kinds.
         """
-        times, positions, _, _ = _histories(times, positions)
+        times, positions, _, _ = checked_histories(times, positions)
         return self._noise_std(times, positions)
 
     def _noise_std(self, times: FloatArray, positions: FloatArray) -> FloatArray:
@@ -370,7 +253,7 @@ class KalmanFrontEnd:
         (B,) ndarray
             Spectral density of the driving white noise: m^2/s^5 for "ca", m^2/s^3 for "cv".
         """
-        times, positions, _, _ = _histories(times, positions)
+        times, positions, _, _ = checked_histories(times, positions)
         B = times.shape[0]
         std = as_float_array("std", std)
         check_shape("std", std, (B,), f"(one per history; B={B})")
@@ -390,39 +273,16 @@ class KalmanFrontEnd:
         return q
 
     def _bank_density(self, times: FloatArray, positions: FloatArray, std: FloatArray) -> FloatArray:
-        B = times.shape[0]
-        grid = _BANK_LOG10[self.order]
-        K = grid.shape[0]
-        initial = None
-        if self.gate is not None:  # the robust start does not depend on q: compute it once per history
-            m0, c0 = robust_initial_state(times, positions, std, self.order, max_gap=self.max_gap)
-            initial = (np.repeat(m0, K, axis=0), np.repeat(c0, K, axis=0))
-        std_k = np.repeat(std, K)
-        ll = kalman_loglik(  # the bank needs the likelihoods only
-            np.repeat(times, K, axis=0),
-            np.repeat(positions, K, axis=0),
-            KinematicModel(self.order, 1.0),
-            std_k * std_k,
-            q_scale=np.tile(10.0**grid, B),
+        return bank_density(
+            times,
+            positions,
+            std,
+            self.order,
             gate=self.gate,
             min_outlier=self.min_outlier,
             max_gap=self.max_gap,
-            initial=initial,
-            robust_restarts=self.gate is not None,
-        ).reshape(B, K)
-        best = np.clip(np.argmax(ll, axis=1), 1, K - 2)
-        rows = np.arange(B)
-        lm, l0, lp = ll[rows, best - 1], ll[rows, best], ll[rows, best + 1]
-        curv = lm - 2.0 * l0 + lp
-        # vertex of the parabola through the three log-likelihoods (grid step 1 in log10 q). Where the three
-        # bend no maximum (the best at an edge of the bank, the curve convex there), the density is the inner
-        # point next to that edge, not the edge: a pull away from the extremes that is not the likelihood's,
-        # and by design. Taking the edge itself (measured 2026-12-24, 37 of the 12,084 windows of the recorded
-        # flights, all at the low edge, mostly at 0.2 m of noise) made the shipped model's forecasts worse:
-        # 0.934 -> 0.951 m at 0.2 m, 1.050x -> 1.056x on dropped samples; its training windows were cut this way.
-        shift = np.where(curv < 0, 0.5 * (lm - lp) / np.where(curv < 0, curv, -1.0), 0.0)
-        log_q = grid[best] + np.clip(shift, -1.0, 1.0)
-        return 10.0 ** np.clip(log_q, grid[0], grid[-1]) * self.responsiveness
+            responsiveness=self.responsiveness,
+        )
 
     # ------------------------------------------------------------------ public
     def filter_last(
@@ -444,7 +304,7 @@ class KalmanFrontEnd:
             The noise level and process density to use, as :meth:`noise_variance` and
             :meth:`select_density` return them (computed here when not given).
         """
-        times, positions, noise_std, density = _histories(times, positions, noise_std, density)
+        times, positions, noise_std, density = checked_histories(times, positions, noise_std, density)
         std = self._noise_std(times, positions) if noise_std is None else noise_std
         q = self._select_density(times, positions, std) if density is None else density
         last = lookup(self, "last", (times, positions, std, q))
@@ -508,7 +368,7 @@ class KalmanFrontEnd:
         forced_at : (B,)
             The time (s) of each history's last sample accepted by force, -inf where there is none.
         """
-        times, positions, noise_std, density = _histories(times, positions, noise_std, density)
+        times, positions, noise_std, density = checked_histories(times, positions, noise_std, density)
         B, N = times.shape
         grid = as_float_array("grid", grid)
         check_shape("grid", grid, (B, None), "(one row of times per history)", axes="M")
@@ -530,14 +390,8 @@ class KalmanFrontEnd:
         # a grid time within COINCIDE of a sample is that sample's time: its state after the sample's update
         # whichever way the grid's rounding fell (where the smoother breaks, at a forced acceptance, the two
         # sides differ by metres), as the fused kernel merges them (hybridtraj.learned.fused)
-        g = _snap_to_samples(times, g)
-        all_t = np.concatenate([times, g], axis=1)
-        order = np.argsort(all_t, axis=1, kind="stable")
-        merged = np.take_along_axis(all_t, order, axis=1)
-        observed = order < N
-        z = np.zeros((B, N + M, 3))
-        z[:, :N] = positions
-        z = np.take_along_axis(z, order[..., None], axis=1)
+        g = snap_to_samples(times, g)
+        merged, z, observed = merge_grid(times, positions, g)
         res = self._filter(merged, z, std, q, observed)
         if active():  # the state at the last sample, for a filter_last on the same histories
             j = (N - 1) + np.sum(g < times[:, -1:], axis=1)  # where the last sample sits in the merged rows
@@ -603,18 +457,11 @@ class KalmanFrontEnd:
         request, grid = grid, np.clip(grid, t[0], t[-1])
         # a time within COINCIDE of a sample is that sample's, as in smooth_at: where the smoother breaks (a
         # restart, a forced acceptance) the state just before the sample is metres from the one after it
-        grid = _snap_to_samples(t[None], grid[None])[0]
-        all_t = np.concatenate([t, grid])
-        order = np.argsort(all_t, kind="stable")
-        merged = all_t[order]
-        observed = order < t.shape[0]
-        # A grid time equal to a sample time becomes a zero-length prediction-only step after it.
-        z = np.zeros((merged.shape[0], 3))
-        z[observed] = p
-        res = self._filter(merged[None], z[None], std, q, observed[None])
+        grid = snap_to_samples(t[None], grid[None])[0]
+        merged, z, observed = merge_grid(t[None], p[None], grid[None])
+        res = self._filter(merged, z, std, q, observed)
         xs, Ps = rts_smooth(res)
-        # Grid entries appear in ``merged`` in grid order, since both inputs are sorted.
-        return self._to_estimate(request, xs[0][~observed], Ps[0][~observed])
+        return self._to_estimate(request, xs[0][~observed[0]], Ps[0][~observed[0]])
 
     def _track_density(self, t: FloatArray, p: FloatArray, std: FloatArray) -> FloatArray:
         if not isinstance(self.process_density, str):

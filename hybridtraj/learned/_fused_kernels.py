@@ -17,7 +17,8 @@ import numpy as np
 from .._jit import njit
 from ..estimators._ca_kernels import filter_track, smooth_track
 from ..estimators._start_kernels import noise_level, robust_start
-from ..estimators.frontend import _BANK_LOG10, COINCIDE
+from ..estimators.density import BANK_LOG10
+from ..estimators.frontend import COINCIDE
 from ..estimators.kalman import DEFAULT_INIT_STD, DEFAULT_MAX_REJECTIONS
 from ..estimators.noise import _MEDIAN_CHI2_3
 from ..estimators.robust import _NO_SLOPE_VAR, START_SAMPLES, START_SLOPE_INFLATION, START_STD
@@ -26,7 +27,7 @@ from .forecaster import MIN_SPAN
 from .numpy_rnn import TILE, _forward, _forward_tiled
 
 # the front end's constants, frozen into the kernel (the cache is keyed on the whole package's source)
-_BANK = np.asarray(_BANK_LOG10[3], dtype=np.float64)  # log10 of the bank's densities
+_BANK = np.asarray(BANK_LOG10[3], dtype=np.float64)  # log10 of the bank's densities
 _START_STD = tuple(float(s) for s in START_STD)
 _START_M = int(START_SAMPLES)
 _MAX_REJ = int(DEFAULT_MAX_REJECTIONS)
@@ -140,7 +141,7 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     best = min(max(best, 1), K - 2)
     lm, l0, lp = ll[best - 1], ll[best], ll[best + 1]
     curv = lm - 2.0 * l0 + lp
-    shift = 0.5 * (lm - lp) / curv if curv < 0 else 0.0  # no vertex: the inner point (see _bank_density)
+    shift = 0.5 * (lm - lp) / curv if curv < 0 else 0.0  # no vertex: the inner point (see density.parabola_vertex)
     log_q = _BANK[best] + min(max(shift, -1.0), 1.0)
     q = 10.0 ** min(max(log_q, _BANK[0]), _BANK[K - 1]) * resp
     # ---- 2. the filter over the samples merged with the grid, and the smoother
