@@ -329,3 +329,16 @@ def test_positions_that_overflow_the_noise_estimate_are_named():
     t = np.arange(21) * 0.1
     with pytest.raises(ValidationError, match="positions must stay within about 1e150 m"):
         KalmanFrontEnd().noise_variance(t[None], (np.arange(21)[:, None] * np.ones(3) * 1e300)[None])
+
+
+def test_density_bank_vertex_finds_the_parabola_maximum_and_keeps_off_the_edges():
+    """The bank's search in log10 q: the vertex of a concave parabola through the best three, and the inner
+    grid point next to an edge where the likelihood still rises there (no vertex inside the bank)."""
+    from hybridtraj.estimators.density import BANK_LOG10, parabola_vertex
+
+    grid = BANK_LOG10[3]
+    peaks = np.array([0.7, 2.3, 3.9])
+    ll = -((grid[None, :] - peaks[:, None]) ** 2)
+    np.testing.assert_allclose(parabola_vertex(ll, grid), peaks, atol=1e-12)
+    rising = np.vstack([grid * 5.0, -grid * 5.0])  # best at the top / bottom edge, straight lines (no bend)
+    np.testing.assert_array_equal(parabola_vertex(rising, grid), [grid[-2], grid[1]])

@@ -55,14 +55,14 @@ def _scripted_val(monkeypatch, vs: WindowSet, rmses: list[float]) -> None:
     the truth plus an error of that length at every step."""
     import sys
 
-    train_module = sys.modules["hybridtraj.learned.train"]  # the attribute of hybridtraj.learned is train()
+    scoring = sys.modules["hybridtraj.learned.scoring"]  # where validation runs the model over the windows
     truth = vs.target - vs.origin[:, None]
     it = iter(rmses)
 
     def fake(model, ws, batch=4096):
         return truth + next(it) / np.sqrt(3.0), None
 
-    monkeypatch.setattr(train_module, "predict_windows", fake)
+    monkeypatch.setattr(scoring, "predict_windows", fake)
 
 
 @pytest.mark.parametrize(
