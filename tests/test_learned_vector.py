@@ -364,3 +364,19 @@ def test_forecast_past_one_second_goes_on_at_the_last_velocity(tmp_path, fronten
         np.testing.assert_allclose(far.positions[:, k], grid.positions[:, -1] + (tau - 1.0) * v_end, atol=1e-9)
         np.testing.assert_allclose(far.velocities[:, k], v_end, atol=1e-12)
     assert np.all(np.linalg.norm(far.positions[:, 3] - far.positions[:, 0], axis=-1) > 1e-3)  # it moves
+
+
+@pytest.mark.parametrize("name", ["vel_max_8x1.pth", "pos_max_8x1.pth"])
+def test_authors_mode_extends_a_short_history_at_its_first_velocity(tmp_path, name):
+    """A 1 s history of a straight line at constant velocity: the 2 s grid the network reads is the same line
+    (before, the grid held the first sample for the missing second: a standstill, then a jump in velocity),
+    so the forecast equals that of a 2 s history of the line."""
+    ckpt = load_vector(_tiny(tmp_path, name, seed=12))
+    v = np.array([[4.0, -2.0, 0.5]])
+    t_long = 3.0 + 0.1 * np.arange(21)[None, :]
+    p_long = np.array([1.0, 2.0, 3.0]) + (t_long - 3.0)[..., None] * v
+    fut = t_long[:, -1:] + 0.1 * np.arange(1, 11)
+    fc = VectorForecaster(ckpt)
+    whole = fc.predict(t_long, p_long, fut).positions
+    short = fc.predict(t_long[:, 10:], p_long[:, 10:], fut).positions
+    np.testing.assert_allclose(short, whole, rtol=0, atol=1e-9)

@@ -222,12 +222,21 @@ def _load_failure(p: Path, exc: Exception) -> str:
 
 
 def _grid_history(times: FloatArray, positions: FloatArray) -> FloatArray:
-    """The last 2 s on the 0.1 s grid ending at the last sample (linear interpolation), (B, 21, 3)."""
+    """The last 2 s on the 0.1 s grid ending at the last sample (linear interpolation), (B, 21, 3).
+
+    A history that spans less than 2 s is extended backwards along the line through its first two samples
+    (a constant velocity), so that the network reads the first finite-difference velocity there rather than
+    a standstill (interpolation alone would hold the first sample: zero velocity)."""
     grid = times[:, -1:] - STEP * np.arange(HISTORY_STEPS - 1, -1, -1)[None, :]
     out = np.empty((times.shape[0], HISTORY_STEPS, 3))
     for b in range(times.shape[0]):
         for a in range(3):
             out[b, :, a] = np.interp(grid[b], times[b], positions[b, :, a])
+    early = grid < times[:, :1]
+    if early.any():
+        v_first = (positions[:, 1] - positions[:, 0]) / (times[:, 1] - times[:, 0])[:, None]
+        back = positions[:, :1] + (grid - times[:, :1])[..., None] * v_first[:, None]
+        out = np.where(early[..., None], back, out)
     return out
 
 
