@@ -1,5 +1,6 @@
-"""The argument and setting checks of :class:`~hybridtraj.estimators.frontend.KalmanFrontEnd`, and the snap
-of requested times to the samples they coincide with."""
+"""The argument and setting checks of :class:`~hybridtraj.estimators.frontend.KalmanFrontEnd`, the snap of
+requested times to the samples they coincide with, and the merge of requested times with the samples into
+one filter pass."""
 
 from __future__ import annotations
 
