@@ -110,7 +110,8 @@ def teacher_displacements(teachers: Sequence[LearnedModel], ws: WindowSet, batch
 
 def window_rmse(model: LearnedModel, ws: WindowSet) -> float:
     """Mean per-window RMSE (m) of ``model``'s forecasts of ``ws``: the protocol's score, what validation and
-    the simulated test score."""
+    the simulated test score. Computed here rather than by :func:`hybridtraj.metrics.rmse`, which refuses
+    non-finite forecasts: the NaN of a diverged epoch must reach the training loop as a NaN score."""
     pd, _ = predict_windows(model, ws)
     e = pd - (ws.target - ws.origin[:, None])
     return float(np.mean(np.sqrt(np.mean(np.sum(e * e, axis=-1), axis=-1))))
