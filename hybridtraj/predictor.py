@@ -5,32 +5,20 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections import deque
 from typing import Any
 
 import numpy as np
 
+from ._dispatch import assemble, run_forecaster
 from ._methods import METHODS, build_method, load_learned
-from ._predictor_inputs import check_history_input, forecast_times, precision_hint
-from ._validation import (
-    MAX_POSITION,
-    FloatArray,
-    as_float_array,
-    check_finite,
-    check_int,
-    check_position_range,
-    check_positive,
-    check_shape,
-    datetime_hint,
-    describe,
-)
+from ._predictor_inputs import check_history_input, forecast_times
+from ._stream import TIME_TOL, SampleStream
+from ._validation import FloatArray, check_int, check_positive, describe
 from .exceptions import ValidationError
-from .forecaster import Forecaster, pass_frame, reset_forecasters, warm_starts
+from .forecaster import Forecaster, pass_frame, reset_forecasters
 from .types import Forecast
 
 __all__ = ["Predictor", "METHODS"]
-
-_TIME_TOL = 1e-9
 
 
 class Predictor:
@@ -113,10 +101,7 @@ class Predictor:
             self._settings = self.forecaster
         self._check_history_need(self._history)
         self._method: str = self.forecaster.name
-        self._times: deque[float] = deque()
-        self._positions: deque[tuple[float, float, float]] = deque()
-        # the stream before a sample that came long after the one before it, until a later sample confirms it
-        self._before_jump: tuple[deque[float], deque[tuple[float, float, float]]] | None = None
+        self._stream = SampleStream()
         self._warned_steps = False
 
     @property
@@ -199,7 +184,7 @@ class Predictor:
         if (
             isinstance(need, (int, float, np.integer, np.floating))
             and not isinstance(need, bool)
-            and (need > history * (1 + _TIME_TOL))
+            and (need > history * (1 + TIME_TOL))
         ):
             raise ValidationError(
                 f"history must cover the {need:g} s that {getattr(self.forecaster, 'name', 'the forecaster')} "
@@ -218,15 +203,7 @@ class Predictor:
         h = check_positive("history", value)
         self._check_history_need(h)
         self._history = h
-        if self._times:
-            self._trim_stream()
-
-    def _trim_stream(self) -> None:
-        """Drop the stream's samples older than ``history`` before the newest (keeping ``min_samples``)."""
-        horizon = self._times[-1] - self.history * (1 + _TIME_TOL) - _TIME_TOL
-        while len(self._times) > self.min_samples and self._times[0] < horizon:
-            self._times.popleft()
-            self._positions.popleft()
+        self._stream.trim(h, self.min_samples)
 
     def __repr__(self) -> str:
         return f"Predictor(method={self.method!r}, dt={self.dt!r}, steps={self.steps!r}, history={self.history!r})"
@@ -327,7 +304,7 @@ class Predictor:
 
     def _trim(self, t: FloatArray) -> FloatArray:
         """Per history, how many of the last samples lie within ``history`` seconds of the last one."""
-        keep = t >= (t[:, -1:] - self.history * (1 + _TIME_TOL) - _TIME_TOL)
+        keep = t >= (t[:, -1:] - self.history * (1 + TIME_TOL) - TIME_TOL)
         return np.maximum(keep.sum(axis=1), min(self.min_samples, t.shape[1]))
 
     # ------------------------------------------------------------------ forecasts
@@ -389,56 +366,8 @@ class Predictor:
         p_ref = p[:, -1:]
         tr, pr, fr = t - t_ref, p - p_ref, fut - t_ref
         pass_frame(t_ref[:, 0], p_ref[:, 0], self.forecaster)  # for a forecaster that warm-starts across calls
-        n = int(n_keep[0])
-        one_length = n_keep.shape[0] == 1 or bool((n_keep == n).all())  # one call (a stream, most batches)
-        raw = getattr(self.forecaster, "_predict_arrays", None)  # the fused forecaster: no Forecast between
-        out = raw(tr[:, -n:], pr[:, -n:], fr) if one_length and raw is not None else None
-        if out is not None:
-            pos, vel, cov = out
-            has_cov = True
-        elif one_length:
-            f = self.forecaster.predict(tr[:, -n:], pr[:, -n:], fr)
-            self._check_answer(f, fr)
-            pos, vel, cov, has_cov = f.positions, f.velocities, f.position_cov, f.position_cov is not None
-        else:  # one vectorised call per history length within ``history``
-            H = fut.shape[1]
-            pos = np.empty((t.shape[0], H, 3))
-            vel = np.empty_like(pos)
-            cov = np.empty((t.shape[0], H, 3, 3))
-            has_cov = True
-            # a batch is no stream: a call of one row would warm-start a forecaster that does so (the
-            # quadrotor's fit) from the row before's fit, another history's, and keep one after the batch
-            warm = warm_starts(self.forecaster)
-            for n in np.unique(n_keep):
-                rows = np.flatnonzero(n_keep == n)
-                if warm:
-                    reset_forecasters(self.forecaster)
-                f = self.forecaster.predict(tr[rows, -n:], pr[rows, -n:], fr[rows])
-                self._check_answer(f, fr[rows])
-                pos[rows], vel[rows] = f.positions, f.velocities
-                if f.position_cov is None:
-                    has_cov = False
-                else:
-                    cov[rows] = f.position_cov
-            if warm:
-                reset_forecasters(self.forecaster)
-        # every row comes from a validated Forecast, at the times asked (_check_answer); the offset keeps them
-        # finite unless it overflows
-        with np.errstate(over="ignore"):  # an overflow is found and named just below
-            out_pos = pos + p_ref
-        c = cov if has_cov else None
-        if pos.shape != fut.shape + (3,) or not np.isfinite(out_pos).all():
-            try:
-                f = Forecast(fut, out_pos, vel, c, self.method)  # names the problem
-            except ValueError as exc:  # the inputs were checked: this is the forecaster's output
-                raise ValidationError(
-                    f"forecaster {self.forecaster.name!r} produced a forecast that is not valid from valid "
-                    f"input (positions far from the history's, or an overflow): {exc}"
-                ) from None
-            return f[0] if single else f
-        if single:
-            return Forecast._derived(fut[0], out_pos[0], vel[0], None if c is None else c[0], self.method)
-        return Forecast._derived(fut, out_pos, vel, c, self.method)
+        pos, vel, cov = run_forecaster(self.forecaster, tr, pr, fr, n_keep)
+        return assemble(self.forecaster, self.method, fut, pos, vel, cov, p_ref, single)
 
     def _check_steps(self, t: FloatArray, n_keep: FloatArray) -> None:
         """Warn, once per predictor, when every step of a history is longer than ``max_gap``: the filter
@@ -462,21 +391,6 @@ class Predictor:
                 stacklevel=4,
             )
 
-    def _check_answer(self, f: Any, asked: FloatArray) -> None:
-        """Refuse a forecaster's answer at other times than it was asked (relative to the last sample)."""
-        got = getattr(f, "times", None)
-        if not isinstance(f, Forecast) or got is None:
-            raise TypeError(
-                f"forecaster {self.forecaster.name!r} must return a Forecast from predict(); got {describe(f)}"
-            )
-        tol = 1e-9 * np.maximum(1.0, np.abs(asked))
-        if got.shape != asked.shape or not bool(np.all(np.abs(got - asked) <= tol)):
-            shown = got.shape if got.shape != asked.shape else f"{got.ravel()[:3].tolist()}..."
-            raise ValidationError(
-                f"forecaster {self.forecaster.name!r} answered at other times than it was asked: asked for "
-                f"{asked.shape} times {asked.ravel()[:3].tolist()}... (s after the last sample), got {shown}"
-            )
-
     # ------------------------------------------------------------------ streaming
     def update(self, t: Any, position: Any) -> None:
         """Add one sample to the stream.
@@ -498,59 +412,7 @@ class Predictor:
         position : array_like (3,)
             The sample's position (m), finite.
         """
-        t_dtype = getattr(t, "dtype", None)  # (a float32 stamp's resolution, for the message)
-        if isinstance(t, np.ndarray) and t.ndim == 0 and t.dtype.kind in "iuf":  # a 0-d array, as indexing gives
-            t = t.item()
-        if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
-            raise TypeError(f"t must be a real number (seconds); got {describe(t)}{datetime_hint(t)}")
-        try:
-            tf = float(t)
-        except OverflowError:  # an int beyond float's range
-            raise ValidationError(f"t must be finite; got an integer of {len(str(abs(int(t))))} digits") from None
-        if not math.isfinite(tf):
-            raise ValidationError(f"t must be finite; got {tf}")
-        p = as_float_array("position", position)
-        check_shape("position", p, (3,))
-        x, y, z = p.tolist()
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            check_finite("position", p)  # names the bad coordinate
-        if abs(x) > MAX_POSITION or abs(y) > MAX_POSITION or abs(z) > MAX_POSITION:
-            check_position_range("position", p)
-        if self._times and tf <= self._times[-1]:
-            if not self._undo_jump(tf):
-                raise ValidationError(
-                    f"t must be later than the previous sample ({self._times[-1]} s); got {tf} s (the sample was "
-                    f"ignored; the stream is unchanged; reset() starts it again){precision_hint('t', t_dtype, tf)}"
-                )
-        elif self._before_jump is not None:
-            self._before_jump = None  # a later sample: the jump's time stamp was right
-        if self._times:
-            step, gap = tf - self._times[-1], self.max_gap
-            if step > self._history or (gap is not None and step > gap):  # a long step: keep the stream as it was
-                self._before_jump = (self._times.copy(), self._positions.copy())  # (at most history's samples)
-        self._times.append(tf)
-        self._positions.append((x, y, z))
-        self._trim_stream()
-
-    def _undo_jump(self, tf: float) -> bool:
-        """Whether the newest sample, which came longer than ``max_gap`` (or ``history``) after the one before
-        it, was dropped because the sample at ``tf`` falls between the two: a time stamp far ahead (a clock
-        glitch) would otherwise refuse every later sample until the clock reached it."""
-        if self._before_jump is None:
-            return False
-        times, positions = self._before_jump
-        t_bad = self._times[-1]
-        if not times[-1] < tf < t_bad:  # (a repeat of the newest sample's time is a repeat: refused)
-            return False
-        warnings.warn(
-            f"Predictor.update: dropped the sample at t={t_bad} s, which came {t_bad - times[-1]:.6g} s after the one "
-            f"before it: the next sample (t={tf} s) falls between the two (a wrong time stamp?); the samples before "
-            "it are back in the stream",
-            stacklevel=3,
-        )
-        self._times, self._positions = times, positions
-        self._before_jump = None
-        return True
+        self._stream.add(t, position, self._history, self.max_gap, self.min_samples)
 
     def forecast(self, at: Any = None) -> Forecast:
         """Forecast from the samples given to :meth:`update`: equal to :meth:`predict` on them.
@@ -570,26 +432,23 @@ class Predictor:
         ValidationError
             The stream holds fewer than :attr:`min_samples` samples.
         """
-        if len(self._times) < self.min_samples:
+        if len(self._stream) < self.min_samples:
             raise ValidationError(
-                f"forecast needs at least {self.min_samples} samples in the stream; got {len(self._times)} "
+                f"forecast needs at least {self.min_samples} samples in the stream; got {len(self._stream)} "
                 "(call update() with more samples first)"
             )
         # the samples were validated one by one in update(): finite, 3-D, strictly increasing times
-        t = np.fromiter(self._times, float)
-        p = np.array(self._positions)
+        t, p = self._stream.arrays()
         return self._predict(t[None], p[None], at, single=True, trimmed=True)
 
     def reset(self) -> None:
         """Forget the stream (and any warm start the forecaster keeps); the next stream is warned afresh
         (the once-per-predictor warning that every step is longer than ``max_gap``)."""
-        self._times.clear()
-        self._positions.clear()
-        self._before_jump = None
+        self._stream.clear()
         self._warned_steps = False
         reset_forecasters(self.forecaster)
 
     @property
     def stream_length(self) -> int:
         """Samples currently held by the stream."""
-        return len(self._times)
+        return len(self._stream)

@@ -216,7 +216,7 @@ def test_stream_memory_is_bounded():
         pred.update(k / 100.0, (0.01 * k, 0.0, 1.0))
         lengths.append(pred.stream_length)
     assert max(lengths) <= 201 and lengths[-1] == 201
-    assert len(pred._times) == len(pred._positions) == 201
+    assert len(pred._stream.times) == len(pred._stream.positions) == 201
 
 
 @pytest.mark.parametrize("method", ["default", "default+mirror", "ensemble", "cv"])
@@ -298,11 +298,11 @@ def test_rejected_sample_leaves_stream_unchanged(t, position, exc, match):
     pred = Predictor("cv")
     for k in range(10):
         pred.update(0.1 * k, [k, 0.5 * k, 1.0])
-    before_t, before_p = list(pred._times), list(pred._positions)
+    before_t, before_p = list(pred._stream.times), list(pred._stream.positions)
     before = pred.forecast()
     with pytest.raises(exc, match=match):
         pred.update(t, position)
-    assert list(pred._times) == before_t and list(pred._positions) == before_p
+    assert list(pred._stream.times) == before_t and list(pred._stream.positions) == before_p
     after = pred.forecast()
     assert np.array_equal(after.positions, before.positions) and np.array_equal(after.position_cov, before.position_cov)
     pred.update(1.0, [10.0, 5.0, 1.0])  # and the stream goes on
@@ -315,7 +315,7 @@ def test_stream_copies_the_sample():
     for k in range(6):
         buf[:] = (k, 0, 0)
         pred.update(0.1 * k, buf)
-    assert [p[0] for p in pred._positions] == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    assert [p[0] for p in pred._stream.positions] == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
 
 
 # ---------------------------------------------------------------- predict error paths

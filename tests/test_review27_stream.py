@@ -120,10 +120,10 @@ def test_a_long_glitchy_stream_keeps_its_buffers_bounded():
                 pred.update(ti + 3600.0, pi)
                 continue
             pred.update(ti, pi + (rng.random() < 0.01) * 100.0)
-            held = pred._before_jump
+            held = pred._stream.before_jump
             longest = max(longest, pred.stream_length, 0 if held is None else len(held[0]))
     assert longest <= 101  # 2 s of 50 Hz samples
-    assert pred._times[-1] == t[-1]
+    assert pred._stream.times[-1] == t[-1]
     assert _psd(pred.forecast().position_cov)
 
 

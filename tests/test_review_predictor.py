@@ -32,7 +32,7 @@ def test_builtin_ensemble_settings_follow_its_front_end():
     for k in range(6):
         pred.update(0.1 * k, [k, 0.0, 0.0])
     pred.update(0.9, [6.0, 0.0, 0.0])
-    assert pred._before_jump is not None
+    assert pred._stream.before_jump is not None
 
 
 @pytest.mark.parametrize("arg", ["mirror", "anchor"])

@@ -215,3 +215,28 @@ def test_ca_rejects_outliers_of_any_size_by_default_and_cv_keeps_the_front_ends_
     assert (fe.min_outlier, fe.noise_std, fe.max_gap) == (0.0, 0.02, 0.5)
     assert Predictor("cv").forecaster.frontend.min_outlier == 1.0  # type: ignore[attr-defined]
     assert KinematicForecaster("ca", KalmanFrontEnd(min_outlier=0.3)).frontend.min_outlier == 0.3
+
+
+def test_the_predictors_warnings_point_at_the_callers_line():
+    """A warning names the user's call (``update``, ``predict``, ``forecast``), not a line inside the
+    library: the stream's warning is raised two calls below ``update``."""
+    t, p = _utm_track(60)
+    pred = Predictor("cv")
+    _stream(pred, t[:40], p[:40])
+    pred.update(t[39] * 1e6, p[39])
+    with pytest.warns(UserWarning, match="falls between the two") as caught:
+        pred.update(t[40], p[40])
+    assert [w.filename for w in caught] == [__file__]
+    ms = (t - t[0]) * 1000.0
+    for call in (
+        lambda: Predictor("cv").predict(ms, p),
+        lambda: Predictor("cv").predict_batch(ms[None], p[None]),
+    ):
+        with pytest.warns(UserWarning, match="longer than max_gap") as caught:
+            call()
+        assert [w.filename for w in caught] == [__file__]
+    streamed = Predictor("cv", max_gap=1.0, history=1e5)
+    _stream(streamed, ms[:25], p[:25])
+    with pytest.warns(UserWarning, match="longer than max_gap") as caught:
+        streamed.forecast()
+    assert [w.filename for w in caught] == [__file__]
