@@ -1,7 +1,7 @@
 """Accuracy targets of the foundation issue, on the recorded dev flights (../shared/data/flights).
 
 Prints, for input noise 0, 0.05 and 0.2 m, the mean over the six families of the per-window RMSE of the
-1 s forecast for the project's cv / ca / poly (not told the noise), the two references of the issue
+1 s forecast for the project's cv / ca / ct / poly (not told the noise), the two references of the issue
 (raw constant velocity from the last difference; a constant-acceleration Kalman filter + RTS smoother
 that IS told the noise, followed by constant-velocity extrapolation), the 95% coverage at 1 s, and the
 RMSE ratios under dropped/jittered samples and outliers.
@@ -66,7 +66,12 @@ def main() -> None:
     ap.add_argument("--stride", type=positive_int, default=5)
     args = ap.parse_args()
     flights = dev_flights(args.flights)
-    ours = {"cv": KinematicForecaster("cv"), "ca": KinematicForecaster("ca"), "poly": PolynomialForecaster(2)}
+    ours = {
+        "cv": KinematicForecaster("cv"),
+        "ca": KinematicForecaster("ca"),
+        "ct": KinematicForecaster("ct"),
+        "poly": PolynomialForecaster(2),
+    }
     t0 = time.time()
     clean = {}
     for sigma in (0.0, 0.05, 0.2):

@@ -68,6 +68,7 @@ def main() -> None:
     fcs |= {
         "cv": cv,
         "ca": KinematicForecaster("ca"),
+        "ct": KinematicForecaster("ct"),
         "poly": PolynomialForecaster(2),
     }
     if args.vector and Path(args.vector).is_dir():
@@ -88,7 +89,7 @@ def main() -> None:
         print(ev.table(("coverage",)).split("\n", 1)[1].replace("method", "coverage@1s", 1))
         for m in [n for n in fcs if n.startswith(("learned", "default", "ensemble"))]:
             fam = ev.family_metric(m)
-            best = {f: min(ev.family_metric(c)[f] for c in ("cv", "ca", "poly")) for f in fam}
+            best = {f: min(ev.family_metric(c)[f] for c in ("cv", "ca", "ct", "poly")) for f in fam}
             worst = max(fam[f] / best[f] for f in fam)
             ratios = ", ".join(f"{f} {fam[f] / best[f]:.3f}" for f in fam)
             ok = "met" if ev.score(m) <= target else "NOT met"

@@ -31,7 +31,7 @@ from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster  # noqa: E402
 from hybridtraj.evaluation import InputCorruption, evaluate  # noqa: E402
 
-CLASSICAL = ("cv", "ca", "poly")
+CLASSICAL = ("cv", "ca", "ct", "poly")
 
 
 def main() -> None:
@@ -52,7 +52,7 @@ def main() -> None:
         fcs["ensemble"] = Predictor.load(ensemble=True).forecaster
         fcs["ensemble, means blended"] = Predictor.load(ensemble=True, anchor=False).forecaster
     learned = list(fcs)
-    fcs |= {"cv": KinematicForecaster("cv"), "ca": KinematicForecaster("ca"), "poly": PolynomialForecaster(2)}
+    fcs |= {k: KinematicForecaster(k) for k in ("cv", "ca", "ct")} | {"poly": PolynomialForecaster(2)}
     print("mean RMSE (m) / mean coverage@1s / worst ratio to the best classical per family")
     print(f"{'noise':>6}  " + "  ".join(f"{k:>26}" for k in learned))
     for sigma in (0.0, 0.05, 0.2):

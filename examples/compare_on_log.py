@@ -38,7 +38,7 @@ VECTOR = SHARED / "vector" / "sim"
 
 def forecasters(vector_dir: Path | None, vector_models: Sequence[str]) -> dict[str, Forecaster]:
     """cv, ca, poly, the shipped learned model and ensemble if any, and the published VECTOR models if present."""
-    out: dict[str, Forecaster] = {m: Predictor(m).forecaster for m in ("cv", "ca", "poly")}
+    out: dict[str, Forecaster] = {m: Predictor(m).forecaster for m in ("cv", "ca", "ct", "poly")}
     for name, kw in (("learned", {}), ("ensemble", {"ensemble": True})):
         try:
             out[name] = Predictor.load(**kw).forecaster

@@ -55,7 +55,7 @@ class RawCV:
 
 def forecasters(vector: Path | None) -> dict[str, Forecaster]:
     out: dict[str, Forecaster] = {"raw-cv": RawCV()}
-    out.update({m: Predictor(m).forecaster for m in ("cv", "ca", "poly")})
+    out.update({m: Predictor(m).forecaster for m in ("cv", "ca", "ct", "poly")})
     if vector is not None and vector.is_file():
         from hybridtraj.estimators import KalmanFrontEnd
         from hybridtraj.learned import VectorForecaster, load_vector

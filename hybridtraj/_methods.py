@@ -18,7 +18,7 @@ __all__ = ["METHODS", "build_method", "load_learned"]
 #: Built-in method names ("default": the shipped learned model, loaded on first use; "default+mirror": the
 #: same averaged with its mirror image, ``Predictor.load(mirror=True)``; "ensemble": the shipped ensemble,
 #: ``Predictor.load(ensemble=True)``).
-METHODS = ("cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemble")
+METHODS = ("cv", "ca", "ct", "poly", "quadrotor", "default", "default+mirror", "ensemble")
 
 
 def build_method(method: str, noise_std: float | None, max_gap: float) -> tuple[Forecaster, object | None]:
@@ -30,7 +30,7 @@ def build_method(method: str, noise_std: float | None, max_gap: float) -> tuple[
         return load_learned(
             None, fallback="cv", max_gap=max_gap, mirror=method == "default+mirror", ensemble=method == "ensemble"
         )  # an ensemble's members share one front end: the settings are read from it
-    if method in ("cv", "ca"):
+    if method in ("cv", "ca", "ct"):
         return KinematicForecaster(method, default_frontend(method, noise_std, max_gap)), None
     if method == "poly":
         return PolynomialForecaster(degree=2, noise_std=noise_std, max_gap=max_gap), None

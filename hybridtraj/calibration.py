@@ -1,6 +1,6 @@
 """Calibration of the kinematic forecasters' uncertainty on simulated flights.
 
-The variance of a cv / ca forecast is a weighted sum of physically motivated parts
+The variance of a cv / ca / ct forecast is a weighted sum of physically motivated parts
 (:class:`~hybridtraj.baselines.kinematic.VarianceParts`). :func:`fit_weights` chooses the weights in two
 steps, on simulated flights only:
 
@@ -61,7 +61,7 @@ def fit_weights(
     target: float = 0.95,
     seed: int = 0,
 ) -> tuple[float, float, float, float]:
-    """Fit the variance weights of a ``kind`` ("cv" or "ca") forecaster on (kind, Track) flights, scaled so
+    """Fit the variance weights of a ``kind`` ("cv", "ca" or "ct") forecaster on (kind, Track) flights, scaled so
     that the 95% ellipsoid 1 s ahead holds the truth in at least a share ``target`` (in (0, 1)) of windows at
     0.05 m of noise (the mean over the flights' kinds of each kind's share, as the protocol averages families);
     a warning says when no scale within e^-3 to e^3 of the likelihood fit reaches it."""
@@ -94,7 +94,7 @@ def fit_weights(
     allparts = VarianceParts(
         *(np.concatenate([getattr(d[2], f) for d in data]) for f in VarianceParts.__dataclass_fields__)
     )
-    active = [0, 1, 2, 3] if kind == "cv" else [0, 1]
+    active = [0, 1] if kind == "ca" else [0, 1, 2, 3]
 
     def weights_of(z: np.ndarray) -> np.ndarray:
         w = np.zeros(4)
@@ -135,14 +135,14 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     argparse.ArgumentParser(
         prog="python -m hybridtraj.calibration",
-        description="Refit the cv and ca variance weights on the 60 simulated flights (seed 123) the shipped ones "
+        description="Refit the cv, ca and ct variance weights on the 60 simulated flights (seed 123) the shipped ones "
         "were fitted on, behind today's front end, and print them.",
     ).parse_args(argv)
     from .synth import simulate_flights
 
     sim = simulate_flights(60, seed=123, vehicle="pointmass")  # the flights the weights were fitted on
     flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
-    for kind in ("cv", "ca"):
+    for kind in ("cv", "ca", "ct"):
         w = fit_weights(kind, flights)
         print(f'"{kind}": ({w[0]:.3f}, {w[1]:.3f}, {w[2]:.3f}, {w[3]:.3f}),')
 

@@ -58,22 +58,34 @@ def _figure(**kw: Any) -> Any:
     return _mpl().figure.Figure(**kw)
 
 
-#: The built-in methods keep their colour in every figure; other methods take the remaining ones in order (not
-#: black, the colour of the forecasts' starting points), then the colours again with other line styles.
-_FIXED = {"cv": 0, "ca": 1, "poly": 2, "default": 3, "learned": 3, "quadrotor": 4, "default+mirror": 5, "ensemble": 7}
+#: The built-in methods keep their colour and line style in every figure (k: colour k % 8, dashes k // 8; ct is
+#: cv's colour dashed); other methods take the remaining pairs in order (not black, the colour of the forecasts'
+#: starting points), then the pairs again.
+_FIXED = {
+    "cv": 0,
+    "ca": 1,
+    "poly": 2,
+    "default": 3,
+    "learned": 3,
+    "quadrotor": 4,
+    "default+mirror": 5,
+    "ensemble": 7,
+    "ct": 8,
+}
 _BLACK = 6
 
 
 def _styles(names: Sequence[str]) -> dict[str, dict[str, str]]:
     """Colour and line style of each method, the same in every panel of a figure."""
-    free = [k for k in range(len(_COLOURS)) if k not in _FIXED.values() and k != _BLACK]
+    pairs = len(_COLOURS) * len(_DASHES)
+    free = [k for k in range(pairs) if k not in _FIXED.values() and k % len(_COLOURS) != _BLACK]
     out: dict[str, dict[str, str]] = {}
     n = 0
     for name in names:
         if name in _FIXED:
             k = _FIXED[name]
         else:
-            k = free[n % len(free)] if n < len(free) else len(_COLOURS) + n
+            k = free[n % len(free)]
             n += 1
         out[name] = {"color": _COLOURS[k % len(_COLOURS)], "linestyle": _DASHES[(k // len(_COLOURS)) % len(_DASHES)]}
     return out

@@ -26,13 +26,12 @@ class Predictor:
 
     Parameters
     ----------
-    method : {"cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemble"}
-        The forecaster: constant velocity or constant acceleration behind the Kalman front end, a
-        quadratic least-squares fit, the quadrotor model fitted to the history and flown forward
-        (:class:`~hybridtraj.physics.QuadrotorForecaster`; needs casadi), or the shipped learned model
-        (the same as :meth:`load`; "default+mirror" as ``load(mirror=True)``, "ensemble" as
-        ``load(ensemble=True)``). Ignored when
-        ``forecaster`` is given.
+    method : {"cv", "ca", "ct", "poly", "quadrotor", "default", "default+mirror", "ensemble"}
+        The forecaster: constant velocity, constant acceleration or the coordinated turn (constant speed
+        and turn rate) behind the Kalman front end, a quadratic least-squares fit, the quadrotor model
+        fitted to the history and flown forward (:class:`~hybridtraj.physics.QuadrotorForecaster`; needs
+        casadi), or the shipped learned model (the same as :meth:`load`; "default+mirror" as
+        ``load(mirror=True)``, "ensemble" as ``load(ensemble=True)``). Ignored when ``forecaster`` is given.
     dt : float
         Spacing of the forecast points (s).
     steps : int

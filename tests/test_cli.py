@@ -26,7 +26,7 @@ def test_demo_writes_plot_and_json(demo_run, capsys):
     for png in (out / "d.png", out / "d_time.png"):  # (a)+(b), and (c) beside it with _time before the suffix
         assert png.is_file() and png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 10_000
     data = json.loads((out / "d.json").read_text())
-    assert set(data["methods"]) == {"cv", "ca", "poly", "quadrotor", "default"}  # the shipped model is available
+    assert set(data["methods"]) == {"cv", "ca", "ct", "poly", "quadrotor", "default"}  # the shipped model is available
     for name, m in data["methods"].items():
         assert np.isfinite(m["rmse"]) and m["rmse"] > 0, name
         assert len(m["rmse_by_step"]) == 10 and all(np.isfinite(m["rmse_by_step"]))
@@ -96,7 +96,7 @@ def test_invalid_methods_exit_2(methods, capsys, tmp_path, monkeypatch):
     with pytest.raises(SystemExit) as exc:
         main(["demo", "--methods", methods])
     assert exc.value.code == 2
-    assert "--methods takes a comma-separated list from cv, ca, poly" in capsys.readouterr().err
+    assert "--methods takes a comma-separated list from cv, ca, ct, poly" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # nothing written
 
 

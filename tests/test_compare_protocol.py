@@ -113,7 +113,7 @@ def _sim_flights(folder: Path) -> list[Path]:
 
 
 # ----------------------------------------------------------------------------------------- the tests
-BASELINES = ["cv", "ca", "poly"]
+BASELINES = ["cv", "ca", "ct", "poly"]
 #: with the shipped learned model when this installation has one
 ALL = BASELINES + (["default"] if default_model_path().is_file() else [])
 

@@ -52,7 +52,7 @@ def test_compare_on_log(tmp_path, capsys):
     assert _main("compare_on_log")(argv) == 0
     text = capsys.readouterr().out
     assert "[rmse, sigma=0.05 m]" in text and "mean over families (m):" in text
-    for m in ("cv", "ca", "poly", "learned", "ensemble"):
+    for m in ("cv", "ca", "ct", "poly", "learned", "ensemble"):
         assert f"  {m} " in text
     _png(out)
     _png(tmp_path / "cmp_time.png")

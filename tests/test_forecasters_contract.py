@@ -27,15 +27,17 @@ class _PredictorAdapter:
 FACTORIES = {
     "KinematicForecaster-cv": (lambda: KinematicForecaster("cv"), "cv"),
     "KinematicForecaster-ca": (lambda: KinematicForecaster("ca"), "ca"),
+    "KinematicForecaster-ct": (lambda: KinematicForecaster("ct"), "ct"),
     "PolynomialForecaster-2": (lambda: PolynomialForecaster(2), "poly"),
     "Predictor-cv": (lambda: _PredictorAdapter("cv"), "cv"),
     "Predictor-ca": (lambda: _PredictorAdapter("ca"), "ca"),
+    "Predictor-ct": (lambda: _PredictorAdapter("ct"), "ct"),
     "Predictor-poly": (lambda: _PredictorAdapter("poly"), "poly"),
     "QuadrotorForecaster": (lambda: QuadrotorForecaster(), "quadrotor"),
     "Predictor-quadrotor": (lambda: _PredictorAdapter("quadrotor"), "quadrotor"),
 }
 IDS = list(FACTORIES)
-KINEMATIC = {"KinematicForecaster-cv", "KinematicForecaster-ca", "Predictor-cv", "Predictor-ca"}
+KINEMATIC = {f"{who}-{kind}" for who in ("KinematicForecaster", "Predictor") for kind in ("cv", "ca", "ct")}
 
 
 @pytest.fixture(params=IDS)
@@ -296,7 +298,7 @@ def test_default_weights_are_used():
 @pytest.mark.parametrize(
     "make, exc, match",
     [
-        (lambda: KinematicForecaster("kf"), ValidationError, "kind must be one of 'cv', 'ca'; got str 'kf'"),
+        (lambda: KinematicForecaster("kf"), ValidationError, "kind must be one of 'cv', 'ca', 'ct'; got str 'kf'"),
         (
             lambda: KinematicForecaster("cv", frontend="kalman"),
             TypeError,

@@ -107,11 +107,12 @@ def test_every_built_in_method_keeps_its_colour_and_no_method_is_drawn_in_black(
     """quadrotor, default+mirror and ensemble took the free colours in order, so they changed colour from figure
     to figure, and a third extra method was drawn solid black, the colour of the forecasts' starting points."""
     from hybridtraj.plotting import _styles
+    from hybridtraj.predictor import METHODS
 
-    for name in ("quadrotor", "default+mirror", "ensemble"):
+    for name in METHODS:
         alone = _styles([name])[name]
         beside = _styles(["mine", "cv", "other", name])[name]
         assert alone == beside, name
-    many = _styles(["a", "b", "c", "d", "e", "quadrotor", "default+mirror", "ensemble"])
-    assert all(st != {"color": "#000000", "linestyle": "-"} for st in many.values())
+    many = _styles(["a", "b", "c", "d", "e", *METHODS])
+    assert all(st["color"] != "#000000" for st in many.values())
     assert len({(st["color"], st["linestyle"]) for st in many.values()}) == len(many)  # all told apart

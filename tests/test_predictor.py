@@ -9,7 +9,7 @@ from hybridtraj import METHODS, Forecast, ModelNotAvailableError, Predictor, Val
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
 from hybridtraj.estimators import KalmanFrontEnd
 
-CLASSICAL = ("cv", "ca", "poly")
+CLASSICAL = ("cv", "ca", "ct", "poly")
 
 
 def _history(seed: int = 0, N: int = 21, dt: float = 0.1, sigma: float = 0.05):
@@ -21,7 +21,7 @@ def _history(seed: int = 0, N: int = 21, dt: float = 0.1, sigma: float = 0.05):
 
 # ---------------------------------------------------------------- construction
 def test_defaults_and_methods():
-    assert METHODS == ("cv", "ca", "poly", "quadrotor", "default", "default+mirror", "ensemble")
+    assert METHODS == ("cv", "ca", "ct", "poly", "quadrotor", "default", "default+mirror", "ensemble")
     assert Predictor("default+mirror").method == "default+mirror" and Predictor("default+mirror").forecaster.mirror
     with pytest.raises(ValidationError, match="noise_std cannot be given to the learned 'default\\+mirror' method"):
         Predictor("default+mirror", noise_std=0.1)
@@ -61,7 +61,9 @@ def test_min_samples():
 
 @pytest.mark.parametrize("method", ["xx", "CV", None, 3, ""])
 def test_bad_method(method):
-    expect = "method must be one of 'cv', 'ca', 'poly', 'quadrotor', 'default', 'default\\+mirror', 'ensemble'; got"
+    expect = (
+        "method must be one of 'cv', 'ca', 'ct', 'poly', 'quadrotor', 'default', 'default\\+mirror', 'ensemble'; got"
+    )
     with pytest.raises(ValidationError, match=expect):
         Predictor(method)
 

@@ -13,7 +13,7 @@ from hybridtraj import Predictor
 SETTINGS = settings(
     max_examples=40, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow]
 )
-PREDICTORS = {m: Predictor(m) for m in ("cv", "ca", "poly")}
+PREDICTORS = {m: Predictor(m) for m in ("cv", "ca", "ct", "poly")}
 
 
 @st.composite

@@ -1,4 +1,4 @@
-"""Classical forecasters: constant velocity, constant acceleration, polynomial fits."""
+"""Classical forecasters: constant velocity, constant acceleration, the coordinated turn, polynomial fits."""
 
 from .kinematic import KinematicForecaster
 from .polynomial import PolynomialForecaster

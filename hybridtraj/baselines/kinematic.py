@@ -1,10 +1,11 @@
-"""Constant-velocity and constant-acceleration forecasters behind the Kalman front end.
+"""Constant-velocity, constant-acceleration and coordinated-turn forecasters behind the Kalman front end.
 
-Both filter each history with :class:`~hybridtraj.estimators.KalmanFrontEnd` (a constant-acceleration
+All three filter each history with :class:`~hybridtraj.estimators.KalmanFrontEnd` (a constant-acceleration
 filter by default) and extrapolate the filtered state at the last sample:
 
     cv:  p(t + tau) = p + v tau
     ca:  p(t + tau) = p + v tau + a tau^2 / 2
+    ct:  v turned at the rate omega = v x a / |v|^2 at constant speed (:mod:`~hybridtraj.baselines.turn`)
 
 The covariance of a forecast point is a weighted sum of four parts:
 
@@ -12,9 +13,10 @@ The covariance of a forecast point is a weighted sum of four parts:
     w1 q tau^5 / 20 I     the future jerk of the white-noise-jerk model (q: the density chosen for
                           that history, so an agile history gets a wide cone, a steady one a narrow one;
                           behind a constant-velocity front end, the white-noise acceleration's q tau^3 / 3)
-    w2 u u^T              cv only: the acceleration it ignores, u = a tau^2 / 2 (along a, so the
-                          cone stretches in the direction the vehicle is turning)
-    w3 P_aa tau^4 / 4 I   cv only: the uncertainty of that acceleration
+    w2 u u^T              cv: the acceleration it ignores, u = a tau^2 / 2 (along a, so the cone
+                          stretches in the direction the vehicle is turning); ct: the turn it makes,
+                          u = its forecast less cv's (the turn may end, or tighten)
+    w3 P_aa tau^4 / 4 I   cv and ct: the uncertainty of that acceleration
 
 (I the 3x3 identity; every part turns with the frame, so the forecast is rotation-equivariant.)
 
@@ -24,7 +26,9 @@ ellipsoid 1 s ahead holds 95% of simulated truths at 0.05 m noise), behind the f
 first release. ``python -m hybridtraj.calibration`` refits them behind today's front end and simulator and
 prints other values (cv 1.208, 0.208, 1.350, 0.137; ca 0.562, 0, 0, 0); the shipped ones are kept, as the
 learned default's cv-anchored covariance was calibrated with them and their coverage on the dev flights
-holds (cv 97.7%, ca 95.9% at 0.05 m). None of the recorded dev flights took part.
+holds (cv 97.7%, ca 95.9% at 0.05 m). The ct weights were fitted the same way behind today's front end
+(``python -m hybridtraj.calibration`` prints them; the likelihood gives the turn's displacement no weight).
+None of the recorded dev flights took part.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from .._validation import FloatArray, check_choice, check_future_times, describe
 from ..estimators.frontend import KalmanFrontEnd
 from ..exceptions import ValidationError
 from ..types import Forecast
+from .turn import turn_extrapolate, turn_rate
 
 __all__ = ["KinematicForecaster", "VarianceParts", "DEFAULT_WEIGHTS", "CA_MIN_OUTLIER", "default_frontend"]
 
@@ -47,7 +52,11 @@ __all__ = ["KinematicForecaster", "VarianceParts", "DEFAULT_WEIGHTS", "CA_MIN_OU
 DEFAULT_WEIGHTS: dict[str, tuple[float, float, float, float]] = {
     "cv": (1.158, 0.292, 1.014, 0.272),
     "ca": (0.714, 0.110, 0.0, 0.0),
+    "ct": (0.696, 0.329, 0.0, 0.255),
 }
+
+#: The kinds of :class:`KinematicForecaster`.
+KINDS = ("cv", "ca", "ct")
 
 
 @dataclass(frozen=True)
@@ -92,7 +101,7 @@ CA_MIN_OUTLIER = 0.0
 
 
 def default_frontend(kind: str, noise_std: float | None = None, max_gap: float = 1.0) -> KalmanFrontEnd:
-    """The front end a ``kind`` ("cv" or "ca") forecaster gets by default (see :data:`CA_MIN_OUTLIER`)."""
+    """The front end a ``kind`` ("cv", "ca" or "ct") forecaster gets by default (see :data:`CA_MIN_OUTLIER`)."""
     if kind == "ca":
         return KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap, min_outlier=CA_MIN_OUTLIER)
     return KalmanFrontEnd(noise_std=noise_std, max_gap=max_gap)
@@ -116,12 +125,13 @@ def _weights(weights: Any) -> tuple[float, ...]:
 
 
 class KinematicForecaster:
-    """Extrapolate the Kalman front end's last state at constant velocity or acceleration.
+    """Extrapolate the Kalman front end's last state at constant velocity, acceleration or turn rate.
 
     Parameters
     ----------
-    kind : {"cv", "ca"}
-        Constant velocity or constant acceleration extrapolation.
+    kind : {"cv", "ca", "ct"}
+        Constant velocity, constant acceleration, or the coordinated turn (the velocity turned at the rate
+        its acceleration across it gives, at constant speed; :mod:`~hybridtraj.baselines.turn`).
     frontend : KalmanFrontEnd or None
         The filter; by default a constant-acceleration filter that estimates the noise itself, for "ca" one
         that rejects an outlier of any size (``min_outlier=0``, :data:`CA_MIN_OUTLIER`).
@@ -139,7 +149,7 @@ class KinematicForecaster:
         frontend: KalmanFrontEnd | None = None,
         weights: tuple[float, float, float, float] | None = None,
     ) -> None:
-        object.__setattr__(self, "kind", check_choice("kind", kind, ("cv", "ca")))
+        object.__setattr__(self, "kind", check_choice("kind", kind, KINDS))
         if frontend is not None and not isinstance(frontend, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {type(frontend).__name__}")
         # frontend and weights are checked on every assignment (__setattr__), here and after construction
@@ -163,9 +173,9 @@ class KinematicForecaster:
     def _check_frontend(self) -> None:
         """Refuse a front end that cannot give what ``kind`` extrapolates (checked again at every forecast,
         so a front end swapped in after construction is held to it too)."""
-        if self.kind == "ca" and getattr(self.frontend, "model", None) != "ca":
+        if self.kind in ("ca", "ct") and getattr(self.frontend, "model", None) != "ca":
             raise ValidationError(
-                "kind 'ca' needs a constant-acceleration front end (KalmanFrontEnd(model='ca')); "
+                f"kind {self.kind!r} needs a constant-acceleration front end (KalmanFrontEnd(model='ca')); "
                 f"got model={getattr(self.frontend, 'model', None)!r}"
             )
 
@@ -245,7 +255,13 @@ class KinematicForecaster:
         state = np.einsum("bhi,bij,bhj->bh", J, P, J)
         q = st.process_density[:, None]
         jerk = q * tau**5 / 20.0 if n == 3 else q * tau**3 / 3.0
-        if not use_a and n == 3:
+        if self.kind == "ct" and n == 3:
+            disp, vel = turn_extrapolate(v, turn_rate(v, a), tau)
+            turned = p[:, None] + disp
+            u = turned - pos  # the turn's displacement from the straight line
+            pos = turned
+            a_unc = P[:, None, 2, 2] * tau**4 / 4.0
+        elif not use_a and n == 3:
             u = 0.5 * a[:, None] * t1**2
             a_unc = P[:, None, 2, 2] * tau**4 / 4.0
         else:

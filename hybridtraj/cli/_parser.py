@@ -30,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
             "--methods",
             type=_methods_arg,
             default=None,
-            help="comma-separated methods (default: cv,ca,poly,quadrotor,default where available; default+mirror "
+            help="comma-separated methods (default: cv,ca,ct,poly,quadrotor,default where available; default+mirror "
             "and ensemble only when named)",
         )
         sp.add_argument(
