@@ -3,8 +3,8 @@
 Circles of 5 m radius at 0.5-3 g of centripetal acceleration (5-12 m/s), 2 s of history at 10 Hz with 5 cm
 of noise, 200 histories each at random phases; prints, per load, the mean per-window RMSE of the 1 s
 forecast and the share of histories whose truth 1 s ahead lies inside the forecast's 95% ellipsoid, for the
-shipped default, the ensemble, ``cv`` and any checkpoints given. Among the simulated training flights the
-agile circles and figure-eights peak at 3-15 m/s^2 (up to 1.5 g) and the racing lines at up to 40 m/s^2,
+shipped default, the ensemble, ``cv``, ``ct`` and any checkpoints given. Among the simulated training flights
+the agile circles and figure-eights peak at 3-15 m/s^2 (up to 1.5 g) and the racing lines at up to 40 m/s^2,
 briefly, in single turns and brakes: a sustained turn of 2-3 g, more than a third of the circle in the
 forecast's second, is beyond them, and there the network's variance head says too little.
 
@@ -61,7 +61,14 @@ def main() -> None:
     ap.add_argument("--histories", type=positive_int, default=200, help="histories per load (default 200)")
     args = ap.parse_args()
     models = {m: Predictor.load(m) for m in args.model}
-    models.update({"default": Predictor.load(), "ensemble": Predictor.load(ensemble=True), "cv": Predictor("cv")})
+    models.update(
+        {
+            "default": Predictor.load(),
+            "ensemble": Predictor.load(ensemble=True),
+            "cv": Predictor("cv"),
+            "ct": Predictor("ct"),
+        }
+    )
     w = max(len(m) for m in models) + 16
     print(
         f"circles of {RADIUS:g} m, 10 Hz, {NOISE * 100:g} cm noise: mean RMSE of the 1 s forecast / 95% coverage at 1 s"
