@@ -137,7 +137,8 @@ def test_simulate_flights_checks_seed_flown_and_duration():
             simulate_flights(3, kinds=("line",), **bad)
 
 
-def test_fit_weights_needs_windows_and_reaches_its_target():
+@pytest.mark.parametrize("kind", ["cv", "ct"])
+def test_fit_weights_needs_windows_and_reaches_its_target(kind):
     """No window (a 10-sample track) gave weights of e^-3 and thousands of warnings; empty flights a bare
     ValueError. The scale returned is the bisection's upper end, whose coverage is at least the target
     (its middle gave 0.9471 for 0.95)."""
@@ -149,8 +150,8 @@ def test_fit_weights_needs_windows_and_reaches_its_target():
 
     sim = simulate_flights(4, duration=20.0, seed=3, vehicle="pointmass")
     flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
-    w = fit_weights("cv", flights, noise_levels=(0.05,))
-    at05 = _collect(KinematicForecaster("cv", weights=(1.0, 1.0, 1.0, 1.0)), flights, 0.05, 0)
+    w = fit_weights(kind, flights, noise_levels=(0.05,))
+    at05 = _collect(KinematicForecaster(kind, weights=(1.0, 1.0, 1.0, 1.0)), flights, 0.05, 0)
     assert _coverage(at05, w) >= 0.95
 
 
