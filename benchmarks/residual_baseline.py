@@ -39,6 +39,7 @@ AGILE = ("blackbird", "uzhfpv", "gazebo")
 VARIANTS = {
     "absolute": ModelConfig(features="vel+acc+levels", residual=False),
     "residual-cv": ModelConfig(features="vel+acc+levels", residual=True, baseline="cv"),
+    "residual-ct": ModelConfig(features="vel+acc+levels", residual=True, baseline="ct"),
     "residual-quadrotor": ModelConfig(features="vel+acc+levels", residual=True, baseline="quadrotor"),
 }
 

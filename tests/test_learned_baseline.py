@@ -128,3 +128,33 @@ def test_a_stream_passes_its_frame_to_the_quadrotor_baseline(windows):
         pred.forecast()
         t_last, p_last, _ = fc._baseline._last
         assert t_last == pytest.approx(t[k]) and np.allclose(p_last, p[k])
+
+
+def test_a_residual_on_the_coordinated_turn_starts_from_it():
+    """``baseline="ct"``: the windows carry ct's velocities, the untrained network forecasts them, and its
+    forecaster's positions are ct's (the trapezoidal rule of ct's velocities against ct's closed form, a few
+    millimetres apart on a 1.5 g circle), not cv's; a few steps of training lower the loss."""
+    from hybridtraj.baselines import KinematicForecaster
+    from hybridtraj.learned.model import LearnedModel, Normalizer
+
+    sim = simulate_flights(4, duration=8.0, rate=100.0, seed=2, kinds=("circle", "agile"), vehicle="pointmass")
+    fe = KalmanFrontEnd()
+    ws = build_windows(sim, np.array([0, 1, 2]), fe, "vel+acc", stride=12, seed=1, baseline="ct")
+    vs = build_windows(sim, np.array([3]), fe, "vel+acc", stride=12, seed=2, baseline="ct")
+    assert ws.baseline is not None and ws.baseline.shape == (len(ws), 10, 3)
+    cfg = ModelConfig(hidden_size=8, num_layers=1, features="vel+acc", baseline="ct")
+    model = LearnedModel(cfg, Normalizer.fit(ws.x, "white"), 1.0, cfg.build())
+    radius, speed = 5.0, np.sqrt(1.5 * 9.81 * 5.0)
+    t = np.arange(21)[None] * 0.1
+    th = speed / radius * t[0]
+    p = np.column_stack([radius * np.cos(th), radius * np.sin(th), 5.0 + 0 * th])[None]
+    fut = t[:, -1:] + 0.1 * np.arange(1, 11)
+    f = LearnedForecaster(model).predict(t, p, fut)
+    ct = KinematicForecaster("ct", fe).predict(t, p, fut)
+    cv = KinematicForecaster("cv", fe).predict(t, p, fut)
+    np.testing.assert_allclose(f.velocities, ct.velocities, atol=1e-5)
+    assert np.abs(f.positions - ct.positions).max() < 0.02
+    assert np.abs(f.positions - cv.positions).max() > 1.0
+    trained = train(cfg, ws, vs, TrainConfig(epochs=3, batch_size=16, seed=0, threads=1), progress=False)
+    hist = trained.info["history"]
+    assert hist[-1]["train_rmse"] < hist[0]["train_rmse"]

@@ -85,7 +85,7 @@ def test_check_sampling_names_a_duration_that_is_no_number(duration):
         (dict(quantised_share=-0.1), ValidationError, "quantised_share must be a non-negative"),
         (dict(yaw="no"), ValidationError, "yaw must be True or False; got str 'no'"),
         (dict(kind="velx"), ValueError, "kind must be one of"),
-        (dict(baseline="x"), ValueError, "baseline must be 'cv' or 'quadrotor'; got 'x'"),
+        (dict(baseline="x"), ValueError, "baseline must be 'cv', 'ct' or 'quadrotor'; got 'x'"),
     ],
 )
 def test_build_windows_refuses_bad_arguments_before_any_work(sim, monkeypatch, kw, exc, match):

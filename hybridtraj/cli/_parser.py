@@ -124,7 +124,9 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--bidirectional", action="store_true")
     t.add_argument("--absolute", action="store_true", help="predict absolute velocities, not residuals")
     t.add_argument(
-        "--baseline", choices=["cv", "quadrotor"], help="what the residuals correct (default cv; not with --absolute)"
+        "--baseline",
+        choices=["cv", "ct", "quadrotor"],
+        help="what the residuals correct (default cv; not with --absolute)",
     )
     t.add_argument("--normalisation", default="white", choices=["white", "max"])
     t.add_argument(

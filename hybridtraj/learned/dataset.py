@@ -175,8 +175,12 @@ def baseline_forecaster(baseline: str, frontend: KalmanFrontEnd) -> Forecaster |
     Building one sets up its optimisation problem: build it once and reuse it."""
     if baseline == "cv":
         return None
+    if baseline == "ct":
+        from ..baselines.kinematic import KinematicForecaster
+
+        return KinematicForecaster("ct", frontend)
     if baseline != "quadrotor":
-        raise ValueError(f"baseline must be 'cv' or 'quadrotor'; got {baseline!r}")
+        raise ValueError(f"baseline must be 'cv', 'ct' or 'quadrotor'; got {baseline!r}")
     from ..physics.forecaster import QuadrotorForecaster  # casadi: only for this baseline
 
     return QuadrotorForecaster(frontend=frontend)
@@ -201,7 +205,7 @@ def baseline_velocities(
     step = 256
     from tqdm import tqdm
 
-    for a in tqdm(range(0, times.shape[0], step), desc="quadrotor baseline", disable=not progress):
+    for a in tqdm(range(0, times.shape[0], step), desc=f"{baseline} baseline", disable=not progress):
         out[a : a + step] = fc.predict(times[a : a + step], positions[a : a + step], fut[a : a + step]).velocities
     return out
 
@@ -333,8 +337,8 @@ def build_windows(
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {FRAMES}; got {frame!r}")
     feature_size(kind)  # an unknown kind, before any work
-    if baseline not in ("cv", "quadrotor"):
-        raise ValueError(f"baseline must be 'cv' or 'quadrotor'; got {baseline!r}")
+    if baseline not in ("cv", "ct", "quadrotor"):
+        raise ValueError(f"baseline must be 'cv', 'ct' or 'quadrotor'; got {baseline!r}")
     check_share("stamp_error_share", stamp_error_share, include_one=True)
     check_share("zero_noise_share", zero_noise_share, include_one=True)
     check_share("quantised_share", quantised_share, include_one=True)

@@ -10,8 +10,9 @@ and the torch engine alike:
     d_k           += s dt o    (with ``offset``: o (B, 3) from the encoder's state, a start correction)
 
 with v_0 the filtered velocity at the last sample, s the output scale and b_k the baseline's velocity
-at step k: v_0 for the constant-velocity baseline ("cv"), the rollout of the fitted quadrotor model
-for "quadrotor" (:mod:`hybridtraj.physics`); positions are the filtered last position plus d. The
+at step k: v_0 for the constant-velocity baseline ("cv"), the coordinated turn's velocity for "ct"
+(:mod:`hybridtraj.baselines.turn`), the rollout of the fitted quadrotor model for "quadrotor"
+(:mod:`hybridtraj.physics`); positions are the filtered last position plus d. The
 log-variance head gives the horizontal and vertical position-error variance at every step. A model
 of ``frame="heading"`` maps features in each history's heading frame to displacements in that frame
 (:mod:`hybridtraj.learned.features`): its training windows are rotated so, and its forecasters rotate
@@ -53,7 +54,7 @@ __all__ = [
 ]
 
 #: Physical baselines a residual model can correct.
-BASELINES = ("cv", "quadrotor")
+BASELINES = ("cv", "ct", "quadrotor")
 #: The widest and deepest networks a configuration may describe (the VECTOR paper's largest is 256 x 5): a
 #: checkpoint's metadata is read before its weights, and must not make the loader build millions of names.
 MAX_HIDDEN_SIZE = 1024
@@ -99,8 +100,8 @@ class ModelConfig:
     residual : bool
         The network outputs velocity residuals on the baseline (its head starts at zero, so an untrained
         network forecasts the baseline); False: absolute velocities.
-    baseline : {"cv", "quadrotor"}
-        The physical baseline a residual model corrects; "quadrotor" needs ``residual=True``.
+    baseline : {"cv", "ct", "quadrotor"}
+        The physical baseline a residual model corrects; "ct" and "quadrotor" need ``residual=True``.
     uncertainty : bool
         Add the head of the horizontal and vertical position-error log-variances.
     normalisation : {"white", "max"}
