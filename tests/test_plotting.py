@@ -106,7 +106,7 @@ def test_plot_evaluation_names_a_method_without_its_forecaster(run, tmp_path):
 def test_every_built_in_method_keeps_its_colour_and_no_method_is_drawn_in_black():
     """quadrotor, default+mirror and ensemble took the free colours in order, so they changed colour from figure
     to figure, and a third extra method was drawn solid black, the colour of the forecasts' starting points."""
-    from hybridtraj.plotting import _styles
+    from hybridtraj.plotting._style import _styles
     from hybridtraj.predictor import METHODS
 
     for name in METHODS:

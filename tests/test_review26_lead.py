@@ -25,6 +25,7 @@ def test_the_figures_give_times_in_the_flight_for_unix_stamped_logs(tmp_path, mo
     of +1.7e9) and titled its 3-D view "t = 1710773364.6-1710773376.6 s"; now both count from the first sample,
     as for a flight stamped from 0."""
     import hybridtraj.plotting as plotting
+    import hybridtraj.plotting._figures as figures
     from hybridtraj import Predictor, Track
     from hybridtraj.evaluation import InputCorruption, evaluate
 
@@ -37,7 +38,7 @@ def test_the_figures_give_times_in_the_flight_for_unix_stamped_logs(tmp_path, mo
         flights = [("a", Track(t + offset, p, name="f"))]
         ev = evaluate(fcs, flights, InputCorruption(noise_std=0.05), stride=2, seed=5)
         figs = []
-        monkeypatch.setattr(plotting, "_save", lambda fig, out, figs=figs: (figs.append(fig), Path(out))[1])
+        monkeypatch.setattr(figures, "_save", lambda fig, out, figs=figs: (figs.append(fig), Path(out))[1])
         plotting.plot_evaluation(ev, flights, fcs, tmp_path / "f.png")
         ax3 = figs[0].axes[0]
         ax_e, ax_v = figs[1].axes[:2]

@@ -85,7 +85,8 @@ def two_second_run():
 
 def test_the_horizon_panel_spans_the_evaluations_horizon(two_second_run):
     """A 2 s horizon (20 steps of 0.1 s) was drawn on a fixed 0-1.05 s axis: half the curve cut off."""
-    from hybridtraj.plotting import _draw_horizon, _figure
+    from hybridtraj.plotting._panels import _draw_horizon
+    from hybridtraj.plotting._style import _figure
 
     ev, *_ = two_second_run
     ax = _figure().subplots()
