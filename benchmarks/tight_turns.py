@@ -3,12 +3,19 @@
 Circles of 5 m radius at 0.5-3 g of centripetal acceleration (5-12 m/s), 2 s of history at 10 Hz with 5 cm
 of noise, 200 histories each at random phases; prints, per load, the mean per-window RMSE of the 1 s
 forecast and the share of histories whose truth 1 s ahead lies inside the forecast's 95% ellipsoid, for the
-shipped default, the ensemble, ``cv``, ``ct`` and any checkpoints given. Among the simulated training flights
+shipped default (with its training envelope's guard, ``hybridtraj.guard``, and without), the ensemble, ``cv``,
+``ct`` and any checkpoints given. Among the simulated training flights
 the agile circles and figure-eights peak at 3-15 m/s^2 (up to 1.5 g) and the racing lines at up to 40 m/s^2,
 briefly, in single turns and brakes: a sustained turn of 2-3 g, more than a third of the circle in the
-forecast's second, is beyond them, and there the network's variance head says too little.
+forecast's second, is beyond them, and there the network's variance head says too little: the guard widens
+the ellipsoid there to cover the coordinated turn as well, keeping the mean.
 
-    python benchmarks/tight_turns.py [--model a.npz,b.npz] [--histories 200]
+``--envelope`` prints, first, the guard's statistic (the sustained acceleration: the smallest size of the
+front end's smoothed acceleration over the last second of a history) over the windows of 90 simulated flights
+of the shipped model's mix (seed 777, which trained nothing), of the recorded dev flights (where they are
+present) and of the circles, at 0, 0.05 and 0.2 m of noise: where the guard's bounds come from.
+
+    python benchmarks/tight_turns.py [--model a.npz,b.npz] [--histories 200] [--envelope]
 """
 
 from __future__ import annotations
@@ -26,6 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _args import description, existing_files, positive_int  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
+from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
+from hybridtraj.guard import ENVELOPE_HIGH, ENVELOPE_LOW, sustained_acceleration  # noqa: E402
 
 LOADS = (0.5, 1.0, 1.5, 2.0, 3.0)
 RADIUS = 5.0
@@ -55,15 +64,69 @@ def circle_figures(pred: Predictor, g_load: float, histories: int, seed: int = 0
     return float(np.mean(rmse)), float(np.mean(inside))
 
 
+def _circle_histories(g_load: float, histories: int, noise: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Times (B, 21) and noisy positions (B, 21, 3) of the circles at ``g_load`` g, at random phases."""
+    rng = np.random.default_rng(seed)
+    w = np.sqrt(g_load * 9.81 / RADIUS)
+    t = 0.1 * np.arange(21)
+    a = w * t[None] + rng.uniform(0.0, 2.0 * np.pi, (histories, 1))
+    p = np.stack([RADIUS * np.cos(a), RADIUS * np.sin(a), np.full_like(a, 10.0)], axis=-1)
+    return np.broadcast_to(t, a.shape).copy(), p + rng.normal(0.0, noise, p.shape)
+
+
+def envelope(histories: int) -> None:
+    """The guard's statistic over the shipped mix's simulated flights, the recorded flights and the circles."""
+    from _dev import DEV_FLIGHTS
+
+    from hybridtraj._paths import default_model_path
+    from hybridtraj.evaluation import InputCorruption, flight_family, flight_windows, load_flight
+    from hybridtraj.learned import load_checkpoint
+    from hybridtraj.synth import simulate_flights
+
+    fe = KalmanFrontEnd()
+    kinds = tuple(load_checkpoint(str(default_model_path())).info["data"]["kinds"])  # the shipped model's mix
+    sim = simulate_flights(90, duration=30.0, kinds=kinds, vehicle="pointmass", seed=777)
+    sets = {"simulated mix": [sim.track(i) for i in range(len(sim))]}
+    recorded = sorted(DEV_FLIGHTS.glob("*.csv")) if DEV_FLIGHTS.is_dir() else []
+    if recorded:
+        sets["recorded dev flights"] = [load_flight(f, family=flight_family(f)) for f in recorded]
+    print(f"sustained acceleration (m/s^2); the guard acts above {ENVELOPE_LOW:g}, fully from {ENVELOPE_HIGH:g}")
+    print(f"{'windows':<28}{'noise':>6}{'count':>7}{'p50':>7}{'p99':>7}{'p99.9':>7}{'max':>7}   above {ENVELOPE_LOW:g}")
+    for noise in (0.0, 0.05, 0.2):
+        rows = {}
+        for name, tracks in sets.items():
+            s = []
+            for i, tr in enumerate(tracks):
+                win, cw = flight_windows(tr, InputCorruption(noise_std=noise), seed=i, stride=5)
+                if len(win):
+                    s.append(sustained_acceleration(fe, cw.hist_t, cw.hist_p))
+            rows[name] = np.concatenate(s)
+        for g in LOADS[-3:]:
+            rows[f"circles at {g:g} g"] = sustained_acceleration(fe, *_circle_histories(g, histories, noise))
+        for name, s in rows.items():
+            q = np.percentile(s, [50, 99, 99.9])
+            print(
+                f"{name:<28}{noise:>6g}{s.size:>7}" + "".join(f"{x:>7.1f}" for x in (*q, s.max()))
+                + f"   {100 * np.mean(s > ENVELOPE_LOW):6.2f}%"
+            )  # fmt: skip
+    print()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=description(__doc__))
     ap.add_argument("--model", type=existing_files, default="", help="comma-separated checkpoints to compare as well")
     ap.add_argument("--histories", type=positive_int, default=200, help="histories per load (default 200)")
+    ap.add_argument("--envelope", action="store_true", help="print the guard's statistic over flights first")
     args = ap.parse_args()
+    if args.envelope:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            envelope(args.histories)
     models = {m: Predictor.load(m) for m in args.model}
     models.update(
         {
             "default": Predictor.load(),
+            "default unguarded": Predictor.load(guard=False),
             "ensemble": Predictor.load(ensemble=True),
             "cv": Predictor("cv"),
             "ct": Predictor("ct"),

@@ -49,6 +49,7 @@ def load_learned(
     mirror: bool,
     ensemble: bool,
     anchor: bool | None = None,
+    guard: bool | None = None,
 ) -> tuple[Forecaster, KalmanFrontEnd]:
     """The forecaster of :meth:`hybridtraj.Predictor.load` (which documents the arguments), with the front end
     it runs behind (every member's, for an ensemble)."""
@@ -65,6 +66,9 @@ def load_learned(
     if anchor and fallback is None:
         raise ValidationError("anchor=True anchors the blend with cv on the network's mean; it needs fallback='cv'")
     anchor = anchor is not False and fallback is not None
+    if guard is not None and not isinstance(guard, bool):
+        raise ValidationError(f"guard must be True, False or None; got {describe(guard)}")
+    guard = fallback is not None if guard is None else guard
     if ensemble and path is not None:
         raise ValidationError(
             "ensemble=True loads the shipped ensemble and takes no path (pass a list of paths to load an "
@@ -98,19 +102,26 @@ def load_learned(
         paths, name = [path], "learned"
     frontend = KalmanFrontEnd(max_gap=1.0 if max_gap is None else max_gap)
     if len(paths) == 1:
-        fc = _load_one(paths[0], name, frontend, fallback, mirror, anchor)
+        fc = _load_one(paths[0], name, frontend, fallback, mirror, anchor, guard)
     else:
         from .blend import EnsembleForecaster
 
-        members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror, anchor) for i, p in enumerate(paths)]
+        members = [_load_one(p, f"{name}[{i}]", frontend, fallback, mirror, anchor, guard) for i, p in enumerate(paths)]
         fc = EnsembleForecaster(members, name=f"{name}+mirror" if mirror else name)
     return fc, frontend
 
 
 def _load_one(
-    path: Any, name: str, frontend: KalmanFrontEnd, fallback: str | None, mirror: bool, anchor: bool = False
+    path: Any,
+    name: str,
+    frontend: KalmanFrontEnd,
+    fallback: str | None,
+    mirror: bool,
+    anchor: bool = False,
+    guard: bool = False,
 ) -> Forecaster:
-    """The forecaster of :func:`load_learned` for one checkpoint."""
+    """The forecaster of :func:`load_learned` for one checkpoint (its training envelope's guard last, around the
+    mirror's average)."""
     from .learned import LearnedForecaster, load_checkpoint
 
     model = load_checkpoint(path)
@@ -121,7 +132,7 @@ def _load_one(
 
         if fusable(model, frontend):  # the same blend, in one compiled pass (the mirror, too)
             fc = FusedForecaster(
-                model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror, anchor=anchor
+                model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror, anchor=anchor, guard=guard
             )
         else:
             fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name, anchor=anchor)
@@ -129,4 +140,8 @@ def _load_one(
         from .blend import MirrorAveragedForecaster
 
         fc = MirrorAveragedForecaster(fc, ("y",), name=f"{fc.name}+mirror")
+    if guard and not getattr(fc, "guard", False):
+        from .guard import EnvelopeGuard
+
+        fc = EnvelopeGuard(fc, frontend)
     return fc

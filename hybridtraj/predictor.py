@@ -220,6 +220,7 @@ class Predictor:
         mirror: bool = False,
         ensemble: bool = False,
         anchor: bool | None = None,
+        guard: bool | None = None,
     ) -> Predictor:
         """A predictor around a learned model: the shipped default, or the checkpoint at ``path``.
 
@@ -240,6 +241,13 @@ class Predictor:
         learned forecaster on recorded flights"), for twice the network's work per forecast (the shipped
         model runs the mirror image in its fused pass: 15-50% more per streaming forecast, depending on
         the machine, 20-45% less batch throughput), so it is not the default.
+
+        ``guard`` (on by default with a fallback) keeps the forecast's mean and widens its covariance to cover the
+        coordinated turn's forecast as well where the history's sustained acceleration (the smallest size of
+        the smoothed acceleration over its last second) passes the envelope of the training flights, 12-18
+        m/s^2 (:class:`~hybridtraj.guard.EnvelopeGuard`): on sustained 2-3 g turns, which the training flights
+        never fly, the network's own ellipsoid is far too small. Within the envelope, where every recorded dev
+        flight stays, it changes nothing.
 
         ``ensemble=True`` (with no ``path``) loads the shipped ensemble: the default model and the networks
         shipped beside it, trained apart (other seeds, other mixes of simulated flight), their forecasts
@@ -275,6 +283,10 @@ class Predictor:
         anchor : bool or None
             With ``fallback="cv"``: None or True keeps the network's mean and widens the covariance to
             cover both forecasts; False blends the means too. True needs ``fallback="cv"``.
+        guard : bool or None
+            Widen the covariance to cover the coordinated turn where a history's sustained acceleration is
+            beyond the training flights' (:class:`~hybridtraj.guard.EnvelopeGuard`; see above). None: on with
+            a fallback, off for the network alone.
 
         Returns
         -------
@@ -289,7 +301,7 @@ class Predictor:
             The file is not a valid hybridtraj checkpoint.
         """
         fc, frontend = load_learned(
-            path, fallback=fallback, max_gap=max_gap, mirror=mirror, ensemble=ensemble, anchor=anchor
+            path, fallback=fallback, max_gap=max_gap, mirror=mirror, ensemble=ensemble, anchor=anchor, guard=guard
         )
         pred = cls(dt=dt, steps=steps, history=history, forecaster=fc)
         pred._settings = frontend  # every member's (an ensemble or a blend has no front end attribute)

@@ -22,6 +22,8 @@ from ..estimators.frontend import COINCIDE
 from ..estimators.kalman import DEFAULT_INIT_STD, DEFAULT_MAX_REJECTIONS
 from ..estimators.noise import _MEDIAN_CHI2_3
 from ..estimators.robust import _NO_SLOPE_VAR, START_SAMPLES, START_SLOPE_INFLATION, START_STD
+from ..guard import ENVELOPE_STEPS
+from ._guard_kernels import _guard, _sustained
 from .features import HISTORY_STEPS, MIN_HEADING_SPEED, STEP
 from .forecaster import MIN_SPAN
 from .numpy_rnn import TILE, _forward, _forward_tiled
@@ -47,7 +49,7 @@ def _unpack(row, mean, cov):
 
 
 #: Length of the context a history's front end hands to its back end (:func:`_front`, :func:`_back`).
-_CTX = 37
+_CTX = 38
 #: Seconds within which a grid point is the sample before it (:func:`_front`'s merge), as in
 #: ``KalmanFrontEnd.smooth_at``: far below any sampling step, far above the rounding of times relative to the
 #: last sample (~1e-16 s for times of seconds; times of 10^9 s, epoch stamps, round to ~1e-7 s and then keep a
@@ -79,7 +81,8 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     at the last grid point, its position variance, the heading's cosine and sine, the process density, the
     filter's packed row at the last sample (18), the seconds since the last (re)start, the velocity's
     variance at the last grid point, 1 where the noise estimate is above the model's training range (0
-    otherwise) and 1 where a sample accepted by force (a jump) lies within the grid (0 otherwise). ``fe`` =
+    otherwise), 1 where a sample accepted by force (a jump) lies within the grid (0 otherwise) and the
+    sustained acceleration over the grid's last second (:func:`~hybridtraj.guard.sustained_acceleration`). ``fe`` =
     (noise floor, gate, gated, squared min outlier, max gap, responsiveness, the highest noise level of the
     training windows); ``kind`` the index of the feature kind in FEATURE_KINDS. With ``mirror``, also the
     inputs of the history mirrored in the plane y = 0, xn_m (G, F): the same features with their y components
@@ -286,6 +289,7 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
         if mobs[r] and acc[r] == 2 and mt[r] > grid[0] + _COINCIDE:
             jumped = True
     ctx[36] = 1.0 if jumped else 0.0
+    ctx[37] = _sustained(mean, G - ENVELOPE_STEPS)
 
 
 @njit(error_model="numpy")
@@ -446,7 +450,7 @@ def _average(pos, vel, cov, pos_m, vel_m, cov_m):
 
 
 @njit(error_model="numpy")
-def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, modes, alone, pos, vel, cov):
+def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, wts, modes, alone, pos, vel, cov):
     """B histories, t (B, N), p (B, N, 3), at the times fut (B, H), into pos, vel (B, H, 3) and cov
     (B, H, 3, 3): each history's front end (:func:`_front`), the network (one history alone, with its
     mirror image if asked: :func:`~hybridtraj.learned.numpy_rnn._forward`; more: blocks of ``TILE`` in lockstep,
@@ -454,12 +458,17 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
     packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon. With ``mirror``
     each history's mirror image runs beside it through the network (two rows per history) and the back
     end, and the two forecasts are averaged (:class:`~hybridtraj.blend.MirrorAveragedForecaster`).
-    ``modes`` = (residual on cv, heading frame, mirror, anchor); ``alone``: the call forecasts one history (not a
+    ``wts`` = the cv forecast's variance weights (4), the coordinated turn's (4) and the envelope's low and high
+    (:class:`~hybridtraj.guard.EnvelopeGuard`); ``modes`` = (residual on cv, heading frame, mirror, anchor,
+    guard: widen the covariance to cover the coordinated turn beyond the envelope, after the mirror's average);
+    ``alone``: the call forecasts one history (not a
     slice of a batch), whose network runs the matrix-vector kernel; decided by the caller, so that a batch
     slice of one row gives the numbers it gives on one core. (The flags travel as one tuple: numba 0.68's
     dispatcher keeps ~400 bytes per call of a function of exactly 20 arguments until the garbage collector
     runs; this one has 19.)"""
-    residual, heading, mirror, anchor = modes
+    residual, heading, mirror, anchor, guard = modes
+    w_cv = wts[:4]
+    w_ct = wts[4:8]
     B = t.shape[0]
     G = HISTORY_STEPS
     F = net[0].shape[0]
@@ -470,6 +479,9 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
     vel_m = np.empty((Hf, 3))
     cov_m = np.empty((Hf, 3, 3))
     ctx_m = np.empty(_CTX)
+    ml = np.empty((3, 3))
+    Pl = np.empty((3, 3))
+    taus = np.empty(Hf)
     no_mirror = np.empty((G, F), dtype=np.float32)
     for b0 in range(0, B, TILE):
         nb = min(TILE, B - b0)
@@ -511,3 +523,8 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, w_cv, mo
                 )
                 _mirror_back(pos_m, vel_m, cov_m)
                 _average(pos[r], vel[r], cov[r], pos_m, vel_m, cov_m)
+            if guard:
+                _unpack(ctx[b, 15:33], ml, Pl)
+                for h in range(Hf):
+                    taus[h] = fut[r, h] - ctx[b, 0] - ctx[b, 1]
+                _guard(ctx[b, 37], ml, Pl, ctx[b, 14], taus, ctx[b, 2:5], w_ct, wts[8], wts[9], pos[r], cov[r])

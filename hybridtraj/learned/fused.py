@@ -44,9 +44,10 @@ import numpy as np
 from .._checks import forecast_ok
 from .._jit import kernel_array, run_rows
 from .._validation import FloatArray, check_future_times, check_histories, check_name, describe
-from ..baselines.kinematic import KinematicForecaster
+from ..baselines.kinematic import DEFAULT_WEIGHTS, KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
+from ..guard import ENVELOPE_HIGH, ENVELOPE_LOW
 from ..types import Forecast
 from ._fused_kernels import _batch
 from .features import FEATURE_KINDS, STEP
@@ -104,6 +105,10 @@ class FusedForecaster:
     anchor : bool
         Keep the network's mean and report the blend's mixture as its second moment about it
         (``BlendedForecaster(..., anchor=True)``).
+    guard : bool
+        Widen the covariance to cover the coordinated turn where a history's sustained acceleration passes
+        the training envelope, after the mirror's average: what ``EnvelopeGuard(..., frontend)`` does around
+        the forecaster (:mod:`hybridtraj.guard`, with its default bounds), in the same pass.
 
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
     KinematicForecaster("cv", frontend), anchor=anchor)`` returns for histories in their last sample's frame (see the
@@ -122,6 +127,7 @@ class FusedForecaster:
         name: str = "default",
         mirror: bool = False,
         anchor: bool = False,
+        guard: bool = False,
     ) -> None:
         fe = frontend if frontend is not None else KalmanFrontEnd()
         if not isinstance(model, LearnedModel):
@@ -129,7 +135,7 @@ class FusedForecaster:
         if not isinstance(fe, KalmanFrontEnd):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {describe(frontend)}")
         check_name(name)  # it becomes every forecast's method
-        for arg, value in (("mirror", mirror), ("anchor", anchor)):
+        for arg, value in (("mirror", mirror), ("anchor", anchor), ("guard", guard)):
             if not isinstance(value, bool):  # a truthy "no" or 0.0 must not switch a mode on or off
                 raise ValidationError(f"{arg} must be True or False; got {describe(value)}")
         if not fusable(model, fe):
@@ -161,11 +167,15 @@ class FusedForecaster:
             norm.mode != "max",  # as LearnedForecaster: white unless max
             float(model.output_scale),
             float(model.variance_scale),
-            kernel_array(self.fallback.weights, np.float64),
-            (bool(c.residual), c.frame == "heading", bool(mirror), bool(anchor)),
+            kernel_array(
+                np.concatenate([self.fallback.weights, DEFAULT_WEIGHTS["ct"], [ENVELOPE_LOW, ENVELOPE_HIGH]]),
+                np.float64,
+            ),
+            (bool(c.residual), c.frame == "heading", bool(mirror), bool(anchor), bool(guard)),
         )
         self.mirror = bool(mirror)
         self.anchor = bool(anchor)
+        self.guard = bool(guard)
 
     def _sync(self) -> None:
         """The kernel's front-end settings (``self._fe``, in place) from the front end, where one changed."""
@@ -206,7 +216,8 @@ class FusedForecaster:
     def __repr__(self) -> str:
         mirror = ", mirror=True" if self.mirror else ""
         anchor = ", anchor=True" if self.anchor else ""
-        return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r}{mirror}{anchor})"
+        guard = ", guard=True" if self.guard else ""
+        return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r}{mirror}{anchor}{guard})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""

@@ -1,0 +1,160 @@
+"""The training envelope's guard (hybridtraj.guard): the sustained acceleration, the widening of the covariance
+beyond the envelope, the fused pass against the modular guard, and the loader's option."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _helpers import tiny_learned_model
+from scipy.stats import chi2
+
+from hybridtraj import Predictor, ValidationError
+from hybridtraj.baselines import KinematicForecaster
+from hybridtraj.blend import BlendedForecaster, MirrorAveragedForecaster
+from hybridtraj.estimators import KalmanFrontEnd
+from hybridtraj.guard import ENVELOPE_HIGH, ENVELOPE_LOW, EnvelopeGuard, guard_weight, sustained_acceleration
+from hybridtraj.learned import LearnedForecaster, default_model_path
+from hybridtraj.learned.checkpoint import load_checkpoint
+from hybridtraj.learned.fused import FusedForecaster
+
+pytestmark = pytest.mark.usefixtures("torch_one_thread")
+
+T = 0.1 * np.arange(21) - 2.0  # 2 s at 10 Hz, ending at t = 0
+FUT = 0.1 * np.arange(1, 11)
+
+
+def _circle(g_load: float, radius: float, phase: float, t: np.ndarray = T) -> np.ndarray:
+    w = np.sqrt(g_load * 9.81 / radius)
+    a = w * t + phase
+    return np.stack([radius * np.cos(a), radius * np.sin(a), np.full_like(t, 10.0)], axis=-1)
+
+
+def _circles(B: int, seed: int, noise: float = 0.05, loads=(0.5, 3.5), radii=(1.0, 8.0)):
+    """B noisy histories of level circles at loads and radii drawn log-uniform in the ranges, with their truth
+    at FUT."""
+    rng = np.random.default_rng(seed)
+    g = np.exp(rng.uniform(*np.log(loads), B))
+    r = np.exp(rng.uniform(*np.log(radii), B))
+    ph = rng.uniform(0, 2 * np.pi, B)
+    p = np.stack([_circle(g[b], r[b], ph[b]) for b in range(B)]) + rng.normal(0.0, noise, (B, T.size, 3))
+    truth = np.stack([_circle(g[b], r[b], ph[b], FUT) for b in range(B)])
+    return np.broadcast_to(T, (B, T.size)).copy(), p, np.broadcast_to(FUT, (B, FUT.size)).copy(), truth
+
+
+def test_the_sustained_acceleration_of_a_turn_a_line_and_a_jolt():
+    fe = KalmanFrontEnd()
+    t = np.broadcast_to(T, (1, T.size)).copy()
+    for g_load, radius in ((1.0, 5.0), (2.0, 5.0), (3.0, 2.0)):
+        s = sustained_acceleration(fe, t, _circle(g_load, radius, 0.3)[None])
+        assert s[0] == pytest.approx(g_load * 9.81, rel=0.03)  # the centripetal acceleration
+    line = np.stack([12.0 * T, -3.0 * T, np.zeros_like(T)], axis=-1)
+    assert sustained_acceleration(fe, t, line[None])[0] < 0.05
+    jolt = line.copy()
+    jolt[15] += [0.0, 0.4, 0.0]  # one sample 0.4 m off: a brief acceleration, not a sustained one
+    smoothed = fe.smooth_at(t, jolt[None], t)[0][0, :, :, 2]
+    assert np.linalg.norm(smoothed, axis=-1).max() > ENVELOPE_HIGH  # the jolt itself reads as more than 2 g
+    assert sustained_acceleration(fe, t, jolt[None])[0] < ENVELOPE_LOW / 2
+    # a front end without an acceleration state has none
+    assert sustained_acceleration(KalmanFrontEnd(model="cv"), t, _circle(3.0, 2.0, 0.3)[None])[0] == 0.0
+
+
+def test_the_weight_rises_linearly_between_the_bounds():
+    s = np.array([0.0, ENVELOPE_LOW, 0.5 * (ENVELOPE_LOW + ENVELOPE_HIGH), ENVELOPE_HIGH, 1e3])
+    np.testing.assert_allclose(guard_weight(s), [0.0, 0.0, 0.5, 1.0, 1.0])
+    np.testing.assert_allclose(guard_weight([3.0], 2.0, 6.0), [0.25])
+
+
+def _modular(model, fe: KalmanFrontEnd, mirror: bool = False):
+    blend = BlendedForecaster(LearnedForecaster(model, fe, name="m-net"), KinematicForecaster("cv", fe), anchor=True)
+    return MirrorAveragedForecaster(blend, ("y",), name="m") if mirror else blend
+
+
+def test_the_guard_keeps_the_mean_and_covers_sustained_tight_turns():
+    """On 5 m circles at 3 g, beyond the training flights, the shipped network's ellipsoid misses the truth;
+    guarded, it holds it, with the same mean; on slow circles the guard changes nothing."""
+    fe = KalmanFrontEnd()
+    model = load_checkpoint(default_model_path())
+    inner = _modular(model, fe)
+    guarded = EnvelopeGuard(inner, fe)
+    q = chi2.ppf(0.95, 3)
+    for loads, changed in (((3.0, 3.0), True), ((0.3, 1.0), False)):
+        t, p, fut, truth = _circles(40, 3, loads=loads, radii=(5.0, 5.0))
+        a, b = inner.predict(t, p, fut), guarded.predict(t, p, fut)
+        np.testing.assert_array_equal(b.positions, a.positions)
+        np.testing.assert_array_equal(b.velocities, a.velocities)
+        e = truth[:, -1] - b.positions[:, -1]
+        inside_a = np.einsum("bi,bij,bi->b", e, np.linalg.inv(a.position_cov[:, -1]), e) <= q
+        inside_b = np.einsum("bi,bij,bi->b", e, np.linalg.inv(b.position_cov[:, -1]), e) <= q
+        if changed:
+            assert inside_a.mean() < 0.2 and inside_b.mean() >= 0.9
+            # the mixture's second moment: C - (1 - g) C1 = g (C_ct + d d^T) is positive semi-definite
+            g = guard_weight(sustained_acceleration(fe, t, p))[:, None, None, None]
+            assert g.min() > 0.5
+            assert np.linalg.eigvalsh(b.position_cov - (1 - g) * a.position_cov).min() > -1e-9
+            assert np.all(
+                np.trace(b.position_cov[:, -1], axis1=-2, axis2=-1)
+                > np.trace(a.position_cov[:, -1], axis1=-2, axis2=-1)
+            )
+        else:
+            np.testing.assert_array_equal(b.position_cov, a.position_cov)
+            assert inside_b.all()
+
+
+@pytest.mark.parametrize("mirror", [False, True])
+def test_the_fused_guard_equals_the_modular_guard(mirror):
+    fe = KalmanFrontEnd()
+    t, p, fut, _ = _circles(48, 5, noise=0.03)
+    model = tiny_learned_model(t[:12], p[:12], 7, frame="heading")
+    modular = EnvelopeGuard(_modular(model, fe, mirror), fe)
+    fused = FusedForecaster(model, fe, name="m", mirror=mirror, anchor=True, guard=True)
+    unguarded = FusedForecaster(model, fe, name="m", mirror=mirror, anchor=True)
+    assert "guard=True" in repr(fused) and "guard" not in repr(unguarded)
+    g = guard_weight(sustained_acceleration(fe, t, p))
+    assert (g == 0).sum() >= 5 and ((g > 0) & (g < 1)).sum() >= 5 and (g == 1).sum() >= 5  # every branch
+    a, b, c = modular.predict(t, p, fut), fused.predict(t, p, fut), unguarded.predict(t, p, fut)
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-4)
+    scale = np.abs(a.position_cov).max(axis=(-2, -1), keepdims=True)
+    bound = np.broadcast_to(1e-3 * np.sqrt(scale) + 1e-5 * scale, a.position_cov.shape)
+    np.testing.assert_array_less(np.abs(b.position_cov - a.position_cov), bound)
+    np.testing.assert_array_equal(b.positions, c.positions)
+    moved = np.abs(b.position_cov - c.position_cov).max(axis=(1, 2, 3)) > 0
+    np.testing.assert_array_equal(moved, g > 0)
+    for i in (0, int(np.argmax(g))):  # one history alone runs the matrix-vector kernel: the same answer
+        one = fused.predict(t[i : i + 1], p[i : i + 1], fut[i : i + 1])
+        np.testing.assert_allclose(one.position_cov[0], b.position_cov[i], rtol=1e-5, atol=1e-9)
+
+
+def test_the_loaders_guard_option():
+    assert Predictor.load().forecaster.guard  # on by default
+    assert Predictor.load(mirror=True).forecaster.guard
+    assert not Predictor.load(guard=False).forecaster.guard
+    alone = Predictor.load(fallback=None).forecaster
+    assert isinstance(alone, LearnedForecaster)  # the network alone: no guard unless asked
+    guarded_alone = Predictor.load(fallback=None, guard=True).forecaster
+    assert isinstance(guarded_alone, EnvelopeGuard) and isinstance(guarded_alone.forecaster, LearnedForecaster)
+    assert all(m.guard for m in Predictor.load(ensemble=True).forecaster.members)
+    t, p, fut, _ = _circles(6, 9, loads=(2.5, 3.5), radii=(4.0, 6.0))
+    on, off = Predictor.load(), Predictor.load(guard=False)
+    for b in range(6):  # a stream's forecast, one history at a time
+        f, g = on.predict(t[b], p[b]), off.predict(t[b], p[b])
+        np.testing.assert_array_equal(f.positions, g.positions)
+        assert np.trace(f.position_cov[-1]) > 2 * np.trace(g.position_cov[-1])
+    with pytest.raises(ValidationError, match="guard must be True, False or None; got"):
+        Predictor.load(guard="yes")
+
+
+def test_guard_errors():
+    fe = KalmanFrontEnd()
+    inner = KinematicForecaster("cv", fe)
+    with pytest.raises(TypeError, match="forecaster must follow the Forecaster protocol; got str"):
+        EnvelopeGuard("default")  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="frontend must be a KalmanFrontEnd or None"):
+        EnvelopeGuard(inner, frontend="ca")  # type: ignore[arg-type]
+    with pytest.raises(ValidationError, match=r"high must be above low .*got low=18.0, high=12.0"):
+        EnvelopeGuard(inner, fe, low=18.0, high=12.0)
+    with pytest.raises(ValidationError, match="low must be a positive finite number; got -1"):
+        EnvelopeGuard(inner, fe, low=-1)
+    with pytest.raises(ValidationError, match="model='ca'"):
+        EnvelopeGuard(inner, KalmanFrontEnd(model="cv"))  # the turn needs the acceleration
+    guard = EnvelopeGuard(inner, fe, low=2.0, high=4.0, name="g")
+    assert guard.name == "g" and guard.min_samples == inner.min_samples and "low=2.0" in repr(guard)
