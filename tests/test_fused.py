@@ -78,7 +78,7 @@ def test_shipped_model_is_fused_and_equals_the_modular_blend():
 
 def test_samples_on_the_grid_share_its_rows():
     """On the protocol's 0.1 s grid every sample sits on a grid point, and the fused front end runs one
-    merged row for the two (_fused_kernels._COINCIDE): the forecast is the modular blend's (which keeps a row for
+    merged row for the two (_fused_front._COINCIDE): the forecast is the modular blend's (which keeps a row for
     each), and that of the same samples moved off the grid by a few nanoseconds (a row for each again)."""
     model = load_checkpoint(default_model_path())
     modular, fused = _pair(model, KalmanFrontEnd())

@@ -5,7 +5,7 @@
 shared front-end pass, in the frame of each history's last sample (where
 :class:`~hybridtraj.predictor.Predictor` always calls its forecaster), but as one call into compiled code
 per batch instead of some two thousand NumPy calls per forecast. Per history (steps 1-3 in
-:func:`~hybridtraj.learned._fused_kernels._front`, the rest of 4 and 5 in
+:func:`~hybridtraj.learned._fused_front._front`, the rest of 4 and 5 in
 :func:`~hybridtraj.learned._fused_kernels._back`; a batch runs the GRU of step 4 for blocks of
 :data:`~hybridtraj.learned.numpy_rnn.TILE` histories at once, as
 :class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet` does):
