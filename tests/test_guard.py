@@ -158,3 +158,24 @@ def test_guard_errors():
         EnvelopeGuard(inner, KalmanFrontEnd(model="cv"))  # the turn needs the acceleration
     guard = EnvelopeGuard(inner, fe, low=2.0, high=4.0, name="g")
     assert guard.name == "g" and guard.min_samples == inner.min_samples and "low=2.0" in repr(guard)
+
+
+def test_a_checkpoint_the_fused_pass_cannot_run_is_guarded_around_its_blend(tmp_path):
+    from hybridtraj.learned import save_checkpoint
+
+    t, p, fut, _ = _circles(12, 11, loads=(2.5, 3.5), radii=(3.0, 6.0))
+    path = save_checkpoint(tiny_learned_model(t[:8], p[:8], 2, cell="lstm"), tmp_path / "lstm.npz")
+    pred = Predictor.load(path, mirror=True)
+    fc = pred.forecaster
+    assert isinstance(fc, EnvelopeGuard) and isinstance(fc.forecaster, MirrorAveragedForecaster)
+    assert fc.name == "learned+mirror" and pred.method == "learned+mirror"
+    plain = Predictor.load(path, mirror=True, guard=False).forecaster
+    a, b = fc.predict(t, p, fut), plain.predict(t, p, fut)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert np.all(
+        np.trace(a.position_cov[:, -1], axis1=-2, axis2=-1) > np.trace(b.position_cov[:, -1], axis1=-2, axis2=-1)
+    )
+    for ti, pi in zip(T, p[0], strict=True):  # a stream through the guard
+        pred.update(float(ti), pi)
+    streamed = pred.forecast()
+    np.testing.assert_allclose(streamed.position_cov, a.position_cov[0], rtol=1e-5, atol=1e-9)  # (float32 network)
