@@ -36,7 +36,7 @@ from ._jit import kernel_array, njit
 from ._validation import FloatArray, as_float_array, check_name, describe
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
-from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
+from .forecaster import Forecaster, Wrapper, needed_history, pass_frame, reset_forecasters, warm_starts
 from .types import Forecast
 
 __all__ = ["BlendedForecaster", "MirrorAveragedForecaster", "EnsembleForecaster", "mixture"]
@@ -155,7 +155,7 @@ class BlendedForecaster:
 MIRRORS = {"y": (1.0, -1.0, 1.0), "z": (1.0, 1.0, -1.0), "yz": (1.0, -1.0, -1.0)}
 
 
-class MirrorAveragedForecaster:
+class MirrorAveragedForecaster(Wrapper):
     """A forecaster averaged over reflections of its input: the mean of its forecast of the histories and
     of its forecasts of the mirrored histories, each mirrored back.
 
@@ -223,16 +223,6 @@ class MirrorAveragedForecaster:
     def min_samples(self) -> int:
         """The forecaster's minimum history length."""
         return int(self.forecaster.min_samples)
-
-    @property
-    def min_history(self) -> float | None:
-        """Seconds of history the forecaster's fit needs (None: it fits no window)."""
-        return needed_history(self.forecaster)
-
-    @property
-    def warm_starts(self) -> bool:
-        """Whether the forecaster starts from its previous solution (see ``forecaster.warm_starts``)."""
-        return warm_starts(self.forecaster)
 
     def __repr__(self) -> str:
         return f"MirrorAveragedForecaster({self.forecaster!r}, mirrors={self.mirrors!r})"

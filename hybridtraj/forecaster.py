@@ -80,3 +80,20 @@ def reset_forecasters(*forecasters: object) -> None:
         reset = getattr(f, "reset", None)
         if callable(reset):
             reset()
+
+
+class Wrapper:
+    """What a forecaster that wraps one other (``self.forecaster``) reports of it to the Predictor: the history
+    its fit needs and whether it warm-starts (the mirror average, the envelope's guard)."""
+
+    forecaster: Forecaster
+
+    @property
+    def min_history(self) -> float | None:
+        """Seconds of history the forecaster's fit needs (None: it fits no window)."""
+        return needed_history(self.forecaster)
+
+    @property
+    def warm_starts(self) -> bool:
+        """Whether the forecaster starts from its previous solution (see ``forecaster.warm_starts``)."""
+        return warm_starts(self.forecaster)

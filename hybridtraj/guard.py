@@ -38,7 +38,7 @@ from .blend import _member
 from .estimators import KalmanFrontEnd
 from .estimators.sharing import shared_passes
 from .exceptions import ValidationError
-from .forecaster import Forecaster, needed_history, pass_frame, reset_forecasters, warm_starts
+from .forecaster import Forecaster, Wrapper, pass_frame, reset_forecasters
 from .types import Forecast
 
 __all__ = ["ENVELOPE_HIGH", "ENVELOPE_LOW", "ENVELOPE_STEPS", "EnvelopeGuard", "guard_weight", "sustained_acceleration"]
@@ -84,7 +84,7 @@ def check_envelope(low: object, high: object) -> tuple[float, float]:
     return lo, hi
 
 
-class EnvelopeGuard:
+class EnvelopeGuard(Wrapper):
     """A forecaster whose covariance widens to cover the coordinated turn where a history's sustained
     acceleration passes the training envelope (see the module docstring); its means are the forecaster's.
 
@@ -136,16 +136,6 @@ class EnvelopeGuard:
     def min_samples(self) -> int:
         """The larger of the forecaster's and the coordinated turn's minimum history lengths."""
         return max(int(self.forecaster.min_samples), int(self.turn.min_samples))
-
-    @property
-    def min_history(self) -> float | None:
-        """Seconds of history the forecaster's fit needs (None: it fits no window)."""
-        return needed_history(self.forecaster)
-
-    @property
-    def warm_starts(self) -> bool:
-        """Whether the forecaster starts from its previous solution (see ``forecaster.warm_starts``)."""
-        return warm_starts(self.forecaster)
 
     def __repr__(self) -> str:
         return f"EnvelopeGuard(forecaster={self.forecaster!r}, low={self.low!r}, high={self.high!r})"
