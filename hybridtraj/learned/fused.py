@@ -111,8 +111,9 @@ class FusedForecaster:
         the forecaster (:mod:`hybridtraj.guard`, with its default bounds), in the same pass.
 
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
-    KinematicForecaster("cv", frontend), anchor=anchor)`` returns for histories in their last sample's frame (see the
-    module docstring); the modular forecasters are kept as ``primary`` and ``fallback`` for inspection.
+    KinematicForecaster("cv", frontend), anchor=anchor)`` returns (with ``guard``, wrapped in
+    ``EnvelopeGuard(..., frontend)``) for histories in their last sample's frame (see the module docstring); the
+    modular forecasters are kept as ``primary`` and ``fallback`` for inspection.
     The front end's settings are read at every forecast, as the modular forecasters read them (the kernel
     takes them as numbers, refreshed when one changed): a new ``max_gap``, gate or ``min_outlier`` takes
     effect; a change the fused pass cannot run (a ``noise_std`` given, another motion model or a fixed
