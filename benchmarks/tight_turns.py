@@ -10,10 +10,11 @@ briefly, in single turns and brakes: a sustained turn of 2-3 g, more than a thir
 forecast's second, is beyond them, and there the network's variance head says too little: the guard widens
 the ellipsoid there to cover the coordinated turn as well, keeping the mean.
 
-``--envelope`` prints, first, the guard's statistic (the sustained acceleration: the smallest size of the
-front end's smoothed acceleration over the last second of a history) over the windows of 90 simulated flights
-of the shipped model's mix (seed 777, which trained nothing), of the recorded dev flights (where they are
-present) and of the circles, at 0, 0.05 and 0.2 m of noise: where the guard's bounds come from.
+``--envelope`` prints, first, the guard's statistics (the sustained acceleration and speed: the smallest sizes
+of the front end's smoothed acceleration and velocity over the last second of a history) over the windows of
+90 simulated flights of the shipped model's mix (seed 777, which trained nothing), of the recorded dev flights
+(where they are present) and of the circles, at 0, 0.05 and 0.2 m of noise: where the guard's bounds come
+from.
 
     python benchmarks/tight_turns.py [--model a.npz,b.npz] [--histories 200] [--envelope]
 """
@@ -34,7 +35,7 @@ from _args import description, existing_files, positive_int  # noqa: E402
 
 from hybridtraj import Predictor  # noqa: E402
 from hybridtraj.estimators import KalmanFrontEnd  # noqa: E402
-from hybridtraj.guard import ENVELOPE_HIGH, ENVELOPE_LOW, sustained_acceleration  # noqa: E402
+from hybridtraj.guard import ACCELERATION_ENVELOPE, SPEED_ENVELOPE, sustained_acceleration, sustained_speed  # noqa: E402
 
 LOADS = (0.5, 1.0, 1.5, 2.0, 3.0)
 RADIUS = 5.0
@@ -90,25 +91,31 @@ def envelope(histories: int) -> None:
     recorded = sorted(DEV_FLIGHTS.glob("*.csv")) if DEV_FLIGHTS.is_dir() else []
     if recorded:
         sets["recorded dev flights"] = [load_flight(f, family=flight_family(f)) for f in recorded]
-    print(f"sustained acceleration (m/s^2); the guard acts above {ENVELOPE_LOW:g}, fully from {ENVELOPE_HIGH:g}")
-    print(f"{'windows':<28}{'noise':>6}{'count':>7}{'p50':>7}{'p99':>7}{'p99.9':>7}{'max':>7}   above {ENVELOPE_LOW:g}")
+    lo_a, hi_a = ACCELERATION_ENVELOPE
+    lo_v, hi_v = SPEED_ENVELOPE
+    print(f"sustained acceleration (m/s^2; the guard widens the covariance from {lo_a:g}, fully from {hi_a:g}) and")
+    print(f"sustained speed (m/s; the guard falls back on ct from {lo_v:g}, fully from {hi_v:g})")
+    head = "".join(f"{h:>7}" for h in ("p50", "p99", "p99.9", "max"))
+    print(f"{'windows':<28}{'noise':>6}{'count':>7}   acceleration:{head}  above   speed:{head}  above")
     for noise in (0.0, 0.05, 0.2):
-        rows = {}
+        rows: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
         for name, tracks in sets.items():
-            s = []
+            rows[name] = ([], [])
             for i, tr in enumerate(tracks):
                 win, cw = flight_windows(tr, InputCorruption(noise_std=noise), seed=i, stride=5)
                 if len(win):
-                    s.append(sustained_acceleration(fe, cw.hist_t, cw.hist_p))
-            rows[name] = np.concatenate(s)
+                    rows[name][0].append(sustained_acceleration(fe, cw.hist_t, cw.hist_p))
+                    rows[name][1].append(sustained_speed(fe, cw.hist_t, cw.hist_p))
         for g in LOADS[-3:]:
-            rows[f"circles at {g:g} g"] = sustained_acceleration(fe, *_circle_histories(g, histories, noise))
-        for name, s in rows.items():
-            q = np.percentile(s, [50, 99, 99.9])
-            print(
-                f"{name:<28}{noise:>6g}{s.size:>7}" + "".join(f"{x:>7.1f}" for x in (*q, s.max()))
-                + f"   {100 * np.mean(s > ENVELOPE_LOW):6.2f}%"
-            )  # fmt: skip
+            ht, hp = _circle_histories(g, histories, noise)
+            rows[f"circles at {g:g} g"] = ([sustained_acceleration(fe, ht, hp)], [sustained_speed(fe, ht, hp)])
+        for name, (acc, speed) in rows.items():
+            a, v = np.concatenate(acc), np.concatenate(speed)
+            cells = ""
+            for x, lo in ((a, lo_a), (v, lo_v)):
+                cells += "".join(f"{q:>7.1f}" for q in (*np.percentile(x, [50, 99, 99.9]), x.max()))
+                cells += f" {100 * np.mean(x > lo):6.2f}%" + " " * 9
+            print(f"{name:<28}{noise:>6g}{a.size:>7}" + " " * 16 + cells.rstrip())
     print()
 
 

@@ -1,31 +1,41 @@
-"""The training envelope's guard: where a history lies beyond the motion the network was trained on, its
-forecast's covariance widens to cover the coordinated turn's forecast as well.
+"""The training envelope's guard: where a history lies beyond the motion the network was trained on, the
+forecast leans on the coordinated turn.
 
-A network is only as sure as its training flights allow, and its variance head cannot know what it never
-saw. The shipped model's training flights never turn hard for long (README, "Known limitations"): on a 5 m
-circle at 2 or 3 g its 95% ellipsoid 1 s ahead held the truth in 81% and 0.5% of histories
-(``benchmarks/tight_turns.py``), with an error near the physics' (1.20 m at 2 g against the coordinated
-turn's 1.44 m, 2.61 m at 3 g against 2.14 m). The guard measures how
-far outside the envelope a history is, by its **sustained acceleration**
+A network is only as good as its training flights allow, and its variance head cannot know what it never
+saw. Two ways out of the shipped model's envelope are measured:
 
-    S = min over the last second (11 points of the 0.1 s grid) of |a_smoothed|,
+- **sustained hard turns**: its training flights never turn hard for long (README, "Known limitations"). On a
+  5 m circle at 2 or 3 g its 95% ellipsoid 1 s ahead held the truth in 81% and 0.5% of histories
+  (``benchmarks/tight_turns.py``), with an error near the physics' (1.20 m at 2 g against the coordinated
+  turn's 1.44 m, 2.61 m at 3 g against 2.14 m);
+- **speed**: its fastest steady flight is the cruise legs, at 3-20 m/s. At 40 and 60 m/s it falls behind on
+  a straight line (0.49 and 1.62 m of error 1 s ahead, where ``cv`` gives 0.23 m) and on 1 g arcs (2.58 and
+  3.33 m, ``ct`` 0.43 and 0.38 m; ``benchmarks/fast_flight.py``).
 
-the smallest size of the front end's smoothed acceleration over the last second: a sustained turn or brake
-keeps it high, a single jolt or a glitch of a logged track (one grid point) does not. Above ``low`` it mixes the
-forecast with the coordinated turn (``KinematicForecaster("ct")``, which flies a turn as a turn), with a
-weight g rising linearly from 0 at ``low`` to 1 at ``high``, keeping the forecast's mean and reporting the
-mixture's second moment about it (as ``BlendedForecaster(anchor=True)`` does):
+The guard measures a history's **sustained acceleration** and **sustained speed**, the smallest sizes of the
+front end's smoothed acceleration and velocity over the last second (11 points of the 0.1 s grid): a
+sustained turn or a steady fast flight keeps them high, a single jolt or a glitch of a logged track does not.
+Each gives a weight rising linearly from 0 to 1 between the bounds of its envelope
+(:data:`ACCELERATION_ENVELOPE`, :data:`SPEED_ENVELOPE`), and the forecast (p1, C1) is mixed with the
+coordinated turn's (``KinematicForecaster("ct")``, which flies a turn as a turn and a line as a line),
+(p_ct, C_ct), d = p_ct - p1: the turn's share of the covariance is the larger weight, g, and its share of the
+mean the speed's, g_v,
 
-    p = p1,      C = (1 - g) C1 + g (C_ct + (p_ct - p1)(p_ct - p1)^T).
+    p = p1 + g_v d,      C = (1 - g) C1 + g C_ct + ((1 - g) g_v^2 + g (1 - g_v)^2) d d^T,
 
-The mean never moves: where the network is outside what it knows, its covariance becomes the mixture's, whose
-ellipsoid covers both forecasts however far they part. The bounds come from the training flights (``python
-benchmarks/tight_turns.py --envelope`` prints S over them): on 90 simulated flights of the shipped model's mix
-(seed 777, which trained nothing; 4,860 windows at each of 0, 0.05 and 0.2 m of noise) S never reaches 11.1
-m/s^2 (99.9th percentile 9.3-9.8); on the recorded dev flights (4,028 windows) its 99.9th percentile is
-9.2-10.2 m/s^2 and it passes :data:`ENVELOPE_LOW` = 12 m/s^2 in one window at 0.05 m and one at 0.2 m (at most
-14.1), so the guard leaves the README's figures there unchanged; on 5 m circles at 2 g it is 16-19 m/s^2
-behind 5 cm of noise, at 3 g 24-28.
+the second moment about p of the mixture with weights (1 - g, g). Beyond the acceleration envelope alone
+(g_v = 0) the mean stays the network's and C = (1 - g) C1 + g (C_ct + d d^T), as
+``BlendedForecaster(anchor=True)`` mixes: the network's mean is as good as the turn's there, only its
+ellipsoid is not. Beyond the speed envelope the turn carries the forecast: the network extrapolates its
+inputs past anything it was trained on.
+
+The bounds come from the training flights (``python benchmarks/tight_turns.py --envelope`` prints both over
+them): on 90 simulated flights of the shipped model's mix (seed 777, which trained nothing; 4,860 windows at
+each of 0, 0.05 and 0.2 m of noise) the sustained acceleration never reaches 11.1 m/s^2 (99.9th percentile
+9.3-9.8) and the sustained speed 19.7 m/s (21.6 m/s on 200 flights); on the recorded dev flights (4,028
+windows) the acceleration's 99.9th percentile is 9.2-10.2 m/s^2 and it passes 12 m/s^2 in one window at 0.05
+m and one at 0.2 m (at most 14.1), and the speed stays below 11.3 m/s, so the guard leaves the README's figures
+there unchanged; on 5 m circles at 2 g the acceleration is 16-19 m/s^2 behind 5 cm of noise, at 3 g 24-28.
 """
 
 from __future__ import annotations
@@ -41,63 +51,97 @@ from .exceptions import ValidationError
 from .forecaster import Forecaster, Wrapper, pass_frame, reset_forecasters
 from .types import Forecast
 
-__all__ = ["ENVELOPE_HIGH", "ENVELOPE_LOW", "ENVELOPE_STEPS", "EnvelopeGuard", "guard_weight", "sustained_acceleration"]
+__all__ = [
+    "ACCELERATION_ENVELOPE",
+    "ENVELOPE_STEPS",
+    "SPEED_ENVELOPE",
+    "EnvelopeGuard",
+    "guard_weight",
+    "sustained_acceleration",
+    "sustained_speed",
+]
 
-#: Sustained acceleration (m/s^2) above which the guard starts to widen the covariance: above every window of
-#: the shipped model's simulated mix measured (at most 11.0 m/s^2; see the module docstring).
-ENVELOPE_LOW = 12.0
-#: Sustained acceleration (m/s^2) from which the coordinated turn has the full weight: 1.5 times
-#: :data:`ENVELOPE_LOW` (a level turn at 1.8 g).
-ENVELOPE_HIGH = 18.0
-#: Points of the 0.1 s grid, the last second of the history, over which the sustained acceleration is the
-#: smallest size of the smoothed acceleration.
+#: Sustained accelerations (m/s^2) between which the coordinated turn's share of the covariance rises from 0
+#: to 1: from above every window of the shipped model's simulated mix measured (at most 11.0 m/s^2; see the
+#: module docstring) to 1.5 times that bound (a level turn at 1.8 g).
+ACCELERATION_ENVELOPE = (12.0, 18.0)
+#: Sustained speeds (m/s) between which the forecast falls back on the coordinated turn, mean and covariance:
+#: from above every window of the shipped model's simulated mix measured (at most 21.6 m/s, its cruise legs)
+#: to 1.5 times that bound.
+SPEED_ENVELOPE = (24.0, 36.0)
+#: Points of the 0.1 s grid, the last second of the history, over which the sustained acceleration and speed
+#: are the smallest sizes of the smoothed acceleration and velocity.
 ENVELOPE_STEPS = 11
 #: The grid's spacing (s): the learned features' (``hybridtraj.learned.features.STEP``).
 _STEP = 0.1
 
 
+def _last_second(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray) -> FloatArray:
+    """``frontend``'s smoothed states (B, 11, 3, n) on the 0.1 s grid of each history's last second."""
+    grid = times[:, -1:] - _STEP * np.arange(ENVELOPE_STEPS - 1, -1, -1)[None, :]
+    return frontend.smooth_at(times, positions, grid)[0]
+
+
 def sustained_acceleration(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray) -> FloatArray:
-    """The sustained acceleration S (m/s^2) of B histories, times (B, N) and positions (B, N, 3): the smallest
+    """The sustained acceleration (m/s^2) of B histories, times (B, N) and positions (B, N, 3): the smallest
     size of ``frontend``'s smoothed acceleration on the 0.1 s grid of the last second, (B,) (see the module
     docstring). A front end without an acceleration state (``model="cv"``) gives 0."""
-    grid = times[:, -1:] - _STEP * np.arange(ENVELOPE_STEPS - 1, -1, -1)[None, :]
-    mean, _ = frontend.smooth_at(times, positions, grid)
+    mean = _last_second(frontend, times, positions)
     if mean.shape[-1] < 3:
         return np.zeros(times.shape[0])
     return np.linalg.norm(mean[..., 2], axis=-1).min(axis=1)
 
 
-def guard_weight(s: FloatArray, low: float = ENVELOPE_LOW, high: float = ENVELOPE_HIGH) -> FloatArray:
-    """The coordinated turn's weight g for sustained accelerations ``s``: 0 up to ``low``, rising linearly
-    to 1 at ``high``, 1 beyond."""
+def sustained_speed(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray) -> FloatArray:
+    """The sustained speed (m/s) of B histories: the smallest size of ``frontend``'s smoothed velocity on the
+    0.1 s grid of the last second, (B,)."""
+    return np.linalg.norm(_last_second(frontend, times, positions)[..., 1], axis=-1).min(axis=1)
+
+
+def guard_weight(s: FloatArray, envelope: tuple[float, float] = ACCELERATION_ENVELOPE) -> FloatArray:
+    """The coordinated turn's weight for sustained values ``s``: 0 up to ``envelope[0]``, rising linearly to 1 at
+    ``envelope[1]``, 1 beyond."""
+    low, high = envelope
     return np.clip((np.asarray(s, dtype=np.float64) - low) / (high - low), 0.0, 1.0)
 
 
-def check_envelope(low: object, high: object) -> tuple[float, float]:
-    """``low`` and ``high`` as floats, finite, positive and in order, or a ValidationError naming them."""
-    lo = check_positive("low", low)
-    hi = check_positive("high", high)
+def check_envelope(name: str, envelope: object) -> tuple[float, float]:
+    """``envelope`` as a (low, high) pair of positive finite floats with high > low, or an error naming it."""
+    if not isinstance(envelope, (tuple, list)) or len(envelope) != 2:
+        raise ValidationError(f"{name} must be a (low, high) pair of positive numbers; got {describe(envelope)}")
+    lo = check_positive(f"{name}[0]", envelope[0])
+    hi = check_positive(f"{name}[1]", envelope[1])
     if not hi > lo:
-        raise ValidationError(
-            f"high must be above low (sustained accelerations, m/s^2); got low={low!r}, high={high!r}"
-        )
+        raise ValidationError(f"{name} must be a (low, high) pair with high > low; got {tuple(envelope)!r}")
     return lo, hi
 
 
+def mix_coefficient(g: FloatArray, g_mean: FloatArray) -> FloatArray:
+    """The coefficient c of d d^T in the second moment, about p1 + g_mean d, of the mixture of (p1, C1) and
+    (p2, C2) = (p1 + d, C2) with weights 1 - g and g: C = (1 - g) C1 + g C2 + c d d^T, c = (1 - g) g_mean^2 +
+    g (1 - g_mean)^2 (g (1 - g) where the mean is the mixture's, g_mean = g; g where it is p1, g_mean = 0)."""
+    return (1.0 - g) * g_mean**2 + g * (1.0 - g_mean) ** 2
+
+
 class EnvelopeGuard(Wrapper):
-    """A forecaster whose covariance widens to cover the coordinated turn where a history's sustained
-    acceleration passes the training envelope (see the module docstring); its means are the forecaster's.
+    """A forecaster that leans on the coordinated turn where a history passes the training envelope (see the
+    module docstring): beyond its sustained acceleration the covariance widens to cover the turn's forecast,
+    the mean kept; beyond its sustained speed the turn carries the forecast, mean and covariance.
 
     Parameters
     ----------
     forecaster : Forecaster
         The guarded forecaster (a learned model, alone or blended); it must return a covariance.
     frontend : KalmanFrontEnd or None
-        The front end the sustained acceleration and the coordinated turn are computed behind (the
+        The front end the sustained acceleration and speed and the coordinated turn are computed behind (the
         forecaster's, so that inside one forecast its passes are shared); by default ``KalmanFrontEnd()``. It
         must have an acceleration state (``model="ca"``).
-    low, high : float
-        The sustained accelerations (m/s^2) where the turn's weight starts to rise and where it reaches 1.
+    acceleration : (float, float)
+        The sustained accelerations (m/s^2) where the turn's share of the covariance starts to rise and where
+        it reaches 1.
+    speed : (float, float)
+        The sustained speeds (m/s) where the turn's share of the mean and the covariance starts to rise and
+        where it reaches 1.
     name : str or None
         Method name in tables; None keeps the forecaster's.
 
@@ -109,8 +153,8 @@ class EnvelopeGuard(Wrapper):
         self,
         forecaster: Forecaster,
         frontend: KalmanFrontEnd | None = None,
-        low: float = ENVELOPE_LOW,
-        high: float = ENVELOPE_HIGH,
+        acceleration: tuple[float, float] = ACCELERATION_ENVELOPE,
+        speed: tuple[float, float] = SPEED_ENVELOPE,
         name: str | None = None,
     ) -> None:
         if not isinstance(forecaster, Forecaster):
@@ -120,7 +164,8 @@ class EnvelopeGuard(Wrapper):
             raise TypeError(f"frontend must be a KalmanFrontEnd or None; got {describe(frontend)}")
         self.forecaster = forecaster
         self.frontend = fe
-        self.low, self.high = check_envelope(low, high)
+        self.acceleration = check_envelope("acceleration", acceleration)
+        self.speed = check_envelope("speed", speed)
         self.turn = KinematicForecaster("ct", fe)  # refuses a front end without an acceleration state
         self.name = check_name(forecaster.name if name is None else name)
 
@@ -138,20 +183,36 @@ class EnvelopeGuard(Wrapper):
         return max(int(self.forecaster.min_samples), int(self.turn.min_samples))
 
     def __repr__(self) -> str:
-        return f"EnvelopeGuard(forecaster={self.forecaster!r}, low={self.low!r}, high={self.high!r})"
+        return (
+            f"EnvelopeGuard(forecaster={self.forecaster!r}, acceleration={self.acceleration!r}, speed={self.speed!r})"
+        )
+
+    def weights(self, times: FloatArray, positions: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The turn's share of the covariance and of the mean, (B,) each, for histories times (B, N) and
+        positions (B, N, 3)."""
+        mean = _last_second(self.frontend, times, positions)
+        g_speed = guard_weight(np.linalg.norm(mean[..., 1], axis=-1).min(axis=1), self.speed)
+        g_acc = guard_weight(np.linalg.norm(mean[..., 2], axis=-1).min(axis=1), self.acceleration)
+        return np.maximum(g_acc, g_speed), g_speed
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`)."""
         with shared_passes():  # the noise estimate and the density, once for the forecaster and the guard
             f = _member(self.forecaster.predict(times, positions, future_times), future_times, "forecaster")
-            g = guard_weight(sustained_acceleration(self.frontend, times, positions), self.low, self.high)
+            g, g_mean = self.weights(times, positions)
             rows = np.flatnonzero(g > 0.0)
-            cov = np.array(f.position_cov, dtype=np.float64)
             if rows.size:  # the turn only where the guard acts (rare within the envelope)
                 b = self.turn.predict(times[rows], positions[rows], future_times[rows])
+        pos = np.array(f.positions, dtype=np.float64)
+        vel = np.array(f.velocities, dtype=np.float64)
+        cov = np.array(f.position_cov, dtype=np.float64)
         if rows.size:
             assert b.position_cov is not None  # a KinematicForecaster's forecast has one
-            d = b.positions - f.positions[rows]
-            gr = g[rows][:, None, None, None]
-            cov[rows] = (1.0 - gr) * cov[rows] + gr * (b.position_cov + d[..., :, None] * d[..., None, :])
-        return Forecast(future_times, f.positions, f.velocities, cov, self.name)
+            d = b.positions - pos[rows]
+            gr, gm = g[rows][:, None, None], g_mean[rows][:, None, None]
+            c = mix_coefficient(gr, gm)[..., None]
+            cov[rows] = (1.0 - gr[..., None]) * cov[rows] + gr[..., None] * b.position_cov
+            cov[rows] += c * d[..., :, None] * d[..., None, :]
+            pos[rows] += gm * d
+            vel[rows] += gm * (b.velocities - vel[rows])
+        return Forecast(future_times, pos, vel, cov, self.name)

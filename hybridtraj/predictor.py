@@ -242,12 +242,13 @@ class Predictor:
         model runs the mirror image in its fused pass: 15-50% more per streaming forecast, depending on
         the machine, 20-45% less batch throughput), so it is not the default.
 
-        ``guard`` (on by default with a fallback) keeps the forecast's mean and widens its covariance to cover the
-        coordinated turn's forecast as well where the history's sustained acceleration (the smallest size of
-        the smoothed acceleration over its last second) passes the envelope of the training flights, 12-18
-        m/s^2 (:class:`~hybridtraj.guard.EnvelopeGuard`): on sustained 2-3 g turns, which the training flights
-        never fly, the network's own ellipsoid is far too small. Within the envelope, where every recorded dev
-        flight stays, it changes nothing.
+        ``guard`` (on by default with a fallback) leans on the coordinated turn's forecast beyond the envelope of
+        the training flights (:class:`~hybridtraj.guard.EnvelopeGuard`): where the history's sustained
+        acceleration (the smallest size of the smoothed acceleration over its last second) passes 12-18 m/s^2,
+        the covariance widens to cover the turn's forecast, the mean kept (on sustained 2-3 g turns, which the
+        training flights never fly, the network's own ellipsoid is far too small); where its sustained speed
+        passes 24-36 m/s, the turn carries the mean too (the network extrapolates badly there). Within the
+        envelope, where every recorded dev flight stays, it changes nothing.
 
         ``ensemble=True`` (with no ``path``) loads the shipped ensemble: the default model and the networks
         shipped beside it, trained apart (other seeds, other mixes of simulated flight), their forecasts
@@ -284,9 +285,9 @@ class Predictor:
             With ``fallback="cv"``: None or True keeps the network's mean and widens the covariance to
             cover both forecasts; False blends the means too. True needs ``fallback="cv"``.
         guard : bool or None
-            Widen the covariance to cover the coordinated turn where a history's sustained acceleration is
-            beyond the training flights' (:class:`~hybridtraj.guard.EnvelopeGuard`; see above). None: on with
-            a fallback, off for the network alone.
+            Lean on the coordinated turn where a history's sustained acceleration or speed is beyond the
+            training flights' (:class:`~hybridtraj.guard.EnvelopeGuard`; see above). None: on with a fallback,
+            off for the network alone.
 
         Returns
         -------

@@ -12,7 +12,15 @@ from hybridtraj import Predictor, ValidationError
 from hybridtraj.baselines import KinematicForecaster
 from hybridtraj.blend import BlendedForecaster, MirrorAveragedForecaster
 from hybridtraj.estimators import KalmanFrontEnd
-from hybridtraj.guard import ENVELOPE_HIGH, ENVELOPE_LOW, EnvelopeGuard, guard_weight, sustained_acceleration
+from hybridtraj.guard import (
+    ACCELERATION_ENVELOPE,
+    SPEED_ENVELOPE,
+    EnvelopeGuard,
+    guard_weight,
+    mix_coefficient,
+    sustained_acceleration,
+    sustained_speed,
+)
 from hybridtraj.learned import LearnedForecaster, default_model_path
 from hybridtraj.learned.checkpoint import load_checkpoint
 from hybridtraj.learned.fused import FusedForecaster
@@ -41,6 +49,32 @@ def _circles(B: int, seed: int, noise: float = 0.05, loads=(0.5, 3.5), radii=(1.
     return np.broadcast_to(T, (B, T.size)).copy(), p, np.broadcast_to(FUT, (B, FUT.size)).copy(), truth
 
 
+LOW, HIGH = ACCELERATION_ENVELOPE
+
+
+def _fast(B: int, seed: int, noise: float = 0.05, speeds=(15.0, 50.0)):
+    """B noisy histories of lines and 1 g level arcs (alternately) at speeds drawn uniform in the range."""
+    rng = np.random.default_rng(seed)
+    out_p, out_truth = [], []
+    for b in range(B):
+        v = rng.uniform(*speeds)
+        if b % 2:
+            r = v**2 / 9.81
+            ph = rng.uniform(0, 2 * np.pi)
+            traj = [_circle(1.0, r, ph, s) for s in (T, FUT)]
+        else:
+            u = np.array([np.cos(ph := rng.uniform(0, 2 * np.pi)), np.sin(ph), 0.1])
+            traj = [v * s[:, None] * u for s in (T, FUT)]
+        out_p.append(traj[0] + rng.normal(0.0, noise, (T.size, 3)))
+        out_truth.append(traj[1])
+    return (
+        np.broadcast_to(T, (B, T.size)).copy(),
+        np.stack(out_p),
+        np.broadcast_to(FUT, (B, FUT.size)).copy(),
+        np.stack(out_truth),
+    )
+
+
 def test_the_sustained_acceleration_of_a_turn_a_line_and_a_jolt():
     fe = KalmanFrontEnd()
     t = np.broadcast_to(T, (1, T.size)).copy()
@@ -52,16 +86,29 @@ def test_the_sustained_acceleration_of_a_turn_a_line_and_a_jolt():
     jolt = line.copy()
     jolt[15] += [0.0, 0.4, 0.0]  # one sample 0.4 m off: a brief acceleration, not a sustained one
     smoothed = fe.smooth_at(t, jolt[None], t)[0][0, :, :, 2]
-    assert np.linalg.norm(smoothed, axis=-1).max() > ENVELOPE_HIGH  # the jolt itself reads as more than 2 g
-    assert sustained_acceleration(fe, t, jolt[None])[0] < ENVELOPE_LOW / 2
+    assert np.linalg.norm(smoothed, axis=-1).max() > HIGH  # the jolt itself reads as more than 2 g
+    assert sustained_acceleration(fe, t, jolt[None])[0] < LOW / 2
+    assert sustained_speed(fe, t, line[None])[0] == pytest.approx(np.hypot(12.0, 3.0), rel=1e-3)
+    assert sustained_speed(fe, t, _circle(2.0, 5.0, 0.3)[None])[0] == pytest.approx(np.sqrt(2 * 9.81 * 5), rel=0.03)
     # a front end without an acceleration state has none
     assert sustained_acceleration(KalmanFrontEnd(model="cv"), t, _circle(3.0, 2.0, 0.3)[None])[0] == 0.0
 
 
 def test_the_weight_rises_linearly_between_the_bounds():
-    s = np.array([0.0, ENVELOPE_LOW, 0.5 * (ENVELOPE_LOW + ENVELOPE_HIGH), ENVELOPE_HIGH, 1e3])
+    s = np.array([0.0, LOW, 0.5 * (LOW + HIGH), HIGH, 1e3])
     np.testing.assert_allclose(guard_weight(s), [0.0, 0.0, 0.5, 1.0, 1.0])
-    np.testing.assert_allclose(guard_weight([3.0], 2.0, 6.0), [0.25])
+    np.testing.assert_allclose(guard_weight([3.0], (2.0, 6.0)), [0.25])
+    np.testing.assert_allclose(guard_weight([30.0], SPEED_ENVELOPE), [0.5])
+
+
+def test_the_mixtures_second_moment_about_the_reported_mean():
+    """c d d^T of mix_coefficient is the second moment of the two-component mixture about p1 + g_mean d."""
+    rng = np.random.default_rng(4)
+    d = rng.normal(size=3)
+    for g, gm in ((0.3, 0.0), (0.3, 0.3), (1.0, 1.0), (0.7, 0.2), (0.0, 0.0)):
+        p = gm * d  # p1 = 0
+        second = (1 - g) * np.outer(p, p) + g * np.outer(d - p, d - p)
+        np.testing.assert_allclose(mix_coefficient(g, gm) * np.outer(d, d), second, atol=1e-15)
 
 
 def _modular(model, fe: KalmanFrontEnd, mirror: bool = False):
@@ -89,6 +136,7 @@ def test_the_guard_keeps_the_mean_and_covers_sustained_tight_turns():
             assert inside_a.mean() < 0.2 and inside_b.mean() >= 0.9
             # the mixture's second moment: C - (1 - g) C1 = g (C_ct + d d^T) is positive semi-definite
             g = guard_weight(sustained_acceleration(fe, t, p))[:, None, None, None]
+            assert sustained_speed(fe, t, p).max() < SPEED_ENVELOPE[0]  # the mean is the network's
             assert g.min() > 0.5
             assert np.linalg.eigvalsh(b.position_cov - (1 - g) * a.position_cov).min() > -1e-9
             assert np.all(
@@ -105,18 +153,23 @@ def test_the_fused_guard_equals_the_modular_guard(mirror):
     fe = KalmanFrontEnd()
     t, p, fut, _ = _circles(48, 5, noise=0.03)
     model = tiny_learned_model(t[:12], p[:12], 7, frame="heading")
+    tf, pf, ff, _ = _fast(24, 6, noise=0.03, speeds=(15.0, 45.0))
+    t, p, fut = np.concatenate([t, tf]), np.concatenate([p, pf]), np.concatenate([fut, ff])
     modular = EnvelopeGuard(_modular(model, fe, mirror), fe)
     fused = FusedForecaster(model, fe, name="m", mirror=mirror, anchor=True, guard=True)
     unguarded = FusedForecaster(model, fe, name="m", mirror=mirror, anchor=True)
     assert "guard=True" in repr(fused) and "guard" not in repr(unguarded)
-    g = guard_weight(sustained_acceleration(fe, t, p))
+    g, gm = modular.weights(t, p)
     assert (g == 0).sum() >= 5 and ((g > 0) & (g < 1)).sum() >= 5 and (g == 1).sum() >= 5  # every branch
+    assert ((gm > 0) & (gm < 1)).sum() >= 3 and (gm == 1).sum() >= 3  # of the speed's too
     a, b, c = modular.predict(t, p, fut), fused.predict(t, p, fut), unguarded.predict(t, p, fut)
     np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(b.velocities, a.velocities, rtol=0, atol=5e-4)
     scale = np.abs(a.position_cov).max(axis=(-2, -1), keepdims=True)
     bound = np.broadcast_to(1e-3 * np.sqrt(scale) + 1e-5 * scale, a.position_cov.shape)
     np.testing.assert_array_less(np.abs(b.position_cov - a.position_cov), bound)
-    np.testing.assert_array_equal(b.positions, c.positions)
+    np.testing.assert_array_equal(b.positions[gm == 0], c.positions[gm == 0])  # the mean moves with speed only
+    assert np.abs(b.positions - c.positions).max(axis=(1, 2))[gm > 0].min() > 1e-6
     moved = np.abs(b.position_cov - c.position_cov).max(axis=(1, 2, 3)) > 0
     np.testing.assert_array_equal(moved, g > 0)
     for i in (0, int(np.argmax(g))):  # one history alone runs the matrix-vector kernel: the same answer
@@ -150,14 +203,18 @@ def test_guard_errors():
         EnvelopeGuard("default")  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="frontend must be a KalmanFrontEnd or None"):
         EnvelopeGuard(inner, frontend="ca")  # type: ignore[arg-type]
-    with pytest.raises(ValidationError, match=r"high must be above low .*got low=18.0, high=12.0"):
-        EnvelopeGuard(inner, fe, low=18.0, high=12.0)
-    with pytest.raises(ValidationError, match="low must be a positive finite number; got -1"):
-        EnvelopeGuard(inner, fe, low=-1)
+    with pytest.raises(
+        ValidationError, match=r"acceleration must be a \(low, high\) pair with high > low; got \(18.0, 12.0\)"
+    ):
+        EnvelopeGuard(inner, fe, acceleration=(18.0, 12.0))
+    with pytest.raises(ValidationError, match=r"speed\[0\] must be a positive finite number; got -1"):
+        EnvelopeGuard(inner, fe, speed=(-1, 5))
+    with pytest.raises(ValidationError, match="speed must be a .low, high. pair of positive numbers; got"):
+        EnvelopeGuard(inner, fe, speed=30.0)  # type: ignore[arg-type]
     with pytest.raises(ValidationError, match="model='ca'"):
         EnvelopeGuard(inner, KalmanFrontEnd(model="cv"))  # the turn needs the acceleration
-    guard = EnvelopeGuard(inner, fe, low=2.0, high=4.0, name="g")
-    assert guard.name == "g" and guard.min_samples == inner.min_samples and "low=2.0" in repr(guard)
+    guard = EnvelopeGuard(inner, fe, acceleration=(2.0, 4.0), name="g")
+    assert guard.name == "g" and guard.min_samples == inner.min_samples and "acceleration=(2.0, 4.0)" in repr(guard)
 
 
 def test_a_checkpoint_the_fused_pass_cannot_run_is_guarded_around_its_blend(tmp_path):
@@ -179,3 +236,21 @@ def test_a_checkpoint_the_fused_pass_cannot_run_is_guarded_around_its_blend(tmp_
         pred.update(float(ti), pi)
     streamed = pred.forecast()
     np.testing.assert_allclose(streamed.position_cov, a.position_cov[0], rtol=1e-5, atol=1e-9)  # (float32 network)
+
+
+def test_beyond_the_training_speeds_the_turn_carries_the_forecast():
+    """At 40-60 m/s, beyond the training flights' 20 m/s, the guarded default forecasts as ct does, and far
+    better than the network alone on lines and 1 g arcs; within the envelope the mean is the network's."""
+    t, p, fut, truth = _fast(20, 12, speeds=(40.0, 60.0))
+    on, off = Predictor.load().forecaster, Predictor.load(guard=False).forecaster
+    ct = KinematicForecaster("ct", KalmanFrontEnd())
+    a, b, c = on.predict(t, p, fut), off.predict(t, p, fut), ct.predict(t, p, fut)
+    np.testing.assert_allclose(a.positions, c.positions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.position_cov, c.position_cov, rtol=1e-9, atol=1e-12)
+
+    def rmse(f):
+        return np.sqrt(np.sum((f.positions - truth) ** 2, axis=-1).mean(axis=-1)).mean()
+
+    assert rmse(a) < 0.5 * rmse(b)
+    t, p, fut, _ = _fast(10, 13, speeds=(5.0, 20.0))
+    np.testing.assert_array_equal(on.predict(t, p, fut).positions, off.predict(t, p, fut).positions)

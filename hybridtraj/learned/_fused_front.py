@@ -44,7 +44,7 @@ def _unpack(row, mean, cov):
 
 
 #: Length of the context a history's front end hands to its back end (:func:`_front`, :func:`_back`).
-_CTX = 38
+_CTX = 39
 #: Seconds within which a grid point is the sample before it (:func:`_front`'s merge), as in
 #: ``KalmanFrontEnd.smooth_at``: far below any sampling step, far above the rounding of times relative to the
 #: last sample (~1e-16 s for times of seconds; times of 10^9 s, epoch stamps, round to ~1e-7 s and then keep a
@@ -77,7 +77,8 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     filter's packed row at the last sample (18), the seconds since the last (re)start, the velocity's
     variance at the last grid point, 1 where the noise estimate is above the model's training range (0
     otherwise), 1 where a sample accepted by force (a jump) lies within the grid (0 otherwise) and the
-    sustained acceleration over the grid's last second (:func:`~hybridtraj.guard.sustained_acceleration`). ``fe`` =
+    sustained acceleration and speed over the grid's last second (:func:`~hybridtraj.guard.sustained_acceleration`,
+    :func:`~hybridtraj.guard.sustained_speed`). ``fe`` =
     (noise floor, gate, gated, squared min outlier, max gap, responsiveness, the highest noise level of the
     training windows); ``kind`` the index of the feature kind in FEATURE_KINDS. With ``mirror``, also the
     inputs of the history mirrored in the plane y = 0, xn_m (G, F): the same features with their y components
@@ -284,4 +285,5 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
         if mobs[r] and acc[r] == 2 and mt[r] > grid[0] + _COINCIDE:
             jumped = True
     ctx[36] = 1.0 if jumped else 0.0
-    ctx[37] = _sustained(mean, G - ENVELOPE_STEPS)
+    ctx[37] = _sustained(mean, G - ENVELOPE_STEPS, 2)
+    ctx[38] = _sustained(mean, G - ENVELOPE_STEPS, 1)

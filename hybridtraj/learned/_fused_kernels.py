@@ -190,12 +190,12 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, wts, mod
     packed GRU (:class:`~hybridtraj.learned.numpy_rnn.NumpyGRUNet`), ``KH`` its horizon. With ``mirror``
     each history's mirror image runs beside it through the network (two rows per history) and the back
     end, and the two forecasts are averaged (:class:`~hybridtraj.blend.MirrorAveragedForecaster`).
-    ``wts`` = the cv forecast's variance weights (4), the coordinated turn's (4) and the envelope's low and high
-    (:class:`~hybridtraj.guard.EnvelopeGuard`); ``modes`` = (residual on cv, heading frame, mirror, anchor,
-    guard: widen the covariance to cover the coordinated turn beyond the envelope, after the mirror's average);
-    ``alone``: the call forecasts one history (not a
-    slice of a batch), whose network runs the matrix-vector kernel; decided by the caller, so that a batch
-    slice of one row gives the numbers it gives on one core. (The flags travel as one tuple: numba 0.68's
+    ``wts`` = the cv forecast's variance weights (4), the coordinated turn's (4) and the envelopes' bounds, the
+    acceleration's low and high and the speed's (:class:`~hybridtraj.guard.EnvelopeGuard`); ``modes`` =
+    (residual on cv, heading frame, mirror, anchor, guard: lean on the coordinated turn beyond the training
+    envelope, after the mirror's average); ``alone``: the call forecasts one history (not a slice of a batch),
+    whose network runs the matrix-vector kernel; decided by the caller, so that a batch slice of one row gives
+    the numbers it gives on one core. (The flags travel as one tuple: numba 0.68's
     dispatcher keeps ~400 bytes per call of a function of exactly 20 arguments until the garbage collector
     runs; this one has 19.)"""
     residual, heading, mirror, anchor, guard = modes
@@ -259,4 +259,17 @@ def _batch(t, p, fut, fe, kind, net, KH, nm, nmat, ns, white, osc, vsc, wts, mod
                 _unpack(ctx[b, 15:33], ml, Pl)
                 for h in range(Hf):
                     taus[h] = fut[r, h] - ctx[b, 0] - ctx[b, 1]
-                _guard(ctx[b, 37], ml, Pl, ctx[b, 14], taus, ctx[b, 2:5], w_ct, wts[8], wts[9], pos[r], cov[r])
+                _guard(
+                    ctx[b, 37],
+                    ctx[b, 38],
+                    ml,
+                    Pl,
+                    ctx[b, 14],
+                    taus,
+                    ctx[b, 2:5],
+                    w_ct,
+                    wts[8:12],
+                    pos[r],
+                    vel[r],
+                    cov[r],
+                )

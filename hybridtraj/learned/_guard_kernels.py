@@ -19,25 +19,35 @@ _MIN_SPEED2 = float(MIN_TURN_SPEED) ** 2
 
 
 @njit(error_model="numpy")
-def _sustained(mean, first):
-    """The sustained acceleration of a history from its grid states mean (G, 3, 3), the smallest size of the
-    acceleration over the grid points from ``first`` on (:func:`hybridtraj.guard.sustained_acceleration`)."""
+def _sustained(mean, first, i):
+    """The smallest size, over the grid points from ``first`` on, of state ``i`` (1: velocity, 2: acceleration)
+    of a history's grid states mean (G, 3, 3): its sustained speed or acceleration
+    (:func:`hybridtraj.guard.sustained_speed`, :func:`hybridtraj.guard.sustained_acceleration`)."""
     s = math.inf
     for k in range(first, mean.shape[0]):
-        s = min(s, math.sqrt(mean[k, 0, 2] ** 2 + mean[k, 1, 2] ** 2 + mean[k, 2, 2] ** 2))
+        s = min(s, math.sqrt(mean[k, 0, i] ** 2 + mean[k, 1, i] ** 2 + mean[k, 2, i] ** 2))
     return s
 
 
 @njit(error_model="numpy")
-def _guard(s, ml, Pl, q, taus, p_off, w_ct, low, high, pos, cov):
-    """Widen the covariances cov (H, 3, 3) of the forecast pos (H, 3) to cover the coordinated turn where the
-    sustained acceleration ``s`` passes ``low`` (weight rising to 1 at ``high``), in place. The turn runs from
-    the filtered last state, means ml (3, 3) (per axis: position, velocity, acceleration, in the frame offset
-    by p_off) and covariance Pl (3, 3) of one axis, process density q, at the times taus (H,) after it, with
-    the variance weights w_ct (4)."""
-    if not s > low:
+def _ramp(s, low, high):
+    """The turn's weight for a sustained value ``s`` (:func:`hybridtraj.guard.guard_weight`)."""
+    return min(max((s - low) / (high - low), 0.0), 1.0)
+
+
+@njit(error_model="numpy")
+def _guard(s_acc, s_speed, ml, Pl, q, taus, p_off, w_ct, env, pos, vel, cov):
+    """Lean the forecast pos, vel (H, 3), cov (H, 3, 3) on the coordinated turn, in place, where the sustained
+    acceleration ``s_acc`` or speed ``s_speed`` passes its envelope, env = (acceleration low, high, speed low,
+    high) (:class:`hybridtraj.guard.EnvelopeGuard`): the turn's share of the covariance is the larger of the two
+    weights, its share of the mean the speed's. The turn runs from the filtered last state, means ml (3, 3)
+    (per axis: position, velocity, acceleration, in the frame offset by p_off) and covariance Pl (3, 3) of one
+    axis, process density q, at the times taus (H,) after it, with the variance weights w_ct (4)."""
+    gm = _ramp(s_speed, env[2], env[3])
+    g = max(_ramp(s_acc, env[0], env[1]), gm)
+    if not g > 0.0:
         return
-    g = min((s - low) / (high - low), 1.0)
+    mix = (1.0 - g) * gm**2 + g * (1.0 - gm) ** 2  # guard.mix_coefficient
     v = np.empty(3)
     acc = np.empty(3)
     for a in range(3):
@@ -86,6 +96,7 @@ def _guard(s, ml, Pl, q, taus, p_off, w_ct, low, high, pos, cov):
         jerk = q * tau**5 / 20.0
         a_unc = Pl[2, 2] * tau**4 / 4.0
         iso = max(w0 * state + w1 * jerk + w3 * a_unc, 1e-12)
+        cth, sth = math.cos(th), math.sin(th)
         for a in range(3):
             disp = vpar[a] * tau + vperp[a] * sn + kxv[a] * cs
             u[a] = disp - v[a] * tau  # the turn's displacement from the straight line
@@ -93,4 +104,8 @@ def _guard(s, ml, Pl, q, taus, p_off, w_ct, low, high, pos, cov):
         for a in range(3):
             for b in range(3):
                 c_ct = (iso if a == b else 0.0) + w2 * u[a] * u[b]
-                cov[h, a, b] = (1.0 - g) * cov[h, a, b] + g * (c_ct + d[a] * d[b])
+                cov[h, a, b] = (1.0 - g) * cov[h, a, b] + g * c_ct + mix * d[a] * d[b]
+        if gm > 0.0:
+            for a in range(3):
+                pos[h, a] += gm * d[a]
+                vel[h, a] += gm * (vpar[a] + vperp[a] * cth + kxv[a] * sth - vel[h, a])

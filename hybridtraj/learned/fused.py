@@ -47,7 +47,7 @@ from .._validation import FloatArray, check_future_times, check_histories, check
 from ..baselines.kinematic import DEFAULT_WEIGHTS, KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
-from ..guard import ENVELOPE_HIGH, ENVELOPE_LOW
+from ..guard import ACCELERATION_ENVELOPE, SPEED_ENVELOPE
 from ..types import Forecast
 from ._fused_kernels import _batch
 from .features import FEATURE_KINDS, STEP
@@ -106,9 +106,9 @@ class FusedForecaster:
         Keep the network's mean and report the blend's mixture as its second moment about it
         (``BlendedForecaster(..., anchor=True)``).
     guard : bool
-        Widen the covariance to cover the coordinated turn where a history's sustained acceleration passes
-        the training envelope, after the mirror's average: what ``EnvelopeGuard(..., frontend)`` does around
-        the forecaster (:mod:`hybridtraj.guard`, with its default bounds), in the same pass.
+        Lean on the coordinated turn where a history's sustained acceleration or speed passes the training
+        envelope, after the mirror's average: what ``EnvelopeGuard(..., frontend)`` does around the forecaster
+        (:mod:`hybridtraj.guard`, with its default bounds), in the same pass.
 
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
     KinematicForecaster("cv", frontend), anchor=anchor)`` returns (with ``guard``, wrapped in
@@ -169,7 +169,7 @@ class FusedForecaster:
             float(model.output_scale),
             float(model.variance_scale),
             kernel_array(
-                np.concatenate([self.fallback.weights, DEFAULT_WEIGHTS["ct"], [ENVELOPE_LOW, ENVELOPE_HIGH]]),
+                np.concatenate([self.fallback.weights, DEFAULT_WEIGHTS["ct"], ACCELERATION_ENVELOPE, SPEED_ENVELOPE]),
                 np.float64,
             ),
             (bool(c.residual), c.frame == "heading", bool(mirror), bool(anchor), bool(guard)),
