@@ -5,8 +5,8 @@ racing quadrotor reaches 40 m/s and more), 2 s of history at 10 Hz with 5 cm of 
 phases; prints, per speed, the mean per-window RMSE of the 1 s forecast and the share of histories whose truth
 1 s ahead lies inside the forecast's 95% ellipsoid, for the shipped default (with its training envelope's guard,
 ``hybridtraj.guard``, and without), ``cv``, ``ct`` and any checkpoints given. The training flights' steadiest
-fast flight is their cruise legs, at 3-20 m/s (a sustained speed of at most 21.6 m/s on 200 of their flights,
-``python benchmarks/tight_turns.py --envelope``); beyond the envelope the guard falls back on ``ct``, which
+fast flight is their cruise legs, at 3-20 m/s (a sustained speed of at most 19.4 m/s on the noise-free windows
+of 2,000 of their flights: ``hybridtraj.guard``); beyond the envelope the guard falls back on ``ct``, which
 flies a line as a line and an arc as an arc.
 
     python benchmarks/fast_flight.py [--model a.npz,b.npz] [--histories 100]

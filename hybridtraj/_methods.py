@@ -132,7 +132,12 @@ def _load_one(
 
         if fusable(model, frontend):  # the same blend, in one compiled pass (the mirror, too)
             fc = FusedForecaster(
-                model, frontend, name=f"{name}+mirror" if mirror else name, mirror=mirror, anchor=anchor, guard=guard
+                model,
+                frontend,
+                name=f"{name}+mirror" if mirror else name,
+                mirror=mirror,
+                anchor=anchor,
+                guard=guard,
             )
         else:
             fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name, anchor=anchor)

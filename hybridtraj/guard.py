@@ -29,13 +29,18 @@ the second moment about p of the mixture with weights (1 - g, g). Beyond the acc
 ellipsoid is not. Beyond the speed envelope the turn carries the forecast: the network extrapolates its
 inputs past anything it was trained on.
 
-The bounds come from the training flights (``python benchmarks/tight_turns.py --envelope`` prints both over
-them): on 90 simulated flights of the shipped model's mix (seed 777, which trained nothing; 4,860 windows at
-each of 0, 0.05 and 0.2 m of noise) the sustained acceleration never reaches 11.1 m/s^2 (99.9th percentile
-9.3-9.8) and the sustained speed 19.7 m/s (21.6 m/s on 200 flights); on the recorded dev flights (4,028
-windows) the acceleration's 99.9th percentile is 9.2-10.2 m/s^2 and it passes 12 m/s^2 in one window at 0.05
-m and one at 0.2 m (at most 14.1), and the speed stays below 11.3 m/s, so the guard leaves the README's figures
-there unchanged; on 5 m circles at 2 g the acceleration is 16-19 m/s^2 behind 5 cm of noise, at 3 g 24-28.
+The bounds come from the shipped recipe's training windows (the 184,000 windows of its first 2,000 flights,
+seed 0, noise and stamp errors as in training; :func:`envelope_statistics`, which training now records): their
+sustained acceleration has a 99.9th percentile of 11.5 m/s^2 (11.0 on the noise-free ones) and a 99.99th of
+15.4, so beyond 12 m/s^2 lie a few windows in ten thousand, too few to teach the variance head (unguarded, 5 m
+circles at 2 g get 81% coverage); their sustained speed stays below 19.4 m/s on the noise-free windows (the
+cruise legs, at 3-20 m/s; 99.9th percentile 17.5), so 24 m/s is a quarter beyond the fastest. ``python
+benchmarks/tight_turns.py --envelope`` prints both statistics over 90 simulated flights of the mix (seed 777,
+which trained nothing), the recorded dev flights and the circles: on the recorded flights (4,028 windows at each
+of 0, 0.05 and 0.2 m of noise) the acceleration's 99.9th percentile is 9.2-10.2 m/s^2 and it passes 12 m/s^2 in
+one window at 0.05 m and one at 0.2 m (at most 14.1), and the speed stays below 11.3 m/s, so the guard leaves the
+README's figures there unchanged; on 5 m circles at 2 g the acceleration is 16-19 m/s^2 behind 5 cm of noise,
+at 3 g 24-28.
 """
 
 from __future__ import annotations
@@ -56,18 +61,19 @@ __all__ = [
     "ENVELOPE_STEPS",
     "SPEED_ENVELOPE",
     "EnvelopeGuard",
+    "envelope_statistics",
     "guard_weight",
     "sustained_acceleration",
     "sustained_speed",
 ]
 
 #: Sustained accelerations (m/s^2) between which the coordinated turn's share of the covariance rises from 0
-#: to 1: from above every window of the shipped model's simulated mix measured (at most 11.0 m/s^2; see the
+#: to 1: from just above the 99.9th percentile of the shipped recipe's training windows (11.5 m/s^2; see the
 #: module docstring) to 1.5 times that bound (a level turn at 1.8 g).
 ACCELERATION_ENVELOPE = (12.0, 18.0)
 #: Sustained speeds (m/s) between which the forecast falls back on the coordinated turn, mean and covariance:
-#: from above every window of the shipped model's simulated mix measured (at most 21.6 m/s, its cruise legs)
-#: to 1.5 times that bound.
+#: from a quarter above the fastest noise-free training window of the shipped recipe (19.3 m/s, its cruise
+#: legs) to 1.5 times that bound.
 SPEED_ENVELOPE = (24.0, 36.0)
 #: Points of the 0.1 s grid, the last second of the history, over which the sustained acceleration and speed
 #: are the smallest sizes of the smoothed acceleration and velocity.
@@ -216,3 +222,31 @@ class EnvelopeGuard(Wrapper):
             pos[rows] += gm * d
             vel[rows] += gm * (b.velocities - vel[rows])
         return Forecast(future_times, pos, vel, cov, self.name)
+
+
+def envelope_statistics(x: FloatArray, noise: FloatArray, features: str) -> dict[str, object]:
+    """What a model's training windows say of its envelope, for its record (``info["data"]["envelope"]``, from
+    2026-12-25): the 99.9th and 99.99th percentiles and the highest of each window's sustained speed (m/s) and
+    acceleration (m/s^2) over its last second, over all windows and over the noise-free ones, from features x
+    (W, 21, F) of kind ``features`` (velocity first, then acceleration, for the kinds that have them; any
+    frame) and the windows' input noise (W,). A kind without velocities (``"pos"``) gives an empty dict, one
+    without accelerations (``"vel"``) the speed only. Nothing reads it: the guard's bounds are the package's
+    (measured on the shipped recipe's windows, see the module docstring) unless given, and a model trained on
+    another mix can take its own from these figures (``EnvelopeGuard(..., acceleration=..., speed=...)``)."""
+    if features == "pos" or x.ndim != 3 or x.shape[0] == 0 or x.shape[1] < ENVELOPE_STEPS:
+        return {}
+    last = x[:, -ENVELOPE_STEPS:]
+    parts = {"speed": slice(0, 3)} if features == "vel" else {"speed": slice(0, 3), "acceleration": slice(3, 6)}
+    clean = np.asarray(noise) == 0
+    out: dict[str, object] = {"windows": int(x.shape[0]), "noise_free_windows": int(clean.sum())}
+    for name, cols in parts.items():
+        s = np.linalg.norm(last[..., cols], axis=-1).min(axis=1)
+        for label, sel in (("", slice(None)), ("_noise_free", clean)):
+            if s[sel].size:
+                q = np.quantile(s[sel], [0.999, 0.9999, 1.0])
+                out[f"{name}{label}"] = {
+                    "p99.9": round(float(q[0]), 3),
+                    "p99.99": round(float(q[1]), 3),
+                    "max": round(float(q[2]), 3),
+                }
+    return out

@@ -14,8 +14,10 @@ from hybridtraj.blend import BlendedForecaster, MirrorAveragedForecaster
 from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.guard import (
     ACCELERATION_ENVELOPE,
+    ENVELOPE_STEPS,
     SPEED_ENVELOPE,
     EnvelopeGuard,
+    envelope_statistics,
     guard_weight,
     mix_coefficient,
     sustained_acceleration,
@@ -254,3 +256,24 @@ def test_beyond_the_training_speeds_the_turn_carries_the_forecast():
     assert rmse(a) < 0.5 * rmse(b)
     t, p, fut, _ = _fast(10, 13, speeds=(5.0, 20.0))
     np.testing.assert_array_equal(on.predict(t, p, fut).positions, off.predict(t, p, fut).positions)
+
+
+def test_the_envelope_statistics_of_training_windows():
+    """Per window the smallest speed and acceleration over its last second, then their upper quantiles."""
+    rng = np.random.default_rng(8)
+    W = 2000
+    x = np.zeros((W, 21, 11))
+    speed, acc = rng.uniform(0, 20, W), rng.uniform(0, 10, W)
+    x[:, :, 0] = speed[:, None]
+    x[:, :, 4] = acc[:, None]
+    x[:, -ENVELOPE_STEPS, 0] = 0.5 * speed  # the slowest point of the last second counts
+    x[:, 0, 4] = 99.0  # before the last second: does not
+    noise = np.where(np.arange(W) % 4 == 0, 0.0, 0.05)
+    env = envelope_statistics(x, noise, "vel+acc+levels")
+    assert env["windows"] == W and env["noise_free_windows"] == W // 4
+    assert env["speed"]["max"] == pytest.approx(0.5 * speed.max(), abs=1e-3)
+    assert env["acceleration"]["max"] == pytest.approx(acc.max(), abs=1e-3)
+    assert env["acceleration"]["p99.9"] == pytest.approx(np.quantile(acc, 0.999), abs=1e-3)
+    assert env["acceleration_noise_free"]["max"] == pytest.approx(acc[::4].max(), abs=1e-3)
+    assert "acceleration" not in envelope_statistics(x[..., :3], noise, "vel")
+    assert envelope_statistics(x[..., :3], noise, "pos") == {}

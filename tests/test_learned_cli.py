@@ -186,6 +186,9 @@ def test_train_on_a_mixed_fleet(tmp_path, capsys):
     assert data["flights_per_vehicle"] == {"pointmass": 3, "quadrotor": 3}
     assert data["kinds"] == ["hover", "line"]
     assert data["kind_counts"] == {"hover": 4, "line": 2}  # hover, line, hover for each vehicle
+    env = data["envelope"]  # what the training windows say of the guard's envelope (hybridtraj.guard)
+    assert env["windows"] == 2 * len(range(0, 601 - 31 + 1, 20)) and 0 <= env["noise_free_windows"] <= env["windows"]
+    assert 0 < env["speed"]["p99.9"] <= env["speed"]["max"] < 40 and env["acceleration"]["max"] > 0
     # each vehicle's 3 flights split by flight, one per split: 1 + 1 training flights of 601 grid samples
     assert load_checkpoint(m).info["train_windows"] == 2 * len(range(0, 601 - 31 + 1, 20))
     capsys.readouterr()

@@ -47,7 +47,7 @@ from .._validation import FloatArray, check_future_times, check_histories, check
 from ..baselines.kinematic import DEFAULT_WEIGHTS, KinematicForecaster
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
-from ..guard import ACCELERATION_ENVELOPE, SPEED_ENVELOPE
+from ..guard import ACCELERATION_ENVELOPE, SPEED_ENVELOPE, check_envelope
 from ..types import Forecast
 from ._fused_kernels import _batch
 from .features import FEATURE_KINDS, STEP
@@ -108,7 +108,9 @@ class FusedForecaster:
     guard : bool
         Lean on the coordinated turn where a history's sustained acceleration or speed passes the training
         envelope, after the mirror's average: what ``EnvelopeGuard(..., frontend)`` does around the forecaster
-        (:mod:`hybridtraj.guard`, with its default bounds), in the same pass.
+        (:mod:`hybridtraj.guard`), in the same pass.
+    acceleration, speed : (float, float)
+        The guard's bounds (:class:`~hybridtraj.guard.EnvelopeGuard`; ``Predictor.load`` takes the package's).
 
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
     KinematicForecaster("cv", frontend), anchor=anchor)`` returns (with ``guard``, wrapped in
@@ -129,6 +131,8 @@ class FusedForecaster:
         mirror: bool = False,
         anchor: bool = False,
         guard: bool = False,
+        acceleration: tuple[float, float] = ACCELERATION_ENVELOPE,
+        speed: tuple[float, float] = SPEED_ENVELOPE,
     ) -> None:
         fe = frontend if frontend is not None else KalmanFrontEnd()
         if not isinstance(model, LearnedModel):
@@ -147,6 +151,8 @@ class FusedForecaster:
             )
         self.model = model
         self.frontend = fe
+        self.acceleration = check_envelope("acceleration", acceleration)
+        self.speed = check_envelope("speed", speed)
         self.name = name
         self.fallback = KinematicForecaster("cv", fe, weights=cv_weights)
         self.primary = LearnedForecaster(model, fe, name=f"{name}-net", engine="numpy", restart_fallback=self.fallback)
@@ -169,7 +175,7 @@ class FusedForecaster:
             float(model.output_scale),
             float(model.variance_scale),
             kernel_array(
-                np.concatenate([self.fallback.weights, DEFAULT_WEIGHTS["ct"], ACCELERATION_ENVELOPE, SPEED_ENVELOPE]),
+                np.concatenate([self.fallback.weights, DEFAULT_WEIGHTS["ct"], self.acceleration, self.speed]),
                 np.float64,
             ),
             (bool(c.residual), c.frame == "heading", bool(mirror), bool(anchor), bool(guard)),
@@ -217,7 +223,7 @@ class FusedForecaster:
     def __repr__(self) -> str:
         mirror = ", mirror=True" if self.mirror else ""
         anchor = ", anchor=True" if self.anchor else ""
-        guard = ", guard=True" if self.guard else ""
+        guard = f", guard=True, acceleration={self.acceleration!r}, speed={self.speed!r}" if self.guard else ""
         return f"FusedForecaster(primary={self.primary!r}, fallback={self.fallback!r}{mirror}{anchor}{guard})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:

@@ -24,6 +24,7 @@ from .._paths import default_model_path, ensemble_model_paths, same_file
 from .._validation import check_int, check_share
 from ..estimators import KalmanFrontEnd
 from ..exceptions import ValidationError
+from ..guard import envelope_statistics
 from ..synth import KINDS, SimulatedFlights, simulate_flights
 from .checkpoint import load_checkpoint, save_checkpoint
 from .dataset import MAX_NOISE, WindowSet, build_windows, concat_windows, grid_every, split_flights
@@ -347,6 +348,7 @@ def train_model(
             "max_noise": MAX_NOISE,  # of build_windows, which window_sets calls with its default
         }
     }
+    info["data"]["envelope"] = envelope_statistics(ws.x, ws.noise, config.features)  # for the guard's bounds
     if stamp_error_share > 0:  # recorded only when used, so records of models trained without them read as before
         info["data"]["stamp_error_share"] = stamp_error_share
     if teacher_paths:
