@@ -174,6 +174,14 @@ def test_the_fused_guard_equals_the_modular_guard(mirror):
     assert np.abs(b.positions - c.positions).max(axis=(1, 2))[gm > 0].min() > 1e-6
     moved = np.abs(b.position_cov - c.position_cov).max(axis=(1, 2, 3)) > 0
     np.testing.assert_array_equal(moved, g > 0)
+    custom = FusedForecaster(model, fe, name="m", mirror=mirror, anchor=True, guard=True, acceleration=(2.0, 4.0))
+    slow = EnvelopeGuard(_modular(model, fe, mirror), fe, acceleration=(2.0, 4.0))
+    low = guard_weight(sustained_acceleration(fe, t, p)) == 0  # the histories the default bounds leave alone
+    assert (slow.weights(t, p)[0][low] > 0).sum() >= 5  # where the custom ones act
+    d, e = slow.predict(t[low], p[low], fut[low]), custom.predict(t[low], p[low], fut[low])
+    np.testing.assert_array_less(np.abs(e.position_cov - d.position_cov), 1e-3 * np.sqrt(np.abs(d.position_cov).max()))
+    with pytest.raises(ValidationError, match="speed must be a .low, high. pair with high > low"):
+        FusedForecaster(model, fe, guard=True, speed=(30.0, 20.0))
     for i in (0, int(np.argmax(g))):  # one history alone runs the matrix-vector kernel: the same answer
         one = fused.predict(t[i : i + 1], p[i : i + 1], fut[i : i + 1])
         np.testing.assert_allclose(one.position_cov[0], b.position_cov[i], rtol=1e-5, atol=1e-9)
