@@ -88,6 +88,12 @@ def _last_second(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatAr
     return frontend.smooth_at(times, positions, grid)[0]
 
 
+def _smallest(mean: FloatArray, i: int) -> FloatArray:
+    """The smallest size over the grid points of state ``i`` (1: velocity, 2: acceleration) of smoothed states
+    mean (B, M, 3, n), (B,)."""
+    return np.linalg.norm(mean[..., i], axis=-1).min(axis=1)
+
+
 def sustained_acceleration(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray) -> FloatArray:
     """The sustained acceleration (m/s^2) of B histories, times (B, N) and positions (B, N, 3): the smallest
     size of ``frontend``'s smoothed acceleration on the 0.1 s grid of the last second, (B,) (see the module
@@ -95,13 +101,13 @@ def sustained_acceleration(frontend: KalmanFrontEnd, times: FloatArray, position
     mean = _last_second(frontend, times, positions)
     if mean.shape[-1] < 3:
         return np.zeros(times.shape[0])
-    return np.linalg.norm(mean[..., 2], axis=-1).min(axis=1)
+    return _smallest(mean, 2)
 
 
 def sustained_speed(frontend: KalmanFrontEnd, times: FloatArray, positions: FloatArray) -> FloatArray:
     """The sustained speed (m/s) of B histories: the smallest size of ``frontend``'s smoothed velocity on the
     0.1 s grid of the last second, (B,)."""
-    return np.linalg.norm(_last_second(frontend, times, positions)[..., 1], axis=-1).min(axis=1)
+    return _smallest(_last_second(frontend, times, positions), 1)
 
 
 def guard_weight(s: FloatArray, envelope: tuple[float, float] = ACCELERATION_ENVELOPE) -> FloatArray:
@@ -197,8 +203,8 @@ class EnvelopeGuard(Wrapper):
         """The turn's share of the covariance and of the mean, (B,) each, for histories times (B, N) and
         positions (B, N, 3)."""
         mean = _last_second(self.frontend, times, positions)
-        g_speed = guard_weight(np.linalg.norm(mean[..., 1], axis=-1).min(axis=1), self.speed)
-        g_acc = guard_weight(np.linalg.norm(mean[..., 2], axis=-1).min(axis=1), self.acceleration)
+        g_speed = guard_weight(_smallest(mean, 1), self.speed)
+        g_acc = guard_weight(_smallest(mean, 2), self.acceleration)
         return np.maximum(g_acc, g_speed), g_speed
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
