@@ -1,10 +1,13 @@
 """One wild sample among the first samples of a stream: how far it moves the forecast.
 
-A stream at 20 Hz on a circle (5 m radius, 1 rad/s, 2 m up) with 2 cm of Gaussian noise; of its first N
-samples the middle one is 100 m off. The script prints, per method and N, the largest difference (m) between
-the forecast after those N samples and the forecast of the same stream without the wild sample (README,
-"Known limitations": the noise estimate's residuals use each sample's four neighbours, so one outlier spoils
-five of them, most of a short history's).
+A stream at 20 Hz on a circle (5 m radius, 1 rad/s, 2 m up) with 2 cm of Gaussian noise; one of its first N
+samples is 100 m off. The script prints, per method and N, the largest difference (m) between the forecast
+after those N samples and the forecast of the same stream without the wild sample, with the wild sample in
+the middle of the N, and the largest over every place but the last (where the two forecasts would start at
+different times). The noise estimate's residuals use each sample's four neighbours, so one outlier spoils
+five of them, most of a short history's; since 2026-12-25 the estimate leaves such a sample out
+(:mod:`hybridtraj.estimators.noise`), and before, the middle column read 16.7 / 13.9 / 14.1 / 1.6 m for `cv`
+at N = 6 / 8 / 10 / 14 (the largest over the places 20.6 / 17.5 / 16.5 / 1.8 m).
 
     python benchmarks/stream_start_outlier.py [--methods cv,default] [--seed 0]
 """
@@ -34,21 +37,28 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     t = np.arange(0.0, 4.0, 0.05)
     p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
-    print("largest difference (m) of the forecast with and without one sample 100 m off, in the middle of the")
-    print("first N samples of a 20 Hz stream")
-    print(f"{'method':<10}" + "".join(f"{'N=' + str(n):>9}" for n in LENGTHS))
+    print("largest difference (m) of the forecast with and without one sample 100 m off among the first N")
+    print("samples of a 20 Hz stream: that sample in the middle of them / the largest over its places but the last")
+    print(f"{'method':<10}" + "".join(f"{'N=' + str(n):>13}" for n in LENGTHS))
     for m in args.methods:
         row = []
         for n in LENGTHS:
-            wild, clean = Predictor(m), Predictor(m)
-            for i in range(n):
-                if i == n // 2:
-                    wild.update(t[i], p[i] + [100.0, 0.0, 0.0])
-                else:
-                    wild.update(t[i], p[i])
-                    clean.update(t[i], p[i])
-            row.append(float(np.abs(wild.forecast().positions - clean.forecast().positions).max()))
-        print(f"{m:<10}" + "".join(f"{x:>9.2f}" for x in row))
+            diffs = [_difference(m, t, p, n, wild) for wild in range(n - 1)]
+            row.append(f"{diffs[n // 2]:.2f} / {max(diffs):.2f}")
+        print(f"{m:<10}" + "".join(f"{x:>13}" for x in row))
+
+
+def _difference(method: str, t: np.ndarray, p: np.ndarray, n: int, at: int) -> float:
+    """The largest difference of the forecasts after the first n samples with and without sample ``at``
+    100 m off (without: the sample left out)."""
+    wild, clean = Predictor(method), Predictor(method)
+    for i in range(n):
+        if i == at:
+            wild.update(t[i], p[i] + [100.0, 0.0, 0.0])
+        else:
+            wild.update(t[i], p[i])
+            clean.update(t[i], p[i])
+    return float(np.abs(wild.forecast().positions - clean.forecast().positions).max())
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hybridtraj.estimators.noise import MIN_SAMPLES_FOR_NOISE, estimate_noise_std
+from hybridtraj.exceptions import ValidationError
 
 
 def _smooth_curves(t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -116,3 +117,77 @@ def test_five_samples_is_enough():
     t = 0.1 * np.arange(5)[None]
     est = estimate_noise_std(t, rng.normal(0, 0.1, (1, 5, 3)))
     assert est.shape == (1,) and np.isfinite(est[0]) and est[0] > 1e-3
+
+
+def _short_circle(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A 20 Hz stretch of a 5 m circle (1 rad/s) with 2 cm of noise, n samples."""
+    rng = np.random.default_rng(seed)
+    t = 0.05 * np.arange(n)
+    p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(0.0, 0.02, (n, 3))
+    return t[None], p[None]
+
+
+@pytest.mark.parametrize("n", [6, 7, 8, 10, 14])
+def test_one_wild_sample_of_a_short_history_is_left_out(n):
+    """A 100 m sample spoils five residuals, most of a short history's: the median became its size. With the
+    front end's gate the estimate leaves it out, wherever it lies."""
+    t, clean = _short_circle(n, seed=n)
+    truth = estimate_noise_std(t, clean)[0]
+    assert 0.005 < truth < 0.06
+    spoiled = 0
+    for at in range(n):
+        p = clean.copy()
+        p[0, at, 0] += 100.0
+        est = estimate_noise_std(t, p, gate=21.108)[0]
+        assert est < 2.5 * truth + 0.01, (at, est)
+        spoiled += estimate_noise_std(t, p)[0] > 1.0  # the plain median: metres
+    assert spoiled >= 2  # the places where the plain median fails (the middle ones)
+
+
+def test_leaving_out_changes_nothing_without_outliers():
+    """On noisy smooth histories of every length the estimate with the gate is the plain median, but where
+    chance makes one sample an outlier by the test (rare: the median must fall to a ninth without it; none
+    from 14 samples on, where a wild sample no longer carries the median)."""
+    rng = np.random.default_rng(31)
+    changed = total = 0
+    for n in (6, 7, 9, 14, 21, 41):
+        t = np.cumsum(rng.uniform(0.05, 0.15, (500, n)), axis=1)
+        p = _smooth_curves(t, rng) + rng.normal(0.0, rng.uniform(0.001, 0.3, (500, 1, 1)), (500, n, 3))
+        a, b = estimate_noise_std(t, p), estimate_noise_std(t, p, gate=21.108, min_outlier=0.0)
+        if n >= 14:
+            np.testing.assert_array_equal(a, b)
+        changed += int(np.sum(a != b))
+        total += 500
+    assert changed <= 0.01 * total
+
+
+def test_min_outlier_keeps_a_short_glitch_in():
+    """A 0.6 m glitch on a precise track: shorter than the front end's 1 m it stays in (as the filter follows
+    it), with a smaller ``min_outlier`` it is left out."""
+    t, p = _short_circle(8, seed=3)
+    p = p.copy()
+    p[0, 4, 1] += 0.6
+    plain = estimate_noise_std(t, p)[0]
+    assert estimate_noise_std(t, p, gate=21.108, min_outlier=1.0)[0] == plain
+    assert estimate_noise_std(t, p, gate=21.108, min_outlier=0.5)[0] < plain / 5
+
+
+def test_a_sharp_turn_on_a_precise_track_stays_in():
+    """A velocity reversal within one sample (a bounce) on a 1 mm track: large residuals at the kink, but
+    they do not carry the median, so nothing is left out even with ``min_outlier=0``."""
+    rng = np.random.default_rng(5)
+    t = 0.1 * np.arange(21)
+    x = np.where(t < 1.0, 4.0 * t, 8.0 - 4.0 * t)
+    p = np.column_stack([x, 0.5 * t, 0 * t]) + rng.normal(0.0, 0.001, (21, 3))
+    plain = estimate_noise_std(t[None], p[None])[0]
+    assert estimate_noise_std(t[None], p[None], gate=21.108, min_outlier=0.0)[0] == plain
+
+
+def test_leave_out_arguments_are_checked():
+    t, p = _short_circle(8, seed=1)
+    with pytest.raises(ValidationError, match="gate must be a positive finite number; got -1"):
+        estimate_noise_std(t, p, gate=-1.0)
+    with pytest.raises(TypeError, match="gate must be a real number"):
+        estimate_noise_std(t, p, gate="21")
+    with pytest.raises(ValidationError, match="min_outlier must be a non-negative finite number; got -0.5"):
+        estimate_noise_std(t, p, gate=21.108, min_outlier=-0.5)

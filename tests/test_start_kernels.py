@@ -252,6 +252,10 @@ def test_noise_estimate_equals_numpy(B, N):
     for floor in (0.0, 0.2, 1, np.float32(0.07)):
         ref = estimate_noise_std(t, p, floor, compiled=False)
         np.testing.assert_allclose(estimate_noise_std(t, p, floor), ref, rtol=RTOL, atol=0)
+    # leaving one wild sample out (the front end's gate): the histories hold one in twelve
+    for floor, mo in ((1e-3, 1.0), (0.0, 0.0), (0.2, 0.5)):
+        ref = estimate_noise_std(t, p, floor, gate=21.108, min_outlier=mo, compiled=False)
+        np.testing.assert_allclose(estimate_noise_std(t, p, floor, gate=21.108, min_outlier=mo), ref, rtol=RTOL, atol=0)
 
 
 def test_noise_estimate_degenerate_input():
@@ -269,8 +273,9 @@ def test_noise_estimate_degenerate_input():
     p[5] = 0.0  # exactly smooth: the floor
     with np.errstate(all="ignore"):
         for floor in (1e-3, np.nan):
-            fast = estimate_noise_std(t, p, floor)
-            np.testing.assert_array_equal(fast, estimate_noise_std(t, p, floor, compiled=False))
+            for gate in (None, 21.108):
+                fast = estimate_noise_std(t, p, floor, gate=gate)
+                np.testing.assert_array_equal(fast, estimate_noise_std(t, p, floor, gate=gate, compiled=False))
         assert np.isnan(estimate_noise_std(t, p, 1e-3)[:5]).sum() >= 3
         assert estimate_noise_std(t, p, 1e-3)[5] == 1e-3
     with pytest.raises(ValidationError, match="times must be finite"):

@@ -240,3 +240,28 @@ def test_the_predictors_warnings_point_at_the_callers_line():
     with pytest.warns(UserWarning, match="longer than max_gap") as caught:
         streamed.forecast()
     assert [w.filename for w in caught] == [__file__]
+
+
+@pytest.mark.parametrize("method", ["cv", "default"])
+def test_a_wild_sample_among_the_first_of_a_stream_is_not_followed(method):
+    """One sample 100 m off among a stream's first 6-14 samples spoiled most of the noise estimate's residuals:
+    the estimated noise became metres, the gate let the sample through and the forecast followed it (16.7 /
+    13.9 / 14.1 m at 6 / 8 / 10 samples for cv). The estimate now leaves it out, and the stream forecasts as if
+    it had never come (benchmarks/stream_start_outlier.py). Not ``ca``: its density bank picks densities
+    three decades apart from 9 and 10 clean samples, so its short histories differ by metres without any
+    outlier."""
+    rng = np.random.default_rng(11)
+    t = np.arange(0.0, 1.0, 0.05)
+    p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
+    for n in (6, 8, 10, 14):
+        wild, clean = (
+            (Predictor.load(), Predictor.load()) if method == "default" else (Predictor(method), Predictor(method))
+        )
+        for i in range(n):
+            if i == n // 2:
+                wild.update(t[i], p[i] + [100.0, 0.0, 0.0])
+            else:
+                wild.update(t[i], p[i])
+                clean.update(t[i], p[i])
+        gap = np.abs(wild.forecast().positions - clean.forecast().positions).max()
+        assert gap < 0.2, (n, gap)

@@ -277,49 +277,126 @@ def _sort(a):
 
 
 @njit(error_model="numpy")
-def noise_level(times, positions, floor, median_chi2, out):  # noqa: ANN001, ANN201
+def _residuals(times, positions, r, skip, s2, w, nb):
+    """Squared residuals over their gains of history ``r`` without its sample ``skip`` (-1: none) into
+    ``s2[:M]`` (M = the samples kept less four, in order); returns whether one is NaN and the index (in
+    ``s2``) of the first largest."""
+    N = times.shape[1] - (1 if skip >= 0 else 0)
+    has_nan = False
+    top = 0
+    for c in range(2, N - 2):
+        # the kept samples c - 2 .. c + 2 (indices past the skipped one shift by one)
+        i0 = c - 2 + (1 if 0 <= skip <= c - 2 else 0)
+        i1 = c - 1 + (1 if 0 <= skip <= c - 1 else 0)
+        ik = c + (1 if 0 <= skip <= c else 0)
+        i2 = c + 1 + (1 if 0 <= skip <= c + 1 else 0)
+        i3 = c + 2 + (1 if 0 <= skip <= c + 2 else 0)
+        nb[0], nb[1], nb[2], nb[3] = times[r, i0], times[r, i1], times[r, i2], times[r, i3]
+        tk = times[r, ik]
+        for j in range(4):
+            w[j] = 1.0
+            for q in range(4):
+                if q != j:
+                    w[j] *= (tk - nb[q]) / (nb[j] - nb[q])
+        gain = 1.0 + (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
+        e2 = 0.0
+        for a in range(3):
+            pred = w[0] * positions[r, i0, a] + w[1] * positions[r, i1, a] + w[2] * positions[r, i2, a]
+            pred = pred + w[3] * positions[r, i3, a]
+            e = positions[r, ik, a] - pred
+            e2 += e * e
+        s = e2 / gain
+        s2[c - 2] = s
+        if math.isnan(s):
+            has_nan = True
+        elif s > s2[top]:
+            top = c - 2
+    return has_nan, top
+
+
+@njit
+def _median(s2, M):
+    """The median of ``s2[:M]``, which it sorts."""
+    a = s2[:M]
+    _sort(a)
+    h = M // 2
+    return a[h] if M % 2 == 1 else (a[h - 1] + a[h]) / 2.0
+
+
+@njit(error_model="numpy")
+def _outlier_residual(times, positions, r, j, w, nb):
+    """Squared distance of sample ``j`` of history ``r`` from the cubic through its four nearest others
+    (the two before and after it, or the first or last four), and that cubic's gain 1 + sum w^2."""
+    N = times.shape[1]
+    lo = min(max(j - 2, 0), N - 5)
+    idx = np.empty(4, dtype=np.int64)
+    n = 0
+    for i in range(lo, lo + 5):
+        if i != j:
+            idx[n] = i
+            n += 1
+    for q in range(4):
+        nb[q] = times[r, idx[q]]
+    tk = times[r, j]
+    for m in range(4):
+        w[m] = 1.0
+        for q in range(4):
+            if q != m:
+                w[m] *= (tk - nb[q]) / (nb[m] - nb[q])
+    e2 = 0.0
+    for a in range(3):
+        pred = w[0] * positions[r, idx[0], a] + w[1] * positions[r, idx[1], a] + w[2] * positions[r, idx[2], a]
+        pred = pred + w[3] * positions[r, idx[3], a]
+        e = positions[r, j, a] - pred
+        e2 += e * e
+    return e2, 1.0 + (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
+
+
+@njit(error_model="numpy")
+def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio, ratio_six, out):  # noqa: ANN001, ANN201
     """Noise standard deviation of B tracks, ``times`` (B, N >= 5), ``positions`` (B, N, 3), into ``out`` (B,).
 
     Each interior sample against the cubic through its four neighbours (Lagrange weights from the
     timestamps), the squared residual over its gain 1 + sum w^2, the median of those over ``median_chi2``,
     its square root, at least ``floor`` (NaN when the median or the floor is NaN, as ``np.maximum``).
+    With ``gate`` > 0 and N >= 6, one sample may be left out
+    (:func:`~hybridtraj.estimators.noise.estimate_noise_std`): of the candidates (the sample of the largest
+    residual, then the first two and the last two), the one whose leaving out gives the smallest median, if
+    the median without it is below the full one over ``ratio`` (``ratio_six`` for N = 6) and its squared
+    distance from the cubic through its four nearest others exceeds both ``gate`` times that level
+    (floored) times the cubic's gain and ``min_outlier2``.
     """
     B, N = times.shape
     M = N - 4
     s2 = np.empty(M)
     nb = np.empty(4)
     w = np.empty(4)
+    cand = np.empty(5, dtype=np.int64)
+    floor2 = floor * floor
     for r in range(B):
-        has_nan = False
-        for c in range(2, N - 2):
-            nb[0], nb[1], nb[2], nb[3] = times[r, c - 2], times[r, c - 1], times[r, c + 1], times[r, c + 2]
-            tk = times[r, c]
-            for j in range(4):
-                w[j] = 1.0
-                for q in range(4):
-                    if q != j:
-                        w[j] *= (tk - nb[q]) / (nb[j] - nb[q])
-            gain = 1.0 + (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
-            e2 = 0.0
-            for a in range(3):
-                pred = (
-                    w[0] * positions[r, c - 2, a]
-                    + w[1] * positions[r, c - 1, a]
-                    + w[2] * positions[r, c + 1, a]
-                    + w[3] * positions[r, c + 2, a]
-                )
-                e = positions[r, c, a] - pred
-                e2 += e * e
-            s = e2 / gain
-            s2[c - 2] = s
-            if math.isnan(s):
-                has_nan = True
+        has_nan, top = _residuals(times, positions, r, -1, s2, w, nb)
         if has_nan:
             out[r] = math.nan
             continue
-        _sort(s2)
-        h = M // 2
-        med = s2[h] if M % 2 == 1 else (s2[h - 1] + s2[h]) / 2.0
+        med = _median(s2, M)
+        if gate > 0.0 and N >= 6:
+            lift = ratio_six if N == 6 else ratio
+            cand[0], cand[1], cand[2], cand[3], cand[4] = top + 2, 0, 1, N - 2, N - 1
+            best = math.inf
+            drop = -1
+            for q in range(5):
+                _, _ = _residuals(times, positions, r, cand[q], s2, w, nb)
+                m = _median(s2, M - 1)
+                if m < best:
+                    best = m
+                    drop = cand[q]
+            if drop >= 0:
+                e2, gain = _outlier_residual(times, positions, r, drop, w, nb)
+                level = best / median_chi2
+                if level < floor2:
+                    level = floor2
+                if med > lift * best and e2 > gate * level * gain and e2 > min_outlier2:
+                    med = best
         sd = math.sqrt(med / median_chi2)
         if math.isnan(sd) or math.isnan(floor):
             out[r] = math.nan

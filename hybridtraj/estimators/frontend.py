@@ -201,7 +201,7 @@ class KalmanFrontEnd:
             )
         std = lookup(self, "noise", (times, positions))
         if std is None:
-            std = noise_std_checked(times, positions, self.noise_floor)
+            std = noise_std_checked(times, positions, self.noise_floor, gate=self.gate, min_outlier=self.min_outlier)
             if np.isinf(std).any():  # finite positions whose squared residuals overflow
                 b = int(np.argmax(np.isinf(std)))
                 raise ValidationError(
