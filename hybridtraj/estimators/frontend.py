@@ -10,7 +10,8 @@ acceleration with covariance out.
   and returns a :class:`~hybridtraj.types.StateEstimate` at the samples or on any requested grid.
 
 Nothing has to be told. When ``noise_std`` is None the measurement noise is estimated from the
-positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`). When ``process_density`` is
+positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`; with the gate, one wild sample that
+would carry the estimate's median is left out of it, so that the gate can reject it). When ``process_density`` is
 "auto", a bank of filters with process densities one decade apart runs as one batch, the density
 of maximum innovation likelihood is found per history (a parabola through the best three in log q),
 and the state comes from a filter at that density times ``responsiveness``: maximum likelihood
@@ -166,7 +167,8 @@ class KalmanFrontEnd:
         """The measurement noise standard deviation (m) per history, not a variance despite the name.
 
         ``noise_std`` when the front end was given one (at least 1e-6 m), otherwise estimated from the
-        positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`, no lower than ``noise_floor``).
+        positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`, no lower than ``noise_floor``; with
+        the gate, its test and ``min_outlier`` decide whether one wild sample is left out).
 
         Parameters
         ----------
