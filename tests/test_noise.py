@@ -191,3 +191,17 @@ def test_leave_out_arguments_are_checked():
         estimate_noise_std(t, p, gate="21")
     with pytest.raises(ValidationError, match="min_outlier must be a non-negative finite number; got -0.5"):
         estimate_noise_std(t, p, gate=21.108, min_outlier=-0.5)
+
+
+def test_leaving_out_turns_and_moves_with_the_frame():
+    """The leave-out decides on 3-D distances: a short history with a wild sample, rotated in 3-D, translated
+    and shifted in time, gives the same estimate (the sample left out each time)."""
+    rng = np.random.default_rng(28)
+    t, p = _short_circle(9, seed=4)
+    p = p.copy()
+    p[0, 3] += [3.0, -2.0, 1.0]
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    a = estimate_noise_std(t, p, gate=21.108)[0]
+    b = estimate_noise_std(t + 500.0, p @ q.T + [100.0, -40.0, 7.0], gate=21.108)[0]
+    assert a < 0.05 < estimate_noise_std(t, p)[0]
+    assert b == pytest.approx(a, rel=1e-6)
