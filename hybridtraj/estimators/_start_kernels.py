@@ -324,12 +324,12 @@ def _median(s2, M):
 
 
 @njit(error_model="numpy")
-def _outlier_residual(times, positions, r, j, w, nb):
+def _outlier_residual(times, positions, r, j, w, nb, idx):
     """Squared distance of sample ``j`` of history ``r`` from the cubic through its four nearest others
-    (the two before and after it, or the first or last four), and that cubic's gain 1 + sum w^2."""
+    (the two before and after it, or the first or last four; their indices into ``idx``), and that cubic's
+    gain 1 + sum w^2."""
     N = times.shape[1]
     lo = min(max(j - 2, 0), N - 5)
-    idx = np.empty(4, dtype=np.int64)
     n = 0
     for i in range(lo, lo + 5):
         if i != j:
@@ -372,6 +372,7 @@ def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio,
     nb = np.empty(4)
     w = np.empty(4)
     cand = np.empty(5, dtype=np.int64)
+    idx = np.empty(4, dtype=np.int64)
     floor2 = floor * floor
     for r in range(B):
         has_nan, top = _residuals(times, positions, r, -1, s2, w, nb)
@@ -391,7 +392,7 @@ def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio,
                     best = m
                     drop = cand[q]
             if drop >= 0:
-                e2, gain = _outlier_residual(times, positions, r, drop, w, nb)
+                e2, gain = _outlier_residual(times, positions, r, drop, w, nb, idx)
                 level = best / median_chi2
                 if level < floor2:
                     level = floor2
