@@ -277,6 +277,27 @@ def _sort(a):
 
 
 @njit(error_model="numpy")
+def _cubic_residual(times, positions, r, i0, i1, i2, i3, ik, w, nb):
+    """Squared distance of sample ``ik`` of history ``r`` from the cubic through its samples i0 < i1 < i2 < i3
+    (Lagrange weights from the timestamps into ``w``), and that cubic's gain 1 + sum w^2."""
+    nb[0], nb[1], nb[2], nb[3] = times[r, i0], times[r, i1], times[r, i2], times[r, i3]
+    tk = times[r, ik]
+    for j in range(4):
+        w[j] = 1.0
+        for q in range(4):
+            if q != j:
+                w[j] *= (tk - nb[q]) / (nb[j] - nb[q])
+    gain = 1.0 + (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
+    e2 = 0.0
+    for a in range(3):
+        pred = w[0] * positions[r, i0, a] + w[1] * positions[r, i1, a] + w[2] * positions[r, i2, a]
+        pred = pred + w[3] * positions[r, i3, a]
+        e = positions[r, ik, a] - pred
+        e2 += e * e
+    return e2, gain
+
+
+@njit(error_model="numpy")
 def _residuals(times, positions, r, skip, s2, w, nb):
     """Squared residuals over their gains of history ``r`` without its sample ``skip`` (-1: none) into
     ``s2[:M]`` (M = the samples kept less four, in order); returns whether one is NaN and the index (in
@@ -291,20 +312,7 @@ def _residuals(times, positions, r, skip, s2, w, nb):
         ik = c + (1 if 0 <= skip <= c else 0)
         i2 = c + 1 + (1 if 0 <= skip <= c + 1 else 0)
         i3 = c + 2 + (1 if 0 <= skip <= c + 2 else 0)
-        nb[0], nb[1], nb[2], nb[3] = times[r, i0], times[r, i1], times[r, i2], times[r, i3]
-        tk = times[r, ik]
-        for j in range(4):
-            w[j] = 1.0
-            for q in range(4):
-                if q != j:
-                    w[j] *= (tk - nb[q]) / (nb[j] - nb[q])
-        gain = 1.0 + (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
-        e2 = 0.0
-        for a in range(3):
-            pred = w[0] * positions[r, i0, a] + w[1] * positions[r, i1, a] + w[2] * positions[r, i2, a]
-            pred = pred + w[3] * positions[r, i3, a]
-            e = positions[r, ik, a] - pred
-            e2 += e * e
+        e2, gain = _cubic_residual(times, positions, r, i0, i1, i2, i3, ik, w, nb)
         s = e2 / gain
         s2[c - 2] = s
         if math.isnan(s):
@@ -324,32 +332,16 @@ def _median(s2, M):
 
 
 @njit(error_model="numpy")
-def _outlier_residual(times, positions, r, j, w, nb, idx):
+def _outlier_residual(times, positions, r, j, w, nb):
     """Squared distance of sample ``j`` of history ``r`` from the cubic through its four nearest others
-    (the two before and after it, or the first or last four; their indices into ``idx``), and that cubic's
-    gain 1 + sum w^2."""
-    N = times.shape[1]
-    lo = min(max(j - 2, 0), N - 5)
-    n = 0
-    for i in range(lo, lo + 5):
-        if i != j:
-            idx[n] = i
-            n += 1
-    for q in range(4):
-        nb[q] = times[r, idx[q]]
-    tk = times[r, j]
-    for m in range(4):
-        w[m] = 1.0
-        for q in range(4):
-            if q != m:
-                w[m] *= (tk - nb[q]) / (nb[m] - nb[q])
-    e2 = 0.0
-    for a in range(3):
-        pred = w[0] * positions[r, idx[0], a] + w[1] * positions[r, idx[1], a] + w[2] * positions[r, idx[2], a]
-        pred = pred + w[3] * positions[r, idx[3], a]
-        e = positions[r, j, a] - pred
-        e2 += e * e
-    return e2, 1.0 + (w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3])
+    (the two before and after it, or the first or last four), and that cubic's gain 1 + sum w^2."""
+    lo = min(max(j - 2, 0), times.shape[1] - 5)
+    # the five samples lo .. lo + 4 less j
+    i0 = lo + (1 if j <= lo else 0)
+    i1 = lo + 1 + (1 if j <= lo + 1 else 0)
+    i2 = lo + 2 + (1 if j <= lo + 2 else 0)
+    i3 = lo + 3 + (1 if j <= lo + 3 else 0)
+    return _cubic_residual(times, positions, r, i0, i1, i2, i3, j, w, nb)
 
 
 @njit(error_model="numpy")
@@ -372,7 +364,6 @@ def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio,
     nb = np.empty(4)
     w = np.empty(4)
     cand = np.empty(5, dtype=np.int64)
-    idx = np.empty(4, dtype=np.int64)
     floor2 = floor * floor
     for r in range(B):
         has_nan, top = _residuals(times, positions, r, -1, s2, w, nb)
@@ -392,7 +383,7 @@ def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio,
                     best = m
                     drop = cand[q]
             if drop >= 0:
-                e2, gain = _outlier_residual(times, positions, r, drop, w, nb, idx)
+                e2, gain = _outlier_residual(times, positions, r, drop, w, nb)
                 level = best / median_chi2
                 if level < floor2:
                     level = floor2
