@@ -217,7 +217,7 @@ def _estimate_noise_std_numpy(
     positions: FloatArray,
     floor: float | FloatArray = 1e-3,
     gate: float | None = None,
-    min_outlier: float = 0.0,
+    min_outlier: float = 1.0,
 ) -> FloatArray:
     """The NumPy reference of :func:`estimate_noise_std` (N >= 5 checked by the caller)."""
     s2 = _residuals(times, positions)
