@@ -44,8 +44,9 @@ def test_a_covariance_that_is_not_finite_is_named_as_a_covariance():
 
 
 def test_a_wild_sample_in_the_first_second_of_a_stream_costs_little_from_21_samples():
-    """README, "Known limitations" (benchmarks/stream_start_outlier.py): shorter streams follow the outlier;
-    from 21 samples on the noise estimate holds and the sample is gated."""
+    """README, "Known limitations" (benchmarks/stream_start_outlier.py): from 21 samples on the noise
+    estimate's median holds by itself and the sample is gated (shorter streams: the estimate leaves the
+    sample out, tests/test_stream_glitches.py)."""
     rng = np.random.default_rng(0)
     t = np.arange(0.0, 1.05, 0.05)
     p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
