@@ -61,6 +61,11 @@ def _neighbour_weights(times: FloatArray) -> FloatArray:
     t = times
     tk = t[:, 2:-2]
     nb = np.stack([t[:, :-4], t[:, 1:-3], t[:, 3:-1], t[:, 4:]], axis=-1)  # (B, M, 4)
+    return _lagrange(tk, nb)
+
+
+def _lagrange(tk: FloatArray, nb: FloatArray) -> FloatArray:
+    """Lagrange weights (..., 4) of the cubic through the times ``nb`` (..., 4), evaluated at ``tk`` (...)."""
     w = np.ones(nb.shape)
     for j in range(4):
         for m in range(4):
@@ -201,12 +206,7 @@ def _outlier_residual(times: FloatArray, positions: FloatArray, j: np.ndarray) -
     five = lo[:, None] + np.arange(5)[None, :]
     idx = five[five != j[:, None]].reshape(B, 4)
     nb = np.take_along_axis(times, idx, axis=1)
-    tk = np.take_along_axis(times, j[:, None], axis=1)[:, 0]
-    w = np.ones((B, 4))
-    for a in range(4):
-        for m in range(4):
-            if m != a:
-                w[:, a] *= (tk - nb[:, m]) / (nb[:, a] - nb[:, m])
+    w = _lagrange(np.take_along_axis(times, j[:, None], axis=1)[:, 0], nb)
     pred = np.einsum("bj,bja->ba", w, np.take_along_axis(positions, idx[..., None], axis=1))
     e = np.take_along_axis(positions, j[:, None, None], axis=1)[:, 0] - pred
     return np.sum(e * e, axis=-1), 1.0 + np.sum(w * w, axis=-1)
