@@ -1,4 +1,4 @@
-"""One wild sample among the first samples of a stream: how far it moves the forecast.
+"""One or two wild samples among the first samples of a stream: how far they move the forecast.
 
 A stream at 20 Hz on a circle (5 m radius, 1 rad/s, 2 m up) with 2 cm of Gaussian noise; one of its first N
 samples is 100 m off. The script prints, per method and N, the largest difference (m) between the forecast
@@ -8,6 +8,12 @@ different times). The noise estimate's residuals use each sample's four neighbou
 five of them, most of a short history's; since 2026-12-25 the estimate leaves such a sample out
 (:mod:`hybridtraj.estimators.noise`), and before, the middle column read 16.7 / 13.9 / 14.1 / 1.6 m for `cv`
 at N = 6 / 8 / 10 / 14 (the largest over the places 20.6 / 17.5 / 16.5 / 1.8 m).
+
+The second table does the same with two samples 100 m off (along x and against y), at a third and two thirds
+of the N / the largest over every pair of places but the last. From 8 to 15 samples the estimate leaves such a
+pair out (since the evening of 2026-12-25); before, `cv` read 18.18 / 17.16 / 2.06 / 1.78 m at a third and two
+thirds for N = 8 / 10 / 14 / 15 (the largest over the pairs 24.67 / 18.82 / 24.13 / 2.21 m), the default 18.18 /
+17.16 / 4.48 / 4.25 m.
 
     python benchmarks/stream_start_outlier.py [--methods cv,default] [--seed 0]
 """
@@ -27,6 +33,8 @@ from _args import description, methods, natural_int  # noqa: E402
 from hybridtraj import Predictor  # noqa: E402
 
 LENGTHS = (6, 8, 10, 14, 21, 41)
+PAIR_LENGTHS = (7, 8, 10, 14, 15, 21)
+OFFSETS = (np.array([100.0, 0.0, 0.0]), np.array([0.0, -100.0, 0.0]))
 
 
 def main() -> None:
@@ -46,15 +54,25 @@ def main() -> None:
             diffs = [_difference(m, t, p, n, wild) for wild in range(n - 1)]
             row.append(f"{diffs[n // 2]:.2f} / {max(diffs):.2f}")
         print(f"{m:<10}" + "".join(f"{x:>13}" for x in row))
+    print()
+    print("the same with two samples 100 m off: at a third and two thirds / the largest over every pair of places")
+    print("but the last")
+    print(f"{'method':<10}" + "".join(f"{'N=' + str(n):>15}" for n in PAIR_LENGTHS))
+    for m in args.methods:
+        row = []
+        for n in PAIR_LENGTHS:
+            diffs = {(i, j): _difference(m, t, p, n, i, j) for i in range(n - 1) for j in range(i + 1, n - 1)}
+            row.append(f"{diffs[n // 3, 2 * n // 3]:.2f} / {max(diffs.values()):.2f}")
+        print(f"{m:<10}" + "".join(f"{x:>15}" for x in row))
 
 
-def _difference(method: str, t: np.ndarray, p: np.ndarray, n: int, at: int) -> float:
-    """The largest difference of the forecasts after the first n samples with and without sample ``at``
-    100 m off (without: the sample left out)."""
+def _difference(method: str, t: np.ndarray, p: np.ndarray, n: int, *at: int) -> float:
+    """The largest difference of the forecasts after the first n samples with and without the samples ``at``
+    100 m off (without: those samples left out)."""
     wild, clean = Predictor(method), Predictor(method)
     for i in range(n):
-        if i == at:
-            wild.update(t[i], p[i] + [100.0, 0.0, 0.0])
+        if i in at:
+            wild.update(t[i], p[i] + OFFSETS[at.index(i)])
         else:
             wild.update(t[i], p[i])
             clean.update(t[i], p[i])

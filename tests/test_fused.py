@@ -95,6 +95,26 @@ def test_a_wild_sample_of_a_short_history_is_left_out_of_the_noise_as_in_the_mod
         assert np.abs(b.positions - ref.positions).max() < 0.3, n
 
 
+def test_two_wild_samples_of_a_short_history_are_left_out_of_the_noise_as_in_the_modular_blend():
+    """The same for a pair of wild samples in 8-15 samples: the fused front end calls the same kernel."""
+    model = load_checkpoint(default_model_path())
+    modular, fused = _pair(model, KalmanFrontEnd(), anchor=True)
+    rng = np.random.default_rng(13)
+    for n in (8, 11, 15):
+        t = 0.1 * np.arange(n) + 100.0
+        tt = t - t[0]
+        p = np.column_stack([6.0 * tt, 2.0 * np.sin(tt), 1.0 + 0.5 * tt]) + rng.normal(0, 0.02, (n, 3))
+        at = t[-1] + 0.1 * np.arange(1, 11)
+        pair = [n // 3, 2 * n // 3]
+        ref = modular.predict(np.delete(t, pair), np.delete(p, pair, axis=0), at)
+        w = p.copy()
+        w[pair[0]] += [0.0, 100.0, 0.0]
+        w[pair[1]] += [-80.0, 0.0, 30.0]
+        a, b = modular.predict(t, w, at), fused.predict(t, w, at)
+        _assert_same(a, b)
+        assert np.abs(b.positions - ref.positions).max() < 0.3, n
+
+
 def test_samples_on_the_grid_share_its_rows():
     """On the protocol's 0.1 s grid every sample sits on a grid point, and the fused front end runs one
     merged row for the two (_fused_front._COINCIDE): the forecast is the modular blend's (which keeps a row for

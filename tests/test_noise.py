@@ -144,13 +144,32 @@ def test_one_wild_sample_of_a_short_history_is_left_out(n):
     assert spoiled >= 2  # the places where the plain median fails (the middle ones)
 
 
+@pytest.mark.parametrize("n", [8, 10, 12, 15])
+def test_two_wild_samples_of_a_short_history_are_left_out(n):
+    """Two 100 m samples spoil up to ten residuals, and one left out does not restore the median: below 16
+    samples the estimate leaves the pair out, wherever the two lie."""
+    t, clean = _short_circle(n, seed=40 + n)
+    truth = estimate_noise_std(t, clean)[0]
+    assert 0.005 < truth < 0.06
+    spoiled = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            p = clean.copy()
+            p[0, i, 0] += 100.0
+            p[0, j, 1] -= 100.0
+            est = estimate_noise_std(t, p, gate=21.108)[0]
+            assert est < 2.5 * truth + 0.01, (i, j, est)
+            spoiled += estimate_noise_std(t, p)[0] > 1.0
+    assert spoiled >= n  # the plain median fails for many pairs
+
+
 def test_leaving_out_changes_nothing_without_outliers():
     """On noisy smooth histories of every length the estimate with the gate is the plain median, but where
-    chance makes one sample an outlier by the test (rare: the median must fall to a ninth without it; none
-    from 14 samples on, where a wild sample no longer carries the median)."""
+    chance makes one sample or a pair outliers by the test (rare: the median must fall to a ninth without the
+    one, to a fiftieth without the pair; none from 14 samples on)."""
     rng = np.random.default_rng(31)
     changed = total = 0
-    for n in (6, 7, 9, 14, 21, 41):
+    for n in (6, 7, 8, 9, 11, 14, 15, 21, 41):
         t = np.cumsum(rng.uniform(0.05, 0.15, (500, n)), axis=1)
         p = _smooth_curves(t, rng) + rng.normal(0.0, rng.uniform(0.001, 0.3, (500, 1, 1)), (500, n, 3))
         a, b = estimate_noise_std(t, p), estimate_noise_std(t, p, gate=21.108, min_outlier=0.0)

@@ -244,7 +244,7 @@ def test_pairwise_sum_is_numpys():
 
 
 @pytest.mark.parametrize("B", [1, 5, 300])
-@pytest.mark.parametrize("N", [5, 6, 21, 60])
+@pytest.mark.parametrize("N", [5, 6, 8, 11, 15, 21, 60])
 def test_noise_estimate_equals_numpy(B, N):
     t, p, _, _ = _histories(B, N, seed=B + N)
     fast = estimate_noise_std(t, p)
@@ -252,7 +252,7 @@ def test_noise_estimate_equals_numpy(B, N):
     for floor in (0.0, 0.2, 1, np.float32(0.07)):
         ref = estimate_noise_std(t, p, floor, compiled=False)
         np.testing.assert_allclose(estimate_noise_std(t, p, floor), ref, rtol=RTOL, atol=0)
-    # leaving one wild sample out (the front end's gate): the histories hold one in twelve
+    # leaving one wild sample out, or a pair of 8-15 (the front end's gate): the histories hold one in twelve
     for floor, mo in ((1e-3, 1.0), (0.0, 0.0), (0.2, 0.5)):
         ref = estimate_noise_std(t, p, floor, gate=21.108, min_outlier=mo, compiled=False)
         np.testing.assert_allclose(estimate_noise_std(t, p, floor, gate=21.108, min_outlier=mo), ref, rtol=RTOL, atol=0)
@@ -278,10 +278,35 @@ def test_noise_estimate_degenerate_input():
                 np.testing.assert_array_equal(fast, estimate_noise_std(t, p, floor, gate=gate, compiled=False))
         assert np.isnan(estimate_noise_std(t, p, 1e-3)[:5]).sum() >= 3
         assert estimate_noise_std(t, p, 1e-3)[5] == 1e-3
+        # 12 samples, where a pair may be left out, with two wild samples besides
+        t12, p12 = t[:, :12].copy(), p[:, :12].copy()
+        p12[6:, 3] += 50.0
+        p12[6:, 8] -= 70.0
+        for floor in (1e-3, np.nan):
+            for gate in (None, 21.108):
+                fast = estimate_noise_std(t12, p12, floor, gate=gate)
+                np.testing.assert_array_equal(fast, estimate_noise_std(t12, p12, floor, gate=gate, compiled=False))
     with pytest.raises(ValidationError, match="times must be finite"):
         noise_mod.estimate_noise_std(t, p)
     with pytest.raises(ValidationError, match="floor must be non-negative"):
         noise_mod.estimate_noise_std(t[5:8], p[5:8], np.array([0.1, -0.2, 0.3]))
+
+
+def test_noise_estimate_leaves_the_same_pairs_out_as_numpy():
+    """Two wild samples at every pair of places in histories of 8-15 samples: the kernel's pair search (which
+    stops a pair's residuals early) leaves out what the reference leaves out, to the bit, and it does leave
+    them out."""
+    for n in (8, 9, 12, 15):
+        t, p, _, _ = _histories(1, n, seed=n)
+        i, j = np.triu_indices(n, k=1)
+        tb, pb = np.repeat(t, len(i), axis=0), np.repeat(p, len(i), axis=0)
+        k = np.arange(len(i))
+        pb[k, i] += [60.0, 0.0, 0.0]
+        pb[k, j] += [0.0, -45.0, 20.0]
+        for floor, mo in ((1e-3, 1.0), (0.0, 0.0), (0.2, 0.5)):
+            ref = estimate_noise_std(tb, pb, floor, gate=21.108, min_outlier=mo, compiled=False)
+            np.testing.assert_array_equal(estimate_noise_std(tb, pb, floor, gate=21.108, min_outlier=mo), ref)
+            assert np.median(ref) < 1.0 < np.median(estimate_noise_std(tb, pb, floor))
 
 
 def test_noise_estimate_runs_compiled(monkeypatch):

@@ -265,3 +265,26 @@ def test_a_wild_sample_among_the_first_of_a_stream_is_not_followed(method):
                 clean.update(t[i], p[i])
         gap = np.abs(wild.forecast().positions - clean.forecast().positions).max()
         assert gap < 0.2, (n, gap)
+
+
+@pytest.mark.parametrize("method", ["cv", "default"])
+def test_two_wild_samples_among_the_first_of_a_stream_are_not_followed(method):
+    """Two samples 100 m off, at a third and two thirds of a stream's first 8-15 samples: one left out of the
+    noise estimate left the other spoiling the median, and the forecast followed them (cv 24.2 / 21.6 / 2.1 m
+    at 8 / 10 / 14 samples). The estimate now leaves the pair out (hybridtraj.estimators.noise)."""
+    rng = np.random.default_rng(12)
+    t = np.arange(0.0, 1.0, 0.05)
+    p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
+    for n in (8, 10, 12, 15):
+        wild, clean = (
+            (Predictor.load(), Predictor.load()) if method == "default" else (Predictor(method), Predictor(method))
+        )
+        places = {n // 3: [100.0, 0.0, 0.0], 2 * n // 3: [0.0, -100.0, 0.0]}
+        for i in range(n):
+            if i in places:
+                wild.update(t[i], p[i] + places[i])
+            else:
+                wild.update(t[i], p[i])
+                clean.update(t[i], p[i])
+        gap = np.abs(wild.forecast().positions - clean.forecast().positions).max()
+        assert gap < 0.2, (n, gap)

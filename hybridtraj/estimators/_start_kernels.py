@@ -297,21 +297,32 @@ def _cubic_residual(times, positions, r, i0, i1, i2, i3, ik, w, nb):
     return e2, gain
 
 
+@njit
+def _kept(k, skip, skip2):
+    """The index in the history of its k-th sample kept when samples ``skip`` < ``skip2`` are left out (-1:
+    none)."""
+    if 0 <= skip <= k:
+        k += 1
+    if 0 <= skip2 <= k:
+        k += 1
+    return k
+
+
 @njit(error_model="numpy")
-def _residuals(times, positions, r, skip, s2, w, nb):
-    """Squared residuals over their gains of history ``r`` without its sample ``skip`` (-1: none) into
-    ``s2[:M]`` (M = the samples kept less four, in order); returns whether one is NaN and the index (in
+def _residuals(times, positions, r, skip, skip2, s2, w, nb):
+    """Squared residuals over their gains of history ``r`` without its samples ``skip`` < ``skip2`` (-1: none)
+    into ``s2[:M]`` (M = the samples kept less four, in order); returns whether one is NaN and the index (in
     ``s2``) of the first largest."""
-    N = times.shape[1] - (1 if skip >= 0 else 0)
+    N = times.shape[1] - (1 if skip >= 0 else 0) - (1 if skip2 >= 0 else 0)
     has_nan = False
     top = 0
     for c in range(2, N - 2):
-        # the kept samples c - 2 .. c + 2 (indices past the skipped one shift by one)
-        i0 = c - 2 + (1 if 0 <= skip <= c - 2 else 0)
-        i1 = c - 1 + (1 if 0 <= skip <= c - 1 else 0)
-        ik = c + (1 if 0 <= skip <= c else 0)
-        i2 = c + 1 + (1 if 0 <= skip <= c + 1 else 0)
-        i3 = c + 2 + (1 if 0 <= skip <= c + 2 else 0)
+        # the kept samples c - 2 .. c + 2
+        i0 = _kept(c - 2, skip, skip2)
+        i1 = _kept(c - 1, skip, skip2)
+        ik = _kept(c, skip, skip2)
+        i2 = _kept(c + 1, skip, skip2)
+        i3 = _kept(c + 2, skip, skip2)
         e2, gain = _cubic_residual(times, positions, r, i0, i1, i2, i3, ik, w, nb)
         s = e2 / gain
         s2[c - 2] = s
@@ -332,20 +343,25 @@ def _median(s2, M):
 
 
 @njit(error_model="numpy")
-def _outlier_residual(times, positions, r, j, w, nb):
-    """Squared distance of sample ``j`` of history ``r`` from the cubic through its four nearest others
-    (the two before and after it, or the first or last four), and that cubic's gain 1 + sum w^2."""
-    lo = min(max(j - 2, 0), times.shape[1] - 5)
-    # the five samples lo .. lo + 4 less j
-    i0 = lo + (1 if j <= lo else 0)
-    i1 = lo + 1 + (1 if j <= lo + 1 else 0)
-    i2 = lo + 2 + (1 if j <= lo + 2 else 0)
-    i3 = lo + 3 + (1 if j <= lo + 3 else 0)
+def _outlier_residual(times, positions, r, j, skip, w, nb):
+    """Squared distance of sample ``j`` of history ``r`` from the cubic through its four nearest others but
+    ``skip`` (-1: none; the two before and after it, or the first or last four), and that cubic's gain
+    1 + sum w^2."""
+    n = times.shape[1] - (1 if skip >= 0 else 0)
+    jk = j - (1 if 0 <= skip < j else 0)  # j among the samples kept
+    lo = min(max(jk - 2, 0), n - 5)
+    # the five kept samples lo .. lo + 4 less j
+    i0 = _kept(lo + (1 if jk <= lo else 0), skip, -1)
+    i1 = _kept(lo + 1 + (1 if jk <= lo + 1 else 0), skip, -1)
+    i2 = _kept(lo + 2 + (1 if jk <= lo + 2 else 0), skip, -1)
+    i3 = _kept(lo + 3 + (1 if jk <= lo + 3 else 0), skip, -1)
     return _cubic_residual(times, positions, r, i0, i1, i2, i3, j, w, nb)
 
 
 @njit(error_model="numpy")
-def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio, ratio_six, out):  # noqa: ANN001, ANN201
+def noise_level(
+    times, positions, floor, median_chi2, gate, min_outlier2, ratio, ratio_six, ratio_pair, pair_min, pair_max, out
+):  # noqa: ANN001, ANN201
     """Noise standard deviation of B tracks, ``times`` (B, N >= 5), ``positions`` (B, N, 3), into ``out`` (B,).
 
     Each interior sample against the cubic through its four neighbours (Lagrange weights from the
@@ -356,7 +372,8 @@ def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio,
     residual, then the first two and the last two), the one whose leaving out gives the smallest median, if
     the median without it is below the full one over ``ratio`` (``ratio_six`` for N = 6) and its squared
     distance from the cubic through its four nearest others exceeds both ``gate`` times that level
-    (floored) times the cubic's gain and ``min_outlier2``.
+    (floored) times the cubic's gain and ``min_outlier2``. Then, with ``gate`` > 0 and ``pair_min`` <= N <=
+    ``pair_max``, a pair of samples may be left out likewise (:func:`_leave_pair_out`, ``ratio_pair``).
     """
     B, N = times.shape
     M = N - 4
@@ -366,7 +383,7 @@ def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio,
     cand = np.empty(5, dtype=np.int64)
     floor2 = floor * floor
     for r in range(B):
-        has_nan, top = _residuals(times, positions, r, -1, s2, w, nb)
+        has_nan, top = _residuals(times, positions, r, -1, -1, s2, w, nb)
         if has_nan:
             out[r] = math.nan
             continue
@@ -377,20 +394,79 @@ def noise_level(times, positions, floor, median_chi2, gate, min_outlier2, ratio,
             best = math.inf
             drop = -1
             for q in range(5):
-                _, _ = _residuals(times, positions, r, cand[q], s2, w, nb)
+                _, _ = _residuals(times, positions, r, cand[q], -1, s2, w, nb)
                 m = _median(s2, M - 1)
                 if m < best:
                     best = m
                     drop = cand[q]
             if drop >= 0:
-                e2, gain = _outlier_residual(times, positions, r, drop, w, nb)
+                e2, gain = _outlier_residual(times, positions, r, drop, -1, w, nb)
                 level = best / median_chi2
                 if level < floor2:
                     level = floor2
                 if med > lift * best and e2 > gate * level * gain and e2 > min_outlier2:
                     med = best
+        if gate > 0.0 and pair_min <= N <= pair_max and not math.isnan(med):
+            med = _leave_pair_out(
+                times, positions, r, med, floor2, median_chi2, gate, min_outlier2, ratio_pair, s2, w, nb
+            )
         sd = math.sqrt(med / median_chi2)
         if math.isnan(sd) or math.isnan(floor):
             out[r] = math.nan
         else:
             out[r] = sd if sd >= floor else floor
+
+
+@njit(error_model="numpy")
+def _leave_pair_out(times, positions, r, med, floor2, median_chi2, gate, min_outlier2, ratio, s2, w, nb):
+    """``med``, or the smallest median of history ``r`` without a pair of its samples both of which are
+    outliers against the rest (the single sample's test, each against the cubic through its four nearest
+    samples but the other) and whose leaving out gives a median below ``med`` over ``ratio``; the first such
+    pair in lexicographic order where the medians tie.
+
+    A pair's residuals stop as soon as M // 2 + 1 of them are at least ``med`` over ``ratio`` or the best
+    median so far: its median cannot pass then (the result is the same as without stopping)."""
+    N = times.shape[1]
+    M = N - 6
+    enough = M // 2 + 1
+    out = med
+    for i in range(N):
+        for j in range(i + 1, N):
+            has_nan = False
+            large = 0
+            for c in range(2, N - 4):
+                e2, gain = _cubic_residual(
+                    times,
+                    positions,
+                    r,
+                    _kept(c - 2, i, j),
+                    _kept(c - 1, i, j),
+                    _kept(c + 1, i, j),
+                    _kept(c + 2, i, j),
+                    _kept(c, i, j),
+                    w,
+                    nb,
+                )
+                s = e2 / gain
+                s2[c - 2] = s
+                if math.isnan(s):
+                    has_nan = True
+                elif ratio * s >= med or s >= out:
+                    large += 1
+                    if large >= enough:
+                        break
+            if has_nan or large >= enough:
+                continue
+            m = _median(s2, M)
+            if not (med > ratio * m and m < out):
+                continue
+            level = m / median_chi2
+            if level < floor2:
+                level = floor2
+            e2, gain = _outlier_residual(times, positions, r, i, j, w, nb)
+            if not (e2 > gate * level * gain and e2 > min_outlier2):
+                continue
+            e2, gain = _outlier_residual(times, positions, r, j, i, w, nb)
+            if e2 > gate * level * gain and e2 > min_outlier2:
+                out = m
+    return out

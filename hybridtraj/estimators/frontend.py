@@ -11,7 +11,8 @@ acceleration with covariance out.
 
 Nothing has to be told. When ``noise_std`` is None the measurement noise is estimated from the
 positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`; with the gate, one wild sample that
-would carry the estimate's median is left out of it, so that the gate can reject it). When ``process_density`` is
+would carry the estimate's median is left out of it, or a pair in a history of 8-15 samples, so that the gate
+can reject them). When ``process_density`` is
 "auto", a bank of filters with process densities one decade apart runs as one batch, the density
 of maximum innovation likelihood is found per history (a parabola through the best three in log q),
 and the state comes from a filter at that density times ``responsiveness``: maximum likelihood
@@ -168,7 +169,7 @@ class KalmanFrontEnd:
 
         ``noise_std`` when the front end was given one (at least 1e-6 m), otherwise estimated from the
         positions (:func:`~hybridtraj.estimators.noise.estimate_noise_std`, no lower than ``noise_floor``; with
-        the gate, its test and ``min_outlier`` decide whether one wild sample is left out).
+        the gate, its test and ``min_outlier`` decide whether one wild sample, or a pair, is left out).
 
         Parameters
         ----------

@@ -32,8 +32,21 @@ front end with ``min_outlier=0`` included; a ratio of 4 moved ``ca``'s noise-fre
 6-sample history the estimate without the sample rests on one residual, and the median must fall to a
 hundredth (:data:`LEAVE_OUT_RATIO_SIX`): with a ninth, chance alone would leave a sample out of one clean
 6-sample history in ten (``min_outlier=0``; one in seventy with 1 m), with a hundredth one in five hundred
-(one in two thousand), and a 100 m sample is still left out of 99.9% of them. One sample at most: two wild
-samples in a short history still spoil it.
+(one in two thousand), and a 100 m sample is still left out of 99.9% of them.
+
+Two wild samples spoil up to ten residuals, and leaving one out leaves the other's five, which carry the
+median of the N-5 residuals left below 16 samples (:data:`PAIR_MAX_SAMPLES`). In histories of 8 to 15 samples
+the estimate then also tries every pair: of the pairs both of whose samples are outliers by the same test
+against the rest (each against the cubic through its four nearest samples but the other), and whose leaving
+out divides the estimated variance (after the single sample's step) by at least :data:`LEAVE_PAIR_RATIO` (50),
+the one that gives the smallest median. The ratio is higher than one sample's because the smallest of up to
+105 medians is smaller by chance: on 8,000 seeded smooth histories of 8-15 samples with 1 mm to 0.3 m of noise
+a ratio of 9 left a pair out of 5-6% of the clean 8- and 9-sample histories (``min_outlier=0``; under 0.1%
+with 1 m), 25 of 0.4-0.5%, 50 of 0.05-0.06% (none with 1 m); with two 5 m outliers in them, the estimate stays
+within twice the clean one in 84-88% (42-66% before; a script, 2026-12-25). Not in 7 samples (one residual
+remains; a ratio of 100 left a pair out of 0.9% of clean ones), where two wild samples still spoil the
+estimate, nor from 16 samples on, where leaving one out restores the median. The search costs up to 105
+medians: 5-30 us per history of 8-15 samples.
 """
 
 from __future__ import annotations
@@ -54,6 +67,12 @@ MIN_SAMPLES_FOR_NOISE = 5
 LEAVE_OUT_RATIO = 9.0
 #: The same for a 6-sample history, where one residual remains without the sample.
 LEAVE_OUT_RATIO_SIX = 100.0
+#: Leaving a pair of samples out must divide the noise variance by at least this (the level to a seventh).
+LEAVE_PAIR_RATIO = 50.0
+#: Histories of this many samples or more may have a pair of wild samples left out...
+PAIR_MIN_SAMPLES = 8
+#: ... and of this many at most (from 16 samples on two wild samples no longer carry the median).
+PAIR_MAX_SAMPLES = 15
 
 
 def _neighbour_weights(times: FloatArray) -> FloatArray:
@@ -96,7 +115,8 @@ def estimate_noise_std(
         variance would make the filter trust every sample exactly.
     gate : float or None
         A chi-square threshold (3 degrees of freedom; the front end passes its innovation gate's): where
-        given, one wild sample is left out of histories of at least 6 samples (see the module's notes).
+        given, one wild sample is left out of histories of at least 6 samples, and a pair of 8 to 15 (see the
+        module's notes).
         None: the plain median of every residual.
     min_outlier : float
         With ``gate``: a sample closer than this (m) to the cubic through its neighbours is never left out,
@@ -162,6 +182,9 @@ def noise_std_checked(
             mo2,
             LEAVE_OUT_RATIO,
             LEAVE_OUT_RATIO_SIX,
+            LEAVE_PAIR_RATIO,
+            PAIR_MIN_SAMPLES,
+            PAIR_MAX_SAMPLES,
             out,
         )
         return out
@@ -223,6 +246,7 @@ def _estimate_noise_std_numpy(
     s2 = _residuals(times, positions)
     med = np.median(s2, axis=1)
     B, N = times.shape
+    floor2 = np.asarray(floor, dtype=np.float64) ** 2
     if gate is not None and N >= 6:
         top = np.argmax(s2, axis=1) + 2
         cands = np.stack([top, np.zeros(B, int), np.ones(B, int), np.full(B, N - 2), np.full(B, N - 1)], axis=1)
@@ -234,7 +258,7 @@ def _estimate_noise_std_numpy(
         drop = np.take_along_axis(cands, pick[:, None], axis=1)[:, 0]
         e2, gain = _outlier_residual(times, positions, drop)
         with np.errstate(invalid="ignore"):
-            level = np.maximum(best / _MEDIAN_CHI2_3, np.asarray(floor, dtype=np.float64) ** 2)
+            level = np.maximum(best / _MEDIAN_CHI2_3, floor2)
             leave = (
                 (e2 > gate * level * gain)
                 & (e2 > min_outlier * min_outlier)
@@ -242,5 +266,38 @@ def _estimate_noise_std_numpy(
                 & (med > (LEAVE_OUT_RATIO_SIX if N == 6 else LEAVE_OUT_RATIO) * best)
             )
         med = np.where(leave, best, med)
+    if gate is not None and PAIR_MIN_SAMPLES <= N <= PAIR_MAX_SAMPLES:
+        med = _leave_pair_out(times, positions, med, floor2, gate, min_outlier)
     var = med / _MEDIAN_CHI2_3
     return np.maximum(np.sqrt(var), floor)
+
+
+def _pairs(N: int) -> np.ndarray:
+    """Every pair (P, 2) of N samples, i < j, in lexicographic order."""
+    i, j = np.triu_indices(N, k=1)
+    return np.stack([i, j], axis=1)
+
+
+def _leave_pair_out(
+    times: FloatArray, positions: FloatArray, med: FloatArray, floor2: FloatArray, gate: float, min_outlier: float
+) -> FloatArray:
+    """``med`` (B,), or the smallest median without a pair of samples both of which are outliers against the
+    rest and whose leaving out divides the median by the ratio (the module's notes)."""
+    B, N = times.shape
+    out = med.copy()
+    for i, j in _pairs(N):
+        keep = np.setdiff1d(np.arange(N), [i, j])
+        m = np.median(_residuals(times[:, keep], positions[:, keep]), axis=1)
+        with np.errstate(invalid="ignore"):
+            level = np.maximum(m / _MEDIAN_CHI2_3, floor2)
+            ok = ~np.isnan(med) & (med > LEAVE_PAIR_RATIO * m) & (m < out)
+        for one, other in ((i, j), (j, i)):
+            # each of the pair against the cubic through its four nearest samples but the other
+            sel = np.full(B, other)
+            e2, gain = _outlier_residual(
+                _without(times, sel), _without(positions, sel), np.full(B, one - (one > other))
+            )
+            with np.errstate(invalid="ignore"):
+                ok &= (e2 > gate * level * gain) & (e2 > min_outlier * min_outlier)
+        out = np.where(ok, m, out)
+    return out

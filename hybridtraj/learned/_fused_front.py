@@ -19,7 +19,14 @@ from ..estimators._start_kernels import noise_level, robust_start
 from ..estimators.density import BANK_LOG10
 from ..estimators.frontend import COINCIDE
 from ..estimators.kalman import DEFAULT_INIT_STD, DEFAULT_MAX_REJECTIONS
-from ..estimators.noise import _MEDIAN_CHI2_3, LEAVE_OUT_RATIO, LEAVE_OUT_RATIO_SIX
+from ..estimators.noise import (
+    _MEDIAN_CHI2_3,
+    LEAVE_OUT_RATIO,
+    LEAVE_OUT_RATIO_SIX,
+    LEAVE_PAIR_RATIO,
+    PAIR_MAX_SAMPLES,
+    PAIR_MIN_SAMPLES,
+)
 from ..estimators.robust import _NO_SLOPE_VAR, START_SAMPLES, START_SLOPE_INFLATION, START_STD
 from ..guard import ENVELOPE_STEPS
 from ._guard_kernels import _sustained
@@ -98,7 +105,20 @@ def _front(t_in, p_in, fe, kind, norm_mean, norm_mat, norm_scale, white, heading
     p_off = p_in[N - 1]
     # ---- 1. noise, robust start, density bank
     std1 = np.empty(1)
-    noise_level(t, z, floor, _MEDIAN_CHI2_3, gate if gated else -1.0, mo2, LEAVE_OUT_RATIO, LEAVE_OUT_RATIO_SIX, std1)
+    noise_level(
+        t,
+        z,
+        floor,
+        _MEDIAN_CHI2_3,
+        gate if gated else -1.0,
+        mo2,
+        LEAVE_OUT_RATIO,
+        LEAVE_OUT_RATIO_SIX,
+        LEAVE_PAIR_RATIO,
+        np.int64(PAIR_MIN_SAMPLES),  # int64 as from Python, not a literal: one compilation of the kernel
+        np.int64(PAIR_MAX_SAMPLES),
+        std1,
+    )
     std = std1[0]
     rv = std * std
     m0 = np.empty((1, 3, 3))
