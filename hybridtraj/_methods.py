@@ -122,9 +122,14 @@ def _load_one(
 ) -> Forecaster:
     """The forecaster of :func:`load_learned` for one checkpoint (its training envelope's guard last, around the
     mirror's average)."""
-    from .learned import LearnedForecaster, load_checkpoint
+    from .guard import envelope_bounds
+    from .learned import CheckpointError, LearnedForecaster, load_checkpoint
 
     model = load_checkpoint(path)
+    try:  # the guard's bounds from the model's own training windows, where its metadata holds them
+        acceleration, speed = envelope_bounds(model.info)
+    except ValidationError as e:
+        raise CheckpointError(f"{path}: {e}") from None
     fc: Forecaster = LearnedForecaster(model, frontend, name=name if fallback is None else f"{name}-net")
     if fallback == "cv":
         from .blend import BlendedForecaster
@@ -138,6 +143,8 @@ def _load_one(
                 mirror=mirror,
                 anchor=anchor,
                 guard=guard,
+                acceleration=acceleration,
+                speed=speed,
             )
         else:
             fc = BlendedForecaster(fc, KinematicForecaster("cv", frontend), name=name, anchor=anchor)
@@ -148,5 +155,5 @@ def _load_one(
     if guard and not getattr(fc, "guard", False):
         from .guard import EnvelopeGuard
 
-        fc = EnvelopeGuard(fc, frontend)
+        fc = EnvelopeGuard(fc, frontend, acceleration=acceleration, speed=speed)
     return fc

@@ -41,6 +41,11 @@ of 0, 0.05 and 0.2 m of noise) the acceleration's 99.9th percentile is 9.2-10.2 
 one window at 0.05 m and one at 0.2 m (at most 14.1), and the speed stays below 11.3 m/s, so the guard leaves the
 README's figures there unchanged; on 5 m circles at 2 g the acceleration is 16-19 m/s^2 behind 5 cm of noise,
 at 3 g 24-28.
+
+Those bounds are the shipped models' (trained before their windows' statistics were recorded). A model
+trained since carries the statistics in its checkpoint, and ``Predictor.load(path)`` guards it by bounds drawn
+from them by the same rules (:func:`envelope_bounds`): a model trained on harder turns or faster flight keeps
+its own forecast where it was trained, one trained on gentler flight is guarded sooner.
 """
 
 from __future__ import annotations
@@ -61,6 +66,7 @@ __all__ = [
     "ENVELOPE_STEPS",
     "SPEED_ENVELOPE",
     "EnvelopeGuard",
+    "envelope_bounds",
     "envelope_statistics",
     "guard_weight",
     "sustained_acceleration",
@@ -115,6 +121,54 @@ def guard_weight(s: FloatArray, envelope: tuple[float, float] = ACCELERATION_ENV
     ``envelope[1]``, 1 beyond."""
     low, high = envelope
     return np.clip((np.asarray(s, dtype=np.float64) - low) / (high - low), 0.0, 1.0)
+
+
+def envelope_bounds(info: object) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The guard's (acceleration, speed) bounds for a model whose ``info`` (its checkpoint's, its record's)
+    holds the statistics of its own training windows (``info["data"]["envelope"]``,
+    :func:`envelope_statistics`; every model trained from 2026-12-25 on), by the rules that gave the package's
+    bounds from the shipped recipe's windows: the acceleration's from the first whole m/s^2 above the 99.9th
+    percentile of the windows' sustained acceleration (11.5 -> 12) to 1.5 times that, the speed's from 1.25
+    times the fastest noise-free window's sustained speed, to the whole m/s (19.3 -> 24; the fastest window
+    of all where none is noise-free), to 1.5 times that. So a model trained on faster flight or harder turns
+    keeps its own mean and ellipsoid where it was trained, and one trained on gentler flight is guarded
+    sooner. A bound whose statistic the info lacks (a model trained before that day, the shipped ones among
+    them; a velocity-only model's acceleration) is the package's (:data:`ACCELERATION_ENVELOPE`,
+    :data:`SPEED_ENVELOPE`).
+
+    Raises
+    ------
+    ValidationError
+        A statistic is there but not a positive finite number (named by its path in ``info``).
+    """
+    env = info.get("data", {}).get("envelope") if isinstance(info, dict) else None
+    env = env if isinstance(env, dict) else {}
+    acc, speed = ACCELERATION_ENVELOPE, SPEED_ENVELOPE
+    stat = _statistic(env, "acceleration", "p99.9")
+    if stat is not None:
+        low = float(np.floor(stat) + 1.0)
+        acc = (low, 1.5 * low)
+    fastest = _statistic(env, "speed_noise_free", "max")
+    if fastest is None:
+        fastest = _statistic(env, "speed", "max")
+    if fastest is not None:
+        low = max(1.0, float(np.round(1.25 * fastest)))
+        speed = (low, 1.5 * low)
+    return acc, speed
+
+
+def _statistic(env: dict, name: str, key: str) -> float | None:
+    """``env[name][key]`` as a positive finite float, None where absent, or an error naming its path."""
+    part = env.get(name)
+    if part is None:
+        return None
+    value = part.get(key) if isinstance(part, dict) else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+        raise ValidationError(
+            f'info["data"]["envelope"]["{name}"]["{key}"] must be a positive finite number (the training '
+            f"windows' sustained {name.split('_')[0]}); got {describe(value)}"
+        )
+    return float(value)
 
 
 def check_envelope(name: str, envelope: object) -> tuple[float, float]:
@@ -236,9 +290,8 @@ def envelope_statistics(x: FloatArray, noise: FloatArray, features: str) -> dict
     acceleration (m/s^2) over its last second, over all windows and over the noise-free ones, from features x
     (W, 21, F) of kind ``features`` (velocity first, then acceleration, for the kinds that have them; any
     frame) and the windows' input noise (W,). A kind without velocities (``"pos"``) gives an empty dict, one
-    without accelerations (``"vel"``) the speed only. Nothing reads it: the guard's bounds are the package's
-    (measured on the shipped recipe's windows, see the module docstring) unless given, and a model trained on
-    another mix can take its own from these figures (``EnvelopeGuard(..., acceleration=..., speed=...)``)."""
+    without accelerations (``"vel"``) the speed only. :func:`envelope_bounds` draws a model's guard bounds from
+    them (``Predictor.load(path)`` does, for a checkpoint that holds them)."""
     if features == "pos" or x.ndim != 3 or x.shape[0] == 0 or x.shape[1] < ENVELOPE_STEPS:
         return {}
     last = x[:, -ENVELOPE_STEPS:]

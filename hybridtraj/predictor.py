@@ -248,7 +248,10 @@ class Predictor:
         the covariance widens to cover the turn's forecast, the mean kept (on sustained 2-3 g turns, which the
         training flights never fly, the network's own ellipsoid is far too small); where its sustained speed
         passes 24-36 m/s, the turn carries the mean too (the network extrapolates badly there). Within the
-        envelope, where every recorded dev flight stays, it changes nothing.
+        envelope, where every recorded dev flight stays, it changes nothing. Those are the shipped models'
+        bounds; a checkpoint whose metadata holds the statistics of its own training windows (every model
+        ``hybridtraj train`` has made since 2026-12-25) is guarded by bounds drawn from them by the same rules
+        (:func:`~hybridtraj.guard.envelope_bounds`; the forecaster's ``acceleration`` and ``speed``).
 
         ``ensemble=True`` (with no ``path``) loads the shipped ensemble: the default model and the networks
         shipped beside it, trained apart (other seeds, other mixes of simulated flight), their forecasts

@@ -17,6 +17,7 @@ from hybridtraj.guard import (
     ENVELOPE_STEPS,
     SPEED_ENVELOPE,
     EnvelopeGuard,
+    envelope_bounds,
     envelope_statistics,
     guard_weight,
     mix_coefficient,
@@ -285,3 +286,65 @@ def test_the_envelope_statistics_of_training_windows():
     assert env["acceleration_noise_free"]["max"] == pytest.approx(acc[::4].max(), abs=1e-3)
     assert "acceleration" not in envelope_statistics(x[..., :3], noise, "vel")
     assert envelope_statistics(x[..., :3], noise, "pos") == {}
+
+
+def _envelope(acc_p999=None, speed_max=None, speed_noise_free_max=None) -> dict:
+    env: dict = {"windows": 100, "noise_free_windows": 25}
+    if acc_p999 is not None:
+        env["acceleration"] = {"p99.9": acc_p999, "p99.99": 2 * acc_p999, "max": 3 * acc_p999}
+    if speed_max is not None:
+        env["speed"] = {"p99.9": 0.9 * speed_max, "p99.99": 0.95 * speed_max, "max": speed_max}
+    if speed_noise_free_max is not None:
+        env["speed_noise_free"] = {"p99.9": 0.9 * speed_noise_free_max, "max": speed_noise_free_max}
+    return {"data": {"envelope": env}}
+
+
+def test_the_bounds_a_models_own_training_windows_give():
+    """The rules that gave the package's bounds from the shipped recipe's windows give them back from its
+    statistics (99.9th percentile of the sustained acceleration 11.5 m/s^2, fastest noise-free window 19.3
+    m/s), and other bounds for other windows; what a record lacks is the package's."""
+    assert envelope_bounds(_envelope(11.5, 26.7, 19.3)) == (ACCELERATION_ENVELOPE, SPEED_ENVELOPE)
+    assert envelope_bounds(_envelope(22.4, 50.0, 40.0)) == ((23.0, 34.5), (50.0, 75.0))
+    assert envelope_bounds(_envelope(3.0, 6.1)) == ((4.0, 6.0), (8.0, 12.0))  # no noise-free window: all of them
+    assert envelope_bounds(_envelope(speed_max=10.0)) == (ACCELERATION_ENVELOPE, (12.0, 18.0))  # "vel" features
+    assert envelope_bounds(_envelope(speed_max=0.3)) == (ACCELERATION_ENVELOPE, (1.0, 1.5))  # hovering only
+    for info in ({}, {"data": {}}, {"data": {"envelope": {}}}, None):
+        assert envelope_bounds(info) == (ACCELERATION_ENVELOPE, SPEED_ENVELOPE)
+    for env, name in (
+        (_envelope(acc_p999="12"), r'\["acceleration"\]\["p99.9"\] must be a positive finite number .*got str'),
+        (_envelope(speed_max=-4.0), r'\["speed"\]\["max"\] must be a positive finite number .*got float -4.0'),
+        ({"data": {"envelope": {"speed_noise_free": [1, 2]}}}, r'\["speed_noise_free"\]\["max"\] .* got None'),
+    ):
+        with pytest.raises(ValidationError, match=name):
+            envelope_bounds(env)
+
+
+@pytest.mark.parametrize("fallback", ["cv", None])
+def test_a_checkpoint_that_records_its_envelope_is_guarded_by_it(tmp_path, fallback):
+    """The shipped models carry no statistics of their windows and keep the package's bounds; a checkpoint
+    trained since (its ``info["data"]["envelope"]``) is guarded by its own: with bounds past 3 g the guard
+    leaves the network's ellipsoid alone on 2.5-3.5 g circles, which the package's bounds widen."""
+    from hybridtraj.learned import CheckpointError, save_checkpoint
+
+    shipped = Predictor.load(fallback=fallback, guard=True).forecaster
+    assert (shipped.acceleration, shipped.speed) == (ACCELERATION_ENVELOPE, SPEED_ENVELOPE)
+    model = load_checkpoint(default_model_path())
+    model.info["data"]["envelope"] = _envelope(39.2, 60.0, 50.0)["data"]["envelope"]
+    path = save_checkpoint(model, tmp_path / "turns.npz")
+    own = Predictor.load(path, fallback=fallback, guard=True).forecaster
+    assert own.acceleration == (40.0, 60.0) and own.speed == (62.0, 93.0)
+    assert isinstance(own, FusedForecaster if fallback else EnvelopeGuard)
+    t, p, fut, _ = _circles(6, 9, loads=(2.5, 3.5), radii=(4.0, 6.0))
+    unguarded = Predictor.load(path, fallback=fallback, guard=False).forecaster.predict(t, p, fut)
+    a, b = own.predict(t, p, fut), shipped.predict(t, p, fut)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.position_cov, unguarded.position_cov)
+    assert np.all(
+        np.trace(b.position_cov[:, -1], axis1=-2, axis2=-1) > 2 * np.trace(a.position_cov[:, -1], axis1=-2, axis2=-1)
+    )
+    model.info["data"]["envelope"]["acceleration"]["p99.9"] = float("nan")
+    bad = save_checkpoint(model, tmp_path / "bad.npz")
+    with pytest.raises(
+        CheckpointError, match=r'bad.npz: info\["data"\]\["envelope"\]\["acceleration"\]\["p99.9"\] must'
+    ):
+        Predictor.load(bad, fallback=fallback)

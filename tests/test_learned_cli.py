@@ -189,6 +189,13 @@ def test_train_on_a_mixed_fleet(tmp_path, capsys):
     env = data["envelope"]  # what the training windows say of the guard's envelope (hybridtraj.guard)
     assert env["windows"] == 2 * len(range(0, 601 - 31 + 1, 20)) and 0 <= env["noise_free_windows"] <= env["windows"]
     assert 0 < env["speed"]["p99.9"] <= env["speed"]["max"] < 40 and env["acceleration"]["max"] > 0
+    # ... which the checkpoint holds too, and the guard of Predictor.load takes its bounds from
+    from hybridtraj import Predictor
+    from hybridtraj.guard import ACCELERATION_ENVELOPE, SPEED_ENVELOPE, envelope_bounds
+
+    assert load_checkpoint(m).info["data"]["envelope"] == env
+    fc = Predictor.load(m).forecaster
+    assert (fc.acceleration, fc.speed) == envelope_bounds({"data": data}) != (ACCELERATION_ENVELOPE, SPEED_ENVELOPE)
     # each vehicle's 3 flights split by flight, one per split: 1 + 1 training flights of 601 grid samples
     assert load_checkpoint(m).info["train_windows"] == 2 * len(range(0, 601 - 31 + 1, 20))
     capsys.readouterr()
