@@ -2,12 +2,13 @@
 uncertainty.
 
 The pipeline runs one way: a :class:`Track` (timestamped positions) goes through the Kalman front end
-(:mod:`hybridtraj.estimators`) into a forecaster (:mod:`hybridtraj.baselines`, later learned and
-physics-based ones) that returns a :class:`Forecast`. :class:`Predictor` wires the two together and is
-the only class most users need::
+(:mod:`hybridtraj.estimators`) into a forecaster (the classical ones of :mod:`hybridtraj.baselines`, the
+learned ones of :mod:`hybridtraj.learned`, the quadrotor model of :mod:`hybridtraj.physics`) that returns a
+:class:`Forecast`. :class:`Predictor` wires the two together and is the only class most users need::
 
     from hybridtraj import Predictor
     forecast = Predictor("cv").predict(times, positions)   # 1 s ahead at 0.1 s, with covariance
+    forecast = Predictor.load().predict(times, positions)  # the shipped learned model
 """
 
 from ._version import __version__
