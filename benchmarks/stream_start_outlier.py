@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -47,23 +48,27 @@ def main() -> None:
     p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
     print("largest difference (m) of the forecast with and without one sample 100 m off among the first N")
     print("samples of a 20 Hz stream: that sample in the middle of them / the largest over its places but the last")
-    print(f"{'method':<10}" + "".join(f"{'N=' + str(n):>13}" for n in LENGTHS))
-    for m in args.methods:
-        row = []
-        for n in LENGTHS:
-            diffs = [_difference(m, t, p, n, wild) for wild in range(n - 1)]
-            row.append(f"{diffs[n // 2]:.2f} / {max(diffs):.2f}")
-        print(f"{m:<10}" + "".join(f"{x:>13}" for x in row))
+
+    def one(m: str, n: int) -> str:
+        diffs = [_difference(m, t, p, n, wild) for wild in range(n - 1)]
+        return f"{diffs[n // 2]:.2f} / {max(diffs):.2f}"
+
+    def two(m: str, n: int) -> str:
+        diffs = {(i, j): _difference(m, t, p, n, i, j) for i in range(n - 1) for j in range(i + 1, n - 1)}
+        return f"{diffs[n // 3, 2 * n // 3]:.2f} / {max(diffs.values()):.2f}"
+
+    _table(args.methods, LENGTHS, one, 13)
     print()
     print("the same with two samples 100 m off: at a third and two thirds / the largest over every pair of places")
     print("but the last")
-    print(f"{'method':<10}" + "".join(f"{'N=' + str(n):>15}" for n in PAIR_LENGTHS))
-    for m in args.methods:
-        row = []
-        for n in PAIR_LENGTHS:
-            diffs = {(i, j): _difference(m, t, p, n, i, j) for i in range(n - 1) for j in range(i + 1, n - 1)}
-            row.append(f"{diffs[n // 3, 2 * n // 3]:.2f} / {max(diffs.values()):.2f}")
-        print(f"{m:<10}" + "".join(f"{x:>15}" for x in row))
+    _table(args.methods, PAIR_LENGTHS, two, 15)
+
+
+def _table(names: list[str], lengths: tuple[int, ...], cell: Callable[[str, int], str], width: int) -> None:
+    """A row per method, a column per N, each cell ``cell(method, N)``."""
+    print(f"{'method':<10}" + "".join(f"{'N=' + str(n):>{width}}" for n in lengths))
+    for m in names:
+        print(f"{m:<10}" + "".join(f"{cell(m, n):>{width}}" for n in lengths))
 
 
 def _difference(method: str, t: np.ndarray, p: np.ndarray, n: int, *at: int) -> float:

@@ -242,6 +242,24 @@ def test_the_predictors_warnings_point_at_the_callers_line():
     assert [w.filename for w in caught] == [__file__]
 
 
+def _stream_start_gap(method: str, seed: int, n: int, wild: dict[int, list[float]]) -> float:
+    """The largest difference of the forecasts after the first n samples of a 20 Hz circle (5 m, 1 rad/s, 2 cm of
+    noise) with the samples ``wild`` moved off by their offsets and without them."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 1.0, 0.05)
+    p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
+    spoiled, clean = (
+        (Predictor.load(), Predictor.load()) if method == "default" else (Predictor(method), Predictor(method))
+    )
+    for i in range(n):
+        if i in wild:
+            spoiled.update(t[i], p[i] + wild[i])
+        else:
+            spoiled.update(t[i], p[i])
+            clean.update(t[i], p[i])
+    return float(np.abs(spoiled.forecast().positions - clean.forecast().positions).max())
+
+
 @pytest.mark.parametrize("method", ["cv", "default"])
 def test_a_wild_sample_among_the_first_of_a_stream_is_not_followed(method):
     """One sample 100 m off among a stream's first 6-14 samples spoiled most of the noise estimate's residuals:
@@ -250,41 +268,17 @@ def test_a_wild_sample_among_the_first_of_a_stream_is_not_followed(method):
     it had never come (benchmarks/stream_start_outlier.py). Not ``ca``: its density bank picks densities
     three decades apart from 9 and 10 clean samples, so its short histories differ by metres without any
     outlier."""
-    rng = np.random.default_rng(11)
-    t = np.arange(0.0, 1.0, 0.05)
-    p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
     for n in (6, 8, 10, 14):
-        wild, clean = (
-            (Predictor.load(), Predictor.load()) if method == "default" else (Predictor(method), Predictor(method))
-        )
-        for i in range(n):
-            if i == n // 2:
-                wild.update(t[i], p[i] + [100.0, 0.0, 0.0])
-            else:
-                wild.update(t[i], p[i])
-                clean.update(t[i], p[i])
-        gap = np.abs(wild.forecast().positions - clean.forecast().positions).max()
+        gap = _stream_start_gap(method, 11, n, {n // 2: [100.0, 0.0, 0.0]})
         assert gap < 0.2, (n, gap)
 
 
 @pytest.mark.parametrize("method", ["cv", "default"])
 def test_two_wild_samples_among_the_first_of_a_stream_are_not_followed(method):
     """Two samples 100 m off, at a third and two thirds of a stream's first 8-15 samples: one left out of the
-    noise estimate left the other spoiling the median, and the forecast followed them (cv 24.2 / 21.6 / 2.1 m
-    at 8 / 10 / 14 samples). The estimate now leaves the pair out (hybridtraj.estimators.noise)."""
-    rng = np.random.default_rng(12)
-    t = np.arange(0.0, 1.0, 0.05)
-    p = np.column_stack([5 * np.cos(t), 5 * np.sin(t), 2 + 0 * t]) + rng.normal(scale=0.02, size=(len(t), 3))
+    noise estimate left the other spoiling the median, and the forecast followed them (cv 18.2 / 17.2 / 2.1 m
+    at 8 / 10 / 14 samples in benchmarks/stream_start_outlier.py). The estimate now leaves the pair out
+    (hybridtraj.estimators.noise)."""
     for n in (8, 10, 12, 15):
-        wild, clean = (
-            (Predictor.load(), Predictor.load()) if method == "default" else (Predictor(method), Predictor(method))
-        )
-        places = {n // 3: [100.0, 0.0, 0.0], 2 * n // 3: [0.0, -100.0, 0.0]}
-        for i in range(n):
-            if i in places:
-                wild.update(t[i], p[i] + places[i])
-            else:
-                wild.update(t[i], p[i])
-                clean.update(t[i], p[i])
-        gap = np.abs(wild.forecast().positions - clean.forecast().positions).max()
+        gap = _stream_start_gap(method, 12, n, {n // 3: [100.0, 0.0, 0.0], 2 * n // 3: [0.0, -100.0, 0.0]})
         assert gap < 0.2, (n, gap)
