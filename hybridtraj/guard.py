@@ -141,7 +141,8 @@ def envelope_bounds(info: object) -> tuple[tuple[float, float], tuple[float, flo
     ValidationError
         A statistic is there but not a positive finite number (named by its path in ``info``).
     """
-    env = info.get("data", {}).get("envelope") if isinstance(info, dict) else None
+    data = info.get("data") if isinstance(info, dict) else None
+    env = data.get("envelope") if isinstance(data, dict) else None
     env = env if isinstance(env, dict) else {}
     acc, speed = ACCELERATION_ENVELOPE, SPEED_ENVELOPE
     stat = _statistic(env, "acceleration", "p99.9")

@@ -308,7 +308,7 @@ def test_the_bounds_a_models_own_training_windows_give():
     assert envelope_bounds(_envelope(3.0, 6.1)) == ((4.0, 6.0), (8.0, 12.0))  # no noise-free window: all of them
     assert envelope_bounds(_envelope(speed_max=10.0)) == (ACCELERATION_ENVELOPE, (12.0, 18.0))  # "vel" features
     assert envelope_bounds(_envelope(speed_max=0.3)) == (ACCELERATION_ENVELOPE, (1.0, 1.5))  # hovering only
-    for info in ({}, {"data": {}}, {"data": {"envelope": {}}}, None):
+    for info in ({}, {"data": {}}, {"data": {"envelope": {}}}, {"data": [1]}, {"data": {"envelope": 3}}, None):
         assert envelope_bounds(info) == (ACCELERATION_ENVELOPE, SPEED_ENVELOPE)
     for env, name in (
         (_envelope(acc_p999="12"), r'\["acceleration"\]\["p99.9"\] must be a positive finite number .*got str'),

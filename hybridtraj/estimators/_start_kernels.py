@@ -309,20 +309,20 @@ def _kept(k, skip, skip2):
 
 
 @njit(error_model="numpy")
-def _residuals(times, positions, r, skip, skip2, s2, w, nb):
-    """Squared residuals over their gains of history ``r`` without its samples ``skip`` < ``skip2`` (-1: none)
-    into ``s2[:M]`` (M = the samples kept less four, in order); returns whether one is NaN and the index (in
+def _residuals(times, positions, r, skip, s2, w, nb):
+    """Squared residuals over their gains of history ``r`` without its sample ``skip`` (-1: none) into
+    ``s2[:M]`` (M = the samples kept less four, in order); returns whether one is NaN and the index (in
     ``s2``) of the first largest."""
-    N = times.shape[1] - (1 if skip >= 0 else 0) - (1 if skip2 >= 0 else 0)
+    N = times.shape[1] - (1 if skip >= 0 else 0)
     has_nan = False
     top = 0
     for c in range(2, N - 2):
         # the kept samples c - 2 .. c + 2
-        i0 = _kept(c - 2, skip, skip2)
-        i1 = _kept(c - 1, skip, skip2)
-        ik = _kept(c, skip, skip2)
-        i2 = _kept(c + 1, skip, skip2)
-        i3 = _kept(c + 2, skip, skip2)
+        i0 = _kept(c - 2, skip, -1)
+        i1 = _kept(c - 1, skip, -1)
+        ik = _kept(c, skip, -1)
+        i2 = _kept(c + 1, skip, -1)
+        i3 = _kept(c + 2, skip, -1)
         e2, gain = _cubic_residual(times, positions, r, i0, i1, i2, i3, ik, w, nb)
         s = e2 / gain
         s2[c - 2] = s
@@ -383,7 +383,7 @@ def noise_level(
     cand = np.empty(5, dtype=np.int64)
     floor2 = floor * floor
     for r in range(B):
-        has_nan, top = _residuals(times, positions, r, -1, -1, s2, w, nb)
+        has_nan, top = _residuals(times, positions, r, -1, s2, w, nb)
         if has_nan:
             out[r] = math.nan
             continue
@@ -394,7 +394,7 @@ def noise_level(
             best = math.inf
             drop = -1
             for q in range(5):
-                _, _ = _residuals(times, positions, r, cand[q], -1, s2, w, nb)
+                _, _ = _residuals(times, positions, r, cand[q], s2, w, nb)
                 m = _median(s2, M - 1)
                 if m < best:
                     best = m
