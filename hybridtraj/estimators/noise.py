@@ -71,7 +71,7 @@ LEAVE_OUT_RATIO_SIX = 100.0
 LEAVE_PAIR_RATIO = 50.0
 #: Histories of this many samples or more may have a pair of wild samples left out...
 PAIR_MIN_SAMPLES = 8
-#: ... and of this many at most (from 16 samples on two wild samples no longer carry the median).
+#: ... and of this many at most (from 16 samples on, leaving one of two wild samples out restores the median).
 PAIR_MAX_SAMPLES = 15
 
 

@@ -110,7 +110,8 @@ class FusedForecaster:
         envelope, after the mirror's average: what ``EnvelopeGuard(..., frontend)`` does around the forecaster
         (:mod:`hybridtraj.guard`), in the same pass.
     acceleration, speed : (float, float)
-        The guard's bounds (:class:`~hybridtraj.guard.EnvelopeGuard`; ``Predictor.load`` takes the package's).
+        The guard's bounds (:class:`~hybridtraj.guard.EnvelopeGuard`; ``Predictor.load`` takes the checkpoint's
+        own where it records them, :func:`~hybridtraj.guard.envelope_bounds`, else the package's).
 
     ``predict`` returns what ``BlendedForecaster(LearnedForecaster(model, frontend),
     KinematicForecaster("cv", frontend), anchor=anchor)`` returns (with ``guard``, wrapped in
