@@ -1,8 +1,9 @@
-"""Calibration of the kinematic forecasters' uncertainty on simulated flights.
+"""Calibration of the classical forecasters' uncertainty on simulated flights.
 
 The variance of a cv / ca / ct forecast is a weighted sum of physically motivated parts
-(:class:`~hybridtraj.baselines.kinematic.VarianceParts`). :func:`fit_weights` chooses the weights in two
-steps, on simulated flights only:
+(:class:`~hybridtraj.baselines.kinematic.VarianceParts`), and so is a polynomial fit's
+(:mod:`~hybridtraj.baselines.polynomial`). :func:`fit_weights` chooses the weights in two steps, on
+simulated flights only:
 
 1. maximum Gaussian likelihood of the forecast errors over all horizon steps and several noise levels
    (the relative size of the parts);
@@ -10,8 +11,9 @@ steps, on simulated flights only:
    noise (mean over the simulated kinds, as the protocol averages families).
 
 ``python -m hybridtraj.calibration`` refits the weights on the flights the shipped defaults were fitted on,
-behind today's front end, and prints them: they differ from the shipped ones, which were fitted behind an
-earlier front end and are kept (see :data:`~hybridtraj.baselines.kinematic.DEFAULT_WEIGHTS`).
+behind today's front end, and prints them: the cv and ca ones differ from the shipped ones, which were fitted
+behind an earlier front end and are kept (see :data:`~hybridtraj.baselines.kinematic.DEFAULT_WEIGHTS`); the
+ct and polynomial ones are the shipped ones.
 """
 
 from __future__ import annotations
@@ -22,18 +24,25 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from scipy.optimize import minimize
 
-from ._validation import check_int, check_positive, describe
+from ._validation import check_choice, check_int, check_positive, describe
 from .baselines.kinematic import KinematicForecaster, VarianceParts
+from .baselines.polynomial import PolynomialForecaster
 from .evaluation import InputCorruption, corrupt_windows, make_windows, resample
 from .exceptions import ValidationError
 from .metrics import CHI2_3DOF_95
 from .types import Track
 
-__all__ = ["fit_weights", "main"]
+__all__ = ["fit_weights", "main", "POLY_KINDS"]
+
+#: The simulated kinds the polynomial fits' weights are fitted on: the shipped learned model's training mix
+#: (``sweep`` twice): a polynomial's errors grow with agility faster than its parts tell, and weights fitted on
+#: the first release's gentle five kinds held the truth 1 s ahead in 92-93% of the recorded dev flights' windows
+#: (mean over families; 82-85% on the worst family) where these hold it in 95-97% (88-91%), degree 2.
+POLY_KINDS = ("circle", "infinity", "line", "tour", "hover", "sweep", "agile", "dash", "sweep", "cruise")
 
 
 def _collect(
-    fc: KinematicForecaster, flights: Sequence[tuple[str, Track]], noise_std: float, seed: int
+    fc: KinematicForecaster | PolynomialForecaster, flights: Sequence[tuple[str, Track]], noise_std: float, seed: int
 ) -> list[tuple[str, np.ndarray, VarianceParts]]:
     out = []
     for i, (kind, tr) in enumerate(flights):
@@ -60,11 +69,14 @@ def fit_weights(
     noise_levels: Sequence[float] = (0.0, 0.05, 0.1, 0.2),
     target: float = 0.95,
     seed: int = 0,
+    degree: int = 2,
 ) -> tuple[float, float, float, float]:
-    """Fit the variance weights of a ``kind`` ("cv", "ca" or "ct") forecaster on (kind, Track) flights, scaled so
-    that the 95% ellipsoid 1 s ahead holds the truth in at least a share ``target`` (in (0, 1)) of windows at
-    0.05 m of noise (the mean over the flights' kinds of each kind's share, as the protocol averages families);
-    a warning says when no scale within e^-3 to e^3 of the likelihood fit reaches it."""
+    """Fit the variance weights of a ``kind`` ("cv", "ca", "ct", or "poly": a polynomial of ``degree``, which only
+    "poly" reads) forecaster on (kind, Track) flights, scaled so that the 95% ellipsoid 1 s ahead holds the truth
+    in at least a share ``target`` (in (0, 1)) of windows at 0.05 m of noise (the mean over the flights' kinds of
+    each kind's share, as the protocol averages families); a warning says when no scale within e^-3 to e^3 of the
+    likelihood fit reaches it."""
+    kind = check_choice("kind", kind, ("cv", "ca", "ct", "poly"))
     if isinstance(target, bool) or not isinstance(target, (int, float, np.integer, np.floating)):
         raise TypeError(f"target must be a coverage share, a real number in (0, 1); got {type(target).__name__}")
     if not 0.0 < float(target) < 1.0:
@@ -83,7 +95,8 @@ def fit_weights(
         raise ValidationError(
             f"fit_weights needs flights and noise levels; got {len(flights)} flights and {len(noise_levels)} levels"
         )
-    fc = KinematicForecaster(kind, weights=(1.0, 1.0, 1.0, 1.0))
+    ones = (1.0, 1.0, 1.0, 1.0)
+    fc = PolynomialForecaster(degree, weights=ones) if kind == "poly" else KinematicForecaster(kind, weights=ones)
     data = [d for s in noise_levels for d in _collect(fc, flights, s, seed) if len(d[1])]
     if not data:
         raise ValidationError(
@@ -129,14 +142,16 @@ def fit_weights(
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Refit the weights on the 60 simulated flights (seed 123) the shipped ones were fitted on, behind
-    today's front end, and print them (they are not the shipped ones: see the module's docstring). It takes
-    no options (``--help`` says so; anything else is refused before the refit)."""
+    today's front end, and print them (the cv and ca ones are not the shipped ones: see the module's
+    docstring): cv, ca and ct on the five kinds of the first release, the polynomials of degrees 1-4 on the
+    shipped learned model's training mix (:data:`POLY_KINDS`). It takes no options (``--help`` says so;
+    anything else is refused before the refit)."""
     import argparse
 
     argparse.ArgumentParser(
         prog="python -m hybridtraj.calibration",
-        description="Refit the cv, ca and ct variance weights on the 60 simulated flights (seed 123) the shipped ones "
-        "were fitted on, behind today's front end, and print them.",
+        description="Refit the cv, ca and ct variance weights, and the polynomial fits' of degrees 1-4, on the 60 "
+        "simulated flights (seed 123) the shipped ones were fitted on, behind today's front end, and print them.",
     ).parse_args(argv)
     from .synth import simulate_flights
 
@@ -145,6 +160,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     for kind in ("cv", "ca", "ct"):
         w = fit_weights(kind, flights)
         print(f'"{kind}": ({w[0]:.3f}, {w[1]:.3f}, {w[2]:.3f}, {w[3]:.3f}),')
+    sim = simulate_flights(60, seed=123, vehicle="pointmass", kinds=POLY_KINDS)
+    flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
+    for degree in (1, 2, 3, 4):
+        w = fit_weights("poly", flights, degree=degree)
+        print(f"poly {degree}: ({w[0]:.4g}, {w[1]:.4g}, {w[2]:.4g}, {w[3]:.4g}),")
 
 
 if __name__ == "__main__":  # pragma: no cover

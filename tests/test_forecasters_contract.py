@@ -241,10 +241,17 @@ def test_polynomial_degrees():
 
 
 def test_polynomial_known_noise_sets_the_covariance():
+    from hybridtraj.baselines.polynomial import FIT_ONLY
+
     t, p, fut, _, _ = _exact_track(accel=False)
-    f1 = PolynomialForecaster(2, noise_std=0.1).predict(t, p, fut)
-    f2 = PolynomialForecaster(2, noise_std=0.2).predict(t, p, fut)
+    f1 = PolynomialForecaster(2, noise_std=0.1, weights=FIT_ONLY).predict(t, p, fut)
+    f2 = PolynomialForecaster(2, noise_std=0.2, weights=FIT_ONLY).predict(t, p, fut)
     np.testing.assert_allclose(f2.position_cov, 4.0 * f1.position_cov, rtol=1e-12)
+    # the calibrated covariance adds manoeuvres to come, which no noise level scales: wider with more noise told
+    g1 = PolynomialForecaster(2, noise_std=0.1).predict(t, p, fut).position_cov
+    g2 = PolynomialForecaster(2, noise_std=0.2).predict(t, p, fut).position_cov
+    assert np.all(np.diagonal(g2, axis1=-2, axis2=-1) > np.diagonal(g1, axis1=-2, axis2=-1))
+    assert np.all(np.diagonal(g2, axis1=-2, axis2=-1) < 4.0 * np.diagonal(g1, axis1=-2, axis2=-1))
 
 
 @pytest.mark.parametrize("kind", ["cv", "ca"])

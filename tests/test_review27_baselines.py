@@ -11,6 +11,7 @@ from filterpy.kalman import KalmanFilter
 
 from hybridtraj import Track
 from hybridtraj.baselines import KinematicForecaster, PolynomialForecaster
+from hybridtraj.baselines.polynomial import FIT_ONLY
 from hybridtraj.estimators import KalmanFrontEnd
 from hybridtraj.exceptions import ValidationError
 
@@ -47,7 +48,8 @@ def test_polynomial_is_the_least_squares_fit(degree):
         p = rng.normal(size=(n, 3)) + np.outer(t, [1, 2, 3]) + 0.3 * np.outer(t**2, [1, -1, 0.5])
         ft = t[-1] + np.sort(rng.uniform(0.01, 2.0, 7))
         sigma = None if trial % 2 else 0.1
-        f = PolynomialForecaster(degree, noise_std=sigma, max_gap=gap).predict(t[None], p[None], ft[None])
+        fc = PolynomialForecaster(degree, noise_std=sigma, max_gap=gap, weights=FIT_ONLY)
+        f = fc.predict(t[None], p[None], ft[None])
         pos, vel, var = _lstsq_reference(t, p, ft, degree, sigma, gap)
         scale = max(1.0, float(np.abs(pos).max()))
         np.testing.assert_allclose(f.positions[0], pos, rtol=0, atol=1e-9 * scale)
@@ -88,14 +90,14 @@ def test_polynomial_gap_before_the_last_sample_restarts():
     np.testing.assert_allclose(f.position_cov[0, :, 0, 0], (15.0 * (FUT - T21[-1])) ** 2)
 
 
-def test_polynomial_covariance_covers_95_percent_at_every_step_when_the_model_is_right():
+def test_polynomial_fit_covariance_covers_95_percent_at_every_step_when_the_model_is_right():
     rng = np.random.default_rng(2027)
     W, sigma = 600, 0.05
     tall = np.r_[T21, FUT]
     v, a = rng.normal(0, 3, (W, 1, 3)), rng.normal(0, 2, (W, 1, 3))
     truth = v * tall[None, :, None] + 0.5 * a * tall[None, :, None] ** 2
     hist = truth[:, :21] + rng.normal(0, sigma, (W, 21, 3))
-    for f in (PolynomialForecaster(2, noise_std=sigma), PolynomialForecaster(2)):
+    for f in (PolynomialForecaster(2, noise_std=sigma, weights=FIT_ONLY), PolynomialForecaster(2, weights=FIT_ONLY)):
         out = f.predict(np.tile(T21, (W, 1)), hist, np.tile(FUT, (W, 1)))
         e = out.positions - truth[:, 21:]
         m = np.einsum("bhi,bhij,bhj->bh", e, np.linalg.inv(out.position_cov), e)

@@ -1,21 +1,40 @@
-"""Least-squares polynomial extrapolation over the recent window.
+"""Least-squares polynomial extrapolation over the recent window, with a calibrated covariance.
 
-Each axis of each history is fitted with a polynomial of degree ``d`` in tau = (t - t_last) / T
+Each axis of each history is fitted with a polynomial of degree ``d`` in u = (t - t_last) / T
 (T = the window's span, for conditioning), by ordinary least squares; the forecast evaluates it at the
 future times. The fit is made relative to each history's last position (so a forecast does not depend on
 the origin of position) and solved by QR, without forming X^T X (whose condition number is that of X
-squared): it is the least-squares fit ``numpy.linalg.lstsq`` gives. The covariance comes from the fit:
-with residual variance s^2 pooled over the axes (n - d - 1 degrees of freedom per axis, n the samples
-fitted) or the known noise variance when given, the coefficients have covariance s^2 (X^T X)^-1 and a
-forecast point phi(tau)^T s^2 (X^T X)^-1 phi(tau) per axis. That is the uncertainty of the fit only: it says
-nothing of manoeuvres to come, so it is narrow a second ahead (the comparison tables show it).
+squared): it is the least-squares fit ``numpy.linalg.lstsq`` gives.
+
+The covariance of a forecast point tau ahead is a weighted sum of four parts, as the kinematic forecasters'
+(:class:`~hybridtraj.baselines.kinematic.VarianceParts`, whose field names are theirs):
+
+    w0 s^2 phi^T (X^T X)^-1 phi I    ``state``: the fit's own variance, s^2 the residual variance pooled over
+                                     the axes (n - d - 1 degrees of freedom per axis) or the noise told
+    w1 tau^(2d+1) / (d!^2 (2d+1)) I  ``jerk``: manoeuvres to come, white noise of unit density on the
+                                     (d+1)-th derivative (for d = 2 the white-noise jerk's tau^5 / 20)
+    w2 u u^T                         ``u``: what the fit of the next degree adds to the forecast (the term this
+                                     one ignores, along its direction)
+    w3 c^2 tau^2 I                   ``acceleration_uncertainty``: the backcast, how fast a fit of this history
+                                     loses it: the same fit on the first two thirds of the span, extrapolated
+                                     over the last third, gives c^2, its squared error there beyond what the
+                                     noise explains, per unit of squared lead (pooled over the axes)
+
+The fit's own variance alone (weights :data:`FIT_ONLY`) is exact when the motion is a polynomial of the
+degree, and says nothing of anything else: on the recorded dev flights its 95% ellipsoid held the truth 1 s
+ahead in 5% / 12% / 40% of windows at 0 / 0.05 / 0.2 m of noise. The default weights
+(:data:`DEFAULT_WEIGHTS`, degrees 1-4; other degrees get the fit's own variance alone) were fitted as the
+kinematic ones are (:func:`hybridtraj.calibration.fit_weights`: Gaussian likelihood of the forecast errors
+over all steps at 0 / 0.05 / 0.1 / 0.2 m, then one common factor for 95% at 1 s at 0.05 m), on 60 simulated
+flights of the shipped learned model's training mix (seed 123; ``python -m hybridtraj.calibration`` refits
+and prints them). None of the recorded dev flights took part.
 
 A step between samples longer than ``max_gap`` starts the fit over, as it restarts the Kalman front
 end: only the samples after the last such gap are fitted. When fewer than ``degree + 2`` are left, the
 forecast restarts as the front end does, at the last sample with no velocity known: its position is
 held, with a variance of the noise told (``noise_std``; none where it is not told, as there is no fit to
 estimate it from) plus (15 m/s x the time ahead)^2 per axis (the filter's prior on the velocity,
-:data:`~hybridtraj.estimators.kalman.DEFAULT_INIT_STD`).
+:data:`~hybridtraj.estimators.kalman.DEFAULT_INIT_STD`), not weighted.
 """
 
 from __future__ import annotations
@@ -28,8 +47,20 @@ import numpy as np
 from .._validation import FloatArray, check_future_times, check_histories, check_int, check_positive
 from ..estimators.kalman import DEFAULT_INIT_STD, last_restart
 from ..types import Forecast
+from .kinematic import VarianceParts, _weights
 
-__all__ = ["PolynomialForecaster"]
+__all__ = ["PolynomialForecaster", "DEFAULT_WEIGHTS", "FIT_ONLY"]
+
+#: Weights (w0, w1, w2, w3) of the variance parts per degree, fitted on simulated flights (module docstring).
+DEFAULT_WEIGHTS: dict[int, tuple[float, float, float, float]] = {
+    1: (16.86, 0.04324, 1.818, 1.019),
+    2: (11.55, 1.56, 1.878, 2.905),
+    3: (4.925, 316.5, 1.036, 1.308),
+    4: (1.254, 6.127e04, 0.2111, 0.1331),
+}
+
+#: The weights of the fit's own covariance alone (the covariance of degrees without fitted weights).
+FIT_ONLY = (1.0, 0.0, 0.0, 0.0)
 
 
 class PolynomialForecaster:
@@ -43,13 +74,24 @@ class PolynomialForecaster:
         Known measurement noise (m); None uses the fit's residuals.
     max_gap : float
         A step between samples longer than this (s) starts the fit over (default: never).
+    weights : tuple of 4 floats or None
+        Weights of the variance parts (see the module docstring); None takes ``DEFAULT_WEIGHTS[degree]``
+        (:data:`FIT_ONLY`, the fit's own variance, for a degree without fitted weights); ``FIT_ONLY`` gives
+        the fit's own covariance at any degree.
     """
 
-    def __init__(self, degree: int = 2, noise_std: float | None = None, max_gap: float = math.inf) -> None:
+    def __init__(
+        self,
+        degree: int = 2,
+        noise_std: float | None = None,
+        max_gap: float = math.inf,
+        weights: tuple[float, float, float, float] | None = None,
+    ) -> None:
         # each assignment is checked (__setattr__), here and after construction
         self.degree = degree
         self.noise_std = noise_std
         self.max_gap = max_gap
+        self.weights = weights
         self.name = "poly"
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -60,6 +102,8 @@ class PolynomialForecaster:
             value = None if value is None else check_positive("noise_std", value, allow_zero=True)
         elif name == "max_gap":
             value = check_positive("max_gap", value, allow_inf=True)
+        elif name == "weights":
+            value = None if value is None else _weights(value)
         object.__setattr__(self, name, value)
 
     @property
@@ -69,7 +113,8 @@ class PolynomialForecaster:
 
     def __repr__(self) -> str:
         gap = "" if self.max_gap == math.inf else f", max_gap={self.max_gap!r}"
-        return f"PolynomialForecaster(degree={self.degree!r}, noise_std={self.noise_std!r}{gap})"
+        weights = "" if self.weights is None else f", weights={self.weights!r}"
+        return f"PolynomialForecaster(degree={self.degree!r}, noise_std={self.noise_std!r}{gap}{weights})"
 
     def predict(self, times: FloatArray, positions: FloatArray, future_times: FloatArray) -> Forecast:
         """Forecast B histories (see :class:`~hybridtraj.forecaster.Forecaster`).
@@ -87,11 +132,40 @@ class PolynomialForecaster:
         Returns
         -------
         Forecast
-            A batch forecast: ``positions`` and ``velocities`` (B, H, 3), an isotropic ``position_cov``
-            (B, H, 3, 3) from the fit (see the module docstring).
+            A batch forecast: ``positions`` and ``velocities`` (B, H, 3), ``position_cov`` (B, H, 3, 3) from
+            the variance parts weighted by ``weights`` (see the module docstring).
         """
         times, positions = check_histories(times, positions)
         future_times = check_future_times(times[:, -1], future_times)
+        pos, vel, parts, fresh = self._parts(times, positions, future_times)
+        cov = parts.combine(self._active_weights())
+        # a restarted history's prior is the front end's, not a fitted part: it is not weighted
+        cov[fresh] = np.maximum(parts.state[fresh], 1e-12)[..., None, None] * np.eye(3)
+        return Forecast(future_times, pos, vel, cov, self.name)
+
+    def forecast_parts(
+        self, times: FloatArray, positions: FloatArray, future_times: FloatArray
+    ) -> tuple[FloatArray, FloatArray, VarianceParts]:
+        """Positions (B, H, 3), velocities (B, H, 3) and the unweighted variance parts (see the module
+        docstring): ``state`` the fit's own variance, ``jerk`` the unit-density term of manoeuvres to come,
+        ``u`` what the next degree's fit adds (m), ``acceleration_uncertainty`` that addition's variance. A
+        history restarted after a gap (fewer than ``degree + 2`` samples fitted) holds its prior in ``state``
+        and nothing in the other parts; :meth:`predict` does not weight it."""
+        times, positions = check_histories(times, positions)
+        future_times = check_future_times(times[:, -1], future_times)
+        pos, vel, parts, _ = self._parts(times, positions, future_times)
+        return pos, vel, parts
+
+    def _active_weights(self) -> tuple[float, float, float, float]:
+        if self.weights is not None:
+            return self.weights
+        return DEFAULT_WEIGHTS.get(self.degree, FIT_ONLY)
+
+    def _parts(
+        self, times: FloatArray, positions: FloatArray, future_times: FloatArray
+    ) -> tuple[FloatArray, FloatArray, VarianceParts, np.ndarray]:
+        """Positions, velocities, the unweighted parts and which histories restarted (fewer than
+        ``degree + 2`` samples since the last gap), for checked inputs."""
         B, N = times.shape
         H = future_times.shape[1]
         d = self.degree
@@ -100,10 +174,12 @@ class PolynomialForecaster:
         start = last_restart(times, self.max_gap)  # (B,)
         n_fit = N - start
         fresh = n_fit < self.min_samples  # too few samples since a gap: restart from the last one
-        powers = np.arange(d + 1)
         pos = np.zeros((B, H, 3))
         vel = np.zeros((B, H, 3))
-        var = np.zeros((B, H))
+        state = np.zeros((B, H))
+        nxt = np.zeros((B, H, 3))
+        back = np.zeros((B, H))
+        ahead = future_times - t_last  # (B, H), s
         fit = np.flatnonzero(~fresh)
         if fit.size:
             t, f_t = times[fit], future_times[fit]
@@ -112,32 +188,66 @@ class PolynomialForecaster:
             t_first = np.take_along_axis(t, start[fit, None], axis=1)
             span = t[:, -1:] - t_first  # > 0: at least degree + 2 increasing samples
             u = (t - t[:, -1:]) / span  # (b, N) in [-1, 0] for the samples fitted
-            X = u[..., None] ** powers  # (b, N, d+1)
-            Xw = X * w[..., None]
-            # least squares by QR: Xw = Q R with R (d+1, d+1) invertible (n_fit >= d + 2 distinct times)
-            Q, R = np.linalg.qr(Xw)
-            coef = np.linalg.solve(R, np.swapaxes(Q, 1, 2) @ (p * w[..., None]))  # (b, d+1, 3)
+            uf = (f_t - t[:, -1:]) / span  # (b, H)
+            coef, Rinv = _lstsq(u, w, p, d)
+            powers = np.arange(d + 1)
+            X, Phi = u[..., None] ** powers, uf[..., None] ** powers  # (b, N, d+1), (b, H, d+1)
             resid = (p - X @ coef) * w[..., None]
             dof = n_fit[fit] - d - 1
             if self.noise_std is None:
                 s2 = np.sum(resid**2, axis=(1, 2)) / (3 * dof)
             else:
                 s2 = np.full(fit.size, max(self.noise_std, 1e-6) ** 2)
-            uf = (f_t - t[:, -1:]) / span  # (b, H)
-            Phi = uf[..., None] ** powers  # (b, H, d+1)
             dPhi = np.where(powers > 0, powers * uf[..., None] ** np.maximum(powers - 1, 0), 0.0) / span[..., None]
             pos[fit] = Phi @ coef + positions[fit, -1:]
             vel[fit] = dPhi @ coef
-            # phi^T (X^T X)^-1 phi = |phi^T R^-1|^2
-            a = Phi @ np.linalg.inv(R)
-            var[fit] = np.sum(a * a, axis=-1) * s2[:, None]  # (b, H)
-        # a floor, as the kinematic forecasters': an exact polynomial (a parked vehicle, noise-free) leaves no
-        # residual, and a zero covariance has no ellipsoid
-        cov = np.maximum(var, 1e-12)[..., None, None] * np.eye(3)
+            a = Phi @ Rinv  # phi^T (X^T X)^-1 phi = |phi^T R^-1|^2
+            state[fit] = np.sum(a * a, axis=-1) * s2[:, None]
+            # the next degree's fit (d + 2 parameters: exact through d + 2 samples at the least)
+            coef1, _ = _lstsq(u, w, p, d + 1)
+            nxt[fit] = (uf[..., None] ** np.arange(d + 2)) @ coef1 - Phi @ coef
+            back[fit] = self._backcast(t, u, w, p, s2)[:, None] * ahead[fit] ** 2
+        jerk = ahead ** (2 * d + 1) / (math.factorial(d) ** 2 * (2 * d + 1))
         if fresh.any():
-            ahead = future_times[fresh] - t_last[fresh]  # (b, H)
             noise2 = 0.0 if self.noise_std is None else self.noise_std**2
             pos[fresh] = positions[fresh, -1][:, None, :]
             vel[fresh] = 0.0
-            cov[fresh] = (noise2 + (DEFAULT_INIT_STD[0] * ahead) ** 2)[..., None, None] * np.eye(3)
-        return Forecast(future_times, pos, vel, cov, self.name)
+            state[fresh] = noise2 + (DEFAULT_INIT_STD[0] * ahead[fresh]) ** 2
+            jerk[fresh] = 0.0
+        return pos, vel, VarianceParts(state, jerk, nxt, back), fresh
+
+    def _backcast(self, t: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, s2: FloatArray) -> FloatArray:
+        """c^2 (m^2 / s^2) per history, for the part c^2 tau^2: the same fit on the first two thirds of the span,
+        extrapolated over the last third, and its squared errors there beyond what the noise explains (s2 times
+        1 + the extrapolation's own variance factor, s2 that fit's residual variance or the noise told), per unit
+        of the squared lead past the last sample it fitted. Zero where the first two thirds hold fewer than
+        ``degree + 2`` samples."""
+        d = self.degree
+        wb = w * (u <= -1.0 / 3.0)
+        ok = wb.sum(axis=1) >= d + 2
+        wb = np.where(ok[:, None], wb, w)  # too few: any design that solves (its part is zero)
+        coef, Rinv = _lstsq(u, wb, p, d)
+        held = w - wb  # (b, N): 1 for the last third
+        X = u[..., None] ** np.arange(d + 1)
+        err2 = np.sum((p - X @ coef) ** 2, axis=-1) * held  # (b, N)
+        if self.noise_std is None:
+            resid = (p - X @ coef) * wb[..., None]
+            s2b = np.sum(resid**2, axis=(1, 2)) / (3 * np.maximum(wb.sum(axis=1) - d - 1, 1))
+        else:
+            s2b = s2
+        a = X @ Rinv  # the backcast's variance at each sample is s2 |a|^2
+        explained = 3 * s2b * np.sum(held * (1.0 + np.sum(a * a, axis=-1)), axis=1)
+        t_cut = np.max(np.where(wb > 0, t, -np.inf), axis=1, keepdims=True)
+        den = np.sum((np.maximum(t - t_cut, 0.0) * held) ** 2, axis=1)
+        excess = np.maximum(np.sum(err2, axis=1) - explained, 0.0)
+        return np.where(ok & (den > 0), excess / (3 * np.where(den > 0, den, 1.0)), 0.0)
+
+
+def _lstsq(u: FloatArray, w: FloatArray, p: FloatArray, degree: int) -> tuple[FloatArray, FloatArray]:
+    """The least-squares polynomial of ``degree`` in u through the samples of weight 1 in w (b, N), by QR of the
+    weighted design (R invertible: at least degree + 1 distinct u fitted): its coefficients (b, degree+1, 3) and
+    R^-1 (b, degree+1, degree+1), whose rows give phi^T (X^T X)^-1 phi = |phi^T R^-1|^2."""
+    X = u[..., None] ** np.arange(degree + 1)
+    Q, R = np.linalg.qr(X * w[..., None])
+    coef = np.linalg.solve(R, np.swapaxes(Q, 1, 2) @ (p * w[..., None]))
+    return coef, np.linalg.inv(R)
