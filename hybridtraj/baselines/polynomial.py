@@ -189,24 +189,24 @@ class PolynomialForecaster:
             span = t[:, -1:] - t_first  # > 0: at least degree + 2 increasing samples
             u = (t - t[:, -1:]) / span  # (b, N) in [-1, 0] for the samples fitted
             uf = (f_t - t[:, -1:]) / span  # (b, H)
-            coef, Rinv = _lstsq(u, w, p, d)
-            powers = np.arange(d + 1)
-            X, Phi = u[..., None] ** powers, uf[..., None] ** powers  # (b, N, d+1), (b, H, d+1)
+            V, Vf = _vander(u, d + 2), _vander(uf, d + 2)  # the degree's columns and the next one's
+            X, Phi = V[..., : d + 1], Vf[..., : d + 1]  # (b, N, d+1), (b, H, d+1)
+            coef, R = _lstsq(X, w, p)
             resid = (p - X @ coef) * w[..., None]
             dof = n_fit[fit] - d - 1
             if self.noise_std is None:
                 s2 = np.sum(resid**2, axis=(1, 2)) / (3 * dof)
             else:
                 s2 = np.full(fit.size, max(self.noise_std, 1e-6) ** 2)
-            dPhi = np.where(powers > 0, powers * uf[..., None] ** np.maximum(powers - 1, 0), 0.0) / span[..., None]
+            dPhi = np.concatenate([np.zeros(uf.shape + (1,)), Vf[..., :d] * np.arange(1, d + 1)], axis=-1)
             pos[fit] = Phi @ coef + positions[fit, -1:]
-            vel[fit] = dPhi @ coef
-            a = Phi @ Rinv  # phi^T (X^T X)^-1 phi = |phi^T R^-1|^2
+            vel[fit] = dPhi / span[..., None] @ coef
+            a = Phi @ np.linalg.inv(R)  # phi^T (X^T X)^-1 phi = |phi^T R^-1|^2
             state[fit] = np.sum(a * a, axis=-1) * s2[:, None]
             # the next degree's fit (d + 2 parameters: exact through d + 2 samples at the least)
-            coef1, _ = _lstsq(u, w, p, d + 1)
-            nxt[fit] = (uf[..., None] ** np.arange(d + 2)) @ coef1 - Phi @ coef
-            back[fit] = self._backcast(t, u, w, p, s2)[:, None] * ahead[fit] ** 2
+            coef1, _ = _lstsq(V, w, p)
+            nxt[fit] = Vf @ coef1 - Phi @ coef
+            back[fit] = self._backcast(t, X, u, w, p, s2)[:, None] * ahead[fit] ** 2
         jerk = ahead ** (2 * d + 1) / (math.factorial(d) ** 2 * (2 * d + 1))
         if fresh.any():
             noise2 = 0.0 if self.noise_std is None else self.noise_std**2
@@ -216,7 +216,9 @@ class PolynomialForecaster:
             jerk[fresh] = 0.0
         return pos, vel, VarianceParts(state, jerk, nxt, back), fresh
 
-    def _backcast(self, t: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, s2: FloatArray) -> FloatArray:
+    def _backcast(
+        self, t: FloatArray, X: FloatArray, u: FloatArray, w: FloatArray, p: FloatArray, s2: FloatArray
+    ) -> FloatArray:
         """c^2 (m^2 / s^2) per history, for the part c^2 tau^2: the same fit on the first two thirds of the span,
         extrapolated over the last third, and its squared errors there beyond what the noise explains (s2 times
         1 + the extrapolation's own variance factor, s2 that fit's residual variance or the noise told), per unit
@@ -226,16 +228,15 @@ class PolynomialForecaster:
         wb = w * (u <= -1.0 / 3.0)
         ok = wb.sum(axis=1) >= d + 2
         wb = np.where(ok[:, None], wb, w)  # too few: any design that solves (its part is zero)
-        coef, Rinv = _lstsq(u, wb, p, d)
+        coef, R = _lstsq(X, wb, p)
         held = w - wb  # (b, N): 1 for the last third
-        X = u[..., None] ** np.arange(d + 1)
         err2 = np.sum((p - X @ coef) ** 2, axis=-1) * held  # (b, N)
         if self.noise_std is None:
             resid = (p - X @ coef) * wb[..., None]
             s2b = np.sum(resid**2, axis=(1, 2)) / (3 * np.maximum(wb.sum(axis=1) - d - 1, 1))
         else:
             s2b = s2
-        a = X @ Rinv  # the backcast's variance at each sample is s2 |a|^2
+        a = X @ np.linalg.inv(R)  # the backcast's variance at each sample is s2 |a|^2
         explained = 3 * s2b * np.sum(held * (1.0 + np.sum(a * a, axis=-1)), axis=1)
         t_cut = np.max(np.where(wb > 0, t, -np.inf), axis=1, keepdims=True)
         den = np.sum((np.maximum(t - t_cut, 0.0) * held) ** 2, axis=1)
@@ -243,11 +244,18 @@ class PolynomialForecaster:
         return np.where(ok & (den > 0), excess / (3 * np.where(den > 0, den, 1.0)), 0.0)
 
 
-def _lstsq(u: FloatArray, w: FloatArray, p: FloatArray, degree: int) -> tuple[FloatArray, FloatArray]:
-    """The least-squares polynomial of ``degree`` in u through the samples of weight 1 in w (b, N), by QR of the
-    weighted design (R invertible: at least degree + 1 distinct u fitted): its coefficients (b, degree+1, 3) and
-    R^-1 (b, degree+1, degree+1), whose rows give phi^T (X^T X)^-1 phi = |phi^T R^-1|^2."""
-    X = u[..., None] ** np.arange(degree + 1)
+def _vander(u: FloatArray, k: int) -> FloatArray:
+    """The powers u^0 .. u^(k-1) along a new last axis (products, not ``**``: a fifth of the time)."""
+    V = np.empty(u.shape + (k,))
+    V[..., 0] = 1.0
+    for j in range(1, k):
+        V[..., j] = V[..., j - 1] * u
+    return V
+
+
+def _lstsq(X: FloatArray, w: FloatArray, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The least-squares fit of the design X (b, N, k) through the samples of weight 1 in w (b, N), by QR of the
+    weighted design (R invertible: at least k distinct samples fitted): its coefficients (b, k, 3) and R (b, k, k),
+    whose inverse's rows give phi^T (X^T X)^-1 phi = |phi^T R^-1|^2."""
     Q, R = np.linalg.qr(X * w[..., None])
-    coef = np.linalg.solve(R, np.swapaxes(Q, 1, 2) @ (p * w[..., None]))
-    return coef, np.linalg.inv(R)
+    return np.linalg.solve(R, np.swapaxes(Q, 1, 2) @ (p * w[..., None])), R
