@@ -147,10 +147,30 @@ class PolynomialForecaster:
         self, times: FloatArray, positions: FloatArray, future_times: FloatArray
     ) -> tuple[FloatArray, FloatArray, VarianceParts]:
         """Positions (B, H, 3), velocities (B, H, 3) and the unweighted variance parts (see the module
-        docstring): ``state`` the fit's own variance, ``jerk`` the unit-density term of manoeuvres to come,
-        ``u`` what the next degree's fit adds (m), ``acceleration_uncertainty`` that addition's variance. A
-        history restarted after a gap (fewer than ``degree + 2`` samples fitted) holds its prior in ``state``
-        and nothing in the other parts; :meth:`predict` does not weight it."""
+        docstring).
+
+        Parameters
+        ----------
+        times : (B, N) ndarray
+            Strictly increasing sample times of each history (s), N >= :attr:`min_samples`.
+        positions : (B, N, 3) ndarray
+            Measured positions (m).
+        future_times : (B, H) ndarray
+            Forecast times (s), after each row's last sample time.
+
+        Returns
+        -------
+        positions : (B, H, 3) ndarray
+            Extrapolated positions (m).
+        velocities : (B, H, 3) ndarray
+            Extrapolated velocities (m/s).
+        parts : VarianceParts
+            ``state``, the fit's own variance; ``jerk``, the unit-density term of manoeuvres to come; ``u``, what
+            the next degree's fit adds (m); ``acceleration_uncertainty``, the backcast's part (m^2 each, but
+            ``jerk`` in s^(2d+1): its weight is a density, m^2 / s^(2d+1)). A history restarted after a gap
+            (fewer than ``degree + 2`` samples fitted) holds its prior in ``state`` and nothing in the other
+            parts; :meth:`predict` does not weight it.
+        """
         times, positions = check_histories(times, positions)
         future_times = check_future_times(times[:, -1], future_times)
         pos, vel, parts, _ = self._parts(times, positions, future_times)
