@@ -32,13 +32,41 @@ from .exceptions import ValidationError
 from .metrics import CHI2_3DOF_95
 from .types import Track
 
-__all__ = ["fit_weights", "main", "POLY_KINDS"]
+__all__ = ["fit_weights", "main", "calibration_flights", "MIX_KINDS", "TRUTH_JITTER"]
 
-#: The simulated kinds the polynomial fits' weights are fitted on: the shipped learned model's training mix
-#: (``sweep`` twice): a polynomial's errors grow with agility faster than its parts tell, and weights fitted on
-#: the first release's gentle five kinds held the truth 1 s ahead in 92-93% of the recorded dev flights' windows
-#: (mean over families; 82-85% on the worst family) where these hold it in 95-97% (88-91%), degree 2.
-POLY_KINDS = ("circle", "infinity", "line", "tour", "hover", "sweep", "agile", "dash", "sweep", "cruise")
+#: The simulated kinds the ct and polynomial weights are fitted on: the shipped learned model's training mix
+#: (``sweep`` twice). The cv and ca weights were fitted on the first release's five kinds
+#: (``circle, infinity, line, tour, hover``), without truth jitter.
+MIX_KINDS = ("circle", "infinity", "line", "tour", "hover", "sweep", "agile", "dash", "sweep", "cruise")
+
+#: The largest truth jitter (m) of the calibration flights: the training windows' (``max_truth_jitter`` of
+#: :func:`hybridtraj.learned.dataset.make_dataset`), as the recorded "noise-free" tracks carry a few centimetres
+#: of motion of their own, which the forecast errors against them hold.
+TRUTH_JITTER = 0.04
+
+_JITTER_STREAM = 0xCA1  #: the truth jitter's own generator: np.random.default_rng([seed, _JITTER_STREAM])
+
+
+def calibration_flights(
+    n: int = 60, seed: int = 123, kinds: Sequence[str] = MIX_KINDS, truth_jitter: float = TRUTH_JITTER
+) -> list[tuple[str, Track]]:
+    """``n`` simulated flights (the point mass, ``seed``) of ``kinds`` as (kind, Track) pairs on the protocol's
+    0.1 s grid, each with the training windows' smooth truth jitter (an AR(1) along the grid, its standard
+    deviation drawn per flight uniformly from 0 to ``truth_jitter`` m): what the ct and polynomial weights are
+    fitted on."""
+    from .learned.dataset import _smooth_jitter  # the training windows' own model (no torch)
+    from .synth import simulate_flights
+
+    check_int("n", n, 1)
+    check_positive("truth_jitter", truth_jitter, allow_zero=True)
+    sim = simulate_flights(n, seed=seed, vehicle="pointmass", kinds=tuple(kinds))
+    rng = np.random.default_rng([check_int("seed", seed, 0), _JITTER_STREAM])
+    out = []
+    for i in range(len(sim)):
+        gt, gp = resample(sim.track(i))
+        jitter = _smooth_jitter((1,) + gp.shape, rng.uniform(0.0, truth_jitter, 1), rng)[0]
+        out.append((str(sim.kinds[i]), Track(gt, gp + jitter)))
+    return out
 
 
 def _collect(
@@ -141,30 +169,31 @@ def fit_weights(
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Refit the weights on the 60 simulated flights (seed 123) the shipped ones were fitted on, behind
-    today's front end, and print them (the cv and ca ones are not the shipped ones: see the module's
-    docstring): cv, ca and ct on the five kinds of the first release, the polynomials of degrees 1-4 on the
-    shipped learned model's training mix (:data:`POLY_KINDS`). It takes no options (``--help`` says so;
-    anything else is refused before the refit)."""
+    """Refit the weights and print them: cv and ca on the 60 simulated flights (seed 123) of the first release's
+    five kinds they were fitted on, behind today's front end (not the shipped ones: see the module's docstring);
+    ct and the polynomials of degrees 1-4 on :func:`calibration_flights` (the shipped ones). It takes no options
+    (``--help`` says so; anything else is refused before the refit)."""
     import argparse
 
     argparse.ArgumentParser(
         prog="python -m hybridtraj.calibration",
-        description="Refit the cv, ca and ct variance weights, and the polynomial fits' of degrees 1-4, on the 60 "
-        "simulated flights (seed 123) the shipped ones were fitted on, behind today's front end, and print them.",
+        description="Refit the cv and ca variance weights on the 60 simulated flights (seed 123) they were fitted on, "
+        "behind today's front end, and the ct and polynomial ones (degrees 1-4) on 60 flights of the shipped learned "
+        "model's training mix with its truth jitter (seed 123), and print them.",
     ).parse_args(argv)
     from .synth import simulate_flights
 
-    sim = simulate_flights(60, seed=123, vehicle="pointmass")  # the flights the weights were fitted on
+    sim = simulate_flights(60, seed=123, vehicle="pointmass")  # the flights the cv and ca weights were fitted on
     flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
-    for kind in ("cv", "ca", "ct"):
+    for kind in ("cv", "ca"):
         w = fit_weights(kind, flights)
         print(f'"{kind}": ({w[0]:.3f}, {w[1]:.3f}, {w[2]:.3f}, {w[3]:.3f}),')
-    sim = simulate_flights(60, seed=123, vehicle="pointmass", kinds=POLY_KINDS)
-    flights = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
+    flights = calibration_flights()
+    w = fit_weights("ct", flights)
+    print(f'"ct": ({w[0]:.3f}, {w[1]:.3f}, {w[2]:.3f}, {w[3]:.3f}),')
     for degree in (1, 2, 3, 4):
         w = fit_weights("poly", flights, degree=degree)
-        print(f"poly {degree}: ({w[0]:.4g}, {w[1]:.4g}, {w[2]:.4g}, {w[3]:.4g}),")
+        print(f"{degree}: ({w[0]:.4g}, {w[1]:.4g}, {w[2]:.4g}, {w[3]:.4g}),")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -175,24 +175,47 @@ def _coverage_at_1s(fc, tracks, sigma, seed):
 
 
 def test_the_default_ellipsoid_holds_on_simulated_flights_that_fitted_nothing():
-    """20 flights of the calibration's mix under another seed (the weights were fitted on seed 123): 1 s ahead at
-    0.05 m the 95% ellipsoid holds the truth in 90-99% of windows (mean over kinds; measured 95.9%), where the
-    fit's own covariance held it in a fifth."""
-    from hybridtraj.calibration import POLY_KINDS
-    from hybridtraj.synth import simulate_flights
+    """20 calibration flights under another seed (the weights were fitted on seed 123): 1 s ahead at 0.05 m the
+    95% ellipsoid holds the truth in 90-99% of windows (mean over kinds; measured 95.2%), where the fit's own
+    covariance held it in fewer than half (measured 37.4%)."""
+    from hybridtraj.calibration import calibration_flights
 
-    sim = simulate_flights(20, duration=12.0, seed=2027, vehicle="pointmass", kinds=POLY_KINDS)
-    tracks = [(str(sim.kinds[i]), sim.track(i)) for i in range(len(sim))]
+    tracks = calibration_flights(20, seed=2027)
     calibrated = _coverage_at_1s(PolynomialForecaster(2), tracks, 0.05, 0)
     fit_only = _coverage_at_1s(PolynomialForecaster(2, weights=FIT_ONLY), tracks, 0.05, 0)
     assert 0.90 <= calibrated <= 0.99, calibrated
     assert fit_only < 0.5, fit_only
 
 
+def test_calibration_flights_carry_the_training_windows_truth_jitter():
+    from hybridtraj.calibration import MIX_KINDS, TRUTH_JITTER, calibration_flights
+    from hybridtraj.evaluation import resample
+    from hybridtraj.synth import simulate_flights
+
+    a = calibration_flights(6, seed=9)
+    b = calibration_flights(6, seed=9)
+    plain = calibration_flights(6, seed=9, truth_jitter=0.0)
+    sim = simulate_flights(6, seed=9, vehicle="pointmass", kinds=MIX_KINDS)
+    assert [k for k, _ in a] == [str(k) for k in sim.kinds]
+    stds = []
+    for (_, ta), (_, tb), (_, tp), i in zip(a, b, plain, range(6), strict=True):
+        np.testing.assert_array_equal(ta.positions, tb.positions)  # seeded
+        gt, gp = resample(sim.track(i))
+        np.testing.assert_array_equal(tp.times, gt)
+        np.testing.assert_array_equal(tp.positions, gp)  # no jitter: the resampled flight itself
+        np.testing.assert_array_equal(ta.times, gt)
+        stds.append(np.std(ta.positions - gp))
+    assert 0.0 < max(stds) < TRUTH_JITTER * 1.2 and len(set(np.round(stds, 6))) == 6  # a level per flight
+    with pytest.raises(ValidationError, match=r"truth_jitter must be a non-negative finite number; got -0.1"):
+        calibration_flights(2, truth_jitter=-0.1)
+    with pytest.raises(ValidationError, match=r"n must be an integer >= 1; got 0"):
+        calibration_flights(0)
+
+
 @pytest.mark.shared
 def test_the_default_ellipsoid_holds_on_the_dev_flights(flights_dir: Path):
     """``Predictor("poly")`` on the recorded dev flights, 1 s ahead: 90-98% at 0 / 0.05 / 0.2 m (mean over
-    families; measured 95.3 / 95.3 / 96.9%), where the fit's own covariance held 5 / 12 / 40%."""
+    families; measured 95.0 / 95.1 / 96.5%), where the fit's own covariance held 5 / 12 / 40%."""
     from hybridtraj.evaluation import flight_family, load_flight
 
     files = sorted(flights_dir.glob("*.csv"))

@@ -26,9 +26,13 @@ ellipsoid 1 s ahead holds 95% of simulated truths at 0.05 m noise), behind the f
 first release. ``python -m hybridtraj.calibration`` refits them behind today's front end and simulator and
 prints other values (cv 1.208, 0.208, 1.350, 0.137; ca 0.562, 0, 0, 0); the shipped ones are kept, as the
 learned default's cv-anchored covariance was calibrated with them and their coverage on the dev flights
-holds (cv 97.7%, ca 95.9% at 0.05 m). The ct weights were fitted the same way behind today's front end
-(``python -m hybridtraj.calibration`` prints them; the likelihood gives the turn's displacement no weight).
-None of the recorded dev flights took part.
+holds (cv 97.7%, ca 95.9% at 0.05 m). The ct weights were fitted the same way behind today's front end,
+on :func:`hybridtraj.calibration.calibration_flights` (the shipped learned model's training mix, with its
+few centimetres of truth jitter, as the recorded "noise-free" tracks carry; ``python -m hybridtraj.calibration``
+prints them). Until 2026-12-25 they were fitted on the cv / ca flights, without jitter: (0.696, 0.329, 0, 0.255),
+whose 95% ellipsoid held the truth in 82-85% of the dev flights' windows in the first 0.4 s and 81-88% at every
+step at 0.2 m of noise (now 87-91% / 95-97% / 91-95% at 0 / 0.05 / 0.2 m over the ten steps). None of the
+recorded dev flights took part in a fit.
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ __all__ = ["KinematicForecaster", "VarianceParts", "DEFAULT_WEIGHTS", "CA_MIN_OU
 DEFAULT_WEIGHTS: dict[str, tuple[float, float, float, float]] = {
     "cv": (1.158, 0.292, 1.014, 0.272),
     "ca": (0.714, 0.110, 0.0, 0.0),
-    "ct": (0.696, 0.329, 0.0, 0.255),
+    "ct": (1.117, 0.031, 0.336, 0.428),
 }
 
 #: The kinds of :class:`KinematicForecaster`.

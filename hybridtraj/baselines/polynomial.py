@@ -25,9 +25,12 @@ degree, and says nothing of anything else: on the recorded dev flights its 95% e
 ahead in 5% / 12% / 40% of windows at 0 / 0.05 / 0.2 m of noise. The default weights
 (:data:`DEFAULT_WEIGHTS`, degrees 1-4; other degrees get the fit's own variance alone) were fitted as the
 kinematic ones are (:func:`hybridtraj.calibration.fit_weights`: Gaussian likelihood of the forecast errors
-over all steps at 0 / 0.05 / 0.1 / 0.2 m, then one common factor for 95% at 1 s at 0.05 m), on 60 simulated
-flights of the shipped learned model's training mix (seed 123; ``python -m hybridtraj.calibration`` refits
-and prints them). None of the recorded dev flights took part.
+over all steps at 0 / 0.05 / 0.1 / 0.2 m, then one common factor for 95% at 1 s at 0.05 m), on
+:func:`hybridtraj.calibration.calibration_flights` (60 simulated flights of the shipped learned model's
+training mix with its truth jitter; ``python -m hybridtraj.calibration`` refits and prints them). None of the
+recorded dev flights took part. On them, 1 s ahead at 0 / 0.05 / 0.2 m, degree 2 holds the truth in 95.0 /
+95.1 / 96.5% of windows (95.0-100% over the ten steps; wide in the first ones), degree 1 in 95.6 / 95.9 / 97.1%,
+degree 3 in 89.9 / 90.3 / 96.6%, degree 4 in 65.5 / 89.1 / 99.7% (its extrapolation outruns its parts).
 
 A step between samples longer than ``max_gap`` starts the fit over, as it restarts the Kalman front
 end: only the samples after the last such gap are fitted. When fewer than ``degree + 2`` are left, the
@@ -53,10 +56,10 @@ __all__ = ["PolynomialForecaster", "DEFAULT_WEIGHTS", "FIT_ONLY"]
 
 #: Weights (w0, w1, w2, w3) of the variance parts per degree, fitted on simulated flights (module docstring).
 DEFAULT_WEIGHTS: dict[int, tuple[float, float, float, float]] = {
-    1: (16.86, 0.04324, 1.818, 1.019),
-    2: (11.55, 1.56, 1.878, 2.905),
-    3: (4.925, 316.5, 1.036, 1.308),
-    4: (1.254, 6.127e04, 0.2111, 0.1331),
+    1: (16.98, 0.0835, 1.587, 1.021),
+    2: (10.94, 5.079, 1.476, 2.424),
+    3: (4.317, 569.4, 0.5566, 0.9401),
+    4: (4.118, 28.24, 0.2022, 0.3243),
 }
 
 #: The weights of the fit's own covariance alone (the covariance of degrees without fitted weights).
