@@ -40,3 +40,27 @@ def npz_arrays(path):  # noqa: ANN001, ANN201
 
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
+
+
+def per_step_coverage(fc, files, sigma: float):  # noqa: ANN001, ANN201
+    """The share of windows whose truth lies in the forecaster's 95% ellipsoid at each step, (H,), the mean over
+    the recorded flights' families (windows every 5th grid sample, noise seeded i for the i-th file, as
+    ``evaluate`` draws it); every covariance is checked symmetric and positive definite on the way."""
+    import numpy as np
+
+    from hybridtraj.evaluation import InputCorruption, flight_family, flight_windows, load_flight
+    from hybridtraj.metrics import CHI2_3DOF_95
+
+    inside: dict[str, list[np.ndarray]] = {}
+    for i, path in enumerate(files):
+        cw = flight_windows(load_flight(path), InputCorruption(noise_std=sigma), seed=i, stride=5)[1]
+        if not len(cw):
+            continue
+        f = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
+        C = f.position_cov
+        assert np.allclose(C, np.swapaxes(C, -1, -2), rtol=0, atol=1e-12)
+        assert np.linalg.eigvalsh(C).min() > 0
+        e = f.positions - cw.fut_p
+        m2 = np.einsum("whi,whi->wh", e, np.linalg.solve(C, e[..., None])[..., 0])
+        inside.setdefault(flight_family(path), []).append(m2 <= CHI2_3DOF_95)
+    return np.mean([np.concatenate(v).mean(axis=0) for v in inside.values()], axis=0)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import per_step_coverage
 
 from hybridtraj import Predictor, ValidationError
 from hybridtraj.baselines import PolynomialForecaster
@@ -214,18 +215,16 @@ def test_calibration_flights_carry_the_training_windows_truth_jitter():
 
 @pytest.mark.shared
 def test_the_default_ellipsoid_holds_on_the_dev_flights(flights_dir: Path):
-    """``Predictor("poly")`` on the recorded dev flights, 1 s ahead: 90-98% at 0 / 0.05 / 0.2 m (mean over
-    families; measured 95.0 / 95.1 / 96.5%), where the fit's own covariance held 5 / 12 / 40%."""
-    from hybridtraj.evaluation import flight_family, load_flight
-
+    """``Predictor("poly")`` on the recorded dev flights: 90-98% 1 s ahead at 0 / 0.05 / 0.2 m (mean over
+    families; measured 95.0 / 95.1 / 96.5%), where the fit's own covariance held 5 / 12 / 40%, and at least 90% at
+    every step (measured 95.0-100%: wide in the first steps)."""
     files = sorted(flights_dir.glob("*.csv"))
     if not files:
         pytest.skip("no recorded flights")
-    tracks = [(flight_family(path), load_flight(path)) for path in files]
     fc = Predictor("poly").forecaster
     for sigma in (0.0, 0.05, 0.2):
-        cover = _coverage_at_1s(fc, tracks, sigma, 0)
-        assert 0.90 <= cover <= 0.98, (sigma, cover)
+        per_step = per_step_coverage(fc, files, sigma)
+        assert 0.90 <= per_step[-1] <= 0.98 and per_step.min() >= 0.90, (sigma, np.round(100 * per_step, 1))
 
 
 def test_fit_weights_fits_a_polynomial_and_names_an_unknown_kind():

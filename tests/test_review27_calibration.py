@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import per_step_coverage
 
 from hybridtraj import Track, ValidationError
 from hybridtraj.baselines import KinematicForecaster
 from hybridtraj.blend import BlendedForecaster, mixture
 from hybridtraj.calibration import fit_weights
-from hybridtraj.metrics import CHI2_3DOF_95
 from hybridtraj.types import Forecast
 
 
@@ -118,25 +118,12 @@ def test_default_ellipsoid_holds_at_every_step_on_the_dev_flights(flights_dir: P
     93-99.5% of windows (family mean) noise-free and at 0.2 m (measured 95.1-97.8% / 95.9-97.0%): a
     covariance of the wrong step, or one that stops growing, would leave early or late steps far off."""
     from hybridtraj import Predictor
-    from hybridtraj.evaluation import InputCorruption, flight_family, flight_windows, load_flight
 
     files = sorted(flights_dir.glob("*.csv"))
     if not files:
         pytest.skip("no recorded flights")
     fc = Predictor.load().forecaster
     for sigma in (0.0, 0.2):
-        inside: dict[str, list[np.ndarray]] = {}
-        for i, path in enumerate(files):
-            cw = flight_windows(load_flight(path), InputCorruption(noise_std=sigma), seed=i, stride=5)[1]
-            if not len(cw):
-                continue
-            f = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
-            C = f.position_cov
-            assert np.allclose(C, np.swapaxes(C, -1, -2), rtol=0, atol=1e-12)
-            assert np.linalg.eigvalsh(C).min() > 0
-            e = f.positions - cw.fut_p
-            m2 = np.einsum("whi,whi->wh", e, np.linalg.solve(C, e[..., None])[..., 0])
-            inside.setdefault(flight_family(path), []).append(m2 <= CHI2_3DOF_95)
-        per_step = np.mean([np.concatenate(v).mean(axis=0) for v in inside.values()], axis=0)
+        per_step = per_step_coverage(fc, files, sigma)
         assert per_step.shape == (10,)
         assert np.all((per_step >= 0.93) & (per_step <= 0.995)), (sigma, np.round(100 * per_step, 1))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _helpers import per_step_coverage
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
@@ -122,22 +123,10 @@ def test_the_ellipsoid_holds_at_every_step_on_the_dev_flights(flights_dir):
     """``ct``'s 95% ellipsoid at each of the ten steps, family mean: 85-95% noise-free, 90-98% at 0.05 and 0.2 m
     (measured 87.3-91.4% / 94.5-97.1% / 91.2-94.5%); the weights fitted without truth jitter held 82-85% in the
     first steps and 81-88% at every step at 0.2 m."""
-    from hybridtraj.evaluation import InputCorruption, flight_family, flight_windows, load_flight
-    from hybridtraj.metrics import CHI2_3DOF_95
-
     files = sorted(flights_dir.glob("*.csv"))
     if not files:
         pytest.skip("no recorded flights")
     fc = Predictor("ct").forecaster
     for sigma, lo, hi in ((0.0, 0.85, 0.95), (0.05, 0.90, 0.98), (0.2, 0.90, 0.98)):
-        inside: dict[str, list[np.ndarray]] = {}
-        for i, path in enumerate(files):
-            cw = flight_windows(load_flight(path), InputCorruption(noise_std=sigma), seed=i, stride=5)[1]
-            if not len(cw):
-                continue
-            f = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
-            e = f.positions - cw.fut_p
-            m2 = np.einsum("whi,whi->wh", e, np.linalg.solve(f.position_cov, e[..., None])[..., 0])
-            inside.setdefault(flight_family(path), []).append(m2 <= CHI2_3DOF_95)
-        per_step = np.mean([np.concatenate(v).mean(axis=0) for v in inside.values()], axis=0)
+        per_step = per_step_coverage(fc, files, sigma)
         assert np.all((per_step >= lo) & (per_step <= hi)), (sigma, np.round(100 * per_step, 1))
