@@ -59,6 +59,8 @@ def calibration_flights(
 
     check_int("n", n, 1)
     check_positive("truth_jitter", truth_jitter, allow_zero=True)
+    if isinstance(kinds, (str, bytes)) or not isinstance(kinds, Iterable):
+        raise TypeError(f"kinds must be a sequence of simulated kinds, e.g. ('circle', 'line'); got {describe(kinds)}")
     sim = simulate_flights(n, seed=seed, vehicle="pointmass", kinds=tuple(kinds))
     rng = np.random.default_rng([check_int("seed", seed, 0), _JITTER_STREAM])
     out = []

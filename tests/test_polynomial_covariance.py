@@ -211,6 +211,8 @@ def test_calibration_flights_carry_the_training_windows_truth_jitter():
         calibration_flights(2, truth_jitter=-0.1)
     with pytest.raises(ValidationError, match=r"n must be an integer >= 1; got 0"):
         calibration_flights(0)
+    with pytest.raises(TypeError, match=r"kinds must be a sequence of simulated kinds.*got str 'circle'"):
+        calibration_flights(2, kinds="circle")
 
 
 @pytest.mark.shared
