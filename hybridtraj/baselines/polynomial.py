@@ -253,10 +253,10 @@ class PolynomialForecaster:
         wb = np.where(ok[:, None], wb, w)  # too few: any design that solves (its part is zero)
         coef, R = _lstsq(X, wb, p)
         held = w - wb  # (b, N): 1 for the last third
-        err2 = np.sum((p - X @ coef) ** 2, axis=-1) * held  # (b, N)
+        r2 = np.sum((p - X @ coef) ** 2, axis=-1)  # (b, N)
+        err2 = r2 * held
         if self.noise_std is None:
-            resid = (p - X @ coef) * wb[..., None]
-            s2b = np.sum(resid**2, axis=(1, 2)) / (3 * np.maximum(wb.sum(axis=1) - d - 1, 1))
+            s2b = np.sum(r2 * wb, axis=1) / (3 * np.maximum(wb.sum(axis=1) - d - 1, 1))
         else:
             s2b = s2
         a = X @ np.linalg.inv(R)  # the backcast's variance at each sample is s2 |a|^2
