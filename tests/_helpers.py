@@ -42,18 +42,20 @@ def npz_arrays(path):  # noqa: ANN001, ANN201
         return {k: z[k] for k in z.files}
 
 
-def per_step_coverage(fc, files, sigma: float):  # noqa: ANN001, ANN201
+def per_step_coverage(fc, flights, sigma: float):  # noqa: ANN001, ANN201
     """The share of windows whose truth lies in the forecaster's 95% ellipsoid at each step, (H,), the mean over
-    the recorded flights' families (windows every 5th grid sample, noise seeded i for the i-th file, as
-    ``evaluate`` draws it); every covariance is checked symmetric and positive definite on the way."""
+    the families of ``flights`` (recorded flights' paths, or (family, Track) pairs; windows every 5th grid
+    sample, noise seeded i for the i-th flight, as ``evaluate`` draws it); every covariance is checked symmetric
+    and positive definite on the way."""
     import numpy as np
 
     from hybridtraj.evaluation import InputCorruption, flight_family, flight_windows, load_flight
     from hybridtraj.metrics import CHI2_3DOF_95
 
     inside: dict[str, list[np.ndarray]] = {}
-    for i, path in enumerate(files):
-        cw = flight_windows(load_flight(path), InputCorruption(noise_std=sigma), seed=i, stride=5)[1]
+    for i, flight in enumerate(flights):
+        family, track = flight if isinstance(flight, tuple) else (flight_family(flight), load_flight(flight))
+        cw = flight_windows(track, InputCorruption(noise_std=sigma), seed=i, stride=5)[1]
         if not len(cw):
             continue
         f = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
@@ -62,5 +64,5 @@ def per_step_coverage(fc, files, sigma: float):  # noqa: ANN001, ANN201
         assert np.linalg.eigvalsh(C).min() > 0
         e = f.positions - cw.fut_p
         m2 = np.einsum("whi,whi->wh", e, np.linalg.solve(C, e[..., None])[..., 0])
-        inside.setdefault(flight_family(path), []).append(m2 <= CHI2_3DOF_95)
+        inside.setdefault(family, []).append(m2 <= CHI2_3DOF_95)
     return np.mean([np.concatenate(v).mean(axis=0) for v in inside.values()], axis=0)

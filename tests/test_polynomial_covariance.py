@@ -14,7 +14,6 @@ from _helpers import per_step_coverage
 from hybridtraj import Predictor, ValidationError
 from hybridtraj.baselines import PolynomialForecaster
 from hybridtraj.baselines.polynomial import DEFAULT_WEIGHTS, FIT_ONLY
-from hybridtraj.metrics import CHI2_3DOF_95
 
 
 def _fit(t, p, d):
@@ -160,21 +159,6 @@ def test_the_cone_widens_where_the_fit_loses_the_track():
     assert np.trace(cov[("turn", None)]) > 1.5 * np.trace(cov[("line", None)])
 
 
-def _coverage_at_1s(fc, tracks, sigma, seed):
-    from hybridtraj.evaluation import InputCorruption, flight_windows
-
-    inside: dict[str, list[np.ndarray]] = {}
-    for i, (kind, tr) in enumerate(tracks):
-        cw = flight_windows(tr, InputCorruption(noise_std=sigma), seed=seed + i, stride=5)[1]
-        if not len(cw):
-            continue
-        f = fc.predict(cw.hist_t, cw.hist_p, cw.fut_t)
-        e = (f.positions - cw.fut_p)[:, -1]
-        m2 = np.einsum("wi,wi->w", e, np.linalg.solve(f.position_cov[:, -1], e[..., None])[..., 0])
-        inside.setdefault(kind, []).append(m2 <= CHI2_3DOF_95)
-    return float(np.mean([np.concatenate(v).mean() for v in inside.values()]))
-
-
 def test_the_default_ellipsoid_holds_on_simulated_flights_that_fitted_nothing():
     """20 calibration flights under another seed (the weights were fitted on seed 123): 1 s ahead at 0.05 m the
     95% ellipsoid holds the truth in 90-99% of windows (mean over kinds; measured 95.2%), where the fit's own
@@ -182,8 +166,8 @@ def test_the_default_ellipsoid_holds_on_simulated_flights_that_fitted_nothing():
     from hybridtraj.calibration import calibration_flights
 
     tracks = calibration_flights(20, seed=2027)
-    calibrated = _coverage_at_1s(PolynomialForecaster(2), tracks, 0.05, 0)
-    fit_only = _coverage_at_1s(PolynomialForecaster(2, weights=FIT_ONLY), tracks, 0.05, 0)
+    calibrated = per_step_coverage(PolynomialForecaster(2), tracks, 0.05)[-1]
+    fit_only = per_step_coverage(PolynomialForecaster(2, weights=FIT_ONLY), tracks, 0.05)[-1]
     assert 0.90 <= calibrated <= 0.99, calibrated
     assert fit_only < 0.5, fit_only
 
